@@ -1,0 +1,121 @@
+"""The cell configuration: one file read by sim_arm, motion, perception and the sorter.
+
+Shelf geometry, book set, camera and named robot poses live here so that the simulator,
+the planner and perception can never disagree about where a slot is.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec3 = tuple[float, float, float]
+JointVector = tuple[float, float, float, float, float, float, float]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ShelfConfig(Strict):
+    """A shelf of `rows` x `slots_per_row` slots, facing the robot (its opening looks along -x).
+
+    Slot k is on row k // slots_per_row (row 0 on top) and column k % slots_per_row, columns
+    numbered left to right as seen from the robot (+y to -y).
+    """
+
+    front_x: float = Field(description="x of the shelf's open front face in the robot base frame [m]")
+    center_y: float = Field(0.0, description="y of the middle column [m]")
+    slot_pitch: float = Field(0.15, gt=0, description="center-to-center distance of slots in a row [m]")
+    rows: int = Field(2, ge=1)
+    slots_per_row: int = Field(3, ge=1)
+    row_board_z: list[float] = Field(description="height of the board each row's books stand on, top row first [m]")
+    inner_depth: float = Field(gt=0, description="front-to-back inner depth [m]")
+    inner_height: float = Field(gt=0, description="clear height between a board and the one above [m]")
+    board_thickness: float = Field(0.02, gt=0)
+    wall_thickness: float = Field(0.02, gt=0)
+    slot_depth: float = Field(gt=0, description="depth of a standing book's center behind the front face [m]")
+
+    @model_validator(mode="after")
+    def _rows_match(self) -> "ShelfConfig":
+        if len(self.row_board_z) != self.rows:
+            raise ValueError(f"row_board_z has {len(self.row_board_z)} entries for {self.rows} rows")
+        return self
+
+    @property
+    def num_slots(self) -> int:
+        return self.rows * self.slots_per_row
+
+    @property
+    def width(self) -> float:
+        """Inner width: one pitch per slot."""
+        return self.slot_pitch * self.slots_per_row
+
+    def slot_row_col(self, slot: int) -> tuple[int, int]:
+        if not 0 <= slot < self.num_slots:
+            raise ValueError(f"slot {slot} outside 0..{self.num_slots - 1}")
+        return divmod(slot, self.slots_per_row)
+
+    def slot_floor(self, slot: int) -> Vec3:
+        """The point on the board where the middle of a book standing in `slot` rests."""
+        row, col = self.slot_row_col(slot)
+        y = self.center_y + ((self.slots_per_row - 1) / 2 - col) * self.slot_pitch
+        return (self.front_x + self.slot_depth, y, self.row_board_z[row])
+
+
+class BookClassConfig(Strict):
+    rgba: tuple[float, float, float, float] = Field(description="rendered color of books of this class")
+
+
+class BookConfig(Strict):
+    """One physical book; `size` is thickness (along the row) x depth x height [m]."""
+
+    id: str
+    cls: str = Field(description="item class, e.g. 'R'")
+    size: Vec3 = (0.035, 0.13, 0.20)
+    mass: float = Field(0.35, gt=0)
+
+
+class CameraConfig(Strict):
+    """A pinhole RGB-D camera; the extrinsic is the optical frame (x right, y down, z forward)
+    expressed in the hand frame `mount_frame`."""
+
+    width: int = Field(640, gt=0)
+    height: int = Field(480, gt=0)
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+    mount_frame: str = "panda_hand"
+    mount_xyz: Vec3 = Field(description="optical center in the mount frame [m]")
+    mount_rpy: Vec3 = Field(description="optical frame orientation in the mount frame, roll-pitch-yaw [rad]")
+    depth_min: float = Field(0.1, gt=0)
+    depth_max: float = Field(3.0, gt=0)
+
+
+class PosesConfig(Strict):
+    """Named arm configurations (7 joint angles, rad)."""
+
+    home: JointVector
+    view_top: JointVector
+    view_bottom: JointVector
+
+
+class CellConfig(Strict):
+    shelf: ShelfConfig
+    classes: dict[str, BookClassConfig]
+    books: list[BookConfig]
+    camera: CameraConfig
+    poses: PosesConfig
+    default_target: list[str | None]
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "CellConfig":
+        for book in self.books:
+            if book.cls not in self.classes:
+                raise ValueError(f"book {book.id} has class {book.cls!r}, not one of {sorted(self.classes)}")
+        ids = [b.id for b in self.books]
+        if len(set(ids)) != len(ids):
+            raise ValueError("book ids must be unique")
+        if len(self.default_target) != self.shelf.num_slots:
+            raise ValueError(f"default_target has {len(self.default_target)} slots, the shelf {self.shelf.num_slots}")
+        return self

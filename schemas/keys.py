@@ -1,0 +1,102 @@
+"""Every Zenoh key expression of the cell, in one place: `sonrt/<cell>/<service>/<name>`.
+
+Services and tools build keys only through `Keys`, so a renamed key changes here alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+SERVICES = ("sim_arm", "perception", "sorter", "motion", "executive")
+
+
+@dataclass(frozen=True)
+class Keys:
+    cell: str = "cell1"
+
+    def key(self, service: str, name: str) -> str:
+        return f"sonrt/{self.cell}/{service}/{name}"
+
+    def alive(self, service: str) -> str:
+        """Liveliness token each running service declares."""
+        return self.key(service, "alive")
+
+    @property
+    def alive_any(self) -> str:
+        return f"sonrt/{self.cell}/*/alive"
+
+    # sorter
+    @property
+    def sorter_plan(self) -> str:
+        return self.key("sorter", "plan")
+
+    # sim_arm: the robot's interface (what a real arm driver offers)
+    @property
+    def arm_state(self) -> str:
+        return self.key("sim_arm", "state")
+
+    @property
+    def arm_execute(self) -> str:
+        return self.key("sim_arm", "execute")
+
+    @property
+    def gripper_move(self) -> str:
+        return self.key("sim_arm", "gripper/move")
+
+    @property
+    def gripper_grasp(self) -> str:
+        return self.key("sim_arm", "gripper/grasp")
+
+    @property
+    def camera_capture(self) -> str:
+        return self.key("sim_arm", "camera/capture")
+
+    # sim: the simulator's own interface (sim only; no other service may use it)
+    @property
+    def sim_reset(self) -> str:
+        return self.key("sim", "reset")
+
+    @property
+    def sim_truth(self) -> str:
+        return self.key("sim", "truth")
+
+    @property
+    def sim_disturb(self) -> str:
+        return self.key("sim", "disturb")
+
+    @property
+    def sim_fault(self) -> str:
+        return self.key("sim", "fault")
+
+    # perception
+    @property
+    def perception_detections(self) -> str:
+        return self.key("perception", "detections")
+
+    @property
+    def perception_scan(self) -> str:
+        return self.key("perception", "scan")
+
+    @property
+    def perception_shelf(self) -> str:
+        return self.key("perception", "shelf")
+
+    # motion
+    @property
+    def motion_plan(self) -> str:
+        return self.key("motion", "plan")
+
+    @property
+    def motion_execute(self) -> str:
+        return self.key("motion", "execute")
+
+    # executive
+    @property
+    def executive_events(self) -> str:
+        return self.key("executive", "events")
+
+
+def keys_for_cell(cell: str | None = None) -> Keys:
+    from sonrt.config import cell_id
+
+    return Keys(cell or cell_id())

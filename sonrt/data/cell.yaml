@@ -1,0 +1,39 @@
+# The cell: one config shared by sim_arm, motion, perception and the sorter.
+# Robot base frame: x forward (towards the shelf), y left, z up; meters and radians.
+shelf:
+  front_x: 0.45
+  center_y: 0.0
+  slot_pitch: 0.15
+  rows: 2
+  slots_per_row: 3
+  row_board_z: [0.42, 0.12]   # top row, bottom row
+  inner_depth: 0.20
+  inner_height: 0.28
+  board_thickness: 0.02
+  wall_thickness: 0.02
+  slot_depth: 0.075
+classes:
+  R: {rgba: [0.85, 0.10, 0.10, 1.0]}
+  G: {rgba: [0.10, 0.70, 0.15, 1.0]}
+  B: {rgba: [0.10, 0.20, 0.85, 1.0]}
+books:
+  - {id: book_r, cls: R}
+  - {id: book_g, cls: G}
+  - {id: book_b, cls: B}
+camera:   # RealSense D415-like color stream at 640x480
+  width: 640
+  height: 480
+  fx: 605.0
+  fy: 605.0
+  cx: 320.0
+  cy: 240.0
+  mount_frame: panda_hand
+  mount_xyz: [0.05, 0.0, 0.04]
+  mount_rpy: [0.0, 0.0, 1.5707963267948966]
+  depth_min: 0.1
+  depth_max: 3.0
+poses:
+  home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+  view_top: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+  view_bottom: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+default_target: [R, G, B, null, null, null]
