@@ -1,0 +1,261 @@
+"""Zenoh plumbing shared by every service: sessions, typed queryables, requests, publishers, liveliness.
+
+Messages are pydantic models from `schemas/`; they travel as JSON, or as msgpack when the class says
+`wire_format = "msgpack"` (camera frames with raw bytes). Every payload that comes in is validated
+against its model; a bad one gets an error reply that says what is wrong, and the service keeps serving.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable, TypeVar
+
+import msgpack
+import pydantic
+import zenoh
+
+from schemas.common import ErrorReply, Message
+from schemas.keys import Keys
+from sonrt.config import cell_id, zenoh_connect
+
+log = logging.getLogger("sonrt.bus")
+
+M = TypeVar("M", bound=pydantic.BaseModel)
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+MSGPACK = zenoh.Encoding("application/msgpack")
+CLIENT_OPEN_TIMEOUT_S = 15.0
+
+
+class ServiceError(Exception):
+    """Raised by a handler to answer with an error reply of the given kind."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+        self.message = message
+
+
+class RequestFailed(Exception):
+    """A request got an error reply, no reply in time, or a reply that does not fit its schema."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(f"{kind}: {message}")
+        self.kind = kind
+        self.message = message
+
+
+def session_config(mode: str, connect: list[str] | None = None, listen: list[str] | None = None) -> zenoh.Config:
+    """Explicit endpoints, multicast scouting off: tests, local processes and containers behave alike."""
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+def open_session(
+    mode: str = "client",
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    timeout_s: float = CLIENT_OPEN_TIMEOUT_S,
+) -> zenoh.Session:
+    """Open a session; a client retries while its router is still starting."""
+    if mode == "client" and connect is None:
+        connect = zenoh_connect()
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return zenoh.open(session_config(mode, connect, listen))
+        except zenoh.ZError as exc:
+            if mode != "client" or time.monotonic() > deadline:
+                raise ConnectionError(f"cannot open a zenoh {mode} session on {connect or listen}: {exc}") from exc
+            time.sleep(0.2)  # the router is not up yet: poll until the deadline
+
+
+def encode(message: pydantic.BaseModel) -> tuple[bytes, zenoh.Encoding]:
+    if getattr(message, "wire_format", "json") == "msgpack":
+        return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True), MSGPACK
+    return message.model_dump_json().encode(), JSON
+
+
+def decode(payload: bytes, encoding: str, model: type[M]) -> M:
+    """Parse and validate; raises ValueError with a readable reason."""
+    try:
+        if encoding.startswith("application/msgpack"):
+            data: Any = msgpack.unpackb(payload, raw=False)
+        else:
+            data = json.loads(payload) if payload else {}
+    except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError) as exc:
+        raise ValueError(f"payload is not valid {encoding or 'JSON'}: {exc}") from exc
+    try:
+        return model.model_validate(data)
+    except pydantic.ValidationError as exc:
+        raise ValueError(_describe(exc, model)) from exc
+
+
+def _describe(exc: pydantic.ValidationError, model: type) -> str:
+    problems = "; ".join(
+        f"{'.'.join(str(p) for p in err['loc']) or '<root>'}: {err['msg']}" for err in exc.errors(include_url=False)
+    )
+    return f"invalid {model.__name__}: {problems}"
+
+
+class Publisher:
+    def __init__(self, publisher: zenoh.Publisher):
+        self._publisher = publisher
+
+    def put(self, message: pydantic.BaseModel) -> None:
+        payload, encoding = encode(message)
+        self._publisher.put(payload, encoding=encoding)
+
+
+class ServiceNode:
+    """One service's view of the bus. Handlers run on worker threads, one per queryable, so a slow
+    request (a trajectory that takes seconds) never stalls Zenoh's own threads or another key."""
+
+    def __init__(self, name: str, session: zenoh.Session | None = None, cell: str | None = None):
+        self.name = name
+        self.keys = Keys(cell or cell_id())
+        self.log = logging.getLogger(f"sonrt.{name}")
+        self.session = session or open_session()
+        self._declared: list[Any] = []
+        self._workers: list[ThreadPoolExecutor] = []
+        self._closed = threading.Event()
+
+    # serving
+    def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel]) -> None:
+        worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}:{key.rsplit('/', 1)[-1]}")
+        self._workers.append(worker)
+
+        def on_query(query: zenoh.Query) -> None:
+            if self._closed.is_set():
+                query.drop()
+                return
+            worker.submit(self._answer, query, request_model, handler)
+
+        self._declared.append(self.session.declare_queryable(key, on_query))
+
+    def _answer(self, query: zenoh.Query, request_model: type[M], handler: Callable[[M], pydantic.BaseModel]) -> None:
+        key = str(query.key_expr)
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                request = decode(payload, str(query.encoding), request_model)
+            except ValueError as exc:
+                raise ServiceError("invalid_request", str(exc)) from exc
+            reply = handler(request)
+            data, encoding = encode(reply)
+            query.reply(query.key_expr, data, encoding=encoding)
+        except ServiceError as exc:
+            self.log.warning("%s: %s error: %s", key, exc.kind, exc.message)
+            self._reply_error(query, exc.kind, exc.message)
+        except Exception as exc:  # a bug in a handler must not kill the service
+            self.log.exception("%s: handler failed", key)
+            self._reply_error(query, "internal", f"{type(exc).__name__}: {exc}")
+        finally:
+            query.drop()
+
+    @staticmethod
+    def _reply_error(query: zenoh.Query, kind: str, message: str) -> None:
+        data, encoding = encode(ErrorReply(error=message, kind=kind))
+        query.reply_err(data, encoding=encoding)
+
+    def publisher(self, key: str) -> Publisher:
+        publisher = self.session.declare_publisher(key)
+        self._declared.append(publisher)
+        return Publisher(publisher)
+
+    def subscribe(self, key: str, model: type[M], callback: Callable[[M], None]) -> None:
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                message = decode(sample.payload.to_bytes(), str(sample.encoding), model)
+            except ValueError as exc:
+                self.log.warning("%s: dropped a sample: %s", sample.key_expr, exc)
+                return
+            try:
+                callback(message)
+            except Exception:
+                self.log.exception("%s: subscriber callback failed", sample.key_expr)
+
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def declare_alive(self) -> None:
+        self._declared.append(self.session.liveliness().declare_token(self.keys.alive(self.name)))
+
+    # calling
+    def request(self, key: str, message: pydantic.BaseModel | None, reply_model: type[M], timeout_s: float = 5.0) -> M:
+        return request(self.session, key, message, reply_model, timeout_s)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session: a session left open keeps the process alive."""
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        for worker in self._workers:
+            worker.shutdown(wait=True, cancel_futures=True)
+        self.session.close()
+
+
+def request(
+    session: zenoh.Session, key: str, message: pydantic.BaseModel | None, reply_model: type[M], timeout_s: float = 5.0
+) -> M:
+    """One query, the first reply, validated against `reply_model`; raises RequestFailed otherwise."""
+    kwargs: dict[str, Any] = {"timeout": timeout_s}
+    if message is not None:
+        kwargs["payload"], kwargs["encoding"] = encode(message)
+    for reply in session.get(key, **kwargs):
+        if reply.ok is not None:
+            sample = reply.ok
+            try:
+                return decode(sample.payload.to_bytes(), str(sample.encoding), reply_model)
+            except ValueError as exc:
+                raise RequestFailed("bad_reply", str(exc)) from exc
+        try:
+            error = decode(reply.err.payload.to_bytes(), str(reply.err.encoding), ErrorReply)
+        except ValueError:
+            raise RequestFailed("error", reply.err.payload.to_bytes().decode(errors="replace")) from None
+        raise RequestFailed(error.kind, error.error)
+    raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
+
+
+def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> set[str]:
+    """Names of the services whose liveliness tokens are present now."""
+    found = set()
+    for reply in session.liveliness().get(keys.alive_any, timeout=timeout_s):
+        if reply.ok is not None:
+            found.add(str(reply.ok.key_expr).split("/")[-2])
+    return found
+
+
+def wait_for_services(session: zenoh.Session, keys: Keys, names: set[str], timeout_s: float) -> set[str]:
+    """Block until every named service's token is present (a liveliness subscriber with history, no polling);
+    returns the names still missing at the timeout."""
+    missing = set(names)
+    changed = threading.Condition()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            with changed:
+                missing.discard(str(sample.key_expr).split("/")[-2])
+                changed.notify_all()
+
+    subscriber = session.liveliness().declare_subscriber(keys.alive_any, on_token, history=True)
+    try:
+        with changed:
+            changed.wait_for(lambda: not missing, timeout=timeout_s)
+            return set(missing)
+    finally:
+        subscriber.undeclare()
