@@ -1,0 +1,137 @@
+"""Inverse kinematics of the Panda: damped least squares on the SE(3) error, with restarts.
+
+The step follows pinocchio's `examples/inverse-kinematics.py` (Jlog6-corrected frame Jacobian,
+log6 error), with the damping growing with the error so that far-away starts take cautious
+steps and near-converged ones take Gauss-Newton steps. Joint limits are enforced by clamping
+after every step; restarts come first from the seed, then from random in-limit configurations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from sonrt.robot_model import Q_MAX, Q_MIN, ArmModel
+
+BASE_DAMPING = 1e-3
+MAX_STEP = 0.5  # rad, largest change of any joint in one iteration
+ITERATIONS = 60
+# An attempt that ends this close to the goal is slow to converge (near a limit or a
+# singularity), not wrong: it gets one more round of iterations before a restart.
+NEAR_MISS_POS = 0.01  # m
+NEAR_MISS_ROT = 0.05  # rad
+# A restart from a random configuration that succeeds is kept, and the search goes on until
+# this many are found, to choose the one nearest the preferred posture among them.
+CANDIDATES_FROM_RANDOM = 3
+# Joints nearer the middle of their range give more room for the next motion; this weight
+# trades a solution's distance to the seed against its distance to the range middle.
+MID_RANGE_WEIGHT = 0.1
+Q_MID = (Q_MIN + Q_MAX) / 2
+
+
+@dataclass(frozen=True)
+class IKResult:
+    success: bool
+    q: np.ndarray
+    pos_err: float  # m, tool position error of `q`
+    rot_err: float  # rad, tool orientation error of `q`
+    iterations: int  # iterations spent over all restarts
+
+
+def pose_error(arm: ArmModel, data: pin.Data, q: np.ndarray, target: pin.SE3, frame_id: int) -> tuple[float, float]:
+    """Position [m] and orientation [rad] error of frame `frame_id` at `q` from `target`."""
+    pin.framesForwardKinematics(arm.model, data, q)
+    current = data.oMf[frame_id]
+    pos = float(np.linalg.norm(current.translation - target.translation))
+    rot = float(np.linalg.norm(pin.log3(current.rotation.T @ target.rotation)))
+    return pos, rot
+
+
+def _attempt(
+    arm: ArmModel, data: pin.Data, q0: np.ndarray, target: pin.SE3, frame_id: int, pos_tol: float, rot_tol: float
+) -> tuple[bool, np.ndarray, float, float, int]:
+    ok, q, pos_err, rot_err, spent = _descend(arm, data, q0, target, frame_id, pos_tol, rot_tol)
+    if not ok and pos_err < NEAR_MISS_POS and rot_err < NEAR_MISS_ROT:
+        ok, q, pos_err, rot_err, more = _descend(arm, data, q, target, frame_id, pos_tol, rot_tol)
+        spent += more
+    return ok, q, pos_err, rot_err, spent
+
+
+def _descend(
+    arm: ArmModel, data: pin.Data, q0: np.ndarray, target: pin.SE3, frame_id: int, pos_tol: float, rot_tol: float
+) -> tuple[bool, np.ndarray, float, float, int]:
+    model = arm.model
+    q = np.clip(q0, Q_MIN, Q_MAX)
+    for it in range(1, ITERATIONS + 1):
+        pin.framesForwardKinematics(model, data, q)
+        current_to_target = data.oMf[frame_id].actInv(target)
+        err = pin.log6(current_to_target).vector  # in the current tool frame
+        # Errors as the tolerances mean them: the world distance and the rotation angle.
+        pos_err = float(np.linalg.norm(target.translation - data.oMf[frame_id].translation))
+        rot_err = float(np.linalg.norm(err[3:]))
+        if pos_err <= pos_tol and rot_err <= rot_tol:
+            return True, q, pos_err, rot_err, it - 1
+        jac = pin.computeFrameJacobian(model, data, q, frame_id, pin.LOCAL)
+        jac = pin.Jlog6(current_to_target.inverse()) @ jac
+        damping = BASE_DAMPING * (1.0 + float(err @ err))
+        step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+        biggest = float(np.max(np.abs(step)))
+        if biggest > MAX_STEP:
+            step *= MAX_STEP / biggest
+        q = np.clip(pin.integrate(model, q, step), Q_MIN, Q_MAX)
+    pos_err, rot_err = pose_error(arm, data, q, target, frame_id)
+    return pos_err <= pos_tol and rot_err <= rot_tol, q, pos_err, rot_err, ITERATIONS
+
+
+def posture_cost(q: np.ndarray, preferred: np.ndarray) -> float:
+    """How far `q` is from the preferred posture, with a pull towards the middle of the ranges."""
+    return float(np.linalg.norm(q - preferred) + MID_RANGE_WEIGHT * np.linalg.norm((q - Q_MID) / (Q_MAX - Q_MIN)))
+
+
+def solve_ik(
+    arm: ArmModel,
+    target: pin.SE3,
+    q_seed: np.ndarray | None = None,
+    *,
+    frame_id: int | None = None,
+    rng: np.random.Generator | None = None,
+    max_restarts: int = 20,
+    pos_tol: float = 1e-4,
+    rot_tol: float = 1e-3,
+) -> IKResult:
+    """Joint angles that put `frame_id` (default: the tool frame) at `target`.
+
+    The first attempt starts at `q_seed` (default: the middle of the joint ranges); if it converges,
+    that solution is the answer, since a descent from the seed stays near it. Otherwise up to
+    `max_restarts` attempts start from random in-limit configurations drawn from `rng` (seeded
+    for determinism, default seed 0), and the successful one nearest the seed wins. When none
+    converges, the result has `success=False` and the attempt with the smallest error.
+    """
+    frame_id = arm.tool_frame_id if frame_id is None else frame_id
+    rng = np.random.default_rng(0) if rng is None else rng
+    data = arm.model.createData()
+    preferred = Q_MID.copy() if q_seed is None else np.clip(np.asarray(q_seed, dtype=float), Q_MIN, Q_MAX)
+
+    ok, q, pos_err, rot_err, iterations = _attempt(arm, data, preferred, target, frame_id, pos_tol, rot_tol)
+    if ok:
+        return IKResult(True, q, pos_err, rot_err, iterations)
+
+    best_failure = (pos_err + rot_err, q, pos_err, rot_err)
+    successes: list[tuple[float, np.ndarray, float, float]] = []
+    for _ in range(max_restarts):
+        start = rng.uniform(Q_MIN, Q_MAX)
+        ok, q, pos_err, rot_err, spent = _attempt(arm, data, start, target, frame_id, pos_tol, rot_tol)
+        iterations += spent
+        if ok:
+            successes.append((posture_cost(q, preferred), q, pos_err, rot_err))
+            if len(successes) >= CANDIDATES_FROM_RANDOM:
+                break
+        elif pos_err + rot_err < best_failure[0]:
+            best_failure = (pos_err + rot_err, q, pos_err, rot_err)
+    if successes:
+        _, q, pos_err, rot_err = min(successes, key=lambda s: s[0])
+        return IKResult(True, q, pos_err, rot_err, iterations)
+    _, q, pos_err, rot_err = best_failure
+    return IKResult(False, q, pos_err, rot_err, iterations)
