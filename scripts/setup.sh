@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Set up a machine for sonrt: Debian packages, then .venv (created or reused) with the locked Python packages.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# EGL/Mesa: headless MuJoCo rendering (MUJOCO_GL=egl). docker-compose: validates docker-compose.yml without an engine.
+debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri docker-compose)
+missing=()
+for pkg in "${debian_packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  echo "setup: installing Debian packages: ${missing[*]}"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+[ -x .venv/bin/python ] || python3 -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -c constraints.txt -e '.[test]'
+echo "setup: ready (.venv)"

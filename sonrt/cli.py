@@ -1,0 +1,83 @@
+"""The `sonrt` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _cmd_up(args: argparse.Namespace) -> int:
+    from sonrt.launcher import up
+    from sonrt.runner import available_services
+
+    known = available_services()
+    unknown = [s for s in args.services if s not in known]
+    if unknown:
+        print(f"sonrt up: unknown service(s) {', '.join(unknown)}; available: {', '.join(known)}", file=sys.stderr)
+        return 2
+    return up(args.services or known)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from sonrt.runner import run_service
+
+    return run_service(args.service)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from schemas.sorter import PlanRequest
+    from services.sorter.planner import parse_shelf, plan
+
+    try:
+        request = PlanRequest(current=parse_shelf(args.current), target=parse_shelf(args.target), strategy=args.strategy)
+    except ValueError as exc:
+        print(f"sonrt plan: {exc}", file=sys.stderr)
+        return 2
+    print(plan(request).model_dump_json(indent=2))
+    return 0
+
+
+def _cmd_schemas(args: argparse.Namespace) -> int:
+    from schemas.export import export_json_schemas, stale_json_schemas
+
+    if args.check:
+        stale = stale_json_schemas()
+        for name in stale:
+            print(f"stale: schemas/json/{name}", file=sys.stderr)
+        return 1 if stale else 0
+    for path in export_json_schemas():
+        print(f"wrote schemas/json/{path.name}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sonrt", description="The sonrt shelf-sorting robot cell")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("up", help="start an embedded Zenoh router and the services (all by default)")
+    p.add_argument("services", nargs="*", help="services to start")
+    p.set_defaults(func=_cmd_up)
+
+    p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")
+    p.add_argument("service")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("plan", help="plan the fewest moves offline and print the reply JSON")
+    p.add_argument("--current", required=True, help="e.g. G,B,_,R,_,_ (_ empty)")
+    p.add_argument("--target", required=True, help="e.g. R,G,B,_,_,_ (_ empty, * don't care)")
+    p.add_argument("--strategy", default="optimal", choices=["optimal", "paper"])
+    p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("schemas", help="export every message's JSON Schema to schemas/json/")
+    p.add_argument("--check", action="store_true", help="exit 1 if the exported files are stale")
+    p.set_defaults(func=_cmd_schemas)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""`sonrt up [SERVICE ...]`: an embedded Zenoh router and the services as child processes.
+
+The router is a Python session in router mode on tcp/127.0.0.1:7447. Each child runs
+`sonrt run <name>` against it; a service counts as up when its liveliness token appears.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+from sonrt.bus import open_session, wait_for_services
+from schemas.keys import Keys
+from sonrt.config import cell_id
+
+ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+READY_TIMEOUT_S = 120.0
+STOP_TIMEOUT_S = 8.0  # then SIGKILL: everything is down within 10 s
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen
+    started: float
+    last_lines: collections.deque = field(default_factory=lambda: collections.deque(maxlen=20))
+
+    def why(self) -> str:
+        code = self.process.returncode
+        reason = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+        tail = " | ".join(line for line in self.last_lines if line.strip())[-600:]
+        return f"{reason}; last output: {tail}" if tail else reason
+
+
+class Cell:
+    """The router and the children, and their orderly end."""
+
+    def __init__(self, services: list[str], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout):
+        self.services = services
+        self.endpoint = endpoint
+        self.out = out
+        self.keys = Keys(cell_id())
+        self.children: dict[str, Child] = {}
+        self.router = None
+        self.stopping = threading.Event()
+        self._print_lock = threading.Lock()
+
+    def say(self, line: str) -> None:
+        with self._print_lock:
+            print(line, file=self.out, flush=True)
+
+    def start(self) -> None:
+        self.router = open_session("router", listen=[self.endpoint])
+        env = dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint)
+        for name in self.services:
+            process = subprocess.Popen(
+                [sys.executable, "-m", "sonrt.cli", "run", name],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                bufsize=1,
+            )
+            child = Child(name, process, time.monotonic())
+            self.children[name] = child
+            threading.Thread(target=self._relay, args=(child,), daemon=True).start()
+
+    def _relay(self, child: Child) -> None:
+        """Pass a child's log through to stderr, prefixed (stdout keeps one status line per service),
+        and keep its last lines to explain a death."""
+        for line in child.process.stdout:
+            child.last_lines.append(line.rstrip())
+            print(f"[{child.name}] {line.rstrip()}", file=sys.stderr, flush=True)
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
+        pending = set(self.children)
+        deadline = time.monotonic() + timeout_s
+        while pending and time.monotonic() < deadline:
+            if self.stopping.is_set():
+                return False
+            for name in sorted(pending):
+                child = self.children[name]
+                if child.process.poll() is not None:
+                    self.say(f"{name:<11} FAILED to start: {child.why()}")
+                    return False
+            # block on token arrivals; wake every half second to notice a child that died
+            missing = wait_for_services(self.router, self.keys, pending, timeout_s=0.5)
+            for name in sorted(pending - missing):
+                child = self.children[name]
+                self.say(f"{name:<11} up (pid {child.process.pid}, {time.monotonic() - child.started:.1f} s)")
+            pending = missing
+        for name in sorted(pending):
+            self.say(f"{name:<11} FAILED: no liveliness token within {timeout_s:.0f} s")
+        return not pending
+
+    def watch(self) -> str | None:
+        """Block until a signal asks us to stop (returns None) or a child dies (returns its name)."""
+        while not self.stopping.wait(0.2):
+            for name, child in self.children.items():
+                if child.process.poll() is not None:
+                    self.say(f"{name:<11} DIED: {child.why()}")
+                    return name
+        return None
+
+    def stop(self) -> None:
+        for child in self.children.values():
+            if child.process.poll() is None:
+                child.process.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for child in self.children.values():
+            try:
+                child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.say(f"{child.name:<11} did not stop in {STOP_TIMEOUT_S:.0f} s: killed")
+                child.process.kill()
+                child.process.wait()
+        if self.router is not None:
+            self.router.close()
+            self.router = None
+
+
+def up(services: list[str], endpoint: str = ROUTER_ENDPOINT) -> int:
+    cell = Cell(services, endpoint)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: cell.stopping.set())
+    cell.say(f"sonrt: router on {endpoint}, cell {cell.keys.cell}, starting {', '.join(services)}")
+    try:
+        cell.start()
+        if not cell.wait_ready():
+            return 1
+        cell.say("sonrt: all services up; Ctrl-C stops the cell")
+        died = cell.watch()
+        return 1 if died else 0
+    finally:
+        cell.say("sonrt: stopping")
+        cell.stop()
+        cell.say("sonrt: stopped")

@@ -1,0 +1,59 @@
+"""`sonrt run SERVICE`: one service in the foreground against SONRT_ZENOH_CONNECT (no embedded router).
+
+Each service module `services/<name>/service.py` defines `setup(node) -> cleanup | None`; the runner
+opens the node, calls setup, declares the liveliness token once everything is declared, and closes
+it all on SIGINT/SIGTERM so the process never hangs at exit.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import signal
+import sys
+import threading
+
+from schemas.keys import SERVICES
+from sonrt.bus import ServiceNode
+
+
+def setup_logging(name: str) -> None:
+    logging.basicConfig(
+        level=os.environ.get("SONRT_LOG_LEVEL", "INFO").upper(),
+        format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+def available_services() -> list[str]:
+    """The services that have a service module, in start order."""
+    return [name for name in SERVICES if importlib.util.find_spec(f"services.{name}.service") is not None]
+
+
+def run_service(name: str) -> int:
+    setup_logging(name)
+    log = logging.getLogger(f"sonrt.{name}")
+    if name not in available_services():
+        log.error("unknown service %r (available: %s)", name, ", ".join(available_services()))
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.set())
+    module = importlib.import_module(f"services.{name}.service")
+    node = ServiceNode(name)
+    cleanup = None
+    try:
+        cleanup = module.setup(node)
+        node.declare_alive()
+        log.info("ready on %s", node.keys.alive(name))
+        while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
+            pass
+        log.info("stopping")
+        return 0
+    finally:
+        try:
+            if cleanup is not None:
+                cleanup()
+        finally:
+            node.close()

@@ -1,0 +1,133 @@
+"""The Zenoh plumbing on a real router: validation, error replies, msgpack frames, liveliness."""
+
+from __future__ import annotations
+
+import threading
+from typing import ClassVar
+
+import pytest
+import zenoh
+
+from schemas.common import ErrorReply, Message
+from sonrt.bus import RequestFailed, ServiceError, ServiceNode, alive_services, encode, open_session, request, wait_for_services
+
+
+class Echo(Message):
+    text: str
+    times: int = 1
+
+
+class EchoReply(Message):
+    text: str
+
+
+class Blob(Message):
+    wire_format: ClassVar[str] = "msgpack"
+    data: bytes
+    label: str
+
+
+def _echo(req: Echo) -> EchoReply:
+    if req.text == "refuse":
+        raise ServiceError("refused", "this text is refused")
+    if req.text == "crash":
+        raise RuntimeError("handler bug")
+    return EchoReply(text=req.text * req.times)
+
+
+@pytest.fixture
+def echo_node(router_endpoint):
+    node = ServiceNode("sorter", session=open_session(connect=[router_endpoint]), cell="test")
+    node.queryable("sonrt/test/echo", Echo, _echo)
+    node.queryable("sonrt/test/blob", Blob, lambda b: Blob(data=b.data[::-1], label=b.label))
+    node.declare_alive()
+    client = open_session(connect=[router_endpoint])
+    assert wait_for_services(client, node.keys, {"sorter"}, timeout_s=10) == set()
+    try:
+        yield client
+    finally:
+        client.close()
+        node.close()
+
+
+def _raw_get(session: zenoh.Session, key: str, payload: bytes) -> tuple[bool, bytes]:
+    for reply in session.get(key, payload=payload, encoding=zenoh.Encoding.APPLICATION_JSON, timeout=5):
+        return (reply.ok is not None), (reply.ok or reply.err).payload.to_bytes()
+    raise AssertionError("no reply")
+
+
+def test_valid_request_is_answered(echo_node):
+    assert request(echo_node, "sonrt/test/echo", Echo(text="ab", times=2), EchoReply).text == "abab"
+
+
+@pytest.mark.parametrize(
+    "payload, words",
+    [
+        (b"{not json", "not valid"),
+        (b'{"times": 2}', "text: Field required"),
+        (b'{"text": "a", "times": "many"}', "times"),
+        (b'{"text": "a", "colour": "red"}', "colour: Extra inputs are not permitted"),
+        (b"[1, 2]", "invalid Echo"),
+    ],
+)
+def test_malformed_payload_gets_an_error_reply_and_service_keeps_serving(echo_node, payload, words):
+    ok, body = _raw_get(echo_node, "sonrt/test/echo", payload)
+    assert not ok
+    error = ErrorReply.model_validate_json(body)
+    assert error.kind == "invalid_request"
+    assert words in error.error
+    assert request(echo_node, "sonrt/test/echo", Echo(text="still"), EchoReply).text == "still"
+
+
+def test_handler_errors_become_error_replies(echo_node):
+    with pytest.raises(RequestFailed) as refused:
+        request(echo_node, "sonrt/test/echo", Echo(text="refuse"), EchoReply)
+    assert (refused.value.kind, refused.value.message) == ("refused", "this text is refused")
+    with pytest.raises(RequestFailed) as crashed:
+        request(echo_node, "sonrt/test/echo", Echo(text="crash"), EchoReply)
+    assert crashed.value.kind == "internal" and "handler bug" in crashed.value.message
+    assert request(echo_node, "sonrt/test/echo", Echo(text="ok"), EchoReply).text == "ok"
+
+
+def test_msgpack_messages_carry_raw_bytes(echo_node):
+    data = bytes(range(256)) * 4096  # 1 MiB: goes through shared memory between processes
+    payload, encoding = encode(Blob(data=data, label="frame"))
+    assert str(encoding) == "application/msgpack" and len(payload) > len(data)
+    reply = request(echo_node, "sonrt/test/blob", Blob(data=data, label="frame"), Blob)
+    assert reply.data == data[::-1] and reply.label == "frame"
+
+
+def test_no_queryable_is_a_timeout(router_endpoint):
+    session = open_session(connect=[router_endpoint])
+    try:
+        with pytest.raises(RequestFailed) as info:
+            request(session, "sonrt/test/nobody", Echo(text="x"), EchoReply, timeout_s=0.5)
+        assert info.value.kind == "timeout"
+    finally:
+        session.close()
+
+
+def test_liveliness_follows_the_node(router_endpoint):
+    observer = open_session(connect=[router_endpoint])
+    node = ServiceNode("motion", session=open_session(connect=[router_endpoint]), cell="test")
+    try:
+        assert "motion" not in alive_services(observer, node.keys)
+        node.declare_alive()
+        assert wait_for_services(observer, node.keys, {"motion"}, timeout_s=10) == set()
+        assert "motion" in alive_services(observer, node.keys)
+        gone = threading.Event()
+        observer.liveliness().declare_subscriber(
+            node.keys.alive("motion"), lambda s: gone.set() if s.kind == zenoh.SampleKind.DELETE else None
+        )
+        node.close()
+        assert gone.wait(10)
+    finally:
+        node.close()
+        observer.close()
+
+
+def test_client_session_without_router_fails_clearly():
+    from tests.conftest import free_tcp_endpoint
+
+    with pytest.raises(ConnectionError, match="cannot open a zenoh client session"):
+        open_session(connect=[free_tcp_endpoint()], timeout_s=1.0)
