@@ -50,6 +50,26 @@ def _cmd_schemas(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_health(args: argparse.Namespace) -> int:
+    """Exit 0 when every named service's liveliness token is on the bus (compose healthchecks)."""
+    from schemas.keys import keys_for_cell
+    from sonrt.bus import alive_services, open_session
+
+    try:
+        session = open_session(timeout_s=args.timeout)
+    except ConnectionError as exc:
+        print(f"sonrt health: {exc}", file=sys.stderr)
+        return 1
+    try:
+        alive = alive_services(session, keys_for_cell(), timeout_s=args.timeout)
+    finally:
+        session.close()
+    wanted = args.services or sorted(alive)
+    for name in wanted:
+        print(f"{name:<11} {'alive' if name in alive else 'MISSING'}")
+    return 0 if all(name in alive for name in wanted) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sonrt", description="The sonrt shelf-sorting robot cell")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -61,6 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")
     p.add_argument("service")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("health", help="which services are alive on the bus (exit 1 if a named one is not)")
+    p.add_argument("services", nargs="*")
+    p.add_argument("--timeout", type=float, default=3.0)
+    p.set_defaults(func=_cmd_health)
 
     p = sub.add_parser("plan", help="plan the fewest moves offline and print the reply JSON")
     p.add_argument("--current", required=True, help="e.g. G,B,_,R,_,_ (_ empty)")
