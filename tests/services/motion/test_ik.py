@@ -2,7 +2,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
 from services.motion.ik import solve_ik
+from sonrt.config import load_cell_config
 from sonrt.robot_model import Q_MAX, Q_MIN, load_arm_model
 
 POS_TOL = 1e-4
@@ -62,3 +64,18 @@ def test_deterministic_for_a_seeded_rng(arm):
     second = solve_ik(arm, target, np.zeros(7), rng=np.random.default_rng(7))
     assert first.success == second.success
     np.testing.assert_array_equal(first.q, second.q)
+
+
+@pytest.mark.parametrize("rotation", sorted(TOOL_ROTATIONS))
+def test_every_grasp_and_place_pose_of_the_shelf(arm, rotation):
+    cell = load_cell_config()
+    home = np.array(cell.poses.home)
+    for book_config in cell.books:
+        book = BookBox.of(book_config)
+        for slot in range(cell.shelf.num_slots):
+            grasp = pick_poses(cell.shelf, slot_center(cell.shelf, slot, book), book, rotation).grasp
+            place = place_poses(cell.shelf, slot, book, rotation).place
+            for target in (grasp, place):
+                result = solve_ik(arm, target, home)
+                assert result.success, f"slot {slot} {rotation}: {result}"
+                assert_solves(arm, result, target)
