@@ -15,7 +15,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
     if unknown:
         print(f"sonrt up: unknown service(s) {', '.join(unknown)}; available: {', '.join(known)}", file=sys.stderr)
         return 2
-    return up(args.services or known)
+    return up(args.services or known, endpoint=args.listen)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -76,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("up", help="start an embedded Zenoh router and the services (all by default)")
     p.add_argument("services", nargs="*", help="services to start")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
     p.set_defaults(func=_cmd_up)
 
     p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")

@@ -1,0 +1,44 @@
+"""The cell config: the packaged default validates, and bad configs are refused with a reason."""
+
+import pytest
+import yaml
+from pydantic import ValidationError
+
+from sonrt.config import DEFAULT_CELL_CONFIG, cell_id, load_cell_config, zenoh_connect
+
+
+def test_default_config_describes_a_two_row_six_slot_shelf():
+    cell = load_cell_config()
+    assert cell.shelf.num_slots == 6 and len(cell.default_target) == 6
+    floors = [cell.shelf.slot_floor(k) for k in range(6)]
+    assert floors[0][1] > floors[1][1] > floors[2][1]  # left to right seen from the robot: +y to -y
+    assert floors[0][2] > floors[3][2]  # slot 0 is on the top row
+    assert abs(floors[0][1] - floors[1][1] - 0.15) < 1e-9  # 15 cm pitch
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda c: c["shelf"].update(row_board_z=[0.4]), "row_board_z has 1 entries for 2 rows"),
+        (lambda c: c["books"].append({"id": "book_x", "cls": "X"}), "not one of"),
+        (lambda c: c.update(default_target=["R"]), "default_target has 1 slots"),
+        (lambda c: c["shelf"].update(colour="red"), "Extra inputs are not permitted"),
+    ],
+)
+def test_invalid_configs_are_refused(tmp_path, edit, words):
+    data = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text())
+    edit(data)
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValidationError, match=words):
+        load_cell_config(path)
+
+
+def test_settings_come_from_the_environment(monkeypatch):
+    monkeypatch.setenv("SONRT_CELL", "cell7")
+    monkeypatch.setenv("SONRT_ZENOH_CONNECT", "tcp/10.0.0.2:7447, tcp/10.0.0.3:7447")
+    assert cell_id() == "cell7"
+    assert zenoh_connect() == ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]
+    monkeypatch.delenv("SONRT_CELL")
+    monkeypatch.delenv("SONRT_ZENOH_CONNECT")
+    assert (cell_id(), zenoh_connect()) == ("cell1", ["tcp/127.0.0.1:7447"])

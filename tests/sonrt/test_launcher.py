@@ -1,0 +1,128 @@
+"""`sonrt up` and `sonrt run` as a user runs them: real processes on a real Zenoh router."""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from schemas.keys import Keys
+from schemas.sorter import PlanReply, PlanRequest
+from sonrt.bus import RequestFailed, open_session, request, wait_for_services
+from tests.conftest import free_tcp_endpoint
+
+pytestmark = pytest.mark.e2e
+SONRT = [sys.executable, "-m", "sonrt.cli"]
+
+
+class Launched:
+    """A `sonrt` process whose stdout lines are read on a thread, so waits have deadlines."""
+
+    def __init__(self, args: list[str], env: dict | None = None):
+        self.process = subprocess.Popen(
+            SONRT + args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=dict(os.environ, **(env or {})),
+        )
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.lines.put(line.rstrip())
+
+    def expect(self, pattern: str, timeout_s: float = 60.0) -> re.Match:
+        deadline = time.monotonic() + timeout_s
+        seen = []
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            seen.append(line)
+            match = re.search(pattern, line)
+            if match:
+                return match
+        raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s; saw {seen}")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+
+@pytest.fixture
+def launched():
+    started: list[Launched] = []
+
+    def start(args, env=None):
+        started.append(Launched(args, env))
+        return started[-1]
+
+    yield start
+    for item in started:
+        item.stop()
+
+
+def test_up_starts_the_sorter_serves_plans_and_stops_on_sigint(launched):
+    endpoint = free_tcp_endpoint()
+    cell = launched(["up", "sorter", "--listen", endpoint], env={"SONRT_CELL": "launchtest"})
+    cell.expect(r"^sorter\s+up \(pid \d+")
+    cell.expect(r"all services up")
+
+    session = open_session(connect=[endpoint])
+    try:
+        keys = Keys("launchtest")
+        req = PlanRequest(current=["G", "B", None, "R", None, None], target=["R", "G", "B", None, None, None])
+        reply = request(session, keys.sorter_plan, req, PlanReply)
+        assert reply.feasible and reply.num_moves == reply.lower_bound == 3
+        for bad in (b"{", b'{"current": ["R"], "target": ["R", "G"]}', b'{"current": 5}'):
+            replies = list(session.get(keys.sorter_plan, payload=bad, timeout=5))
+            assert len(replies) == 1 and replies[0].err is not None
+        assert request(session, keys.sorter_plan, req, PlanReply).num_moves == 3
+    finally:
+        session.close()
+
+    started = time.monotonic()
+    cell.process.send_signal(signal.SIGINT)
+    assert cell.process.wait(timeout=10) == 0
+    assert time.monotonic() - started < 10
+    cell.expect(r"sonrt: stopped", timeout_s=1)
+
+
+def test_up_reports_a_dead_child_and_exits_nonzero(launched):
+    cell = launched(["up", "sorter", "--listen", free_tcp_endpoint()])
+    pid = int(cell.expect(r"^sorter\s+up \(pid (\d+)").group(1))
+    cell.expect(r"all services up")
+    os.kill(pid, signal.SIGKILL)
+    cell.expect(r"^sorter\s+DIED: killed by signal 9", timeout_s=10)
+    assert cell.process.wait(timeout=10) == 1
+
+
+def test_up_refuses_an_unknown_service(launched):
+    cell = launched(["up", "no_such_service", "--listen", free_tcp_endpoint()])
+    assert cell.process.wait(timeout=30) == 2
+
+
+def test_run_serves_against_an_external_router_and_exits_on_sigterm(router_endpoint, launched):
+    service = launched(["run", "sorter"], env={"SONRT_ZENOH_CONNECT": router_endpoint, "SONRT_CELL": "runtest"})
+    observer = open_session(connect=[router_endpoint])
+    try:
+        keys = Keys("runtest")
+        assert wait_for_services(observer, keys, {"sorter"}, timeout_s=60) == set()
+        with pytest.raises(RequestFailed) as info:
+            request(observer, keys.sorter_plan, None, PlanReply)
+        assert info.value.kind == "invalid_request"
+        service.process.send_signal(signal.SIGTERM)
+        assert service.process.wait(timeout=10) == 0
+    finally:
+        observer.close()
