@@ -1,0 +1,112 @@
+"""Perception's wire messages and its color dictionary config.
+
+Positions are in the robot base frame, meters. Pixels are (u, v): u to the right, v down.
+Hue follows OpenCV's 8-bit HSV convention: H in 0..179 (degrees / 2), S and V in 0..255.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from schemas.common import Message, Token
+
+Vec3 = tuple[float, float, float]
+Hsv = tuple[int, int, int]
+
+HUE_MAX = 179  # OpenCV 8-bit hue
+
+
+class HsvRange(Message):
+    """Inclusive HSV box, as cv2.inRange takes it."""
+
+    lower: Hsv
+    upper: Hsv
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "HsvRange":
+        for name, value in (("lower", self.lower), ("upper", self.upper)):
+            h, s, v = value
+            if not (0 <= h <= HUE_MAX and 0 <= s <= 255 and 0 <= v <= 255):
+                raise ValueError(f"{name} {value} outside H 0..{HUE_MAX}, S/V 0..255")
+        if any(lo > hi for lo, hi in zip(self.lower, self.upper)):
+            raise ValueError(f"lower {self.lower} exceeds upper {self.upper}; a hue that wraps needs two ranges")
+        return self
+
+
+class ColorClass(Message):
+    """One item class: the union of its HSV ranges (red wraps around hue 0, so it has two)."""
+
+    ranges: list[HsvRange] = Field(min_length=1)
+    display_bgr: tuple[int, int, int] = Field(description="color to draw this class with, OpenCV BGR order")
+
+
+class ColorDictionary(Message):
+    """The segmentation config: adding a class is adding an entry here."""
+
+    classes: dict[str, ColorClass] = Field(min_length=1)
+    min_blob_area: int = Field(gt=0, description="blobs with fewer pixels (after morphology) are noise")
+    opening_kernel: int = Field(5, ge=1, description="side of the elliptic opening kernel [px]; removes specks")
+    closing_kernel: int = Field(7, ge=1, description="side of the elliptic closing kernel [px]; fills small gaps")
+    interior_erosion: int = Field(
+        7, ge=1, description="side of the kernel that shrinks a blob before its depth is read, so edges do not count"
+    )
+
+
+class Detection(Message):
+    """One book seen in one frame, as the paper's PointStamped plus what it was and how sure."""
+
+    cls: str = Field(description="item class, a key of the color dictionary")
+    position_base: Vec3 = Field(description="estimated book center in the robot base frame [m]")
+    pixel: tuple[float, float] = Field(description="blob centroid (u, v) [px]")
+    area: int = Field(gt=0, description="blob area [px]")
+    confidence: float = Field(ge=0.0, le=1.0, description="blob rectangularity times the share of valid depth")
+
+
+class Detections(Message):
+    """Published on `perception_detections` for every processed frame."""
+
+    frame_id: int
+    sim_time: float
+    detections: list[Detection]
+
+
+class ScanRequest(Message):
+    """Capture one frame from the arm's current pose and update the given shelf rows from it.
+
+    The executive moves the arm to a view pose first (perception never moves the arm) and says
+    which rows that view is for; rows it does not name keep their previous state.
+    """
+
+    rows: list[int] = Field(min_length=1, description="shelf rows (0 = top) this view covers")
+
+
+class ShelfQuery(Message):
+    """Ask for the latest shelf state."""
+
+
+AnomalyKind = Literal["two_in_slot", "between_slots", "unknown_occupied", "outside_shelf"]
+
+
+class Anomaly(Message):
+    """Something the scan saw that does not fit 'one known book per slot or empty'."""
+
+    kind: AnomalyKind
+    slot: int = Field(ge=0, description="the slot concerned; for between_slots and outside_shelf the nearest one")
+    classes: list[str] = Field(default_factory=list, description="classes of the detections involved")
+    positions: list[Vec3] = Field(default_factory=list, description="their positions in the base frame [m]")
+    detail: str
+
+
+class ShelfState(Message):
+    """The shelf as last scanned: one token per slot plus what did not fit.
+
+    A slot named in an anomaly has token None but is not free: trust `slots` only when `ok`.
+    """
+
+    slots: list[Token]
+    anomalies: list[Anomaly] = Field(default_factory=list)
+    rows_scanned: list[int] = Field(description="rows with at least one scan; the others are unknown, token None")
+    frame_ids: dict[int, int] = Field(default_factory=dict, description="row -> id of the frame it was last seen in")
+    ok: bool = Field(description="every row was scanned and nothing anomalous was seen")

@@ -1,0 +1,103 @@
+"""Color segmentation: HSV thresholds from the color dictionary -> one blob per connected region.
+
+Pure functions of the image and the config; no Zenoh, no robot model.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from schemas.perception import ColorClass, ColorDictionary
+
+DEFAULT_COLORS = Path(__file__).with_name("colors.yaml")
+
+
+def load_color_dictionary(path: str | Path | None = None) -> ColorDictionary:
+    """The color dictionary from `path`, else the packaged `colors.yaml`."""
+    return ColorDictionary.model_validate(yaml.safe_load(Path(path or DEFAULT_COLORS).read_text()))
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One connected region of one class. `interior` is the blob shrunk away from its edges,
+    as a boolean mask over `bbox` (x, y, w, h), where depth is trusted."""
+
+    cls: str
+    centroid: tuple[float, float]
+    area: int
+    bbox: tuple[int, int, int, int]
+    interior: np.ndarray
+
+    @property
+    def rectangularity(self) -> float:
+        """Area over bounding-box area: 1 for an upright book face, less for merged or clipped shapes."""
+        _, _, w, h = self.bbox
+        return self.area / float(w * h)
+
+    def interior_values(self, image: np.ndarray) -> np.ndarray:
+        x, y, w, h = self.bbox
+        return image[y : y + h, x : x + w][self.interior]
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    blobs: list[Blob]
+    masks: dict[str, np.ndarray]  # class -> cleaned binary mask (uint8 0/255), for display and occupancy checks
+
+    def union_mask(self) -> np.ndarray:
+        return functools.reduce(np.bitwise_or, self.masks.values())
+
+
+@functools.cache
+def _ellipse(size: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+
+
+def class_mask(hsv: np.ndarray, color: ColorClass) -> np.ndarray:
+    """Union of the class's inRange masks (uint8 0/255)."""
+    mask = cv2.inRange(hsv, color.ranges[0].lower, color.ranges[0].upper)
+    for extra in color.ranges[1:]:
+        mask |= cv2.inRange(hsv, extra.lower, extra.upper)
+    return mask
+
+
+def clean_mask(mask: np.ndarray, colors: ColorDictionary) -> np.ndarray:
+    """Opening removes specks, closing then fills pinholes and thin gaps inside a face."""
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _ellipse(colors.opening_kernel))
+    return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _ellipse(colors.closing_kernel))
+
+
+def blobs_of_mask(mask: np.ndarray, cls: str, colors: ColorDictionary) -> list[Blob]:
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    blobs = []
+    erode = _ellipse(colors.interior_erosion)
+    for label in range(1, count):  # 0 is the background
+        x, y, w, h, area = (int(v) for v in stats[label])
+        if area < colors.min_blob_area:
+            continue
+        own = (labels[y : y + h, x : x + w] == label).astype(np.uint8)
+        interior = cv2.erode(own, erode, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        if not interior.any():  # too thin to have an interior: fall back to the whole blob
+            interior = own.astype(bool)
+        u, v = centroids[label]
+        blobs.append(Blob(cls=cls, centroid=(float(u), float(v)), area=area, bbox=(x, y, w, h), interior=interior))
+    return blobs
+
+
+def segment(rgb: np.ndarray, colors: ColorDictionary) -> Segmentation:
+    """All blobs of all classes in an RGB image (H x W x 3 uint8), largest first."""
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"expected an H x W x 3 uint8 RGB image, got {rgb.shape} {rgb.dtype}")
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    masks, blobs = {}, []
+    for cls, color in colors.classes.items():
+        masks[cls] = clean_mask(class_mask(hsv, color), colors)
+        blobs.extend(blobs_of_mask(masks[cls], cls, colors))
+    blobs.sort(key=lambda b: -b.area)
+    return Segmentation(blobs=blobs, masks=masks)
