@@ -92,3 +92,23 @@ def load_arm_model(finger_width: float = GRIPPER_MAX_WIDTH) -> ArmModel:
         tool_frame_id=model.getFrameId(TOOL_FRAME),
         hand_frame_id=model.getFrameId(HAND_FRAME),
     )
+
+
+def panda_mjspec() -> "mujoco.MjSpec":
+    """The Panda (arm + hand) as a MuJoCo spec, read from the same URDF pinocchio loads.
+
+    MuJoCo cannot resolve `package://`, so a `<mujoco><compiler/></mujoco>` block points it at the
+    collision STLs; visual `.dae` meshes are discarded. The finger `<mimic>` becomes an equality.
+    Actuators, pads and everything else a simulation adds are left to the caller.
+    """
+    import re
+
+    import mujoco
+
+    files = panda_files()
+    compiler = (
+        f'<mujoco><compiler meshdir="{files.collision_meshes}" strippath="true" discardvisual="true"'
+        ' balanceinertia="true" fusestatic="false"/></mujoco>'
+    )
+    urdf = re.sub(r"(<robot[^>]*>)", lambda m: m.group(1) + compiler, files.urdf.read_text(), count=1)
+    return mujoco.MjSpec.from_string(urdf)

@@ -1,25 +1,25 @@
 # The cell: one config shared by sim_arm, motion, perception and the sorter.
 # Robot base frame: x forward (towards the shelf), y left, z up; meters and radians.
 shelf:
-  front_x: 0.45
+  front_x: 0.60
   center_y: 0.0
   slot_pitch: 0.15
   rows: 2
   slots_per_row: 3
-  row_board_z: [0.42, 0.12]   # top row, bottom row
-  inner_depth: 0.20
+  row_board_z: [0.80, 0.50]   # top row, bottom row: high enough for a level grasp (joint 6 limit)
+  inner_depth: 0.18
   inner_height: 0.28
   board_thickness: 0.02
   wall_thickness: 0.02
-  slot_depth: 0.075
+  slot_depth: 0.07
 classes:
   R: {rgba: [0.85, 0.10, 0.10, 1.0]}
   G: {rgba: [0.10, 0.70, 0.15, 1.0]}
   B: {rgba: [0.10, 0.20, 0.85, 1.0]}
 books:
-  - {id: book_r, cls: R}
-  - {id: book_g, cls: G}
-  - {id: book_b, cls: B}
+  - {id: book_r, cls: R, size: [0.035, 0.12, 0.20]}
+  - {id: book_g, cls: G, size: [0.035, 0.12, 0.20]}
+  - {id: book_b, cls: B, size: [0.035, 0.12, 0.20]}
 camera:   # RealSense D415-like color stream at 640x480
   width: 640
   height: 480
@@ -34,6 +34,6 @@ camera:   # RealSense D415-like color stream at 640x480
   depth_max: 3.0
 poses:
   home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
-  view_top: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
-  view_bottom: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+  view_top: [0.0, -1.189, 0.0, -1.826, 0.0, 2.033, 0.785]      # camera 0.55 m from the top row, 10 deg down
+  view_bottom: [0.0, -1.096, 0.0, -1.852, 0.0, 1.716, 0.785]   # camera 0.55 m from the bottom row, 35 deg down
 default_target: [R, G, B, null, null, null]

@@ -1,0 +1,238 @@
+"""The MuJoCo world of the cell, built with MjSpec: the Panda from its URDF, the shelf, the books, the wrist camera.
+
+Everything geometric comes from the cell config, so the simulator, the planner and perception agree on
+where a slot is. Names of the elements the simulator drives are the constants below.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from schemas.config import BookConfig, CellConfig
+from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, Q_MAX, Q_MIN, panda_mjspec
+
+# Arm position servos (measured to track well, see stack-facts): stiffness per joint, damping a tenth.
+ARM_KP = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
+ARM_KV_RATIO = 0.1
+ARM_FORCE_LIMIT = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+ARM_ARMATURE = 0.1
+# The hand: one position servo on a tendon that averages both fingers (so its length is half the width).
+GRIPPER_KP = 1000.0
+GRIPPER_KV = 50.0
+# The servo target may go below "closed" so that a grasp can press with its full force on a thin object.
+GRIPPER_CTRL_MIN = -0.15
+GRIPPER_HALF_STROKE = 0.04
+PAD_FRICTION = 1.5
+
+FLOOR = "floor"
+SHELF_BODY = "shelf"
+CAMERA = "wrist_camera"
+TCP_SITE = "tcp"
+GRIPPER_ACTUATOR = "gripper"
+FINGER_TENDON = "finger_width"
+PADS = ("left_pad", "right_pad")
+LIGHTS = ("key_light", "fill_light")
+
+# Contact classes: the robot touches the world but not itself (the URDF's meshes overlap at the joints),
+# the world touches everything.
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 2
+WORLD_CONTYPE, WORLD_CONAFFINITY = 2, 3
+
+LINK_RGBA = (0.92, 0.92, 0.94, 1.0)
+HAND_RGBA = (0.25, 0.25, 0.28, 1.0)
+SHELF_RGBA = (0.72, 0.55, 0.36, 1.0)
+FLOOR_RGBA = (0.45, 0.47, 0.50, 1.0)
+
+
+def arm_actuator(joint: str) -> str:
+    return f"servo_{joint}"
+
+
+def book_body(book_id: str) -> str:
+    return f"book_{book_id}"
+
+
+def rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    """Roll-pitch-yaw (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_quat(rotation: np.ndarray) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=float).reshape(9))
+    return quat
+
+
+# MuJoCo cameras look along -z with y up; an optical frame looks along +z with y down.
+OPTICAL_TO_MUJOCO_CAMERA = np.diag([1.0, -1.0, -1.0])
+
+
+def camera_quat(optical_rotation: np.ndarray) -> np.ndarray:
+    """Orientation of a MuJoCo camera whose optical frame has `optical_rotation` in its parent."""
+    return matrix_quat(optical_rotation @ OPTICAL_TO_MUJOCO_CAMERA)
+
+
+def build_scene(cell: CellConfig, timestep: float = 0.002) -> mujoco.MjSpec:
+    spec = panda_mjspec()
+    spec.modelname = "sonrt_cell"
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0  # stiff friction: a held book must not creep out of the pads
+    spec.option.noslip_iterations = 3
+    spec.visual.global_.offwidth = max(cell.camera.width, 640)
+    spec.visual.global_.offheight = max(cell.camera.height, 480)
+    spec.visual.map.znear = 0.01  # of the model extent: keeps near-field depth precise
+    _configure_robot(spec, cell)
+    _add_world(spec)
+    _add_shelf(spec, cell)
+    for book in cell.books:
+        _add_book(spec, book, cell.classes[book.cls].rgba)
+    return spec
+
+
+def _configure_robot(spec: mujoco.MjSpec, cell: CellConfig) -> None:
+    robot_bodies = [b for b in spec.bodies if b.name.startswith("panda_")]
+    for body in robot_bodies:
+        body.gravcomp = 1.0  # the Franka controller compensates its own weight, not a payload's
+        for i, geom in enumerate(body.geoms):
+            geom.name = f"{body.name}_geom{i}"
+            geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
+            geom.rgba = HAND_RGBA if body.name in ("panda_hand", "panda_leftfinger", "panda_rightfinger") else LINK_RGBA
+
+    for name, kp, force, low, high in zip(ARM_JOINTS, ARM_KP, ARM_FORCE_LIMIT, Q_MIN, Q_MAX):
+        joint = spec.joint(name)
+        joint.armature = ARM_ARMATURE
+        joint.actgravcomp = True
+        actuator = spec.add_actuator(name=arm_actuator(name), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        # The target is shifted by kv/kp times the desired velocity (velocity feed-forward), so it may
+        # leave the joint range by a little near the limits.
+        actuator.set_to_position(kp=kp, kv=kp * ARM_KV_RATIO)
+        actuator.ctrlrange = (low - 0.5, high + 0.5)
+        actuator.forcerange = (-force, force)
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+    for name in FINGER_JOINTS:
+        spec.joint(name).armature = 0.01
+    for equality in spec.equalities:  # the URDF mimic: stiff, or the coupling stretches under load
+        equality.solref = (0.005, 1.0)
+        equality.solimp = (0.95, 0.99, 0.001, 0.5, 2.0)
+    tendon = spec.add_tendon(name=FINGER_TENDON)
+    for name in FINGER_JOINTS:
+        tendon.wrap_joint(name, 0.5)
+    gripper = spec.add_actuator(name=GRIPPER_ACTUATOR, target=FINGER_TENDON, trntype=mujoco.mjtTrn.mjTRN_TENDON)
+    gripper.set_to_position(kp=GRIPPER_KP, kv=GRIPPER_KV)
+    gripper.ctrlrange = (GRIPPER_CTRL_MIN, GRIPPER_HALF_STROKE)
+    # The tendon force splits over both fingers: twice the grasp force gives that force at each pad.
+    gripper.forcerange = (-2 * GRIPPER_MAX_FORCE, 2 * GRIPPER_MAX_FORCE)
+    gripper.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+    for finger, pad_name in zip(("panda_leftfinger", "panda_rightfinger"), PADS):
+        pad = spec.body(finger).geoms[-1]  # the URDF's "rubber tip with which to grasp"
+        pad.name = pad_name
+        pad.solref = (0.004, 1.0)
+        pad.condim = 4
+        pad.priority = 1
+        pad.friction = (PAD_FRICTION, 0.005, 0.0001)
+
+    spec.body("panda_hand_tcp").add_site(name=TCP_SITE, size=(0.005, 0, 0))
+    cam = cell.camera
+    mount = spec.body(cam.mount_frame)
+    camera = mount.add_camera(name=CAMERA, pos=cam.mount_xyz, quat=camera_quat(rpy_matrix(cam.mount_rpy)))
+    camera.resolution = (cam.width, cam.height)
+    camera.sensor_size = (cam.width * 1e-6, cam.height * 1e-6)  # 1 um pixels: focal and principal in pixels
+    camera.focal_pixel = (cam.fx, cam.fy)
+    camera.principal_pixel = (cam.cx - cam.width / 2, cam.cy - cam.height / 2)
+
+
+def _add_world(spec: mujoco.MjSpec) -> None:
+    world = spec.worldbody
+    world.add_geom(
+        name=FLOOR,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=(3.0, 3.0, 0.05),
+        rgba=FLOOR_RGBA,
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )
+    spec.visual.headlight.ambient = (0.25, 0.25, 0.25)
+    spec.visual.headlight.diffuse = (0.35, 0.35, 0.35)
+    spec.visual.headlight.specular = (0.0, 0.0, 0.0)
+    for name, pos, direction, diffuse in (
+        (LIGHTS[0], (-0.5, 0.3, 2.0), (0.45, -0.15, -1.0), 0.55),
+        (LIGHTS[1], (-0.5, -0.6, 1.2), (0.5, 0.5, -0.5), 0.25),
+    ):
+        world.add_light(
+            name=name,
+            type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+            pos=pos,
+            dir=direction,
+            diffuse=(diffuse, diffuse, diffuse),
+            specular=(0.1, 0.1, 0.1),
+            castshadow=False,  # software rendering: shadows would double the capture time
+        )
+
+
+def shelf_boxes(cell: CellConfig) -> list[tuple[str, tuple[float, float, float], tuple[float, float, float]]]:
+    """(name, center, half sizes) of each board and wall, in the robot base frame."""
+    shelf = cell.shelf
+    bt, wt = shelf.board_thickness, shelf.wall_thickness
+    depth = shelf.inner_depth
+    x_mid = shelf.front_x + depth / 2
+    half_w = shelf.width / 2
+    roof_z = shelf.row_board_z[0] + shelf.inner_height
+    boxes = []
+    for row, z in enumerate(shelf.row_board_z):
+        boxes.append((f"shelf_board{row}", (x_mid, shelf.center_y, z - bt / 2), (depth / 2, half_w, bt / 2)))
+    boxes.append(("shelf_roof", (x_mid, shelf.center_y, roof_z + bt / 2), (depth / 2, half_w + wt, bt / 2)))
+    top = roof_z + bt
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        y = shelf.center_y + sign * (half_w + wt / 2)
+        boxes.append((f"shelf_wall_{side}", (x_mid, y, top / 2), (depth / 2, wt / 2, top / 2)))
+    boxes.append(("shelf_back", (shelf.front_x + depth + wt / 2, shelf.center_y, top / 2), (wt / 2, half_w + wt, top / 2)))
+    lowest = min(shelf.row_board_z) - bt
+    if lowest > 0:  # a plinth under the lowest board, so nothing falls under the shelf
+        boxes.append(("shelf_plinth", (x_mid, shelf.center_y, lowest / 2), (depth / 2, half_w, lowest / 2)))
+    return boxes
+
+
+def _add_shelf(spec: mujoco.MjSpec, cell: CellConfig) -> None:
+    body = spec.worldbody.add_body(name=SHELF_BODY)
+    for name, center, half in shelf_boxes(cell):
+        body.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=center,
+            size=half,
+            rgba=SHELF_RGBA,
+            friction=(0.5, 0.005, 0.0001),
+            contype=WORLD_CONTYPE,
+            conaffinity=WORLD_CONAFFINITY,
+        )
+
+
+def _add_book(spec: mujoco.MjSpec, book: BookConfig, rgba: tuple[float, float, float, float]) -> None:
+    thickness, depth, height = book.size
+    body = spec.worldbody.add_body(name=book_body(book.id), pos=(0.0, 0.0, height / 2))
+    body.add_freejoint(name=f"{book_body(book.id)}_free")
+    body.add_geom(
+        name=book_body(book.id),
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=(depth / 2, thickness / 2, height / 2),  # book frame: x into the shelf, y along the row, z up
+        rgba=rgba,
+        mass=book.mass,
+        friction=(0.6, 0.005, 0.0001),
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )

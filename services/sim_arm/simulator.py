@@ -1,0 +1,595 @@
+"""The simulated cell: a pure class (no Zenoh) that offers what a Panda driver offers, plus sim-only truth.
+
+Physics is MuJoCo contact dynamics throughout: a book moves only because fingers squeeze it, the shelf
+carries it or gravity pulls it. One thread must own an instance (MuJoCo data is not thread-safe).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from schemas.arm import (
+    ArmState,
+    CameraFrame,
+    CameraIntrinsics,
+    CaptureRequest,
+    Contact,
+    ExecuteReply,
+    GripperGrasp,
+    GripperMove,
+    GripperReply,
+    JointTrajectory,
+)
+from schemas.common import Token
+from schemas.config import CellConfig
+from schemas.sim import BookTruth, FaultReply, SimFault, SimSettings, SimTruth
+from services.sim_arm import scene
+from sonrt.config import load_cell_config
+from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, Q_MAX, Q_MIN, V_MAX
+
+# A trajectory whose first sample is at t=0 must start where the arm is.
+START_TOLERANCE = 0.05  # rad
+LIMIT_TOLERANCE = 1e-6  # rad, for limits met exactly by a planner
+VELOCITY_TOLERANCE = 1.01  # relative: rounding of a planner that samples at its velocity limit
+SETTLE_MAX_S = 0.5  # after the last sample the servos get this long to come to rest
+SETTLE_SPEED = 0.01  # rad/s, "at rest"
+RESET_SETTLE_S = 0.3  # books placed a hair above their board drop onto it
+# The gripper servo lags its ramped target by this much once something blocks the fingers.
+GRIPPER_BLOCKED_LAG = 0.002  # m of half-width
+GRIPPER_SQUEEZE_S = 0.15  # time for the grasp force to build up once the fingers are blocked
+GRIPPER_MIN_WIDTH_HOLDING = 0.002  # m: fingers closer than this hold nothing
+# Slip fault: once the held book is this far from where it was grasped (out of its slot), the pads
+# lose their grip, as a worn or dusty pad would, and the book slides out under its own weight.
+SLIP_AFTER_DISTANCE = 0.10  # m
+SLIP_FRICTION = 0.01
+# A book is "in a slot" when its center is within these bounds of the slot's standing pose.
+SLOT_TOLERANCE_XY = 0.04  # m
+SLOT_TOLERANCE_Z = 0.008  # m
+UPRIGHT_COS = math.cos(math.radians(10))
+PARK_X = -0.8  # m: books not in the layout wait on the floor behind the robot, out of every view
+
+
+class SimError(ValueError):
+    """A request the simulator refuses (bad input or impossible now); the message says why."""
+
+
+@dataclass
+class _Faults:
+    slip_next_grasp: bool = False
+    camera_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    camera_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    extra_depth_noise: float = 0.0
+
+
+class Simulator:
+    def __init__(self, cell: CellConfig | None = None, settings: SimSettings | None = None):
+        self.cell = cell or load_cell_config()
+        self.settings = settings or SimSettings()
+        self.model = scene.build_scene(self.cell, self.settings.timestep).compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        name = mujoco.mjtObj
+        self._arm_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in ARM_JOINTS])
+        self._arm_qvel = np.array([m.jnt_dofadr[m.joint(j).id] for j in ARM_JOINTS])
+        self._finger_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in FINGER_JOINTS])
+        self._finger_qvel = np.array([m.jnt_dofadr[m.joint(j).id] for j in FINGER_JOINTS])
+        self._arm_act = np.array([m.actuator(scene.arm_actuator(j)).id for j in ARM_JOINTS])
+        self._feedforward = np.array([m.actuator_gainprm[a, 0] for a in self._arm_act])  # kp
+        self._feedforward = -m.actuator_biasprm[self._arm_act, 2] / self._feedforward  # kv / kp
+        self._gripper_act = m.actuator(scene.GRIPPER_ACTUATOR).id
+        self._pads = np.array([m.geom(p).id for p in scene.PADS])
+        self._pad_friction = m.geom_friction[self._pads].copy()
+        self._camera = m.camera(scene.CAMERA).id
+        self._camera_pos = m.cam_pos[self._camera].copy()
+        self._camera_quat = m.cam_quat[self._camera].copy()
+        self._lights = np.array([m.light(n).id for n in scene.LIGHTS])
+        self._light_diffuse = m.light_diffuse[self._lights].copy()
+
+        robot_bodies = {i for i in range(m.nbody) if mujoco.mj_id2name(m, name.mjOBJ_BODY, i).startswith("panda_")}
+        self._robot_geom = np.array([m.geom_bodyid[g] in robot_bodies for g in range(m.ngeom)])
+        shelf_body = m.body(scene.SHELF_BODY).id
+        self._shelf_geom = m.geom_bodyid == shelf_body
+        self._geom_names = [mujoco.mj_id2name(m, name.mjOBJ_GEOM, g) for g in range(m.ngeom)]
+        self._body_names = [mujoco.mj_id2name(m, name.mjOBJ_BODY, b) for b in range(m.nbody)]
+
+        self._books = {b.id: b for b in self.cell.books}
+        self._book_body = {b.id: m.body(scene.book_body(b.id)).id for b in self.cell.books}
+        self._book_geom = {b.id: m.geom(scene.book_body(b.id)).id for b in self.cell.books}
+        self._geom_book = {g: bid for bid, g in self._book_geom.items()}
+        self._book_qpos = {b.id: m.jnt_qposadr[m.joint(f"{scene.book_body(b.id)}_free").id] for b in self.cell.books}
+        self._book_qvel = {b.id: m.jnt_dofadr[m.joint(f"{scene.book_body(b.id)}_free").id] for b in self.cell.books}
+
+        self._in_play: list[str] = []
+        self._faults = _Faults()
+        self._slip_book: tuple[str, np.ndarray] | None = None  # (book id, position at the grasp)
+        self._renderer: mujoco.Renderer | None = None
+        self._frame_id = 0
+        self._noise_rng = np.random.default_rng(self.settings.noise_seed)
+        self._listeners: list[tuple[float, Callable[[], None]]] = []
+        self._next_notify: list[float] = []
+        self._wall_anchor: tuple[float, float] | None = None
+        self.reset(seed=0)
+
+    # stepping
+    @property
+    def sim_time(self) -> float:
+        return float(self.data.time)
+
+    def add_step_listener(self, callback: Callable[[], None], period_s: float) -> None:
+        """Call `callback` from the physics loop every `period_s` of sim time (e.g. to publish state)."""
+        self._listeners.append((period_s, callback))
+        self._next_notify.append(self.sim_time)
+
+    def step(self, n: int = 1) -> None:
+        """Advance physics `n` steps; paced to the wall clock when settings.realtime."""
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+            for i, (period, callback) in enumerate(self._listeners):
+                if self.data.time >= self._next_notify[i]:
+                    self._next_notify[i] = self.data.time + period
+                    callback()
+            if self.settings.realtime:
+                self._pace()
+
+    def _pace(self) -> None:
+        now = time.monotonic()
+        if self._wall_anchor is None or now - (self._wall_anchor[0] + self.data.time - self._wall_anchor[1]) > 0.1:
+            self._wall_anchor = (now, self.data.time)  # fell behind (or first step): re-anchor, no catch-up burst
+        ahead = self._wall_anchor[0] + (self.data.time - self._wall_anchor[1]) - now
+        if ahead > 0:
+            time.sleep(ahead)
+
+    def _steps(self, seconds: float) -> int:
+        return max(1, int(round(seconds / self.model.opt.timestep)))
+
+    def idle(self, seconds: float) -> None:
+        """Let time pass with the arm holding still (between requests)."""
+        self._advance_slip()
+        self.step(self._steps(seconds))
+
+    # reset and layouts
+    def reset(self, layout: list[Token] | None = None, seed: int | None = None) -> list[Token]:
+        """Arm to home, gripper open, books upright in their slots; returns the layout."""
+        if layout is not None and seed is not None:
+            raise SimError("give a layout or a seed, not both")
+        assignment = self._assign(layout) if layout is not None else self._random_assignment(seed or 0)
+        t = self.data.time
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.time = t  # sim time never runs backwards: subscribers order messages by it
+        self._restore_pads()
+        self._slip_book = None
+        home = np.array(self.cell.poses.home)
+        self.data.qpos[self._arm_qpos] = home
+        self.data.ctrl[self._arm_act] = home
+        self.data.qpos[self._finger_qpos] = scene.GRIPPER_HALF_STROKE
+        self.data.ctrl[self._gripper_act] = scene.GRIPPER_HALF_STROKE
+        self._in_play = [bid for bid in assignment if bid is not None]
+        parked = [b.id for b in self.cell.books if b.id not in self._in_play]
+        for slot, bid in enumerate(assignment):
+            if bid is not None:
+                self._place_book(bid, slot)
+        for i, bid in enumerate(parked):
+            self._set_book_pose(bid, (PARK_X, 0.3 * i - 0.3 * len(parked) / 2, self._books[bid].size[2] / 2 + 1e-3))
+        self._vary_lighting(seed)
+        mujoco.mj_forward(self.model, self.data)
+        self.step(self._steps(RESET_SETTLE_S))
+        return self.truth().layout
+
+    def _assign(self, layout: list[Token]) -> list[str | None]:
+        n = self.cell.shelf.num_slots
+        if len(layout) != n:
+            raise SimError(f"a layout has {n} slots, got {len(layout)}")
+        free = [b.id for b in self.cell.books]
+        assignment: list[str | None] = []
+        for slot, token in enumerate(layout):
+            if token is None:
+                assignment.append(None)
+                continue
+            if token not in self.cell.classes:
+                raise SimError(f"slot {slot}: unknown class {token!r}, known {sorted(self.cell.classes)}")
+            match = next((bid for bid in free if self._books[bid].cls == token), None)
+            if match is None:
+                raise SimError(f"slot {slot}: the cell has no more books of class {token!r}")
+            free.remove(match)
+            assignment.append(match)
+        return assignment
+
+    def _random_assignment(self, seed: int) -> list[str | None]:
+        rng = np.random.default_rng(seed)
+        n = self.cell.shelf.num_slots
+        books = [b.id for b in self.cell.books][:n]
+        slots = rng.permutation(n)[: len(books)]
+        assignment: list[str | None] = [None] * n
+        for bid, slot in zip(books, slots):
+            assignment[int(slot)] = bid
+        return assignment
+
+    def slot_pose(self, slot: int, book_id: str) -> tuple[float, float, float]:
+        """Where the center of `book_id` is when it stands in `slot`."""
+        x, y, z = self.cell.shelf.slot_floor(slot)
+        return (x, y, z + self._books[book_id].size[2] / 2)
+
+    def _place_book(self, book_id: str, slot: int) -> None:
+        x, y, z = self.slot_pose(slot, book_id)
+        self._set_book_pose(book_id, (x, y, z + 5e-4))
+
+    def _set_book_pose(self, book_id: str, position: tuple[float, float, float]) -> None:
+        adr, vadr = self._book_qpos[book_id], self._book_qvel[book_id]
+        self.data.qpos[adr : adr + 3] = position
+        self.data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
+        self.data.qvel[vadr : vadr + 6] = 0.0
+
+    def _vary_lighting(self, seed: int | None) -> None:
+        amount = self.settings.lighting_variation
+        if amount <= 0:
+            return
+        rng = np.random.default_rng(None if seed is None else seed + 1_000_003)
+        scale = 1.0 + amount * rng.uniform(-1.0, 1.0, size=(len(self._lights), 1))
+        self.model.light_diffuse[self._lights] = np.clip(self._light_diffuse * scale, 0.0, 1.0)
+
+    # robot state
+    def _arm_q(self) -> np.ndarray:
+        return self.data.qpos[self._arm_qpos].copy()
+
+    def gripper_width(self) -> float:
+        return float(np.sum(self.data.qpos[self._finger_qpos]))
+
+    def arm_state(self) -> ArmState:
+        return ArmState(
+            q=self._arm_q().tolist(),
+            dq=self.data.qvel[self._arm_qvel].tolist(),
+            gripper_width=self.gripper_width(),
+            sim_time=self.sim_time,
+        )
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        site = self.model.site(scene.TCP_SITE).id
+        return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
+
+    # trajectories
+    def execute(self, traj: JointTrajectory) -> ExecuteReply:
+        q_now = self._arm_q()
+        try:
+            times, q_samples, dq_samples = self._checked_samples(traj, q_now)
+        except SimError as exc:
+            return self._execute_reply(False, 0.0, 0.0, [], str(exc))
+        held = self.held_book() if traj.grasped_book_allowed else None
+        contacts: dict[tuple[str, str], Contact] = {}
+        dt = self.model.opt.timestep
+        start = self.sim_time
+        max_error = 0.0
+        for k in range(1, int(math.ceil(times[-1] / dt)) + 1):
+            q_des, dq_des = _interpolate(times, q_samples, dq_samples, min(k * dt, times[-1]))
+            self.data.ctrl[self._arm_act] = q_des + self._feedforward * dq_des
+            self.step()
+            max_error = max(max_error, float(np.max(np.abs(q_des - self._arm_q()))))
+            self._record_contacts(contacts, held)
+            self._advance_slip()
+        final = q_samples[-1]
+        self.data.ctrl[self._arm_act] = final
+        settle_deadline = self.sim_time + SETTLE_MAX_S
+        while self.sim_time < settle_deadline and np.max(np.abs(self.data.qvel[self._arm_qvel])) > SETTLE_SPEED:
+            self.step()
+            self._record_contacts(contacts, held)
+            self._advance_slip()
+        return self._execute_reply(True, self.sim_time - start, max_error, list(contacts.values()), None)
+
+    def _execute_reply(
+        self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None
+    ) -> ExecuteReply:
+        return ExecuteReply(
+            ok=ok,
+            duration_s=duration,
+            max_tracking_error=error,
+            final_q=self._arm_q().tolist(),
+            contacts=contacts,
+            error=message,
+        )
+
+    def _checked_samples(
+        self, traj: JointTrajectory, q_now: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        times = np.array([s.t for s in traj.samples])
+        q = np.array([s.q for s in traj.samples])
+        has_dq = all(s.dq is not None for s in traj.samples)
+        dq = np.array([s.dq for s in traj.samples]) if has_dq else None
+        if not np.all(np.isfinite(q)) or (dq is not None and not np.all(np.isfinite(dq))):
+            raise SimError("trajectory has non-finite values")
+        low, high = q < Q_MIN - LIMIT_TOLERANCE, q > Q_MAX + LIMIT_TOLERANCE
+        if low.any() or high.any():
+            i, j = np.argwhere(low | high)[0]
+            raise SimError(
+                f"sample {i} (t={times[i]:.3f}s): {ARM_JOINTS[j]} = {q[i, j]:.4f} rad is outside its limits "
+                f"[{Q_MIN[j]:.4f}, {Q_MAX[j]:.4f}]"
+            )
+        if dq is not None:
+            fast = np.abs(dq) > V_MAX * VELOCITY_TOLERANCE
+            if fast.any():
+                i, j = np.argwhere(fast)[0]
+                raise SimError(
+                    f"sample {i} (t={times[i]:.3f}s): {ARM_JOINTS[j]} velocity {dq[i, j]:.3f} rad/s exceeds "
+                    f"its limit {V_MAX[j]:.3f}"
+                )
+        if times[0] > 0:  # the arm moves from where it is to the first sample
+            times = np.concatenate([[0.0], times])
+            q = np.vstack([q_now, q])
+            if dq is not None:
+                dq = np.vstack([np.zeros(7), dq])
+        else:
+            gap = np.abs(q[0] - q_now)
+            if gap.max() > START_TOLERANCE:
+                j = int(np.argmax(gap))
+                raise SimError(
+                    f"trajectory starts {gap[j]:.3f} rad from the arm's position at {ARM_JOINTS[j]} "
+                    f"(tolerance {START_TOLERANCE}); start at the current state or give the first sample t > 0"
+                )
+        if len(times) > 1:
+            speed = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+            fast = speed > V_MAX * VELOCITY_TOLERANCE
+            if fast.any():
+                i, j = np.argwhere(fast)[0]
+                raise SimError(
+                    f"between t={times[i]:.3f}s and t={times[i + 1]:.3f}s {ARM_JOINTS[j]} moves at "
+                    f"{speed[i, j]:.3f} rad/s, over its limit {V_MAX[j]:.3f}"
+                )
+        return times, q, dq
+
+    def _record_contacts(self, contacts: dict[tuple[str, str], Contact], held: str | None) -> None:
+        ncon = self.data.ncon
+        if ncon == 0:
+            return
+        pairs = self.data.contact.geom[:ncon]
+        robot = self._robot_geom[pairs]
+        for (g1, g2), (r1, r2) in zip(pairs[robot[:, 0] ^ robot[:, 1]], robot[robot[:, 0] ^ robot[:, 1]]):
+            part, other = (g1, g2) if r1 else (g2, g1)
+            if self._shelf_geom[other]:
+                other_name = self._geom_names[other]
+            elif other in self._geom_book and self._geom_book[other] != held:
+                other_name = self._geom_book[other]
+            else:
+                continue  # the floor, or the book the hand holds
+            key = (self._body_names[self.model.geom_bodyid[part]], other_name)
+            if key not in contacts:
+                contacts[key] = Contact(robot_part=key[0], other=key[1], sim_time=self.sim_time)
+
+    # gripper
+    def _touching(self, geom: int) -> set[int]:
+        ncon = self.data.ncon
+        pairs = self.data.contact.geom[:ncon]
+        return {int(b) for a, b in pairs if a == geom} | {int(a) for a, b in pairs if b == geom}
+
+    def held_book(self) -> str | None:
+        """The book both fingers touch, if any (the one the hand holds)."""
+        left_body, right_body = (self.model.body(f).id for f in ("panda_leftfinger", "panda_rightfinger"))
+        touching: dict[int, set[int]] = {left_body: set(), right_body: set()}
+        for a, b in self.data.contact.geom[: self.data.ncon]:
+            for mine, other in ((a, b), (b, a)):
+                body = self.model.geom_bodyid[mine]
+                if body in touching:
+                    touching[body].add(int(other))
+        both = touching[left_body] & touching[right_body]
+        return next((self._geom_book[g] for g in both if g in self._geom_book), None)
+
+    def _drive_gripper(self, target: float, speed: float, force: float, squeeze: bool) -> None:
+        """Ramp the finger servo to half-width `target` at `speed` (of the width); with `squeeze`,
+        press with `force` once something blocks the fingers."""
+        self.model.actuator_forcerange[self._gripper_act] = (-2 * force, 2 * force)
+        dt = self.model.opt.timestep
+        rate = speed / 2 * dt  # half-width per step
+        setpoint = float(self.data.qpos[self._finger_qpos].mean())
+        deadline = self.sim_time + scene.GRIPPER_HALF_STROKE * 2 / speed + 1.0
+        while self.sim_time < deadline:
+            half = float(self.data.qpos[self._finger_qpos].mean())
+            if squeeze and setpoint < half - GRIPPER_BLOCKED_LAG:
+                break  # blocked by an object (or by the other finger)
+            if abs(setpoint - target) < 1e-9 and abs(float(self.data.qvel[self._finger_qvel].mean())) < 1e-3:
+                break
+            setpoint = max(target, setpoint - rate) if target < setpoint else min(target, setpoint + rate)
+            self.data.ctrl[self._gripper_act] = setpoint
+            self.step()
+            self._advance_slip()
+        if squeeze:
+            self.data.ctrl[self._gripper_act] = scene.GRIPPER_CTRL_MIN  # press with the force limit
+            self.step(self._steps(GRIPPER_SQUEEZE_S))
+
+    def gripper_move(self, req: GripperMove) -> GripperReply:
+        self._restore_pads()
+        self._slip_book = None
+        self._drive_gripper(req.width / 2, req.speed, GRIPPER_MAX_FORCE, squeeze=False)
+        return GripperReply(width=self.gripper_width(), holding=self.held_book() is not None, sim_time=self.sim_time)
+
+    def gripper_grasp(self, req: GripperGrasp) -> GripperReply:
+        self._restore_pads()
+        self._slip_book = None
+        self._drive_gripper(0.0, req.speed, req.force, squeeze=True)
+        width = self.gripper_width()
+        book = self.held_book()
+        in_band = req.width - req.epsilon_inner <= width <= req.width + req.epsilon_outer
+        holding = book is not None and in_band and width > GRIPPER_MIN_WIDTH_HOLDING
+        if holding and self._faults.slip_next_grasp:
+            self._faults.slip_next_grasp = False
+            self._slip_book = (book, self._book_position(book))
+        return GripperReply(width=width, holding=holding, sim_time=self.sim_time)
+
+    def _advance_slip(self) -> None:
+        if self._slip_book is None:
+            return
+        book, grasped_at = self._slip_book
+        if np.linalg.norm(self._book_position(book) - grasped_at) > SLIP_AFTER_DISTANCE:
+            self.model.geom_friction[self._pads, 0] = SLIP_FRICTION
+            self._slip_book = None
+
+    def _restore_pads(self) -> None:
+        self.model.geom_friction[self._pads] = self._pad_friction
+
+    # camera
+    def camera_intrinsics(self) -> CameraIntrinsics:
+        c = self.cell.camera
+        return CameraIntrinsics(width=c.width, height=c.height, fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy)
+
+    def capture(self, req: CaptureRequest) -> CameraFrame:
+        cam = self.cell.camera
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, cam.height, cam.width)
+        renderer = self._renderer
+        renderer.update_scene(self.data, camera=self._camera)
+        rgb = renderer.render()
+        depth_bytes = None
+        if req.depth:
+            renderer.enable_depth_rendering()
+            try:
+                renderer.update_scene(self.data, camera=self._camera)
+                depth = self._degrade_depth(renderer.render().astype(np.float32))
+            finally:
+                renderer.disable_depth_rendering()
+            depth_bytes = depth.tobytes()
+        self._frame_id += 1
+        return CameraFrame(
+            intrinsics=self.camera_intrinsics(),
+            rgb=np.ascontiguousarray(rgb, dtype=np.uint8).tobytes(),
+            depth=depth_bytes,
+            q=self._arm_q().tolist(),
+            sim_time=self.sim_time,
+            frame_id=self._frame_id,
+        )
+
+    def _degrade_depth(self, depth: np.ndarray) -> np.ndarray:
+        """Stereo-like depth: noise growing with depth squared, holes, nothing outside the working range."""
+        cam = self.cell.camera
+        noise = self.settings.depth_noise + self._faults.extra_depth_noise
+        if noise > 0:
+            depth = depth + self._noise_rng.normal(0.0, 1.0, depth.shape).astype(np.float32) * noise * depth**2
+        holes = self.settings.depth_hole_fraction
+        if holes > 0:  # holes come in blobs, as stereo matching fails on patches, not on single pixels
+            coarse = self._noise_rng.random((depth.shape[0] // 8 + 1, depth.shape[1] // 8 + 1)) < holes
+            mask = np.kron(coarse, np.ones((8, 8), dtype=bool))[: depth.shape[0], : depth.shape[1]]
+            depth = np.where(mask, 0.0, depth)
+        return np.where((depth >= cam.depth_min) & (depth <= cam.depth_max), depth, 0.0).astype(np.float32)
+
+    # truth
+    def _book_position(self, book_id: str) -> np.ndarray:
+        return self.data.xpos[self._book_body[book_id]].copy()
+
+    def _book_upright(self, book_id: str) -> bool:
+        return bool(self.data.xmat[self._book_body[book_id]][8] >= UPRIGHT_COS)
+
+    def book_slot(self, book_id: str) -> int | None:
+        """The slot `book_id` stands upright in, or None."""
+        if not self._book_upright(book_id):
+            return None
+        pos = self._book_position(book_id)
+        for slot in range(self.cell.shelf.num_slots):
+            x, y, z = self.slot_pose(slot, book_id)
+            if abs(pos[0] - x) < SLOT_TOLERANCE_XY and abs(pos[1] - y) < SLOT_TOLERANCE_XY and abs(pos[2] - z) < SLOT_TOLERANCE_Z:
+                return slot
+        return None
+
+    def _slot_occupant(self, slot: int) -> str | None:
+        """Any book in play near `slot`'s standing pose, upright or not."""
+        x, y, _ = self.cell.shelf.slot_floor(slot)
+        for bid in self._in_play:
+            pos = self._book_position(bid)
+            row, _col = self.cell.shelf.slot_row_col(slot)
+            on_row = self.cell.shelf.row_board_z[row] - 0.01 < pos[2] < self.cell.shelf.row_board_z[row] + self.cell.shelf.inner_height
+            if on_row and abs(pos[1] - y) < self.cell.shelf.slot_pitch / 2 and abs(pos[0] - x) < self.cell.shelf.inner_depth:
+                return bid
+        return None
+
+    def truth(self) -> SimTruth:
+        layout: list[Token] = [None] * self.cell.shelf.num_slots
+        books = []
+        for bid in self._in_play:
+            slot = self.book_slot(bid)
+            if slot is not None:
+                layout[slot] = self._books[bid].cls
+            books.append(
+                BookTruth(
+                    id=bid,
+                    color=self._books[bid].cls,
+                    position=tuple(float(v) for v in self._book_position(bid)),
+                    slot=slot,
+                    upright=self._book_upright(bid),
+                )
+            )
+        return SimTruth(layout=layout, books=books, sim_time=self.sim_time)
+
+    # a person in the cell
+    def disturb(self, src: int, dst: int) -> list[Token]:
+        n = self.cell.shelf.num_slots
+        for name, slot in (("src", src), ("dst", dst)):
+            if not 0 <= slot < n:
+                raise SimError(f"{name} slot {slot} is outside 0..{n - 1}")
+        if src == dst:
+            raise SimError("src and dst are the same slot")
+        book = next((bid for bid in self._in_play if self.book_slot(bid) == src), None)
+        if book is None:
+            raise SimError(f"slot {src} holds no upright book")
+        if book == self.held_book():
+            raise SimError(f"the book in slot {src} is in the gripper")
+        occupant = self._slot_occupant(dst)
+        if occupant is not None:
+            raise SimError(f"slot {dst} is occupied by {occupant}")
+        self._place_book(book, dst)
+        mujoco.mj_forward(self.model, self.data)
+        self.step(self._steps(RESET_SETTLE_S))
+        return self.truth().layout
+
+    # faults
+    def inject_fault(self, fault: SimFault) -> None:
+        f = self._faults
+        if fault.slip_next_grasp is not None:
+            f.slip_next_grasp = fault.slip_next_grasp
+        if fault.camera_mount_offset_xyz is not None:
+            f.camera_offset_xyz = fault.camera_mount_offset_xyz
+        if fault.camera_mount_offset_rpy is not None:
+            f.camera_offset_rpy = fault.camera_mount_offset_rpy
+        if fault.depth_noise is not None:
+            f.extra_depth_noise = fault.depth_noise
+        self._apply_camera_offset()
+
+    def faults(self) -> FaultReply:
+        f = self._faults
+        return FaultReply(
+            slip_next_grasp=f.slip_next_grasp,
+            camera_mount_offset_xyz=f.camera_offset_xyz,
+            camera_mount_offset_rpy=f.camera_offset_rpy,
+            depth_noise=f.extra_depth_noise,
+        )
+
+    def _apply_camera_offset(self) -> None:
+        """The rendered camera sits at the real mount; the config keeps the nominal one others read.
+        Real optical frame in the mount frame: position nominal + offset, orientation R(offset) R(nominal)."""
+        cam = self.cell.camera
+        optical = scene.rpy_matrix(self._faults.camera_offset_rpy) @ scene.rpy_matrix(cam.mount_rpy)
+        self.model.cam_pos[self._camera] = np.array(cam.mount_xyz) + np.array(self._faults.camera_offset_xyz)
+        self.model.cam_quat[self._camera] = scene.camera_quat(optical)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _interpolate(
+    times: np.ndarray, q: np.ndarray, dq: np.ndarray | None, t: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Desired position and velocity at `t`: cubic Hermite when the samples carry velocities, else linear."""
+    i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)) if len(times) > 1 else 0
+    if len(times) == 1:
+        return q[0], np.zeros(7)
+    h = times[i + 1] - times[i]
+    s = (t - times[i]) / h
+    if dq is None:
+        slope = (q[i + 1] - q[i]) / h
+        return q[i] + s * (q[i + 1] - q[i]), slope
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    pos = h00 * q[i] + h10 * h * dq[i] + h01 * q[i + 1] + h11 * h * dq[i + 1]
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    vel = (d00 * q[i] + d10 * h * dq[i] + d01 * q[i + 1] + d11 * h * dq[i + 1]) / h
+    return pos, vel
