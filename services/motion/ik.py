@@ -135,3 +135,33 @@ def solve_ik(
         return IKResult(True, q, pos_err, rot_err, iterations)
     _, q, pos_err, rot_err = best_failure
     return IKResult(False, q, pos_err, rot_err, iterations)
+
+
+def ik_solutions(
+    arm: ArmModel,
+    target: pin.SE3,
+    q_preferred: np.ndarray,
+    *,
+    frame_id: int | None = None,
+    rng: np.random.Generator | None = None,
+    attempts: int = 40,
+    pos_tol: float = 1e-4,
+    rot_tol: float = 1e-3,
+    distinct: float = 0.2,
+) -> list[np.ndarray]:
+    """Distinct solutions (more than `distinct` rad apart in some joint), most comfortable first.
+
+    For a motion that continues from the solution (a straight line, say), the nearest posture
+    may run into a joint limit where another one would not: the caller tries them in order.
+    """
+    frame_id = arm.tool_frame_id if frame_id is None else frame_id
+    rng = np.random.default_rng(0) if rng is None else rng
+    data = arm.model.createData()
+    preferred = np.clip(np.asarray(q_preferred, dtype=float), Q_MIN, Q_MAX)
+    found: list[tuple[float, np.ndarray]] = []
+    for attempt in range(attempts):
+        start = preferred if attempt == 0 else rng.uniform(Q_MIN, Q_MAX)
+        ok, q, *_ = _attempt(arm, data, start, target, frame_id, pos_tol, rot_tol)
+        if ok and all(np.max(np.abs(q - other)) > distinct for _, other in found):
+            found.append((posture_cost(q, preferred), q))
+    return [q for _, q in sorted(found, key=lambda item: item[0])]

@@ -1,0 +1,144 @@
+"""Straight-line tool motions (approach, insertion, lift, retreat near the shelf).
+
+The tool's progress along the line is a jerk-limited 1-D ruckig profile; every sample of it is
+solved by IK seeded from the previous sample, so the joints follow one continuous branch and
+the hand stays on the line (the arm interpolates linearly between samples 4 ms apart, which is
+checked too). When the joint limits do not hold, the line is run more slowly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
+
+from services.motion.ik import solve_ik
+from services.motion.trajectory import SAMPLE_PERIOD, Limits, Samples, TrajectoryError, limit_violations, sample_times
+from sonrt.robot_model import ArmModel
+
+# Tool speed, acceleration and jerk along a line at speed factor 1 (m/s, m/s^2, m/s^3), time-scaled as
+# the joint limits are. Slow enough to carry a book by friction without it slipping.
+LINE_SPEED = 0.3
+LINE_ACCELERATION = 2.0
+LINE_JERK = 50.0
+# Each retry with the joint limits broken runs the line this much slower.
+SLOWDOWN = 0.7
+MAX_SLOWDOWNS = 10
+MAX_DRIFT = 0.005  # m, the hand's largest distance from the line
+# The IK for line samples is tighter than the general tolerance: its error is noise in the
+# finite-difference velocity, acceleration and jerk of the trajectory.
+LINE_POS_TOL = 1e-7
+LINE_ROT_TOL = 1e-6
+# A sample whose joints move more than this from the previous one has jumped to another IK branch.
+MAX_JOINT_STEP = 0.05  # rad per sample
+
+
+class CartesianError(TrajectoryError):
+    """A line the arm cannot follow: a sample without IK solution, a branch jump, or drift."""
+
+
+def _progress_profile(length: float, speed_factor: float, period: float) -> Trajectory:
+    params = InputParameter(1)
+    params.current_position = [0.0]
+    params.target_position = [length]
+    params.max_velocity = [LINE_SPEED * speed_factor]
+    params.max_acceleration = [LINE_ACCELERATION * speed_factor**2]
+    params.max_jerk = [LINE_JERK * speed_factor**3]
+    params.duration_discretization = DurationDiscretization.Discrete
+    profile = Trajectory(1)
+    result = Ruckig(1, period).calculate(params, profile)
+    if result not in (Result.Working, Result.Finished):
+        raise CartesianError(f"ruckig could not time the line: {result}")
+    return profile
+
+
+def _pose_at(start: pin.SE3, goal: pin.SE3, fraction: float) -> pin.SE3:
+    rotation = start.rotation @ pin.exp3(fraction * pin.log3(start.rotation.T @ goal.rotation))
+    return pin.SE3(rotation, start.translation + fraction * (goal.translation - start.translation))
+
+
+def distance_to_segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    direction = b - a
+    span = float(direction @ direction)
+    if span == 0.0:
+        return np.linalg.norm(points - a, axis=1)
+    along = np.clip((points - a) @ direction / span, 0.0, 1.0)
+    return np.linalg.norm(points - (a + along[:, None] * direction), axis=1)
+
+
+def tool_positions(arm: ArmModel, qs: np.ndarray) -> np.ndarray:
+    data = arm.model.createData()
+    out = np.empty((len(qs), 3))
+    for i, q in enumerate(qs):
+        pin.framesForwardKinematics(arm.model, data, q)
+        out[i] = data.oMf[arm.tool_frame_id].translation
+    return out
+
+
+def line_drift(arm: ArmModel, samples: Samples, start: pin.SE3, goal: pin.SE3) -> float:
+    """Largest distance of the tool from the line, at the samples and halfway between them."""
+    halfway = (samples.q[1:] + samples.q[:-1]) / 2
+    points = tool_positions(arm, np.concatenate([samples.q, halfway]))
+    return float(np.max(distance_to_segment(points, start.translation, goal.translation)))
+
+
+def _follow(arm: ArmModel, q_start: np.ndarray, start: pin.SE3, goal: pin.SE3, speed_factor: float, period: float) -> Samples:
+    # Rotation counts as the distance the tool's fingertips (about 0.1 m off the wrist) travel.
+    length = max(
+        float(np.linalg.norm(goal.translation - start.translation)),
+        0.1 * float(np.linalg.norm(pin.log3(start.rotation.T @ goal.rotation))),
+    )
+    profile = _progress_profile(length, speed_factor, period)
+    times = sample_times(profile.duration, period)
+    qs = np.empty((len(times), len(q_start)))
+    dqs = np.empty_like(qs)
+    q = np.asarray(q_start, dtype=float)
+    data = arm.model.createData()
+    for i, t in enumerate(times):
+        s, ds, _ = profile.at_time(float(t))
+        fraction = s[0] / length if length > 0 else 1.0
+        result = solve_ik(
+            arm, _pose_at(start, goal, fraction), q, max_restarts=0, pos_tol=LINE_POS_TOL, rot_tol=LINE_ROT_TOL
+        )
+        if not result.success:
+            raise CartesianError(f"no IK solution {fraction:.0%} along the line (error {result.pos_err * 1e3:.2f} mm)")
+        if np.max(np.abs(result.q - q)) > MAX_JOINT_STEP:
+            raise CartesianError(f"the joints jump {np.max(np.abs(result.q - q)):.3f} rad {fraction:.0%} along the line")
+        q = result.q
+        qs[i] = q
+        # Joint velocity from the tool velocity: dq = J^+ v, with the line's direction and speed.
+        dqs[i] = _joint_velocity(arm, data, q, start, goal, ds[0] / length if length > 0 else 0.0)
+    return Samples(times, qs, dqs)
+
+
+def _joint_velocity(
+    arm: ArmModel, data: pin.Data, q: np.ndarray, start: pin.SE3, goal: pin.SE3, fraction_rate: float
+) -> np.ndarray:
+    twist = np.concatenate([goal.translation - start.translation, start.rotation @ pin.log3(start.rotation.T @ goal.rotation)])
+    jac = pin.computeFrameJacobian(arm.model, data, q, arm.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
+    return np.linalg.lstsq(jac, twist * fraction_rate, rcond=None)[0]
+
+
+def straight_line(
+    arm: ArmModel,
+    q_start: np.ndarray,
+    goal: pin.SE3,
+    limits: Limits,
+    speed_factor: float,
+    period: float = SAMPLE_PERIOD,
+) -> Samples:
+    """Move the tool from where it is at `q_start` to `goal` in a straight line, within `limits`."""
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, np.asarray(q_start, dtype=float))
+    start = data.oMf[arm.tool_frame_id].copy()
+    factor = speed_factor
+    for _ in range(MAX_SLOWDOWNS + 1):
+        samples = _follow(arm, q_start, start, goal, factor, period)
+        broken = limit_violations(samples, limits)
+        if not broken:
+            drift = line_drift(arm, samples, start, goal)
+            if drift > MAX_DRIFT:
+                raise CartesianError(f"the hand drifts {drift * 1e3:.1f} mm off the line")
+            return samples
+        factor *= SLOWDOWN
+    raise CartesianError(f"the line breaks the joint limits even at {factor / SLOWDOWN:.3f} of its speed: {broken}")

@@ -1,0 +1,182 @@
+"""Collision checking of arm configurations and paths against the shelf and the books (coal via pinocchio).
+
+The scene is the arm's own collision geometry (self pairs already filtered by the SRDF) plus boxes:
+the shelf's boards, walls and back from the cell config, the floor, the books at their perceived
+positions, and, while carrying, the held book attached to the tool frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from schemas.config import ShelfConfig
+from services.motion.grasps import BookBox, book_in_tool
+from sonrt.robot_model import ArmModel
+
+# Clearance the arm keeps from the scene [m]; the held book keeps less, for it is set down 3 mm above its board.
+ARM_MARGIN = 0.005
+HELD_BOOK_MARGIN = 0.001
+# No two checked configurations of a path are further apart than this at the hand [m].
+CHECK_SPACING = 0.01
+FLOOR = "floor"
+# The base stands on the floor: these links touch it by design.
+FLOOR_CONTACT_LINKS = ("panda_link0", "panda_link1")
+# The held book lies between these; touching them is holding it.
+HOLDING_LINKS = ("panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_link7")
+HELD_BOOK = "held_book"
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box obstacle in the robot base frame."""
+
+    name: str
+    center: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+
+
+def shelf_boxes(shelf: ShelfConfig) -> list[Box]:
+    """Boards (one under each row and a roof), side walls, back, and the plinth under the lowest board."""
+    bt, wt, depth = shelf.board_thickness, shelf.wall_thickness, shelf.inner_depth
+    x_mid = shelf.front_x + depth / 2
+    half_width = shelf.width / 2
+    roof_z = shelf.row_board_z[0] + shelf.inner_height
+    top = roof_z + bt
+    boxes = [
+        Box(f"board{row}", (x_mid, shelf.center_y, z - bt / 2), (depth / 2, half_width, bt / 2))
+        for row, z in enumerate(shelf.row_board_z)
+    ]
+    boxes.append(Box("roof", (x_mid, shelf.center_y, roof_z + bt / 2), (depth / 2, half_width + wt, bt / 2)))
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        y = shelf.center_y + sign * (half_width + wt / 2)
+        boxes.append(Box(f"wall_{side}", (x_mid, y, top / 2), (depth / 2, wt / 2, top / 2)))
+    boxes.append(Box("back", (shelf.front_x + depth + wt / 2, shelf.center_y, top / 2), (wt / 2, half_width + wt, top / 2)))
+    lowest = min(shelf.row_board_z) - bt
+    if lowest > 0:
+        boxes.append(Box("plinth", (x_mid, shelf.center_y, lowest / 2), (depth / 2, half_width + wt, lowest / 2)))
+    return boxes
+
+
+def book_boxes(books: dict[str, tuple[np.ndarray, BookBox]]) -> list[Box]:
+    """Standing books by name: (perceived center, size)."""
+    return [
+        Box(name, tuple(map(float, center)), (book.depth / 2, book.thickness / 2, book.height / 2))
+        for name, (center, book) in books.items()
+    ]
+
+
+def floor_box() -> Box:
+    return Box(FLOOR, (0.0, 0.0, -0.05), (3.0, 3.0, 0.05))
+
+
+@dataclass(frozen=True)
+class PathCheck:
+    ok: bool
+    checked: int  # configurations checked
+    max_spacing: float  # largest hand distance between consecutive checked configurations [m]
+    collision_at: float | None = None  # fraction of the path where the first collision is
+    pairs: tuple[tuple[str, str], ...] = ()
+
+
+class CollisionScene:
+    """The arm (at the finger width of `arm`) among `obstacles`, holding `held_book` if given."""
+
+    def __init__(self, arm: ArmModel, obstacles: list[Box], held_book: BookBox | None = None):
+        self.arm = arm
+        self.geometry = pin.GeometryModel(arm.collision)
+        model = arm.model
+        robot_ids = list(range(self.geometry.ngeoms))
+        robot_link = {i: model.frames[self.geometry.geometryObjects[i].parentFrame].name for i in robot_ids}
+        margins: dict[tuple[int, int], float] = {}
+
+        obstacle_ids = []
+        for box in [floor_box(), *obstacles]:
+            placement = pin.SE3(np.eye(3), np.array(box.center, dtype=float))
+            shape = coal.Box(*(2 * np.array(box.half_size, dtype=float)))
+            obstacle_ids.append(self.geometry.addGeometryObject(pin.GeometryObject(box.name, 0, 0, placement, shape)))
+        for o in obstacle_ids:
+            is_floor = self.geometry.geometryObjects[o].name == FLOOR
+            for r in robot_ids:
+                if is_floor and robot_link[r] in FLOOR_CONTACT_LINKS:
+                    continue
+                margins[(r, o)] = ARM_MARGIN
+
+        if held_book is not None:
+            tool = model.frames[arm.tool_frame_id]
+            shape = coal.Box(*held_book.size_in_tool)
+            held = self.geometry.addGeometryObject(
+                pin.GeometryObject(HELD_BOOK, tool.parentJoint, arm.tool_frame_id, tool.placement * book_in_tool(held_book), shape)
+            )
+            for o in obstacle_ids:
+                margins[(held, o)] = HELD_BOOK_MARGIN
+            for r in robot_ids:
+                if robot_link[r] not in HOLDING_LINKS:
+                    margins[(r, held)] = ARM_MARGIN
+
+        for a, b in margins:
+            self.geometry.addCollisionPair(pin.CollisionPair(a, b))
+        self.data = model.createData()
+        self.geometry_data = pin.GeometryData(self.geometry)
+        for k, pair in enumerate(self.geometry.collisionPairs):
+            self.geometry_data.collisionRequests[k].security_margin = margins.get((pair.first, pair.second), 0.0)
+
+    @property
+    def num_pairs(self) -> int:
+        return len(self.geometry.collisionPairs)
+
+    def in_collision(self, q: np.ndarray) -> bool:
+        return pin.computeCollisions(self.arm.model, self.data, self.geometry, self.geometry_data, q, True)
+
+    def colliding_pairs(self, q: np.ndarray) -> list[tuple[str, str]]:
+        pin.computeCollisions(self.arm.model, self.data, self.geometry, self.geometry_data, q, False)
+        names = [g.name for g in self.geometry.geometryObjects]
+        return [
+            (names[pair.first], names[pair.second])
+            for pair, result in zip(self.geometry.collisionPairs, self.geometry_data.collisionResults)
+            if result.isCollision()
+        ]
+
+    def hand_points(self, q: np.ndarray) -> np.ndarray:
+        """Hand flange and fingertip center: the points whose travel sets the check spacing."""
+        pin.framesForwardKinematics(self.arm.model, self.data, q)
+        return np.array([self.data.oMf[self.arm.hand_frame_id].translation, self.data.oMf[self.arm.tool_frame_id].translation])
+
+    def check_path(self, qs: np.ndarray) -> PathCheck:
+        """Check configurations along `qs` (joint-interpolated between rows) no more than CHECK_SPACING apart
+        at the hand, first collision reported."""
+        qs = np.asarray(qs, dtype=float)
+        configurations = _dense(qs, [self.hand_points(q) for q in qs])
+        points = np.array([self.hand_points(q) for q in configurations])
+        spacing = float(np.max(np.linalg.norm(np.diff(points, axis=0), axis=2))) if len(points) > 1 else 0.0
+        for i, q in enumerate(configurations):
+            if self.in_collision(q):
+                return PathCheck(False, i + 1, spacing, i / max(1, len(configurations) - 1), tuple(self.colliding_pairs(q)))
+        return PathCheck(True, len(configurations), spacing)
+
+
+def _dense(qs: np.ndarray, points: list[np.ndarray]) -> list[np.ndarray]:
+    """A subsequence of `qs`, with joint-interpolated configurations added where two rows are far apart,
+    such that consecutive ones are at most CHECK_SPACING apart at the hand points."""
+
+    def gap(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.max(np.linalg.norm(a - b, axis=1)))
+
+    chosen = [qs[0]]
+    chosen_index = 0  # the sample the last chosen configuration is
+    last = points[0]
+    for i in range(1, len(qs)):
+        if gap(points[i], last) > CHECK_SPACING and chosen_index != i - 1:
+            chosen.append(qs[i - 1])
+            chosen_index, last = i - 1, points[i - 1]
+        if gap(points[i], last) > CHECK_SPACING:
+            # The hand moves nearly linearly in q over a short step; twice the pieces covers the curvature.
+            pieces = int(np.ceil(2 * gap(points[i], last) / CHECK_SPACING))
+            chosen.extend(chosen[-1] + (qs[i] - chosen[-1]) * k / pieces for k in range(1, pieces))
+        if gap(points[i], last) > CHECK_SPACING or i == len(qs) - 1:
+            chosen.append(qs[i])
+            chosen_index, last = i, points[i]
+    return chosen

@@ -1,0 +1,171 @@
+"""Time-optimal, jerk-limited joint trajectories (ruckig) and their sampled form.
+
+Ruckig's community edition plans one point-to-point motion at a time, so a path through several
+configurations is a chain of rest-to-rest segments. It accepts targets beyond the position limits
+without a word, so every segment's position extrema are checked here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
+
+from schemas.arm import JointTrajectory, TrajectorySample
+from sonrt.robot_model import A_MAX, J_MAX, Q_MAX, Q_MIN, V_MAX
+
+SAMPLE_PERIOD = 0.004  # s; 250 Hz, twice the simulator's 2 ms step, small enough for linear interpolation
+DOF = 7
+# Finite differences of a trajectory sampled exactly at its limits come out a hair above them.
+LIMIT_TOLERANCE = 1e-6
+
+
+class TrajectoryError(Exception):
+    """A motion that cannot be timed within the limits (e.g. it would leave the joint ranges)."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Joint velocity, acceleration and jerk bounds; `speed_factor` slows every motion uniformly in time."""
+
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    @classmethod
+    def official(cls, speed_factor: float = 1.0) -> "Limits":
+        """Franka's limits, time-scaled by `speed_factor` (velocity x f, acceleration x f^2, jerk x f^3),
+        so that a factor of 0.5 runs the same motion at half the speed."""
+        if not 0 < speed_factor <= 1:
+            raise ValueError(f"speed factor must be in (0, 1], got {speed_factor}")
+        return cls(V_MAX * speed_factor, A_MAX * speed_factor**2, J_MAX * speed_factor**3)
+
+
+@dataclass(frozen=True)
+class Samples:
+    """A trajectory as evenly spaced samples: t (N,), q, dq (N, 7)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.q[0]
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.q[-1]
+
+    def reversed(self) -> "Samples":
+        """The same path run backwards (valid for rest-to-rest motions, whose limits are symmetric)."""
+        return Samples(self.duration - self.t[::-1], self.q[::-1].copy(), -self.dq[::-1])
+
+    def then(self, other: "Samples") -> "Samples":
+        """This trajectory followed by `other`, which starts where this one ends."""
+        if not np.allclose(self.end, other.start, atol=1e-6):
+            raise ValueError("trajectories do not join")
+        return Samples(
+            np.concatenate([self.t, self.duration + other.t[1:]]),
+            np.concatenate([self.q, other.q[1:]]),
+            np.concatenate([self.dq, other.dq[1:]]),
+        )
+
+    def to_message(self, grasped_book_allowed: bool = True) -> JointTrajectory:
+        return JointTrajectory(
+            samples=[
+                TrajectorySample(t=float(t), q=q.tolist(), dq=dq.tolist()) for t, q, dq in zip(self.t, self.q, self.dq)
+            ],
+            grasped_book_allowed=grasped_book_allowed,
+        )
+
+
+def stationary(q: np.ndarray) -> Samples:
+    return Samples(np.zeros(1), np.asarray(q, dtype=float)[None, :].copy(), np.zeros((1, DOF)))
+
+
+def concatenate(parts: list[Samples]) -> Samples:
+    total = parts[0]
+    for part in parts[1:]:
+        total = total.then(part)
+    return total
+
+
+def plan_segment(q_start: np.ndarray, q_goal: np.ndarray, limits: Limits, period: float = SAMPLE_PERIOD) -> Trajectory:
+    """The time-optimal rest-to-rest motion from `q_start` to `q_goal`, all joints synchronized, lasting
+    a whole number of sample periods (so that chained segments share one even time grid)."""
+    for name, q in (("start", q_start), ("goal", q_goal)):
+        if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
+            raise TrajectoryError(f"{name} configuration {np.round(q, 4).tolist()} is outside the joint limits")
+    params = InputParameter(DOF)
+    params.current_position = list(map(float, q_start))
+    params.current_velocity = [0.0] * DOF
+    params.current_acceleration = [0.0] * DOF
+    params.target_position = list(map(float, q_goal))
+    params.target_velocity = [0.0] * DOF
+    params.target_acceleration = [0.0] * DOF
+    params.max_velocity = list(map(float, limits.velocity))
+    params.max_acceleration = list(map(float, limits.acceleration))
+    params.max_jerk = list(map(float, limits.jerk))
+    params.duration_discretization = DurationDiscretization.Discrete
+    trajectory = Trajectory(DOF)
+    result = Ruckig(DOF, period).calculate(params, trajectory)
+    if result not in (Result.Working, Result.Finished):
+        raise TrajectoryError(f"ruckig could not plan the segment: {result}")
+    for joint, extrema in enumerate(trajectory.position_extrema):
+        if extrema.min < Q_MIN[joint] - 1e-9 or extrema.max > Q_MAX[joint] + 1e-9:
+            raise TrajectoryError(
+                f"joint {joint + 1} would reach [{extrema.min:.4f}, {extrema.max:.4f}], "
+                f"outside [{Q_MIN[joint]:.4f}, {Q_MAX[joint]:.4f}]"
+            )
+    return trajectory
+
+
+def sample_times(duration: float, period: float = SAMPLE_PERIOD) -> np.ndarray:
+    """Times 0, period, ... up to `duration` (a whole number of periods), the end included."""
+    count = max(1, int(round(duration / period)))
+    return np.arange(count + 1) * period
+
+
+def sample(trajectory: Trajectory, period: float = SAMPLE_PERIOD) -> Samples:
+    times = sample_times(trajectory.duration, period)
+    states = [trajectory.at_time(float(t)) for t in times]
+    return Samples(times, np.array([s[0] for s in states]), np.array([s[1] for s in states]))
+
+
+def joint_motion(waypoints: list[np.ndarray], limits: Limits, period: float = SAMPLE_PERIOD) -> Samples:
+    """Rest-to-rest segments through `waypoints` (the first is the start)."""
+    parts = [stationary(waypoints[0])]
+    for a, b in zip(waypoints, waypoints[1:]):
+        if np.allclose(a, b, atol=1e-9):
+            continue
+        parts.append(sample(plan_segment(np.asarray(a, float), np.asarray(b, float), limits, period), period))
+    return concatenate(parts)
+
+
+def limit_violations(samples: Samples, limits: Limits) -> list[str]:
+    """Which limits the sampled trajectory breaks, by finite differences (empty when it keeps them all)."""
+    problems = []
+    q, t = samples.q, samples.t
+    if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
+        problems.append("position")
+    if len(t) < 2:
+        return problems
+    dt = np.diff(t)[:, None]
+    dq = np.diff(q, axis=0) / dt
+    checks = [("velocity", dq, limits.velocity)]
+    if len(t) >= 3:
+        ddq = np.diff(dq, axis=0) / dt[1:]
+        checks.append(("acceleration", ddq, limits.acceleration))
+        if len(t) >= 4:
+            checks.append(("jerk", np.diff(ddq, axis=0) / dt[2:], limits.jerk))
+    for name, values, bound in checks:
+        worst = np.max(np.abs(values) / bound)
+        if worst > 1 + LIMIT_TOLERANCE:
+            problems.append(f"{name} ({worst:.3f} x limit)")
+    return problems
