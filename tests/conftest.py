@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import os
+import queue
+import re
 import socket
+import subprocess
+import sys
+import threading
+import time
 
 import pytest
 
@@ -27,3 +33,57 @@ def router_endpoint():
         yield endpoint
     finally:
         router.close()
+
+
+SONRT = [sys.executable, "-m", "sonrt.cli"]
+
+
+class Launched:
+    """A `sonrt` process whose stdout lines are read on a thread, so waits have deadlines."""
+
+    def __init__(self, args: list[str], env: dict | None = None):
+        self.process = subprocess.Popen(
+            SONRT + args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=dict(os.environ, **(env or {})),
+        )
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.lines.put(line.rstrip())
+
+    def expect(self, pattern: str, timeout_s: float = 60.0) -> re.Match:
+        deadline = time.monotonic() + timeout_s
+        seen = []
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            seen.append(line)
+            match = re.search(pattern, line)
+            if match:
+                return match
+        raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s; saw {seen}")
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+
+@pytest.fixture
+def launched():
+    started: list[Launched] = []
+
+    def start(args, env=None):
+        started.append(Launched(args, env))
+        return started[-1]
+
+    yield start
+    for item in started:
+        item.stop()
