@@ -70,6 +70,55 @@ def _cmd_health(args: argparse.Namespace) -> int:
     return 0 if all(name in alive for name in wanted) else 1
 
 
+def _floats(text: str, count: int) -> tuple[float, ...]:
+    values = tuple(float(v) for v in text.split(","))
+    if len(values) != count:
+        raise argparse.ArgumentTypeError(f"expected {count} comma-separated numbers, got {text!r}")
+    return values
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    """The simulator's own interface (sim only): reset, truth, disturb, fault."""
+    from schemas import sim
+    from schemas.keys import keys_for_cell
+    from services.sorter.planner import parse_shelf
+    from sonrt.bus import RequestFailed, open_session, request
+
+    keys = keys_for_cell()
+    try:
+        if args.action == "reset":
+            message = sim.SimReset(layout=parse_shelf(args.layout) if args.layout else None, seed=args.seed)
+            key, reply_model = keys.sim_reset, sim.LayoutReply
+        elif args.action == "truth":
+            message, key, reply_model = sim.SimTruthRequest(), keys.sim_truth, sim.SimTruth
+        elif args.action == "disturb":
+            message, key, reply_model = sim.SimDisturb(src=args.src, dst=args.dst), keys.sim_disturb, sim.LayoutReply
+        else:
+            message = sim.SimFault(
+                slip_next_grasp=True if args.slip_next_grasp else None,
+                camera_mount_offset_xyz=args.camera_offset,
+                camera_mount_offset_rpy=args.camera_rpy,
+                depth_noise=args.depth_noise,
+            )
+            key, reply_model = keys.sim_fault, sim.FaultReply
+    except ValueError as exc:
+        print(f"sonrt sim {args.action}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        session = open_session(timeout_s=5.0)
+    except ConnectionError as exc:
+        print(f"sonrt sim: {exc}", file=sys.stderr)
+        return 1
+    try:
+        print(request(session, key, message, reply_model, timeout_s=30.0).model_dump_json(indent=2))
+        return 0
+    except RequestFailed as exc:
+        print(f"sonrt sim {args.action}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        session.close()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sonrt", description="The sonrt shelf-sorting robot cell")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -93,6 +142,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, help="e.g. R,G,B,_,_,_ (_ empty, * don't care)")
     p.add_argument("--strategy", default="optimal", choices=["optimal", "paper"])
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("sim", help="the simulator's own interface: reset, truth, disturb, fault (sim only)")
+    sim_sub = p.add_subparsers(dest="action", required=True)
+    q = sim_sub.add_parser("reset", help="arm to start pose, books to a layout")
+    group = q.add_mutually_exclusive_group(required=True)
+    group.add_argument("--layout", help="e.g. G,B,_,R,_,_")
+    group.add_argument("--seed", type=int, help="a reproducible random layout")
+    sim_sub.add_parser("truth", help="where every book really is")
+    q = sim_sub.add_parser("disturb", help="move a book as a person would")
+    q.add_argument("--src", type=int, required=True)
+    q.add_argument("--dst", type=int, required=True)
+    q = sim_sub.add_parser("fault", help="inject faults for tests and evaluation")
+    q.add_argument("--slip-next-grasp", action="store_true")
+    q.add_argument("--camera-offset", type=lambda t: _floats(t, 3), help="x,y,z of the real mount minus nominal [m]")
+    q.add_argument("--camera-rpy", type=lambda t: _floats(t, 3), help="roll,pitch,yaw of the real mount [rad]")
+    q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
+    p.set_defaults(func=_cmd_sim)
 
     p = sub.add_parser("schemas", help="export every message's JSON Schema to schemas/json/")
     p.add_argument("--check", action="store_true", help="exit 1 if the exported files are stale")
