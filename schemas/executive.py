@@ -1,0 +1,123 @@
+"""The executive's messages: REST bodies, the job record and the job events.
+
+A job's coarse `state` is what a user asks about (queued, running, succeeded, failed, cancelled);
+its `phase` is where the state machine is (scanning, grasping, ...). Every phase change and every
+finished move is a `JobEvent`, published on `Keys.executive_events` and kept with the job.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from schemas.common import Message, Token
+
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+Phase = Literal[
+    "queued",
+    "scanning",
+    "planning",
+    "moving_to_pick",
+    "grasping",
+    "verifying_grasp",
+    "moving_to_place",
+    "placing",
+    "verifying_place",
+    "final_verification",
+    "paused",
+    "succeeded",
+    "failed",
+    "cancelled",
+]
+TERMINAL_STATES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
+
+TargetToken = str | None  # an item class, None (must end empty) or "*" (don't care)
+
+
+class SortRequest(Message):
+    """Body of `POST /sort`; without a target the cell config's `default_target` is used."""
+
+    target: list[TargetToken] | None = Field(
+        None, description='one token per slot: an item class, null (empty) or "*" (don\'t care)'
+    )
+
+
+class SortAccepted(Message):
+    job_id: str
+    state: JobState
+
+
+class MoveRecord(Message):
+    """One executed pick-and-place."""
+
+    index: int = Field(ge=0, description="0-based count of moves done in this job")
+    item: str
+    src: int = Field(ge=0)
+    dst: int = Field(ge=0)
+    grasp_attempts: int = Field(ge=1)
+    robot_motion_s: float = Field(ge=0, description="arm motion time of this move, sim seconds")
+    wall_s: float = Field(ge=0, description="wall time from the start of the pick to the end of the place")
+
+
+class JobRecord(Message):
+    job_id: str
+    state: JobState
+    phase: Phase
+    target: list[TargetToken]
+    initial_shelf: list[Token] | None = None
+    final_shelf: list[Token] | None = Field(None, description="the last perceived shelf of this job")
+    moves_planned: int = Field(0, ge=0, description="moves in the latest plan plus those done before it")
+    moves_done: int = Field(0, ge=0)
+    replans: int = Field(0, ge=0)
+    grasp_retries: int = Field(0, ge=0)
+    scans: int = Field(0, ge=0, description="camera captures taken")
+    robot_motion_s: float = Field(0.0, ge=0, description="total arm motion time, sim seconds")
+    created_at: float = Field(description="unix time the job was accepted")
+    started_at: float | None = None
+    finished_at: float | None = None
+    error: str | None = None
+    moves: list[MoveRecord] = Field(default_factory=list)
+
+
+class JobEvent(Message):
+    """One transition of a job's state machine (kind `transition`) or one finished move (kind `move`)."""
+
+    job_id: str
+    seq: int = Field(ge=0, description="0-based, increasing within a job")
+    kind: Literal["transition", "move"]
+    from_phase: Phase
+    to_phase: Phase
+    state: JobState = Field(description="the job's coarse state after this event")
+    reason: str
+    time: float = Field(description="unix time")
+    moves_done: int = Field(ge=0)
+    moves_planned: int = Field(ge=0)
+    move: MoveRecord | None = None
+
+
+class JobList(Message):
+    jobs: list[JobRecord]
+
+
+class ShelfView(Message):
+    """`GET /shelf`: the last shelf the executive perceived (never simulation truth)."""
+
+    slots: list[Token] | None = Field(description="null until a first scan")
+    problems: list[str] = Field(default_factory=list, description="anomalies perception reported in that scan")
+    perceived_at: float | None = None
+    job_id: str | None = Field(None, description="the job whose scan it was")
+
+
+class Health(Message):
+    """`GET /health`: which services have their liveliness token on the bus."""
+
+    ok: bool = Field(description="every service the executive depends on is alive")
+    alive: dict[str, bool]
+    active_job: str | None = None
+
+
+class ApiError(Message):
+    """Body of every 4xx/5xx answer."""
+
+    error: str

@@ -1,0 +1,429 @@
+"""The sort procedure with closed-loop verification and recovery, written against an abstract `Cell`.
+
+No Zenoh here: `zenoh_cell.ZenohCell` is the real cell, tests use a fake one. The procedure:
+
+1. scan both rows (view pose, capture), plan with the sorter;
+2. per move: move to the pick, grasp, verify the grasp (the gripper width must match a book of that
+   class, and the book must still be held after the lift; a failed grasp is retried from a fresh
+   look at the slot, a bounded number of times), move to the place (checking on the way that the
+   book is still in the hand), place, look at the whole shelf again;
+3. a perceived shelf that differs from the expected one (a book dropped into another slot, a person
+   moved one) is re-planned from what was perceived, a bounded number of times; a book that is no
+   longer on the shelf fails the job and says so;
+4. the job succeeds only when the last scan equals the target.
+
+Cancellation is checked before and after every step (the cell's `stop()` aborts a motion in flight);
+a dependency that disappears pauses the job until it is back, or fails it after a bounded time.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Protocol, Sequence, TypeVar
+
+from schemas.common import Token
+from schemas.config import BookConfig
+from schemas.executive import JobRecord, MoveRecord, TargetToken
+from schemas.sorter import ANY, Move
+from services.executive.machine import EventListener, JobMachine
+
+Vec3 = tuple[float, float, float]
+T = TypeVar("T")
+
+
+# What the cell reports ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ShelfScan:
+    """The shelf as perception reports it after a capture."""
+
+    slots: tuple[Token, ...]
+    centroids: dict[int, Vec3] = field(default_factory=dict)  # slot -> perceived book center, base frame [m]
+    problems: tuple[str, ...] = ()  # anomalies that do not fit "one known book per slot or empty"
+    off_shelf: tuple[str, ...] = ()  # classes of books seen outside every slot
+
+
+@dataclass(frozen=True)
+class GraspResult:
+    width: float  # gripper width after closing [m]
+    holding: bool  # the gripper still held an object after the lift
+    motion_s: float  # arm motion time of approach, lift and retreat [s]
+
+
+@dataclass(frozen=True)
+class Plan:
+    feasible: bool
+    moves: tuple[Move, ...] = ()
+    reason: str | None = None
+
+
+class DependencyLost(Exception):
+    """A service the cell needs is gone (its liveliness token disappeared)."""
+
+    def __init__(self, services: Iterable[str], detail: str = ""):
+        self.services = frozenset(services)
+        super().__init__(f"{', '.join(sorted(self.services))} lost{': ' + detail if detail else ''}")
+
+
+class StepFailed(Exception):
+    """A cell primitive could not be done (unreachable pose, collision, arm error)."""
+
+
+class Cell(Protocol):
+    """The robot cell as the executive sees it: motion, perception, the gripper and the sorter."""
+
+    def view(self, row: int) -> float:
+        """Move the arm to the view pose of `row`; returns the motion time [s]."""
+
+    def scan(self, rows: Sequence[int]) -> ShelfScan:
+        """Capture from the current pose, update those rows, return the whole perceived shelf."""
+
+    def plan(self, current: Sequence[Token], target: Sequence[TargetToken]) -> Plan: ...
+
+    def move_to_pick(self, slot: int, centroid: Vec3) -> float:
+        """Go to the pre-grasp in front of the book; returns the motion time [s]."""
+
+    def grasp(self, slot: int, centroid: Vec3, item: str) -> GraspResult:
+        """Approach, close the gripper on the book, lift it and retreat from the shelf."""
+
+    def gripper_width(self) -> float:
+        """The gripper's current width [m], as the hand reports it."""
+
+    def release(self) -> float:
+        """Open the gripper (and back off); returns the motion time [s]."""
+
+    def move_to_place(self, slot: int) -> float:
+        """Carry the held book to the pre-place in front of `slot`."""
+
+    def place(self, slot: int) -> float:
+        """Insert, put down, release and retreat."""
+
+    def stop(self) -> None:
+        """Abort any motion in flight safely, and wake a `wait_for_services` in progress."""
+
+    def missing_services(self) -> set[str]:
+        """The dependencies whose liveliness tokens are absent now."""
+
+    def wait_for_services(self, names: set[str], timeout_s: float) -> set[str]:
+        """Block until those services are back, the timeout passes, or `stop()`; returns those still missing."""
+
+
+# Pure checks ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Policy:
+    max_grasp_attempts: int = 3
+    max_replans: int = 3
+    width_tolerance_m: float = 0.006  # the pads sink in and the book may be slightly rotated
+    dependency_timeout_s: float = 30.0
+
+
+def book_thicknesses(books: Sequence[BookConfig]) -> dict[str, tuple[float, ...]]:
+    """Class -> the thicknesses of the books of that class (the width the gripper closes to)."""
+    out: dict[str, set[float]] = {}
+    for book in books:
+        out.setdefault(book.cls, set()).add(book.size[0])
+    return {cls: tuple(sorted(widths)) for cls, widths in out.items()}
+
+
+def width_problem(width: float, thicknesses: Sequence[float], tolerance: float) -> str | None:
+    """Why a gripper width does not show a book of one of these thicknesses between the fingers."""
+    mm = width * 1000
+    expected = "/".join(f"{t * 1000:.0f}" for t in thicknesses)
+    if width < min(thicknesses) - tolerance:
+        return f"the fingers closed to {mm:.1f} mm: no book between them (expected {expected} mm)"
+    if width > max(thicknesses) + tolerance:
+        return f"the gripper stayed open at {mm:.1f} mm (expected {expected} mm)"
+    if all(abs(width - t) > tolerance for t in thicknesses):
+        return f"width {mm:.1f} mm matches no book of this class ({expected} mm)"
+    return None
+
+
+def grasp_problem(result: GraspResult, thicknesses: Sequence[float], tolerance: float) -> str | None:
+    problem = width_problem(result.width, thicknesses, tolerance)
+    if problem is None and not result.holding:
+        return "the book was not held any more after the lift"
+    return problem
+
+
+def apply_move(slots: Sequence[Token], move: Move) -> tuple[Token, ...]:
+    out = list(slots)
+    out[move.dst], out[move.src] = out[move.src], None
+    return tuple(out)
+
+
+def matches_target(slots: Sequence[Token], target: Sequence[TargetToken]) -> bool:
+    return len(slots) == len(target) and all(t == ANY or s == t for s, t in zip(slots, target))
+
+
+def shelf_text(slots: Sequence[TargetToken]) -> str:
+    return ",".join("_" if s is None else s for s in slots)
+
+
+def lost_books(inventory: Counter, scan: ShelfScan) -> list[str]:
+    """Classes (with repeats) of books seen at the start that are in no slot now."""
+    return sorted((inventory - Counter(s for s in scan.slots if s is not None)).elements())
+
+
+def scan_difference(scan: ShelfScan, expected: Sequence[Token]) -> str | None:
+    diffs = [
+        f"slot {k} shows {s or 'nothing'}, expected {e or 'empty'}"
+        for k, (s, e) in enumerate(zip(scan.slots, expected))
+        if s != e
+    ]
+    return "; ".join(diffs) or None
+
+
+# The procedure -------------------------------------------------------------------------------------
+
+
+class Cancelled(Exception):
+    pass
+
+
+class JobFailed(Exception):
+    pass
+
+
+class SortJob:
+    """One sort job: drives `JobMachine` through the procedure above and keeps the job record."""
+
+    def __init__(
+        self,
+        job_id: str,
+        target: Sequence[TargetToken],
+        cell: Cell,
+        books: Sequence[BookConfig],
+        slots_per_row: int,
+        policy: Policy = Policy(),
+        listener: EventListener | None = None,
+        on_scan: Callable[[ShelfScan], None] | None = None,
+        clock: Callable[[], float] = time.time,
+    ):
+        self.cell = cell
+        self.policy = policy
+        self.slots_per_row = slots_per_row
+        self.rows = range(-(-len(target) // slots_per_row))
+        self.thicknesses = book_thicknesses(books)
+        self.all_thicknesses = tuple(sorted({t for ts in self.thicknesses.values() for t in ts}))
+        self._listener = listener
+        self._on_scan = on_scan
+        self._clock = clock
+        self._cancel = threading.Event()
+        self._last_row: int | None = None
+        self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
+        self._holding: str | None = None
+        self.record = JobRecord(job_id=job_id, state="queued", phase="queued", target=list(target), created_at=clock())
+        self.machine = JobMachine(job_id, self._on_event, clock)
+
+    # control from other threads
+    def cancel(self) -> None:
+        self._cancel.set()
+        self.cell.stop()
+
+    @property
+    def cancel_requested(self) -> bool:
+        return self._cancel.is_set()
+
+    def _on_event(self, event) -> None:
+        self.record.phase = event.to_phase
+        self.record.state = event.state
+        if event.state in ("succeeded", "failed", "cancelled"):
+            self.record.finished_at = event.time
+        if self._listener is not None:
+            self._listener(event)
+
+    # the procedure
+    def run(self) -> JobRecord:
+        self.record.started_at = self._clock()
+        try:
+            if self.cancel_requested:
+                raise Cancelled("cancelled before it started")
+            scan = self._full_scan("scanning", "job started: scanning the shelf")
+            self.record.initial_shelf = list(scan.slots)
+            self._inventory = Counter(s for s in scan.slots if s is not None)
+            self._sort_from(scan)
+            self.machine.go("succeeded", f"the shelf shows the target {shelf_text(self.record.target)}")
+        except Cancelled as exc:
+            self._finish("cancelled", str(exc))
+        except JobFailed as exc:
+            self._finish("failed", str(exc))
+        except Exception as exc:  # a bug or an unexpected reply must still end the job, never hang it
+            self._finish("failed", f"internal error: {type(exc).__name__}: {exc}")
+        return self.record
+
+    def _finish(self, state: str, reason: str) -> None:
+        if self._holding is not None:
+            reason += f" (the gripper still holds {self._holding})"
+        self.record.error = reason
+        self.machine.go(state, reason)
+
+    def _sort_from(self, scan: ShelfScan) -> None:
+        reason = f"perceived {shelf_text(scan.slots)}, target {shelf_text(self.record.target)}"
+        while True:
+            current = scan
+            plan = self._step("planning", reason, lambda: self.cell.plan(current.slots, self.record.target))
+            if not plan.feasible:
+                raise JobFailed(
+                    f"the sorter finds no way from {shelf_text(current.slots)} to {shelf_text(self.record.target)}: "
+                    f"{plan.reason or 'infeasible'}"
+                )
+            self.record.moves_planned = self.machine.moves_planned = self.record.moves_done + len(plan.moves)
+            scan, mismatch = self._execute(plan.moves, scan)
+            if mismatch is None:
+                self.machine.go("final_verification", f"comparing {shelf_text(scan.slots)} with the target")
+                if matches_target(scan.slots, self.record.target):
+                    return
+                mismatch = f"the shelf shows {shelf_text(scan.slots)}, not the target {shelf_text(self.record.target)}"
+            if self.record.replans >= self.policy.max_replans:
+                raise JobFailed(f"gave up after {self.record.replans} re-plans: {mismatch}")
+            self.record.replans += 1
+            reason = f"re-planning ({self.record.replans}/{self.policy.max_replans}) from the perceived shelf: {mismatch}"
+
+    def _execute(self, moves: Sequence[Move], scan: ShelfScan) -> tuple[ShelfScan, str | None]:
+        """Do the moves, verifying each; returns the last scan and what differed from the expectation."""
+        expected = scan.slots
+        for move in moves:
+            scan, mismatch = self._do_move(move, scan)
+            if mismatch is not None:
+                return scan, mismatch
+            expected = apply_move(expected, move)
+            mismatch = scan_difference(scan, expected)
+            if mismatch is not None:
+                return scan, f"after moving {move.item} {move.src}->{move.dst}: {mismatch}"
+        return scan, None
+
+    def _do_move(self, move: Move, scan: ShelfScan) -> tuple[ShelfScan, str | None]:
+        n = f"move {self.record.moves_done + 1}/{self.record.moves_planned}"
+        started, motion_before = self._clock(), self.record.robot_motion_s
+        thicknesses = self.thicknesses.get(move.item, self.all_thicknesses)
+        centroid = scan.centroids[move.src]
+        attempts = 0
+        while True:
+            attempts += 1
+            self._motion("moving_to_pick", f"{n}: to {move.item} in slot {move.src}", lambda: self.cell.move_to_pick(move.src, centroid))
+            grasp = self._step("grasping", f"{n}: grasping {move.item} in slot {move.src}", lambda: self.cell.grasp(move.src, centroid, move.item))
+            self.record.robot_motion_s += grasp.motion_s
+            self.machine.go("verifying_grasp", f"gripper at {grasp.width * 1000:.1f} mm, holding={grasp.holding}")
+            problem = grasp_problem(grasp, thicknesses, self.policy.width_tolerance_m)
+            if problem is None:
+                self._holding = move.item
+                break
+            self._motion("verifying_grasp", "", self.cell.release)
+            if attempts >= self.policy.max_grasp_attempts:
+                raise JobFailed(f"could not grasp {move.item} in slot {move.src} in {attempts} attempts: {problem}")
+            self.record.grasp_retries += 1
+            look = self._look_at(move.src, f"grasp {attempts} failed ({problem}); looking at slot {move.src} again")
+            if look.slots[move.src] != move.item or move.src not in look.centroids:
+                full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
+                return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp"
+            centroid = look.centroids[move.src]
+        self._motion("moving_to_place", f"{n}: carrying {move.item} to slot {move.dst}", lambda: self.cell.move_to_place(move.dst))
+        width = self._attempt("moving_to_place", self.cell.gripper_width)
+        dropped = width_problem(width, thicknesses, self.policy.width_tolerance_m)
+        if dropped is not None:
+            self._holding = None
+            full = self._full_scan("verifying_place", f"{move.item} is no longer in the hand ({dropped}); scanning the shelf")
+            return full, f"{move.item} dropped in transit from slot {move.src}"
+        self._motion("placing", f"{n}: placing {move.item} in slot {move.dst}", lambda: self.cell.place(move.dst))
+        self._holding = None
+        done = MoveRecord(
+            index=self.record.moves_done,
+            item=move.item,
+            src=move.src,
+            dst=move.dst,
+            grasp_attempts=attempts,
+            robot_motion_s=self.record.robot_motion_s - motion_before,
+            wall_s=self._clock() - started,
+        )
+        self.record.moves.append(done)
+        self.record.moves_done += 1
+        self.machine.record_move(done)
+        return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {move.dst}"), None
+
+    def _check_usable(self, scan: ShelfScan, inventory: Counter | None) -> None:
+        """Fail on what cannot be re-planned: a book off the shelf, or a scan perception could not resolve."""
+        if scan.off_shelf:
+            raise JobFailed(f"book(s) {', '.join(scan.off_shelf)} left the shelf: seen outside every slot")
+        if inventory is not None:
+            lost = lost_books(inventory, scan)
+            if lost:
+                raise JobFailed(f"book(s) {', '.join(lost)} left the shelf: in no slot of {shelf_text(scan.slots)}")
+        if scan.problems:
+            raise JobFailed("the shelf cannot be read: " + "; ".join(scan.problems))
+
+    # scanning
+    def _full_scan(self, phase: str, reason: str) -> ShelfScan:
+        """Look at every row, starting with the one the arm is already viewing."""
+        self.machine.go(phase, reason)
+        rows = sorted(self.rows, key=lambda r: r != self._last_row)
+        scan = None
+        for row in rows:
+            scan = self._capture(phase, row)
+        assert scan is not None
+        self._check_usable(scan, self._inventory)
+        return scan
+
+    def _look_at(self, slot: int, reason: str) -> ShelfScan:
+        self.machine.go("scanning", reason)
+        return self._capture("scanning", slot // self.slots_per_row)
+
+    def _capture(self, phase: str, row: int) -> ShelfScan:
+        self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.view(row))
+        self._last_row = row
+        scan = self._attempt(phase, lambda: self.cell.scan([row]))
+        self.record.scans += 1
+        self.record.final_shelf = list(scan.slots)
+        if self._on_scan is not None:
+            self._on_scan(scan)
+        return scan
+
+    # steps: cancellation and dependency loss are handled here, once
+    def _step(self, phase: str, reason: str, action: Callable[[], T]) -> T:
+        self.machine.go(phase, reason)
+        return self._attempt(phase, action)
+
+    def _motion(self, phase: str, reason: str, action: Callable[[], float]) -> None:
+        """A step whose result is its motion time; an empty reason stays in the current phase."""
+        if reason:
+            self.machine.go(phase, reason)
+        self.record.robot_motion_s += self._attempt(phase, action)
+
+    def _attempt(self, phase: str, action: Callable[[], T]) -> T:
+        while True:
+            self._checkpoint()
+            try:
+                missing = self.cell.missing_services()
+                if missing:
+                    raise DependencyLost(missing)
+                result = action()
+            except DependencyLost as lost:
+                if self.cancel_requested:
+                    raise Cancelled(f"cancelled during {phase}") from lost
+                self._pause(phase, lost)
+                continue
+            except StepFailed as exc:
+                self._checkpoint()  # an aborted motion after a cancel is the cancel, not a failure
+                raise JobFailed(f"{phase}: {exc}") from exc
+            self._checkpoint()
+            return result
+
+    def _checkpoint(self) -> None:
+        if self.cancel_requested:
+            raise Cancelled(f"cancelled by request during {self.machine.phase}")
+
+    def _pause(self, phase: str, lost: DependencyLost) -> None:
+        self.cell.stop()
+        names = set(lost.services)
+        timeout = self.policy.dependency_timeout_s
+        self.machine.go("paused", f"{lost}; the arm is stopped, waiting up to {timeout:g} s")
+        missing = self.cell.wait_for_services(names, timeout)
+        self._checkpoint()
+        if missing:
+            raise JobFailed(f"{', '.join(sorted(missing))} did not come back within {timeout:g} s (lost during {phase})")
+        self.machine.go(phase, f"{', '.join(sorted(names))} back; resuming {phase}")

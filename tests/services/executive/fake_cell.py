@@ -1,0 +1,167 @@
+"""A scripted in-memory cell for the executive's pure-logic tests.
+
+It keeps a shelf of tokens as the world, answers scans from it, and lets a test script what goes
+wrong: grasps that fail, books dropped in transit, a person moving a book, services disappearing,
+a cancel that arrives during a motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+from schemas.sorter import ANY, Move
+from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed
+
+THICKNESS = 0.035
+OPEN_WIDTH = 0.08
+SLOTS_PER_ROW = 3
+
+
+def greedy_plan(current: Sequence[str | None], target: Sequence[str | None]) -> Plan:
+    """A small planner for the fake (the real sorter is a separate service): put a misplaced book
+    straight into an empty slot that wants it, else park one in a slot that may stay empty."""
+    shelf, moves = list(current), []
+
+    def misplaced(j: int) -> bool:
+        return shelf[j] is not None and target[j] not in (ANY, shelf[j])
+
+    for _ in range(4 * len(shelf)):
+        if all(misplaced(j) is False for j in range(len(shelf))) and all(
+            shelf[k] == t for k, t in enumerate(target) if t is not None and t != ANY
+        ):
+            return Plan(True, tuple(moves))
+        direct = [(j, k) for k, t in enumerate(target) if shelf[k] is None for j in range(len(shelf)) if misplaced(j) and shelf[j] == t]
+        parking = [k for k, s in enumerate(shelf) if s is None and target[k] in (None, ANY)]
+        if direct:
+            src, dst = direct[0]
+        elif parking and any(misplaced(j) for j in range(len(shelf))):
+            src, dst = next(j for j in range(len(shelf)) if misplaced(j)), parking[0]
+        else:
+            return Plan(False, (), "no book can move towards the target")
+        moves.append(Move(item=shelf[src], src=src, dst=dst))
+        shelf[dst], shelf[src] = shelf[src], None
+    return Plan(False, (), "the fake planner did not converge")
+
+
+def slot_center(slot: int) -> tuple[float, float, float]:
+    row, col = divmod(slot, SLOTS_PER_ROW)
+    return (0.525, 0.15 - 0.15 * col, 0.52 - 0.3 * row)
+
+
+@dataclass
+class FakeCell:
+    shelf: list[str | None]
+    failing_grasps: dict[int, int] = field(default_factory=dict)  # slot -> grasps there that close on nothing
+    slip_after_lift: dict[int, int] = field(default_factory=dict)  # slot -> grasps whose book slips during the lift
+    drops: dict[int, int | None] = field(default_factory=dict)  # pick number -> slot the book falls into (None: off the shelf)
+    on_place: Callable[["FakeCell", int], None] | None = None  # called after the n-th place (0-based)
+    on_call: Callable[["FakeCell", str], None] | None = None  # called at the start of every primitive
+    missing: set[str] = field(default_factory=set)
+    comes_back: bool = True
+    plan_reply: Plan | None = None  # a fixed sorter answer instead of the greedy planner
+    anomalies: tuple[str, ...] = ()
+    calls: list[str] = field(default_factory=list)
+    plans: list[tuple[tuple, tuple]] = field(default_factory=list)
+    stops: int = 0
+    held: str | None = None
+    width: float = OPEN_WIDTH
+    off_shelf: list[str] = field(default_factory=list)
+    picks: int = 0
+    places: int = 0
+
+    def _enter(self, name: str) -> None:
+        self.calls.append(name)
+        if self.on_call is not None:
+            self.on_call(self, name)
+
+    # Cell
+    def view(self, row: int) -> float:
+        self._enter(f"view {row}")
+        return 1.0
+
+    def scan(self, rows: Sequence[int]) -> ShelfScan:
+        self._enter(f"scan {list(rows)}")
+        return ShelfScan(
+            slots=tuple(self.shelf),
+            centroids={k: slot_center(k) for k, s in enumerate(self.shelf) if s is not None},
+            problems=self.anomalies,
+            off_shelf=tuple(self.off_shelf),
+        )
+
+    def plan(self, current, target) -> Plan:
+        self._enter("plan")
+        self.plans.append((tuple(current), tuple(target)))
+        return self.plan_reply or greedy_plan(current, target)
+
+    def move_to_pick(self, slot: int, centroid) -> float:
+        self._enter(f"move_to_pick {slot}")
+        return 2.0
+
+    def grasp(self, slot: int, centroid, item: str) -> GraspResult:
+        self._enter(f"grasp {slot}")
+        if centroid != slot_center(slot) or self.shelf[slot] is None:
+            self.width = 0.0
+            return GraspResult(width=0.0, holding=False, motion_s=1.5)
+        if self.failing_grasps.get(slot, 0) > 0:
+            self.failing_grasps[slot] -= 1
+            self.width = 0.0
+            return GraspResult(width=0.0, holding=False, motion_s=1.5)
+        if self.slip_after_lift.get(slot, 0) > 0:
+            self.slip_after_lift[slot] -= 1
+            self.width = THICKNESS
+            return GraspResult(width=THICKNESS, holding=False, motion_s=1.5)
+        self.held, self.shelf[slot] = self.shelf[slot], None
+        self.width = THICKNESS
+        if self.picks in self.drops:
+            fell_into = self.drops[self.picks]
+            if fell_into is None:
+                self.off_shelf.append(self.held)
+            else:
+                self.shelf[fell_into] = self.held
+            self.held, self.width = None, 0.0
+        self.picks += 1
+        return GraspResult(width=THICKNESS, holding=True, motion_s=1.5)
+
+    def gripper_width(self) -> float:
+        self._enter("gripper_width")
+        return self.width
+
+    def release(self) -> float:
+        self._enter("release")
+        self.width = OPEN_WIDTH
+        return 0.5
+
+    def move_to_place(self, slot: int) -> float:
+        self._enter(f"move_to_place {slot}")
+        return 2.0
+
+    def place(self, slot: int) -> float:
+        self._enter(f"place {slot}")
+        if self.held is None:
+            raise StepFailed("placing with an empty hand")
+        self.shelf[slot], self.held, self.width = self.held, None, OPEN_WIDTH
+        if self.on_place is not None:
+            self.on_place(self, self.places)
+        self.places += 1
+        return 1.5
+
+    def stop(self) -> None:
+        self.stops += 1
+
+    def missing_services(self) -> set[str]:
+        return set(self.missing)
+
+    def wait_for_services(self, names: set[str], timeout_s: float) -> set[str]:
+        self.calls.append(f"wait {sorted(names)}")
+        if self.comes_back:
+            self.missing -= names
+        return names & self.missing
+
+    # helpers for tests
+    def lose(self, service: str) -> None:
+        self.missing.add(service)
+        raise DependencyLost({service}, "no reply")
+
+    def motions(self) -> list[str]:
+        return [c for c in self.calls if c.split()[0] in ("move_to_pick", "grasp", "move_to_place", "place")]

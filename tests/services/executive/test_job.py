@@ -1,0 +1,293 @@
+"""The sort procedure against a scripted cell: normal sorts, grasp retries, drops, disturbances,
+cancellation and lost dependencies."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from schemas.config import BookConfig
+from services.executive.job import (
+    GraspResult,
+    Plan,
+    Policy,
+    SortJob,
+    apply_move,
+    book_thicknesses,
+    grasp_problem,
+    matches_target,
+    width_problem,
+)
+from services.executive.machine import TRANSITIONS
+from tests.services.executive.fake_cell import SLOTS_PER_ROW, THICKNESS, FakeCell, greedy_plan
+
+BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=(THICKNESS, 0.13, 0.2)) for c in "RGB"]
+TARGET = ["R", "G", "B", None, None, None]
+HARD_CASE = ["G", "B", None, "R", None, None]  # the paper's hard case
+
+
+def make_job(cell: FakeCell, target=TARGET, policy: Policy = Policy(), listener=None) -> SortJob:
+    ticks = itertools.count()
+    return SortJob(
+        "job-1",
+        target,
+        cell,
+        BOOKS,
+        SLOTS_PER_ROW,
+        policy=policy,
+        listener=listener,
+        clock=lambda: float(next(ticks)),
+    )
+
+
+def transitions(job: SortJob) -> list[tuple[str, str]]:
+    return [(e.from_phase, e.to_phase) for e in job.machine.events if e.kind == "transition"]
+
+
+def assert_valid_history(job: SortJob) -> None:
+    events = job.machine.events
+    assert [e.seq for e in events] == list(range(len(events)))
+    assert events[0].from_phase == "queued"
+    for src, dst in transitions(job):
+        assert dst in TRANSITIONS[src], f"{src} -> {dst}"
+    assert events[-1].to_phase == job.record.state
+
+
+# pure checks
+
+
+def test_width_problem_tells_closed_open_and_wrong_widths_apart():
+    assert width_problem(0.034, [0.035], 0.006) is None
+    assert "no book between them" in width_problem(0.001, [0.035], 0.006)
+    assert "stayed open" in width_problem(0.08, [0.035], 0.006)
+    assert "matches no book" in width_problem(0.040, [0.03, 0.05], 0.006)
+
+
+def test_grasp_problem_needs_the_book_still_held_after_the_lift():
+    assert grasp_problem(GraspResult(THICKNESS, True, 1.0), [THICKNESS], 0.006) is None
+    assert "not held" in grasp_problem(GraspResult(THICKNESS, False, 1.0), [THICKNESS], 0.006)
+
+
+def test_book_thicknesses_per_class():
+    books = BOOKS + [BookConfig(id="thick_r", cls="R", size=(0.05, 0.13, 0.2))]
+    assert book_thicknesses(books) == {"R": (THICKNESS, 0.05), "G": (THICKNESS,), "B": (THICKNESS,)}
+
+
+def test_matches_target_treats_star_as_dont_care():
+    assert matches_target(["R", "G", None], ["R", "*", None])
+    assert not matches_target(["R", "G", "B"], ["R", "*", None])
+
+
+@pytest.mark.parametrize("layout", [HARD_CASE, ["B", "G", "R", None, None, None], [None, None, None, "R", "G", "B"]])
+def test_greedy_fake_planner_reaches_the_target(layout):
+    plan = greedy_plan(layout, TARGET)
+    shelf = tuple(layout)
+    for move in plan.moves:
+        shelf = apply_move(shelf, move)
+    assert plan.feasible and matches_target(shelf, TARGET)
+
+
+# normal sort
+
+
+def test_normal_sort_succeeds_with_one_verification_per_move():
+    cell = FakeCell(list(HARD_CASE))
+    events = []
+    job = make_job(cell, listener=events.append)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert cell.shelf == TARGET
+    assert record.initial_shelf == HARD_CASE and record.final_shelf == TARGET
+    assert record.moves_done == record.moves_planned == len(record.moves) == 3
+    assert record.replans == 0 and record.grasp_retries == 0
+    # initial scan: 2 captures; after each of the 3 places: 2 captures
+    assert record.scans == 8
+    # view 1 s x 8, per move 2 + 1.5 + 2 + 1.5
+    assert record.robot_motion_s == pytest.approx(8 * 1.0 + 3 * 7.0)
+    assert cell.motions()[:4] == ["move_to_pick 1", "grasp 1", "move_to_place 2", "place 2"]
+    assert_valid_history(job)
+    assert events == job.machine.events
+    assert [e.move.index for e in events if e.kind == "move"] == [0, 1, 2]
+    assert record.started_at is not None and record.finished_at >= record.started_at
+
+
+def test_scans_start_with_the_row_the_arm_already_views():
+    cell = FakeCell(list(HARD_CASE))
+    make_job(cell).run()
+    views = [c for c in cell.calls if c.startswith("view")]
+    # each pass starts with the row of the previous pass's last view: no needless view move
+    assert views[:4] == ["view 0", "view 1", "view 1", "view 0"]
+
+
+def test_already_sorted_shelf_needs_no_motion():
+    cell = FakeCell(list(TARGET))
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded" and record.moves_done == 0
+    assert cell.motions() == []
+    assert ("planning", "final_verification") in transitions(job)
+
+
+# grasp verification and retry
+
+
+def test_failed_grasp_is_retried_from_a_fresh_look_at_the_slot():
+    cell = FakeCell(list(HARD_CASE), failing_grasps={1: 1})
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert record.grasp_retries == 1 and [m.grasp_attempts for m in record.moves] == [2, 1, 1]
+    first = cell.calls.index("grasp 1")
+    assert cell.calls[first + 1 : first + 4] == ["release", "view 0", "scan [0]"]
+    assert ("verifying_grasp", "scanning") in transitions(job)
+    assert ("scanning", "moving_to_pick") in transitions(job)
+
+
+def test_book_slipping_during_the_lift_counts_as_a_failed_grasp():
+    cell = FakeCell(list(HARD_CASE), slip_after_lift={3: 1})
+    record = make_job(cell).run()
+    assert record.state == "succeeded" and record.grasp_retries == 1
+
+
+def test_grasp_retries_are_bounded():
+    cell = FakeCell(list(HARD_CASE), failing_grasps={3: 99})
+    record = make_job(cell, policy=Policy(max_grasp_attempts=3)).run()
+    assert record.state == "failed"
+    assert "could not grasp R in slot 3 in 3 attempts" in record.error
+    assert "no book between them" in record.error
+    assert cell.calls.count("grasp 3") == 3
+
+
+# place verification: drops and disturbances
+
+
+def test_book_dropped_into_another_slot_is_replanned():
+    cell = FakeCell(list(HARD_CASE), drops={0: 4})  # the first book falls into slot 4 on the way
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert cell.shelf == TARGET and record.replans == 1
+    assert "place 2" not in cell.motions()[:4]  # it never tried to place a book it no longer held
+    assert any("dropped in transit" in e.reason for e in job.machine.events)
+    assert cell.plans[1][0] == ("G", None, None, "R", "B", None)
+
+
+def test_book_dropped_off_the_shelf_fails_and_says_so():
+    cell = FakeCell(list(HARD_CASE), drops={1: None})
+    record = make_job(cell).run()
+    assert record.state == "failed"
+    assert "left the shelf" in record.error
+    assert record.state != "succeeded"
+
+
+def test_a_person_moving_a_book_is_noticed_and_replanned():
+    def person(cell: FakeCell, n: int) -> None:
+        if n == 0:  # after the first place, R goes from slot 3 to slot 5
+            cell.shelf[5], cell.shelf[3] = cell.shelf[3], None
+
+    cell = FakeCell(list(HARD_CASE), on_place=person)
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert cell.shelf == TARGET and record.replans == 1
+    replan = next(e for e in job.machine.events if e.to_phase == "planning" and "re-planning" in e.reason)
+    assert "slot 3 shows nothing, expected R; slot 5 shows R, expected empty" in replan.reason
+    assert cell.plans[1][0] == ("G", None, "B", None, None, "R")
+    assert record.moves_planned == record.moves_done
+
+
+def test_replans_are_bounded():
+    def restless_person(cell: FakeCell, n: int) -> None:
+        occupied = [k for k, s in enumerate(cell.shelf) if s is not None]
+        empty = [k for k, s in enumerate(cell.shelf) if s is None]
+        cell.shelf[empty[-1]], cell.shelf[occupied[0]] = cell.shelf[occupied[0]], None
+
+    cell = FakeCell(list(HARD_CASE), on_place=restless_person)
+    record = make_job(cell, policy=Policy(max_replans=2)).run()
+    assert record.state == "failed" and record.replans == 2
+    assert "gave up after 2 re-plans" in record.error
+
+
+def test_unreadable_shelf_fails_before_any_motion():
+    cell = FakeCell(list(HARD_CASE), anomalies=("two_in_slot: slot 2 holds R and G",))
+    record = make_job(cell).run()
+    assert record.state == "failed" and "cannot be read" in record.error and "two_in_slot" in record.error
+    assert cell.motions() == []
+
+
+def test_infeasible_plan_fails_with_the_sorters_reason():
+    cell = FakeCell(list(HARD_CASE), plan_reply=Plan(False, (), "target needs two R, the shelf has one"))
+    record = make_job(cell).run()
+    assert record.state == "failed" and "target needs two R" in record.error
+
+
+def test_a_failing_primitive_fails_the_job_with_the_phase():
+    def unreachable(cell: FakeCell, name: str) -> None:
+        if name == "move_to_place 2":
+            from services.executive.job import StepFailed
+
+            raise StepFailed("unreachable: no IK solution for slot 2")
+
+    record = make_job(FakeCell(list(HARD_CASE), on_call=unreachable)).run()
+    assert record.state == "failed"
+    assert record.error.startswith("moving_to_place: unreachable") and "still holds B" in record.error
+
+
+# cancellation
+
+
+def test_cancel_between_steps_stops_before_the_next_motion():
+    cell = FakeCell(list(HARD_CASE))
+    jobs = []
+    job = make_job(cell, listener=lambda e: jobs[0].cancel() if e.to_phase == "planning" else None)
+    jobs.append(job)
+    record = job.run()
+    assert record.state == "cancelled" and "during planning" in record.error
+    assert cell.motions() == [] and cell.stops >= 1
+    assert_valid_history(job)
+
+
+def test_cancel_during_a_motion_ends_after_it_without_placing():
+    cell = FakeCell(list(HARD_CASE))
+    job = make_job(cell)
+    cell.on_call = lambda c, name: job.cancel() if name == "move_to_place 2" else None
+    record = job.run()
+    assert record.state == "cancelled"
+    assert cell.motions()[-1] == "move_to_place 2" and cell.stops == 1
+    assert "still holds B" in record.error
+
+
+# lost dependencies
+
+
+def test_lost_dependency_pauses_and_resumes():
+    def motion_dies_once(cell: FakeCell, name: str) -> None:
+        if name == "move_to_pick 1" and "wait ['motion']" not in cell.calls:
+            cell.lose("motion")
+
+    cell = FakeCell(list(HARD_CASE), on_call=motion_dies_once)
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert ("moving_to_pick", "paused") in transitions(job) and ("paused", "moving_to_pick") in transitions(job)
+    paused = next(e for e in job.machine.events if e.to_phase == "paused")
+    assert "motion lost" in paused.reason
+    assert cell.stops >= 1
+
+
+def test_dependency_that_stays_away_fails_the_job_with_a_clear_reason():
+    cell = FakeCell(list(HARD_CASE), comes_back=False)
+    cell.on_call = lambda c, name: c.lose("perception") if name == "scan [1]" and c.places == 1 else None
+    record = make_job(cell, policy=Policy(dependency_timeout_s=5)).run()
+    assert record.state == "failed"
+    assert record.error == "perception did not come back within 5 s (lost during verifying_place)"
+
+
+def test_missing_dependency_before_a_step_pauses_without_calling_it():
+    cell = FakeCell(list(HARD_CASE), missing={"sorter"})
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded"
+    assert "wait ['sorter']" in cell.calls
+    assert transitions(job)[0] == ("queued", "scanning") and ("scanning", "paused") in transitions(job)

@@ -1,0 +1,48 @@
+"""The job state machine's transition table and its events."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.executive.machine import ACTIVE_PHASES, PHASES, TRANSITIONS, IllegalTransition, JobMachine, state_of
+
+
+def test_every_phase_is_reachable_from_queued_and_every_active_phase_can_end():
+    reached, frontier = {"queued"}, ["queued"]
+    while frontier:
+        for nxt in TRANSITIONS[frontier.pop()]:
+            if nxt not in reached:
+                reached.add(nxt)
+                frontier.append(nxt)
+    assert reached == set(PHASES)
+    for phase in ACTIVE_PHASES:
+        assert {"failed", "cancelled"} <= TRANSITIONS[phase]
+
+
+def test_terminal_phases_have_no_way_out():
+    for phase in ("succeeded", "failed", "cancelled"):
+        assert TRANSITIONS[phase] == frozenset()
+
+
+def test_success_only_through_final_verification():
+    assert [p for p in PHASES if "succeeded" in TRANSITIONS[p]] == ["final_verification"]
+
+
+def test_transitions_emit_numbered_events_and_illegal_ones_raise():
+    seen = []
+    machine = JobMachine("j", seen.append, clock=lambda: 42.0)
+    machine.go("scanning", "start")
+    with pytest.raises(IllegalTransition, match="scanning -> placing"):
+        machine.go("placing", "skipping ahead")
+    machine.go("failed", "camera gone")
+    assert [(e.seq, e.from_phase, e.to_phase, e.state, e.time) for e in seen] == [
+        (0, "queued", "scanning", "running", 42.0),
+        (1, "scanning", "failed", "failed", 42.0),
+    ]
+    assert machine.events == seen and machine.finished
+
+
+def test_coarse_states():
+    assert state_of("queued") == "queued"
+    assert state_of("grasping") == state_of("paused") == "running"
+    assert state_of("cancelled") == "cancelled"
