@@ -1,0 +1,133 @@
+"""The wrist camera renders what the geometry says: colors where the books are, depth to the millimeter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from schemas.arm import CameraFrame, CaptureRequest
+from schemas.sim import SimFault, SimSettings
+from services.sim_arm.scene import rpy_matrix
+from services.sim_arm.simulator import Simulator
+from sonrt.robot_model import load_arm_model
+from tests.services.sim_arm.scripted import ScriptedArm
+
+LAYOUT = ["R", None, "B", "G", None, None]
+VIEWS = {0: "view_top", 1: "view_bottom"}
+
+
+@pytest.fixture(scope="module")
+def sim() -> Simulator:
+    sim = Simulator()
+    yield sim
+    sim.close()
+
+
+def _images(frame: CameraFrame) -> tuple[np.ndarray, np.ndarray]:
+    h, w = frame.intrinsics.height, frame.intrinsics.width
+    rgb = np.frombuffer(frame.rgb, dtype=np.uint8).reshape(h, w, 3)
+    depth = np.frombuffer(frame.depth, dtype=np.float32).reshape(h, w)
+    return rgb, depth
+
+
+def _camera_pose(sim: Simulator, q: list[float]) -> pin.SE3:
+    """From the joint state and the nominal hand-eye transform, as perception computes it."""
+    arm = load_arm_model()
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, np.array(q))
+    cam = sim.cell.camera
+    return data.oMf[arm.hand_frame_id] * pin.SE3(rpy_matrix(cam.mount_rpy), np.array(cam.mount_xyz))
+
+
+def _project(frame: CameraFrame, camera: pin.SE3, point: np.ndarray) -> tuple[int, int, float]:
+    p = camera.actInv(point)
+    k = frame.intrinsics
+    return int(round(k.fx * p[0] / p[2] + k.cx)), int(round(k.fy * p[1] / p[2] + k.cy)), float(p[2])
+
+
+def _spine_center(sim: Simulator, slot: int) -> np.ndarray:
+    """The middle of the front face of a book standing in `slot`."""
+    x, y, z = sim.cell.shelf.slot_floor(slot)
+    thickness, depth, height = sim.cell.books[0].size
+    return np.array([x - depth / 2, y, z + height / 2])
+
+
+def _nearest_class(sim: Simulator, color: np.ndarray) -> str:
+    """The class whose color has the same dominant channel pattern (shading scales colors, not hues)."""
+    unit = color / (np.linalg.norm(color) + 1e-9)
+    return max(sim.cell.classes, key=lambda c: float(unit @ (np.array(sim.cell.classes[c].rgba[:3]) / np.linalg.norm(sim.cell.classes[c].rgba[:3]))))
+
+
+def _capture_row(sim: Simulator, row: int) -> CameraFrame:
+    sim.reset(layout=LAYOUT)
+    ScriptedArm(sim).joint_move(np.array(getattr(sim.cell.poses, VIEWS[row])))
+    return sim.capture(CaptureRequest(depth=True))
+
+
+@pytest.mark.parametrize("row", [0, 1])
+def test_each_book_appears_with_its_color_and_depth_where_the_geometry_says(sim: Simulator, row: int) -> None:
+    frame = _capture_row(sim, row)
+    rgb, depth = _images(frame)
+    camera = _camera_pose(sim, frame.q)
+    per_row = sim.cell.shelf.slots_per_row
+    for slot in range(row * per_row, (row + 1) * per_row):
+        u, v, z = _project(frame, camera, _spine_center(sim, slot))
+        assert 0 <= u < frame.intrinsics.width and 0 <= v < frame.intrinsics.height, (slot, u, v)
+        patch = rgb[v - 2 : v + 3, u - 2 : u + 3].reshape(-1, 3).astype(float)
+        if LAYOUT[slot] is None:
+            assert np.all(np.abs(depth[v, u] - z) > 0.05), f"slot {slot} is empty but something is at the book's depth"
+            continue
+        assert _nearest_class(sim, np.median(patch, axis=0)) == LAYOUT[slot], (slot, np.median(patch, axis=0))
+        assert depth[v, u] == pytest.approx(z, abs=0.005), slot
+
+
+def test_capture_carries_intrinsics_joint_state_and_sim_time(sim: Simulator) -> None:
+    frame = _capture_row(sim, 0)
+    cam = sim.cell.camera
+    assert (frame.intrinsics.width, frame.intrinsics.height, frame.intrinsics.fx, frame.intrinsics.cx) == (
+        cam.width, cam.height, cam.fx, cam.cx
+    )
+    assert frame.q == pytest.approx(sim.arm_state().q)
+    assert frame.sim_time == sim.sim_time
+    assert sim.capture(CaptureRequest(depth=False)).depth is None
+
+
+def _red_centroid(rgb: np.ndarray) -> np.ndarray:
+    r, g, b = (rgb[..., i].astype(int) for i in range(3))
+    mask = (r > 100) & (r > 2 * g) & (r > 2 * b)
+    assert mask.sum() > 200
+    return np.argwhere(mask).mean(axis=0)[::-1]  # (u, v)
+
+
+def test_camera_mount_fault_moves_the_rendered_camera_not_the_nominal_one(sim: Simulator) -> None:
+    nominal = _red_centroid(_images(_capture_row(sim, 0))[0])
+    # 2 cm along the hand's y axis, which is the optical x axis (image right): the scene shifts left.
+    sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.02, 0.0)))
+    try:
+        shifted = _red_centroid(_images(_capture_row(sim, 0))[0])
+    finally:
+        sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.0, 0.0)))
+    expected_px = sim.cell.camera.fx * 0.02 / 0.55  # the view pose is about 0.55 m from the books
+    assert shifted[0] - nominal[0] == pytest.approx(-expected_px, rel=0.3)
+    assert sim.cell.camera.mount_xyz == (0.05, 0.0, 0.04)
+
+
+def test_depth_noise_and_holes_are_applied_when_configured() -> None:
+    noisy = Simulator(settings=SimSettings(depth_noise=0.002, depth_hole_fraction=0.05, noise_seed=1))
+    clean = Simulator()
+    try:
+        frames = []
+        for s in (noisy, clean):
+            s.reset(layout=LAYOUT)
+            ScriptedArm(s).joint_move(np.array(s.cell.poses.view_top))
+            frames.append(_images(s.capture(CaptureRequest()))[1])
+        d_noisy, d_clean = frames
+        valid = (d_noisy > 0) & (d_clean > 0)
+        holes = np.mean((d_noisy == 0) & (d_clean > 0))
+        assert 0.02 < holes < 0.10
+        error = (d_noisy - d_clean)[valid]
+        assert 0.0005 < np.std(error) < 0.005
+    finally:
+        noisy.close()
+        clean.close()

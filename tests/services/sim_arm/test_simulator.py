@@ -1,0 +1,194 @@
+"""The simulator in real MuJoCo physics: scripted grasps, slips, resets, disturbances and bad requests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
+from schemas.sim import SimFault
+from services.sim_arm.simulator import SimError, Simulator
+from sonrt.robot_model import Q_MAX, V_MAX
+from tests.services.sim_arm.scripted import ScriptedArm
+
+
+@pytest.fixture(scope="module")
+def sim() -> Simulator:
+    return Simulator()
+
+
+def _layout_with(src: int, dst: int) -> list[str | None]:
+    """R in `src`, G and B in two other slots, `dst` empty."""
+    layout: list[str | None] = [None] * 6
+    layout[src] = "R"
+    others = [s for s in range(6) if s not in (src, dst)]
+    layout[others[0]], layout[others[-1]] = "G", "B"
+    return layout
+
+
+@pytest.mark.parametrize("src", range(6))
+def test_scripted_pick_and_place_moves_the_book_upright_into_the_empty_slot(sim: Simulator, src: int) -> None:
+    dst = (src + 4) % 6  # across rows, except 2 -> 0 and 5 -> 3 along a row
+    layout = _layout_with(src, dst)
+    assert sim.reset(layout=layout) == layout
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+
+    assert arm.pick(src, size)
+    assert sim.held_book() == "book_r"
+    arm.place(dst, size)
+
+    expected = list(layout)
+    expected[src], expected[dst] = None, "R"
+    truth = sim.truth()
+    assert truth.layout == expected
+    moved = next(b for b in truth.books if b.id == "book_r")
+    assert moved.slot == dst and moved.upright
+    assert arm.contacts == []  # the hand touched only the book it carried
+
+
+def test_injected_slip_drops_the_book_out_of_its_slot_during_the_transfer(sim: Simulator) -> None:
+    layout = ["R", None, None, None, "G", None]
+    sim.reset(layout=layout)
+    sim.inject_fault(SimFault(slip_next_grasp=True))
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+
+    assert arm.pick(0, size)  # the grasp itself succeeds; the pads let go on the way
+    arm.place(2, size)
+
+    truth = sim.truth()
+    dropped = next(b for b in truth.books if b.id == "book_r")
+    assert dropped.slot is None
+    assert truth.layout == [None, None, None, None, "G", None]
+    assert dropped.position[2] < sim.cell.shelf.row_board_z[1]  # it fell to the floor
+    assert not sim.faults().slip_next_grasp  # the fault was used up by that grasp
+
+
+def test_reset_by_seed_is_deterministic(sim: Simulator) -> None:
+    first = sim.reset(seed=11)
+    positions = [b.position for b in sim.truth().books]
+    sim.reset(seed=3)
+    assert sim.reset(seed=11) == first
+    np.testing.assert_allclose([b.position for b in sim.truth().books], positions, atol=1e-9)
+    layouts = {tuple(sim.reset(seed=s)) for s in range(6)}
+    assert len(layouts) > 1
+    for layout in layouts:
+        assert sorted(t for t in layout if t) == ["B", "G", "R"]
+
+
+def test_reset_with_a_layout_puts_each_book_upright_in_its_slot(sim: Simulator) -> None:
+    layout = ["G", "B", None, "R", None, None]
+    assert sim.reset(layout=layout) == layout
+    truth = sim.truth()
+    for book in truth.books:
+        assert book.upright
+        assert layout[book.slot] == book.color
+        np.testing.assert_allclose(book.position, sim.slot_pose(book.slot, book.id), atol=2e-3)
+    state = sim.arm_state()
+    assert state.q == pytest.approx(sim.cell.poses.home, abs=1e-3)
+    assert state.gripper_width == pytest.approx(0.08, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    "layout, message",
+    [
+        (["R", "R", None, None, None, None], "no more books of class 'R'"),
+        (["X", None, None, None, None, None], "unknown class 'X'"),
+        (["R", None], "a layout has 6 slots"),
+    ],
+)
+def test_reset_rejects_impossible_layouts(sim: Simulator, layout: list, message: str) -> None:
+    with pytest.raises(SimError, match=message):
+        sim.reset(layout=layout)
+
+
+def test_disturb_moves_a_book_like_a_person(sim: Simulator) -> None:
+    sim.reset(layout=["R", "G", None, None, "B", None])
+    assert sim.disturb(0, 5) == [None, "G", None, None, "B", "R"]
+    assert sim.truth().layout == [None, "G", None, None, "B", "R"]
+
+
+@pytest.mark.parametrize(
+    "src, dst, message",
+    [(2, 3, "slot 2 holds no upright book"), (0, 1, "slot 1 is occupied"), (0, 6, "outside 0..5"), (0, 0, "same slot")],
+)
+def test_disturb_rejects_bad_moves(sim: Simulator, src: int, dst: int, message: str) -> None:
+    sim.reset(layout=["R", "G", None, None, "B", None])
+    with pytest.raises(SimError, match=message):
+        sim.disturb(src, dst)
+    assert sim.truth().layout == ["R", "G", None, None, "B", None]
+
+
+def _trajectory(start: list[float], goal: np.ndarray, duration: float) -> JointTrajectory:
+    return JointTrajectory(
+        samples=[TrajectorySample(t=0.0, q=list(start)), TrajectorySample(t=duration, q=goal.tolist())]
+    )
+
+
+def test_execute_rejects_position_limit_violations_at_once(sim: Simulator) -> None:
+    sim.reset(seed=0)
+    start = sim.arm_state()
+    goal = np.array(start.q)
+    goal[3] = Q_MAX[3] + 0.1
+    reply = sim.execute(_trajectory(start.q, goal, 2.0))
+    assert not reply.ok and "panda_joint4" in reply.error and "outside its limits" in reply.error
+    assert reply.duration_s == 0.0 and sim.sim_time == start.sim_time
+
+
+def test_execute_rejects_velocity_limit_violations_at_once(sim: Simulator) -> None:
+    sim.reset(seed=0)
+    start = sim.arm_state()
+    goal = np.array(start.q)
+    goal[0] += 0.5
+    reply = sim.execute(_trajectory(start.q, goal, 0.5 / (V_MAX[0] * 1.5)))
+    assert not reply.ok and "panda_joint1" in reply.error and "over its limit" in reply.error
+    assert sim.sim_time == start.sim_time
+
+
+def test_execute_rejects_a_trajectory_that_starts_away_from_the_arm(sim: Simulator) -> None:
+    sim.reset(seed=0)
+    start = np.array(sim.arm_state().q)
+    reply = sim.execute(_trajectory((start + 0.3).tolist(), start + 0.3, 2.0))
+    assert not reply.ok and "starts 0.300 rad from the arm's position" in reply.error
+
+
+def test_execute_tracks_a_smooth_motion_and_reports_the_error(sim: Simulator) -> None:
+    sim.reset(seed=0)
+    start = np.array(sim.arm_state().q)
+    goal = start + np.array([0.4, 0.2, -0.3, 0.3, 0.2, -0.2, 0.5])
+    samples = []
+    for s in np.linspace(0.0, 1.0, 51):
+        blend, rate = 3 * s**2 - 2 * s**3, (6 * s - 6 * s**2) / 2.0
+        samples.append(TrajectorySample(t=2.0 * s, q=(start + blend * (goal - start)).tolist(), dq=(rate * (goal - start)).tolist()))
+    reply = sim.execute(JointTrajectory(samples=samples))
+    assert reply.ok and reply.error is None
+    assert reply.final_q == pytest.approx(goal.tolist(), abs=2e-3)
+    assert 0.0 < reply.max_tracking_error < 0.01
+    assert 1.99 <= reply.duration_s <= 2.6
+
+
+def test_execute_reports_contacts_with_the_shelf(sim: Simulator) -> None:
+    sim.reset(layout=[None] * 6)
+    arm = ScriptedArm(sim)
+    grasp = arm.grasp_point(1, sim.cell.books[0].size)
+    arm.joint_move(arm.ik(grasp - [0.12, 0, 0], None))
+    arm.line_to(grasp)
+    assert arm.contacts == []
+    arm.line_to(grasp - [0, 0, grasp[2] - sim.cell.shelf.row_board_z[0] + 0.01])  # fingers 1 cm into the board
+    parts = {(c.robot_part, c.other) for c in arm.contacts}
+    assert ("panda_leftfinger", "shelf_board0") in parts, parts
+
+
+def test_grasp_on_nothing_closes_and_holds_nothing(sim: Simulator) -> None:
+    sim.reset(layout=[None] * 6)
+    reply = sim.gripper_grasp(GripperGrasp(width=0.035, force=30.0))
+    assert not reply.holding
+    assert reply.width < 0.002
+
+
+def test_gripper_move_reaches_the_width(sim: Simulator) -> None:
+    sim.reset(layout=[None] * 6)
+    reply = sim.gripper_move(GripperMove(width=0.05, speed=0.1))
+    assert reply.width == pytest.approx(0.05, abs=1e-3)
+    assert not reply.holding
