@@ -1,0 +1,101 @@
+"""sim_arm on the bus: the robot's interface (state, execute, gripper, camera) and the sim's own (reset,
+truth, disturb, fault).
+
+One physics thread owns the simulator. Queryable handlers hand their work to it and wait, so requests
+never mutate the simulation concurrently; between requests the thread lets sim time pass at the wall
+clock's pace, and arm state is published from inside the physics loop at 100 Hz of sim time.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from concurrent.futures import Future
+from typing import Callable, TypeVar
+
+from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
+from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimSettings, SimTruthRequest
+from services.sim_arm.simulator import SimError, Simulator
+from sonrt.bus import ServiceError
+
+STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
+IDLE_SLICE_S = 0.02  # wall time the idle loop waits for work before it advances physics
+T = TypeVar("T")
+
+
+class PhysicsThread:
+    """Runs jobs on the simulator one at a time; idles physics in between."""
+
+    def __init__(self, sim: Simulator):
+        self.sim = sim
+        self._jobs: queue.Queue[tuple[Callable[[], object], Future] | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._run, name="sim_arm:physics", daemon=True)
+        self._thread.start()
+
+    def call(self, job: Callable[[], T]) -> T:
+        future: Future = Future()
+        self._jobs.put((job, future))
+        return future.result()
+
+    def stop(self) -> None:
+        self._jobs.put(None)
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        last = time.monotonic()
+        while True:
+            try:
+                item = self._jobs.get(timeout=IDLE_SLICE_S)
+            except queue.Empty:
+                now = time.monotonic()
+                self.sim.idle(min(now - last, 0.1))  # time passes between requests, as in a real cell
+                last = now
+                continue
+            if item is None:
+                return
+            job, future = item
+            try:
+                future.set_result(job())
+            except BaseException as exc:  # handed to the waiting handler, which answers with an error
+                future.set_exception(exc)
+            last = time.monotonic()
+
+
+def setup(node) -> Callable[[], None]:
+    sim = Simulator(settings=SimSettings.from_env())
+    state = node.publisher(node.keys.arm_state)
+    sim.add_step_listener(lambda: state.put(sim.arm_state()), STATE_PERIOD_S)
+    physics = PhysicsThread(sim)
+    keys = node.keys
+
+    def on_physics(work: Callable[[T], object]) -> Callable[[T], object]:
+        def handler(request: T) -> object:
+            try:
+                return physics.call(lambda: work(request))
+            except SimError as exc:
+                raise ServiceError("invalid_request", str(exc)) from exc
+
+        return handler
+
+    node.queryable(keys.arm_execute, JointTrajectory, on_physics(sim.execute))
+    node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
+    node.queryable(keys.gripper_grasp, GripperGrasp, on_physics(sim.gripper_grasp))
+    node.queryable(keys.camera_capture, CaptureRequest, on_physics(sim.capture))
+    node.queryable(
+        keys.sim_reset, SimReset, on_physics(lambda r: LayoutReply(layout=sim.reset(layout=r.layout, seed=r.seed)))
+    )
+    node.queryable(keys.sim_truth, SimTruthRequest, on_physics(lambda _r: sim.truth()))
+    node.queryable(keys.sim_disturb, SimDisturb, on_physics(lambda r: LayoutReply(layout=sim.disturb(r.src, r.dst))))
+
+    def inject(fault: SimFault) -> FaultReply:
+        sim.inject_fault(fault)
+        return sim.faults()
+
+    node.queryable(keys.sim_fault, SimFault, on_physics(inject))
+
+    def cleanup() -> None:
+        physics.stop()
+        sim.close()
+
+    return cleanup

@@ -1,0 +1,114 @@
+"""sim_arm as a user runs it: a real process behind `sonrt up sim_arm`, used over Zenoh."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from schemas.arm import (
+    ArmState,
+    CameraFrame,
+    CaptureRequest,
+    ExecuteReply,
+    GripperGrasp,
+    GripperReply,
+    JointTrajectory,
+    TrajectorySample,
+)
+from schemas.keys import Keys
+from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
+from sonrt.bus import RequestFailed, open_session, request
+from tests.conftest import Launched, free_tcp_endpoint
+
+pytestmark = pytest.mark.e2e
+CELL = "simtest"
+KEYS = Keys(CELL)
+
+
+@pytest.fixture(scope="module")
+def session():
+    endpoint = free_tcp_endpoint()
+    cell = Launched(["up", "sim_arm", "--listen", endpoint], env={"SONRT_CELL": CELL})
+    try:
+        cell.expect(r"all services up")
+        session = open_session(connect=[endpoint])
+        try:
+            yield session
+        finally:
+            session.close()
+    finally:
+        cell.stop()
+
+
+def test_reset_truth_and_disturb(session) -> None:
+    layout = ["G", "B", None, "R", None, None]
+    assert request(session, KEYS.sim_reset, SimReset(layout=layout), LayoutReply).layout == layout
+    truth = request(session, KEYS.sim_truth, SimTruthRequest(), SimTruth)
+    assert truth.layout == layout and {b.color for b in truth.books} == {"R", "G", "B"}
+    moved = request(session, KEYS.sim_disturb, SimDisturb(src=3, dst=5), LayoutReply)
+    assert moved.layout == ["G", "B", None, None, None, "R"]
+
+
+def test_bad_requests_get_errors_and_the_service_lives_on(session) -> None:
+    request(session, KEYS.sim_reset, SimReset(layout=["R", None, None, None, None, None]), LayoutReply)
+    with pytest.raises(RequestFailed, match="slot 4 holds no upright book") as err:
+        request(session, KEYS.sim_disturb, SimDisturb(src=4, dst=5), LayoutReply)
+    assert err.value.kind == "invalid_request"
+    with pytest.raises(RequestFailed, match="no more books of class 'R'"):
+        request(session, KEYS.sim_reset, SimReset(layout=["R", "R", None, None, None, None]), LayoutReply)
+    with pytest.raises(RequestFailed) as err:  # a payload that is not a GripperGrasp at all
+        request(session, KEYS.gripper_grasp, SimDisturb(src=0, dst=1), GripperReply)
+    assert err.value.kind == "invalid_request"
+    assert request(session, KEYS.sim_truth, SimTruthRequest(), SimTruth).layout[0] == "R"
+
+
+class StateLog:
+    """Arm states as they arrive on the bus."""
+
+    def __init__(self) -> None:
+        self.states: list[ArmState] = []
+        self._arrived = threading.Condition()
+
+    def __call__(self, sample) -> None:
+        with self._arrived:
+            self.states.append(ArmState.model_validate_json(sample.payload.to_bytes()))
+            self._arrived.notify_all()
+
+    def latest(self, timeout_s: float = 5.0) -> ArmState:
+        with self._arrived:
+            assert self._arrived.wait_for(lambda: self.states, timeout=timeout_s), "no arm state published"
+            return self.states[-1]
+
+
+def test_state_is_published_at_50_hz_of_sim_time_while_executing(session) -> None:
+    request(session, KEYS.sim_reset, SimReset(seed=1), LayoutReply)
+    log = StateLog()
+    subscriber = session.declare_subscriber(KEYS.arm_state, log)
+    try:
+        start = np.array(log.latest().q)
+        begun = log.latest().sim_time
+        goal = start + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        traj = JointTrajectory(samples=[TrajectorySample(t=1.0, q=goal.tolist())])
+        reply = request(session, KEYS.arm_execute, traj, ExecuteReply, timeout_s=30.0)
+        assert reply.ok and reply.final_q[0] == pytest.approx(goal[0], abs=2e-3)
+        bad = JointTrajectory(samples=[TrajectorySample(t=0.01, q=(goal + 1.0).tolist())])
+        rejected = request(session, KEYS.arm_execute, bad, ExecuteReply)
+        assert not rejected.ok and "over its limit" in rejected.error
+        ended = log.latest().sim_time
+    finally:
+        subscriber.undeclare()
+    times = [s.sim_time for s in log.states if begun <= s.sim_time <= ended]
+    assert ended - begun >= 1.0 and len(times) >= 50 * (ended - begun)
+    assert max(np.diff(times)) <= 0.02 + 1e-9
+
+
+def test_grasp_capture_and_fault(session) -> None:
+    request(session, KEYS.sim_reset, SimReset(layout=[None] * 6), LayoutReply)
+    grasp = request(session, KEYS.gripper_grasp, GripperGrasp(width=0.03), GripperReply)
+    assert not grasp.holding and grasp.width < 0.002
+    frame = request(session, KEYS.camera_capture, CaptureRequest(), CameraFrame, timeout_s=10.0)
+    assert len(frame.depth) == 4 * frame.intrinsics.width * frame.intrinsics.height
+    faults = request(session, KEYS.sim_fault, SimFault(slip_next_grasp=True, depth_noise=0.003), FaultReply)
+    assert faults.slip_next_grasp and faults.depth_noise == 0.003
