@@ -1,0 +1,122 @@
+"""The REST API (FastAPI): start a sort, follow it, cancel it, read the shelf and the cell's health.
+
+Every error answer is `{"error": "<what is wrong>"}`: 400 for a body that is not JSON, 422 for a
+target the cell cannot reach, 404 for an unknown job, 409 while another job is active, 503 when the
+sorter cannot be asked. OpenAPI docs are at /docs.
+"""
+
+from __future__ import annotations
+
+from typing import Iterator
+
+from fastapi import FastAPI, Header, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, StreamingResponse
+
+from schemas.executive import ApiError, Health, JobEvent, JobList, JobRecord, ShelfView, SortAccepted, SortRequest
+from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
+
+_ERRORS = {
+    400: {"model": ApiError, "description": "the body is not valid JSON"},
+    404: {"model": ApiError, "description": "no job with this id"},
+    409: {"model": ApiError, "description": "another job is active, or the job already ended"},
+    422: {"model": ApiError, "description": "wrong length, unknown class, or a target the sorter calls infeasible"},
+    503: {"model": ApiError, "description": "the sorter cannot be reached to check the target"},
+}
+
+
+def _error(status: int, message: str) -> JSONResponse:
+    return JSONResponse(status_code=status, content=ApiError(error=message).model_dump())
+
+
+def _describe(exc: RequestValidationError) -> tuple[int, str]:
+    problems, status = [], 422
+    for err in exc.errors():
+        if err.get("type") == "json_invalid":
+            status = 400
+        where = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
+        problems.append(f"{where}: {err.get('msg')}")
+    return status, "; ".join(problems)
+
+
+def _sse(event: JobEvent | None) -> str:
+    if event is None:
+        return ": keep-alive\n\n"
+    return f"id: {event.seq}\nevent: {event.kind}\ndata: {event.model_dump_json()}\n\n"
+
+
+def create_app(runner: JobRunner) -> FastAPI:
+    app = FastAPI(
+        title="sonrt executive",
+        description="Sorts the shelf: scan, plan, pick and place with verification; jobs, events and the cell's health.",
+        version="0.1.0",
+    )
+
+    @app.exception_handler(RequestValidationError)
+    def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        return _error(*_describe(exc))
+
+    @app.post("/sort", status_code=202, response_model=SortAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
+    def sort(body: SortRequest | None = None):
+        """Start a sort job; without a target the cell config's default target is used."""
+        try:
+            record = runner.submit(body.target if body is not None else None)
+        except InvalidTarget as exc:
+            return _error(422, str(exc))
+        except Busy as exc:
+            return _error(409, str(exc))
+        except Unavailable as exc:
+            return _error(503, str(exc))
+        return SortAccepted(job_id=record.job_id, state=record.state)
+
+    @app.get("/jobs", response_model=JobList)
+    def jobs(limit: int = 100):
+        """Jobs, newest first."""
+        return JobList(jobs=runner.jobs(limit))
+
+    @app.get("/jobs/{job_id}", response_model=JobRecord, responses={404: _ERRORS[404]})
+    def job(job_id: str):
+        try:
+            return runner.get(job_id)
+        except NotFound:
+            return _error(404, f"no job {job_id!r}")
+
+    @app.get("/jobs/{job_id}/events", responses={404: _ERRORS[404], 200: {"content": {"text/event-stream": {}}}})
+    def events(job_id: str, last_event_id: int | None = Header(None)):
+        """Server-sent events, one per transition (`event: transition`) and per finished move
+        (`event: move`), until the job ends; `Last-Event-ID` resumes after that event."""
+        try:
+            stream = runner.follow(job_id, after_seq=-1 if last_event_id is None else last_event_id)
+            first = next(stream, None)
+        except NotFound:
+            return _error(404, f"no job {job_id!r}")
+
+        def body() -> Iterator[str]:
+            if first is not None:
+                yield _sse(first)
+            for event in stream:
+                yield _sse(event)
+
+        return StreamingResponse(body(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"})
+
+    @app.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobRecord, responses={k: _ERRORS[k] for k in (404, 409)})
+    def cancel(job_id: str):
+        """Ask the active job to stop: the arm finishes or aborts its motion and the job ends `cancelled`."""
+        try:
+            return runner.cancel(job_id)
+        except NotFound:
+            return _error(404, f"no job {job_id!r}")
+        except AlreadyFinished as exc:
+            return _error(409, str(exc))
+
+    @app.get("/shelf", response_model=ShelfView)
+    def shelf():
+        """The shelf as last perceived by a job's scan (never simulation truth)."""
+        return runner.shelf()
+
+    @app.get("/health", response_model=Health)
+    def health():
+        """Which services the executive depends on have their liveliness token on the bus."""
+        return runner.health()
+
+    return app

@@ -1,0 +1,226 @@
+"""The job runner: one sort job at a time on its own thread, its record and events stored and fanned out.
+
+No Zenoh and no HTTP here: the API calls it, and it calls a `Cell` and a `publish` function, so the
+whole of it runs in tests with a fake cell.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from typing import Callable, Iterator, Sequence
+
+from schemas.config import CellConfig
+from schemas.executive import Health, JobEvent, JobRecord, ShelfView, TargetToken
+from schemas.sorter import ANY
+from services.executive.job import Cell, DependencyLost, Policy, ShelfScan, SortJob, StepFailed, shelf_text
+
+log = logging.getLogger("sonrt.executive")
+
+
+class InvalidTarget(ValueError):
+    """A target the cell can never reach: wrong length, unknown class, or infeasible per the sorter."""
+
+
+class Busy(RuntimeError):
+    def __init__(self, job_id: str):
+        super().__init__(f"job {job_id} is still active; cancel it or wait until it ends")
+        self.job_id = job_id
+
+
+class Unavailable(RuntimeError):
+    """A service needed to accept the request is not reachable."""
+
+
+class NotFound(KeyError):
+    pass
+
+
+class AlreadyFinished(RuntimeError):
+    def __init__(self, record: JobRecord):
+        super().__init__(f"job {record.job_id} already ended {record.state}")
+        self.record = record
+
+
+def target_problem(target: Sequence[TargetToken], config: CellConfig) -> str | None:
+    """Why a target cannot be a target of this cell, before asking the sorter."""
+    n = config.shelf.num_slots
+    if len(target) != n:
+        return f"target has {len(target)} slots, the shelf has {n}"
+    for k, token in enumerate(target):
+        if token is not None and token != ANY and token not in config.classes:
+            return f"target[{k}] = {token!r} is not a known class (known: {', '.join(sorted(config.classes))}, null, \"*\")"
+    return None
+
+
+def assumed_shelf(config: CellConfig) -> list[str | None]:
+    """The config's book set in the first slots: what the shelf holds, up to order, before any scan."""
+    books = [b.cls for b in config.books][: config.shelf.num_slots]
+    return books + [None] * (config.shelf.num_slots - len(books))
+
+
+class JobRunner:
+    def __init__(
+        self,
+        cell: Cell,
+        config: CellConfig,
+        store,
+        dependencies: Sequence[str],
+        publish: Callable[[JobEvent], None] | None = None,
+        policy: Policy = Policy(),
+        new_id: Callable[[], str] = lambda: uuid.uuid4().hex[:12],
+    ):
+        self.cell = cell
+        self.config = config
+        self.store = store
+        self.dependencies = tuple(dependencies)
+        self.policy = policy
+        self._publish = publish
+        self._new_id = new_id
+        self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._job: SortJob | None = None
+        self._thread: threading.Thread | None = None
+        self._shelf = ShelfView(slots=None)
+        interrupted = store.fail_unfinished("the executive stopped while this job was active")
+        if interrupted:
+            log.warning("marked %d interrupted job(s) failed: %s", len(interrupted), ", ".join(interrupted))
+
+    # requests
+    def submit(self, target: Sequence[TargetToken] | None) -> JobRecord:
+        target = list(self.config.default_target if target is None else target)
+        problem = target_problem(target, self.config)
+        if problem:
+            raise InvalidTarget(problem)
+        with self._lock:
+            if self._job is not None and not self._job.machine.finished:
+                raise Busy(self._job.record.job_id)
+        self._check_feasible(target)
+        with self._lock:
+            if self._job is not None and not self._job.machine.finished:  # another POST won the race
+                raise Busy(self._job.record.job_id)
+            job = SortJob(
+                self._new_id(),
+                target,
+                self.cell,
+                self.config.books,
+                self.config.shelf.slots_per_row,
+                policy=self.policy,
+                listener=self._on_event,
+                on_scan=lambda scan: self._on_scan(job.record.job_id, scan),
+            )
+            self._job = job
+            self.store.save(job.record)
+            accepted = job.record.model_copy(deep=True)  # before the thread moves it on
+            self._thread = threading.Thread(target=job.run, name=f"job-{job.record.job_id}", daemon=True)
+            self._thread.start()
+            return accepted
+
+    def _check_feasible(self, target: list[TargetToken]) -> None:
+        """Ask the sorter about the last perceived shelf (or the config's book set before any scan)."""
+        current = self._shelf.slots or assumed_shelf(self.config)
+        try:
+            plan = self.cell.plan(current, target)
+        except (DependencyLost, StepFailed) as exc:
+            raise Unavailable(f"cannot check the target with the sorter: {exc}") from exc
+        if not plan.feasible:
+            raise InvalidTarget(f"the sorter finds no way from {shelf_text(current)} to {shelf_text(target)}: {plan.reason}")
+
+    def get(self, job_id: str) -> JobRecord:
+        with self._lock:
+            if self._job is not None and self._job.record.job_id == job_id:
+                return self._job.record.model_copy(deep=True)
+        record = self.store.get(job_id)
+        if record is None:
+            raise NotFound(job_id)
+        return record
+
+    def jobs(self, limit: int = 100) -> list[JobRecord]:
+        records = self.store.list(limit)
+        with self._lock:
+            live = self._job.record.model_copy(deep=True) if self._job is not None else None
+        return [live if live is not None and r.job_id == live.job_id else r for r in records]
+
+    def cancel(self, job_id: str) -> JobRecord:
+        with self._lock:
+            job = self._job if self._job is not None and self._job.record.job_id == job_id else None
+        if job is None:
+            raise AlreadyFinished(self.get(job_id))  # get raises NotFound for an unknown id
+        if job.machine.finished:
+            raise AlreadyFinished(job.record.model_copy(deep=True))
+        job.cancel()
+        return job.record.model_copy(deep=True)
+
+    def follow(self, job_id: str, after_seq: int = -1, keepalive_s: float = 15.0) -> Iterator[JobEvent | None]:
+        """The job's events from `after_seq` on, as they happen, until it ends; None every
+        `keepalive_s` without news (for a keep-alive on the stream)."""
+        self.get(job_id)  # raises NotFound
+        while True:
+            with self._lock:
+                live = self._job if self._job is not None and self._job.record.job_id == job_id else None
+                if live is None:
+                    break
+                # `finished` first: once it is true the terminal event is already in the list
+                finished = live.machine.finished
+                if not finished and len(live.machine.events) <= after_seq + 1:
+                    self._changed.wait(keepalive_s)
+                    finished = live.machine.finished
+                fresh = live.machine.events[after_seq + 1 :]
+            if not fresh and not finished:
+                yield None
+            for event in fresh:
+                after_seq = event.seq
+                yield event
+            if finished:
+                return
+        yield from self.store.events(job_id, after_seq)  # an earlier job: everything is in the store
+
+    def shelf(self) -> ShelfView:
+        with self._lock:
+            return self._shelf.model_copy(deep=True)
+
+    def health(self) -> Health:
+        missing = self.cell.missing_services()
+        alive = {name: name not in missing for name in self.dependencies}
+        with self._lock:
+            active = self._job.record.job_id if self._job is not None and not self._job.machine.finished else None
+        return Health(ok=all(alive.values()), alive=alive, active_job=active)
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the active job's thread to end; True if it has."""
+        thread = self._thread
+        if thread is None:
+            return True
+        thread.join(timeout_s)
+        return not thread.is_alive()
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Cancel an active job and wait for it to stop."""
+        with self._lock:
+            job = self._job
+        if job is not None and not job.machine.finished:
+            job.cancel()
+        self.wait(timeout_s)
+
+    # from the job thread
+    def _on_event(self, event: JobEvent) -> None:
+        with self._lock:
+            job = self._job
+        if job is not None:
+            self.store.save(job.record)
+        self.store.add_event(event)
+        if self._publish is not None:
+            try:
+                self._publish(event)
+            except Exception:  # the bus going away must not stop the job
+                log.exception("could not publish event %d of job %s", event.seq, event.job_id)
+        with self._changed:
+            self._changed.notify_all()
+
+    def _on_scan(self, job_id: str, scan: ShelfScan) -> None:
+        problems = list(scan.problems) + [f"{cls} seen outside every slot" for cls in scan.off_shelf]
+        view = ShelfView(slots=list(scan.slots), problems=problems, perceived_at=time.time(), job_id=job_id)
+        with self._lock:
+            self._shelf = view

@@ -1,0 +1,103 @@
+"""Job history in SQLite (stdlib sqlite3), so a restart of the executive keeps it.
+
+The database is `SONRT_EXECUTIVE_DB`, by default `~/.sonrt/executive.sqlite3` (outside the repo, so a
+checkout, a container volume or a test's tmp dir can each hold their own). Records and events are
+stored as their JSON; the few columns beside them are for ordering and lookup.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord
+
+DEFAULT_DB = Path.home() / ".sonrt" / "executive.sqlite3"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    job_id TEXT PRIMARY KEY,
+    created_at REAL NOT NULL,
+    state TEXT NOT NULL,
+    record TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS events (
+    job_id TEXT NOT NULL,
+    seq INTEGER NOT NULL,
+    event TEXT NOT NULL,
+    PRIMARY KEY (job_id, seq)
+);
+"""
+
+
+def db_path() -> Path:
+    return Path(os.environ.get("SONRT_EXECUTIVE_DB") or DEFAULT_DB)
+
+
+class JobStore:
+    """Thread-safe: the job thread writes while API threads read."""
+
+    def __init__(self, path: str | Path | None = None):
+        self.path = Path(path) if path else db_path()
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(self.path, check_same_thread=False)
+        with self._lock, self._db:
+            self._db.executescript(_SCHEMA)
+
+    def save(self, record: JobRecord) -> None:
+        with self._lock, self._db:
+            self._db.execute(
+                "INSERT INTO jobs (job_id, created_at, state, record) VALUES (?, ?, ?, ?) "
+                "ON CONFLICT(job_id) DO UPDATE SET state = excluded.state, record = excluded.record",
+                (record.job_id, record.created_at, record.state, record.model_dump_json()),
+            )
+
+    def add_event(self, event: JobEvent) -> None:
+        with self._lock, self._db:
+            self._db.execute(
+                "INSERT OR REPLACE INTO events (job_id, seq, event) VALUES (?, ?, ?)",
+                (event.job_id, event.seq, event.model_dump_json()),
+            )
+
+    def get(self, job_id: str) -> JobRecord | None:
+        with self._lock:
+            row = self._db.execute("SELECT record FROM jobs WHERE job_id = ?", (job_id,)).fetchone()
+        return JobRecord.model_validate_json(row[0]) if row else None
+
+    def list(self, limit: int = 100) -> list[JobRecord]:
+        """Newest first."""
+        with self._lock:
+            rows = self._db.execute("SELECT record FROM jobs ORDER BY created_at DESC LIMIT ?", (limit,)).fetchall()
+        return [JobRecord.model_validate_json(r[0]) for r in rows]
+
+    def events(self, job_id: str, after_seq: int = -1) -> list[JobEvent]:
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT event FROM events WHERE job_id = ? AND seq > ? ORDER BY seq", (job_id, after_seq)
+            ).fetchall()
+        return [JobEvent.model_validate_json(r[0]) for r in rows]
+
+    def fail_unfinished(self, reason: str) -> list[str]:
+        """Mark jobs a previous executive left running as failed (it cannot know what the arm did since)."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT record FROM jobs WHERE state NOT IN (%s)" % ",".join("?" * len(TERMINAL_STATES)),
+                tuple(TERMINAL_STATES),
+            ).fetchall()
+        failed = []
+        for (text,) in rows:
+            record = JobRecord.model_validate_json(text)
+            record.state = record.phase = "failed"
+            record.error = reason
+            record.finished_at = time.time()
+            self.save(record)
+            failed.append(record.job_id)
+        return failed
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()

@@ -1,0 +1,203 @@
+"""The REST API over the job runner with a scripted cell: jobs, events, bad input, busy, cancel, restart."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+from fastapi.testclient import TestClient
+
+from services.executive.api import create_app
+from services.executive.job import DependencyLost, Plan
+from services.executive.runner import JobRunner
+from services.executive.store import JobStore
+from sonrt.config import load_cell_config
+from tests.services.executive.fake_cell import FakeCell
+
+HARD_CASE = ["G", "B", None, "R", None, None]
+TARGET = ["R", "G", "B", None, None, None]
+DEPENDENCIES = ("sim_arm", "motion", "perception", "sorter")
+WAIT_S = 10.0
+
+
+class Gate:
+    """Holds the job at one primitive until the test opens it."""
+
+    def __init__(self, at: str):
+        self.at, self.reached, self.opened = at, threading.Event(), threading.Event()
+
+    def __call__(self, cell: FakeCell, name: str) -> None:
+        if name == self.at and not self.opened.is_set():
+            self.reached.set()
+            assert self.opened.wait(WAIT_S), "the test never opened the gate"
+
+
+@pytest.fixture
+def cell():
+    return FakeCell(list(HARD_CASE))
+
+
+@pytest.fixture
+def runner(cell, tmp_path):
+    store = JobStore(tmp_path / "jobs.sqlite3")
+    runner = JobRunner(cell, load_cell_config(), store, DEPENDENCIES)
+    yield runner
+    runner.close()
+    store.close()
+
+
+@pytest.fixture
+def client(runner):
+    return TestClient(create_app(runner))
+
+
+def finish(runner: JobRunner) -> None:
+    assert runner.wait(WAIT_S), "the job did not end"
+
+
+def sse_events(text: str) -> list[dict]:
+    return [json.loads(line[len("data: ") :]) for line in text.splitlines() if line.startswith("data: ")]
+
+
+def test_sort_runs_to_success_and_reports_everything(client, runner, cell):
+    answer = client.post("/sort", json={"target": TARGET})
+    assert answer.status_code == 202
+    job_id = answer.json()["job_id"]
+    assert answer.json()["state"] == "queued"
+    finish(runner)
+    job = client.get(f"/jobs/{job_id}").json()
+    assert job["state"] == "succeeded" and job["error"] is None
+    assert job["initial_shelf"] == HARD_CASE and job["final_shelf"] == TARGET and job["target"] == TARGET
+    assert job["moves_planned"] == job["moves_done"] == 3 and job["replans"] == 0 and job["grasp_retries"] == 0
+    assert job["robot_motion_s"] > 0 and job["finished_at"] >= job["started_at"]
+    assert [j["job_id"] for j in client.get("/jobs").json()["jobs"]] == [job_id]
+    assert client.get("/shelf").json()["slots"] == TARGET
+    events = sse_events(client.get(f"/jobs/{job_id}/events").text)
+    assert events[0]["from_phase"] == "queued" and events[-1]["to_phase"] == "succeeded"
+    assert [e["move"]["src"] for e in events if e["kind"] == "move"] == [1, 0, 3]
+    resumed = sse_events(client.get(f"/jobs/{job_id}/events", headers={"Last-Event-ID": str(events[-3]["seq"])}).text)
+    assert resumed == events[-2:]
+
+
+def test_default_target_comes_from_the_config(client, runner):
+    job_id = client.post("/sort").json()["job_id"]
+    finish(runner)
+    assert client.get(f"/jobs/{job_id}").json()["target"] == load_cell_config().default_target
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "message"),
+    [
+        (b'{"target": [', 400, "JSON"),
+        (json.dumps({"target": ["R", "G", "B", None, None]}).encode(), 422, "target has 5 slots, the shelf has 6"),
+        (json.dumps({"target": ["R", "G", "Y", None, None, None]}).encode(), 422, "target[2] = 'Y' is not a known class"),
+        (json.dumps({"target": "RGB"}).encode(), 422, "target"),
+        (json.dumps({"target": TARGET, "speed": 2}).encode(), 422, "speed"),
+        (json.dumps({"target": ["R", "R", "B", None, None, None]}).encode(), 422, "the sorter finds no way"),
+    ],
+)
+def test_bad_input_gets_a_clear_4xx(client, runner, body, status, message):
+    answer = client.post("/sort", content=body, headers={"content-type": "application/json"})
+    assert answer.status_code == status
+    assert message in answer.json()["error"]
+    assert client.get("/jobs").json()["jobs"] == []
+
+
+def test_second_post_while_busy_is_refused_and_the_running_job_is_undisturbed(client, runner, cell):
+    gate = Gate("grasp 1")
+    cell.on_call = gate
+    job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    assert gate.reached.wait(WAIT_S)
+    busy = client.post("/sort", json={"target": TARGET})
+    assert busy.status_code == 409 and job_id in busy.json()["error"]
+    assert client.post("/sort", content=b"{oops", headers={"content-type": "application/json"}).status_code == 400
+    assert client.post("/sort", json={"target": ["Y"] * 6}).status_code == 422
+    running = client.get(f"/jobs/{job_id}").json()
+    assert running["state"] == "running" and running["phase"] == "grasping"
+    assert client.get("/health").json()["active_job"] == job_id
+    gate.opened.set()
+    finish(runner)
+    done = client.get(f"/jobs/{job_id}").json()
+    assert done["state"] == "succeeded" and done["moves_done"] == 3 and cell.shelf == TARGET
+    assert len(client.get("/jobs").json()["jobs"]) == 1
+
+
+def test_cancel_mid_job(client, runner, cell):
+    gate = Gate("move_to_place 2")
+    cell.on_call = gate
+    job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    assert gate.reached.wait(WAIT_S)
+    answer = client.post(f"/jobs/{job_id}/cancel")
+    assert answer.status_code == 202
+    gate.opened.set()
+    finish(runner)
+    job = client.get(f"/jobs/{job_id}").json()
+    assert job["state"] == "cancelled" and "cancelled by request" in job["error"]
+    assert cell.stops >= 1 and "place 2" not in cell.calls
+    assert client.post(f"/jobs/{job_id}/cancel").status_code == 409
+    assert client.post("/jobs/nope/cancel").status_code == 404
+    assert client.get("/jobs/nope").status_code == 404
+    assert client.get("/jobs/nope/events").status_code == 404
+    # the cell is free again
+    assert client.post("/sort", json={"target": TARGET}).status_code == 202
+
+
+def test_history_survives_a_restart(tmp_path, cell):
+    path = tmp_path / "jobs.sqlite3"
+    first = JobRunner(cell, load_cell_config(), JobStore(path), DEPENDENCIES)
+    job_id = first.submit(TARGET).job_id
+    assert first.wait(WAIT_S)
+    events = list(first.follow(job_id))
+    first.store.close()
+
+    client = TestClient(create_app(JobRunner(FakeCell(list(TARGET)), load_cell_config(), JobStore(path), DEPENDENCIES)))
+    job = client.get(f"/jobs/{job_id}").json()
+    assert job["state"] == "succeeded" and job["moves_done"] == 3
+    assert sse_events(client.get(f"/jobs/{job_id}/events").text) == [e.model_dump(mode="json") for e in events]
+
+
+def test_a_job_left_running_by_a_crashed_executive_is_marked_failed(tmp_path, cell):
+    path = tmp_path / "jobs.sqlite3"
+    gate = Gate("grasp 1")
+    cell.on_call = gate
+    crashed = JobRunner(cell, load_cell_config(), JobStore(path), DEPENDENCIES)
+    job_id = crashed.submit(TARGET).job_id
+    assert gate.reached.wait(WAIT_S)
+    # a second executive opens the same database while the first one's job is still "running"
+    restarted = JobRunner(FakeCell(list(HARD_CASE)), load_cell_config(), JobStore(path), DEPENDENCIES)
+    job = restarted.get(job_id)
+    assert job.state == "failed" and "executive stopped" in job.error
+    gate.opened.set()
+    crashed.close()
+
+
+def test_health_lists_the_dependencies(client, cell):
+    assert client.get("/health").json() == {"ok": True, "alive": dict.fromkeys(DEPENDENCIES, True), "active_job": None}
+    cell.missing = {"motion"}
+    health = client.get("/health").json()
+    assert health["ok"] is False and health["alive"]["motion"] is False and health["alive"]["sorter"] is True
+
+
+def test_sorter_unreachable_at_submit_is_a_503(client, cell):
+    def no_sorter(c: FakeCell, name: str) -> None:
+        if name == "plan":
+            raise DependencyLost({"sorter"}, "no reply within 5 s")
+
+    cell.on_call = no_sorter
+    answer = client.post("/sort", json={"target": TARGET})
+    assert answer.status_code == 503 and "sorter lost" in answer.json()["error"]
+
+
+def test_infeasible_per_the_sorter_uses_the_last_perceived_shelf(client, runner, cell):
+    client.post("/sort", json={"target": TARGET})
+    finish(runner)
+    cell.plan_reply = Plan(False, (), "three books, four wanted")
+    answer = client.post("/sort", json={"target": ["R", "G", "B", "R", None, None]})
+    assert answer.status_code == 422 and "from R,G,B,_,_,_" in answer.json()["error"]
+    assert "three books, four wanted" in answer.json()["error"]
+
+
+def test_openapi_documents_the_endpoints(client):
+    paths = client.get("/openapi.json").json()["paths"]
+    assert {"/sort", "/jobs", "/jobs/{job_id}", "/jobs/{job_id}/events", "/jobs/{job_id}/cancel", "/shelf", "/health"} <= set(paths)
