@@ -1,0 +1,139 @@
+"""`sonrt sort --target R,G,B,_,_,_`: post a sort job to the executive and follow it live.
+
+Shows a progress bar that follows the job's phase, one line per finished move (from the job's
+server-sent events), then the result; exits 0 only when the job succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Iterable, Iterator, TextIO
+
+import httpx
+
+from schemas.executive import JobEvent, JobRecord
+
+EMPTY = "_"
+BAR_WIDTH = 24
+
+
+def parse_target(text: str) -> list[str | None]:
+    """'R,G,B,_,_,_' -> ['R', 'G', 'B', None, None, None] ('*' stays: don't care)."""
+    tokens = [t.strip() for t in text.split(",")]
+    if any(t == "" for t in tokens):
+        raise ValueError(f"empty token in {text!r}: write {EMPTY} for an empty slot")
+    return [None if t == EMPTY else t for t in tokens]
+
+
+def shelf_text(slots: Iterable[str | None] | None) -> str:
+    return "?" if slots is None else ",".join(EMPTY if s is None else s for s in slots)
+
+
+def sse_data(lines: Iterable[str]) -> Iterator[str]:
+    """The data of each server-sent event (multi-line data joined with newlines; comments skipped)."""
+    data: list[str] = []
+    for line in lines:
+        if line == "":
+            if data:
+                yield "\n".join(data)
+            data = []
+        elif line.startswith("data:"):
+            data.append(line[5:].removeprefix(" "))
+    if data:
+        yield "\n".join(data)
+
+
+def progress_bar(event: JobEvent, width: int = BAR_WIDTH) -> str:
+    total = max(event.moves_planned, 1)
+    filled = round(width * min(event.moves_done, total) / total)
+    return f"[{'#' * filled}{'.' * (width - filled)}] {event.moves_done}/{event.moves_planned} moves  {event.to_phase}"
+
+
+def move_line(event: JobEvent) -> str:
+    move = event.move
+    assert move is not None
+    retries = f", {move.grasp_attempts} grasp attempts" if move.grasp_attempts > 1 else ""
+    return (
+        f"move {move.index + 1}/{event.moves_planned}: {move.item} slot {move.src} -> {move.dst} "
+        f"({move.robot_motion_s:.1f} s robot motion, {move.wall_s:.1f} s wall{retries})"
+    )
+
+
+def result_text(job: JobRecord) -> str:
+    wall = (job.finished_at - job.started_at) if job.finished_at and job.started_at else None
+    lines = [
+        f"job {job.job_id}: {job.state.upper()}" + (f": {job.error}" if job.error else ""),
+        f"  initial shelf  {shelf_text(job.initial_shelf)}",
+        f"  target         {shelf_text(job.target)}",
+        f"  final shelf    {shelf_text(job.final_shelf)}",
+        f"  moves          {job.moves_done} done ({', '.join(f'{m.item} {m.src}->{m.dst}' for m in job.moves) or 'none'})",
+        f"  re-plans {job.replans}, grasp retries {job.grasp_retries}, captures {job.scans}",
+        f"  time           {job.robot_motion_s:.1f} s robot motion" + (f", {wall:.1f} s wall" if wall is not None else ""),
+    ]
+    return "\n".join(lines)
+
+
+def follow(client: httpx.Client, job_id: str, out: TextIO) -> None:
+    """Print the live progress until the event stream ends (the job ended)."""
+    live = out.isatty()
+    with client.stream("GET", f"/jobs/{job_id}/events", timeout=httpx.Timeout(10.0, read=None)) as stream:
+        stream.raise_for_status()
+        for data in sse_data(stream.iter_lines()):
+            event = JobEvent.model_validate_json(data)
+            if event.kind == "move":
+                out.write(("\r\033[K" if live else "") + move_line(event) + "\n")
+            elif live:
+                out.write("\r\033[K" + progress_bar(event))
+            elif event.to_phase in ("scanning", "planning", "paused", "final_verification"):
+                out.write(f"{progress_bar(event)}: {event.reason}\n")  # a log, not a redrawn bar
+            out.flush()
+    if live:
+        out.write("\n")
+
+
+def run_sort(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
+    body = {}
+    if args.target is not None:
+        try:
+            body["target"] = parse_target(args.target)
+        except ValueError as exc:
+            print(f"sonrt sort: {exc}", file=err)
+            return 2
+    try:
+        with httpx.Client(base_url=args.url, timeout=args.timeout) as client:
+            answer = client.post("/sort", json=body)
+            if answer.status_code != 202:
+                print(f"sonrt sort: {answer.status_code}: {_error_of(answer)}", file=err)
+                return 2 if 400 <= answer.status_code < 500 else 1
+            job_id = answer.json()["job_id"]
+            out.write(f"job {job_id} queued\n")
+            follow(client, job_id, out)
+            job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
+    except httpx.HTTPError as exc:
+        print(f"sonrt sort: cannot talk to the executive at {args.url}: {exc}", file=err)
+        return 1
+    out.write(result_text(job) + "\n")
+    return 0 if job.state == "succeeded" else 1
+
+
+def _error_of(answer: httpx.Response) -> str:
+    try:
+        return answer.json().get("error") or json.dumps(answer.json())
+    except ValueError:
+        return answer.text
+
+
+def default_url() -> str:
+    return os.environ.get("SONRT_API_URL") or f"http://127.0.0.1:{os.environ.get('SONRT_API_PORT', '8080')}"
+
+
+def add_sort_command(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("sort", help="sort the shelf: post a job to the executive and follow it live")
+    p.add_argument("--target", help="e.g. R,G,B,_,_,_ (_ empty, * don't care); default: the cell config's")
+    p.add_argument("--url", default=default_url(), help="the executive's API (default: SONRT_API_URL or port SONRT_API_PORT)")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for each HTTP answer")
+    p.set_defaults(func=run_sort)
+    return p
