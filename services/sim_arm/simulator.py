@@ -94,7 +94,11 @@ class Simulator:
         robot_bodies = {i for i in range(m.nbody) if mujoco.mj_id2name(m, name.mjOBJ_BODY, i).startswith("panda_")}
         self._robot_geom = np.array([m.geom_bodyid[g] in robot_bodies for g in range(m.ngeom)])
         shelf_body = m.body(scene.SHELF_BODY).id
-        self._shelf_geom = m.geom_bodyid == shelf_body
+        shelf_geom = m.geom_bodyid == shelf_body
+        book_geom = np.isin(m.geom_bodyid, [m.body(scene.book_body(b.id)).id for b in self.cell.books])
+        obstacle = shelf_geom | book_geom
+        # Contacts an execution reports: a robot geom against the shelf or a book, either way round.
+        self._reportable = np.outer(self._robot_geom, obstacle) | np.outer(obstacle, self._robot_geom)
         self._geom_names = [mujoco.mj_id2name(m, name.mjOBJ_GEOM, g) for g in range(m.ngeom)]
         self._body_names = [mujoco.mj_id2name(m, name.mjOBJ_BODY, b) for b in range(m.nbody)]
 
@@ -229,7 +233,8 @@ class Simulator:
         amount = self.settings.lighting_variation
         if amount <= 0:
             return
-        rng = np.random.default_rng(None if seed is None else seed + 1_000_003)
+        # A seeded reset lights the scene the same way every time; otherwise the noise stream decides.
+        rng = self._noise_rng if seed is None else np.random.default_rng(seed + 1_000_003)
         scale = 1.0 + amount * rng.uniform(-1.0, 1.0, size=(len(self._lights), 1))
         self.model.light_diffuse[self._lights] = np.clip(self._light_diffuse * scale, 0.0, 1.0)
 
@@ -264,11 +269,13 @@ class Simulator:
         dt = self.model.opt.timestep
         start = self.sim_time
         max_error = 0.0
-        for k in range(1, int(math.ceil(times[-1] / dt)) + 1):
-            q_des, dq_des = _interpolate(times, q_samples, dq_samples, min(k * dt, times[-1]))
-            self.data.ctrl[self._arm_act] = q_des + self._feedforward * dq_des
+        step_times = np.minimum(np.arange(1, int(math.ceil(times[-1] / dt)) + 1) * dt, times[-1])
+        q_des, dq_des = _interpolate(times, q_samples, dq_samples, step_times)
+        targets = q_des + self._feedforward * dq_des
+        for k in range(len(step_times)):
+            self.data.ctrl[self._arm_act] = targets[k]
             self.step()
-            max_error = max(max_error, float(np.max(np.abs(q_des - self._arm_q()))))
+            max_error = max(max_error, float(np.max(np.abs(q_des[k] - self.data.qpos[self._arm_qpos]))))
             self._record_contacts(contacts, held)
             self._advance_slip()
         final = q_samples[-1]
@@ -345,15 +352,14 @@ class Simulator:
         if ncon == 0:
             return
         pairs = self.data.contact.geom[:ncon]
-        robot = self._robot_geom[pairs]
-        for (g1, g2), (r1, r2) in zip(pairs[robot[:, 0] ^ robot[:, 1]], robot[robot[:, 0] ^ robot[:, 1]]):
-            part, other = (g1, g2) if r1 else (g2, g1)
-            if self._shelf_geom[other]:
-                other_name = self._geom_names[other]
-            elif other in self._geom_book and self._geom_book[other] != held:
-                other_name = self._geom_book[other]
-            else:
-                continue  # the floor, or the book the hand holds
+        hits = self._reportable[pairs[:, 0], pairs[:, 1]]
+        if not hits.any():  # the common case, checked every step: keep it to one lookup
+            return
+        for g1, g2 in pairs[hits]:
+            part, other = (g1, g2) if self._robot_geom[g1] else (g2, g1)
+            if held is not None and self._geom_book.get(other) == held:
+                continue  # the book the hand holds
+            other_name = self._geom_book.get(other) or self._geom_names[other]
             key = (self._body_names[self.model.geom_bodyid[part]], other_name)
             if key not in contacts:
                 contacts[key] = Contact(robot_part=key[0], other=key[1], sim_time=self.sim_time)
@@ -577,19 +583,20 @@ class Simulator:
 
 
 def _interpolate(
-    times: np.ndarray, q: np.ndarray, dq: np.ndarray | None, t: float
+    times: np.ndarray, q: np.ndarray, dq: np.ndarray | None, t: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Desired position and velocity at `t`: cubic Hermite when the samples carry velocities, else linear."""
-    i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)) if len(times) > 1 else 0
+    """Desired positions and velocities (len(t) x 7) at the times `t`: cubic Hermite when the samples
+    carry velocities, else linear."""
     if len(times) == 1:
-        return q[0], np.zeros(7)
-    h = times[i + 1] - times[i]
-    s = (t - times[i]) / h
+        return np.repeat(q[:1], len(t), axis=0), np.zeros((len(t), q.shape[1]))
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    h = (times[i + 1] - times[i])[:, None]
+    s = (t - times[i])[:, None]
+    s = s / h
+    q0, q1 = q[i], q[i + 1]
     if dq is None:
-        slope = (q[i + 1] - q[i]) / h
-        return q[i] + s * (q[i + 1] - q[i]), slope
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    pos = h00 * q[i] + h10 * h * dq[i] + h01 * q[i + 1] + h11 * h * dq[i + 1]
-    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-    vel = (d00 * q[i] + d10 * h * dq[i] + d01 * q[i + 1] + d11 * h * dq[i + 1]) / h
+        return q0 + s * (q1 - q0), (q1 - q0) / h
+    v0, v1 = dq[i] * h, dq[i + 1] * h
+    pos = (2 * s**3 - 3 * s**2 + 1) * q0 + (s**3 - 2 * s**2 + s) * v0 + (-2 * s**3 + 3 * s**2) * q1 + (s**3 - s**2) * v1
+    vel = ((6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * v0 + (-6 * s**2 + 6 * s) * q1 + (3 * s**2 - 2 * s) * v1) / h
     return pos, vel
