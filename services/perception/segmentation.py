@@ -25,13 +25,14 @@ def load_color_dictionary(path: str | Path | None = None) -> ColorDictionary:
 
 @dataclass(frozen=True)
 class Blob:
-    """One connected region of one class. `interior` is the blob shrunk away from its edges,
-    as a boolean mask over `bbox` (x, y, w, h), where depth is trusted."""
+    """One connected region of one class. `mask` is the region and `interior` the region shrunk away
+    from its edges (where depth may belong to what is behind), both boolean over `bbox` (x, y, w, h)."""
 
     cls: str
     centroid: tuple[float, float]
     area: int
     bbox: tuple[int, int, int, int]
+    mask: np.ndarray
     interior: np.ndarray
 
     @property
@@ -40,9 +41,15 @@ class Blob:
         _, _, w, h = self.bbox
         return self.area / float(w * h)
 
-    def interior_values(self, image: np.ndarray) -> np.ndarray:
+    def pixels(self, interior: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) of the blob's pixels, or of its interior."""
+        x, y, _, _ = self.bbox
+        vs, us = np.nonzero(self.interior if interior else self.mask)
+        return us + x, vs + y
+
+    def values(self, image: np.ndarray, interior: bool = False) -> np.ndarray:
         x, y, w, h = self.bbox
-        return image[y : y + h, x : x + w][self.interior]
+        return image[y : y + h, x : x + w][self.interior if interior else self.mask]
 
 
 @dataclass(frozen=True)
@@ -81,12 +88,14 @@ def blobs_of_mask(mask: np.ndarray, cls: str, colors: ColorDictionary) -> list[B
         x, y, w, h, area = (int(v) for v in stats[label])
         if area < colors.min_blob_area:
             continue
-        own = (labels[y : y + h, x : x + w] == label).astype(np.uint8)
-        interior = cv2.erode(own, erode, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        own = labels[y : y + h, x : x + w] == label
+        interior = cv2.erode(own.view(np.uint8), erode, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
         if not interior.any():  # too thin to have an interior: fall back to the whole blob
-            interior = own.astype(bool)
+            interior = own
         u, v = centroids[label]
-        blobs.append(Blob(cls=cls, centroid=(float(u), float(v)), area=area, bbox=(x, y, w, h), interior=interior))
+        blobs.append(
+            Blob(cls=cls, centroid=(float(u), float(v)), area=area, bbox=(x, y, w, h), mask=own, interior=interior)
+        )
     return blobs
 
 
