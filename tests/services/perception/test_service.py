@@ -1,0 +1,91 @@
+"""Perception as a user runs it: `sonrt up sim_arm perception`, scanned over Zenoh as the executive does."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from schemas.arm import ArmState, ExecuteReply
+from schemas.keys import Keys
+from schemas.perception import Detections, ScanRequest, ShelfQuery, ShelfState
+from schemas.sim import LayoutReply, SimReset
+from services.motion.trajectory import Limits, joint_motion
+from sonrt.bus import RequestFailed, open_session, request
+from sonrt.config import load_cell_config
+from tests.conftest import Launched, free_tcp_endpoint
+
+pytestmark = pytest.mark.e2e
+CELL = "perceptiontest"
+KEYS = Keys(CELL)
+
+
+@pytest.fixture(scope="module")
+def session():
+    endpoint = free_tcp_endpoint()
+    cell = Launched(["up", "sim_arm", "perception", "--listen", endpoint], env={"SONRT_CELL": CELL})
+    try:
+        cell.expect(r"all services up", timeout_s=90)
+        session = open_session(connect=[endpoint])
+        try:
+            yield session
+        finally:
+            session.close()
+    finally:
+        cell.stop()
+
+
+def move_arm(session, q) -> None:
+    state = latest_arm_state(session)
+    motion = joint_motion([np.array(state.q), np.array(q)], Limits.official()).to_message()
+    reply = request(session, KEYS.arm_execute, motion, ExecuteReply, timeout_s=30)
+    assert reply.ok, reply.error
+
+
+def latest_arm_state(session) -> ArmState:
+    got: list[ArmState] = []
+    arrived = threading.Event()
+
+    def on_sample(sample):
+        got.append(ArmState.model_validate_json(sample.payload.to_bytes()))
+        arrived.set()
+
+    subscriber = session.declare_subscriber(KEYS.arm_state, on_sample)
+    try:
+        assert arrived.wait(10), "no arm state published"
+    finally:
+        subscriber.undeclare()
+    return got[-1]
+
+
+def test_a_two_view_scan_gives_the_layout_and_publishes_detections(session):
+    cell = load_cell_config()
+    layout = ["B", None, "R", None, "G", None]
+    assert request(session, KEYS.sim_reset, SimReset(layout=layout), LayoutReply).layout == layout
+    published: list[Detections] = []
+    subscriber = session.declare_subscriber(
+        KEYS.perception_detections, lambda s: published.append(Detections.model_validate_json(s.payload.to_bytes()))
+    )
+    try:
+        move_arm(session, cell.poses.view_top)
+        half = request(session, KEYS.perception_scan, ScanRequest(rows=[0]), ShelfState, timeout_s=20)
+        assert half.slots[:3] == layout[:3] and half.rows_scanned == [0] and not half.ok
+        move_arm(session, cell.poses.view_bottom)
+        state = request(session, KEYS.perception_scan, ScanRequest(rows=[1]), ShelfState, timeout_s=20)
+    finally:
+        subscriber.undeclare()
+    assert state.slots == layout and state.ok
+    assert request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState) == state
+    assert len(published) == 2
+    classes_in_view = {d.cls for d in published[0].detections}
+    assert {"B", "R"} <= classes_in_view  # the top row's books, seen from the top view
+
+
+def test_a_bad_scan_request_gets_an_error_and_the_service_lives_on(session):
+    with pytest.raises(RequestFailed) as err:
+        request(session, KEYS.perception_scan, ScanRequest(rows=[7]), ShelfState)
+    assert err.value.kind == "invalid_request" and "rows [7]" in err.value.message
+    replies = list(session.get(KEYS.perception_scan, payload=b'{"rows": "top"}', timeout=5))
+    assert len(replies) == 1 and replies[0].err is not None
+    assert request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState).slots is not None
