@@ -200,7 +200,8 @@ def shelf_boxes(cell: CellConfig) -> list[tuple[str, tuple[float, float, float],
     for side, sign in (("left", 1.0), ("right", -1.0)):
         y = shelf.center_y + sign * (half_w + wt / 2)
         boxes.append((f"shelf_wall_{side}", (x_mid, y, top / 2), (depth / 2, wt / 2, top / 2)))
-    boxes.append(("shelf_back", (shelf.front_x + depth + wt / 2, shelf.center_y, top / 2), (wt / 2, half_w + wt, top / 2)))
+    back_x = shelf.front_x + depth + wt / 2
+    boxes.append(("shelf_back", (back_x, shelf.center_y, top / 2), (wt / 2, half_w + wt, top / 2)))
     lowest = min(shelf.row_board_z) - bt
     if lowest > 0:  # a plinth under the lowest board, so nothing falls under the shelf
         boxes.append(("shelf_plinth", (x_mid, shelf.center_y, lowest / 2), (depth / 2, half_w, lowest / 2)))

@@ -365,11 +365,6 @@ class Simulator:
                 contacts[key] = Contact(robot_part=key[0], other=key[1], sim_time=self.sim_time)
 
     # gripper
-    def _touching(self, geom: int) -> set[int]:
-        ncon = self.data.ncon
-        pairs = self.data.contact.geom[:ncon]
-        return {int(b) for a, b in pairs if a == geom} | {int(a) for a, b in pairs if b == geom}
-
     def held_book(self) -> str | None:
         """The book both fingers touch, if any (the one the hand holds)."""
         left_body, right_body = (self.model.body(f).id for f in ("panda_leftfinger", "panda_rightfinger"))
@@ -490,20 +485,20 @@ class Simulator:
         if not self._book_upright(book_id):
             return None
         pos = self._book_position(book_id)
+        tolerance = np.array([SLOT_TOLERANCE_XY, SLOT_TOLERANCE_XY, SLOT_TOLERANCE_Z])
         for slot in range(self.cell.shelf.num_slots):
-            x, y, z = self.slot_pose(slot, book_id)
-            if abs(pos[0] - x) < SLOT_TOLERANCE_XY and abs(pos[1] - y) < SLOT_TOLERANCE_XY and abs(pos[2] - z) < SLOT_TOLERANCE_Z:
+            if np.all(np.abs(pos - self.slot_pose(slot, book_id)) < tolerance):
                 return slot
         return None
 
     def _slot_occupant(self, slot: int) -> str | None:
         """Any book in play near `slot`'s standing pose, upright or not."""
-        x, y, _ = self.cell.shelf.slot_floor(slot)
+        shelf = self.cell.shelf
+        x, y, board = shelf.slot_floor(slot)
         for bid in self._in_play:
             pos = self._book_position(bid)
-            row, _col = self.cell.shelf.slot_row_col(slot)
-            on_row = self.cell.shelf.row_board_z[row] - 0.01 < pos[2] < self.cell.shelf.row_board_z[row] + self.cell.shelf.inner_height
-            if on_row and abs(pos[1] - y) < self.cell.shelf.slot_pitch / 2 and abs(pos[0] - x) < self.cell.shelf.inner_depth:
+            on_row = board - 0.01 < pos[2] < board + shelf.inner_height
+            if on_row and abs(pos[1] - y) < shelf.slot_pitch / 2 and abs(pos[0] - x) < shelf.inner_depth:
                 return bid
         return None
 

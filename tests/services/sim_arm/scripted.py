@@ -17,7 +17,10 @@ from sonrt.robot_model import V_MAX, load_arm_model
 # Tool frame for a grasp from the front: approach along +x, fingers closing along y, hand "up" = +z.
 FRONT_GRASP = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
 # Seeds in the elbow-up family that reaches a level tool at shelf height.
-SEEDS = [np.array(s) for s in ([0, -0.3, 0, -2.0, 0, 3.2, 0.785], [0, 0.2, 0, -1.6, 0, 3.3, 0.785], [0, -0.7, 0, -2.6, 0, 3.0, 0.785])]
+SEEDS = [
+    np.array(s)
+    for s in ([0, -0.3, 0, -2.0, 0, 3.2, 0.785], [0, 0.2, 0, -1.6, 0, 3.3, 0.785], [0, -0.7, 0, -2.6, 0, 3.0, 0.785])
+]
 PAD_DEPTH_INTO_BOOK = 0.015  # m, tool point behind the book's front face
 LIFT = 0.015  # m, clearance over the board while the book moves
 RETRACT_MARGIN = 0.02  # m, the pulled-out book's back this far in front of the shelf
@@ -77,7 +80,8 @@ class ScriptedArm:
             for s in np.linspace(0, 1, max(2, int(duration / 0.02)) + 1)[1:]:
                 blend = 3 * s**2 - 2 * s**3
                 velocity = (6 * s - 6 * s**2) / duration * (b - a)
-                samples.append(TrajectorySample(t=t + s * duration, q=(a + blend * (b - a)).tolist(), dq=velocity.tolist()))
+                q = a + blend * (b - a)
+                samples.append(TrajectorySample(t=t + s * duration, q=q.tolist(), dq=velocity.tolist()))
             t += duration
         reply = self.sim.execute(JointTrajectory(samples=samples))
         if not reply.ok:

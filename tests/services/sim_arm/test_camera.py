@@ -55,8 +55,11 @@ def _spine_center(sim: Simulator, slot: int) -> np.ndarray:
 
 def _nearest_class(sim: Simulator, color: np.ndarray) -> str:
     """The class whose color has the same dominant channel pattern (shading scales colors, not hues)."""
-    unit = color / (np.linalg.norm(color) + 1e-9)
-    return max(sim.cell.classes, key=lambda c: float(unit @ (np.array(sim.cell.classes[c].rgba[:3]) / np.linalg.norm(sim.cell.classes[c].rgba[:3]))))
+    def direction(rgb) -> np.ndarray:
+        rgb = np.asarray(rgb[:3], dtype=float)
+        return rgb / (np.linalg.norm(rgb) + 1e-9)
+
+    return max(sim.cell.classes, key=lambda c: float(direction(color) @ direction(sim.cell.classes[c].rgba)))
 
 
 def _capture_row(sim: Simulator, row: int) -> CameraFrame:

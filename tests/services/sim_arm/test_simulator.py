@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
+from schemas.config import BookClassConfig, BookConfig
 from schemas.sim import SimFault
 from services.sim_arm.simulator import SimError, Simulator
+from sonrt.config import load_cell_config
 from sonrt.robot_model import Q_MAX, V_MAX
 from tests.services.sim_arm.scripted import ScriptedArm
 
@@ -160,7 +162,8 @@ def test_execute_tracks_a_smooth_motion_and_reports_the_error(sim: Simulator) ->
     samples = []
     for s in np.linspace(0.0, 1.0, 51):
         blend, rate = 3 * s**2 - 2 * s**3, (6 * s - 6 * s**2) / 2.0
-        samples.append(TrajectorySample(t=2.0 * s, q=(start + blend * (goal - start)).tolist(), dq=(rate * (goal - start)).tolist()))
+        q, dq = start + blend * (goal - start), rate * (goal - start)
+        samples.append(TrajectorySample(t=2.0 * s, q=q.tolist(), dq=dq.tolist()))
     reply = sim.execute(JointTrajectory(samples=samples))
     assert reply.ok and reply.error is None
     assert reply.final_q == pytest.approx(goal.tolist(), abs=2e-3)
@@ -192,3 +195,16 @@ def test_gripper_move_reaches_the_width(sim: Simulator) -> None:
     reply = sim.gripper_move(GripperMove(width=0.05, speed=0.1))
     assert reply.width == pytest.approx(0.05, abs=1e-3)
     assert not reply.holding
+
+
+def test_books_of_a_class_outside_the_target_can_be_added() -> None:
+    cell = load_cell_config()
+    extra = BookConfig(id="book_y", cls="Y", size=(0.03, 0.12, 0.18), mass=0.25)
+    cell = cell.model_copy(
+        update={"classes": {**cell.classes, "Y": BookClassConfig(rgba=(0.9, 0.8, 0.1, 1.0))}, "books": [*cell.books, extra]}
+    )
+    sim = Simulator(cell)
+    assert sim.reset(layout=["R", "Y", None, None, None, "B"]) == ["R", "Y", None, None, None, "B"]
+    book = next(b for b in sim.truth().books if b.id == "book_y")
+    assert book.color == "Y" and book.slot == 1 and book.upright
+    assert sorted(b.id for b in sim.truth().books) == ["book_b", "book_r", "book_y"]  # the unused G waits off-shelf
