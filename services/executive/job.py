@@ -70,7 +70,11 @@ class DependencyLost(Exception):
 
 
 class StepFailed(Exception):
-    """A cell primitive could not be done (unreachable pose, collision, arm error)."""
+    """A cell primitive could not be done (unreachable pose, collision, arm error); `kind` as the service said."""
+
+    def __init__(self, message: str, kind: str = "error"):
+        super().__init__(message)
+        self.kind = kind
 
 
 class Cell(Protocol):
@@ -103,13 +107,14 @@ class Cell(Protocol):
         """Insert, put down, release and retreat."""
 
     def stop(self) -> None:
-        """Abort any motion in flight safely, and wake a `wait_for_services` in progress."""
+        """Abort any motion in flight safely, and make a `wait_for_services` in progress look at `interrupted` again."""
 
     def missing_services(self) -> set[str]:
         """The dependencies whose liveliness tokens are absent now."""
 
-    def wait_for_services(self, names: set[str], timeout_s: float) -> set[str]:
-        """Block until those services are back, the timeout passes, or `stop()`; returns those still missing."""
+    def wait_for_services(self, names: set[str], timeout_s: float, interrupted: Callable[[], bool]) -> set[str]:
+        """Block until those services are back, the timeout passes or `interrupted()` (checked at the start
+        and after every `stop()`); returns those still missing."""
 
 
 # Pure checks ---------------------------------------------------------------------------------------
@@ -422,7 +427,7 @@ class SortJob:
         names = set(lost.services)
         timeout = self.policy.dependency_timeout_s
         self.machine.go("paused", f"{lost}; the arm is stopped, waiting up to {timeout:g} s")
-        missing = self.cell.wait_for_services(names, timeout)
+        missing = self.cell.wait_for_services(names, timeout, lambda: self.cancel_requested)
         self._checkpoint()
         if missing:
             raise JobFailed(f"{', '.join(sorted(missing))} did not come back within {timeout:g} s (lost during {phase})")

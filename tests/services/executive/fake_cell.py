@@ -152,8 +152,10 @@ class FakeCell:
     def missing_services(self) -> set[str]:
         return set(self.missing)
 
-    def wait_for_services(self, names: set[str], timeout_s: float) -> set[str]:
+    def wait_for_services(self, names: set[str], timeout_s: float, interrupted) -> set[str]:
         self.calls.append(f"wait {sorted(names)}")
+        if interrupted():
+            return names & self.missing
         if self.comes_back:
             self.missing -= names
         return names & self.missing

@@ -1,0 +1,190 @@
+"""The `Cell` over Zenoh: motion, perception, the robot's gripper and arm state (schemas/arm.py) and the sorter.
+
+Only what those services report is used, never simulation truth. Every request goes through `_call`,
+which turns a reply error into `StepFailed` and a service whose liveliness token disappears (before
+or during the request) into `DependencyLost`, so the job can pause instead of hanging on a timeout.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Callable, Sequence, TypeVar
+
+import numpy as np
+import pydantic
+import zenoh
+
+from schemas.arm import ArmState, GripperMove, GripperReply
+from schemas.common import Token
+from schemas.config import CellConfig
+from schemas.executive import TargetToken
+from schemas.perception import Detections, ScanRequest, ShelfState
+from schemas.sorter import PlanReply, PlanRequest
+from services.executive.job import DependencyLost, Plan, ShelfScan, StepFailed, Vec3
+from sonrt.bus import RequestFailed, ServiceNode
+from sonrt.robot_model import GRIPPER_MAX_WIDTH
+
+log = logging.getLogger("sonrt.executive")
+
+M = TypeVar("M", bound=pydantic.BaseModel)
+
+DEPENDENCIES = ("sim_arm", "perception", "sorter", "motion")
+PLAN_TIMEOUT_S = 10.0
+SCAN_TIMEOUT_S = 20.0  # a capture renders a frame (tens of ms) plus the pipeline
+MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall clock in a demo
+GRIPPER_TIMEOUT_S = 20.0
+DETECTIONS_WAIT_S = 2.0  # the frame's detections are published just before the scan replies
+ARM_STATE_WAIT_S = 2.0
+
+
+def nearest_detection(detections: Detections, cls: str, center: np.ndarray) -> Vec3 | None:
+    """The position of the detection of class `cls` nearest to a slot's center, if any."""
+    positions = [np.array(d.position_base) for d in detections.detections if d.cls == cls]
+    if not positions:
+        return None
+    best = min(positions, key=lambda p: float(np.linalg.norm(p - center)))
+    return (float(best[0]), float(best[1]), float(best[2]))
+
+
+def scan_from_state(state: ShelfState, centroids: dict[int, Vec3]) -> ShelfScan:
+    problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind != "outside_shelf")
+    off_shelf = tuple(c for a in state.anomalies if a.kind == "outside_shelf" for c in (a.classes or ["unknown"]))
+    return ShelfScan(slots=tuple(state.slots), centroids=centroids, problems=problems, off_shelf=off_shelf)
+
+
+class ZenohCell:
+    def __init__(self, node: ServiceNode, config: CellConfig, dependencies: Sequence[str] = DEPENDENCIES):
+        self.node = node
+        self.keys = node.keys
+        self.config = config
+        self.dependencies = tuple(dependencies)
+        self._changed = threading.Condition()
+        self._alive: set[str] = set()
+        self._frames: dict[int, Detections] = {}
+        self._arm_state: ArmState | None = None
+        self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
+        self._liveliness = node.session.liveliness().declare_subscriber(
+            self.keys.alive_any, self._on_token, history=True
+        )
+        node.subscribe(self.keys.perception_detections, Detections, self._on_detections)
+        node.subscribe(self.keys.arm_state, ArmState, self._on_arm_state)
+
+    def close(self) -> None:
+        self._liveliness.undeclare()
+        self._calls.shutdown(wait=False, cancel_futures=True)
+
+    # what the bus tells us
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).split("/")[-2]
+        with self._changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(name)
+            else:
+                self._alive.discard(name)
+                log.warning("%s's liveliness token is gone", name)
+            self._changed.notify_all()
+
+    def _on_detections(self, detections: Detections) -> None:
+        with self._changed:
+            self._frames[detections.frame_id] = detections
+            for old in sorted(self._frames)[:-8]:  # a scan needs the last frame of each row only
+                del self._frames[old]
+            self._changed.notify_all()
+
+    def _on_arm_state(self, state: ArmState) -> None:
+        with self._changed:
+            self._arm_state = state
+            self._changed.notify_all()
+
+    def _notify(self) -> None:
+        with self._changed:
+            self._changed.notify_all()
+
+    # liveliness
+    def missing_services(self) -> set[str]:
+        with self._changed:
+            return set(self.dependencies) - self._alive
+
+    def wait_for_services(self, names: set[str], timeout_s: float, interrupted: Callable[[], bool] = lambda: False) -> set[str]:
+        with self._changed:
+            self._changed.wait_for(lambda: names <= self._alive or interrupted(), timeout_s)
+            return set(names) - self._alive
+
+    def stop(self) -> None:
+        """Wake the waits in progress so they look at their interruption again. TODO(sim_arm): the robot
+        interface has no stop/abort key yet, so a trajectory in flight runs to its end; a cancel then
+        takes effect before the next step."""
+        self._notify()
+
+    def _call(self, service: str, key: str, message: pydantic.BaseModel | None, reply: type[M], timeout_s: float) -> M:
+        """A request that ends early with DependencyLost when `service` disappears while it waits."""
+        if service in self.missing_services():
+            raise DependencyLost({service}, f"before the request on {key}")
+        future: Future = self._calls.submit(self.node.request, key, message, reply, timeout_s)
+        future.add_done_callback(lambda _f: self._notify())
+        with self._changed:
+            self._changed.wait_for(lambda: future.done() or service not in self._alive, timeout_s + 1.0)
+        if not future.done():
+            raise DependencyLost({service}, f"during the request on {key}")
+        try:
+            return future.result()
+        except RequestFailed as exc:
+            if service in self.missing_services():
+                raise DependencyLost({service}, exc.message) from exc
+            raise StepFailed(f"{service}: {exc.kind}: {exc.message}", exc.kind) from exc
+
+    # sorter
+    def plan(self, current: Sequence[Token], target: Sequence[TargetToken]) -> Plan:
+        try:
+            request = PlanRequest(current=list(current), target=list(target))
+        except pydantic.ValidationError as exc:
+            return Plan(False, (), f"not a sorter request: {exc.errors(include_url=False)[0]['msg']}")
+        try:
+            answer = self._call("sorter", self.keys.sorter_plan, request, PlanReply, PLAN_TIMEOUT_S)
+        except StepFailed as exc:
+            if exc.kind == "invalid_request":  # refused with a reason: as good as infeasible
+                return Plan(False, (), str(exc))
+            raise
+        return Plan(answer.feasible, tuple(answer.moves), answer.reason)
+
+    # perception
+    def scan(self, rows: Sequence[int]) -> ShelfScan:
+        state = self._call("perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S)
+        return scan_from_state(state, self._centroids(state, rows))
+
+    def _centroids(self, state: ShelfState, rows: Sequence[int]) -> dict[int, Vec3]:
+        """Per occupied slot, the detected book center, from the detections of the frame that row was last seen in."""
+        shelf = self.config.shelf
+        wanted = {row: state.frame_ids[row] for row in state.frame_ids}
+        with self._changed:
+            self._changed.wait_for(lambda: all(f in self._frames for r, f in wanted.items() if r in rows), DETECTIONS_WAIT_S)
+            frames = {row: self._frames.get(fid) for row, fid in wanted.items()}
+        centroids: dict[int, Vec3] = {}
+        for k, token in enumerate(state.slots):
+            row = shelf.slot_row_col(k)[0]
+            if token is None or frames.get(row) is None:
+                continue
+            center = np.array(shelf.slot_floor(k)) + [0.0, 0.0, self._book_height(token) / 2]
+            found = nearest_detection(frames[row], token, center)
+            if found is not None:
+                centroids[k] = found
+        return centroids
+
+    def _book_height(self, cls: str) -> float:
+        heights = [b.size[2] for b in self.config.books if b.cls == cls] or [b.size[2] for b in self.config.books]
+        return max(heights)
+
+    # the hand
+    def gripper_width(self) -> float:
+        with self._changed:
+            self._changed.wait_for(lambda: self._arm_state is not None, ARM_STATE_WAIT_S)
+            state = self._arm_state
+        if state is None:
+            raise DependencyLost({"sim_arm"}, f"no arm state on {self.keys.arm_state}")
+        return state.gripper_width
+
+    def release(self) -> float:
+        self._call("sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S)
+        return 0.0

@@ -1,0 +1,133 @@
+"""The Zenoh cell on a real router: the real sorter service, liveliness, and a dependency lost mid-request."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from schemas.perception import Anomaly, Detection, Detections, ScanRequest, ShelfState
+from services.executive.job import DependencyLost
+from services.executive.zenoh_cell import ZenohCell, nearest_detection, scan_from_state
+from sonrt.bus import ServiceNode, open_session
+from sonrt.config import load_cell_config
+
+CELL = "exectest"
+WAIT_S = 10.0
+
+
+def detection(cls: str, position) -> Detection:
+    return Detection(cls=cls, position_base=position, pixel=(1.0, 1.0), area=100, confidence=0.9)
+
+
+def test_nearest_detection_of_the_class():
+    frame = Detections(
+        frame_id=1, sim_time=0.0,
+        detections=[detection("R", (0.5, 0.15, 0.5)), detection("R", (0.5, 0.0, 0.5)), detection("G", (0.5, 0.15, 0.5))],
+    )
+    assert nearest_detection(frame, "R", [0.5, 0.01, 0.5]) == (0.5, 0.0, 0.5)
+    assert nearest_detection(frame, "B", [0.5, 0.0, 0.5]) is None
+
+
+def test_outside_shelf_anomalies_become_books_off_the_shelf():
+    state = ShelfState(
+        slots=["R", None, None, None, None, None],
+        anomalies=[
+            Anomaly(kind="outside_shelf", slot=2, classes=["B"], detail="below the shelf"),
+            Anomaly(kind="two_in_slot", slot=4, classes=["G", "G"], detail="two books"),
+        ],
+        rows_scanned=[0, 1],
+        ok=False,
+    )
+    scan = scan_from_state(state, {0: (0.5, 0.15, 0.5)})
+    assert scan.off_shelf == ("B",)
+    assert scan.problems == ("two_in_slot at slot 4: two books",)
+    assert scan.centroids == {0: (0.5, 0.15, 0.5)}
+
+
+@pytest.fixture
+def bus(router_endpoint):
+    nodes: list[ServiceNode] = []
+
+    def node(name: str) -> ServiceNode:
+        nodes.append(ServiceNode(name, session=open_session(connect=[router_endpoint]), cell=CELL))
+        return nodes[-1]
+
+    yield node
+    for n in reversed(nodes):
+        n.close()
+
+
+@pytest.fixture
+def cell(bus):
+    cell = ZenohCell(bus("executive"), load_cell_config())
+    yield cell
+    cell.close()
+
+
+def wait_until_gone(cell: ZenohCell, name: str) -> None:
+    with cell._changed:  # the cell's own condition: notified on every liveliness change
+        assert cell._changed.wait_for(lambda: name in cell.missing_services(), WAIT_S)
+
+
+def test_plans_with_the_real_sorter_and_notices_it_leaving(bus, cell):
+    from services.sorter.service import setup
+
+    sorter = bus("sorter")
+    setup(sorter)
+    sorter.declare_alive()
+    assert cell.wait_for_services({"sorter"}, WAIT_S) == set()
+    assert cell.missing_services() == {"sim_arm", "perception", "motion"}
+
+    plan = cell.plan(["G", "B", None, "R", None, None], ["R", "G", "B", None, None, None])
+    assert plan.feasible and [(m.item, m.src, m.dst) for m in plan.moves] == [("B", 1, 2), ("G", 0, 1), ("R", 3, 0)]
+    infeasible = cell.plan(["R", "G", "B", None, None, None], ["R", "R", "B", None, None, None])
+    assert not infeasible.feasible and infeasible.reason
+
+    sorter.close()
+    wait_until_gone(cell, "sorter")
+    with pytest.raises(DependencyLost, match="sorter lost"):
+        cell.plan(["G", "B", None, "R", None, None], ["R", "G", "B", None, None, None])
+
+
+def test_a_service_lost_during_a_request_ends_the_request_at_once(bus, cell):
+    perception = bus("perception")
+    release = threading.Event()
+
+    def slow_scan(request: ScanRequest) -> ShelfState:
+        release.wait(WAIT_S)
+        return ShelfState(slots=[None] * 6, rows_scanned=request.rows, ok=False)
+
+    perception.queryable(perception.keys.perception_scan, ScanRequest, slow_scan)
+    token = perception.session.liveliness().declare_token(perception.keys.alive("perception"))
+    assert cell.wait_for_services({"perception"}, WAIT_S) == set()
+
+    outcome: list[object] = []
+    scanning = threading.Thread(target=lambda: outcome.append(_try(lambda: cell.scan([0]))))
+    scanning.start()
+    started = time.monotonic()
+    token.undeclare()  # the process "dies": its token goes, its handler never answers
+    scanning.join(WAIT_S)
+    release.set()
+    assert isinstance(outcome[0], DependencyLost) and "perception" in outcome[0].services
+    assert time.monotonic() - started < 5.0  # not the 20 s request timeout
+
+
+def test_stop_ends_an_interrupted_wait_for_services(cell):
+    result: list[set[str]] = []
+    cancelled = threading.Event()
+    waiting = threading.Thread(target=lambda: result.append(cell.wait_for_services({"motion"}, 30.0, cancelled.is_set)))
+    waiting.start()
+    started = time.monotonic()
+    cancelled.set()  # whether the wait has begun or not, it must end: the predicate is checked first
+    cell.stop()
+    waiting.join(WAIT_S)
+    assert result == [{"motion"}] and time.monotonic() - started < 5.0
+
+
+def _try(action):
+    try:
+        return action()
+    except Exception as exc:  # the test inspects what was raised
+        return exc
