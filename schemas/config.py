@@ -55,6 +55,30 @@ class ShelfConfig(Strict):
             raise ValueError(f"slot {slot} outside 0..{self.num_slots - 1}")
         return divmod(slot, self.slots_per_row)
 
+    def boxes(self) -> list[tuple[str, Vec3, Vec3]]:
+        """The shelf's solid parts as axis-aligned boxes (name, center, half sizes) in the robot base frame:
+        a board under each row ("board0" under the top row), a roof, side walls, a back, and a plinth
+        under the lowest board down to the floor. The simulator builds these; a planner avoids them."""
+        bt, wt, depth = self.board_thickness, self.wall_thickness, self.inner_depth
+        x_mid = self.front_x + depth / 2
+        half_width = self.width / 2
+        roof_z = self.row_board_z[0] + self.inner_height
+        top = roof_z + bt
+        boxes: list[tuple[str, Vec3, Vec3]] = [
+            (f"board{row}", (x_mid, self.center_y, z - bt / 2), (depth / 2, half_width, bt / 2))
+            for row, z in enumerate(self.row_board_z)
+        ]
+        boxes.append(("roof", (x_mid, self.center_y, roof_z + bt / 2), (depth / 2, half_width + wt, bt / 2)))
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            y = self.center_y + sign * (half_width + wt / 2)
+            boxes.append((f"wall_{side}", (x_mid, y, top / 2), (depth / 2, wt / 2, top / 2)))
+        back_x = self.front_x + depth + wt / 2
+        boxes.append(("back", (back_x, self.center_y, top / 2), (wt / 2, half_width + wt, top / 2)))
+        lowest = min(self.row_board_z) - bt
+        if lowest > 0:
+            boxes.append(("plinth", (x_mid, self.center_y, lowest / 2), (depth / 2, half_width + wt, lowest / 2)))
+        return boxes
+
     def slot_floor(self, slot: int) -> Vec3:
         """The point on the board where the middle of a book standing in `slot` rests."""
         row, col = self.slot_row_col(slot)

@@ -184,35 +184,11 @@ def _add_world(spec: mujoco.MjSpec) -> None:
         )
 
 
-def shelf_boxes(cell: CellConfig) -> list[tuple[str, tuple[float, float, float], tuple[float, float, float]]]:
-    """(name, center, half sizes) of each board and wall, in the robot base frame."""
-    shelf = cell.shelf
-    bt, wt = shelf.board_thickness, shelf.wall_thickness
-    depth = shelf.inner_depth
-    x_mid = shelf.front_x + depth / 2
-    half_w = shelf.width / 2
-    roof_z = shelf.row_board_z[0] + shelf.inner_height
-    boxes = []
-    for row, z in enumerate(shelf.row_board_z):
-        boxes.append((f"shelf_board{row}", (x_mid, shelf.center_y, z - bt / 2), (depth / 2, half_w, bt / 2)))
-    boxes.append(("shelf_roof", (x_mid, shelf.center_y, roof_z + bt / 2), (depth / 2, half_w + wt, bt / 2)))
-    top = roof_z + bt
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        y = shelf.center_y + sign * (half_w + wt / 2)
-        boxes.append((f"shelf_wall_{side}", (x_mid, y, top / 2), (depth / 2, wt / 2, top / 2)))
-    back_x = shelf.front_x + depth + wt / 2
-    boxes.append(("shelf_back", (back_x, shelf.center_y, top / 2), (wt / 2, half_w + wt, top / 2)))
-    lowest = min(shelf.row_board_z) - bt
-    if lowest > 0:  # a plinth under the lowest board, so nothing falls under the shelf
-        boxes.append(("shelf_plinth", (x_mid, shelf.center_y, lowest / 2), (depth / 2, half_w, lowest / 2)))
-    return boxes
-
-
 def _add_shelf(spec: mujoco.MjSpec, cell: CellConfig) -> None:
     body = spec.worldbody.add_body(name=SHELF_BODY)
-    for name, center, half in shelf_boxes(cell):
+    for name, center, half in cell.shelf.boxes():
         body.add_geom(
-            name=name,
+            name=f"shelf_{name}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
             pos=center,
             size=half,
