@@ -80,14 +80,13 @@ class Simulator:
         self._finger_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in FINGER_JOINTS])
         self._finger_qvel = np.array([m.jnt_dofadr[m.joint(j).id] for j in FINGER_JOINTS])
         self._arm_act = np.array([m.actuator(scene.arm_actuator(j)).id for j in ARM_JOINTS])
-        self._feedforward = np.array([m.actuator_gainprm[a, 0] for a in self._arm_act])  # kp
-        self._feedforward = -m.actuator_biasprm[self._arm_act, 2] / self._feedforward  # kv / kp
+        # Velocity feed-forward: a target kv/kp * dq ahead makes the PD servo track a moving setpoint.
+        self._feedforward = -m.actuator_biasprm[self._arm_act, 2] / m.actuator_gainprm[self._arm_act, 0]
         self._gripper_act = m.actuator(scene.GRIPPER_ACTUATOR).id
         self._pads = np.array([m.geom(p).id for p in scene.PADS])
+        self._fingers = tuple(m.body(f).id for f in ("panda_leftfinger", "panda_rightfinger"))
         self._pad_friction = m.geom_friction[self._pads].copy()
         self._camera = m.camera(scene.CAMERA).id
-        self._camera_pos = m.cam_pos[self._camera].copy()
-        self._camera_quat = m.cam_quat[self._camera].copy()
         self._lights = np.array([m.light(n).id for n in scene.LIGHTS])
         self._light_diffuse = m.light_diffuse[self._lights].copy()
 
@@ -367,7 +366,7 @@ class Simulator:
     # gripper
     def held_book(self) -> str | None:
         """The book both fingers touch, if any (the one the hand holds)."""
-        left_body, right_body = (self.model.body(f).id for f in ("panda_leftfinger", "panda_rightfinger"))
+        left_body, right_body = self._fingers
         touching: dict[int, set[int]] = {left_body: set(), right_body: set()}
         for a, b in self.data.contact.geom[: self.data.ncon]:
             for mine, other in ((a, b), (b, a)):
