@@ -15,6 +15,7 @@ from typing import Iterable, Iterator, TextIO
 import httpx
 
 from schemas.executive import JobEvent, JobRecord
+from services.executive.job import shelf_text
 
 EMPTY = "_"
 BAR_WIDTH = 24
@@ -26,10 +27,6 @@ def parse_target(text: str) -> list[str | None]:
     if any(t == "" for t in tokens):
         raise ValueError(f"empty token in {text!r}: write {EMPTY} for an empty slot")
     return [None if t == EMPTY else t for t in tokens]
-
-
-def shelf_text(slots: Iterable[str | None] | None) -> str:
-    return "?" if slots is None else ",".join(EMPTY if s is None else s for s in slots)
 
 
 def sse_data(lines: Iterable[str]) -> Iterator[str]:
@@ -66,9 +63,9 @@ def result_text(job: JobRecord) -> str:
     wall = (job.finished_at - job.started_at) if job.finished_at and job.started_at else None
     lines = [
         f"job {job.job_id}: {job.state.upper()}" + (f": {job.error}" if job.error else ""),
-        f"  initial shelf  {shelf_text(job.initial_shelf)}",
+        f"  initial shelf  {shelf_text(job.initial_shelf or [])}",
         f"  target         {shelf_text(job.target)}",
-        f"  final shelf    {shelf_text(job.final_shelf)}",
+        f"  final shelf    {shelf_text(job.final_shelf or [])}",
         f"  moves          {job.moves_done} done ({', '.join(f'{m.item} {m.src}->{m.dst}' for m in job.moves) or 'none'})",
         f"  re-plans {job.replans}, grasp retries {job.grasp_retries}, captures {job.scans}",
         f"  time           {job.robot_motion_s:.1f} s robot motion" + (f", {wall:.1f} s wall" if wall is not None else ""),
