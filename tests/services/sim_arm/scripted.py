@@ -21,7 +21,7 @@ SEEDS = [
     np.array(s)
     for s in ([0, -0.3, 0, -2.0, 0, 3.2, 0.785], [0, 0.2, 0, -1.6, 0, 3.3, 0.785], [0, -0.7, 0, -2.6, 0, 3.0, 0.785])
 ]
-PAD_DEPTH_INTO_BOOK = 0.015  # m, tool point behind the book's front face
+PAD_DEPTH_INTO_BOOK = 0.03  # m, tool point behind the book's front face
 LIFT = 0.015  # m, clearance over the board while the book moves
 RETRACT_MARGIN = 0.02  # m, the pulled-out book's back this far in front of the shelf
 LINE_STEP = 0.01  # m between IK samples on a straight line
