@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Iterator
 
-from fastapi import FastAPI, Header, Request
+from fastapi import FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, StreamingResponse
 
@@ -70,7 +70,7 @@ def create_app(runner: JobRunner) -> FastAPI:
         return SortAccepted(job_id=record.job_id, state=record.state)
 
     @app.get("/jobs", response_model=JobList)
-    def jobs(limit: int = 100):
+    def jobs(limit: int = Query(100, ge=1, le=1000, description="at most this many, newest first")):
         """Jobs, newest first."""
         return JobList(jobs=runner.jobs(limit))
 
