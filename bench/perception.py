@@ -27,18 +27,19 @@ from sonrt.config import load_cell_config
 REPEATS = 3  # timed runs per frame
 
 
-def paper_errors(perception: Perception, frame, result, truth) -> list[np.ndarray]:
-    rgb, depth = frame_arrays(frame)
-    cam = perception.cell.camera
+def paper_errors(perception: Perception, frame, result, truth, row: int) -> list[np.ndarray]:
+    """The paper's estimate for the books of the scanned row, minus their true centers."""
+    _, depth = frame_arrays(frame)
+    cell = perception.cell
     errors = []
     for blob in result.segmentation.blobs:
-        point = centroid_point(blob, depth, frame.intrinsics, result.base_from_camera, cam.depth_min, cam.depth_max)
         book = next((b for b in truth.books if b.color == blob.cls), None)
-        if point is None or book is None:
+        if book is None or book.slot is None or cell.shelf.slot_row_col(book.slot)[0] != row:
             continue
-        center = point + SHELF_INWARD * book_size(perception.cell, blob.cls)[1] / 2
-        if np.linalg.norm(center - book.position) < 0.1:  # this blob is that book, not a clipped neighbor row
-            errors.append(center - np.array(book.position))
+        point = centroid_point(blob, depth, frame.intrinsics, result.base_from_camera, cell.camera.depth_min,
+                               cell.camera.depth_max)
+        if point is not None:
+            errors.append(point + SHELF_INWARD * book_size(cell, blob.cls)[1] / 2 - np.array(book.position))
     return errors
 
 
@@ -49,7 +50,7 @@ def run(settings: SimSettings, layouts: int, fault: SimFault | None = None, time
     sim = Simulator(cell, settings)
     if fault is not None:
         sim.inject_fault(fault)
-    total, seg_only, errors, paper, correct = [], [], [], [], 0
+    total, cpu, seg_only, errors, paper, correct = [], [], [], [], [], 0
     try:
         for seed in range(layouts):
             layout = sim.reset(seed=seed)
@@ -60,9 +61,10 @@ def run(settings: SimSettings, layouts: int, fault: SimFault | None = None, time
                 move_to(sim, pose)
                 frame = sim.capture(CaptureRequest())
                 for _ in range(REPEATS if timed else 1):
-                    start = time.perf_counter()
+                    start, start_cpu = time.perf_counter(), time.thread_time()
                     result, scan = perception.process(frame, [row])
                     total.append(time.perf_counter() - start)
+                    cpu.append(time.thread_time() - start_cpu)
                 if timed:
                     rgb, _ = frame_arrays(frame)
                     start = time.perf_counter()
@@ -70,12 +72,12 @@ def run(settings: SimSettings, layouts: int, fault: SimFault | None = None, time
                     seg_only.append(time.perf_counter() - start)
                 tracker.update(scan, frame.frame_id)
                 views.append(View(row=row, q=frame.q, detections=result.detections))
-                paper.extend(paper_errors(perception, frame, result, truth))
+                paper.extend(paper_errors(perception, frame, result, truth, row))
             correct += tracker.state().slots == layout and tracker.state().ok
             errors.extend(e for _, _, e in localization_errors(perception, views, truth))
     finally:
         sim.close()
-    return {"total": np.array(total), "segment": np.array(seg_only), "errors": np.linalg.norm(errors, axis=1),
+    return {"total": np.array(total), "cpu": np.array(cpu), "segment": np.array(seg_only), "errors": np.linalg.norm(errors, axis=1),
             "paper": np.linalg.norm(paper, axis=1), "correct": correct, "layouts": layouts}
 
 
@@ -97,12 +99,13 @@ def main() -> None:
     nominal = run(SimSettings(), n, timed=True)
     print(f"processing per 640x480 frame ({len(nominal['total'])} runs on {2 * n} rendered frames, no render)")
     print(f"  segmentation + geometry + slots  {ms(nominal['total'])}")
+    print(f"  the same, this thread's CPU time {ms(nominal['cpu'])}   (the machine is shared: wall time is noisy)")
     print(f"  segmentation alone               {ms(nominal['segment'])}")
-    print(f"localization error of book centers vs sim truth, base frame")
+    print("localization error of book centers vs sim truth, base frame")
     print(f"  nominal hand-eye                 {mm(nominal['errors'])}   scans right: {nominal['correct']}/{n}")
     print(f"  paper's centroid+median depth    {mm(nominal['paper'])}")
     noisy = run(SimSettings(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11), n)
-    print(f"  depth noise 2 mm@1 m, 5% holes, lighting +-20%")
+    print("  depth noise 2 mm@1 m, 5% holes, lighting +-20%")
     print(f"                                   {mm(noisy['errors'])}   scans right: {noisy['correct']}/{n}")
     for label, fault in (
         ("mount offset 10 mm along hand x", SimFault(camera_mount_offset_xyz=(0.01, 0.0, 0.0))),

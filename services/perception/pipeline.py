@@ -26,33 +26,37 @@ import pinocchio as pin
 from schemas.arm import CameraFrame, CameraIntrinsics
 from schemas.config import CellConfig
 from schemas.perception import ColorDictionary, Detection
-from services.perception.geometry import CameraPose, back_project, robust_depth, transform_points
+from services.perception.geometry import CameraPose, back_project, project, robust_depth, transform_points
 from services.perception.segmentation import Blob, Segmentation, segment
 from services.perception.slots import DEFAULT_TOLERANCE, RowScan, assign_slots, book_size, occupied_without_color
 from sonrt.robot_model import ArmModel
 
+SHELF_INWARD = np.array([1.0, 0.0, 0.0])  # the shelf opens towards -x: into the shelf is +x
 MIN_POINTS = 20  # valid depth pixels a blob needs to be localized
 FRONT_QUANTILE = 0.05  # of x over the interior: the front face, robust to depth noise
 EXTENT_QUANTILE = 0.002  # trimmed from each end of the y and z extents: single stray pixels
 
 
 def blob_points(
-    blob: Blob, depth: np.ndarray, k: CameraIntrinsics, base_from_camera: pin.SE3,
-    depth_min: float, depth_max: float, interior: bool = False,
-) -> np.ndarray:
-    """The blob's pixels (or its interior's) with valid depth, back-projected into the base frame, (N, 3)."""
-    us, vs = blob.pixels(interior)
-    z = depth[vs, us]
-    valid = (z >= depth_min) & (z <= depth_max)  # 0 marks a hole
-    return transform_points(base_from_camera, back_project(us[valid], vs[valid], z[valid], k))
+    blob: Blob, depth: np.ndarray, k: CameraIntrinsics, base_from_camera: pin.SE3, depth_min: float, depth_max: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The blob's pixels with valid depth, back-projected into the base frame (N, 3), and which of
+    them are in the blob's interior (N,)."""
+    x, y, w, h = blob.bbox
+    z = depth[y : y + h, x : x + w]
+    valid = blob.mask & (z >= depth_min) & (z <= depth_max)  # 0 marks a hole
+    vs, us = np.nonzero(valid)
+    points = transform_points(base_from_camera, back_project(us + x, vs + y, z[vs, us], k))
+    return points, blob.interior[vs, us]
 
 
-def book_center(
+def book_centers(
     interior: np.ndarray, points: np.ndarray, size: tuple[float, float, float], top_cut_off: bool = False
-) -> np.ndarray:
-    """Center of an upright book (thickness, depth, height = `size`) whose front faces -x, from the
-    base-frame points of its blob's interior and of the whole blob."""
-    _, book_depth, height = size
+) -> list[np.ndarray]:
+    """Centers of the upright books (thickness, depth, height = `size`, front facing -x) that one blob
+    shows, from the base-frame points of its interior and of the whole blob. Books of one class that
+    touch side by side make one blob as wide as all of them along the row: it is split evenly."""
+    thickness, book_depth, height = size
     x_front = float(np.quantile(interior[:, 0], FRONT_QUANTILE))
     on_book = points[(points[:, 0] >= x_front - 0.005) & (points[:, 0] <= x_front + book_depth + 0.005)]
     if len(on_book) < MIN_POINTS:
@@ -62,7 +66,9 @@ def book_center(
         z = float(np.quantile(on_book[:, 2], EXTENT_QUANTILE)) + height / 2
     else:
         z = float(np.quantile(on_book[:, 2], 1 - EXTENT_QUANTILE)) - height / 2
-    return np.array([x_front + book_depth / 2, (y_low + y_high) / 2, z])
+    count = max(1, round((y_high - y_low) / thickness))
+    ys = y_low + (np.arange(count) + 0.5) * (y_high - y_low) / count
+    return [np.array([x_front, y, z]) + SHELF_INWARD * book_depth / 2 for y in ys]
 
 
 def top_cut_off(blob: Blob, image_height: int, base_from_camera: pin.SE3) -> bool:
@@ -77,7 +83,7 @@ def centroid_point(
     blob: Blob, depth: np.ndarray, k: CameraIntrinsics, base_from_camera: pin.SE3, depth_min: float, depth_max: float
 ) -> np.ndarray | None:
     """The paper's estimate: the pixel centroid back-projected at the median interior depth (a point
-    on whatever faces the blob shows; kept to measure against `book_center`)."""
+    on whatever faces the blob shows; kept to measure against `book_centers`)."""
     z, _ = robust_depth(blob.values(depth, interior=True), depth_min, depth_max)
     if z is None:
         return None
@@ -122,37 +128,53 @@ class Perception:
                 f"image {rgb.shape[:2]} and depth {depth.shape} must both be {intrinsics.height} x {intrinsics.width}"
             )
         seg = segment(rgb, self.colors)
-        detections = [d for d in (self._locate(b, depth, intrinsics, base_from_camera) for b in seg.blobs) if d]
+        detections = [d for blob in seg.blobs for d in self._locate(blob, depth, intrinsics, base_from_camera)]
         return FrameResult(detections=detections, segmentation=seg, base_from_camera=base_from_camera)
 
     def _locate(
         self, blob: Blob, depth: np.ndarray, intrinsics: CameraIntrinsics, base_from_camera: pin.SE3
-    ) -> Detection | None:
+    ) -> list[Detection]:
         camera = self.cell.camera
         size = book_size(self.cell, blob.cls)
-        interior = blob_points(blob, depth, intrinsics, base_from_camera, camera.depth_min, camera.depth_max, True)
-        points = blob_points(blob, depth, intrinsics, base_from_camera, camera.depth_min, camera.depth_max)
+        points, in_interior = blob_points(blob, depth, intrinsics, base_from_camera, camera.depth_min, camera.depth_max)
+        interior = points[in_interior]
         if len(interior) < MIN_POINTS:
-            return None  # (almost) no depth on this blob: it cannot be localized
+            return []  # (almost) no depth on this blob: it cannot be localized
         cut = top_cut_off(blob, depth.shape[0], base_from_camera)
-        center = book_center(interior, points, size, cut)
-        valid_share = len(interior) / int(blob.interior.sum())
-        return Detection(
-            cls=blob.cls,
-            position_base=tuple(float(c) for c in center),
-            pixel=blob.centroid,
-            area=blob.area,
-            confidence=float(np.clip(blob.rectangularity * valid_share, 0.0, 1.0)),
-        )
+        centers = book_centers(interior, points, size, cut)
+        confidence = float(np.clip(blob.rectangularity * len(interior) / int(blob.interior.sum()), 0.0, 1.0))
+        if len(centers) == 1:
+            pixels = [blob.centroid]
+        else:  # each book of a split blob: where its front face's middle is in the image
+            fronts = np.array(centers) - SHELF_INWARD * size[1] / 2
+            pixels = [tuple(float(c) for c in p) for p in project(transform_points(base_from_camera.inverse(), fronts), intrinsics)]
+        return [
+            Detection(
+                cls=blob.cls,
+                position_base=tuple(float(c) for c in center),
+                pixel=pixel,
+                area=blob.area // len(centers),
+                confidence=confidence,
+            )
+            for center, pixel in zip(centers, pixels)
+        ]
 
     def scan_rows(self, result: FrameResult, depth: np.ndarray, intrinsics: CameraIntrinsics, rows: list[int]) -> RowScan:
         for row in rows:
             if not 0 <= row < self.cell.shelf.rows:
                 raise ValueError(f"row {row} outside 0..{self.cell.shelf.rows - 1}")
+        by_color = assign_slots(result.detections, self.cell, rows, tolerance=self.tolerance)
+        flagged = {a.slot for a in by_color.anomalies}
+        # Depth is searched for objects of no known color only where color found nothing.
+        empty = [k for k, token in by_color.tokens.items() if token is None and k not in flagged]
+        if not empty:
+            return by_color
         unknown = occupied_without_color(
-            depth, intrinsics, result.base_from_camera, result.segmentation.union_mask(), self.cell, rows,
+            depth, intrinsics, result.base_from_camera, result.segmentation.union_mask(), self.cell, empty,
             min_area=self.colors.min_blob_area,
         )
+        if not unknown:
+            return by_color
         return assign_slots(result.detections, self.cell, rows, unknown, self.tolerance)
 
     def process(self, frame: CameraFrame, rows: list[int]) -> tuple[FrameResult, RowScan]:

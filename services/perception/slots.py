@@ -117,11 +117,11 @@ def occupied_without_color(
     base_from_camera,
     color_mask: np.ndarray,
     cell: CellConfig,
-    rows: list[int],
+    slots: list[int],
     min_area: int,
     stride: int = 2,
 ) -> list[int]:
-    """Slots of `rows` where depth shows something standing in front of the back wall, outside every color blob.
+    """Those of `slots` where depth shows something standing in front of the back wall, outside every color blob.
 
     Each slot's free volume (above its board, below the next, in front of the back wall) is projected
     into the image; pixels there whose depth puts them inside that volume and that no color mask covers
@@ -132,9 +132,8 @@ def occupied_without_color(
     height, width = depth.shape
     margin = 0.015  # m, keeps board tops, the back wall and the slot borders out
     occupied = []
-    for k in slots_of_rows(shelf, rows):
-        row, _ = shelf.slot_row_col(k)
-        fx, fy, fz = shelf.slot_floor(k)
+    for k in slots:
+        _, fy, fz = shelf.slot_floor(k)
         lo = np.array([shelf.front_x, fy - shelf.slot_pitch / 2 + margin, fz + margin])
         hi = np.array([shelf.front_x + shelf.inner_depth - margin, fy + shelf.slot_pitch / 2 - margin,
                        fz + shelf.inner_height - margin])

@@ -53,9 +53,13 @@ def intrinsics(cell):
 
 @pytest.fixture
 def render_front(cell, intrinsics):
-    """render_front(books={slot: cls, ...}, row=0, offsets={slot: dy}) -> SyntheticView of that row."""
+    """render_front(books={slot: cls, ...}, row=0, offsets={slot: dy}) -> SyntheticView of that row.
+    A key past the last slot is an extra book, placed at extra_at[key] = (slot, dy)."""
 
-    def render(books: dict[int, str], row: int = 0, offsets: dict[int, float] | None = None) -> SyntheticView:
+    def render(
+        books: dict[int, str], row: int = 0, offsets: dict[int, float] | None = None,
+        extra_at: dict[int, tuple[int, float]] | None = None,
+    ) -> SyntheticView:
         shelf = cell.shelf
         board = shelf.row_board_z[row]
         pose = front_view(camera_x=0.0, camera_z=board + shelf.inner_height / 2)
@@ -65,8 +69,9 @@ def render_front(cell, intrinsics):
         camera_from_base = pose.inverse()
         for slot, cls in books.items():
             thickness, book_depth, height = cell.books[0].size
-            x, y, z = cell.shelf.slot_floor(slot)
-            y += (offsets or {}).get(slot, 0.0)
+            at, dy = (extra_at or {}).get(slot, (slot, (offsets or {}).get(slot, 0.0)))
+            x, y, z = cell.shelf.slot_floor(at)
+            y += dy
             front_x = x - book_depth / 2
             corners = np.array([[front_x, y + s * thickness / 2, z + h] for s in (-1, 1) for h in (0.0, height)])
             pixels = project(transform_points(camera_from_base, corners), k)

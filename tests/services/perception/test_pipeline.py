@@ -66,3 +66,23 @@ def test_frame_bytes_decode_to_aligned_arrays(render_front):
     )
     rgb, depth = frame_arrays(frame)
     assert np.array_equal(rgb, view.rgb) and np.array_equal(depth, view.depth)
+
+
+def test_two_touching_books_of_one_class_are_split_and_reported_in_one_slot(perception, render_front, cell):
+    thickness = cell.books[0].size[0]
+    view = render_front({0: "R", 6: "R"}, row=0, offsets={0: -thickness / 2}, extra_at={6: (0, thickness / 2)})
+    result = perception.detect(view.rgb, view.depth, view.intrinsics, view.pose)
+    assert len(result.segmentation.blobs) == 1  # one wide red region
+    ys = sorted(d.position_base[1] for d in result.detections)
+    slot_y = cell.shelf.slot_floor(0)[1]
+    assert ys == pytest.approx([slot_y - thickness / 2, slot_y + thickness / 2], abs=0.002)
+    scan = perception.scan_rows(result, view.depth, view.intrinsics, rows=[0])
+    assert [(a.kind, a.slot) for a in scan.anomalies] == [("two_in_slot", 0)]
+
+
+def test_a_book_pushed_between_two_slots_is_reported_through_the_whole_pipeline(perception, render_front, cell):
+    view = render_front({4: "G"}, row=1, offsets={4: cell.shelf.slot_pitch / 2})
+    result = perception.detect(view.rgb, view.depth, view.intrinsics, view.pose)
+    scan = perception.scan_rows(result, view.depth, view.intrinsics, rows=[1])
+    assert scan.tokens == {3: None, 4: None, 5: None}
+    assert [a.kind for a in scan.anomalies] == ["between_slots"]

@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from schemas.config import CellConfig
+from schemas.config import BookClassConfig, BookConfig, CellConfig
 from schemas.sim import SimFault, SimSettings
 from services.perception.evaluation import localization_errors, scan_shelf
 from services.perception.geometry import CameraPose, mount_transform
@@ -101,3 +101,23 @@ def test_a_camera_mount_offset_moves_the_estimates_as_the_geometry_predicts(cell
     assert np.median(np.linalg.norm(measured, axis=1)) > 0.007, "the offset should push the error past the nominal"
     # each book's error is the predicted shift, up to the nominal error and the book-shape model
     assert np.max(np.linalg.norm(measured - predicted, axis=1)) < 0.004
+
+
+def test_a_book_of_no_known_color_is_seen_in_depth_and_reported(cell, perception):
+    """A yellow book the simulator renders but the color dictionary does not know."""
+    yellow = cell.model_copy(
+        update={
+            "classes": {**cell.classes, "Y": BookClassConfig(rgba=(0.9, 0.85, 0.1, 1.0))},
+            "books": [*cell.books, BookConfig(id="book_y", cls="Y", size=cell.books[0].size)],
+        }
+    )
+    sim = Simulator(yellow, SimSettings())
+    try:
+        layout = ["Y", "R", None, None, "G", "B"]
+        sim.reset(layout=layout)
+        state, _ = scan_shelf(sim, Perception(yellow, perception.colors, perception.camera_pose.arm))
+    finally:
+        sim.close()
+    assert state.slots == [None, "R", None, None, "G", "B"]
+    assert [(a.kind, a.slot) for a in state.anomalies] == [("unknown_occupied", 0)]
+    assert not state.ok
