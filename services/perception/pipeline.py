@@ -2,11 +2,12 @@
 
 Pure: a function of (image, depth, intrinsics, joint state, config). The service wires it to Zenoh.
 
-Where a book is. The view poses look down into the shelf at 45-60 degrees, so a book's blob holds
-its front face (the spine, facing -x, out of the shelf), its top and one side. Back-projecting the
-blob's pixel centroid at its median depth (the paper's method, `centroid_point`) lands somewhere on
-that mix of faces: centimeters off, mostly in x and z. Instead every blob pixel is back-projected
-into the base frame and the book center is read off the point cloud of an upright box:
+Where a book is. The view poses look down into the shelf at an angle and from the middle, so a
+book's blob holds its front face (the spine, facing -x, out of the shelf), one side and, seen from
+above, its top. Back-projecting the blob's pixel centroid at its median depth (the paper's method,
+`centroid_point`) lands somewhere on that mix of faces: even moved half a book depth inwards it is
+centimeters off (bench/perception.py: median 14 mm, p95 39 mm). Instead every blob pixel is
+back-projected into the base frame and the book center is read off the point cloud of an upright box:
   x: the front face is the nearest plane (a low quantile of x over the blob's interior, away from
      edges where depth may belong to the board in front), plus half the book depth;
   y: the middle of the cloud's extent along the row (front, top and side faces span it alike);
