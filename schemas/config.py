@@ -34,6 +34,9 @@ class ShelfConfig(Strict):
     board_thickness: float = Field(0.02, gt=0)
     wall_thickness: float = Field(0.02, gt=0)
     slot_depth: float = Field(gt=0, description="depth of a standing book's center behind the front face [m]")
+    wall_clearance: float = Field(
+        0.0, ge=0, description="extra inner width at each side wall, beyond the outer slots' half pitch [m]"
+    )
 
     @model_validator(mode="after")
     def _rows_match(self) -> "ShelfConfig":
@@ -47,8 +50,8 @@ class ShelfConfig(Strict):
 
     @property
     def width(self) -> float:
-        """Inner width: one pitch per slot."""
-        return self.slot_pitch * self.slots_per_row
+        """Inner width: one pitch per slot, and the clearance at each wall (room for the hand at an outer slot)."""
+        return self.slot_pitch * self.slots_per_row + 2 * self.wall_clearance
 
     def slot_row_col(self, slot: int) -> tuple[int, int]:
         if not 0 <= slot < self.num_slots:

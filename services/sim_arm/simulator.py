@@ -44,9 +44,10 @@ RESET_SETTLE_S = 0.3  # books placed a hair above their board drop onto it
 GRIPPER_BLOCKED_LAG = 0.002  # m of half-width
 GRIPPER_SQUEEZE_S = 0.15  # time for the grasp force to build up once the fingers are blocked
 GRIPPER_MIN_WIDTH_HOLDING = 0.002  # m: fingers closer than this hold nothing
-# Slip fault: once the held book is this far from where it was grasped (out of its slot), the pads
-# lose their grip, as a worn or dusty pad would, and the book slides out under its own weight.
-SLIP_AFTER_DISTANCE = 0.10  # m
+# Slip fault: once the held book is out of its slot (further from where it was grasped than its own
+# depth and this margin), the pads lose their grip, as a worn or dusty pad would, and the book slides
+# out under its own weight.
+SLIP_CLEAR_MARGIN = 0.02  # m
 SLIP_FRICTION = 0.01
 # A book is "in a slot" when its center is within these bounds of the slot's standing pose.
 SLOT_TOLERANCE_XY = 0.04  # m
@@ -421,7 +422,7 @@ class Simulator:
         if self._slip_book is None:
             return
         book, grasped_at = self._slip_book
-        if np.linalg.norm(self._book_position(book) - grasped_at) > SLIP_AFTER_DISTANCE:
+        if np.linalg.norm(self._book_position(book) - grasped_at) > self._books[book].size[1] + SLIP_CLEAR_MARGIN:
             self.model.geom_friction[self._pads, 0] = SLIP_FRICTION
             self._slip_book = None
 

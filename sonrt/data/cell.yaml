@@ -7,11 +7,12 @@ shelf:
   rows: 2
   slots_per_row: 3
   row_board_z: [0.80, 0.50]   # top row, bottom row: high enough for a level grasp (joint 6 limit)
-  inner_depth: 0.16
+  inner_depth: 0.18
   inner_height: 0.28
   board_thickness: 0.02
   wall_thickness: 0.02
-  slot_depth: 0.05    # a standing book's spine is 1 cm proud of the front: the hand grasps it clear of the walls
+  slot_depth: 0.07    # a standing book's spine is 1 cm behind the front face
+  wall_clearance: 0.04   # the hand is 20 cm wide: at an outer slot it stays 1.5 cm clear of the wall
 classes:
   R: {rgba: [0.85, 0.10, 0.10, 1.0]}
   G: {rgba: [0.10, 0.70, 0.15, 1.0]}
