@@ -27,8 +27,8 @@ MAX_SLOWDOWNS = 10
 MAX_DRIFT = 0.005  # m, the hand's largest distance from the line
 # The IK for line samples is tighter than the general tolerance: its error is noise in the
 # finite-difference velocity, acceleration and jerk of the trajectory.
-LINE_POS_TOL = 1e-7
-LINE_ROT_TOL = 1e-6
+LINE_POS_TOL = 1e-10
+LINE_ROT_TOL = 1e-9
 # A sample whose joints move more than this from the previous one has jumped to another IK branch.
 MAX_JOINT_STEP = 0.05  # rad per sample
 

@@ -148,8 +148,7 @@ class CollisionScene:
     def check_path(self, qs: np.ndarray) -> PathCheck:
         """Check configurations along `qs` (joint-interpolated between rows) no more than CHECK_SPACING apart
         at the hand, first collision reported."""
-        qs = np.asarray(qs, dtype=float)
-        configurations = _dense(qs, [self.hand_points(q) for q in qs])
+        configurations = _dense(np.asarray(qs, dtype=float), self.hand_points)
         points = np.array([self.hand_points(q) for q in configurations])
         spacing = float(np.max(np.linalg.norm(np.diff(points, axis=0), axis=2))) if len(points) > 1 else 0.0
         for i, q in enumerate(configurations):
@@ -158,25 +157,33 @@ class CollisionScene:
         return PathCheck(True, len(configurations), spacing)
 
 
-def _dense(qs: np.ndarray, points: list[np.ndarray]) -> list[np.ndarray]:
+def _gap(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.linalg.norm(a - b, axis=1)))
+
+
+def _dense(qs: np.ndarray, hand_points) -> list[np.ndarray]:
     """A subsequence of `qs`, with joint-interpolated configurations added where two rows are far apart,
     such that consecutive ones are at most CHECK_SPACING apart at the hand points."""
-
-    def gap(a: np.ndarray, b: np.ndarray) -> float:
-        return float(np.max(np.linalg.norm(a - b, axis=1)))
-
     chosen = [qs[0]]
-    chosen_index = 0  # the sample the last chosen configuration is
-    last = points[0]
+    chosen_index, last = 0, hand_points(qs[0])
     for i in range(1, len(qs)):
-        if gap(points[i], last) > CHECK_SPACING and chosen_index != i - 1:
+        point = hand_points(qs[i])
+        if _gap(point, last) <= CHECK_SPACING and i < len(qs) - 1:
+            continue
+        if _gap(point, last) > CHECK_SPACING and chosen_index != i - 1:
             chosen.append(qs[i - 1])
-            chosen_index, last = i - 1, points[i - 1]
-        if gap(points[i], last) > CHECK_SPACING:
-            # The hand moves nearly linearly in q over a short step; twice the pieces covers the curvature.
-            pieces = int(np.ceil(2 * gap(points[i], last) / CHECK_SPACING))
-            chosen.extend(chosen[-1] + (qs[i] - chosen[-1]) * k / pieces for k in range(1, pieces))
-        if gap(points[i], last) > CHECK_SPACING or i == len(qs) - 1:
-            chosen.append(qs[i])
-            chosen_index, last = i, points[i]
+            last = hand_points(qs[i - 1])
+        _fill(chosen, chosen[-1], last, qs[i], point, hand_points)
+        chosen_index, last = i, point
     return chosen
+
+
+def _fill(chosen: list[np.ndarray], a, point_a, b, point_b, hand_points, depth: int = 0) -> None:
+    """Append configurations between `a` (already chosen) and `b`, `b` included, bisecting in joint space."""
+    if _gap(point_a, point_b) <= CHECK_SPACING or depth > 20:
+        chosen.append(b)
+        return
+    middle = (a + b) / 2
+    point_m = hand_points(middle)
+    _fill(chosen, a, point_a, middle, point_m, hand_points, depth + 1)
+    _fill(chosen, middle, point_m, b, point_b, hand_points, depth + 1)

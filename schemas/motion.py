@@ -1,0 +1,76 @@
+"""Motion service messages: plan a primitive (and optionally run it on the arm).
+
+Served on `Keys.motion_plan` (plan only) and `Keys.motion_execute` (plan, then execute on the arm).
+Errors come back as `ErrorReply` with kind "invalid_request", "unreachable", "collision" or "arm_error".
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from schemas.arm import Contact, JointTrajectory, Joints
+from schemas.common import Message
+
+Vec3 = tuple[float, float, float]
+Primitive = Literal["home", "view_top", "view_bottom", "pick", "place"]
+Strategy = Literal["direct", "via_home"]
+
+
+class BookObstacle(Message):
+    """A standing book the arm must avoid, where perception saw it."""
+
+    centroid: Vec3 = Field(description="center of the book in the robot base frame [m]")
+    size: Vec3 | None = Field(None, description="thickness (along the row), depth, height [m]; default: the cell's book size")
+
+
+class MotionRequest(Message):
+    primitive: Primitive
+    centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
+    slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
+    book_size: Vec3 | None = Field(None, description="size of the book picked or held; default: the cell's book size")
+    obstacles: list[BookObstacle] = Field(default_factory=list, description="every other book on the shelf")
+    strategy: Strategy = Field("direct", description="direct: straight to the next pre-pose; via_home: the paper's home visits")
+    speed_factor: float = Field(0.5, gt=0, le=1, description="fraction of the Franka joint limits (time scaling)")
+    q_start: Joints | None = Field(None, description="start configuration; default: the arm's present one")
+
+    @model_validator(mode="after")
+    def _needs(self) -> "MotionRequest":
+        if self.primitive == "pick" and self.centroid is None:
+            raise ValueError("a pick needs the perceived 'centroid' of the book")
+        if self.primitive == "place" and self.slot is None:
+            raise ValueError("a place needs the target 'slot'")
+        if self.q_start is not None and len(self.q_start) != 7:
+            raise ValueError(f"q_start needs 7 joint values, got {len(self.q_start)}")
+        return self
+
+
+class PlannedStep(Message):
+    kind: Literal["trajectory", "gripper_move", "gripper_grasp"]
+    label: str
+    trajectory: JointTrajectory | None = None
+    duration_s: float = Field(0.0, description="trajectory duration [s]; 0 for gripper actions")
+    width: float | None = Field(None, description="gripper target (move) or expected object width (grasp) [m]")
+
+
+class MotionPlanReply(Message):
+    primitive: Primitive
+    steps: list[PlannedStep]
+    duration_s: float = Field(description="total trajectory time [s]")
+    checks: list[str] = Field(description="what each trajectory was verified against (limits, dense collision check)")
+
+
+class StepOutcome(Message):
+    label: str
+    ok: bool
+    duration_s: float = Field(description="executed time (sim or arm) [s]")
+    holding: bool | None = Field(None, description="for gripper steps: the gripper reports an object held")
+    error: str | None = None
+
+
+class MotionExecuteReply(Message):
+    plan: MotionPlanReply
+    steps: list[StepOutcome]
+    executed_duration_s: float
+    contacts: list[Contact] = Field(default_factory=list, description="arm contacts the arm reported")

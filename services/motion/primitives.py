@@ -1,0 +1,269 @@
+"""Motion primitives for the executive: view poses, pick and place, with two transfer strategies.
+
+A primitive is a plan of steps (trajectories and gripper actions) built only from the cell
+config and what perception reported (book centroids); every trajectory is timed within the
+joint limits and densely collision-checked before it is returned.
+
+- `via_home` (the paper's Algorithm 1): home before and after every pick and place.
+- `direct` (default): from wherever the arm is (the retreat after a pick) straight to the next
+  pre-grasp or pre-place, with intermediate configurations only where the straight move collides.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+
+from schemas.config import CellConfig
+from services.motion.cartesian import straight_line
+from services.motion.collision import Box, CollisionScene, book_boxes, shelf_boxes
+from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
+from services.motion.ik import ik_solutions, posture_cost
+from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion
+from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
+
+Strategy = Literal["direct", "via_home"]
+DEFAULT_SPEED_FACTOR = 0.5
+# Random detours tried around the midpoint when a transfer collides, and how far they stray [rad].
+DETOUR_CANDIDATES = 40
+DETOUR_SPREAD = 0.6
+
+
+class PlanningError(Exception):
+    """No plan: `kind` is "unreachable" (no IK, or no line the arm can follow) or "collision"."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(f"{kind}: {message}")
+        self.kind = kind
+        self.message = message
+
+
+@dataclass(frozen=True)
+class Step:
+    """One thing the robot does: follow a trajectory, or move/close the gripper to `width`."""
+
+    kind: Literal["trajectory", "gripper_move", "gripper_grasp"]
+    label: str
+    trajectory: Samples | None = None
+    width: float | None = None
+    holding: bool = False  # the hand carries a book during this trajectory
+
+
+@dataclass
+class MotionPlan:
+    steps: list[Step]
+    checks: list[str] = field(default_factory=list)  # what each trajectory was verified against
+
+    @property
+    def trajectories(self) -> list[Samples]:
+        return [s.trajectory for s in self.steps if s.trajectory is not None]
+
+    @property
+    def duration(self) -> float:
+        """Robot motion time of the trajectories [s] (gripper actions not included)."""
+        return sum(t.duration for t in self.trajectories)
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.trajectories[-1].end
+
+
+@functools.lru_cache(maxsize=8)
+def arm_with_fingers(width: float) -> ArmModel:
+    """The arm model with its fingers locked `width` apart (collision geometry differs, kinematics do not)."""
+    return load_arm_model(min(max(width, 0.0), GRIPPER_MAX_WIDTH))
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    cost: float
+    rotation: str
+    q: np.ndarray
+
+
+class Planner:
+    """Plans primitives in one cell; pure (no I/O), deterministic for a given `seed`."""
+
+    def __init__(self, cell: CellConfig, seed: int = 0):
+        self.cell = cell
+        self.shelf = cell.shelf
+        self.home = np.array(cell.poses.home)
+        self.open_arm = arm_with_fingers(GRIPPER_MAX_WIDTH)
+        self.seed = seed
+
+    # building blocks
+    def _rng(self) -> np.random.Generator:
+        return np.random.default_rng(self.seed)
+
+    def _scene(self, books: dict[str, tuple[np.ndarray, BookBox]], held: BookBox | None = None) -> CollisionScene:
+        obstacles: list[Box] = shelf_boxes(self.shelf) + book_boxes(books)
+        if held is None:
+            return CollisionScene(self.open_arm, obstacles)
+        return CollisionScene(arm_with_fingers(held.thickness), obstacles, held)
+
+    def _checked(self, samples: Samples, scene: CollisionScene, label: str, checks: list[str]) -> Samples:
+        result = scene.check_path(samples.q)
+        if not result.ok:
+            raise PlanningError("collision", f"{label}: {', '.join(f'{a}-{b}' for a, b in result.pairs)}")
+        checks.append(f"{label}: limits ok, {result.checked} configurations collision-free (spacing <= {result.max_spacing * 1e3:.1f} mm)")
+        return samples
+
+    def connect(
+        self, q_from: np.ndarray, q_to: np.ndarray, scene: CollisionScene, limits: Limits, label: str, checks: list[str]
+    ) -> Samples:
+        """A collision-free joint motion, straight if possible, else through one intermediate configuration."""
+        q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+        samples = joint_motion([q_from, q_to], limits)
+        if scene.check_path(samples.q).ok:
+            return self._checked(samples, scene, label, checks)
+        rng = self._rng()
+        middle = (q_from + q_to) / 2
+        vias = [np.array(self.cell.poses.view_top), np.array(self.cell.poses.view_bottom), self.home]
+        vias += [np.clip(middle + rng.normal(0.0, DETOUR_SPREAD, 7), Q_MIN, Q_MAX) for _ in range(DETOUR_CANDIDATES)]
+        vias.sort(key=lambda v: float(np.linalg.norm(v - q_from) + np.linalg.norm(q_to - v)))
+        for via in vias:
+            if scene.in_collision(via):
+                continue
+            try:
+                samples = joint_motion([q_from, via, q_to], limits)
+            except TrajectoryError:
+                continue
+            if scene.check_path(samples.q).ok:
+                return self._checked(samples, scene, f"{label} (via an intermediate configuration)", checks)
+        raise PlanningError("collision", f"{label}: no collision-free motion found, straight or with a detour")
+
+    def _candidates(self, poses_for_rotation, anchor: str) -> list[_Candidate]:
+        """IK solutions of the anchor pose of each tool rotation, most comfortable first."""
+        candidates = []
+        for rotation in TOOL_ROTATIONS:
+            target: pin.SE3 = getattr(poses_for_rotation(rotation), anchor)
+            for q in ik_solutions(self.open_arm, target, self.home, rng=self._rng()):
+                candidates.append(_Candidate(posture_cost(q, self.home), rotation, q))
+        if not candidates:
+            raise PlanningError("unreachable", f"no IK solution for the {anchor} pose")
+        return sorted(candidates, key=lambda c: c.cost)
+
+    # primitives
+    def move_to(
+        self,
+        q_start: np.ndarray,
+        q_goal: np.ndarray,
+        books: dict[str, tuple[np.ndarray, BookBox]],
+        *,
+        held: BookBox | None = None,
+        speed_factor: float = DEFAULT_SPEED_FACTOR,
+        label: str = "move",
+    ) -> MotionPlan:
+        checks: list[str] = []
+        traj = self.connect(q_start, q_goal, self._scene(books, held), Limits.official(speed_factor), label, checks)
+        return MotionPlan([Step("trajectory", label, traj, holding=held is not None)], checks)
+
+    def view(self, q_start: np.ndarray, row: Literal["top", "bottom"], books, speed_factor=DEFAULT_SPEED_FACTOR) -> MotionPlan:
+        goal = self.cell.poses.view_top if row == "top" else self.cell.poses.view_bottom
+        return self.move_to(q_start, np.array(goal), books, speed_factor=speed_factor, label=f"view_{row}")
+
+    def pick(
+        self,
+        q_start: np.ndarray,
+        centroid: np.ndarray,
+        book: BookBox,
+        others: dict[str, tuple[np.ndarray, BookBox]],
+        *,
+        strategy: Strategy = "direct",
+        speed_factor: float = DEFAULT_SPEED_FACTOR,
+    ) -> MotionPlan:
+        """Open, go to the pre-grasp, approach, grasp, lift, retreat (and home, with `via_home`)."""
+        centroid = np.asarray(centroid, dtype=float)
+        limits = Limits.official(speed_factor)
+        open_scene = self._scene({**others, "target": (centroid, book)})
+        carry_scene = self._scene(others, held=book)
+        # Lifting starts with the held book on its board: the book is checked from the retreat on.
+        lift_scene = CollisionScene(arm_with_fingers(book.thickness), shelf_boxes(self.shelf) + book_boxes(others))
+        errors = []
+        for candidate in self._candidates(lambda r: pick_poses(self.shelf, centroid, book, r), "grasp"):
+            poses = pick_poses(self.shelf, centroid, book, candidate.rotation)
+            checks: list[str] = []
+            try:
+                approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, speed_factor).reversed()
+                self._checked(approach, open_scene, "approach", checks)
+                lift = self._checked(straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, "lift", checks)
+                retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits, speed_factor)
+                self._checked(retreat, carry_scene, "retreat", checks)
+                to_pre_grasp = self._transfer(q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks)
+            except (TrajectoryError, PlanningError) as exc:
+                errors.append(str(exc))
+                continue
+            after = [lift, retreat]
+            if strategy == "via_home":
+                after.append(self.connect(retreat.end, self.home, carry_scene, limits, "retreat to home", checks))
+            return MotionPlan(
+                [
+                    Step("gripper_move", "open", width=GRIPPER_MAX_WIDTH),
+                    Step("trajectory", "pre-grasp and approach", concatenate([to_pre_grasp, approach])),
+                    Step("gripper_grasp", "grasp", width=book.thickness),
+                    Step("trajectory", "lift and retreat", concatenate(after), holding=True),
+                ],
+                checks,
+            )
+        raise PlanningError("unreachable", f"no grasp the arm can approach and retreat from: {errors[-3:]}")
+
+    def place(
+        self,
+        q_start: np.ndarray,
+        slot: int,
+        book: BookBox,
+        others: dict[str, tuple[np.ndarray, BookBox]],
+        *,
+        strategy: Strategy = "direct",
+        speed_factor: float = DEFAULT_SPEED_FACTOR,
+    ) -> MotionPlan:
+        """Go to the pre-place with the held book, insert, lower, release, retreat (and home, with `via_home`)."""
+        limits = Limits.official(speed_factor)
+        carry_scene = self._scene(others, held=book)
+        placed_scene = self._scene({**others, "placed": (slot_center(self.shelf, slot, book), book)})
+        errors = []
+        for candidate in self._candidates(lambda r: place_poses(self.shelf, slot, book, r), "place"):
+            poses = place_poses(self.shelf, slot, book, candidate.rotation)
+            checks: list[str] = []
+            try:
+                lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
+                insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
+                self._checked(insert, carry_scene, "insert", checks)
+                self._checked(lower, carry_scene, "lower", checks)
+                retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
+                self._checked(retreat, placed_scene, "retreat", checks)
+                to_pre_place = self._transfer(q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks)
+            except (TrajectoryError, PlanningError) as exc:
+                errors.append(str(exc))
+                continue
+            after = [retreat]
+            if strategy == "via_home":
+                after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
+            return MotionPlan(
+                [
+                    Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
+                    Step("gripper_move", "release", width=GRIPPER_MAX_WIDTH),
+                    Step("trajectory", "retreat", concatenate(after)),
+                ],
+                checks,
+            )
+        raise PlanningError("unreachable", f"no place pose the arm can insert to and retreat from: {errors[-3:]}")
+
+    def _transfer(
+        self,
+        q_start: np.ndarray,
+        q_goal: np.ndarray,
+        scene: CollisionScene,
+        limits: Limits,
+        strategy: Strategy,
+        label: str,
+        checks: list[str],
+    ) -> Samples:
+        if strategy == "via_home" and not np.allclose(q_start, self.home, atol=1e-3):
+            to_home = self.connect(q_start, self.home, scene, limits, f"{label}: to home", checks)
+            return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))
+        return self.connect(q_start, q_goal, scene, limits, label, checks)

@@ -1,0 +1,80 @@
+import numpy as np
+import pytest
+
+from services.motion.trajectory import (
+    Limits,
+    Samples,
+    TrajectoryError,
+    joint_motion,
+    limit_violations,
+    plan_segment,
+)
+from sonrt.robot_model import Q_MAX, Q_MIN
+
+FINE = 0.001  # s
+
+
+def random_waypoints(rng, count):
+    return [rng.uniform(Q_MIN, Q_MAX) for _ in range(count)]
+
+
+@pytest.mark.parametrize("speed_factor", [1.0, 0.5, 0.2])
+def test_chained_segments_sampled_finely_keep_every_limit(speed_factor):
+    rng = np.random.default_rng(3)
+    limits = Limits.official(speed_factor)
+    for _ in range(10):
+        waypoints = random_waypoints(rng, 3)
+        samples = joint_motion(waypoints, limits, period=FINE)
+        assert limit_violations(samples, limits) == []
+        np.testing.assert_allclose(samples.start, waypoints[0])
+        np.testing.assert_allclose(samples.end, waypoints[-1], atol=1e-9)
+        np.testing.assert_allclose(np.diff(samples.t), FINE, atol=1e-12)  # one even grid across segments
+
+
+def test_speed_factor_slows_the_motion_in_time():
+    rng = np.random.default_rng(4)
+    a, b = random_waypoints(rng, 2)
+    full = joint_motion([a, b], Limits.official(1.0)).duration
+    half = joint_motion([a, b], Limits.official(0.5)).duration
+    assert half == pytest.approx(2 * full, rel=0.02)
+
+
+def test_violations_are_reported_for_a_trajectory_too_fast_for_its_limits():
+    rng = np.random.default_rng(5)
+    samples = joint_motion(random_waypoints(rng, 2), Limits.official(1.0), period=FINE)
+    broken = limit_violations(samples, Limits.official(0.5))
+    assert any(b.startswith("velocity") for b in broken)
+    assert any(b.startswith("acceleration") for b in broken)
+
+
+def test_positions_outside_the_joint_ranges_are_reported():
+    q = np.tile((Q_MIN + Q_MAX) / 2, (4, 1))
+    q[2, 3] = Q_MAX[3] + 0.1
+    samples = Samples(np.arange(4) * 0.1, q, np.zeros_like(q))
+    assert "position" in limit_violations(samples, Limits.official(1.0))
+
+
+def test_a_goal_beyond_the_joint_limits_is_refused():
+    start = (Q_MIN + Q_MAX) / 2
+    goal = start.copy()
+    goal[3] = Q_MAX[3] + 0.2  # ruckig itself would accept this silently
+    with pytest.raises(TrajectoryError, match="outside the joint limits"):
+        plan_segment(start, goal, Limits.official(1.0))
+
+
+def test_reversed_runs_the_same_path_backwards_within_limits():
+    rng = np.random.default_rng(6)
+    limits = Limits.official(0.7)
+    samples = joint_motion(random_waypoints(rng, 2), limits, period=FINE)
+    back = samples.reversed()
+    np.testing.assert_allclose(back.start, samples.end)
+    np.testing.assert_allclose(back.end, samples.start)
+    assert limit_violations(back, limits) == []
+
+
+def test_message_has_strictly_increasing_times_and_seven_joints():
+    rng = np.random.default_rng(7)
+    message = joint_motion(random_waypoints(rng, 2), Limits.official(1.0)).to_message(grasped_book_allowed=False)
+    assert not message.grasped_book_allowed
+    assert all(len(s.q) == 7 and len(s.dq) == 7 for s in message.samples)
+    assert message.samples[0].t == 0.0
