@@ -478,7 +478,9 @@ class Simulator:
         return self.data.xpos[self._book_body[book_id]].copy()
 
     def _book_upright(self, book_id: str) -> bool:
-        return bool(self.data.xmat[self._book_body[book_id]][8] >= UPRIGHT_COS)
+        """Standing: its height axis vertical, on either end (a box has no top; a hand turned over
+        about its approach axis while carrying sets the book down on its other end)."""
+        return bool(abs(self.data.xmat[self._book_body[book_id]][8]) >= UPRIGHT_COS)
 
     def book_slot(self, book_id: str) -> int | None:
         """The slot `book_id` stands upright in, or None."""
