@@ -49,9 +49,9 @@ class ShelfScan:
 
 @dataclass(frozen=True)
 class GraspResult:
-    width: float  # gripper width after closing [m]
-    holding: bool  # the gripper still held an object after the lift
-    motion_s: float  # arm motion time of approach, lift and retreat [s]
+    width: float  # gripper width after the lift and retreat [m]
+    holding: bool  # the gripper reported an object held when it closed
+    motion_s: float  # arm motion time of the whole pick [s]
 
 
 @dataclass(frozen=True)
@@ -88,23 +88,19 @@ class Cell(Protocol):
 
     def plan(self, current: Sequence[Token], target: Sequence[TargetToken]) -> Plan: ...
 
-    def move_to_pick(self, slot: int, centroid: Vec3) -> float:
-        """Go to the pre-grasp in front of the book; returns the motion time [s]."""
+    def pick(self, slot: int, centroid: Vec3, item: str, on_grasp: Callable[[], None]) -> GraspResult:
+        """One motion: open, pre-grasp, approach, close on the book, lift, retreat. Calls `on_grasp`
+        when the fingers start closing (as the hand reports it), from any thread."""
 
-    def grasp(self, slot: int, centroid: Vec3, item: str) -> GraspResult:
-        """Approach, close the gripper on the book, lift it and retreat from the shelf."""
+    def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
+        """One motion: carry the held book to the pre-place, insert, lower, release, retreat. Calls
+        `on_release` when the fingers start opening; returns the motion time [s]."""
+
+    def release(self) -> float:
+        """Open the gripper where the arm is (after a failed grasp); returns the motion time [s]."""
 
     def gripper_width(self) -> float:
         """The gripper's current width [m], as the hand reports it."""
-
-    def release(self) -> float:
-        """Open the gripper (and back off); returns the motion time [s]."""
-
-    def move_to_place(self, slot: int) -> float:
-        """Carry the held book to the pre-place in front of `slot`."""
-
-    def place(self, slot: int) -> float:
-        """Insert, put down, release and retreat."""
 
     def stop(self) -> None:
         """Abort any motion in flight safely, and make a `wait_for_services` in progress look at `interrupted` again."""
@@ -150,10 +146,11 @@ def width_problem(width: float, thicknesses: Sequence[float], tolerance: float) 
 
 
 def grasp_problem(result: GraspResult, thicknesses: Sequence[float], tolerance: float) -> str | None:
+    """A grasp holds when the gripper closed on an object and, after the lift, is still as wide as the book."""
+    if not result.holding:
+        return "the gripper closed on nothing it could hold"
     problem = width_problem(result.width, thicknesses, tolerance)
-    if problem is None and not result.holding:
-        return "the book was not held any more after the lift"
-    return problem
+    return None if problem is None else f"after the lift {problem}"
 
 
 def apply_move(slots: Sequence[Token], move: Move) -> tuple[Token, ...]:
@@ -222,7 +219,6 @@ class SortJob:
         self._cancel = threading.Event()
         self._last_row: int | None = None
         self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
-        self._holding: str | None = None
         self.record = JobRecord(job_id=job_id, state="queued", phase="queued", target=list(target), created_at=clock())
         self.machine = JobMachine(job_id, self._on_event, clock)
 
@@ -263,8 +259,11 @@ class SortJob:
         return self.record
 
     def _finish(self, state: str, reason: str) -> None:
-        if self._holding is not None:
-            reason += f" (the gripper still holds {self._holding})"
+        try:
+            if width_problem(self.cell.gripper_width(), self.all_thicknesses, self.policy.width_tolerance_m) is None:
+                reason += " (the gripper still holds a book)"
+        except (DependencyLost, StepFailed):
+            reason += " (the gripper could not be asked what it holds)"
         self.record.error = reason
         self.machine.go(state, reason)
 
@@ -291,33 +290,56 @@ class SortJob:
             reason = f"re-planning ({self.record.replans}/{self.policy.max_replans}) from the perceived shelf: {mismatch}"
 
     def _execute(self, moves: Sequence[Move], scan: ShelfScan) -> tuple[ShelfScan, str | None]:
-        """Do the moves, verifying each; returns the last scan and what differed from the expectation."""
+        """Do the moves, verifying each; returns the last scan and what differed from the expectation.
+        A move counts as done when the scan after it shows the book in its destination."""
         expected = scan.slots
         for move in moves:
-            scan, mismatch = self._do_move(move, scan)
+            started, motion_before = self._clock(), self.record.robot_motion_s
+            scan, mismatch, attempts = self._do_move(move, scan)
             if mismatch is not None:
                 return scan, mismatch
+            if scan.slots[move.dst] == move.item:
+                self._record_move(move, attempts, self.record.robot_motion_s - motion_before, self._clock() - started)
             expected = apply_move(expected, move)
             mismatch = scan_difference(scan, expected)
             if mismatch is not None:
                 return scan, f"after moving {move.item} {move.src}->{move.dst}: {mismatch}"
         return scan, None
 
-    def _do_move(self, move: Move, scan: ShelfScan) -> tuple[ShelfScan, str | None]:
+    def _record_move(self, move: Move, attempts: int, motion_s: float, wall_s: float) -> None:
+        done = MoveRecord(
+            index=self.record.moves_done,
+            item=move.item,
+            src=move.src,
+            dst=move.dst,
+            grasp_attempts=attempts,
+            robot_motion_s=motion_s,
+            wall_s=wall_s,
+        )
+        self.record.moves.append(done)
+        self.record.moves_done += 1
+        self.machine.record_move(done)
+
+    def _do_move(self, move: Move, scan: ShelfScan) -> tuple[ShelfScan, str | None, int]:
+        """Pick (retrying failed grasps from a fresh look), place, and scan the shelf again."""
         n = f"move {self.record.moves_done + 1}/{self.record.moves_planned}"
-        started, motion_before = self._clock(), self.record.robot_motion_s
         thicknesses = self.thicknesses.get(move.item, self.all_thicknesses)
         centroid = scan.centroids[move.src]
         attempts = 0
         while True:
             attempts += 1
-            self._motion("moving_to_pick", f"{n}: to {move.item} in slot {move.src}", lambda: self.cell.move_to_pick(move.src, centroid))
-            grasp = self._step("grasping", f"{n}: grasping {move.item} in slot {move.src}", lambda: self.cell.grasp(move.src, centroid, move.item))
+            self.machine.go("moving_to_pick", f"{n}: to {move.item} in slot {move.src}")
+            closing = self._on_stage("moving_to_pick", "grasping", f"{n}: closing the gripper on {move.item}")
+            grasp = self._attempt(
+                "moving_to_pick",
+                lambda: self.cell.pick(move.src, centroid, move.item, closing),
+                on_resume=lambda: self._grasp_in_hand(thicknesses),
+            )
+            closing()  # when the hand's report of the closing was not seen during the motion
             self.record.robot_motion_s += grasp.motion_s
-            self.machine.go("verifying_grasp", f"gripper at {grasp.width * 1000:.1f} mm, holding={grasp.holding}")
+            self.machine.go("verifying_grasp", f"gripper at {grasp.width * 1000:.1f} mm after the lift, holding={grasp.holding}")
             problem = grasp_problem(grasp, thicknesses, self.policy.width_tolerance_m)
             if problem is None:
-                self._holding = move.item
                 break
             self._motion("verifying_grasp", "", self.cell.release)
             if attempts >= self.policy.max_grasp_attempts:
@@ -326,30 +348,36 @@ class SortJob:
             look = self._look_at(move.src, f"grasp {attempts} failed ({problem}); looking at slot {move.src} again")
             if look.slots[move.src] != move.item or move.src not in look.centroids:
                 full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
-                return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp"
+                return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts
             centroid = look.centroids[move.src]
-        self._motion("moving_to_place", f"{n}: carrying {move.item} to slot {move.dst}", lambda: self.cell.move_to_place(move.dst))
-        width = self._attempt("moving_to_place", self.cell.gripper_width)
-        dropped = width_problem(width, thicknesses, self.policy.width_tolerance_m)
-        if dropped is not None:
-            self._holding = None
-            full = self._full_scan("verifying_place", f"{move.item} is no longer in the hand ({dropped}); scanning the shelf")
-            return full, f"{move.item} dropped in transit from slot {move.src}"
-        self._motion("placing", f"{n}: placing {move.item} in slot {move.dst}", lambda: self.cell.place(move.dst))
-        self._holding = None
-        done = MoveRecord(
-            index=self.record.moves_done,
-            item=move.item,
-            src=move.src,
-            dst=move.dst,
-            grasp_attempts=attempts,
-            robot_motion_s=self.record.robot_motion_s - motion_before,
-            wall_s=self._clock() - started,
+        self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {move.dst}")
+        opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {move.dst}")
+        self._motion(
+            "moving_to_place",
+            "",
+            lambda: self.cell.place(move.dst, move.item, opening),
+            on_resume=lambda: self._place_left(thicknesses),
         )
-        self.record.moves.append(done)
-        self.record.moves_done += 1
-        self.machine.record_move(done)
-        return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {move.dst}"), None
+        opening()
+        return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {move.dst}"), None, attempts
+
+    def _on_stage(self, during: str, stage: str, reason: str) -> Callable[[], None]:
+        """A callback that moves the machine to `stage` once, if it is still in `during`."""
+        return lambda: self.machine.go_if(during, stage, reason)
+
+    def _grasp_in_hand(self, thicknesses: Sequence[float]) -> GraspResult | None:
+        """After a pause during a pick: the grasp, if the hand already holds the book; None to pick again."""
+        width = self.cell.gripper_width()
+        if width_problem(width, thicknesses, self.policy.width_tolerance_m) is None:
+            return GraspResult(width=width, holding=True, motion_s=0.0)
+        return None
+
+    def _place_left(self, thicknesses: Sequence[float]) -> float | None:
+        """After a pause during a place: done (the verification scan will tell where the book is) once
+        the hand is no longer holding it; None to place again."""
+        if width_problem(self.cell.gripper_width(), thicknesses, self.policy.width_tolerance_m) is None:
+            return None
+        return 0.0
 
     def _check_usable(self, scan: ShelfScan, inventory: Counter | None) -> None:
         """Fail on what cannot be re-planned: a book off the shelf, or a scan perception could not resolve."""
@@ -393,24 +421,32 @@ class SortJob:
         self.machine.go(phase, reason)
         return self._attempt(phase, action)
 
-    def _motion(self, phase: str, reason: str, action: Callable[[], float]) -> None:
+    def _motion(
+        self, phase: str, reason: str, action: Callable[[], float], on_resume: Callable[[], float | None] | None = None
+    ) -> None:
         """A step whose result is its motion time; an empty reason stays in the current phase."""
         if reason:
             self.machine.go(phase, reason)
-        self.record.robot_motion_s += self._attempt(phase, action)
+        self.record.robot_motion_s += self._attempt(phase, action, on_resume)
 
-    def _attempt(self, phase: str, action: Callable[[], T]) -> T:
+    def _attempt(self, phase: str, action: Callable[[], T], on_resume: Callable[[], T | None] | None = None) -> T:
+        """Run `action`; on a lost dependency pause, then resume: `on_resume` may say the step is
+        already done (its result), else the action runs again."""
+        resumed = False
         while True:
             self._checkpoint()
             try:
                 missing = self.cell.missing_services()
                 if missing:
                     raise DependencyLost(missing)
-                result = action()
+                result = on_resume() if resumed and on_resume is not None else None
+                if result is None:
+                    result = action()
             except DependencyLost as lost:
                 if self.cancel_requested:
                     raise Cancelled(f"cancelled during {phase}") from lost
                 self._pause(phase, lost)
+                resumed = True
                 continue
             except StepFailed as exc:
                 self._checkpoint()  # an aborted motion after a cancel is the cancel, not a failure

@@ -27,8 +27,7 @@ _FORWARD: dict[str, frozenset[str]] = {
     "grasping": frozenset({"verifying_grasp"}),
     # a failed grasp looks at the slot again (scanning), or the slot turned out empty and the shelf is re-planned
     "verifying_grasp": frozenset({"moving_to_place", "scanning"}),
-    # the hand lost the book on the way: look at the shelf instead of placing
-    "moving_to_place": frozenset({"placing", "verifying_place"}),
+    "moving_to_place": frozenset({"placing"}),
     "placing": frozenset({"verifying_place"}),
     "verifying_place": frozenset({"moving_to_pick", "planning", "final_verification"}),
     "final_verification": frozenset({"succeeded", "planning"}),
@@ -85,7 +84,18 @@ class JobMachine:
         return to in TRANSITIONS[self._phase]
 
     def go(self, to: str, reason: str) -> JobEvent:
+        event = self._transition(to, reason)
+        assert event is not None
+        return event
+
+    def go_if(self, expected: str, to: str, reason: str) -> JobEvent | None:
+        """`go` only if the machine is in `expected` now (atomically): for progress reported from another thread."""
+        return self._transition(to, reason, expected)
+
+    def _transition(self, to: str, reason: str, expected: str | None = None) -> JobEvent | None:
         with self._lock:
+            if expected is not None and self._phase != expected:
+                return None
             if to not in TRANSITIONS[self._phase]:
                 raise IllegalTransition(f"job {self.job_id}: {self._phase} -> {to} is not a transition ({reason})")
             event = self._event("transition", self._phase, to, reason)

@@ -54,7 +54,8 @@ class FakeCell:
     shelf: list[str | None]
     failing_grasps: dict[int, int] = field(default_factory=dict)  # slot -> grasps there that close on nothing
     slip_after_lift: dict[int, int] = field(default_factory=dict)  # slot -> grasps whose book slips during the lift
-    drops: dict[int, int | None] = field(default_factory=dict)  # pick number -> slot the book falls into (None: off the shelf)
+    drops: dict[int, int | None] = field(default_factory=dict)  # place number -> slot the book falls into (None: off the shelf)
+    lose_after_grasp: str | None = None  # this service disappears once the book is in the hand
     on_place: Callable[["FakeCell", int], None] | None = None  # called after the n-th place (0-based)
     on_call: Callable[["FakeCell", str], None] | None = None  # called at the start of every primitive
     missing: set[str] = field(default_factory=set)
@@ -67,7 +68,6 @@ class FakeCell:
     held: str | None = None
     width: float = OPEN_WIDTH
     off_shelf: list[str] = field(default_factory=list)
-    picks: int = 0
     places: int = 0
 
     def _enter(self, name: str) -> None:
@@ -94,34 +94,46 @@ class FakeCell:
         self.plans.append((tuple(current), tuple(target)))
         return self.plan_reply or greedy_plan(current, target)
 
-    def move_to_pick(self, slot: int, centroid) -> float:
-        self._enter(f"move_to_pick {slot}")
-        return 2.0
-
-    def grasp(self, slot: int, centroid, item: str) -> GraspResult:
-        self._enter(f"grasp {slot}")
+    def pick(self, slot: int, centroid, item: str, on_grasp) -> GraspResult:
+        self._enter(f"pick {slot}")
+        on_grasp()
         if centroid != slot_center(slot) or self.shelf[slot] is None:
             self.width = 0.0
-            return GraspResult(width=0.0, holding=False, motion_s=1.5)
+            return GraspResult(width=0.0, holding=False, motion_s=3.5)
         if self.failing_grasps.get(slot, 0) > 0:
             self.failing_grasps[slot] -= 1
             self.width = 0.0
-            return GraspResult(width=0.0, holding=False, motion_s=1.5)
-        if self.slip_after_lift.get(slot, 0) > 0:
+            return GraspResult(width=0.0, holding=False, motion_s=3.5)
+        if self.slip_after_lift.get(slot, 0) > 0:  # held when closed, slid back onto its board in the lift
             self.slip_after_lift[slot] -= 1
-            self.width = THICKNESS
-            return GraspResult(width=THICKNESS, holding=False, motion_s=1.5)
+            self.width = 0.0
+            return GraspResult(width=0.0, holding=True, motion_s=3.5)
         self.held, self.shelf[slot] = self.shelf[slot], None
         self.width = THICKNESS
-        if self.picks in self.drops:
-            fell_into = self.drops[self.picks]
+        if self.lose_after_grasp is not None:
+            service, self.lose_after_grasp = self.lose_after_grasp, None
+            self.lose(service)
+        return GraspResult(width=THICKNESS, holding=True, motion_s=3.5)
+
+    def place(self, slot: int, item: str, on_release) -> float:
+        self._enter(f"place {slot}")
+        if self.held is None:
+            raise StepFailed("placing with an empty hand")
+        if self.places in self.drops:  # the book slips out on the way
+            fell_into = self.drops[self.places]
             if fell_into is None:
                 self.off_shelf.append(self.held)
             else:
                 self.shelf[fell_into] = self.held
             self.held, self.width = None, 0.0
-        self.picks += 1
-        return GraspResult(width=THICKNESS, holding=True, motion_s=1.5)
+        else:
+            self.shelf[slot], self.held = self.held, None
+        on_release()
+        self.width = OPEN_WIDTH
+        if self.on_place is not None:
+            self.on_place(self, self.places)
+        self.places += 1
+        return 3.5
 
     def gripper_width(self) -> float:
         self._enter("gripper_width")
@@ -131,20 +143,6 @@ class FakeCell:
         self._enter("release")
         self.width = OPEN_WIDTH
         return 0.5
-
-    def move_to_place(self, slot: int) -> float:
-        self._enter(f"move_to_place {slot}")
-        return 2.0
-
-    def place(self, slot: int) -> float:
-        self._enter(f"place {slot}")
-        if self.held is None:
-            raise StepFailed("placing with an empty hand")
-        self.shelf[slot], self.held, self.width = self.held, None, OPEN_WIDTH
-        if self.on_place is not None:
-            self.on_place(self, self.places)
-        self.places += 1
-        return 1.5
 
     def stop(self) -> None:
         self.stops += 1
@@ -166,4 +164,4 @@ class FakeCell:
         raise DependencyLost({service}, "no reply")
 
     def motions(self) -> list[str]:
-        return [c for c in self.calls if c.split()[0] in ("move_to_pick", "grasp", "move_to_place", "place")]
+        return [c for c in self.calls if c.split()[0] in ("pick", "place")]

@@ -105,7 +105,7 @@ def test_bad_input_gets_a_clear_4xx(client, runner, body, status, message):
 
 
 def test_second_post_while_busy_is_refused_and_the_running_job_is_undisturbed(client, runner, cell):
-    gate = Gate("grasp 1")
+    gate = Gate("pick 1")
     cell.on_call = gate
     job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
     assert gate.reached.wait(WAIT_S)
@@ -114,7 +114,7 @@ def test_second_post_while_busy_is_refused_and_the_running_job_is_undisturbed(cl
     assert client.post("/sort", content=b"{oops", headers={"content-type": "application/json"}).status_code == 400
     assert client.post("/sort", json={"target": ["Y"] * 6}).status_code == 422
     running = client.get(f"/jobs/{job_id}").json()
-    assert running["state"] == "running" and running["phase"] == "grasping"
+    assert running["state"] == "running" and running["phase"] == "moving_to_pick"
     assert client.get("/health").json()["active_job"] == job_id
     gate.opened.set()
     finish(runner)
@@ -124,7 +124,7 @@ def test_second_post_while_busy_is_refused_and_the_running_job_is_undisturbed(cl
 
 
 def test_cancel_mid_job(client, runner, cell):
-    gate = Gate("move_to_place 2")
+    gate = Gate("pick 1")
     cell.on_call = gate
     job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
     assert gate.reached.wait(WAIT_S)
@@ -159,7 +159,7 @@ def test_history_survives_a_restart(tmp_path, cell):
 
 def test_a_job_left_running_by_a_crashed_executive_is_marked_failed(tmp_path, cell):
     path = tmp_path / "jobs.sqlite3"
-    gate = Gate("grasp 1")
+    gate = Gate("pick 1")
     cell.on_call = gate
     crashed = JobRunner(cell, load_cell_config(), JobStore(path), DEPENDENCIES)
     job_id = crashed.submit(TARGET).job_id

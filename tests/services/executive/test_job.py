@@ -10,6 +10,7 @@ import pytest
 from schemas.config import BookConfig
 from services.executive.job import (
     GraspResult,
+    StepFailed,
     Plan,
     Policy,
     SortJob,
@@ -66,7 +67,8 @@ def test_width_problem_tells_closed_open_and_wrong_widths_apart():
 
 def test_grasp_problem_needs_the_book_still_held_after_the_lift():
     assert grasp_problem(GraspResult(THICKNESS, True, 1.0), [THICKNESS], 0.006) is None
-    assert "not held" in grasp_problem(GraspResult(THICKNESS, False, 1.0), [THICKNESS], 0.006)
+    assert "closed on nothing" in grasp_problem(GraspResult(THICKNESS, False, 1.0), [THICKNESS], 0.006)
+    assert "after the lift the fingers closed" in grasp_problem(GraspResult(0.0, True, 1.0), [THICKNESS], 0.006)
 
 
 def test_book_thicknesses_per_class():
@@ -103,9 +105,11 @@ def test_normal_sort_succeeds_with_one_verification_per_move():
     assert record.replans == 0 and record.grasp_retries == 0
     # initial scan: 2 captures; after each of the 3 places: 2 captures
     assert record.scans == 8
-    # view 1 s x 8, per move 2 + 1.5 + 2 + 1.5
+    # view 1 s x 8, per move pick 3.5 + place 3.5
     assert record.robot_motion_s == pytest.approx(8 * 1.0 + 3 * 7.0)
-    assert cell.motions()[:4] == ["move_to_pick 1", "grasp 1", "move_to_place 2", "place 2"]
+    assert cell.motions() == ["pick 1", "place 2", "pick 0", "place 1", "pick 3", "place 0"]
+    per_move = ["moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"]
+    assert [dst for _, dst in transitions(job)][1:8] == ["planning", *per_move]
     assert_valid_history(job)
     assert events == job.machine.events
     assert [e.move.index for e in events if e.kind == "move"] == [0, 1, 2]
@@ -138,7 +142,7 @@ def test_failed_grasp_is_retried_from_a_fresh_look_at_the_slot():
     record = job.run()
     assert record.state == "succeeded", record.error
     assert record.grasp_retries == 1 and [m.grasp_attempts for m in record.moves] == [2, 1, 1]
-    first = cell.calls.index("grasp 1")
+    first = cell.calls.index("pick 1")
     assert cell.calls[first + 1 : first + 4] == ["release", "view 0", "scan [0]"]
     assert ("verifying_grasp", "scanning") in transitions(job)
     assert ("scanning", "moving_to_pick") in transitions(job)
@@ -155,8 +159,8 @@ def test_grasp_retries_are_bounded():
     record = make_job(cell, policy=Policy(max_grasp_attempts=3)).run()
     assert record.state == "failed"
     assert "could not grasp R in slot 3 in 3 attempts" in record.error
-    assert "no book between them" in record.error
-    assert cell.calls.count("grasp 3") == 3
+    assert "closed on nothing" in record.error
+    assert cell.calls.count("pick 3") == 3
 
 
 # place verification: drops and disturbances
@@ -168,9 +172,12 @@ def test_book_dropped_into_another_slot_is_replanned():
     record = job.run()
     assert record.state == "succeeded", record.error
     assert cell.shelf == TARGET and record.replans == 1
-    assert "place 2" not in cell.motions()[:4]  # it never tried to place a book it no longer held
-    assert any("dropped in transit" in e.reason for e in job.machine.events)
+    replan = next(e for e in job.machine.events if "re-planning" in e.reason)
+    assert "slot 2 shows nothing, expected B; slot 4 shows B, expected empty" in replan.reason
     assert cell.plans[1][0] == ("G", None, None, "R", "B", None)
+    # the failed move (B 1->2) is not counted as done: three verified moves after the re-plan
+    assert sorted((m.item, m.src, m.dst) for m in record.moves) == [("B", 4, 2), ("G", 0, 1), ("R", 3, 0)]
+    assert record.moves_done == record.moves_planned == 3
 
 
 def test_book_dropped_off_the_shelf_fails_and_says_so():
@@ -224,14 +231,12 @@ def test_infeasible_plan_fails_with_the_sorters_reason():
 
 def test_a_failing_primitive_fails_the_job_with_the_phase():
     def unreachable(cell: FakeCell, name: str) -> None:
-        if name == "move_to_place 2":
-            from services.executive.job import StepFailed
-
+        if name == "place 2":
             raise StepFailed("unreachable: no IK solution for slot 2")
 
     record = make_job(FakeCell(list(HARD_CASE), on_call=unreachable)).run()
     assert record.state == "failed"
-    assert record.error.startswith("moving_to_place: unreachable") and "still holds B" in record.error
+    assert record.error.startswith("moving_to_place: unreachable") and "still holds a book" in record.error
 
 
 # cancellation
@@ -251,11 +256,11 @@ def test_cancel_between_steps_stops_before_the_next_motion():
 def test_cancel_during_a_motion_ends_after_it_without_placing():
     cell = FakeCell(list(HARD_CASE))
     job = make_job(cell)
-    cell.on_call = lambda c, name: job.cancel() if name == "move_to_place 2" else None
+    cell.on_call = lambda c, name: job.cancel() if name == "pick 1" else None
     record = job.run()
-    assert record.state == "cancelled"
-    assert cell.motions()[-1] == "move_to_place 2" and cell.stops == 1
-    assert "still holds B" in record.error
+    assert record.state == "cancelled" and "during grasping" in record.error
+    assert cell.motions() == ["pick 1"] and cell.stops == 1
+    assert "still holds a book" in record.error
 
 
 # lost dependencies
@@ -263,7 +268,7 @@ def test_cancel_during_a_motion_ends_after_it_without_placing():
 
 def test_lost_dependency_pauses_and_resumes():
     def motion_dies_once(cell: FakeCell, name: str) -> None:
-        if name == "move_to_pick 1" and "wait ['motion']" not in cell.calls:
+        if name == "pick 1" and "wait ['motion']" not in cell.calls:
             cell.lose("motion")
 
     cell = FakeCell(list(HARD_CASE), on_call=motion_dies_once)
@@ -274,6 +279,16 @@ def test_lost_dependency_pauses_and_resumes():
     paused = next(e for e in job.machine.events if e.to_phase == "paused")
     assert "motion lost" in paused.reason
     assert cell.stops >= 1
+
+
+def test_lost_during_a_pick_with_the_book_in_hand_resumes_without_picking_again():
+    cell = FakeCell(list(HARD_CASE), lose_after_grasp="motion")
+    job = make_job(cell)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert cell.motions()[:2] == ["pick 1", "place 2"]
+    resumed = transitions(job).index(("paused", "moving_to_pick"))
+    assert transitions(job)[resumed + 1 : resumed + 3] == [("moving_to_pick", "grasping"), ("grasping", "verifying_grasp")]
 
 
 def test_dependency_that_stays_away_fails_the_job_with_a_clear_reason():
