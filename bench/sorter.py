@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from schemas.sorter import PlanRequest  # noqa: E402
+from schemas.sorter import PlanReply, PlanRequest  # noqa: E402
 from services.sorter.geometry import default_slot_positions  # noqa: E402
 from services.sorter.planner import plan  # noqa: E402
 
@@ -121,8 +121,53 @@ def in_process_report() -> list[str]:
     return lines
 
 
+def zenoh_round_trip_report(queries: int = 2000) -> list[str]:
+    """Query round trip through the sorter as a real process behind `sonrt up sorter` on loopback."""
+    import re
+    import socket
+    import subprocess
+
+    from schemas.keys import Keys
+    from sonrt.bus import open_session, request
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+    cell = subprocess.Popen(
+        [sys.executable, "-m", "sonrt.cli", "up", "sorter", "--listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=dict(os.environ, SONRT_CELL="bench"),
+    )
+    try:
+        for line in cell.stdout:  # blocks until the launcher reports the service up (or exits)
+            if re.search(r"all services up|FAILED", line):
+                break
+        session = open_session(connect=[endpoint])
+        try:
+            key = Keys("bench").sorter_plan
+            req = PlanRequest(current=["G", "B", None, "R", None, None], target=PAPER_TARGET)
+            for _ in range(100):  # warm up
+                request(session, key, req, PlanReply)
+            times = []
+            for _ in range(queries):
+                start = time.perf_counter()
+                request(session, key, req, PlanReply)
+                times.append(time.perf_counter() - start)
+        finally:
+            session.close()
+    finally:
+        cell.terminate()
+        cell.wait(timeout=10)
+    times_ms = sorted(t * 1e3 for t in times)
+    p50, p99 = times_ms[len(times_ms) // 2], times_ms[int(len(times_ms) * 0.99)]
+    return [f"Zenoh query round trip (N=6 plan, sorter process, loopback router, {queries} queries): "
+            f"p50 {p50:.3f} ms  p99 {p99:.3f} ms  (target p50 < 1 ms)"]
+
+
 def main() -> int:
-    for line in in_process_report():
+    for line in in_process_report() + zenoh_round_trip_report():
         print(line)
     return 0
 

@@ -33,7 +33,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"sonrt plan: {exc}", file=sys.stderr)
         return 2
-    print(plan(request).model_dump_json(indent=2))
+    try:
+        reply = plan(request)
+    except ValueError as exc:  # a shelf that is not the cell config's size
+        print(f"sonrt plan: {exc}", file=sys.stderr)
+        return 2
+    print(reply.model_dump_json(indent=2))
     return 0
 
 
