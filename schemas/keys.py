@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SERVICES = ("sim_arm", "perception", "sorter", "motion", "executive")
+SERVICES = ("sim_arm", "perception", "sorter", "motion", "executive", "recorder")
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,11 @@ class Keys:
     def camera_capture(self) -> str:
         return self.key("sim_arm", "camera/capture")
 
+    @property
+    def camera_frames(self) -> str:
+        """Every captured frame, published as a camera driver streams it (the recorder taps it)."""
+        return self.key("sim_arm", "camera/frames")
+
     # sim: the simulator's own interface (sim only; no other service may use it)
     @property
     def sim_reset(self) -> str:
@@ -81,6 +86,11 @@ class Keys:
     def perception_shelf(self) -> str:
         return self.key("perception", "shelf")
 
+    @property
+    def perception_masks(self) -> str:
+        """Segmentation masks per frame, for the recorder."""
+        return self.key("perception", "masks")
+
     # motion
     @property
     def motion_plan(self) -> str:
@@ -89,6 +99,11 @@ class Keys:
     @property
     def motion_execute(self) -> str:
         return self.key("motion", "execute")
+
+    @property
+    def motion_trajectories(self) -> str:
+        """Every trajectory motion sends to the arm, planned samples included (the recorder taps it)."""
+        return self.key("motion", "trajectories")
 
     # executive
     @property
