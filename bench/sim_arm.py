@@ -6,6 +6,7 @@ Run: .venv/bin/python bench/sim_arm.py   (from the repository root)
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import time
@@ -24,16 +25,19 @@ MOVES = [(0, 1), (3, 4), (1, 0), (4, 3)]
 
 
 class TimedSimulator(Simulator):
-    """Counts the wall time spent inside the robot interface, so IK planning in the script is not charged."""
+    """Counts the wall and CPU time spent inside the robot interface, so IK planning in the script is
+    not charged. CPU time (all threads of the process) tells what a busy shared machine hides."""
 
     wall = 0.0
+    cpu = 0.0
 
     def _timed(self, method, *args):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         try:
             return method(*args)
         finally:
             self.wall += time.perf_counter() - start
+            self.cpu += time.process_time() - start_cpu
 
     def execute(self, traj):
         return self._timed(super().execute, traj)
@@ -45,7 +49,7 @@ class TimedSimulator(Simulator):
         return self._timed(super().gripper_grasp, req)
 
 
-def real_time_factor(capture_every_s: float | None) -> tuple[float, int, float]:
+def real_time_factor(capture_every_s: float | None) -> tuple[float, float, int, float]:
     sim = TimedSimulator()
     captures = []
     if capture_every_s is not None:
@@ -53,14 +57,14 @@ def real_time_factor(capture_every_s: float | None) -> tuple[float, int, float]:
     sim.reset(layout=LAYOUT)
     arm = ScriptedArm(sim)
     size = sim.cell.books[0].size
-    sim.wall, t0 = 0.0, sim.sim_time
+    sim.wall, sim.cpu, t0 = 0.0, 0.0, sim.sim_time
     for src, dst in MOVES:
         arm.pick(src, size)
         arm.place(dst, size)
     assert sim.truth().layout == LAYOUT, sim.truth().layout
     simulated = sim.sim_time - t0
     sim.close()
-    return simulated / sim.wall, len(captures), simulated
+    return simulated / sim.wall, simulated / sim.cpu, len(captures), simulated
 
 
 def capture_latency(n: int = 20) -> dict[str, list[float]]:
@@ -79,10 +83,17 @@ def capture_latency(n: int = 20) -> dict[str, list[float]]:
 
 
 def main() -> None:
-    rtf, _, simulated = real_time_factor(None)
-    print(f"real-time factor, no rendering:        {rtf:6.1f}x  ({simulated:.1f} s sim: 4 pick-and-place cycles)")
-    rtf, n, simulated = real_time_factor(1.0)
-    print(f"real-time factor, 1 capture / sim s:   {rtf:6.1f}x  ({n} RGB-D captures in {simulated:.1f} s sim)")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall-clock figures suffer from a busy machine)")
+    rtf, rtf_cpu, _, simulated = real_time_factor(None)
+    print(
+        f"real-time factor, no rendering:       wall {rtf:6.1f}x  CPU {rtf_cpu:6.1f}x"
+        f"  ({simulated:.1f} s sim: 4 pick-and-place cycles)"
+    )
+    rtf, rtf_cpu, n, simulated = real_time_factor(1.0)
+    print(
+        f"real-time factor, 1 capture / sim s:  wall {rtf:6.1f}x  CPU {rtf_cpu:6.1f}x"
+        f"  ({n} RGB-D captures in {simulated:.1f} s sim)"
+    )
     for name, samples in capture_latency().items():
         ms = sorted(1000 * s for s in samples)
         print(f"capture latency {name:9s} median {statistics.median(ms):6.1f} ms  max {ms[-1]:6.1f} ms  (n={len(ms)})")
