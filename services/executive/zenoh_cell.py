@@ -20,9 +20,10 @@ from schemas.arm import ArmState, GripperMove, GripperReply
 from schemas.common import Token
 from schemas.config import CellConfig
 from schemas.executive import TargetToken
+from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import Detections, ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
-from services.executive.job import DependencyLost, Plan, ShelfScan, StepFailed, Vec3
+from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed, Vec3
 from sonrt.bus import RequestFailed, ServiceNode
 from sonrt.robot_model import GRIPPER_MAX_WIDTH
 
@@ -37,6 +38,8 @@ MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall cloc
 GRIPPER_TIMEOUT_S = 20.0
 DETECTIONS_WAIT_S = 2.0  # the frame's detections are published just before the scan replies
 ARM_STATE_WAIT_S = 2.0
+FINGER_MOTION_M = 0.004  # a width change this large means the fingers are closing or opening
+VIEW_PRIMITIVES = ("view_top", "view_bottom")  # one view pose per shelf row, as in the paper
 
 
 def nearest_detection(detections: Detections, cls: str, center: np.ndarray) -> Vec3 | None:
@@ -54,9 +57,36 @@ def scan_from_state(state: ShelfState, centroids: dict[int, Vec3]) -> ShelfScan:
     return ShelfScan(slots=tuple(state.slots), centroids=centroids, problems=problems, off_shelf=off_shelf)
 
 
+class FingerWatch:
+    """Calls back once when the reported gripper width has moved FINGER_MOTION_M from its extreme
+    in one direction (closing: below the widest seen; opening: above the narrowest seen)."""
+
+    def __init__(self, closing: bool, callback: Callable[[], None]):
+        self.closing, self.callback = closing, callback
+        self.extreme: float | None = None
+        self.fired = False
+
+    def update(self, width: float) -> bool:
+        if self.fired:
+            return False
+        if self.extreme is None or (width > self.extreme if self.closing else width < self.extreme):
+            self.extreme = width
+        self.fired = (self.extreme - width if self.closing else width - self.extreme) >= FINGER_MOTION_M
+        return self.fired
+
+
 class ZenohCell:
-    def __init__(self, node: ServiceNode, config: CellConfig, dependencies: Sequence[str] = DEPENDENCIES):
+    def __init__(
+        self,
+        node: ServiceNode,
+        config: CellConfig,
+        dependencies: Sequence[str] = DEPENDENCIES,
+        strategy: Strategy = "direct",
+        speed_factor: float = 0.5,
+    ):
         self.node = node
+        self.strategy = strategy
+        self.speed_factor = speed_factor
         self.keys = node.keys
         self.config = config
         self.dependencies = tuple(dependencies)
@@ -64,6 +94,9 @@ class ZenohCell:
         self._alive: set[str] = set()
         self._frames: dict[int, Detections] = {}
         self._arm_state: ArmState | None = None
+        self._arm_states = 0  # how many arrived: a state newer than a given moment is one counted after it
+        self._finger_watch: FingerWatch | None = None
+        self._books: dict[int, tuple[Vec3, str]] = {}  # slot -> perceived book center and class: motion's obstacles
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
         self._liveliness = node.session.liveliness().declare_subscriber(
             self.keys.alive_any, self._on_token, history=True
@@ -96,7 +129,12 @@ class ZenohCell:
     def _on_arm_state(self, state: ArmState) -> None:
         with self._changed:
             self._arm_state = state
+            self._arm_states += 1
+            watch = self._finger_watch
+            fire = watch is not None and watch.update(state.gripper_width)
             self._changed.notify_all()
+        if fire:
+            watch.callback()
 
     def _notify(self) -> None:
         with self._changed:
@@ -152,7 +190,14 @@ class ZenohCell:
     # perception
     def scan(self, rows: Sequence[int]) -> ShelfScan:
         state = self._call("perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S)
-        return scan_from_state(state, self._centroids(state, rows))
+        scan = scan_from_state(state, self._centroids(state, rows))
+        shelf = self.config.shelf
+        for k in range(shelf.num_slots):
+            if shelf.slot_row_col(k)[0] in rows:  # what this capture saw replaces what was believed
+                self._books.pop(k, None)
+                if k in scan.centroids:
+                    self._books[k] = (scan.centroids[k], scan.slots[k])
+        return scan
 
     def _centroids(self, state: ShelfState, rows: Sequence[int]) -> dict[int, Vec3]:
         """Per occupied slot, the detected book center, from the detections of the frame that row was last seen in."""
@@ -166,25 +211,91 @@ class ZenohCell:
             row = shelf.slot_row_col(k)[0]
             if token is None or frames.get(row) is None:
                 continue
-            center = np.array(shelf.slot_floor(k)) + [0.0, 0.0, self._book_height(token) / 2]
+            center = np.array(shelf.slot_floor(k)) + [0.0, 0.0, self._book_size(token)[2] / 2]
             found = nearest_detection(frames[row], token, center)
             if found is not None:
                 centroids[k] = found
         return centroids
 
-    def _book_height(self, cls: str) -> float:
-        heights = [b.size[2] for b in self.config.books if b.cls == cls] or [b.size[2] for b in self.config.books]
-        return max(heights)
-
     # the hand
     def gripper_width(self) -> float:
+        return self._fresh_arm_state().gripper_width
+
+    def _fresh_arm_state(self) -> ArmState:
+        """An arm state that arrived after this call began (the width after a motion, not before it)."""
         with self._changed:
-            self._changed.wait_for(lambda: self._arm_state is not None, ARM_STATE_WAIT_S)
-            state = self._arm_state
+            seen = self._arm_states
+            self._changed.wait_for(lambda: self._arm_states > seen, ARM_STATE_WAIT_S)
+            state = self._arm_state if self._arm_states > seen else None
         if state is None:
-            raise DependencyLost({"sim_arm"}, f"no arm state on {self.keys.arm_state}")
-        return state.gripper_width
+            raise DependencyLost({"sim_arm"}, f"no arm state on {self.keys.arm_state} for {ARM_STATE_WAIT_S:g} s")
+        return state
 
     def release(self) -> float:
         self._call("sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S)
         return 0.0
+
+    # motion
+    def _book_size(self, cls: str | None) -> Vec3:
+        sizes = [b.size for b in self.config.books if b.cls == cls] or [b.size for b in self.config.books]
+        return max(sizes, key=lambda size: size[1] * size[2])
+
+    def _obstacles(self, leave_out: int | None = None) -> list[BookObstacle]:
+        return [
+            BookObstacle(centroid=center, size=self._book_size(cls))
+            for k, (center, cls) in sorted(self._books.items())
+            if k != leave_out
+        ]
+
+    def _execute(self, request: MotionRequest, watch: FingerWatch | None = None) -> MotionExecuteReply:
+        with self._changed:
+            self._finger_watch = watch
+        try:
+            return self._call("motion", self.keys.motion_execute, request, MotionExecuteReply, MOTION_TIMEOUT_S)
+        finally:
+            with self._changed:
+                self._finger_watch = None
+
+    def view(self, row: int) -> float:
+        if not 0 <= row < len(VIEW_PRIMITIVES):
+            raise StepFailed(f"motion has view poses for {len(VIEW_PRIMITIVES)} rows, not row {row}", "invalid_request")
+        request = MotionRequest(
+            primitive=VIEW_PRIMITIVES[row], obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor
+        )
+        return self._execute(request).executed_duration_s
+
+    def pick(self, slot: int, centroid: Vec3, item: str, on_grasp: Callable[[], None]) -> GraspResult:
+        request = MotionRequest(
+            primitive="pick",
+            centroid=centroid,
+            book_size=self._book_size(item),
+            obstacles=self._obstacles(leave_out=slot),
+            strategy=self.strategy,
+            speed_factor=self.speed_factor,
+        )
+        try:
+            reply = self._execute(request, FingerWatch(closing=True, callback=on_grasp))
+        except StepFailed as exc:
+            # motion stops at a grasp that closes on nothing, with the hand still at the book: a failed grasp
+            if exc.kind == "arm_error" and "grasp" in str(exc):
+                return GraspResult(width=self.gripper_width(), holding=False, motion_s=0.0)
+            raise
+        grasps = [o for step, o in zip(reply.plan.steps, reply.steps) if step.kind == "gripper_grasp"]
+        holding = bool(grasps) and all(o.holding for o in grasps)
+        self._books.pop(slot, None)
+        return GraspResult(width=self.gripper_width(), holding=holding, motion_s=reply.executed_duration_s)
+
+    def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
+        size = self._book_size(item)
+        request = MotionRequest(
+            primitive="place",
+            slot=slot,
+            book_size=size,
+            obstacles=self._obstacles(leave_out=slot),
+            strategy=self.strategy,
+            speed_factor=self.speed_factor,
+        )
+        reply = self._execute(request, FingerWatch(closing=False, callback=on_release))
+        center = np.array(self.config.shelf.slot_floor(slot)) + [0.0, 0.0, size[2] / 2]
+        self._books[slot] = ((float(center[0]), float(center[1]), float(center[2])), item)  # until a scan shows it
+        return reply.executed_duration_s

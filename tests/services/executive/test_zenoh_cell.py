@@ -9,7 +9,7 @@ import pytest
 
 from schemas.perception import Anomaly, Detection, Detections, ScanRequest, ShelfState
 from services.executive.job import DependencyLost
-from services.executive.zenoh_cell import ZenohCell, nearest_detection, scan_from_state
+from services.executive.zenoh_cell import FingerWatch, ZenohCell, nearest_detection, scan_from_state
 from sonrt.bus import ServiceNode, open_session
 from sonrt.config import load_cell_config
 
@@ -44,6 +44,14 @@ def test_outside_shelf_anomalies_become_books_off_the_shelf():
     assert scan.off_shelf == ("B",)
     assert scan.problems == ("two_in_slot at slot 4: two books",)
     assert scan.centroids == {0: (0.5, 0.15, 0.5)}
+
+
+def test_finger_watch_fires_once_when_the_fingers_start_closing_or_opening():
+    closing = FingerWatch(closing=True, callback=lambda: None)
+    # open (0.08), opening a little more, then closing on a 35 mm book
+    assert [closing.update(w) for w in (0.078, 0.08, 0.079, 0.075, 0.05, 0.035)] == [False, False, False, True, False, False]
+    opening = FingerWatch(closing=False, callback=lambda: None)
+    assert [opening.update(w) for w in (0.035, 0.034, 0.036, 0.039, 0.06)] == [False, False, False, True, False]
 
 
 @pytest.fixture
