@@ -87,7 +87,8 @@ class SimSettings(BaseModel):
         env = os.environ
         return cls(
             realtime=env.get("SONRT_SIM_REALTIME", "0") == "1",
-            depth_noise=float(env.get("SONRT_SIM_DEPTH_NOISE", "0.001")),
+            # A D415 (55 mm baseline, 0.08 px subpixel) at 605 px focal: z^2 * 0.08 / (605 * 0.055) = 2.4 mm at 1 m.
+            depth_noise=float(env.get("SONRT_SIM_DEPTH_NOISE", "0.0024")),
             depth_hole_fraction=float(env.get("SONRT_SIM_DEPTH_HOLES", "0.01")),
             lighting_variation=float(env.get("SONRT_SIM_LIGHTING", "0.2")),
         )
