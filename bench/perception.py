@@ -77,7 +77,8 @@ def run(settings: SimSettings, layouts: int, fault: SimFault | None = None, time
             errors.extend(e for _, _, e in localization_errors(perception, views, truth))
     finally:
         sim.close()
-    return {"total": np.array(total), "cpu": np.array(cpu), "segment": np.array(seg_only), "errors": np.linalg.norm(errors, axis=1),
+    return {"total": np.array(total), "cpu": np.array(cpu), "segment": np.array(seg_only),
+            "errors": np.linalg.norm(errors, axis=1),
             "paper": np.linalg.norm(paper, axis=1), "correct": correct, "layouts": layouts}
 
 

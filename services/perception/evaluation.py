@@ -50,7 +50,9 @@ def scan_shelf(sim: Simulator, perception: Perception) -> tuple[ShelfState, list
     return tracker.state(), views
 
 
-def localization_errors(perception: Perception, views: list[View], truth: SimTruth) -> list[tuple[BookTruth, View, np.ndarray]]:
+def localization_errors(
+    perception: Perception, views: list[View], truth: SimTruth
+) -> list[tuple[BookTruth, View, np.ndarray]]:
     """For each book standing in a scanned row: (its truth, the view, detected minus true center [m])."""
     shelf = perception.cell.shelf
     errors = []

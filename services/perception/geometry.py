@@ -15,7 +15,9 @@ from schemas.config import CameraConfig
 from sonrt.robot_model import ArmModel, load_arm_model
 
 
-def back_project(u: np.ndarray | float, v: np.ndarray | float, z: np.ndarray | float, k: CameraIntrinsics) -> np.ndarray:
+def back_project(
+    u: np.ndarray | float, v: np.ndarray | float, z: np.ndarray | float, k: CameraIntrinsics
+) -> np.ndarray:
     """Pixel(s) (u, v) at depth z (along the optical axis) -> point(s) in the camera frame, shape (..., 3)."""
     u, v, z = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float), np.asarray(z, float))
     return np.stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z], axis=-1)

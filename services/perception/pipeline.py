@@ -148,7 +148,8 @@ class Perception:
             pixels = [blob.centroid]
         else:  # each book of a split blob: where its front face's middle is in the image
             fronts = np.array(centers) - SHELF_INWARD * size[1] / 2
-            pixels = [tuple(float(c) for c in p) for p in project(transform_points(base_from_camera.inverse(), fronts), intrinsics)]
+            projected = project(transform_points(base_from_camera.inverse(), fronts), intrinsics)
+            pixels = [(float(u), float(v)) for u, v in projected]
         return [
             Detection(
                 cls=blob.cls,
@@ -160,7 +161,9 @@ class Perception:
             for center, pixel in zip(centers, pixels)
         ]
 
-    def scan_rows(self, result: FrameResult, depth: np.ndarray, intrinsics: CameraIntrinsics, rows: list[int]) -> RowScan:
+    def scan_rows(
+        self, result: FrameResult, depth: np.ndarray, intrinsics: CameraIntrinsics, rows: list[int]
+    ) -> RowScan:
         for row in rows:
             if not 0 <= row < self.cell.shelf.rows:
                 raise ValueError(f"row {row} outside 0..{self.cell.shelf.rows - 1}")

@@ -98,7 +98,8 @@ def assign_slots(
         if len(dets) > 1:
             anomalies.append(
                 Anomaly(
-                    kind="two_in_slot", slot=k, classes=[d.cls for d in dets], positions=[d.position_base for d in dets],
+                    kind="two_in_slot", slot=k, classes=[d.cls for d in dets],
+                    positions=[d.position_base for d in dets],
                     detail=f"{len(dets)} books ({', '.join(d.cls for d in dets)}) in slot {k}",
                 )
             )
