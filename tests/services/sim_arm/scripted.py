@@ -16,6 +16,8 @@ from sonrt.robot_model import V_MAX, load_arm_model
 
 # Tool frame for a grasp from the front: approach along +x, fingers closing along y, hand "up" = +z.
 FRONT_GRASP = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+# The same grasp with the hand turned over about its approach axis (hand "up" = -z).
+FRONT_GRASP_TURNED = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 # Seeds in the elbow-up family that reaches a level tool at shelf height.
 SEEDS = [
     np.array(s)
@@ -35,6 +37,7 @@ class PlanError(RuntimeError):
 class ScriptedArm:
     def __init__(self, sim: Simulator):
         self.sim = sim
+        self.rotation = FRONT_GRASP
         self.arm = load_arm_model()
         self.shelf = sim.cell.shelf
 
@@ -42,8 +45,10 @@ class ScriptedArm:
         return np.array(self.sim.arm_state().q)
 
     def ik(self, position: np.ndarray, seed: np.ndarray | None) -> np.ndarray:
-        target = pin.SE3(FRONT_GRASP, np.asarray(position, dtype=float))
-        for s in ([seed] if seed is not None else []) + SEEDS:
+        target = pin.SE3(self.rotation, np.asarray(position, dtype=float))
+        # Joint 7 turns the hand about its approach axis: a turned hand is the same seed half a turn on.
+        seeds = SEEDS if self.rotation is FRONT_GRASP else [s - [0, 0, 0, 0, 0, 0, np.pi] for s in SEEDS]
+        for s in ([seed] if seed is not None else []) + seeds:
             result = solve_ik(self.arm, target, s, max_restarts=0)
             if result.success:
                 return result.q
@@ -108,6 +113,13 @@ class ScriptedArm:
         self.line_to(grasp + [0, 0, LIFT])
         self.line_to(front + [0, 0, LIFT])
         return reply.holding
+
+    def turn_hand(self) -> None:
+        """Turn the hand over about its approach axis (joint 7 by half a turn), book and all."""
+        q = self.q()
+        q[6] += -np.pi if q[6] > 0 else np.pi
+        self.rotation = FRONT_GRASP_TURNED if self.rotation is FRONT_GRASP else FRONT_GRASP
+        self.joint_move(q)
 
     def place(self, slot: int, book_size: tuple[float, float, float]) -> None:
         grasp = self.grasp_point(slot, book_size)

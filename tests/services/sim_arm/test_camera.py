@@ -10,6 +10,7 @@ from schemas.arm import CameraFrame, CaptureRequest
 from schemas.sim import SimFault, SimSettings
 from services.sim_arm.scene import rpy_matrix
 from services.sim_arm.simulator import Simulator
+from sonrt.config import load_cell_config
 from sonrt.robot_model import load_arm_model
 from tests.services.sim_arm.scripted import ScriptedArm
 
@@ -104,16 +105,17 @@ def _red_centroid(rgb: np.ndarray) -> np.ndarray:
 
 
 def test_camera_mount_fault_moves_the_rendered_camera_not_the_nominal_one(sim: Simulator) -> None:
-    nominal = _red_centroid(_images(_capture_row(sim, 0))[0])
+    frame = _capture_row(sim, 0)
+    nominal = _red_centroid(_images(frame)[0])
+    _u, _v, distance = _project(frame, _camera_pose(sim, frame.q), _spine_center(sim, 0))
     # 2 cm along the hand's y axis, which is the optical x axis (image right): the scene shifts left.
     sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.02, 0.0)))
     try:
         shifted = _red_centroid(_images(_capture_row(sim, 0))[0])
     finally:
         sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.0, 0.0)))
-    expected_px = sim.cell.camera.fx * 0.02 / 0.55  # the view pose is about 0.55 m from the books
-    assert shifted[0] - nominal[0] == pytest.approx(-expected_px, rel=0.3)
-    assert sim.cell.camera.mount_xyz == (0.05, 0.0, 0.04)
+    assert shifted[0] - nominal[0] == pytest.approx(-sim.cell.camera.fx * 0.02 / distance, rel=0.2)
+    assert sim.cell.camera.mount_xyz == load_cell_config().camera.mount_xyz  # what perception reads
 
 
 def test_depth_noise_and_holes_are_applied_when_configured() -> None:

@@ -8,6 +8,7 @@ import pytest
 from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
 from schemas.config import BookClassConfig, BookConfig
 from schemas.sim import SimFault
+from services.sim_arm.scene import book_body
 from services.sim_arm.simulator import SimError, Simulator
 from sonrt.config import load_cell_config
 from sonrt.robot_model import Q_MAX, V_MAX
@@ -47,6 +48,19 @@ def test_scripted_pick_and_place_moves_the_book_upright_into_the_empty_slot(sim:
     moved = next(b for b in truth.books if b.id == "book_r")
     assert moved.slot == dst and moved.upright
     assert arm.contacts == []  # the hand touched only the book it carried
+
+
+def test_a_book_set_down_on_its_other_end_stands_in_its_slot(sim: Simulator) -> None:
+    sim.reset(layout=[None, "R", None, None, None, None])
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+    assert arm.pick(1, size)
+    arm.turn_hand()  # as a planner may, to reach the next pose more comfortably
+    arm.place(4, size)
+    book = sim.truth().books[0]
+    assert sim.truth().layout == [None, None, None, None, "R", None]
+    assert book.slot == 4 and book.upright
+    assert sim.data.xmat[sim.model.body(book_body("book_r")).id][8] < -0.98  # it really is upside down
 
 
 def test_injected_slip_drops_the_book_out_of_its_slot_during_the_transfer(sim: Simulator) -> None:
