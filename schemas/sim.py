@@ -75,7 +75,7 @@ class SimSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    timestep: float = Field(0.002, gt=0, le=0.01)
+    timestep: float = Field(0.002, gt=0, le=0.004, description="physics step [s]; the stiff servos need <= 4 ms")
     realtime: bool = Field(False, description="pace physics to the wall clock (demo)")
     depth_noise: float = Field(0.0, ge=0, description="depth noise std at 1 m, growing with depth squared [m]")
     depth_hole_fraction: float = Field(0.0, ge=0, le=0.5, description="share of depth pixels lost in holes")
