@@ -6,7 +6,7 @@ Hue follows OpenCV's 8-bit HSV convention: H in 0..179 (degrees / 2), S and V in
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 from pydantic import Field, model_validator
 
@@ -70,6 +70,27 @@ class Detections(Message):
     frame_id: int
     sim_time: float
     detections: list[Detection]
+
+
+class SegmentationMasks(Message):
+    """Published on `perception_masks` for every processed frame: the class each pixel was segmented
+    as, after morphology (for the recorder). `labels` is height x width uint8: 0 for no class, i for
+    `classes[i - 1]`."""
+
+    wire_format: ClassVar[str] = "msgpack"
+
+    frame_id: int
+    sim_time: float
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    classes: list[str] = Field(max_length=255)
+    labels: bytes
+
+    @model_validator(mode="after")
+    def _size(self) -> "SegmentationMasks":
+        if len(self.labels) != self.width * self.height:
+            raise ValueError(f"labels has {len(self.labels)} bytes, expected {self.width * self.height}")
+        return self
 
 
 class ScanRequest(Message):

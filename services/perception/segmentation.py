@@ -54,6 +54,13 @@ class Segmentation:
     def union_mask(self) -> np.ndarray:
         return functools.reduce(np.bitwise_or, self.masks.values())
 
+    def label_image(self) -> np.ndarray:
+        """uint8 image: 0 where no class, i + 1 where the i-th class of `masks` (dictionary order)."""
+        labels = np.zeros(next(iter(self.masks.values())).shape, np.uint8)
+        for i, mask in enumerate(self.masks.values()):
+            labels[mask > 0] = i + 1
+        return labels
+
 
 @functools.cache
 def _ellipse(size: int) -> np.ndarray:

@@ -3,7 +3,8 @@
 - `perception/scan` (ScanRequest -> ShelfState): capture one frame from the wrist camera where the arm
   is now, update the requested rows from it, answer with the whole shelf state. The executive moves the
   arm to the view pose of those rows first; perception never moves the arm.
-- `perception/detections` (Detections): published for every frame a scan processed.
+- `perception/detections` (Detections) and `perception/masks` (SegmentationMasks): published for
+  every frame a scan processed.
 - `perception/shelf` (ShelfQuery -> ShelfState): the latest state, without capturing.
 
 The color dictionary is `services/perception/colors.yaml`, or the file named by SONRT_PERCEPTION_COLORS.
@@ -15,7 +16,7 @@ import os
 import threading
 
 from schemas.arm import CameraFrame, CaptureRequest
-from schemas.perception import Detections, ScanRequest, ShelfQuery, ShelfState
+from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
 from services.perception.pipeline import Perception
 from services.perception.segmentation import load_color_dictionary
 from services.perception.slots import ShelfTracker
@@ -31,6 +32,7 @@ def setup(node) -> None:
     tracker = ShelfTracker(cell)
     lock = threading.Lock()  # scan and shelf queries run on different worker threads
     detections = node.publisher(node.keys.perception_detections)
+    masks = node.publisher(node.keys.perception_masks)
 
     def scan(request: ScanRequest) -> ShelfState:
         bad = [row for row in request.rows if not 0 <= row < cell.shelf.rows]
@@ -45,6 +47,13 @@ def setup(node) -> None:
         except ValueError as exc:  # a frame that does not fit the pipeline (no depth, wrong size)
             raise ServiceError("bad_frame", str(exc)) from exc
         detections.put(Detections(frame_id=frame.frame_id, sim_time=frame.sim_time, detections=result.detections))
+        masks.put(
+            SegmentationMasks(
+                frame_id=frame.frame_id, sim_time=frame.sim_time, width=frame.intrinsics.width,
+                height=frame.intrinsics.height, classes=list(perception.colors.classes),
+                labels=result.segmentation.label_image().tobytes(),
+            )
+        )
         with lock:
             tracker.update(row_scan, frame.frame_id)
             return tracker.state()

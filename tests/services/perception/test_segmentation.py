@@ -85,6 +85,15 @@ def test_two_colors_side_by_side_are_two_blobs(colors):
     assert sorted(b.cls for b in seg.blobs) == ["G", "R"]
 
 
+def test_the_label_image_numbers_classes_in_dictionary_order(colors):
+    seg = segment(hsv_image([((116, 220, 200), SPINE), ((0, 220, 200), (slice(100, 300), slice(300, 330)))]), colors)
+    labels = seg.label_image()
+    order = list(colors.classes)
+    assert labels.dtype == np.uint8 and labels.shape == (480, 640)
+    assert labels[200, 115] == order.index("B") + 1 and labels[200, 315] == order.index("R") + 1
+    assert labels[10, 10] == 0
+
+
 def test_the_default_dictionary_has_red_green_blue_with_red_wrapping(colors):
     assert set(colors.classes) == {"R", "G", "B"}
     red_hues = [(r.lower[0], r.upper[0]) for r in colors.classes["R"].ranges]

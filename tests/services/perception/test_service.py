@@ -9,10 +9,10 @@ import pytest
 
 from schemas.arm import ArmState, ExecuteReply
 from schemas.keys import Keys
-from schemas.perception import Detections, ScanRequest, ShelfQuery, ShelfState
+from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
 from schemas.sim import LayoutReply, SimReset
 from services.motion.trajectory import Limits, joint_motion
-from sonrt.bus import RequestFailed, open_session, request
+from sonrt.bus import RequestFailed, decode, open_session, request
 from sonrt.config import load_cell_config
 from tests.conftest import Launched, free_tcp_endpoint
 
@@ -64,9 +64,16 @@ def test_a_two_view_scan_gives_the_layout_and_publishes_detections(session):
     layout = ["B", None, "R", None, "G", None]
     assert request(session, KEYS.sim_reset, SimReset(layout=layout), LayoutReply).layout == layout
     published: list[Detections] = []
-    subscriber = session.declare_subscriber(
-        KEYS.perception_detections, lambda s: published.append(Detections.model_validate_json(s.payload.to_bytes()))
-    )
+    masks: list[SegmentationMasks] = []
+    subscribers = [
+        session.declare_subscriber(
+            KEYS.perception_detections, lambda s: published.append(Detections.model_validate_json(s.payload.to_bytes()))
+        ),
+        session.declare_subscriber(
+            KEYS.perception_masks,
+            lambda s: masks.append(decode(s.payload.to_bytes(), str(s.encoding), SegmentationMasks)),
+        ),
+    ]
     try:
         move_arm(session, cell.poses.view_top)
         half = request(session, KEYS.perception_scan, ScanRequest(rows=[0]), ShelfState, timeout_s=20)
@@ -74,12 +81,18 @@ def test_a_two_view_scan_gives_the_layout_and_publishes_detections(session):
         move_arm(session, cell.poses.view_bottom)
         state = request(session, KEYS.perception_scan, ScanRequest(rows=[1]), ShelfState, timeout_s=20)
     finally:
-        subscriber.undeclare()
+        for subscriber in subscribers:
+            subscriber.undeclare()
     assert state.slots == layout and state.ok
     assert request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState) == state
     assert len(published) == 2
     classes_in_view = {d.cls for d in published[0].detections}
     assert {"B", "R"} <= classes_in_view  # the top row's books, seen from the top view
+    assert [m.frame_id for m in masks] == [d.frame_id for d in published]
+    labels = np.frombuffer(masks[0].labels, np.uint8).reshape(masks[0].height, masks[0].width)
+    for detection in published[0].detections:  # each blob centroid lies on its class's label
+        u, v = (int(round(c)) for c in detection.pixel)
+        assert masks[0].classes[labels[v, u] - 1] == detection.cls
 
 
 def test_a_bad_scan_request_gets_an_error_and_the_service_lives_on(session):
