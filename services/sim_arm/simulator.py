@@ -132,11 +132,13 @@ class Simulator:
 
     def step(self, n: int = 1) -> None:
         """Advance physics `n` steps; paced to the wall clock when settings.realtime."""
+        half_step = self.model.opt.timestep / 2  # sim time accumulates rounding: compare with slack
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
             for i, (period, callback) in enumerate(self._listeners):
-                if self.data.time >= self._next_notify[i]:
-                    self._next_notify[i] = self.data.time + period
+                if self.data.time >= self._next_notify[i] - half_step:
+                    # On a fixed grid, so the period does not stretch by a step each time.
+                    self._next_notify[i] = max(self._next_notify[i] + period, self.data.time + half_step)
                     callback()
             if self.settings.realtime:
                 self._pace()
