@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import re
@@ -87,3 +88,23 @@ def launched():
     yield start
     for item in started:
         item.stop()
+
+
+@contextlib.contextmanager
+def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0):
+    """`sonrt up SERVICES` on a free port, as a user starts it, and a client session on its router.
+
+    Yields the session; stops the cell (and with it every service process) on exit."""
+    from sonrt.bus import open_session
+
+    endpoint = free_tcp_endpoint()
+    launched = Launched(["up", *services, "--listen", endpoint], env={"SONRT_CELL": cell})
+    try:
+        launched.expect(r"all services up", timeout_s=ready_timeout_s)
+        session = open_session(connect=[endpoint])
+        try:
+            yield session
+        finally:
+            session.close()
+    finally:
+        launched.stop()

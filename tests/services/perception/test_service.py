@@ -12,9 +12,9 @@ from schemas.keys import Keys
 from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
 from schemas.sim import LayoutReply, SimReset
 from services.motion.trajectory import Limits, joint_motion
-from sonrt.bus import RequestFailed, decode, open_session, request
+from sonrt.bus import RequestFailed, decode, request
 from sonrt.config import load_cell_config
-from tests.conftest import Launched, free_tcp_endpoint
+from tests.conftest import running_cell
 
 pytestmark = pytest.mark.e2e
 CELL = "perceptiontest"
@@ -23,17 +23,8 @@ KEYS = Keys(CELL)
 
 @pytest.fixture(scope="module")
 def session():
-    endpoint = free_tcp_endpoint()
-    cell = Launched(["up", "sim_arm", "perception", "--listen", endpoint], env={"SONRT_CELL": CELL})
-    try:
-        cell.expect(r"all services up", timeout_s=90)
-        session = open_session(connect=[endpoint])
-        try:
-            yield session
-        finally:
-            session.close()
-    finally:
-        cell.stop()
+    with running_cell(["sim_arm", "perception"], CELL) as session:
+        yield session
 
 
 def move_arm(session, q) -> None:

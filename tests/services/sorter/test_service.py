@@ -6,27 +6,16 @@ import pytest
 
 from schemas.keys import Keys
 from schemas.sorter import PlanReply, PlanRequest
-from sonrt.bus import RequestFailed, open_session, request
-from tests.conftest import free_tcp_endpoint
+from sonrt.bus import RequestFailed, request
+from tests.conftest import running_cell
 
 pytestmark = pytest.mark.e2e
 
 
 @pytest.fixture(scope="module")
 def sorter_session():
-    from tests.conftest import Launched
-
-    endpoint = free_tcp_endpoint()
-    cell = Launched(["up", "sorter", "--listen", endpoint], env={"SONRT_CELL": "sortertest"})
-    try:
-        cell.expect(r"all services up")
-        session = open_session(connect=[endpoint])
-        try:
-            yield session
-        finally:
-            session.close()
-    finally:
-        cell.stop()
+    with running_cell(["sorter"], "sortertest") as session:
+        yield session
 
 
 KEY = Keys("sortertest").sorter_plan
