@@ -7,6 +7,7 @@ The router is a Python session in router mode on tcp/127.0.0.1:7447. Each child 
 from __future__ import annotations
 
 import collections
+import ctypes
 import os
 import signal
 import subprocess
@@ -22,6 +23,17 @@ from sonrt.config import cell_id
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 120.0
 STOP_TIMEOUT_S = 8.0  # then SIGKILL: everything is down within 10 s
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """Runs in each child before exec: the kernel sends it SIGTERM when the launcher dies, even by SIGKILL,
+    so no service outlives its cell (Linux; elsewhere the orderly stop below still applies)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
 
 
 @dataclass
@@ -66,6 +78,7 @@ class Cell:
                 stderr=subprocess.STDOUT,
                 text=True,
                 bufsize=1,
+                preexec_fn=_die_with_parent,
             )
             child = Child(name, process, time.monotonic())
             self.children[name] = child

@@ -6,6 +6,7 @@ import contextlib
 import os
 import queue
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -72,9 +73,14 @@ class Launched:
         raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s; saw {seen}")
 
     def stop(self) -> None:
+        """As a user's Ctrl-C: the launcher stops its services itself; SIGKILL only if it does not in time."""
         if self.process.poll() is None:
-            self.process.kill()
-            self.process.wait()
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
 
 
 @pytest.fixture

@@ -67,3 +67,26 @@ def test_run_serves_against_an_external_router_and_exits_on_sigterm(router_endpo
         assert service.process.wait(timeout=10) == 0
     finally:
         observer.close()
+
+
+def _wait_exit(pid: int, timeout_s: float) -> bool:
+    """Wait for a process that is not our child to exit (a pidfd becomes readable when it does)."""
+    import select
+
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return True
+    try:
+        return bool(select.select([fd], [], [], timeout_s)[0])
+    finally:
+        os.close(fd)
+
+
+def test_services_do_not_outlive_a_killed_launcher(launched):
+    cell = launched(["up", "sorter", "--listen", free_tcp_endpoint()])
+    pid = int(cell.expect(r"^sorter\s+up \(pid (\d+)").group(1))
+    cell.expect(r"all services up")
+    cell.process.kill()
+    cell.process.wait()
+    assert _wait_exit(pid, timeout_s=10), "the sorter outlived its launcher"
