@@ -1,0 +1,187 @@
+"""One rerun recording per job, fed with the cell's bus messages (no bus in here: service.py wires it).
+
+A job's recording opens at the first event of a job the recorder has not seen ending and closes at
+its terminal event. Messages that arrive while no job runs are not recorded, except that the
+latest sim time is kept: job events carry wall time only, so they are placed on the sim-time
+timeline at the last arm state's time.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from schemas.arm import ArmState, CameraFrame, JointTrajectory
+from schemas.config import CellConfig
+from schemas.executive import TERMINAL_STATES, JobEvent
+from schemas.perception import Detections, SegmentationMasks, ShelfState
+from services.perception.geometry import CameraPose
+from services.recorder import rerun_log
+from services.recorder.blueprint import cell_blueprint
+from services.recorder.files import recording_path
+from services.recorder.robot_meshes import RobotMeshes
+
+APPLICATION_ID = "sonrt"
+POSE_PERIOD_S = 0.05  # sim time between robot poses in 3D (20 Hz; the plots take every 100 Hz state)
+PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has moved this far
+MAX_PATH_POINTS = 5000
+
+log = logging.getLogger("sonrt.recorder")
+
+
+@dataclass(frozen=True)
+class RecorderSettings:
+    directory: Path
+    connect: str | None = None  # a viewer's gRPC url, e.g. rerun+http://host:9876/proxy
+    pose_period_s: float = POSE_PERIOD_S
+
+
+class JobRecording:
+    """The recording of one job: its stream (file, and a viewer if one is configured) and the hand's path."""
+
+    def __init__(self, job_id: str, path: Path, cell: CellConfig, robot: RobotMeshes, settings: RecorderSettings):
+        self.job_id = job_id
+        self.path = path
+        self.frames = 0
+        self._cell = cell
+        self._robot = robot
+        self._pose_period_s = settings.pose_period_s
+        self._last_pose_time: float | None = None
+        self._hand_path: list[np.ndarray] = []
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=job_id)
+        sinks = [rr.FileSink(str(path))]
+        if settings.connect:
+            sinks.append(rr.GrpcSink(settings.connect))
+        self.rec.set_sinks(*sinks, default_blueprint=cell_blueprint())
+        self.rec.send_recording_name(f"job {job_id}")
+        rerun_log.log_scene(self.rec, cell, robot)
+
+    def arm_state(self, state: ArmState) -> None:
+        last = self._last_pose_time
+        due = last is None or state.sim_time < last or state.sim_time - last >= self._pose_period_s
+        if not due:
+            rerun_log.log_arm_state(self.rec, state)
+            return
+        self._last_pose_time = state.sim_time
+        rerun_log.log_arm_state(self.rec, state, self._robot.link_poses(state.q, state.gripper_width))
+        hand = self._robot.tool_position(state.q)
+        if self._hand_path and np.linalg.norm(hand - self._hand_path[-1]) < PATH_STEP_M:
+            return
+        self._hand_path = [*self._hand_path[-(MAX_PATH_POINTS - 1) :], hand]
+        if len(self._hand_path) >= 2:
+            rerun_log.log_executed_path(self.rec, self._hand_path, state.sim_time)
+
+    def camera_frame(self, frame: CameraFrame, camera_pose: CameraPose) -> None:
+        rerun_log.log_camera_frame(self.rec, frame, camera_pose.base_from_camera(frame.q))
+        self.frames += 1
+
+    def detections(self, detections: Detections) -> None:
+        rerun_log.log_detections(self.rec, detections, self._cell)
+
+    def masks(self, masks: SegmentationMasks) -> None:
+        rerun_log.log_masks(self.rec, masks, self._cell)
+
+    def trajectory(self, trajectory: JointTrajectory, sim_time: float) -> None:
+        hand_path = [self._robot.tool_position(sample.q) for sample in trajectory.samples]
+        rerun_log.log_planned_trajectory(self.rec, trajectory, hand_path, sim_time)
+        self._hand_path = self._hand_path[-1:]  # the executed path starts again where the hand is
+
+    def shelf_state(self, shelf: ShelfState, sim_time: float) -> None:
+        rerun_log.log_shelf_state(self.rec, shelf, self._cell, sim_time)
+
+    def event(self, event: JobEvent, sim_time: float) -> None:
+        rerun_log.log_job_event(self.rec, event, sim_time)
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()  # finishes the file (footer) and drops the viewer connection
+
+
+class CellRecorder:
+    """Routes the cell's messages to the running job's recording. Thread-safe: subscribers call it
+    from their own threads, and rerun's current time is per thread, so one lock orders it all."""
+
+    def __init__(self, cell: CellConfig, settings: RecorderSettings, robot: RobotMeshes | None = None,
+                 camera_pose: CameraPose | None = None):
+        self.cell = cell
+        self.settings = settings
+        self._robot = robot or RobotMeshes()
+        self._camera_pose = camera_pose or CameraPose(cell.camera)
+        self._lock = threading.Lock()
+        self._job: JobRecording | None = None
+        self._finished: set[str] = set()
+        self.sim_time = 0.0
+
+    @property
+    def active_job(self) -> str | None:
+        with self._lock:
+            return self._job.job_id if self._job is not None else None
+
+    def on_event(self, event: JobEvent) -> Path | None:
+        """Log the event; returns the recording's path when this event ended its job."""
+        with self._lock:
+            if event.job_id in self._finished:
+                return None
+            if self._job is not None and self._job.job_id != event.job_id:
+                # a job whose end we missed (executive restarted): its recording ends here
+                log.warning("job %s started before job %s ended; closing its recording", event.job_id, self._job.job_id)
+                self._close()
+            if self._job is None:
+                path = recording_path(event.job_id, self.settings.directory)
+                self._job = JobRecording(event.job_id, path, self.cell, self._robot, self.settings)
+                log.info("recording job %s to %s", event.job_id, path)
+            self._job.event(event, self.sim_time)
+            if event.state in TERMINAL_STATES:
+                return self._close()
+            return None
+
+    def on_arm_state(self, state: ArmState) -> None:
+        with self._lock:
+            self.sim_time = state.sim_time
+            if self._job is not None:
+                self._job.arm_state(state)
+
+    def on_camera_frame(self, frame: CameraFrame) -> None:
+        with self._lock:
+            if self._job is not None:
+                self._job.camera_frame(frame, self._camera_pose)
+
+    def on_detections(self, detections: Detections) -> None:
+        with self._lock:
+            if self._job is not None:
+                self._job.detections(detections)
+
+    def on_masks(self, masks: SegmentationMasks) -> None:
+        with self._lock:
+            if self._job is not None:
+                self._job.masks(masks)
+
+    def on_trajectory(self, trajectory: JointTrajectory) -> None:
+        with self._lock:
+            if self._job is not None:
+                self._job.trajectory(trajectory, self.sim_time)
+
+    def on_shelf_state(self, shelf: ShelfState) -> None:
+        with self._lock:
+            if self._job is not None:
+                self._job.shelf_state(shelf, self.sim_time)
+
+    def _close(self) -> Path:
+        job = self._job
+        assert job is not None
+        self._job = None
+        self._finished.add(job.job_id)
+        job.close()
+        log.info("job %s: recording closed, %d camera frames, %s", job.job_id, job.frames, job.path)
+        return job.path
+
+    def close(self) -> Path | None:
+        """Finish the open recording, if any (the service stops mid-job)."""
+        with self._lock:
+            return self._close() if self._job is not None else None
