@@ -19,8 +19,8 @@ from schemas.arm import (
 )
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
-from sonrt.bus import RequestFailed, open_session, request
-from tests.conftest import Launched, free_tcp_endpoint
+from sonrt.bus import RequestFailed, request
+from tests.conftest import running_cell
 
 pytestmark = pytest.mark.e2e
 CELL = "simtest"
@@ -29,17 +29,8 @@ KEYS = Keys(CELL)
 
 @pytest.fixture(scope="module")
 def session():
-    endpoint = free_tcp_endpoint()
-    cell = Launched(["up", "sim_arm", "--listen", endpoint], env={"SONRT_CELL": CELL})
-    try:
-        cell.expect(r"all services up")
-        session = open_session(connect=[endpoint])
-        try:
-            yield session
-        finally:
-            session.close()
-    finally:
-        cell.stop()
+    with running_cell(["sim_arm"], CELL) as session:
+        yield session
 
 
 def test_reset_truth_and_disturb(session) -> None:
