@@ -81,7 +81,14 @@ def setup(node) -> Callable[[], None]:
     node.queryable(keys.arm_execute, JointTrajectory, on_physics(sim.execute))
     node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
     node.queryable(keys.gripper_grasp, GripperGrasp, on_physics(sim.gripper_grasp))
-    node.queryable(keys.camera_capture, CaptureRequest, on_physics(sim.capture))
+    frames = node.publisher(keys.camera_frames)
+
+    def capture(request: CaptureRequest):
+        frame = sim.capture(request)
+        frames.put(frame)  # streamed as a camera driver does, for the recorder; the reply goes to the asker
+        return frame
+
+    node.queryable(keys.camera_capture, CaptureRequest, on_physics(capture))
     node.queryable(
         keys.sim_reset, SimReset, on_physics(lambda r: LayoutReply(layout=sim.reset(layout=r.layout, seed=r.seed)))
     )

@@ -19,7 +19,7 @@ from schemas.arm import (
 )
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
-from sonrt.bus import RequestFailed, request
+from sonrt.bus import RequestFailed, decode, request
 from tests.conftest import running_cell
 
 pytestmark = pytest.mark.e2e
@@ -101,7 +101,17 @@ def test_grasp_capture_and_fault(session) -> None:
     request(session, KEYS.sim_reset, SimReset(layout=[None] * 6), LayoutReply)
     grasp = request(session, KEYS.gripper_grasp, GripperGrasp(width=0.03), GripperReply)
     assert not grasp.holding and grasp.width < 0.002
-    frame = request(session, KEYS.camera_capture, CaptureRequest(), CameraFrame, timeout_s=10.0)
+    streamed: list[bytes] = []
+    got_frame = threading.Event()
+    subscriber = session.declare_subscriber(
+        KEYS.camera_frames, lambda sample: (streamed.append(sample.payload.to_bytes()), got_frame.set())
+    )
+    try:
+        frame = request(session, KEYS.camera_capture, CaptureRequest(), CameraFrame, timeout_s=10.0)
+        assert got_frame.wait(10), "the capture was not streamed on camera/frames"
+    finally:
+        subscriber.undeclare()
     assert len(frame.depth) == 4 * frame.intrinsics.width * frame.intrinsics.height
+    assert decode(streamed[0], "application/msgpack", CameraFrame) == frame
     faults = request(session, KEYS.sim_fault, SimFault(slip_next_grasp=True, depth_noise=0.003), FaultReply)
     assert faults.slip_next_grasp and faults.depth_noise == 0.003
