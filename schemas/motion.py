@@ -6,14 +6,16 @@ Errors come back as `ErrorReply` with kind "invalid_request", "unreachable", "co
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from schemas.arm import Contact, JointTrajectory, Joints
+from schemas.arm import Contact, JointTrajectory
 from schemas.common import Message
 
-Vec3 = tuple[float, float, float]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = tuple[Finite, Finite, Finite]
+Size3 = tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...]
 Primitive = Literal["home", "view_top", "view_bottom", "pick", "place"]
 Strategy = Literal["direct", "via_home"]
 
@@ -22,18 +24,18 @@ class BookObstacle(Message):
     """A standing book the arm must avoid, where perception saw it."""
 
     centroid: Vec3 = Field(description="center of the book in the robot base frame [m]")
-    size: Vec3 | None = Field(None, description="thickness (along the row), depth, height [m]; default: the cell's book size")
+    size: Size3 | None = Field(None, min_length=3, max_length=3, description="thickness (along the row), depth, height [m]; default: the cell's book size")
 
 
 class MotionRequest(Message):
     primitive: Primitive
     centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
     slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
-    book_size: Vec3 | None = Field(None, description="size of the book picked or held; default: the cell's book size")
+    book_size: Size3 | None = Field(None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size")
     obstacles: list[BookObstacle] = Field(default_factory=list, description="every other book on the shelf")
     strategy: Strategy = Field("direct", description="direct: straight to the next pre-pose; via_home: the paper's home visits")
     speed_factor: float = Field(0.5, gt=0, le=1, description="fraction of the Franka joint limits (time scaling)")
-    q_start: Joints | None = Field(None, description="start configuration; default: the arm's present one")
+    q_start: list[Finite] | None = Field(None, description="start configuration; default: the arm's present one")
 
     @model_validator(mode="after")
     def _needs(self) -> "MotionRequest":

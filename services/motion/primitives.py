@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from schemas.config import CellConfig
+from schemas.motion import MotionRequest
 from services.motion.cartesian import straight_line
 from services.motion.collision import Box, CollisionScene, book_boxes, shelf_boxes
 from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
@@ -31,6 +32,8 @@ DEFAULT_SPEED_FACTOR = 0.5
 # Random detours tried around the midpoint when a transfer collides, and how far they stray [rad].
 DETOUR_CANDIDATES = 40
 DETOUR_SPREAD = 0.6
+# IK solutions of a grasp or place pose tried, most comfortable first, before giving up.
+MAX_CANDIDATES = 6
 
 
 class PlanningError(Exception):
@@ -145,7 +148,40 @@ class Planner:
                 candidates.append(_Candidate(posture_cost(q, self.home), rotation, q))
         if not candidates:
             raise PlanningError("unreachable", f"no IK solution for the {anchor} pose")
-        return sorted(candidates, key=lambda c: c.cost)
+        return sorted(candidates, key=lambda c: c.cost)[:MAX_CANDIDATES]
+
+    @staticmethod
+    def _free_at(q: np.ndarray, scene: CollisionScene, label: str) -> None:
+        """Fail fast where the grasp or place configuration itself collides."""
+        pairs = scene.colliding_pairs(q)
+        if pairs:
+            raise PlanningError("collision", f"{label}: {', '.join(f'{a}-{b}' for a, b in pairs)}")
+
+    # requests
+    def book_of(self, size: tuple[float, ...] | None) -> BookBox:
+        """The given size, else the largest of the cell's books (the conservative choice for collisions)."""
+        if size is not None:
+            return BookBox(*size)
+        return BookBox(*np.max([book.size for book in self.cell.books], axis=0))
+
+    def plan(self, request: MotionRequest, q_start: np.ndarray) -> MotionPlan:
+        """The plan a validated request asks for, from `q_start`."""
+        if request.slot is not None and request.slot >= self.shelf.num_slots:
+            raise ValueError(f"slot {request.slot} outside 0..{self.shelf.num_slots - 1}")
+        q_start = np.asarray(q_start, dtype=float)
+        if np.any(q_start < Q_MIN - 1e-6) or np.any(q_start > Q_MAX + 1e-6):
+            raise ValueError(f"start configuration {np.round(q_start, 4).tolist()} is outside the joint limits")
+        q_start = np.clip(q_start, Q_MIN, Q_MAX)
+        books = {f"book{i}": (np.array(o.centroid), self.book_of(o.size)) for i, o in enumerate(request.obstacles)}
+        book = self.book_of(request.book_size)
+        options = {"speed_factor": request.speed_factor}
+        if request.primitive == "pick":
+            return self.pick(q_start, np.array(request.centroid), book, books, strategy=request.strategy, **options)
+        if request.primitive == "place":
+            return self.place(q_start, request.slot, book, books, strategy=request.strategy, **options)
+        if request.primitive == "home":
+            return self.move_to(q_start, self.home, books, label="home", **options)
+        return self.view(q_start, "top" if request.primitive == "view_top" else "bottom", books, **options)
 
     # primitives
     def move_to(
@@ -183,11 +219,12 @@ class Planner:
         carry_scene = self._scene(others, held=book)
         # Lifting starts with the held book on its board: the book is checked from the retreat on.
         lift_scene = CollisionScene(arm_with_fingers(book.thickness), shelf_boxes(self.shelf) + book_boxes(others))
-        errors = []
+        errors: list[Exception] = []
         for candidate in self._candidates(lambda r: pick_poses(self.shelf, centroid, book, r), "grasp"):
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)
             checks: list[str] = []
             try:
+                self._free_at(candidate.q, open_scene, "grasp")
                 approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, speed_factor).reversed()
                 self._checked(approach, open_scene, "approach", checks)
                 lift = self._checked(straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, "lift", checks)
@@ -195,7 +232,7 @@ class Planner:
                 self._checked(retreat, carry_scene, "retreat", checks)
                 to_pre_grasp = self._transfer(q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks)
             except (TrajectoryError, PlanningError) as exc:
-                errors.append(str(exc))
+                errors.append(exc)
                 continue
             after = [lift, retreat]
             if strategy == "via_home":
@@ -209,7 +246,7 @@ class Planner:
                 ],
                 checks,
             )
-        raise PlanningError("unreachable", f"no grasp the arm can approach and retreat from: {errors[-3:]}")
+        raise _failure("no grasp the arm can approach and retreat from", errors)
 
     def place(
         self,
@@ -225,11 +262,12 @@ class Planner:
         limits = Limits.official(speed_factor)
         carry_scene = self._scene(others, held=book)
         placed_scene = self._scene({**others, "placed": (slot_center(self.shelf, slot, book), book)})
-        errors = []
+        errors: list[Exception] = []
         for candidate in self._candidates(lambda r: place_poses(self.shelf, slot, book, r), "place"):
             poses = place_poses(self.shelf, slot, book, candidate.rotation)
             checks: list[str] = []
             try:
+                self._free_at(candidate.q, carry_scene, "place")
                 lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
                 insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
                 self._checked(insert, carry_scene, "insert", checks)
@@ -238,7 +276,7 @@ class Planner:
                 self._checked(retreat, placed_scene, "retreat", checks)
                 to_pre_place = self._transfer(q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks)
             except (TrajectoryError, PlanningError) as exc:
-                errors.append(str(exc))
+                errors.append(exc)
                 continue
             after = [retreat]
             if strategy == "via_home":
@@ -251,7 +289,7 @@ class Planner:
                 ],
                 checks,
             )
-        raise PlanningError("unreachable", f"no place pose the arm can insert to and retreat from: {errors[-3:]}")
+        raise _failure("no place pose the arm can insert to and retreat from", errors)
 
     def _transfer(
         self,
@@ -267,3 +305,10 @@ class Planner:
             to_home = self.connect(q_start, self.home, scene, limits, f"{label}: to home", checks)
             return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))
         return self.connect(q_start, q_goal, scene, limits, label, checks)
+
+
+def _failure(what: str, errors: list[Exception]) -> PlanningError:
+    """"collision" when the arm could get there but the scene was in the way, else "unreachable"."""
+    blocked = any(isinstance(e, PlanningError) and e.kind == "collision" for e in errors)
+    reasons = "; ".join(dict.fromkeys(str(e) for e in errors[:3]))
+    return PlanningError("collision" if blocked else "unreachable", f"{what} ({reasons})")

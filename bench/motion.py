@@ -1,0 +1,128 @@
+"""Motion benchmark: IK, ruckig, collision checks, and pick-and-place time in the simulator, direct vs via_home.
+
+Run: .venv/bin/python bench/motion.py [--pairs N]   (N ordered slot pairs in the simulator; default all 30)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from services.motion.collision import CollisionScene, book_boxes, shelf_boxes
+from services.motion.executor import execute_plan, plan_reply
+from services.motion.grasps import BookBox, slot_center
+from services.motion.ik import solve_ik
+from services.motion.primitives import Planner
+from services.motion.trajectory import Limits, plan_segment
+from sonrt.config import load_cell_config
+from sonrt.robot_model import Q_MAX, Q_MIN, load_arm_model
+
+
+def percentiles(values: list[float]) -> str:
+    p50, p99 = np.percentile(np.array(values) * 1e3, [50, 99])
+    return f"p50 {p50:.3f} ms, p99 {p99:.3f} ms"
+
+
+def bench_ik(arm, count: int = 1000) -> None:
+    rng = np.random.default_rng(0)
+    data = arm.model.createData()
+    times, solved = [], 0
+    for i in range(count):
+        pin.framesForwardKinematics(arm.model, data, rng.uniform(Q_MIN, Q_MAX))
+        target = data.oMf[arm.tool_frame_id].copy()
+        start = time.perf_counter()
+        result = solve_ik(arm, target, rng=np.random.default_rng(i))
+        times.append(time.perf_counter() - start)
+        solved += result.success
+    print(f"IK, {count} random reachable poses: success {solved / count:.1%}, {percentiles(times)}")
+
+
+def bench_ruckig(count: int = 1000) -> None:
+    rng = np.random.default_rng(1)
+    limits = Limits.official(1.0)
+    times = []
+    for _ in range(count):
+        a, b = rng.uniform(Q_MIN, Q_MAX), rng.uniform(Q_MIN, Q_MAX)
+        start = time.perf_counter()
+        plan_segment(a, b, limits)
+        times.append(time.perf_counter() - start)
+    print(f"ruckig segment (7 joints, with the limit checks): {percentiles(times)}")
+
+
+def bench_collision(arm, cell, count: int = 1000) -> None:
+    book = BookBox.of(cell.books[0])
+    books = {f"book{s}": (slot_center(cell.shelf, s, book), book) for s in (1, 4)}
+    rng = np.random.default_rng(2)
+    for label, scene in (
+        ("empty hand", CollisionScene(arm, shelf_boxes(cell.shelf) + book_boxes(books))),
+        ("holding a book", CollisionScene(load_arm_model(book.thickness), shelf_boxes(cell.shelf) + book_boxes(books), book)),
+    ):
+        configurations = rng.uniform(Q_MIN, Q_MAX, (count, 7))
+        times = []
+        for q in configurations:
+            start = time.perf_counter()
+            scene.in_collision(q)
+            times.append(time.perf_counter() - start)
+        print(f"collision check per configuration ({label}, {scene.num_pairs} pairs, FK included): {percentiles(times)}")
+
+
+def bench_sim(cell, pairs: int) -> None:
+    from services.sim_arm.simulator import Simulator
+
+    sim = Simulator(cell)
+    planner = Planner(cell)
+    book = BookBox.of(cell.books[0])
+    slots = range(cell.shelf.num_slots)
+    all_pairs = [(a, b) for a in slots for b in slots if a != b][:pairs]
+    motion = {"direct": [], "via_home": []}
+    planning = {"direct": [], "via_home": []}
+    for source, target in all_pairs:
+        layout = [None] * cell.shelf.num_slots
+        layout[source] = cell.books[0].cls
+        others = {}
+        for slot, other in zip([s for s in slots if s not in (source, target)], cell.books[1:]):
+            layout[slot] = other.cls
+            others[other.id] = (slot_center(cell.shelf, slot, BookBox.of(other)), BookBox.of(other))
+        for strategy in motion:
+            sim.reset(layout=layout)
+            start = time.perf_counter()
+            pick = planner.pick(np.array(sim.arm_state().q), slot_center(cell.shelf, source, book), book, others, strategy=strategy)
+            planning[strategy].append(time.perf_counter() - start)
+            picked = execute_plan(sim, plan_reply("pick", pick))
+            start = time.perf_counter()
+            place = planner.place(np.array(sim.arm_state().q), target, book, others, strategy=strategy)
+            planning[strategy].append(time.perf_counter() - start)
+            placed = execute_plan(sim, plan_reply("place", place))
+            moved = sim.book_slot(cell.books[0].id) == target
+            contacts = picked.contacts + placed.contacts
+            if not moved or contacts:
+                print(f"  {strategy} {source}->{target}: moved={moved} contacts={contacts}")
+            motion[strategy].append(picked.executed_duration_s + placed.executed_duration_s)
+    sim.close()
+    for strategy, values in motion.items():
+        print(
+            f"pick-and-place over {len(values)} slot pairs, {strategy}: mean robot motion {np.mean(values):.2f} s (sim), "
+            f"planning p50 {np.median(planning[strategy]):.2f} s per primitive"
+        )
+    gain = 1 - np.mean(motion["direct"]) / np.mean(motion["via_home"])
+    print(f"direct is {gain:.1%} faster than via_home per move")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--pairs", type=int, default=30, help="slot pairs run in the simulator (0: skip)")
+    args = parser.parse_args()
+    arm = load_arm_model()
+    cell = load_cell_config()
+    bench_ik(arm)
+    bench_ruckig()
+    bench_collision(arm, cell)
+    if args.pairs:
+        bench_sim(cell, args.pairs)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""motion on the bus: plan a primitive (`Keys.motion_plan`), or plan and run it on the arm (`Keys.motion_execute`).
+
+The start configuration is the request's `q_start`, else the latest arm state. Planning is pure
+(services.motion.primitives); this module only wires it to keys and to the arm's interface.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+import numpy as np
+
+from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
+from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
+from services.motion.executor import ExecutionError, execute_plan, plan_reply
+from services.motion.primitives import Planner, PlanningError
+from sonrt.bus import RequestFailed, ServiceError
+from sonrt.config import load_cell_config
+
+GRIPPER_TIMEOUT_S = 20.0
+ARM_STATE_WAIT_S = 2.0  # for the first arm state after start-up
+# The arm replies when a trajectory has run (in sim time, possibly paced by the wall clock) and settled.
+EXECUTE_TIMEOUT_MARGIN_S = 20.0
+
+
+class ZenohArm:
+    """The arm's interface (schemas/arm.py) as requests to the arm service."""
+
+    def __init__(self, node):
+        self.node = node
+        self.keys = node.keys
+
+    def _request(self, key: str, message, reply_model, timeout_s: float):
+        try:
+            return self.node.request(key, message, reply_model, timeout_s)
+        except RequestFailed as exc:
+            raise ExecutionError(f"arm: {exc.kind}: {exc.message}", [], []) from exc
+
+    def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
+        timeout = 2 * trajectory.samples[-1].t + EXECUTE_TIMEOUT_MARGIN_S
+        return self._request(self.keys.arm_execute, trajectory, ExecuteReply, timeout)
+
+    def gripper_move(self, request: GripperMove) -> GripperReply:
+        return self._request(self.keys.gripper_move, request, GripperReply, GRIPPER_TIMEOUT_S)
+
+    def gripper_grasp(self, request: GripperGrasp) -> GripperReply:
+        return self._request(self.keys.gripper_grasp, request, GripperReply, GRIPPER_TIMEOUT_S)
+
+
+class MotionService:
+    def __init__(self, planner: Planner, arm):
+        self.planner = planner
+        self.arm = arm
+        self._state_lock = threading.Lock()
+        self._first_state = threading.Event()
+        self._q: list[float] | None = None
+
+    def on_arm_state(self, state: ArmState) -> None:
+        with self._state_lock:
+            self._q = state.q
+        self._first_state.set()
+
+    def plan(self, request: MotionRequest) -> MotionPlanReply:
+        if request.q_start is None:
+            self._first_state.wait(ARM_STATE_WAIT_S)
+        with self._state_lock:
+            q_start = request.q_start or self._q
+        if q_start is None:
+            raise ServiceError("unavailable", "no arm state received yet: give q_start or start the arm")
+        try:
+            return plan_reply(request.primitive, self.planner.plan(request, np.array(q_start)))
+        except PlanningError as exc:
+            raise ServiceError(exc.kind, exc.message) from exc
+        except ValueError as exc:
+            raise ServiceError("invalid_request", str(exc)) from exc
+
+    def execute(self, request: MotionRequest) -> MotionExecuteReply:
+        planned = self.plan(request)
+        try:
+            return execute_plan(self.arm, planned)
+        except ExecutionError as exc:
+            raise ServiceError("arm_error", str(exc)) from exc
+
+
+def setup(node) -> Callable[[], None] | None:
+    service = MotionService(Planner(load_cell_config()), ZenohArm(node))
+    node.subscribe(node.keys.arm_state, ArmState, service.on_arm_state)
+    node.queryable(node.keys.motion_plan, MotionRequest, service.plan)
+    node.queryable(node.keys.motion_execute, MotionRequest, service.execute)
+    return None

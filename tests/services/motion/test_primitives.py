@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+
+from services.motion.cartesian import tool_positions
+from services.motion.collision import CollisionScene, shelf_boxes
+from services.motion.grasps import BookBox, slot_center
+from services.motion.primitives import Planner, PlanningError, arm_with_fingers
+from services.motion.trajectory import Limits, limit_violations
+from sonrt.config import load_cell_config
+from sonrt.robot_model import GRIPPER_MAX_WIDTH
+
+CELL = load_cell_config()
+BOOK = BookBox.of(CELL.books[0])
+HOME = np.array(CELL.poses.home)
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(CELL)
+
+
+def neighbours(*slots):
+    return {f"book{s}": (slot_center(CELL.shelf, s, BOOK), BOOK) for s in slots}
+
+
+def assert_executable(plan, q_start, speed_factor):
+    limits = Limits.official(speed_factor)
+    trajectories = plan.trajectories
+    np.testing.assert_allclose(trajectories[0].start, q_start, atol=1e-9)
+    for before, after in zip(trajectories, trajectories[1:]):
+        np.testing.assert_allclose(before.end, after.start, atol=1e-9)  # no jump between steps
+    for trajectory in trajectories:
+        assert limit_violations(trajectory, limits) == []
+        assert np.allclose(trajectory.dq[0], 0) and np.allclose(trajectory.dq[-1], 0, atol=1e-6)
+    assert plan.duration == pytest.approx(sum(t.duration for t in trajectories))
+    assert all("collision-free" in check for check in plan.checks)
+
+
+@pytest.mark.parametrize("source,target", [(0, 5), (4, 2)])
+@pytest.mark.parametrize("strategy", ["direct", "via_home"])
+def test_pick_then_place_plans_are_continuous_within_limits_and_checked(planner, source, target, strategy):
+    others = neighbours(*[s for s in range(CELL.shelf.num_slots) if s not in (source, target)][:2])
+    pick = planner.pick(HOME, slot_center(CELL.shelf, source, BOOK), BOOK, others, strategy=strategy, speed_factor=0.6)
+    assert [s.kind for s in pick.steps] == ["gripper_move", "trajectory", "gripper_grasp", "trajectory"]
+    assert pick.steps[2].width == BOOK.thickness
+    assert pick.steps[3].holding and not pick.steps[1].holding
+    assert_executable(pick, HOME, 0.6)
+    place = planner.place(pick.end, target, BOOK, others, strategy=strategy, speed_factor=0.6)
+    assert [s.kind for s in place.steps] == ["trajectory", "gripper_move", "trajectory"]
+    assert place.steps[1].width == GRIPPER_MAX_WIDTH
+    assert_executable(place, pick.end, 0.6)
+    if strategy == "via_home":
+        np.testing.assert_allclose(pick.end, HOME, atol=1e-9)
+        np.testing.assert_allclose(place.end, HOME, atol=1e-9)
+
+
+def test_direct_transfer_is_shorter_than_via_home(planner):
+    durations = {}
+    for strategy in ("direct", "via_home"):
+        pick = planner.pick(HOME, slot_center(CELL.shelf, 1, BOOK), BOOK, {}, strategy=strategy)
+        place = planner.place(pick.end, 3, BOOK, {}, strategy=strategy)
+        durations[strategy] = pick.duration + place.duration
+    assert durations["direct"] < durations["via_home"]
+
+
+def test_held_book_path_is_recheckable_against_an_independent_scene(planner):
+    """The retreat after a pick carries the book clear of the shelf: an independent check agrees."""
+    pick = planner.pick(HOME, slot_center(CELL.shelf, 2, BOOK), BOOK, {})
+    scene = CollisionScene(arm_with_fingers(BOOK.thickness), shelf_boxes(CELL.shelf), held_book=BOOK)
+    carried = pick.steps[3].trajectory
+    heights = tool_positions(scene.arm, carried.q)[:, 2]
+    lifted = heights > heights[0] + 0.002  # at first the book stands on its board: touching it is no collision
+    assert scene.check_path(carried.q[lifted]).ok
+
+
+def test_a_book_out_of_reach_is_unreachable(planner):
+    far = np.array([1.6, 0.0, 0.6])
+    with pytest.raises(PlanningError) as error:
+        planner.pick(HOME, far, BOOK, {})
+    assert error.value.kind == "unreachable"
+
+
+def test_placing_into_an_occupied_slot_is_a_collision(planner):
+    pick = planner.pick(HOME, slot_center(CELL.shelf, 0, BOOK), BOOK, {})
+    with pytest.raises(PlanningError) as error:
+        planner.place(pick.end, 4, BOOK, neighbours(4))
+    assert error.value.kind == "collision"
+
+
+def test_view_poses_come_from_the_config(planner):
+    for row, goal in (("top", CELL.poses.view_top), ("bottom", CELL.poses.view_bottom)):
+        plan = planner.view(HOME, row, {})
+        np.testing.assert_allclose(plan.end, goal, atol=1e-9)
+        assert_executable(plan, HOME, 0.5)

@@ -1,0 +1,62 @@
+"""Pick and place in the real simulator (MuJoCo contact physics), for every ordered pair of slots."""
+
+import numpy as np
+import pytest
+
+from services.motion.executor import execute_plan, plan_reply
+from services.motion.grasps import BookBox, slot_center
+from services.motion.primitives import Planner
+from services.sim_arm.simulator import Simulator
+from sonrt.config import load_cell_config
+
+CELL = load_cell_config()
+SLOTS = range(CELL.shelf.num_slots)
+PAIRS = [(a, b) for a in SLOTS for b in SLOTS if a != b]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    simulator = Simulator(CELL)
+    yield simulator
+    simulator.close()
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(CELL)
+
+
+def scene_for(source: int, target: int):
+    """The moved book (class R) in `source`, the two others in the first slots that are neither end."""
+    book = BookBox.of(CELL.books[0])
+    layout = [None] * CELL.shelf.num_slots
+    layout[source] = CELL.books[0].cls
+    neighbours = [s for s in SLOTS if s not in (source, target)][: len(CELL.books) - 1]
+    others = {}
+    for slot, other in zip(neighbours, CELL.books[1:]):
+        layout[slot] = other.cls
+        # Obstacles where a perfect perception would see them: the config's standing pose of each slot.
+        others[other.id] = (slot_center(CELL.shelf, slot, BookBox.of(other)), BookBox.of(other))
+    return book, layout, others
+
+
+@pytest.mark.parametrize("source,target", PAIRS)
+def test_pick_and_place_moves_the_book_upright_without_arm_contact(sim, planner, source, target):
+    book, layout, others = scene_for(source, target)
+    for strategy in ("direct", "via_home"):
+        sim.reset(layout=layout)
+        pick = planner.pick(
+            np.array(sim.arm_state().q), slot_center(CELL.shelf, source, book), book, others, strategy=strategy
+        )
+        picked = execute_plan(sim, plan_reply("pick", pick))
+        place = planner.place(np.array(sim.arm_state().q), target, book, others, strategy=strategy)
+        placed = execute_plan(sim, plan_reply("place", place))
+
+        assert picked.contacts == [] and placed.contacts == [], strategy
+        truth = sim.truth()
+        moved = next(b for b in truth.books if b.id == CELL.books[0].id)
+        assert moved.slot == target and moved.upright, (strategy, moved)
+        assert truth.layout[source] is None
+        expected = list(layout)
+        expected[source], expected[target] = None, layout[source]
+        assert truth.layout == expected, strategy

@@ -1,0 +1,88 @@
+"""motion as a user runs it: `sonrt up sim_arm motion`, planned and executed over Zenoh."""
+
+from __future__ import annotations
+
+import pytest
+
+from schemas.keys import Keys
+from schemas.motion import BookObstacle, MotionExecuteReply, MotionPlanReply, MotionRequest
+from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
+from services.motion.grasps import BookBox, slot_center
+from sonrt.bus import RequestFailed, open_session, request
+from sonrt.config import load_cell_config
+from tests.conftest import Launched, free_tcp_endpoint
+
+pytestmark = pytest.mark.e2e
+KEYS = Keys("motiontest")
+CELL = load_cell_config()
+BOOK = BookBox.of(CELL.books[0])
+
+
+@pytest.fixture(scope="module")
+def session():
+    endpoint = free_tcp_endpoint()
+    cell = Launched(["up", "sim_arm", "motion", "--listen", endpoint], env={"SONRT_CELL": "motiontest"})
+    try:
+        cell.expect(r"all services up", timeout_s=120)
+        session = open_session(connect=[endpoint])
+        try:
+            yield session
+        finally:
+            session.close()
+    finally:
+        cell.stop()
+
+
+def center(slot):
+    return tuple(float(v) for v in slot_center(CELL.shelf, slot, BOOK))
+
+
+def test_plan_only_returns_checked_trajectories(session):
+    plan = request(session, KEYS.motion_plan, MotionRequest(primitive="view_top"), MotionPlanReply, timeout_s=30)
+    assert plan.duration_s > 0 and plan.steps[0].trajectory is not None
+    assert plan.checks and all("collision-free" in c for c in plan.checks)
+
+
+def test_pick_and_place_over_the_bus_moves_the_book(session):
+    request(session, KEYS.sim_reset, SimReset(layout=["R", None, "G", None, None, None]), LayoutReply)
+    neighbour = [BookObstacle(centroid=center(2))]
+    picked = request(
+        session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour),
+        MotionExecuteReply, timeout_s=120,
+    )
+    assert [s.ok for s in picked.steps] == [True] * 4 and picked.contacts == []
+    placed = request(
+        session, KEYS.motion_execute, MotionRequest(primitive="place", slot=4, obstacles=neighbour),
+        MotionExecuteReply, timeout_s=120,
+    )
+    assert placed.executed_duration_s > 0 and placed.contacts == []
+    truth = request(session, KEYS.sim_truth, SimTruthRequest(), SimTruth)
+    assert truth.layout == [None, None, "G", None, "R", None]
+
+
+def test_grasping_nothing_is_an_arm_error(session):
+    request(session, KEYS.sim_reset, SimReset(layout=[None, "G", None, None, None, None]), LayoutReply)
+    with pytest.raises(RequestFailed) as error:
+        request(session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(3)), MotionExecuteReply, timeout_s=120)
+    assert error.value.kind == "arm_error" and "grasp" in error.value.message
+
+
+@pytest.mark.parametrize(
+    "message, kind, words",
+    [
+        (MotionRequest(primitive="pick", centroid=(1.6, 0.0, 0.6)), "unreachable", "no IK solution"),
+        (MotionRequest(primitive="place", slot=9), "invalid_request", "slot 9"),
+        (MotionRequest(primitive="place", slot=1, obstacles=[BookObstacle(centroid=center(1))]), "collision", ""),
+    ],
+)
+def test_impossible_requests_are_clear_errors(session, message, kind, words):
+    with pytest.raises(RequestFailed) as error:
+        request(session, KEYS.motion_plan, message, MotionPlanReply, timeout_s=60)
+    assert error.value.kind == kind and words in error.value.message
+
+
+def test_malformed_payload_is_rejected_and_it_keeps_serving(session):
+    replies = list(session.get(KEYS.motion_plan, payload=b'{"primitive": "pick"}', timeout=10))
+    assert len(replies) == 1 and replies[0].err is not None
+    assert b"centroid" in replies[0].err.payload.to_bytes()
+    assert request(session, KEYS.motion_plan, MotionRequest(primitive="home"), MotionPlanReply, timeout_s=30).steps
