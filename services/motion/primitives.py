@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -219,34 +219,28 @@ class Planner:
         carry_scene = self._scene(others, held=book)
         # Lifting starts with the held book on its board: the book is checked from the retreat on.
         lift_scene = CollisionScene(arm_with_fingers(book.thickness), shelf_boxes(self.shelf) + book_boxes(others))
-        errors: list[Exception] = []
-        for candidate in self._candidates(lambda r: pick_poses(self.shelf, centroid, book, r), "grasp"):
+
+        def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)
-            checks: list[str] = []
-            try:
-                self._free_at(candidate.q, open_scene, "grasp")
-                approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, speed_factor).reversed()
-                self._checked(approach, open_scene, "approach", checks)
-                lift = self._checked(straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, "lift", checks)
-                retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits, speed_factor)
-                self._checked(retreat, carry_scene, "retreat", checks)
-                to_pre_grasp = self._transfer(q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks)
-            except (TrajectoryError, PlanningError) as exc:
-                errors.append(exc)
-                continue
+            self._free_at(candidate.q, open_scene, "grasp")
+            approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, speed_factor).reversed()
+            self._checked(approach, open_scene, "approach", checks)
+            lift = self._checked(straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, "lift", checks)
+            retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits, speed_factor)
+            self._checked(retreat, carry_scene, "retreat", checks)
+            to_pre_grasp = self._transfer(q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks)
             after = [lift, retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, carry_scene, limits, "retreat to home", checks))
-            return MotionPlan(
-                [
-                    Step("gripper_move", "open", width=GRIPPER_MAX_WIDTH),
-                    Step("trajectory", "pre-grasp and approach", concatenate([to_pre_grasp, approach])),
-                    Step("gripper_grasp", "grasp", width=book.thickness),
-                    Step("trajectory", "lift and retreat", concatenate(after), holding=True),
-                ],
-                checks,
-            )
-        raise _failure("no grasp the arm can approach and retreat from", errors)
+            return [
+                Step("gripper_move", "open", width=GRIPPER_MAX_WIDTH),
+                Step("trajectory", "pre-grasp and approach", concatenate([to_pre_grasp, approach])),
+                Step("gripper_grasp", "grasp", width=book.thickness),
+                Step("trajectory", "lift and retreat", concatenate(after), holding=True),
+            ]
+
+        candidates = self._candidates(lambda r: pick_poses(self.shelf, centroid, book, r), "grasp")
+        return _first_feasible(candidates, attempt, "no grasp the arm can approach and retreat from")
 
     def place(
         self,
@@ -262,34 +256,28 @@ class Planner:
         limits = Limits.official(speed_factor)
         carry_scene = self._scene(others, held=book)
         placed_scene = self._scene({**others, "placed": (slot_center(self.shelf, slot, book), book)})
-        errors: list[Exception] = []
-        for candidate in self._candidates(lambda r: place_poses(self.shelf, slot, book, r), "place"):
+
+        def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = place_poses(self.shelf, slot, book, candidate.rotation)
-            checks: list[str] = []
-            try:
-                self._free_at(candidate.q, carry_scene, "place")
-                lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
-                insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
-                self._checked(insert, carry_scene, "insert", checks)
-                self._checked(lower, carry_scene, "lower", checks)
-                retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
-                self._checked(retreat, placed_scene, "retreat", checks)
-                to_pre_place = self._transfer(q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks)
-            except (TrajectoryError, PlanningError) as exc:
-                errors.append(exc)
-                continue
+            self._free_at(candidate.q, carry_scene, "place")
+            lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
+            insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
+            self._checked(insert, carry_scene, "insert", checks)
+            self._checked(lower, carry_scene, "lower", checks)
+            retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
+            self._checked(retreat, placed_scene, "retreat", checks)
+            to_pre_place = self._transfer(q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks)
             after = [retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
-            return MotionPlan(
-                [
-                    Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
-                    Step("gripper_move", "release", width=GRIPPER_MAX_WIDTH),
-                    Step("trajectory", "retreat", concatenate(after)),
-                ],
-                checks,
-            )
-        raise _failure("no place pose the arm can insert to and retreat from", errors)
+            return [
+                Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
+                Step("gripper_move", "release", width=GRIPPER_MAX_WIDTH),
+                Step("trajectory", "retreat", concatenate(after)),
+            ]
+
+        candidates = self._candidates(lambda r: place_poses(self.shelf, slot, book, r), "place")
+        return _first_feasible(candidates, attempt, "no place pose the arm can insert to and retreat from")
 
     def _transfer(
         self,
@@ -305,6 +293,20 @@ class Planner:
             to_home = self.connect(q_start, self.home, scene, limits, f"{label}: to home", checks)
             return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))
         return self.connect(q_start, q_goal, scene, limits, label, checks)
+
+
+def _first_feasible(
+    candidates: list[_Candidate], attempt: Callable[[_Candidate, list[str]], list[Step]], what: str
+) -> MotionPlan:
+    """The plan of the first candidate whose every part can be planned and checked."""
+    errors: list[Exception] = []
+    for candidate in candidates:
+        checks: list[str] = []
+        try:
+            return MotionPlan(attempt(candidate, checks), checks)
+        except (TrajectoryError, PlanningError) as exc:
+            errors.append(exc)
+    raise _failure(what, errors)
 
 
 def _failure(what: str, errors: list[Exception]) -> PlanningError:

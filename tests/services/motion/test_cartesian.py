@@ -3,29 +3,12 @@ import pinocchio as pin
 import pytest
 
 from services.motion.cartesian import MAX_DRIFT, CartesianError, line_drift, straight_line, tool_positions
-from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
+from services.motion.grasps import BookBox, pick_poses, place_poses, slot_center
 from services.motion.ik import ik_solutions
 from services.motion.trajectory import Limits, limit_violations
-from sonrt.config import load_cell_config
-from sonrt.robot_model import load_arm_model
+from tests.services.motion.conftest import tool_pose
 
 FINE = 0.001
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm_model()
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return load_cell_config()
-
-
-def start_pose(arm, q):
-    data = arm.model.createData()
-    pin.framesForwardKinematics(arm.model, data, q)
-    return data.oMf[arm.tool_frame_id].copy()
 
 
 @pytest.mark.parametrize("slot", [0, 4])
@@ -37,7 +20,7 @@ def test_shelf_lines_stay_on_the_line_and_within_limits(arm, cell, slot):
     for q_start, goal in ((q_grasp, poses.pre_grasp), (q_grasp, poses.lift)):
         samples = straight_line(arm, q_start, goal, limits, 0.5, period=FINE)
         assert limit_violations(samples, limits) == []
-        assert line_drift(arm, samples, start_pose(arm, q_start), goal) <= MAX_DRIFT
+        assert line_drift(arm, samples, tool_pose(arm, q_start), goal) <= MAX_DRIFT
         end = tool_positions(arm, samples.q[-1:])[0]
         assert np.linalg.norm(end - goal.translation) < 1e-4
         assert np.allclose(samples.dq[0], 0) and np.allclose(samples.dq[-1], 0, atol=1e-6)
@@ -63,7 +46,7 @@ def test_every_line_of_every_slot_is_followable(arm, cell):
 
 def test_a_line_out_of_reach_is_refused(arm, cell):
     q = np.array(cell.poses.home)
-    start = start_pose(arm, q)
+    start = tool_pose(arm, q)
     goal = pin.SE3(start.rotation, start.translation + np.array([1.0, 0.0, 0.0]))  # 1 m further: beyond reach
     with pytest.raises(CartesianError):
         straight_line(arm, q, goal, Limits.official(0.5), 0.5)

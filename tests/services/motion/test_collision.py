@@ -5,18 +5,7 @@ from services.motion.collision import CHECK_SPACING, CollisionScene, book_boxes,
 from services.motion.grasps import BookBox, pick_poses, slot_center
 from services.motion.ik import solve_ik
 from services.motion.trajectory import Limits, joint_motion
-from sonrt.config import load_cell_config
 from sonrt.robot_model import load_arm_model
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return load_cell_config()
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm_model()
 
 
 @pytest.fixture(scope="module")

@@ -4,22 +4,11 @@ import pytest
 
 from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
 from services.motion.ik import solve_ik
-from sonrt.config import load_cell_config
-from sonrt.robot_model import Q_MAX, Q_MIN, load_arm_model
+from sonrt.robot_model import Q_MAX, Q_MIN
+from tests.services.motion.conftest import tool_pose
 
 POS_TOL = 1e-4
 ROT_TOL = 1e-3
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm_model()
-
-
-def tool_pose(arm, q):
-    data = arm.model.createData()
-    pin.framesForwardKinematics(arm.model, data, q)
-    return data.oMf[arm.tool_frame_id].copy()
 
 
 def assert_solves(arm, result, target):
@@ -67,8 +56,7 @@ def test_deterministic_for_a_seeded_rng(arm):
 
 
 @pytest.mark.parametrize("rotation", sorted(TOOL_ROTATIONS))
-def test_every_grasp_and_place_pose_of_the_shelf(arm, rotation):
-    cell = load_cell_config()
+def test_every_grasp_and_place_pose_of_the_shelf(arm, cell, rotation):
     home = np.array(cell.poses.home)
     for book_config in cell.books:
         book = BookBox.of(book_config)

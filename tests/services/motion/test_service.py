@@ -8,9 +8,9 @@ from schemas.keys import Keys
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from services.motion.grasps import BookBox, slot_center
-from sonrt.bus import RequestFailed, open_session, request
+from sonrt.bus import RequestFailed, request
 from sonrt.config import load_cell_config
-from tests.conftest import Launched, free_tcp_endpoint
+from tests.conftest import running_cell
 
 pytestmark = pytest.mark.e2e
 KEYS = Keys("motiontest")
@@ -20,17 +20,8 @@ BOOK = BookBox.of(CELL.books[0])
 
 @pytest.fixture(scope="module")
 def session():
-    endpoint = free_tcp_endpoint()
-    cell = Launched(["up", "sim_arm", "motion", "--listen", endpoint], env={"SONRT_CELL": "motiontest"})
-    try:
-        cell.expect(r"all services up", timeout_s=120)
-        session = open_session(connect=[endpoint])
-        try:
-            yield session
-        finally:
-            session.close()
-    finally:
-        cell.stop()
+    with running_cell(["sim_arm", "motion"], "motiontest") as session:
+        yield session
 
 
 def center(slot):
