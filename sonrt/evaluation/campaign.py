@@ -1,0 +1,317 @@
+"""Trial bookkeeping and the campaign's statistics: pure, no I/O.
+
+A campaign is N trials. Each trial has a seeded random layout and at most one fault: a person moving
+a book between two moves (`disturb`) or a grasp that slips in transfer (`slip`). A trial succeeds only
+when the job says `succeeded` and the simulator's truth equals the target; a job that says `succeeded`
+while truth differs is a *silent* failure, the worst outcome a cell can have.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from typing import Literal, Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, computed_field
+
+from schemas.common import Token
+from schemas.executive import JobState, TargetToken
+from schemas.sorter import ANY
+
+Fault = Literal["none", "disturb", "slip"]
+Outcome = Literal["success", "failure", "silent_failure"]
+FAULTS: tuple[Fault, ...] = ("none", "disturb", "slip")
+Z_95 = 1.959963984540054  # two-sided 95% normal quantile
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class TrialSpec(_Record):
+    """What one trial does, decided before the campaign starts (so a campaign is reproducible)."""
+
+    index: int = Field(ge=0)
+    layout_seed: int = Field(ge=0, description="the simulator's seeded random layout")
+    fault: Fault = "none"
+    fault_seed: int = Field(0, ge=0, description="which book the person moves, and where")
+
+
+class TrialRecord(_Record):
+    """What happened in one trial, with the job's own figures beside the simulator's truth."""
+
+    # results.json carries the computed outcome and reason too; reading it back recomputes them
+    model_config = ConfigDict(extra="ignore")
+
+    spec: TrialSpec
+    target: list[TargetToken]
+    initial_truth: list[Token] | None = None
+    final_truth: list[Token] | None = None
+    job_id: str | None = None
+    look_job: str | None = Field(None, description="a scan-only job needed first (the executive's stale-shelf check)")
+    job_state: JobState | None = None
+    job_error: str | None = None
+    fault_applied: bool = False
+    fault_detail: str | None = Field(None, description="what was injected, or why it could not be")
+    lower_bound: int | None = Field(None, description="the sorter's proven fewest moves from the initial truth")
+    paper_greedy_moves: int | None = Field(None, description="moves of the paper's greedy planner; None if it fails")
+    first_plan_moves: int | None = Field(None, description="moves in the job's first plan")
+    moves_planned: int = 0
+    moves_done: int = 0
+    replans: int = 0
+    grasp_retries: int = 0
+    scans: int = 0
+    robot_motion_s: float = 0.0
+    move_motion_s: list[float] = Field(default_factory=list, description="robot motion time of each move [sim s]")
+    wall_s: float = 0.0
+    recording: str | None = Field(None, description="the job's recording file, if the recorder wrote one")
+    error: str | None = Field(None, description="the evaluation itself could not finish the trial")
+
+    @property
+    def truth_matches(self) -> bool:
+        return self.final_truth is not None and matches_target(self.final_truth, self.target)
+
+    @computed_field
+    @property
+    def outcome(self) -> Outcome:
+        return outcome_of(self.job_state, self.truth_matches)
+
+    @computed_field
+    @property
+    def reason(self) -> str | None:
+        return failure_reason(self)
+
+
+def matches_target(slots: Sequence[Token], target: Sequence[TargetToken]) -> bool:
+    return len(slots) == len(target) and all(t == ANY or s == t for s, t in zip(slots, target))
+
+
+def outcome_of(job_state: JobState | None, truth_matches: bool) -> Outcome:
+    if job_state == "succeeded":
+        return "success" if truth_matches else "silent_failure"
+    return "failure"
+
+
+def shelf_text(slots: Sequence[TargetToken] | None) -> str:
+    return "?" if slots is None else ",".join("_" if s is None else s for s in slots)
+
+
+def failure_reason(record: TrialRecord) -> str | None:
+    """Why a trial is not a success, in one line; None for a success."""
+    if record.outcome == "success":
+        return None
+    truth = f"truth {shelf_text(record.final_truth)}, target {shelf_text(record.target)}"
+    if record.error:
+        return f"evaluation error: {record.error} ({truth})"
+    if record.outcome == "silent_failure":
+        return f"SILENT: the job says succeeded but {truth}"
+    state = record.job_state or "no job"
+    return f"job {state}: {record.job_error or 'no error given'} ({truth})"
+
+
+def plan_trials(trials: int, seed: int, disturb_rate: float = 0.0, slip_rate: float = 0.0) -> list[TrialSpec]:
+    """N trial specs from one seed: random layouts, and the faults in exactly round(rate * N) trials
+    each (disjoint, at seeded random positions)."""
+    if trials < 0:
+        raise ValueError(f"trials must be >= 0, got {trials}")
+    for name, rate in (("disturb rate", disturb_rate), ("slip rate", slip_rate)):
+        if not 0.0 <= rate <= 1.0:
+            raise ValueError(f"{name} must be in [0, 1], got {rate}")
+    if disturb_rate + slip_rate > 1.0 + 1e-9:
+        raise ValueError(f"disturb rate + slip rate = {disturb_rate + slip_rate:g} > 1: a trial has one fault at most")
+    rng = np.random.default_rng(seed)
+    layout_seeds = rng.integers(0, 2**31 - 1, size=trials)
+    fault_seeds = rng.integers(0, 2**31 - 1, size=trials)
+    n_disturb, n_slip = round(disturb_rate * trials), round(slip_rate * trials)
+    n_slip = min(n_slip, trials - n_disturb)
+    order = rng.permutation(trials)
+    faults: list[Fault] = ["none"] * trials
+    for position in order[:n_disturb]:
+        faults[int(position)] = "disturb"
+    for position in order[n_disturb : n_disturb + n_slip]:
+        faults[int(position)] = "slip"
+    return [
+        TrialSpec(index=i, layout_seed=int(layout_seeds[i]), fault=faults[i], fault_seed=int(fault_seeds[i]))
+        for i in range(trials)
+    ]
+
+
+def choose_disturbance(
+    layout: Sequence[Token], seed: int, keep: Sequence[int] = ()
+) -> tuple[int, int] | None:
+    """A person's move (src, dst): a seeded random book, not in a slot of `keep` (e.g. the one the robot
+    just placed), to a seeded random empty slot; None when there is no such book or no empty slot."""
+    sources = [k for k, s in enumerate(layout) if s is not None and k not in keep]
+    empties = [k for k, s in enumerate(layout) if s is None]
+    if not sources or not empties:
+        return None
+    rng = np.random.default_rng(seed)
+    return int(rng.choice(sources)), int(rng.choice(empties))
+
+
+# Statistics ----------------------------------------------------------------------------------------
+
+
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (sound at 0% and 100%, unlike the normal one)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes {successes} outside 0..{n}")
+    p = successes / n
+    denominator = 1 + z * z / n
+    center = (p + z * z / (2 * n)) / denominator
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
+    return (max(0.0, center - half), min(1.0, center + half))
+
+
+class Rate(_Record):
+    successes: int
+    trials: int
+    rate: float | None
+    ci95: tuple[float, float]
+
+    @classmethod
+    def of(cls, successes: int, trials: int) -> "Rate":
+        return cls(
+            successes=successes,
+            trials=trials,
+            rate=successes / trials if trials else None,
+            ci95=wilson_interval(successes, trials),
+        )
+
+    def text(self) -> str:
+        if not self.trials:
+            return "no trials"
+        lo, hi = self.ci95
+        return f"{self.successes}/{self.trials} = {100 * self.rate:.1f}% (95% CI {100 * lo:.1f}-{100 * hi:.1f}%)"
+
+
+class Spread(_Record):
+    count: int
+    mean: float | None
+    median: float | None
+    p90: float | None
+    max: float | None
+    total: float
+
+    @classmethod
+    def of(cls, values: Sequence[float]) -> "Spread":
+        values = sorted(float(v) for v in values)
+        if not values:
+            return cls(count=0, mean=None, median=None, p90=None, max=None, total=0.0)
+        return cls(
+            count=len(values),
+            mean=statistics.fmean(values),
+            median=statistics.median(values),
+            p90=float(np.percentile(values, 90)),
+            max=values[-1],
+            total=float(sum(values)),
+        )
+
+
+class Failure(_Record):
+    index: int
+    fault: Fault
+    outcome: Outcome
+    job_id: str | None
+    reason: str
+    recording: str | None
+
+
+class Summary(_Record):
+    """The campaign's figures, computed from the trial records only."""
+
+    trials: int
+    overall: Rate
+    by_fault: dict[str, Rate]
+    faults_applied: dict[str, int]
+    silent_failures: int
+    job_agrees_with_truth: int = Field(description="trials where the job's verdict equals truth's")
+    at_minimum: int = Field(description="trials whose first plan had exactly the proven fewest moves")
+    with_minimum: int = Field(description="trials with both a first plan and a lower bound")
+    clean_moves_done_at_minimum: int = Field(description="clean successful trials that moved exactly the minimum")
+    clean_successes: int
+    moves_above_minimum: int = Field(description="sum over trials of first-plan moves minus the lower bound")
+    paper_greedy_feasible: int = Field(description="trials whose initial layout the paper's greedy planner can sort")
+    paper_greedy_above_minimum: int = Field(description="of those, trials where it needs more than the minimum")
+    paper_greedy_extra_moves: int = Field(description="sum of its moves beyond the minimum over those trials")
+    wall_s: Spread
+    robot_motion_s: Spread
+    move_motion_s: Spread
+    replans: Spread
+    grasp_retries: Spread
+    look_jobs: int = Field(0, description="trials that needed a scan-only job before POST /sort was accepted")
+    failures: list[Failure]
+
+
+def summarize(records: Sequence[TrialRecord]) -> Summary:
+    by_fault = {
+        fault: Rate.of(sum(r.outcome == "success" for r in group), len(group))
+        for fault in FAULTS
+        if (group := [r for r in records if r.spec.fault == fault])
+    }
+    planned = [r for r in records if r.first_plan_moves is not None and r.lower_bound is not None]
+    clean_ok = [r for r in records if r.spec.fault == "none" and r.outcome == "success"]
+    greedy = [r for r in records if r.paper_greedy_moves is not None and r.lower_bound is not None]
+    return Summary(
+        trials=len(records),
+        overall=Rate.of(sum(r.outcome == "success" for r in records), len(records)),
+        by_fault=by_fault,
+        faults_applied={f: sum(r.fault_applied for r in records if r.spec.fault == f) for f in FAULTS if f != "none"},
+        silent_failures=sum(r.outcome == "silent_failure" for r in records),
+        job_agrees_with_truth=sum((r.job_state == "succeeded") == r.truth_matches for r in records),
+        at_minimum=sum(r.first_plan_moves == r.lower_bound for r in planned),
+        with_minimum=len(planned),
+        clean_moves_done_at_minimum=sum(r.moves_done == r.lower_bound for r in clean_ok),
+        clean_successes=len(clean_ok),
+        moves_above_minimum=sum(r.first_plan_moves - r.lower_bound for r in planned),
+        paper_greedy_feasible=len(greedy),
+        paper_greedy_above_minimum=sum(r.paper_greedy_moves > r.lower_bound for r in greedy),
+        paper_greedy_extra_moves=sum(r.paper_greedy_moves - r.lower_bound for r in greedy),
+        wall_s=Spread.of([r.wall_s for r in records]),
+        robot_motion_s=Spread.of([r.robot_motion_s for r in records]),
+        move_motion_s=Spread.of([m for r in records for m in r.move_motion_s]),
+        replans=Spread.of([r.replans for r in records]),
+        grasp_retries=Spread.of([r.grasp_retries for r in records]),
+        look_jobs=sum(r.look_job is not None for r in records),
+        failures=[
+            Failure(
+                index=r.spec.index,
+                fault=r.spec.fault,
+                outcome=r.outcome,
+                job_id=r.job_id,
+                reason=r.reason or "",
+                recording=r.recording,
+            )
+            for r in records
+            if r.outcome != "success"
+        ],
+    )
+
+
+class CampaignSettings(_Record):
+    trials: int
+    seed: int
+    disturb_rate: float
+    slip_rate: float
+    target: list[TargetToken]
+    depth_noise: float | None = None
+    camera_offset_xyz: tuple[float, float, float] | None = None
+    camera_offset_rpy: tuple[float, float, float] | None = None
+    api: str
+    started_cell: bool
+
+
+class CampaignResults(_Record):
+    """results.json: the settings, every trial's record, and the summary computed from them."""
+
+    run: str
+    settings: CampaignSettings
+    started_at: float
+    finished_at: float | None = None
+    complete: bool = Field(description="false while running, or when the campaign stopped early")
+    stopped_because: str | None = None
+    trials: list[TrialRecord]
+    summary: Summary

@@ -1,0 +1,288 @@
+"""Running trials against a running cell, as a user would: the executive's REST API for the job, the
+simulator's own Zenoh keys (reset, truth, disturb, fault) for the layout, the faults and the verdict,
+and the sorter for the proven fewest moves. Only the evaluation reads truth; the executive never does.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import httpx
+
+from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
+from schemas.keys import Keys
+from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
+from schemas.sorter import ANY, PlanReply, PlanRequest
+from services.executive.cli_sort import sse_data
+from services.recorder.files import recording_path
+from sonrt.bus import RequestFailed, open_session, request
+from sonrt.config import cell_id
+from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance, shelf_text
+
+SIM_TIMEOUT_S = 30.0
+JOB_TIMEOUT_S = 600.0
+CELL_READY_TIMEOUT_S = 300.0
+STALE_SHELF = "the sorter finds no way from"  # the executive's 422 for a target infeasible from its last scan
+
+
+class CellGone(RuntimeError):
+    """The cell cannot be reached any more: the campaign stops (and says so) rather than fail every trial."""
+
+
+class CellClient:
+    """The executive's REST API and the simulator's and sorter's Zenoh keys of one cell."""
+
+    def __init__(self, api: str, session, keys: Keys, recordings: Path | None = None):
+        self.http = httpx.Client(base_url=api, timeout=30.0)
+        self.session, self.keys = session, keys
+        self.recordings = recordings
+
+    def close(self) -> None:
+        self.http.close()
+
+    # the simulator (evaluation only)
+    def _ask(self, key: str, message, reply_model):
+        return request(self.session, key, message, reply_model, timeout_s=SIM_TIMEOUT_S)
+
+    def reset(self, seed: int) -> list:
+        return self._ask(self.keys.sim_reset, SimReset(seed=seed), LayoutReply).layout
+
+    def truth(self) -> list:
+        return self._ask(self.keys.sim_truth, SimTruthRequest(), SimTruth).layout
+
+    def disturb(self, src: int, dst: int) -> list:
+        return self._ask(self.keys.sim_disturb, SimDisturb(src=src, dst=dst), LayoutReply).layout
+
+    def fault(self, **fields) -> FaultReply:
+        return self._ask(self.keys.sim_fault, SimFault(**fields), FaultReply)
+
+    def plan(self, layout: Sequence, target: Sequence[TargetToken], strategy: str = "optimal") -> PlanReply:
+        message = PlanRequest(current=list(layout), target=list(target), strategy=strategy)
+        return self._ask(self.keys.sorter_plan, message, PlanReply)
+
+    # the executive, as a user
+    def post_sort(self, target: Sequence[TargetToken]) -> httpx.Response:
+        return self.http.post("/sort", json={"target": list(target)})
+
+    def start_job(self, target: Sequence[TargetToken]) -> tuple[str, str | None]:
+        """POST /sort; returns the job id and the id of a look job, if one was needed first.
+
+        The executive checks a target against the shelf it perceived *last*, so after a job that lost a
+        book it refuses every target needing that book, even once the shelf is whole again (the sim was
+        reset). A user then has the cell look first: a job whose target is all don't-care scans the shelf
+        and moves nothing. We do that once, and say so in the trial's record."""
+        answer = self.post_sort(target)
+        look_job = None
+        if answer.status_code == 422 and STALE_SHELF in answer.text:
+            look = self.post_sort([ANY] * len(target))
+            if look.status_code != 202:
+                raise RuntimeError(f"POST /sort (look job) answered {look.status_code}: {look.text}")
+            look_job = look.json()["job_id"]
+            self.follow(look_job, lambda event: None)
+            answer = self.post_sort(target)
+        if answer.status_code != 202:
+            raise RuntimeError(f"POST /sort answered {answer.status_code}: {answer.text}")
+        return answer.json()["job_id"], look_job
+
+    def follow(self, job_id: str, on_event: Callable[[JobEvent], None], timeout_s: float = JOB_TIMEOUT_S) -> JobRecord:
+        """Read the job's event stream to its end (it ends with the job); then the job's record."""
+        deadline = time.monotonic() + timeout_s
+        timeout = httpx.Timeout(10.0, read=timeout_s)
+        with self.http.stream("GET", f"/jobs/{job_id}/events", timeout=timeout) as stream:
+            stream.raise_for_status()
+            for data in sse_data(stream.iter_lines()):
+                on_event(JobEvent.model_validate_json(data))
+                if time.monotonic() > deadline:
+                    break
+        record = self.job(job_id)
+        if record.state not in TERMINAL_STATES:
+            self.http.post(f"/jobs/{job_id}/cancel")
+            raise TimeoutError(f"job {job_id} still {record.state} ({record.phase}) after {timeout_s:.0f} s: cancelled")
+        return record
+
+    def job(self, job_id: str) -> JobRecord:
+        answer = self.http.get(f"/jobs/{job_id}")
+        answer.raise_for_status()
+        return JobRecord.model_validate(answer.json())
+
+    def recording_of(self, job_id: str) -> str | None:
+        return str(recording_path(job_id, self.recordings)) if self.recordings is not None else None
+
+
+class _Person:
+    """The disturbance: after the first move the job reports done, a person moves one book (not the
+    one the robot just placed) to an empty slot. The arm is then at a view pose, away from the shelf."""
+
+    def __init__(self, cell: CellClient, seed: int):
+        self.cell, self.seed = cell, seed
+        self.detail: str | None = None
+        self.applied = False
+
+    def on_event(self, event: JobEvent) -> None:
+        if self.detail is not None or event.kind != "move" or event.move is None:
+            return
+        layout = self.cell.truth()
+        choice = choose_disturbance(layout, self.seed, keep=[event.move.dst])
+        if choice is None:
+            self.detail = f"no book to move after move 1 (truth {shelf_text(layout)})"
+            return
+        src, dst = choice
+        try:
+            after = self.cell.disturb(src, dst)
+        except RequestFailed as exc:
+            self.detail = f"the sim refused to move slot {src} -> {dst}: {exc}"
+            return
+        self.applied = True
+        self.detail = f"after move 1 a person moved {layout[src]} {src}->{dst}: {shelf_text(layout)} -> {shelf_text(after)}"
+
+
+def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) -> TrialRecord:
+    """One trial: seeded layout, the fault, the job to its end, and truth; never raises for a job's failure.
+    Raises CellGone when the cell stops answering."""
+    record = TrialRecord(spec=spec, target=list(target))
+    started = time.monotonic()
+    try:
+        record.initial_truth = cell.reset(spec.layout_seed)
+        record.lower_bound = cell.plan(record.initial_truth, target).lower_bound
+        paper = cell.plan(record.initial_truth, target, strategy="paper")
+        record.paper_greedy_moves = paper.num_moves if paper.feasible else None
+        person = _Person(cell, spec.fault_seed) if spec.fault == "disturb" else None
+        if spec.fault == "slip":
+            record.fault_applied = cell.fault(slip_next_grasp=True).slip_next_grasp
+        started = time.monotonic()
+        record.job_id, record.look_job = cell.start_job(target)
+        record.recording = cell.recording_of(record.job_id)
+
+        def on_event(event: JobEvent) -> None:
+            if record.first_plan_moves is None and event.from_phase == "planning":
+                record.first_plan_moves = event.moves_planned
+            if person is not None:
+                person.on_event(event)
+
+        job = cell.follow(record.job_id, on_event)
+        record.wall_s = time.monotonic() - started
+        _take_job(record, job)
+        if person is not None:
+            record.fault_applied, record.fault_detail = person.applied, person.detail or "the job made no move"
+        if spec.fault == "slip":
+            # a slip armed but never consumed (a job with no grasp) must not leak into the next trial
+            left_armed = cell.fault().slip_next_grasp
+            if left_armed:
+                cell.fault(slip_next_grasp=False)
+            record.fault_applied = not left_armed
+            record.fault_detail = "the first grasp slips in transfer" + (" (never used: no grasp)" if left_armed else "")
+        record.final_truth = cell.truth()
+    except (RequestFailed, httpx.TransportError) as exc:
+        record.wall_s = record.wall_s or time.monotonic() - started
+        record.error = f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, httpx.TransportError) or getattr(exc, "kind", "") == "timeout":
+            raise CellGone(record.error) from exc
+    except (RuntimeError, TimeoutError, httpx.HTTPStatusError) as exc:
+        record.wall_s = record.wall_s or time.monotonic() - started
+        record.error = f"{type(exc).__name__}: {exc}"
+        try:
+            record.final_truth = cell.truth()
+        except RequestFailed:
+            pass
+    return record
+
+
+def _take_job(record: TrialRecord, job: JobRecord) -> None:
+    record.job_state, record.job_error = job.state, job.error
+    record.moves_planned, record.moves_done = job.moves_planned, job.moves_done
+    record.replans, record.grasp_retries, record.scans = job.replans, job.grasp_retries, job.scans
+    record.robot_motion_s = job.robot_motion_s
+    record.move_motion_s = [m.robot_motion_s for m in job.moves]
+
+
+# A throw-away cell (`--start-cell`) -----------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class StartedCell:
+    api: str
+    endpoint: str
+    cell: str
+    recordings: Path
+    process: subprocess.Popen
+    log: Path
+
+
+@contextmanager
+def started_cell(workdir: Path, services: Sequence[str] = (), ready_timeout_s: float = CELL_READY_TIMEOUT_S) -> Iterator[StartedCell]:
+    """`sonrt up` on free ports with a throw-away job database and its recordings under `workdir`;
+    stopped as a user would (SIGINT) on exit. Its log goes to `workdir/cell.log`."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    (workdir / "jobs.sqlite3").unlink(missing_ok=True)  # throw-away: a rerun of the same run starts empty
+    cell = f"eval{os.getpid()}"
+    endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
+    recordings = workdir / "recordings"
+    env = dict(
+        os.environ,
+        SONRT_CELL=cell,
+        SONRT_API_PORT=str(port),
+        SONRT_EXECUTIVE_DB=str(workdir / "jobs.sqlite3"),
+        SONRT_RECORDINGS_DIR=str(recordings.resolve()),
+        MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
+    )
+    log = workdir / "cell.log"
+    with open(log, "w") as log_file:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "sonrt.cli", "up", *services, "--listen", endpoint],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=log_file,
+            text=True,
+        )
+    ready = threading.Event()
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in process.stdout:
+            lines.append(line.rstrip())
+            if re.search(r"all services up", line):
+                ready.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        deadline = time.monotonic() + ready_timeout_s
+        while not ready.wait(0.5):
+            if process.poll() is not None or time.monotonic() > deadline:
+                raise CellGone("the cell did not come up:\n" + "\n".join(lines) + f"\n(log: {log})")
+        yield StartedCell(f"http://127.0.0.1:{port}", endpoint, cell, recordings, process, log)
+    finally:
+        if process.poll() is None:
+            process.send_signal(2)  # SIGINT, as Ctrl-C: the launcher stops its services itself
+            try:
+                process.wait(30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+
+@contextmanager
+def connected(api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None) -> Iterator[CellClient]:
+    """A client of a running cell: its REST API and a Zenoh session on its router."""
+    session = open_session(connect=[endpoint] if endpoint else None)
+    client = CellClient(api, session, Keys(cell_name or cell_id()), recordings)
+    try:
+        yield client
+    finally:
+        client.close()
+        session.close()
