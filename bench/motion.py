@@ -69,46 +69,94 @@ def bench_collision(arm, cell, count: int = 1000) -> None:
         print(f"collision check per configuration ({label}, {scene.num_pairs} pairs, FK included): {percentiles(times)}")
 
 
+def slot_pairs(cell) -> list[tuple[int, int]]:
+    slots = range(cell.shelf.num_slots)
+    return [(a, b) for a in slots for b in slots if a != b]
+
+
+def chained_pairs(count: int) -> list[tuple[int, int]]:
+    """Every ordered pair of `count` slots once, each move starting where the last one placed the book:
+    an Eulerian circuit of the complete directed graph (Hierholzer)."""
+    unused = {a: [b for b in range(count) if b != a] for a in range(count)}
+    stack, circuit = [0], []
+    while stack:
+        if unused[stack[-1]]:
+            stack.append(unused[stack[-1]].pop())
+        else:
+            circuit.append(stack.pop())
+    circuit.reverse()
+    return list(zip(circuit, circuit[1:]))
+
+
+def pick_and_place(sim, planner, cell, source, target, others, strategy) -> tuple[float, list[float], bool]:
+    """Plan and run one move on the simulator: (robot motion time [s], planning times [s], success)."""
+    book = BookBox.of(cell.books[0])
+    planning = []
+    start = time.perf_counter()
+    pick = planner.pick(np.array(sim.arm_state().q), slot_center(cell.shelf, source, book), book, others, strategy=strategy)
+    planning.append(time.perf_counter() - start)
+    picked = execute_plan(sim, plan_reply("pick", pick))
+    start = time.perf_counter()
+    place = planner.place(np.array(sim.arm_state().q), target, book, others, strategy=strategy)
+    planning.append(time.perf_counter() - start)
+    placed = execute_plan(sim, plan_reply("place", place))
+    ok = sim.book_slot(cell.books[0].id) == target and not picked.contacts and not placed.contacts
+    if not ok:
+        print(f"  {strategy} {source}->{target}: slot {sim.book_slot(cell.books[0].id)}, contacts {picked.contacts + placed.contacts}")
+    return picked.executed_duration_s + placed.executed_duration_s, planning, ok
+
+
+def report(title: str, motion: dict[str, list[float]], planning: dict[str, list[float]], failures: dict[str, int]) -> None:
+    for strategy, values in motion.items():
+        print(
+            f"{title}, {strategy}: mean robot motion {np.mean(values):.2f} s (sim) per pick-and-place over {len(values)} moves, "
+            f"{failures[strategy]} failed; planning p50 {np.median(planning[strategy]):.2f} s per primitive"
+        )
+    print(f"{title}: direct is {1 - np.mean(motion['direct']) / np.mean(motion['via_home']):.1%} faster than via_home per move")
+
+
 def bench_sim(cell, pairs: int) -> None:
     from services.sim_arm.simulator import Simulator
 
     sim = Simulator(cell)
     planner = Planner(cell)
-    book = BookBox.of(cell.books[0])
-    slots = range(cell.shelf.num_slots)
-    all_pairs = [(a, b) for a in slots for b in slots if a != b][:pairs]
-    motion = {"direct": [], "via_home": []}
-    planning = {"direct": [], "via_home": []}
-    for source, target in all_pairs:
+    strategies = ("direct", "via_home")
+
+    # Each pair on its own: a reset (arm at home), the book in the source slot, the two others beside.
+    motion, planning = {s: [] for s in strategies}, {s: [] for s in strategies}
+    failures = {s: 0 for s in strategies}
+    for source, target in slot_pairs(cell)[:pairs]:
         layout = [None] * cell.shelf.num_slots
         layout[source] = cell.books[0].cls
         others = {}
-        for slot, other in zip([s for s in slots if s not in (source, target)], cell.books[1:]):
+        free = [s for s in range(cell.shelf.num_slots) if s not in (source, target)]
+        for slot, other in zip(free, cell.books[1:]):
             layout[slot] = other.cls
             others[other.id] = (slot_center(cell.shelf, slot, BookBox.of(other)), BookBox.of(other))
-        for strategy in motion:
+        for strategy in strategies:
             sim.reset(layout=layout)
-            start = time.perf_counter()
-            pick = planner.pick(np.array(sim.arm_state().q), slot_center(cell.shelf, source, book), book, others, strategy=strategy)
-            planning[strategy].append(time.perf_counter() - start)
-            picked = execute_plan(sim, plan_reply("pick", pick))
-            start = time.perf_counter()
-            place = planner.place(np.array(sim.arm_state().q), target, book, others, strategy=strategy)
-            planning[strategy].append(time.perf_counter() - start)
-            placed = execute_plan(sim, plan_reply("place", place))
-            moved = sim.book_slot(cell.books[0].id) == target
-            contacts = picked.contacts + placed.contacts
-            if not moved or contacts:
-                print(f"  {strategy} {source}->{target}: moved={moved} contacts={contacts}")
-            motion[strategy].append(picked.executed_duration_s + placed.executed_duration_s)
+            seconds, spent, ok = pick_and_place(sim, planner, cell, source, target, others, strategy)
+            motion[strategy].append(seconds)
+            planning[strategy] += spent
+            failures[strategy] += not ok
+    report("single moves from home, two neighbours", motion, planning, failures)
+
+    # A sorting run: one book moved through every ordered pair in turn, each move starting where the
+    # arm ended the last (home for via_home, the last retreat for direct).
+    motion, planning = {s: [] for s in strategies}, {s: [] for s in strategies}
+    failures = {s: 0 for s in strategies}
+    chain = chained_pairs(cell.shelf.num_slots)[:pairs]
+    for strategy in strategies:
+        layout = [None] * cell.shelf.num_slots
+        layout[chain[0][0]] = cell.books[0].cls
+        sim.reset(layout=layout)
+        for source, target in chain:
+            seconds, spent, ok = pick_and_place(sim, planner, cell, source, target, {}, strategy)
+            motion[strategy].append(seconds)
+            planning[strategy] += spent
+            failures[strategy] += not ok
+    report("chained moves, one book", motion, planning, failures)
     sim.close()
-    for strategy, values in motion.items():
-        print(
-            f"pick-and-place over {len(values)} slot pairs, {strategy}: mean robot motion {np.mean(values):.2f} s (sim), "
-            f"planning p50 {np.median(planning[strategy]):.2f} s per primitive"
-        )
-    gain = 1 - np.mean(motion["direct"]) / np.mean(motion["via_home"])
-    print(f"direct is {gain:.1%} faster than via_home per move")
 
 
 def main() -> None:

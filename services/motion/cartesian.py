@@ -13,17 +13,26 @@ import pinocchio as pin
 from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
 
 from services.motion.ik import solve_ik
-from services.motion.trajectory import SAMPLE_PERIOD, Limits, Samples, TrajectoryError, limit_violations, sample_times
+from services.motion.trajectory import (
+    SAMPLE_PERIOD,
+    Limits,
+    Samples,
+    TrajectoryError,
+    limit_ratios,
+    limit_violations,
+    sample_times,
+)
 from sonrt.robot_model import ArmModel
 
 # Tool speed, acceleration and jerk along a line at speed factor 1 (m/s, m/s^2, m/s^3), time-scaled as
 # the joint limits are. Slow enough to carry a book by friction without it slipping.
-LINE_SPEED = 0.3
-LINE_ACCELERATION = 2.0
-LINE_JERK = 50.0
-# Each retry with the joint limits broken runs the line this much slower.
-SLOWDOWN = 0.7
-MAX_SLOWDOWNS = 10
+LINE_SPEED = 0.5
+LINE_ACCELERATION = 3.0
+LINE_JERK = 60.0
+# A line that breaks the joint limits is run again, slower by what the worst excess asks for
+# (time scaling by f divides velocity by f, acceleration by f^2, jerk by f^3), with this margin.
+SLOWDOWN_MARGIN = 0.97
+MAX_SLOWDOWNS = 8
 MAX_DRIFT = 0.005  # m, the hand's largest distance from the line
 # The IK for line samples is tighter than the general tolerance: its error is noise in the
 # finite-difference velocity, acceleration and jerk of the trajectory.
@@ -140,5 +149,7 @@ def straight_line(
             if drift > MAX_DRIFT:
                 raise CartesianError(f"the hand drifts {drift * 1e3:.1f} mm off the line")
             return samples
-        factor *= SLOWDOWN
-    raise CartesianError(f"the line breaks the joint limits even at {factor / SLOWDOWN:.3f} of its speed: {broken}")
+        ratios = limit_ratios(samples, limits)
+        needed = min(1 / ratios["velocity"], ratios["acceleration"] ** -0.5, ratios["jerk"] ** (-1 / 3), 1.0)
+        factor *= SLOWDOWN_MARGIN * needed
+    raise CartesianError(f"the line breaks the joint limits even at {factor:.3f} of its speed: {broken}")

@@ -59,6 +59,10 @@ def _attempt(
     return ok, q, pos_err, rot_err, spent
 
 
+def _damped_step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+    return jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+
+
 def _descend(
     arm: ArmModel, data: pin.Data, q0: np.ndarray, target: pin.SE3, frame_id: int, pos_tol: float, rot_tol: float
 ) -> tuple[bool, np.ndarray, float, float, int]:
@@ -76,7 +80,13 @@ def _descend(
         jac = pin.computeFrameJacobian(model, data, q, frame_id, pin.LOCAL)
         jac = pin.Jlog6(current_to_target.inverse()) @ jac
         damping = BASE_DAMPING * (1.0 + float(err @ err))
-        step = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+        step = _damped_step(jac, err, damping)
+        # Joints at a limit that the step pushes further are taken out, so the others make up for
+        # them instead of the clamp eating part of every step (slow zigzag near the limits).
+        blocked = ((q <= Q_MIN) & (step < 0)) | ((q >= Q_MAX) & (step > 0))
+        if blocked.any():
+            jac[:, blocked] = 0.0
+            step = _damped_step(jac, err, damping)
         biggest = float(np.max(np.abs(step)))
         if biggest > MAX_STEP:
             step *= MAX_STEP / biggest

@@ -148,24 +148,28 @@ def joint_motion(waypoints: list[np.ndarray], limits: Limits, period: float = SA
     return concatenate(parts)
 
 
-def limit_violations(samples: Samples, limits: Limits) -> list[str]:
-    """Which limits the sampled trajectory breaks, by finite differences (empty when it keeps them all)."""
-    problems = []
+def limit_ratios(samples: Samples, limits: Limits) -> dict[str, float]:
+    """The largest |value| / limit of velocity, acceleration and jerk, by finite differences of the samples."""
     q, t = samples.q, samples.t
-    if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
-        problems.append("position")
+    ratios = {"velocity": 0.0, "acceleration": 0.0, "jerk": 0.0}
     if len(t) < 2:
-        return problems
+        return ratios
     dt = np.diff(t)[:, None]
-    dq = np.diff(q, axis=0) / dt
-    checks = [("velocity", dq, limits.velocity)]
-    if len(t) >= 3:
-        ddq = np.diff(dq, axis=0) / dt[1:]
-        checks.append(("acceleration", ddq, limits.acceleration))
-        if len(t) >= 4:
-            checks.append(("jerk", np.diff(ddq, axis=0) / dt[2:], limits.jerk))
-    for name, values, bound in checks:
-        worst = np.max(np.abs(values) / bound)
+    derivative = q
+    for order, (name, bound) in enumerate(zip(ratios, (limits.velocity, limits.acceleration, limits.jerk))):
+        if len(t) < order + 2:
+            break
+        derivative = np.diff(derivative, axis=0) / dt[order:]
+        ratios[name] = float(np.max(np.abs(derivative) / bound))
+    return ratios
+
+
+def limit_violations(samples: Samples, limits: Limits) -> list[str]:
+    """Which limits the sampled trajectory breaks (empty when it keeps them all)."""
+    problems = []
+    if np.any(samples.q < Q_MIN - 1e-9) or np.any(samples.q > Q_MAX + 1e-9):
+        problems.append("position")
+    for name, worst in limit_ratios(samples, limits).items():
         if worst > 1 + LIMIT_TOLERANCE:
             problems.append(f"{name} ({worst:.3f} x limit)")
     return problems
