@@ -48,6 +48,7 @@ class TrialRecord(_Record):
     target: list[TargetToken]
     initial_truth: list[Token] | None = None
     final_truth: list[Token] | None = None
+    books_off_slots: list[str] = Field(default_factory=list, description="truth: books in no slot at the end, and where")
     job_id: str | None = None
     look_job: str | None = Field(None, description="a scan-only job needed first (the executive's stale-shelf check)")
     job_state: JobState | None = None
@@ -102,6 +103,8 @@ def failure_reason(record: TrialRecord) -> str | None:
     if record.outcome == "success":
         return None
     truth = f"truth {shelf_text(record.final_truth)}, target {shelf_text(record.target)}"
+    if record.books_off_slots:
+        truth += "; in no slot: " + "; ".join(record.books_off_slots)
     if record.error:
         return f"evaluation error: {record.error} ({truth})"
     if record.outcome == "silent_failure":

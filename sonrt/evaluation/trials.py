@@ -58,7 +58,10 @@ class CellClient:
         return self._ask(self.keys.sim_reset, SimReset(seed=seed), LayoutReply).layout
 
     def truth(self) -> list:
-        return self._ask(self.keys.sim_truth, SimTruthRequest(), SimTruth).layout
+        return self.full_truth().layout
+
+    def full_truth(self) -> SimTruth:
+        return self._ask(self.keys.sim_truth, SimTruthRequest(), SimTruth)
 
     def disturb(self, src: int, dst: int) -> list:
         return self._ask(self.keys.sim_disturb, SimDisturb(src=src, dst=dst), LayoutReply).layout
@@ -181,7 +184,7 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
                 cell.fault(slip_next_grasp=False)
             record.fault_applied = not left_armed
             record.fault_detail = "the first grasp slips in transfer" + (" (never used: no grasp)" if left_armed else "")
-        record.final_truth = cell.truth()
+        _take_truth(record, cell.full_truth())
     except (RequestFailed, httpx.TransportError) as exc:
         record.wall_s = record.wall_s or time.monotonic() - started
         record.error = f"{type(exc).__name__}: {exc}"
@@ -195,6 +198,15 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
         except RequestFailed:
             pass
     return record
+
+
+def _take_truth(record: TrialRecord, truth: SimTruth) -> None:
+    record.final_truth = truth.layout
+    record.books_off_slots = [
+        f"{b.color} at ({b.position[0]:.2f}, {b.position[1]:.2f}, {b.position[2]:.2f}) m, {'upright' if b.upright else 'fallen over'}"
+        for b in truth.books
+        if b.slot is None
+    ]
 
 
 def _take_job(record: TrialRecord, job: JobRecord) -> None:
