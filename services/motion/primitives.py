@@ -24,7 +24,7 @@ from services.motion.cartesian import straight_line
 from services.motion.collision import Box, CollisionScene, book_boxes, shelf_boxes
 from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
 from services.motion.ik import ik_solutions, posture_cost
-from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion
+from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
 Strategy = Literal["direct", "via_home"]
@@ -108,7 +108,11 @@ class Planner:
             return CollisionScene(self.open_arm, obstacles)
         return CollisionScene(arm_with_fingers(held.thickness), obstacles, held)
 
-    def _checked(self, samples: Samples, scene: CollisionScene, label: str, checks: list[str]) -> Samples:
+    def _checked(self, samples: Samples, scene: CollisionScene, limits: Limits, label: str, checks: list[str]) -> Samples:
+        """`samples` once verified within `limits` and collision-free; what was verified goes into `checks`."""
+        broken = limit_violations(samples, limits)
+        if broken:
+            raise TrajectoryError(f"{label}: breaks the {', '.join(broken)} limits")
         result = scene.check_path(samples.q)
         if not result.ok:
             raise PlanningError("collision", f"{label}: {', '.join(f'{a}-{b}' for a, b in result.pairs)}")
@@ -120,9 +124,10 @@ class Planner:
     ) -> Samples:
         """A collision-free joint motion, straight if possible, else through one intermediate configuration."""
         q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
-        samples = joint_motion([q_from, q_to], limits)
-        if scene.check_path(samples.q).ok:
-            return self._checked(samples, scene, label, checks)
+        try:
+            return self._checked(joint_motion([q_from, q_to], limits), scene, limits, label, checks)
+        except PlanningError:
+            pass
         rng = self._rng()
         middle = (q_from + q_to) / 2
         vias = [np.array(self.cell.poses.view_top), np.array(self.cell.poses.view_bottom), self.home]
@@ -133,10 +138,9 @@ class Planner:
                 continue
             try:
                 samples = joint_motion([q_from, via, q_to], limits)
-            except TrajectoryError:
+                return self._checked(samples, scene, limits, f"{label} (via an intermediate configuration)", checks)
+            except (TrajectoryError, PlanningError):
                 continue
-            if scene.check_path(samples.q).ok:
-                return self._checked(samples, scene, f"{label} (via an intermediate configuration)", checks)
         raise PlanningError("collision", f"{label}: no collision-free motion found, straight or with a detour")
 
     def _candidates(self, poses_for_rotation, anchor: str) -> list[_Candidate]:
@@ -224,10 +228,12 @@ class Planner:
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)
             self._free_at(candidate.q, open_scene, "grasp")
             approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, speed_factor).reversed()
-            self._checked(approach, open_scene, "approach", checks)
-            lift = self._checked(straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, "lift", checks)
+            self._checked(approach, open_scene, limits, "approach", checks)
+            lift = self._checked(
+                straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, limits, "lift", checks
+            )
             retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits, speed_factor)
-            self._checked(retreat, carry_scene, "retreat", checks)
+            self._checked(retreat, carry_scene, limits, "retreat", checks)
             to_pre_grasp = self._transfer(q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks)
             after = [lift, retreat]
             if strategy == "via_home":
@@ -262,10 +268,10 @@ class Planner:
             self._free_at(candidate.q, carry_scene, "place")
             lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
             insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
-            self._checked(insert, carry_scene, "insert", checks)
-            self._checked(lower, carry_scene, "lower", checks)
+            self._checked(insert, carry_scene, limits, "insert", checks)
+            self._checked(lower, carry_scene, limits, "lower", checks)
             retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
-            self._checked(retreat, placed_scene, "retreat", checks)
+            self._checked(retreat, placed_scene, limits, "retreat", checks)
             to_pre_place = self._transfer(q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks)
             after = [retreat]
             if strategy == "via_home":
