@@ -1,15 +1,18 @@
 """One rerun recording per job, fed with the cell's bus messages (no bus in here: service.py wires it).
 
-A job's recording opens at the first event of a job the recorder has not seen ending and closes at
-its terminal event. Messages that arrive while no job runs are not recorded, except that the
-latest sim time is kept: job events carry wall time only, so they are placed on the sim-time
-timeline at the last arm state's time.
+A job's recording opens at the first event of a job the recorder has not seen ending. Its terminal
+event does not close it at once: Zenoh delivers different keys on different threads, so a frame
+published before that event may arrive after it. The recording stays open `linger_s` longer (or
+until the next job starts), then closes. Messages that arrive while no job runs are not recorded,
+except that the latest sim time is kept: job events carry wall time only, so they are placed on the
+sim-time timeline at the last arm state's time.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +33,8 @@ APPLICATION_ID = "sonrt"
 POSE_PERIOD_S = 0.05  # sim time between robot poses in 3D (20 Hz; the plots take every 100 Hz state)
 PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has moved this far
 MAX_PATH_POINTS = 5000
+LINGER_S = 2.0  # wall time a recording stays open after its job's terminal event
+STATES_PER_BATCH = 50  # half a second of sim time: what a live viewer lags behind at most
 
 log = logging.getLogger("sonrt.recorder")
 
@@ -39,6 +44,7 @@ class RecorderSettings:
     directory: Path
     connect: str | None = None  # a viewer's gRPC url, e.g. rerun+http://host:9876/proxy
     pose_period_s: float = POSE_PERIOD_S
+    linger_s: float = LINGER_S
 
 
 class JobRecording:
@@ -53,6 +59,10 @@ class JobRecording:
         self._pose_period_s = settings.pose_period_s
         self._last_pose_time: float | None = None
         self._hand_path: list[np.ndarray] = []
+        # 100 Hz states are sent in batches (columns); the robot's poses with them
+        self._states: list[ArmState] = []
+        self._pose_times: list[float] = []
+        self._poses: list[list] = []
         path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=job_id)
         sinks = [rr.FileSink(str(path))]
@@ -63,19 +73,28 @@ class JobRecording:
         rerun_log.log_scene(self.rec, cell, robot)
 
     def arm_state(self, state: ArmState) -> None:
-        last = self._last_pose_time
-        due = last is None or state.sim_time < last or state.sim_time - last >= self._pose_period_s
-        if not due:
-            rerun_log.log_arm_state(self.rec, state)
+        self._states.append(state)
+        last = self._pose_times[-1] if self._pose_times else self._last_pose_time
+        if last is None or state.sim_time < last or state.sim_time - last >= self._pose_period_s:
+            link_poses, hand = self._robot.pose(state.q, state.gripper_width)
+            self._pose_times.append(state.sim_time)
+            self._poses.append(link_poses)
+            if not self._hand_path or np.linalg.norm(hand - self._hand_path[-1]) >= PATH_STEP_M:
+                self._hand_path = [*self._hand_path[-(MAX_PATH_POINTS - 1) :], hand]
+        if len(self._states) >= STATES_PER_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the buffered states and poses, and the hand's path so far."""
+        if not self._states:
             return
-        self._last_pose_time = state.sim_time
-        rerun_log.log_arm_state(self.rec, state, self._robot.link_poses(state.q, state.gripper_width))
-        hand = self._robot.tool_position(state.q)
-        if self._hand_path and np.linalg.norm(hand - self._hand_path[-1]) < PATH_STEP_M:
-            return
-        self._hand_path = [*self._hand_path[-(MAX_PATH_POINTS - 1) :], hand]
-        if len(self._hand_path) >= 2:
-            rerun_log.log_executed_path(self.rec, self._hand_path, state.sim_time)
+        rerun_log.log_arm_states(self.rec, self._states)
+        rerun_log.log_robot_poses(self.rec, self._pose_times, self._poses)
+        if self._pose_times:
+            self._last_pose_time = self._pose_times[-1]
+            if len(self._hand_path) >= 2:
+                rerun_log.log_executed_path(self.rec, self._hand_path, self._pose_times[-1])
+        self._states, self._pose_times, self._poses = [], [], []
 
     def camera_frame(self, frame: CameraFrame, camera_pose: CameraPose) -> None:
         rerun_log.log_camera_frame(self.rec, frame, camera_pose.base_from_camera(frame.q))
@@ -88,6 +107,7 @@ class JobRecording:
         rerun_log.log_masks(self.rec, masks, self._cell)
 
     def trajectory(self, trajectory: JointTrajectory, sim_time: float) -> None:
+        self.flush()  # the path so far belongs to the previous trajectory
         hand_path = [self._robot.tool_position(sample.q) for sample in trajectory.samples]
         rerun_log.log_planned_trajectory(self.rec, trajectory, hand_path, sim_time)
         self._hand_path = self._hand_path[-1:]  # the executed path starts again where the hand is
@@ -99,38 +119,51 @@ class JobRecording:
         rerun_log.log_job_event(self.rec, event, sim_time)
 
     def close(self) -> None:
+        self.flush()
         self.rec.flush()
         self.rec.disconnect()  # finishes the file (footer) and drops the viewer connection
 
 
 class CellRecorder:
     """Routes the cell's messages to the running job's recording. Thread-safe: subscribers call it
-    from their own threads, and rerun's current time is per thread, so one lock orders it all."""
+    from their own threads, and rerun's current time is per thread, so one lock orders it all.
+    Call `expire()` now and then (the service does, twice a second) to close a finished job's
+    recording once its linger time is over."""
 
-    def __init__(self, cell: CellConfig, settings: RecorderSettings, robot: RobotMeshes | None = None,
-                 camera_pose: CameraPose | None = None):
+    def __init__(
+        self,
+        cell: CellConfig,
+        settings: RecorderSettings,
+        robot: RobotMeshes | None = None,
+        camera_pose: CameraPose | None = None,
+        clock=time.monotonic,
+    ):
         self.cell = cell
         self.settings = settings
         self._robot = robot or RobotMeshes()
         self._camera_pose = camera_pose or CameraPose(cell.camera)
+        self._clock = clock
         self._lock = threading.Lock()
         self._job: JobRecording | None = None
+        self._ended_at: float | None = None  # when the open recording's job ended (it lingers)
         self._finished: set[str] = set()
         self.sim_time = 0.0
 
     @property
     def active_job(self) -> str | None:
+        """The job whose recording is open (also while it lingers after the job ended)."""
         with self._lock:
+            self._expire()
             return self._job.job_id if self._job is not None else None
 
-    def on_event(self, event: JobEvent) -> Path | None:
-        """Log the event; returns the recording's path when this event ended its job."""
+    def on_event(self, event: JobEvent) -> None:
         with self._lock:
+            self._expire()
             if event.job_id in self._finished:
-                return None
+                return
             if self._job is not None and self._job.job_id != event.job_id:
-                # a job whose end we missed (executive restarted): its recording ends here
-                log.warning("job %s started before job %s ended; closing its recording", event.job_id, self._job.job_id)
+                if self._ended_at is None:  # a job whose end we missed (executive restarted)
+                    log.warning("job %s started before job %s ended", event.job_id, self._job.job_id)
                 self._close()
             if self._job is None:
                 path = recording_path(event.job_id, self.settings.directory)
@@ -138,50 +171,64 @@ class CellRecorder:
                 log.info("recording job %s to %s", event.job_id, path)
             self._job.event(event, self.sim_time)
             if event.state in TERMINAL_STATES:
-                return self._close()
-            return None
+                self._finished.add(event.job_id)
+                self._ended_at = self._clock()
+
+    def expire(self) -> Path | None:
+        """Close the recording of an ended job whose linger time is over; returns its path then."""
+        with self._lock:
+            return self._expire()
+
+    def _expire(self) -> Path | None:
+        if self._ended_at is not None and self._clock() - self._ended_at >= self.settings.linger_s:
+            return self._close()
+        return None
+
+    def _recording(self) -> JobRecording | None:
+        self._expire()
+        return self._job
 
     def on_arm_state(self, state: ArmState) -> None:
         with self._lock:
             self.sim_time = state.sim_time
-            if self._job is not None:
-                self._job.arm_state(state)
+            if (job := self._recording()) is not None:
+                job.arm_state(state)
 
     def on_camera_frame(self, frame: CameraFrame) -> None:
         with self._lock:
-            if self._job is not None:
-                self._job.camera_frame(frame, self._camera_pose)
+            if (job := self._recording()) is not None:
+                job.camera_frame(frame, self._camera_pose)
 
     def on_detections(self, detections: Detections) -> None:
         with self._lock:
-            if self._job is not None:
-                self._job.detections(detections)
+            if (job := self._recording()) is not None:
+                job.detections(detections)
 
     def on_masks(self, masks: SegmentationMasks) -> None:
         with self._lock:
-            if self._job is not None:
-                self._job.masks(masks)
+            if (job := self._recording()) is not None:
+                job.masks(masks)
 
     def on_trajectory(self, trajectory: JointTrajectory) -> None:
         with self._lock:
-            if self._job is not None:
-                self._job.trajectory(trajectory, self.sim_time)
+            if (job := self._recording()) is not None:
+                job.trajectory(trajectory, self.sim_time)
 
     def on_shelf_state(self, shelf: ShelfState) -> None:
         with self._lock:
-            if self._job is not None:
-                self._job.shelf_state(shelf, self.sim_time)
+            if (job := self._recording()) is not None:
+                job.shelf_state(shelf, self.sim_time)
 
     def _close(self) -> Path:
         job = self._job
         assert job is not None
-        self._job = None
+        self._job, self._ended_at = None, None
         self._finished.add(job.job_id)
         job.close()
         log.info("job %s: recording closed, %d camera frames, %s", job.job_id, job.frames, job.path)
         return job.path
 
     def close(self) -> Path | None:
-        """Finish the open recording, if any (the service stops mid-job)."""
+        """Finish the open recording, if any (the service stops)."""
         with self._lock:
             return self._close() if self._job is not None else None

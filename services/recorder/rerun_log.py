@@ -109,19 +109,31 @@ def log_scene(rec: rr.RecordingStream, cell: CellConfig, robot: RobotMeshes) -> 
 # --- per message --------------------------------------------------------------------------------------
 
 
-def log_arm_state(
-    rec: rr.RecordingStream, state: ArmState, link_poses: Sequence[tuple[str, pin.SE3]] | None = None
-) -> None:
-    """Joint and gripper plots; with `link_poses` (from `RobotMeshes.link_poses`) the robot moves too.
+def log_arm_states(rec: rr.RecordingStream, states: Sequence[ArmState]) -> None:
+    """Joint positions and gripper width of a batch of 100 Hz states, sent as columns (one row per state):
+    a tenth of the cost of logging them one by one."""
+    if not states:
+        return
+    times = [rr.TimeColumn(TIMELINE, duration=[s.sim_time for s in states])]
+    rec.send_columns(JOINT_PLOT, indexes=times, columns=rr.Scalars.columns(scalars=np.array([s.q for s in states])))
+    widths = np.array([[s.gripper_width] for s in states])
+    rec.send_columns(GRIPPER_PLOT, indexes=times, columns=rr.Scalars.columns(scalars=widths))
 
-    The caller decides how often the robot is posed: the plots take every 100 Hz sample, the
-    3D robot does not need to."""
-    at(rec, state.sim_time)
-    rec.log(JOINT_PLOT, rr.Scalars(state.q))
-    rec.log(GRIPPER_PLOT, rr.Scalars([state.gripper_width]))
-    if link_poses is not None:
-        for name, pose in link_poses:
-            rec.log(f"{ROBOT}/{name}", _transform(pose))
+
+def log_robot_poses(
+    rec: rr.RecordingStream, sim_times: Sequence[float], poses: Sequence[Sequence[tuple[str, pin.SE3]]]
+) -> None:
+    """The robot's geometry placed at several instants: `poses[i]` is `RobotMeshes.link_poses` at `sim_times[i]`."""
+    if not poses:
+        return
+    times = [rr.TimeColumn(TIMELINE, duration=list(sim_times))]
+    for i, (name, _) in enumerate(poses[0]):
+        placements = [instant[i][1] for instant in poses]
+        columns = rr.Transform3D.columns(
+            translation=np.array([p.translation for p in placements]),
+            mat3x3=np.array([p.rotation for p in placements]),
+        )
+        rec.send_columns(f"{ROBOT}/{name}", indexes=times, columns=columns)
 
 
 def log_camera_frame(rec: rr.RecordingStream, frame: CameraFrame, base_from_camera: pin.SE3) -> None:

@@ -57,11 +57,16 @@ class RobotMeshes:
         full[self._finger_q] = np.clip(gripper_width, 0.0, 0.08) / 2  # each finger moves half the width
         return full
 
-    def link_poses(self, q: list[float] | np.ndarray, gripper_width: float) -> list[tuple[str, pin.SE3]]:
-        """(name, pose in the robot base frame) of every geometry in `links`."""
+    def pose(self, q: list[float] | np.ndarray, gripper_width: float) -> tuple[list[tuple[str, pin.SE3]], np.ndarray]:
+        """(name, pose in the robot base frame) of every geometry in `links`, and the tool position."""
         pin.forwardKinematics(self.model, self._data, self._configuration(q, gripper_width))
         pin.updateGeometryPlacements(self.model, self._data, self.collision, self._geometry_data)
-        return [(link.name, pin.SE3(pose)) for link, pose in zip(self.links, self._geometry_data.oMg)]
+        links = [(link.name, pin.SE3(pose)) for link, pose in zip(self.links, self._geometry_data.oMg)]
+        tool = pin.updateFramePlacement(self.model, self._data, self._tool_frame).translation.copy()
+        return links, tool
+
+    def link_poses(self, q: list[float] | np.ndarray, gripper_width: float) -> list[tuple[str, pin.SE3]]:
+        return self.pose(q, gripper_width)[0]
 
     def tool_position(self, q: list[float] | np.ndarray) -> np.ndarray:
         """The point between the fingertips (`panda_hand_tcp`) in the base frame."""

@@ -1,8 +1,9 @@
 """A job's recording as the recorder builds it from the bus's messages: opened by the job's first event,
-closed by its last, one file per job, nothing recorded between jobs."""
+closed a linger time after its last, one file per job, nothing recorded between jobs."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from services.perception.geometry import CameraPose
@@ -24,15 +25,35 @@ def camera_pose(cell):
     return CameraPose(cell.camera)
 
 
+class Clock:
+    """Wall time as the test sets it."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
 @pytest.fixture
-def recorder(tmp_path, cell, robot, camera_pose):
-    settings = RecorderSettings(directory=tmp_path / "recordings")
-    recorder = CellRecorder(cell, settings, robot=robot, camera_pose=camera_pose)
+def clock():
+    return Clock()
+
+
+@pytest.fixture
+def recorder(tmp_path, cell, robot, camera_pose, clock):
+    settings = RecorderSettings(directory=tmp_path / "recordings", linger_s=2.0)
+    recorder = CellRecorder(cell, settings, robot=robot, camera_pose=camera_pose, clock=clock)
     yield recorder
     recorder.close()
 
 
-def replay(recorder: CellRecorder, scanned, events) -> None:
+def end_of_linger(recorder, clock) -> None:
+    clock.now += 2.0
+    assert recorder.expire() is not None
+
+
+def replay(recorder: CellRecorder, scanned, events, clock) -> None:
     """The scan's messages in the order the bus delivers them, between the job's first and last event."""
     first, *middle, last = events
     recorder.on_event(first)
@@ -49,11 +70,12 @@ def replay(recorder: CellRecorder, scanned, events) -> None:
     recorder.on_shelf_state(scanned.shelf)
     for event in middle:
         recorder.on_event(event)
-    assert recorder.on_event(last) is not None
+    recorder.on_event(last)
+    end_of_linger(recorder, clock)
 
 
-def test_a_job_is_one_recording_with_every_frame_and_the_blueprint(recorder, scanned, tmp_path):
-    replay(recorder, scanned, job_events("job1", PHASES))
+def test_a_job_is_one_recording_with_every_frame_and_the_blueprint(recorder, scanned, tmp_path, clock):
+    replay(recorder, scanned, job_events("job1", PHASES), clock)
     assert recorder.active_job is None
     path = tmp_path / "recordings" / "job1.rrd"
     recording = read_recording(path)
@@ -67,10 +89,13 @@ def test_a_job_is_one_recording_with_every_frame_and_the_blueprint(recorder, sca
     texts = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
     assert texts[0] == "queued -> scanning [running]: queued done"
     assert texts[-1] == "final_verification -> succeeded [succeeded]: final_verification done"
-    assert recording.rows(paths.EXECUTED_PATH) > 10
+    (executed,) = recording.entities[paths.EXECUTED_PATH].columns["LineStrips3D:strips"][-1]
+    (planned,) = recording.entities[paths.PLANNED_PATH].columns["LineStrips3D:strips"][-1]
+    assert len(executed) >= 3
+    assert np.linalg.norm(np.subtract(executed[-1], planned[-1])) < 0.01  # the hand got where it was sent
 
 
-def test_the_robot_is_posed_at_20_hz_of_sim_time_and_plotted_at_every_state(recorder, scanned, tmp_path):
+def test_the_robot_is_posed_at_20_hz_of_sim_time_and_plotted_at_every_state(recorder, scanned, tmp_path, clock):
     events = job_events("job2", PHASES)
     recorder.on_event(events[0])
     states = [s for s in scanned.states if s.sim_time <= 1.0]
@@ -78,28 +103,47 @@ def test_the_robot_is_posed_at_20_hz_of_sim_time_and_plotted_at_every_state(reco
         recorder.on_arm_state(state)
     for event in events[1:]:
         recorder.on_event(event)
+    end_of_linger(recorder, clock)
     recording = read_recording(tmp_path / "recordings" / "job2.rrd")
     assert recording.rows(paths.JOINT_PLOT) == len(states)
     span = states[-1].sim_time - states[0].sim_time
     assert recording.rows(f"{paths.ROBOT}/panda_hand_0") == pytest.approx(span / 0.05 + 1, abs=1)
 
 
-def test_messages_between_jobs_are_not_recorded_and_each_job_gets_its_own_file(recorder, scanned, tmp_path):
+def test_a_frame_that_arrives_after_the_last_event_still_counts_within_the_linger_time(
+    recorder, scanned, tmp_path, clock
+):
+    events = job_events("late", PHASES)
+    for event in events:
+        recorder.on_event(event)
+    clock.now += 1.9
+    recorder.on_camera_frame(scanned.frames[0])  # overtaken by the terminal event on the bus
+    assert recorder.expire() is None and recorder.active_job == "late"
+    clock.now += 0.1
+    recorder.on_camera_frame(scanned.frames[1])  # the linger is over: closes first, records nothing
+    assert recorder.active_job is None
+    assert read_recording(tmp_path / "recordings" / "late.rrd").rows(paths.RGB) == 1
+
+
+def test_messages_between_jobs_are_not_recorded_and_each_job_gets_its_own_file(recorder, scanned, tmp_path, clock):
     recorder.on_camera_frame(scanned.frames[0])  # no job yet
     first = job_events("first", PHASES)
     recorder.on_event(first[0])
     recorder.on_camera_frame(scanned.frames[0])
     for event in first[1:]:
         recorder.on_event(event)
+    end_of_linger(recorder, clock)
     recorder.on_camera_frame(scanned.frames[1])  # between jobs
     second = job_events("second", ["queued", "scanning", "cancelled"])
     recorder.on_event(second[0])
     recorder.on_camera_frame(scanned.frames[1])
     recorder.on_event(second[1])
     recorder.on_event(first[-1])  # a late duplicate of an ended job's event reopens nothing
-    assert recorder.active_job is None
+    third = job_events("third", PHASES)
+    recorder.on_event(third[0])  # the next job closes a lingering recording at once
+    assert recorder.active_job == "third"
     directory = tmp_path / "recordings"
-    assert sorted(p.name for p in directory.iterdir()) == ["first.rrd", "second.rrd"]
+    assert sorted(p.name for p in directory.iterdir()) == ["first.rrd", "second.rrd", "third.rrd"]
     assert read_recording(directory / "first.rrd").rows(paths.RGB) == 1
     assert read_recording(directory / "second.rrd").rows(paths.RGB) == 1
 

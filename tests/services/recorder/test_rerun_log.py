@@ -11,13 +11,14 @@ from services.perception.geometry import CameraPose
 from services.recorder import rerun_log as paths
 from services.recorder.rerun_log import (
     describe_event,
-    log_arm_state,
+    log_arm_states,
     log_camera_frame,
     log_detections,
     log_executed_path,
     log_job_event,
     log_masks,
     log_planned_trajectory,
+    log_robot_poses,
     log_scene,
     log_shelf_state,
 )
@@ -114,17 +115,21 @@ def test_masks_become_a_segmentation_layer_with_a_box_per_segment(write, cell, s
             assert inside == [d.cls]
 
 
-def test_arm_state_plots_every_sample_and_poses_the_robot_when_asked(write, robot, scanned):
+def test_arm_states_are_plotted_one_row_each_and_the_robot_posed_at_given_instants(write, robot, scanned):
     states = scanned.states[:50]
+    posed = states[::10]
 
     def log(rec):
-        for i, state in enumerate(states):
-            log_arm_state(rec, state, robot.link_poses(state.q, state.gripper_width) if i % 10 == 0 else None)
+        log_arm_states(rec, states)
+        log_robot_poses(rec, [s.sim_time for s in posed], [robot.link_poses(s.q, s.gripper_width) for s in posed])
 
     recording = write(log)
-    assert recording.rows(paths.JOINT_PLOT) == 50
+    assert recording.rows(paths.JOINT_PLOT) == recording.rows(paths.GRIPPER_PLOT) == 50
     assert recording.entities[paths.JOINT_PLOT].columns["Scalars:scalars"][-1] == pytest.approx(states[-1].q)
-    assert recording.rows(paths.GRIPPER_PLOT) == 50
+    assert recording.entities[paths.GRIPPER_PLOT].columns["Scalars:scalars"][0] == [states[0].gripper_width]
+    hand = recording.entities[f"{paths.ROBOT}/panda_hand_0"].columns["Transform3D:translation"]
+    expected = [dict(robot.link_poses(s.q, s.gripper_width))["panda_hand_0"].translation for s in posed]
+    np.testing.assert_allclose([t[0] for t in hand], expected, atol=1e-6)
     for link in robot.links:
         assert recording.rows(f"{paths.ROBOT}/{link.name}") == 5
 

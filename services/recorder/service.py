@@ -1,0 +1,96 @@
+"""The recorder on the bus: it only listens (and asks perception for its latest shelf state), so no other
+service depends on it or on rerun.
+
+Subscribes to the executive's job events, arm state, camera frames, perception's detections and masks,
+and motion's trajectories; writes `$SONRT_RECORDINGS_DIR/<job_id>.rrd` per job and, with
+`SONRT_RERUN_CONNECT=<viewer url>` (e.g. rerun+http://localhost:9876/proxy), streams to a viewer too.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable
+
+from schemas.arm import ArmState, CameraFrame, JointTrajectory
+from schemas.executive import JobEvent
+from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
+from services.recorder.files import recordings_dir
+from services.recorder.recorder import CellRecorder, RecorderSettings
+from sonrt.bus import RequestFailed
+from sonrt.config import load_cell_config
+
+RERUN_CONNECT_ENV = "SONRT_RERUN_CONNECT"
+SHELF_QUERY_TIMEOUT_S = 2.0
+SCANNING_PHASES = frozenset({"scanning", "verifying_place"})  # the executive's phases that capture frames
+EXPIRE_PERIOD_S = 0.5  # how often an ended job's lingering recording is checked for closing
+
+
+def settings_from_env() -> RecorderSettings:
+    return RecorderSettings(directory=recordings_dir(), connect=os.environ.get(RERUN_CONNECT_ENV) or None)
+
+
+def setup(node) -> Callable[[], None]:
+    recorder = CellRecorder(load_cell_config(), settings_from_env())
+    keys = node.keys
+    # Subscriber callbacks only queue: a callback that logs a 2 MB frame would hold up Zenoh's receive
+    # threads, and a congested subscriber loses samples. One thread records, in arrival order.
+    inbox: queue.Queue[tuple[Callable[[Any], None], Any] | None] = queue.Queue()
+    # The perceived shelf is a query, not a stream: ask when a phase that scans has ended (the scan
+    # reply, and so perception's update, came before that event), off the recording thread.
+    shelf_queries = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recorder:shelf")
+    last_shelf: dict[str, ShelfState] = {}  # per job: log a shelf state only when it changed
+
+    def query_shelf(job_id: str) -> None:
+        try:
+            shelf = node.request(keys.perception_shelf, ShelfQuery(), ShelfState, SHELF_QUERY_TIMEOUT_S)
+        except RequestFailed as exc:
+            node.log.warning("no shelf state from perception: %s", exc)
+            return
+        if last_shelf.get(job_id) != shelf:
+            last_shelf.clear()
+            last_shelf[job_id] = shelf
+            inbox.put((recorder.on_shelf_state, shelf))
+
+    def on_event(event: JobEvent) -> None:
+        recorder.on_event(event)
+        if event.kind == "transition" and event.from_phase in SCANNING_PHASES:
+            shelf_queries.submit(query_shelf, event.job_id)
+
+    def record() -> None:
+        while True:
+            try:
+                item = inbox.get(timeout=EXPIRE_PERIOD_S)
+            except queue.Empty:
+                recorder.expire()
+                continue
+            if item is None:
+                return
+            handler, message = item
+            try:
+                handler(message)
+            except Exception:  # one message that cannot be recorded must not end the recording
+                node.log.exception("recording a %s failed", type(message).__name__)
+
+    worker = threading.Thread(target=record, name="recorder:record", daemon=True)
+    worker.start()
+    for key, model, handler in (
+        (keys.executive_events, JobEvent, on_event),
+        (keys.arm_state, ArmState, recorder.on_arm_state),
+        (keys.camera_frames, CameraFrame, recorder.on_camera_frame),
+        (keys.perception_detections, Detections, recorder.on_detections),
+        (keys.perception_masks, SegmentationMasks, recorder.on_masks),
+        (keys.motion_trajectories, JointTrajectory, recorder.on_trajectory),
+    ):
+        node.subscribe(key, model, lambda message, handler=handler: inbox.put((handler, message)))
+    node.log.info("recording jobs to %s", recorder.settings.directory.resolve())
+
+    def cleanup() -> None:
+        shelf_queries.shutdown(wait=True, cancel_futures=True)
+        inbox.put(None)
+        worker.join()
+        recorder.close()
+
+    return cleanup
