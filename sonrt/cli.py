@@ -165,6 +165,14 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
     p.set_defaults(func=_cmd_sim)
 
+    from services.executive.cli_sort import add_sort_command
+    from services.recorder.cli_view import add_view_command
+    from sonrt.evaluation.cli_eval import add_eval_command
+
+    add_sort_command(sub)
+    add_view_command(sub)
+    add_eval_command(sub)
+
     p = sub.add_parser("schemas", help="export every message's JSON Schema to schemas/json/")
     p.add_argument("--check", action="store_true", help="exit 1 if the exported files are stale")
     p.set_defaults(func=_cmd_schemas)
