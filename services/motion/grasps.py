@@ -129,3 +129,16 @@ def place_poses(shelf: ShelfConfig, slot: int, book: BookBox, rotation: str) -> 
         place=place,
         retreat=_shifted(place, x=_fingers_clear_x(shelf)),
     )
+
+
+def way_out(shelf: ShelfConfig, tool: pin.SE3, held: BookBox | None = None) -> pin.SE3 | None:
+    """Where to back the hand out to, straight along -x, when it starts inside the shelf's opening
+    (after a failed grasp, say); None when it is out already."""
+    clear_x = _fingers_clear_x(shelf) if held is None else _clear_of_shelf_x(shelf, held)
+    x, y, z = tool.translation
+    in_front_of_opening = (
+        abs(y - shelf.center_y) < shelf.width / 2 and min(shelf.row_board_z) < z < shelf.row_board_z[0] + shelf.inner_height
+    )
+    if x <= clear_x + 1e-3 or not in_front_of_opening:
+        return None
+    return _shifted(tool, x=clear_x)

@@ -22,9 +22,9 @@ from schemas.config import CellConfig
 from schemas.motion import MotionRequest
 from services.motion.cartesian import straight_line
 from services.motion.collision import Box, CollisionScene, book_boxes, shelf_boxes
-from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center
+from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
-from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations
+from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
 Strategy = Literal["direct", "via_home"]
@@ -199,8 +199,22 @@ class Planner:
         label: str = "move",
     ) -> MotionPlan:
         checks: list[str] = []
-        traj = self.connect(q_start, q_goal, self._scene(books, held), Limits.official(speed_factor), label, checks)
+        limits, scene = Limits.official(speed_factor), self._scene(books, held)
+        out = self._way_out(q_start, scene, limits, speed_factor, held, checks)
+        traj = out.then(self.connect(out.end, q_goal, scene, limits, label, checks))
         return MotionPlan([Step("trajectory", label, traj, holding=held is not None)], checks)
+
+    def _way_out(
+        self, q_start: np.ndarray, scene: CollisionScene, limits: Limits, speed_factor: float, held: BookBox | None, checks: list[str]
+    ) -> Samples:
+        """A straight line back out of the shelf when the hand starts inside it, else staying put."""
+        data = self.open_arm.model.createData()
+        pin.framesForwardKinematics(self.open_arm.model, data, q_start)
+        target = way_out(self.shelf, data.oMf[self.open_arm.tool_frame_id], held)
+        if target is None:
+            return stationary(q_start)
+        line = straight_line(self.open_arm, q_start, target, limits, speed_factor)
+        return self._checked(line, scene, limits, "back out of the shelf", checks)
 
     def view(self, q_start: np.ndarray, row: Literal["top", "bottom"], books, speed_factor=DEFAULT_SPEED_FACTOR) -> MotionPlan:
         goal = self.cell.poses.view_top if row == "top" else self.cell.poses.view_bottom
@@ -234,7 +248,9 @@ class Planner:
             )
             retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits, speed_factor)
             self._checked(retreat, carry_scene, limits, "retreat", checks)
-            to_pre_grasp = self._transfer(q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks)
+            to_pre_grasp = self._transfer(
+                q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks, speed_factor, None
+            )
             after = [lift, retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, carry_scene, limits, "retreat to home", checks))
@@ -272,7 +288,9 @@ class Planner:
             self._checked(lower, carry_scene, limits, "lower", checks)
             retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
             self._checked(retreat, placed_scene, limits, "retreat", checks)
-            to_pre_place = self._transfer(q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks)
+            to_pre_place = self._transfer(
+                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, speed_factor, book
+            )
             after = [retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
@@ -294,11 +312,16 @@ class Planner:
         strategy: Strategy,
         label: str,
         checks: list[str],
+        speed_factor: float,
+        held: BookBox | None,
     ) -> Samples:
-        if strategy == "via_home" and not np.allclose(q_start, self.home, atol=1e-3):
-            to_home = self.connect(q_start, self.home, scene, limits, f"{label}: to home", checks)
+        """From `q_start` (backing out of the shelf first if the hand is in it) to `q_goal`, via home
+        with `via_home`."""
+        out = self._way_out(q_start, scene, limits, speed_factor, held, checks)
+        if strategy == "via_home" and not np.allclose(out.end, self.home, atol=1e-3):
+            to_home = out.then(self.connect(out.end, self.home, scene, limits, f"{label}: to home", checks))
             return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))
-        return self.connect(q_start, q_goal, scene, limits, label, checks)
+        return out.then(self.connect(out.end, q_goal, scene, limits, label, checks))
 
 
 def _first_feasible(

@@ -3,7 +3,7 @@ import pytest
 
 from services.motion.cartesian import tool_positions
 from services.motion.collision import CollisionScene, shelf_boxes
-from services.motion.grasps import BookBox, slot_center
+from services.motion.grasps import FRONT_CLEARANCE, BookBox, slot_center
 from services.motion.primitives import Planner, PlanningError, arm_with_fingers
 from services.motion.trajectory import Limits, limit_violations
 from sonrt.config import load_cell_config
@@ -92,3 +92,17 @@ def test_view_poses_come_from_the_config(planner):
         plan = planner.view(HOME, row, {})
         np.testing.assert_allclose(plan.end, goal, atol=1e-9)
         assert_executable(plan, HOME, 0.5)
+
+
+def test_after_a_failed_grasp_the_hand_backs_straight_out_of_the_shelf(planner):
+    """From the grasp configuration (fingers around where the book was), a view first retreats along -x."""
+    pick = planner.pick(HOME, slot_center(CELL.shelf, 4, BOOK), BOOK, {})
+    at_grasp = pick.steps[1].trajectory.end
+    plan = planner.view(at_grasp, "top", neighbours(3, 5))
+    assert plan.checks[0].startswith("back out of the shelf")
+    path = tool_positions(planner.open_arm, plan.trajectories[0].q)
+    out = int(np.argmax(path[:, 0] <= CELL.shelf.front_x - FRONT_CLEARANCE + 1e-6))  # first sample clear of the shelf
+    assert out > 0
+    backing = path[: out + 1]
+    assert np.ptp(backing[:, 1]) < 0.005 and np.ptp(backing[:, 2]) < 0.005  # straight back, not sideways
+    assert_executable(plan, at_grasp, 0.5)
