@@ -1,15 +1,24 @@
-# The whole cell: a Zenoh router and one container per service, all from one image.
-# Services connect to tcp/router:7447; each is healthy once its liveliness token is on the router.
+# The whole cell: a Zenoh router and one container per service, all from one image (Dockerfile).
+#   docker compose up --build     then     curl -X POST localhost:8080/sort ...   (docs/deployment.md)
+# Services connect to tcp/router:7447. A service is healthy once its liveliness token is on the router
+# (`sonrt health <name>`); the executive once its REST API answers /health. depends_on waits for those.
 x-sonrt-service: &sonrt-service
   build: .
   image: sonrt:0.1.0
   restart: unless-stopped
-  environment:
+  environment: &sonrt-environment
     SONRT_ZENOH_CONNECT: tcp/router:7447
     SONRT_CELL: ${SONRT_CELL:-cell1}
-  depends_on:
+    SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
+  depends_on: &on-router
     router:
       condition: service_started
+
+x-liveliness-check: &liveliness-check
+  interval: 10s
+  timeout: 8s
+  retries: 5
+  start_period: 20s
 
 services:
   router:
@@ -17,14 +26,97 @@ services:
     restart: unless-stopped
     command: ["--listen", "tcp/[::]:7447", "--no-multicast-scouting"]
     ports:
-      - "7447:7447"
+      - "7447:7447" # services on other hosts connect here: SONRT_ZENOH_CONNECT=tcp/<this host>:7447
+
+  sim_arm:
+    <<: *sonrt-service
+    command: ["run", "sim_arm"]
+    environment:
+      <<: *sonrt-environment
+      SONRT_SIM_REALTIME: ${SONRT_SIM_REALTIME:-0}
+    healthcheck:
+      <<: *liveliness-check
+      test: ["CMD", "sonrt", "health", "sim_arm"]
 
   sorter:
     <<: *sonrt-service
     command: ["run", "sorter"]
     healthcheck:
+      <<: *liveliness-check
       test: ["CMD", "sonrt", "health", "sorter"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 10s
+
+  perception:
+    <<: *sonrt-service
+    command: ["run", "perception"]
+    depends_on:
+      <<: *on-router
+      sim_arm:
+        condition: service_healthy
+    healthcheck:
+      <<: *liveliness-check
+      test: ["CMD", "sonrt", "health", "perception"]
+
+  motion:
+    <<: *sonrt-service
+    command: ["run", "motion"]
+    depends_on:
+      <<: *on-router
+      sim_arm:
+        condition: service_healthy
+    healthcheck:
+      <<: *liveliness-check
+      test: ["CMD", "sonrt", "health", "motion"]
+
+  # Only listens: nothing depends on it. Start it with the cell so it sees every job from its first event.
+  recorder:
+    <<: *sonrt-service
+    command: ["run", "recorder"]
+    environment:
+      <<: *sonrt-environment
+      SONRT_RECORDINGS_DIR: /data/recordings
+      # a viewer to stream to as well, e.g. rerun+http://host.docker.internal:9876/proxy (empty: files only)
+      SONRT_RERUN_CONNECT: ${SONRT_RERUN_CONNECT:-}
+    extra_hosts:
+      - "host.docker.internal:host-gateway"
+    volumes:
+      - recordings:/data/recordings
+    healthcheck:
+      <<: *liveliness-check
+      test: ["CMD", "sonrt", "health", "recorder"]
+
+  executive:
+    <<: *sonrt-service
+    command: ["run", "executive"]
+    environment:
+      <<: *sonrt-environment
+      SONRT_API_HOST: 0.0.0.0
+      SONRT_API_PORT: "8080"
+      SONRT_EXECUTIVE_DB: /data/executive/jobs.sqlite3
+      SONRT_RECORDINGS_DIR: /data/recordings # GET /jobs/{id}/recording serves the recorder's files
+    ports:
+      - "8080:8080"
+    volumes:
+      - executive:/data/executive
+      - recordings:/data/recordings:ro
+    depends_on:
+      <<: *on-router
+      sim_arm:
+        condition: service_healthy
+      perception:
+        condition: service_healthy
+      sorter:
+        condition: service_healthy
+      motion:
+        condition: service_healthy
+    healthcheck:
+      <<: *liveliness-check
+      # healthy when the API answers and reports every service it depends on alive
+      test:
+        - CMD
+        - python
+        - -c
+        - "import json, sys, urllib.request; sys.exit(0 if json.load(urllib.request.urlopen('http://127.0.0.1:8080/health', timeout=5))['ok'] else 1)"
+
+volumes:
+  recordings: # the recorder's <job_id>.rrd files; the executive reads them
+  executive: # the executive's SQLite job history
