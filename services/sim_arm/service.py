@@ -102,7 +102,7 @@ def setup(node) -> Callable[[], None]:
     node.queryable(keys.sim_fault, SimFault, on_physics(inject))
 
     def cleanup() -> None:
+        physics.call(sim.close)  # the renderer's GL context is current on the physics thread only
         physics.stop()
-        sim.close()
 
     return cleanup

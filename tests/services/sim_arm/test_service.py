@@ -115,3 +115,23 @@ def test_grasp_capture_and_fault(session) -> None:
     assert decode(streamed[0], "application/msgpack", CameraFrame) == frame
     faults = request(session, KEYS.sim_fault, SimFault(slip_next_grasp=True, depth_noise=0.003), FaultReply)
     assert faults.slip_next_grasp and faults.depth_noise == 0.003
+
+
+def test_stops_cleanly_after_rendering(router_endpoint) -> None:
+    """SIGTERM after a capture: the renderer is released on the thread that owns its GL context, exit 0."""
+    import signal
+
+    from sonrt.bus import open_session, wait_for_services
+    from tests.conftest import Launched
+
+    keys = Keys("simstop")
+    service = Launched(["run", "sim_arm"], env={"SONRT_ZENOH_CONNECT": router_endpoint, "SONRT_CELL": "simstop"})
+    client = open_session(connect=[router_endpoint])
+    try:
+        assert wait_for_services(client, keys, {"sim_arm"}, timeout_s=120) == set()
+        request(client, keys.camera_capture, CaptureRequest(), CameraFrame, timeout_s=30.0)
+        service.process.send_signal(signal.SIGTERM)
+        assert service.process.wait(timeout=10) == 0
+    finally:
+        client.close()
+        service.stop()
