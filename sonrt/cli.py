@@ -18,6 +18,12 @@ def _cmd_up(args: argparse.Namespace) -> int:
     return up(args.services or known, endpoint=args.listen)
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from sonrt.demo import demo
+
+    return demo(args.seed, args.target, args.listen)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from sonrt.runner import run_service
 
@@ -132,6 +138,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("services", nargs="*", help="services to start")
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
     p.set_defaults(func=_cmd_up)
+
+    p = sub.add_parser("demo", help="the main job: start the cell, books at random, sort, print the result")
+    p.add_argument("--seed", type=int, help="the random layout's seed (default: a new one, printed)")
+    p.add_argument("--target", help="e.g. R,G,B,_,_,_ (default: the cell config's)")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
+    p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")
     p.add_argument("service")
