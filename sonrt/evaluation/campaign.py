@@ -68,6 +68,7 @@ class TrialRecord(_Record):
     wall_s: float = 0.0
     recording: str | None = Field(None, description="the job's recording file, if the recorder wrote one")
     error: str | None = Field(None, description="the evaluation itself could not finish the trial")
+    timeline: list[str] = Field(default_factory=list, description="a failed trial's job events: 'phase: reason'")
 
     @property
     def truth_matches(self) -> bool:
@@ -216,6 +217,7 @@ class Spread(_Record):
 
 class Failure(_Record):
     index: int
+    timeline: list[str] = Field(default_factory=list)
     fault: Fault
     outcome: Outcome
     job_id: str | None
@@ -287,6 +289,7 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
                 job_id=r.job_id,
                 reason=r.reason or "",
                 recording=r.recording,
+                timeline=r.timeline,
             )
             for r in records
             if r.outcome != "success"

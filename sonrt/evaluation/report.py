@@ -7,6 +7,7 @@ Everything here is computed from the trial records, so the report can be rewritt
 from __future__ import annotations
 
 import os
+from collections import Counter
 from pathlib import Path
 from typing import Sequence
 
@@ -150,6 +151,10 @@ def report_markdown(results: CampaignResults) -> str:
             f"- {loud}trial {f.index} ({FAULT_LABELS[f.fault]}), job `{f.job_id}`: {f.reason}; "
             f"recording: {_recording(f.recording)}"
         )
+        if f.timeline:
+            lines.append("  <details><summary>the job's events</summary>\n")
+            lines += [f"  {k + 1}. {event}" for k, event in enumerate(f.timeline)]
+            lines.append("  </details>")
     lines += ["", "## Trials", "", "| # | fault | initial | job | truth | moves (min, first plan) | replans | retries | wall s | fault detail |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results.trials:
         lines.append(
@@ -209,18 +214,28 @@ def _plot_success(summary: Summary, path: Path) -> None:
 
 
 def _plot_moves(records: Sequence[TrialRecord], path: Path) -> None:
+    """Per proven minimum, how many moves each trial's first plan, its execution and the paper's greedy
+    took; points are sized and labelled by how many trials they stand for."""
+    series = {
+        "first plan": [(r.lower_bound, r.first_plan_moves) for r in records],
+        "moves done": [(r.lower_bound, r.moves_done) for r in records],
+        "paper's greedy": [(r.lower_bound, r.paper_greedy_moves) for r in records],
+    }
     fig, ax = plt.subplots(figsize=(6, 4))
-    points = [(r.lower_bound, r.first_plan_moves) for r in records if r.lower_bound is not None and r.first_plan_moves is not None]
-    done = [(r.lower_bound, r.moves_done) for r in records if r.lower_bound is not None]
-    greedy = [(r.lower_bound, r.paper_greedy_moves) for r in records if r.lower_bound is not None and r.paper_greedy_moves is not None]
-    top = max([3] + [max(p) for p in points + done + greedy])
+    top = 3
+    for (label, pairs), marker, shift in zip(series.items(), ("o", "x", "s"), (-0.15, 0.0, 0.15)):
+        counts = Counter((m, v) for m, v in pairs if m is not None and v is not None)
+        if not counts:
+            continue
+        top = max(top, *(max(k) for k in counts))
+        xs, ys = [m + shift for m, _ in counts], [v for _, v in counts]
+        ax.scatter(xs, ys, s=[20 + 8 * n for n in counts.values()], marker=marker, alpha=0.6, label=label)
+        for x, y, n in zip(xs, ys, counts.values()):
+            ax.annotate(str(n), (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
     ax.plot([0, top], [0, top], color="#999999", linestyle=":", label="= minimum")
-    for data, label, marker, shift in ((points, "first plan", "o", -0.12), (done, "moves done", "x", 0.0), (greedy, "paper's greedy", "s", 0.12)):
-        if data:
-            ax.scatter([p[0] + shift for p in data], [p[1] for p in data], label=label, marker=marker, alpha=0.6)
     ax.set_xlabel("proven minimum moves (sorter lower bound)")
-    ax.set_ylabel("moves")
-    ax.legend()
+    ax.set_ylabel("moves (labels: trials)")
+    ax.legend(loc="upper left")
     _save(fig, path)
 
 

@@ -166,7 +166,10 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
         record.job_id, record.look_job = cell.start_job(target)
         record.recording = cell.recording_of(record.job_id)
 
+        timeline: list[str] = []
+
         def on_event(event: JobEvent) -> None:
+            timeline.append(f"{event.to_phase}: {event.reason}")
             if record.first_plan_moves is None and event.from_phase == "planning":
                 record.first_plan_moves = event.moves_planned
             if person is not None:
@@ -185,6 +188,8 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
             record.fault_applied = not left_armed
             record.fault_detail = "the first grasp slips in transfer" + (" (never used: no grasp)" if left_armed else "")
         _take_truth(record, cell.full_truth())
+        if record.outcome != "success":
+            record.timeline = timeline  # the job's own account, to explain the failure
     except (RequestFailed, httpx.TransportError) as exc:
         record.wall_s = record.wall_s or time.monotonic() - started
         record.error = f"{type(exc).__name__}: {exc}"

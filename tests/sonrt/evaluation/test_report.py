@@ -24,7 +24,8 @@ def campaign():
         record(0),
         record(1, fault="disturb", replans=1, fault_applied=True, fault_detail="a person moved R 5->0"),
         record(2, fault="slip", state="failed", truth=["R", None, "B", None, None, None], fault_applied=True,
-               job_error="book(s) G left the shelf", recording="/nowhere/job2.rrd"),
+               job_error="book(s) G left the shelf", recording="/nowhere/job2.rrd",
+               timeline=["grasping: closing", "failed: book(s) G left the shelf"]),
     ])
 
 
@@ -48,6 +49,7 @@ def test_report_states_rates_paper_and_every_failure():
     assert "trial 2 (grasp slips), job `job2`: job failed: book(s) G left the shelf" in text
     assert "`/nowhere/job2.rrd` (not written" in text
     assert "a person moved R 5->0" in text
+    assert "  2. failed: book(s) G left the shelf" in text  # the failed job's own account
 
 
 def test_a_silent_failure_is_reported_loudly_and_an_early_stop_is_said():
