@@ -122,6 +122,7 @@ class Cell:
         return None
 
     def stop(self) -> None:
+        self.say("sonrt: stopping")
         for child in self.children.values():
             if child.process.poll() is None:
                 child.process.send_signal(signal.SIGTERM)
@@ -136,6 +137,7 @@ class Cell:
         if self.router is not None:
             self.router.close()
             self.router = None
+        self.say("sonrt: stopped")
 
 
 def up(services: list[str], endpoint: str = ROUTER_ENDPOINT) -> int:
@@ -151,6 +153,4 @@ def up(services: list[str], endpoint: str = ROUTER_ENDPOINT) -> int:
         died = cell.watch()
         return 1 if died else 0
     finally:
-        cell.say("sonrt: stopping")
         cell.stop()
-        cell.say("sonrt: stopped")
