@@ -34,6 +34,7 @@ POSE_PERIOD_S = 0.05  # sim time between robot poses in 3D (20 Hz; the plots tak
 PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has moved this far
 MAX_PATH_POINTS = 5000
 LINGER_S = 2.0  # wall time a recording stays open after its job's terminal event
+FLUSH_TIMEOUT_S = 10.0
 STATES_PER_BATCH = 50  # half a second of sim time: what a live viewer lags behind at most
 
 log = logging.getLogger("sonrt.recorder")
@@ -120,8 +121,12 @@ class JobRecording:
 
     def close(self) -> None:
         self.flush()
-        self.rec.flush()
-        self.rec.disconnect()  # finishes the file (footer) and drops the viewer connection
+        try:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:  # the viewer is unreachable: the file is written all the same
+            log.warning("job %s: streaming to the viewer failed: %s", self.job_id, exc)
+        finally:
+            self.rec.disconnect()  # finishes the file (footer) and drops the viewer connection
 
 
 class CellRecorder:

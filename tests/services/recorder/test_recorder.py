@@ -3,6 +3,14 @@ closed a linger time after its last, one file per job, nothing recorded between 
 
 from __future__ import annotations
 
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -10,6 +18,7 @@ from services.perception.geometry import CameraPose
 from services.recorder import rerun_log as paths
 from services.recorder.recorder import CellRecorder, RecorderSettings
 from services.recorder.robot_meshes import RobotMeshes
+from tests.conftest import free_tcp_endpoint
 from tests.services.recorder.conftest import job_events, read_recording
 
 PHASES = ["queued", "scanning", "planning", "final_verification", "succeeded"]
@@ -161,3 +170,55 @@ def test_a_job_id_that_is_not_a_plain_name_records_nothing(recorder, tmp_path):
         recorder.on_event(event)
     assert recorder.active_job is None
     assert not (tmp_path / "escape.rrd").exists()
+
+
+class Receiver:
+    """A real rerun gRPC receiver, `rerun --port P --save FILE`: it takes what a viewer would be sent."""
+
+    def __init__(self, saved: Path):
+        port = int(free_tcp_endpoint().rsplit(":", 1)[1])
+        self.url = f"rerun+http://127.0.0.1:{port}/proxy"
+        self.saved = saved
+        rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+        self.process = subprocess.Popen(
+            [rerun, "--port", str(port), "--save", str(saved)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"},
+        )
+        for line in self.process.stderr:  # ready once it says it listens
+            if "Listening for gRPC connections" in line:
+                break
+        else:
+            raise AssertionError("the rerun receiver did not start")
+        # keep reading its log, so a full pipe never blocks it
+        threading.Thread(target=self.process.stderr.read, daemon=True).start()
+
+    def stop(self) -> Path:
+        """Stop as Ctrl-C does (it finishes the file) and return what it saved."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            self.process.wait(timeout=10)
+        self.process.stderr.close()
+        return self.saved
+
+
+@pytest.fixture
+def receiver(tmp_path):
+    receiver = Receiver(tmp_path / "viewer.rrd")
+    yield receiver
+    receiver.stop()
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the receiver's --save file is the legacy kind
+def test_a_viewer_url_gets_the_same_recording_streamed(tmp_path, cell, robot, camera_pose, scanned, receiver):
+    settings = RecorderSettings(directory=tmp_path / "recordings", connect=receiver.url, linger_s=0.0)
+    recorder = CellRecorder(cell, settings, robot=robot, camera_pose=camera_pose)
+    events = job_events("live", ["queued", "scanning", "succeeded"])
+    recorder.on_event(events[0])
+    for frame in scanned.frames:
+        recorder.on_camera_frame(frame)
+    recorder.on_event(events[1])
+    assert recorder.expire() == tmp_path / "recordings" / "live.rrd"
+    assert read_recording(tmp_path / "recordings" / "live.rrd").rows(paths.RGB) == len(scanned.frames)
+    streamed = read_recording(receiver.stop())
+    assert streamed.recording_id == "live"
+    assert streamed.rows(paths.RGB) == len(scanned.frames)
