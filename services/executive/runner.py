@@ -119,8 +119,9 @@ class JobRunner:
             return accepted
 
     def _check_feasible(self, target: list[TargetToken]) -> None:
-        """Ask the sorter about the last perceived shelf (or the config's book set before any scan)."""
-        current = self._shelf.slots or assumed_shelf(self.config)
+        """Ask the sorter whether the cell's book set can reach the target. Not the last perceived
+        shelf: it goes stale (a person puts a fallen book back); the job plans from its own scan."""
+        current = assumed_shelf(self.config)
         try:
             plan = self.cell.plan(current, target)
         except (DependencyLost, StepFailed) as exc:

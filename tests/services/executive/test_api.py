@@ -189,13 +189,18 @@ def test_sorter_unreachable_at_submit_is_a_503(client, cell):
     assert answer.status_code == 503 and "sorter lost" in answer.json()["error"]
 
 
-def test_infeasible_per_the_sorter_uses_the_last_perceived_shelf(client, runner, cell):
-    client.post("/sort", json={"target": TARGET})
+def test_feasibility_is_checked_on_the_book_set_not_on_a_stale_scan(client, runner, cell):
+    cell.drops = {0: None}  # the first book falls off the shelf: the job fails, the last scan lacks it
+    first = client.post("/sort", json={"target": TARGET}).json()["job_id"]
     finish(runner)
-    cell.plan_reply = Plan(False, (), "three books, four wanted")
-    answer = client.post("/sort", json={"target": ["R", "G", "B", "R", None, None]})
-    assert answer.status_code == 422 and "from R,G,B,_,_,_" in answer.json()["error"]
-    assert "three books, four wanted" in answer.json()["error"]
+    assert client.get(f"/jobs/{first}").json()["state"] == "failed"
+    assert "B" not in client.get("/shelf").json()["slots"]
+    cell.shelf, cell.off_shelf, cell.drops = list(HARD_CASE), [], {}  # someone put it back
+    second = client.post("/sort", json={"target": TARGET})
+    assert second.status_code == 202
+    finish(runner)
+    assert client.get(f"/jobs/{second.json()['job_id']}").json()["state"] == "succeeded"
+    assert cell.plans[0][0] == ("R", "G", "B", None, None, None)  # the book set, asked at the first POST
 
 
 def test_openapi_documents_the_endpoints(client):

@@ -1,0 +1,174 @@
+"""The whole cell as real processes (`sonrt up`: router, sim_arm, perception, sorter, motion, executive)
+on a real Zenoh session with real MuJoCo physics, driven through the REST API like a user.
+
+Only this test reads simulation truth (and disturbs or faults the simulator); the executive never does.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+
+import httpx
+import pytest
+
+from schemas.arm import ArmState
+from schemas.executive import JobEvent, JobRecord
+from schemas.keys import Keys
+from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
+from services.executive.cli_sort import sse_data
+from sonrt.bus import ServiceNode, open_session, request
+from tests.conftest import Launched, free_tcp_endpoint
+
+pytestmark = pytest.mark.e2e
+
+CELL = "e2eexec"
+TARGET = ["R", "G", "B", None, None, None]
+HARD_CASE = ["G", "B", None, "R", None, None]
+JOB_TIMEOUT_S = 600.0
+
+
+class Cell:
+    def __init__(self, api: httpx.Client, node: ServiceNode):
+        self.api, self.node, self.keys = api, node, Keys(CELL)
+
+    def sim(self, key: str, message, reply):
+        return request(self.node.session, key, message, reply, timeout_s=30.0)
+
+    def reset(self, **kwargs) -> list:
+        return self.sim(self.keys.sim_reset, SimReset(**kwargs), LayoutReply).layout
+
+    def truth(self) -> list:
+        return self.sim(self.keys.sim_truth, SimTruthRequest(), SimTruth).layout
+
+    def start(self, target=TARGET) -> str:
+        answer = self.api.post("/sort", json={"target": target})
+        assert answer.status_code == 202, answer.text
+        return answer.json()["job_id"]
+
+    def follow(self, job_id: str, on_event=None) -> JobRecord:
+        """Read the job's SSE stream to its end, calling `on_event` for each event; return the record."""
+        with self.api.stream("GET", f"/jobs/{job_id}/events", timeout=httpx.Timeout(10.0, read=JOB_TIMEOUT_S)) as stream:
+            for data in sse_data(stream.iter_lines()):
+                if on_event is not None:
+                    on_event(JobEvent.model_validate_json(data))
+        return JobRecord.model_validate(self.api.get(f"/jobs/{job_id}").json())
+
+    def sort(self, target=TARGET, on_event=None) -> JobRecord:
+        return self.follow(self.start(target), on_event)
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    endpoint = free_tcp_endpoint()
+    port = int(free_tcp_endpoint().rsplit(":", 1)[1])
+    env = {
+        "SONRT_CELL": CELL,
+        "SONRT_API_PORT": str(port),
+        "SONRT_EXECUTIVE_DB": str(tmp_path_factory.mktemp("executive") / "jobs.sqlite3"),
+        "SONRT_DEPENDENCY_TIMEOUT_S": "20",
+    }
+    launched = Launched(["up", "--listen", endpoint], env=env)
+    try:
+        launched.expect(r"all services up", timeout_s=300)
+        node = ServiceNode("e2e", session=open_session(connect=[endpoint]), cell=CELL)
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as api:
+            yield Cell(api, node)
+        node.close()
+    finally:
+        launched.stop()
+
+
+def test_the_papers_hard_case_sorts_in_the_minimal_three_moves(cell):
+    cell.reset(layout=HARD_CASE)
+    job = cell.sort()
+    assert job.state == "succeeded", job.error
+    assert job.moves_done == 3 and job.replans == 0
+    assert job.initial_shelf == HARD_CASE and job.final_shelf == TARGET
+    assert cell.truth() == TARGET
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_seeded_random_layouts_end_sorted(cell, seed):
+    layout = cell.reset(seed=seed)
+    job = cell.sort()
+    assert job.state == "succeeded", f"{layout}: {job.error}"
+    assert job.initial_shelf == layout
+    assert cell.truth() == TARGET
+
+
+def test_a_person_moving_a_book_mid_job_is_noticed_and_replanned(cell):
+    cell.reset(layout=HARD_CASE)
+    disturbed: list[list] = []
+
+    def person(event: JobEvent) -> None:
+        # after the first move (B 1->2) the shelf is G,_,B,R,_,_: R goes from slot 3 to slot 5
+        if event.kind == "move" and event.move.index == 0:
+            disturbed.append(cell.sim(cell.keys.sim_disturb, SimDisturb(src=3, dst=5), LayoutReply).layout)
+
+    job = cell.sort(on_event=person)
+    assert disturbed == [["G", None, "B", None, None, "R"]]
+    assert job.state == "succeeded", job.error
+    assert job.replans >= 1
+    assert cell.truth() == TARGET
+
+
+def test_a_book_slipping_in_transit_is_detected_and_the_job_agrees_with_truth(cell):
+    cell.reset(layout=HARD_CASE)
+    assert cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=True), FaultReply).slip_next_grasp
+    events: list[JobEvent] = []
+    job = cell.sort(on_event=events.append)
+    truth = cell.truth()
+    # noticed as a failed grasp (the lift check), a re-plan (place check), or a failure that says where the book went
+    noticed = [e.reason for e in events if re.search(r"grasp \d failed|re-planning|left the shelf", e.reason)]
+    assert noticed, [e.reason for e in events]
+    if job.state == "succeeded":
+        assert truth == TARGET
+    else:
+        assert job.state == "failed" and job.error and truth != TARGET
+    cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=False), FaultReply)
+
+
+def test_bad_input_while_busy_gets_4xx_and_the_running_job_is_undisturbed(cell):
+    cell.reset(layout=HARD_CASE)
+    job_id = cell.start()
+    bad = [
+        cell.api.post("/sort", content=b'{"target": [', headers={"content-type": "application/json"}),
+        cell.api.post("/sort", json={"target": ["R", "G", "B"]}),
+        cell.api.post("/sort", json={"target": ["R", "G", "Y", None, None, None]}),
+        cell.api.post("/sort", json={"target": TARGET}),
+    ]
+    assert [a.status_code for a in bad] == [400, 422, 422, 409]
+    assert all(a.json()["error"] for a in bad)
+    job = cell.follow(job_id)
+    assert job.state == "succeeded", job.error
+    assert cell.truth() == TARGET
+    infeasible = cell.api.post("/sort", json={"target": ["R", "R", "B", None, None, None]})
+    assert infeasible.status_code == 422 and "sorter" in infeasible.json()["error"]
+
+
+def test_cancel_mid_job_leaves_the_arm_stopped_and_the_job_cancelled(cell):
+    cell.reset(layout=HARD_CASE)
+    job_id = cell.start()
+
+    def cancel_at_first_grasp(event: JobEvent) -> None:
+        if event.to_phase == "grasping" and event.kind == "transition":
+            assert cell.api.post(f"/jobs/{job_id}/cancel").status_code == 202
+
+    job = cell.follow(job_id, cancel_at_first_grasp)
+    assert job.state == "cancelled"
+    states: list[ArmState] = []
+    got = threading.Event()
+
+    def on_state(state: ArmState) -> None:
+        states.append(state)
+        if len(states) >= 10:
+            got.set()
+
+    cell.node.subscribe(cell.keys.arm_state, ArmState, on_state)
+    assert got.wait(30)
+    assert max(abs(v) for s in states[-5:] for v in s.dq) < 1e-2
+    history = cell.api.get(f"/jobs/{job_id}/events")
+    phases = [json.loads(line[6:])["to_phase"] for line in history.text.splitlines() if line.startswith("data: ")]
+    assert phases[-1] == "cancelled" and "placing" not in phases
