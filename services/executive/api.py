@@ -2,7 +2,8 @@
 
 Every error answer is `{"error": "<what is wrong>"}`: 400 for a body that is not JSON, 422 for a
 target the cell cannot reach, 404 for an unknown job, 409 while another job is active, 503 when the
-sorter cannot be asked. OpenAPI docs are at /docs.
+sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording` serves the recorder's
+.rrd file of a job.
 """
 
 from __future__ import annotations
@@ -11,10 +12,11 @@ from typing import Iterator
 
 from fastapi import FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 
 from schemas.executive import ApiError, Health, JobEvent, JobList, JobRecord, ShelfView, SortAccepted, SortRequest
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
+from services.recorder.files import recording_path
 
 _ERRORS = {
     400: {"model": ApiError, "description": "the body is not valid JSON"},
@@ -108,6 +110,21 @@ def create_app(runner: JobRunner) -> FastAPI:
             return _error(404, f"no job {job_id!r}")
         except AlreadyFinished as exc:
             return _error(409, str(exc))
+
+    @app.get(
+        "/jobs/{job_id}/recording",
+        responses={404: _ERRORS[404], 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
+    )
+    def recording(job_id: str):
+        """The job's rerun recording (written by the recorder service); open it with `sonrt view`."""
+        try:
+            runner.get(job_id)
+            path = recording_path(job_id)
+        except (NotFound, ValueError):
+            return _error(404, f"no job {job_id!r}")
+        if not path.is_file():
+            return _error(404, f"job {job_id} has no recording (is the recorder running?)")
+        return FileResponse(path, media_type="application/octet-stream", filename=path.name)
 
     @app.get("/shelf", response_model=ShelfView)
     def shelf():

@@ -3,17 +3,18 @@
 No Zenoh here: `zenoh_cell.ZenohCell` is the real cell, tests use a fake one. The procedure:
 
 1. scan both rows (view pose, capture), plan with the sorter;
-2. per move: move to the pick, grasp, verify the grasp (the gripper width must match a book of that
-   class, and the book must still be held after the lift; a failed grasp is retried from a fresh
-   look at the slot, a bounded number of times), move to the place (checking on the way that the
-   book is still in the hand), place, look at the whole shelf again;
-3. a perceived shelf that differs from the expected one (a book dropped into another slot, a person
-   moved one) is re-planned from what was perceived, a bounded number of times; a book that is no
-   longer on the shelf fails the job and says so;
+2. per move: pick (one motion: approach, close, lift, retreat), verify the grasp (the hand closed on
+   an object, and after the lift the gripper is still as wide as a book of that class; a failed grasp
+   is retried from a fresh look at the slot, a bounded number of times), place, look at the whole
+   shelf again;
+3. a perceived shelf that differs from the expected one (a book dropped in transit into another slot,
+   a person moved one) is re-planned from what was perceived, a bounded number of times; a book that
+   is no longer on the shelf fails the job and says so;
 4. the job succeeds only when the last scan equals the target.
 
-Cancellation is checked before and after every step (the cell's `stop()` aborts a motion in flight);
-a dependency that disappears pauses the job until it is back, or fails it after a bounded time.
+Cancellation is checked before and after every step (the cell's `stop()` aborts a motion in flight
+where the robot allows it); a dependency that disappears pauses the job until it is back, or fails it
+after a bounded time; on resuming a pick or a place the hand is asked what it holds first.
 """
 
 from __future__ import annotations

@@ -203,6 +203,19 @@ def test_feasibility_is_checked_on_the_book_set_not_on_a_stale_scan(client, runn
     assert cell.plans[0][0] == ("R", "G", "B", None, None, None)  # the book set, asked at the first POST
 
 
+def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(client, runner, tmp_path, monkeypatch):
+    monkeypatch.setenv("SONRT_RECORDINGS_DIR", str(tmp_path / "recordings"))
+    job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    finish(runner)
+    missing = client.get(f"/jobs/{job_id}/recording")
+    assert missing.status_code == 404 and "no recording" in missing.json()["error"]
+    (tmp_path / "recordings").mkdir()
+    (tmp_path / "recordings" / f"{job_id}.rrd").write_bytes(b"RRF2 recording")
+    answer = client.get(f"/jobs/{job_id}/recording")
+    assert answer.status_code == 200 and answer.content == b"RRF2 recording"
+    assert client.get("/jobs/nope/recording").status_code == 404
+
+
 def test_openapi_documents_the_endpoints(client):
     paths = client.get("/openapi.json").json()["paths"]
-    assert {"/sort", "/jobs", "/jobs/{job_id}", "/jobs/{job_id}/events", "/jobs/{job_id}/cancel", "/shelf", "/health"} <= set(paths)
+    assert {"/sort", "/jobs", "/jobs/{job_id}", "/jobs/{job_id}/events", "/jobs/{job_id}/cancel", "/jobs/{job_id}/recording", "/shelf", "/health"} <= set(paths)
