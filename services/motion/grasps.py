@@ -17,7 +17,7 @@ from schemas.config import BookConfig, ShelfConfig
 
 # How far the fingertips reach past the book's front face when grasping [m]: deep enough for the
 # pads to hold, shallow enough that the hand's body stays outside the shelf.
-FINGER_INSERTION = 0.03
+FINGER_INSERTION = 0.02
 # How far a book is raised off its board before it slides out, and carried in before it goes down [m].
 LIFT = 0.015
 # Height of the book's bottom above the board when it is released [m]: it drops this far.
