@@ -3,7 +3,8 @@
 The step follows pinocchio's `examples/inverse-kinematics.py` (Jlog6-corrected frame Jacobian,
 log6 error), with the damping growing with the error so that far-away starts take cautious
 steps and near-converged ones take Gauss-Newton steps. Joint limits are enforced by clamping
-after every step; restarts come first from the seed, then from random in-limit configurations.
+after every step, with the joints held at a limit left out of the next step; restarts come first
+from the seed, then from random in-limit configurations.
 """
 
 from __future__ import annotations
