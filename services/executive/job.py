@@ -218,13 +218,15 @@ class SortJob:
         self._on_scan = on_scan
         self._clock = clock
         self._cancel = threading.Event()
+        self._cancel_reason = "cancelled by request"
         self._last_row: int | None = None
         self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
         self.record = JobRecord(job_id=job_id, state="queued", phase="queued", target=list(target), created_at=clock())
         self.machine = JobMachine(job_id, self._on_event, clock)
 
     # control from other threads
-    def cancel(self) -> None:
+    def cancel(self, reason: str = "cancelled by request") -> None:
+        self._cancel_reason = reason
         self._cancel.set()
         self.cell.stop()
 
@@ -457,7 +459,7 @@ class SortJob:
 
     def _checkpoint(self) -> None:
         if self.cancel_requested:
-            raise Cancelled(f"cancelled by request during {self.machine.phase}")
+            raise Cancelled(f"{self._cancel_reason} during {self.machine.phase}")
 
     def _pause(self, phase: str, lost: DependencyLost) -> None:
         self.cell.stop()

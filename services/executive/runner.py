@@ -202,7 +202,7 @@ class JobRunner:
         with self._lock:
             job = self._job
         if job is not None and not job.machine.finished:
-            job.cancel()
+            job.cancel("cancelled: the executive is stopping")
         self.wait(timeout_s)
 
     # from the job thread

@@ -172,6 +172,18 @@ def test_a_job_left_running_by_a_crashed_executive_is_marked_failed(tmp_path, ce
     crashed.close()
 
 
+def test_stopping_the_executive_cancels_the_active_job_and_says_why(tmp_path, cell):
+    gate = Gate("pick 1")
+    cell.on_call = gate
+    cell.stop = gate.opened.set  # the motion in flight ends when the cancel stops the arm
+    runner = JobRunner(cell, load_cell_config(), JobStore(tmp_path / "jobs.sqlite3"), DEPENDENCIES)
+    job_id = runner.submit(TARGET).job_id
+    assert gate.reached.wait(WAIT_S)
+    runner.close(timeout_s=WAIT_S)
+    job = runner.get(job_id)
+    assert job.state == "cancelled" and job.error.startswith("cancelled: the executive is stopping during")
+
+
 def test_health_lists_the_dependencies(client, cell):
     assert client.get("/health").json() == {"ok": True, "alive": dict.fromkeys(DEPENDENCIES, True), "active_job": None}
     cell.missing = {"motion"}
