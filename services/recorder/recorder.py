@@ -15,6 +15,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import rerun as rr
@@ -141,7 +142,7 @@ class CellRecorder:
         settings: RecorderSettings,
         robot: RobotMeshes | None = None,
         camera_pose: CameraPose | None = None,
-        clock=time.monotonic,
+        clock: Callable[[], float] = time.monotonic,
     ):
         self.cell = cell
         self.settings = settings
@@ -189,40 +190,32 @@ class CellRecorder:
             return self._close()
         return None
 
-    def _recording(self) -> JobRecording | None:
-        self._expire()
-        return self._job
+    def _to_job(self, record: Callable[[JobRecording], None]) -> None:
+        """Hand a message to the open recording; between jobs it is not recorded."""
+        with self._lock:
+            self._expire()
+            if self._job is not None:
+                record(self._job)
 
     def on_arm_state(self, state: ArmState) -> None:
         with self._lock:
             self.sim_time = state.sim_time
-            if (job := self._recording()) is not None:
-                job.arm_state(state)
+        self._to_job(lambda job: job.arm_state(state))
 
     def on_camera_frame(self, frame: CameraFrame) -> None:
-        with self._lock:
-            if (job := self._recording()) is not None:
-                job.camera_frame(frame, self._camera_pose)
+        self._to_job(lambda job: job.camera_frame(frame, self._camera_pose))
 
     def on_detections(self, detections: Detections) -> None:
-        with self._lock:
-            if (job := self._recording()) is not None:
-                job.detections(detections)
+        self._to_job(lambda job: job.detections(detections))
 
     def on_masks(self, masks: SegmentationMasks) -> None:
-        with self._lock:
-            if (job := self._recording()) is not None:
-                job.masks(masks)
+        self._to_job(lambda job: job.masks(masks))
 
     def on_trajectory(self, trajectory: JointTrajectory) -> None:
-        with self._lock:
-            if (job := self._recording()) is not None:
-                job.trajectory(trajectory, self.sim_time)
+        self._to_job(lambda job: job.trajectory(trajectory, self.sim_time))
 
     def on_shelf_state(self, shelf: ShelfState) -> None:
-        with self._lock:
-            if (job := self._recording()) is not None:
-                job.shelf_state(shelf, self.sim_time)
+        self._to_job(lambda job: job.shelf_state(shelf, self.sim_time))
 
     def _close(self) -> Path:
         job = self._job

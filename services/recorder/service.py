@@ -8,6 +8,7 @@ and motion's trajectories; writes `$SONRT_RECORDINGS_DIR/<job_id>.rrd` per job a
 
 from __future__ import annotations
 
+import functools
 import os
 import queue
 import threading
@@ -19,7 +20,8 @@ from schemas.executive import JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
 from services.recorder.files import recordings_dir
 from services.recorder.recorder import CellRecorder, RecorderSettings
-from sonrt.bus import RequestFailed
+from schemas.common import Message
+from sonrt.bus import RequestFailed, decode
 from sonrt.config import load_cell_config
 
 RERUN_CONNECT_ENV = "SONRT_RERUN_CONNECT"
@@ -35,9 +37,10 @@ def settings_from_env() -> RecorderSettings:
 def setup(node) -> Callable[[], None]:
     recorder = CellRecorder(load_cell_config(), settings_from_env())
     keys = node.keys
-    # Subscriber callbacks only queue: a callback that logs a 2 MB frame would hold up Zenoh's receive
-    # threads, and a congested subscriber loses samples. One thread records, in arrival order.
-    inbox: queue.Queue[tuple[Callable[[Any], None], Any] | None] = queue.Queue()
+    # Zenoh callbacks only queue the raw sample: a callback that decodes a 2 MB frame, let alone logs it,
+    # holds up the receive path, and a subscriber that falls behind loses samples (publishers drop on
+    # congestion). One thread decodes, validates (as ServiceNode.subscribe does) and records, in arrival order.
+    inbox: queue.Queue[Callable[[], None] | None] = queue.Queue()
     # The perceived shelf is a query, not a stream: ask when a phase that scans has ended (the scan
     # reply, and so perception's update, came before that event), off the recording thread.
     shelf_queries = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recorder:shelf")
@@ -52,7 +55,7 @@ def setup(node) -> Callable[[], None]:
         if last_shelf.get(job_id) != shelf:
             last_shelf.clear()
             last_shelf[job_id] = shelf
-            inbox.put((recorder.on_shelf_state, shelf))
+            inbox.put(functools.partial(recorder.on_shelf_state, shelf))
 
     def on_event(event: JobEvent) -> None:
         recorder.on_event(event)
@@ -68,14 +71,22 @@ def setup(node) -> Callable[[], None]:
                 continue
             if item is None:
                 return
-            handler, message = item
             try:
-                handler(message)
+                item()
             except Exception:  # one message that cannot be recorded must not end the recording
-                node.log.exception("recording a %s failed", type(message).__name__)
+                node.log.exception("recording failed")
+
+    def record_sample(handler: Callable[[Any], None], model: type[Message], payload: bytes, encoding: str) -> None:
+        try:
+            message = decode(payload, encoding, model)
+        except ValueError as exc:
+            node.log.warning("dropped a sample: %s", exc)
+            return
+        handler(message)
 
     worker = threading.Thread(target=record, name="recorder:record", daemon=True)
     worker.start()
+    subscribers: list = []
     for key, model, handler in (
         (keys.executive_events, JobEvent, on_event),
         (keys.arm_state, ArmState, recorder.on_arm_state),
@@ -84,10 +95,19 @@ def setup(node) -> Callable[[], None]:
         (keys.perception_masks, SegmentationMasks, recorder.on_masks),
         (keys.motion_trajectories, JointTrajectory, recorder.on_trajectory),
     ):
-        node.subscribe(key, model, lambda message, handler=handler: inbox.put((handler, message)))
+        subscribers.append(
+            node.session.declare_subscriber(
+                key,
+                lambda sample, handler=handler, model=model: inbox.put(
+                    functools.partial(record_sample, handler, model, sample.payload.to_bytes(), str(sample.encoding))
+                ),
+            )
+        )
     node.log.info("recording jobs to %s", recorder.settings.directory.resolve())
 
     def cleanup() -> None:
+        for subscriber in subscribers:
+            subscriber.undeclare()
         shelf_queries.shutdown(wait=True, cancel_futures=True)
         inbox.put(None)
         worker.join()

@@ -4,6 +4,7 @@ opens a recording with the rerun SDK's own RRD reader."""
 from __future__ import annotations
 
 import os
+import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 from rerun.chunk import RrdReader  # noqa: E402
+from rerun_bindings import check_for_rrd_footer  # noqa: E402
 
 from schemas.arm import ArmState, CameraFrame, CaptureRequest, JointTrajectory  # noqa: E402
 from schemas.executive import JobEvent  # noqa: E402
@@ -131,3 +133,16 @@ def read_recording(path: Path) -> Recording:
         for name in components:
             entity.columns[name].extend(batch.column(name).to_pylist())
     return Recording(store.recording_id, len(reader.blueprints()), dict(entities))
+
+
+def wait_until(condition, what: str, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"{what} within {timeout_s} s"
+        time.sleep(0.05)  # polling a file: there is no event to wait on
+
+
+def finished_recording(path: Path) -> Recording:
+    """The recording once it is complete: the recorder closed it and rerun wrote its footer."""
+    wait_until(lambda: path.is_file() and check_for_rrd_footer(path), f"{path} was not finished")
+    return read_recording(path)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -10,11 +9,9 @@ import zenoh
 
 from schemas.keys import Keys
 from services.recorder import rerun_log as paths
-from rerun_bindings import check_for_rrd_footer
-
 from sonrt.bus import alive_services, encode
 from tests.conftest import running_cell
-from tests.services.recorder.conftest import Recording, job_events, read_recording
+from tests.services.recorder.conftest import finished_recording, job_events, wait_until
 
 pytestmark = pytest.mark.e2e
 CELL = "recordertest"
@@ -35,19 +32,6 @@ def put(session, key: str, message) -> None:
     """Publish as a driver that must not lose a sample does (a burst of 2 MB frames overflows Drop)."""
     payload, encoding = encode(message)
     session.put(key, payload, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
-
-
-def wait_until(condition, what: str, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, f"{what} within {timeout_s} s"
-        time.sleep(0.05)  # polling a file: there is no event to wait on
-
-
-def finished_recording(path: Path) -> Recording:
-    """The recording once it is complete: the recorder closed it and rerun wrote its footer."""
-    wait_until(lambda: path.is_file() and check_for_rrd_footer(path), f"{path} was not finished")
-    return read_recording(path)
 
 
 def test_a_job_on_the_bus_becomes_its_recording(recordings, scanned):

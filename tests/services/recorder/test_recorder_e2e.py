@@ -1,0 +1,78 @@
+"""A real job on the whole cell (`sonrt up`, a sort posted to the executive's REST API) and its recording:
+it exists, loads with rerun's reader, holds the expected entities and one frame per scan the job made."""
+
+from __future__ import annotations
+
+import io
+import socket
+
+import httpx
+import pytest
+
+from schemas.executive import JobRecord
+from schemas.keys import Keys
+from schemas.sim import LayoutReply, SimReset
+from services.executive.cli_sort import follow
+from services.recorder import rerun_log as paths
+from services.recorder.files import recording_path
+from sonrt.bus import request
+from tests.conftest import running_cell
+from tests.services.recorder.conftest import finished_recording
+
+pytestmark = pytest.mark.e2e
+CELL = "recordere2e"
+LAYOUT = ["G", "B", None, "R", None, None]  # the paper's hard case: three moves
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def sorted_job(tmp_path_factory):
+    """(job record, its recording path) of one sort of LAYOUT into the default target."""
+    directory = tmp_path_factory.mktemp("e2e")
+    port = free_port()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("SONRT_API_PORT", str(port))
+        patch.setenv("SONRT_EXECUTIVE_DB", str(directory / "jobs.sqlite3"))
+        patch.setenv("SONRT_RECORDINGS_DIR", str(directory / "recordings"))
+        with running_cell(["sim_arm", "perception", "sorter", "motion", "executive", "recorder"], CELL) as session:
+            assert request(session, Keys(CELL).sim_reset, SimReset(layout=LAYOUT), LayoutReply, 30).layout == LAYOUT
+            with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as client:
+                answer = client.post("/sort", json={})
+                assert answer.status_code == 202, answer.text
+                job_id = answer.json()["job_id"]
+                follow(client, job_id, io.StringIO())  # returns when the job's event stream ends
+                job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
+            # the recorder closes the file a linger time after the last event, with the cell still up
+            recording = finished_recording(recording_path(job_id, directory / "recordings"))
+    return job, recording
+
+
+def test_the_job_succeeded_with_scans(sorted_job):
+    job, _ = sorted_job
+    assert job.state == "succeeded", job.error
+    assert job.moves_done == 3 and job.scans >= 2
+
+
+def test_the_recording_holds_one_frame_per_scan(sorted_job):
+    job, recording = sorted_job
+    assert recording.recording_id == job.job_id and recording.blueprints == 1
+    for entity in (paths.RGB, paths.DEPTH, paths.CAMERA, paths.DETECTIONS_2D, paths.DETECTIONS_3D, paths.SEGMENTATION):
+        assert recording.rows(entity) == job.scans, entity
+
+
+def test_the_recording_holds_the_robot_the_plots_the_shelf_and_the_job_log(sorted_job):
+    job, recording = sorted_job
+    assert recording.rows(f"{paths.ROBOT}/panda_hand_0") > 0
+    assert recording.rows(paths.JOINT_PLOT) == recording.rows(paths.GRIPPER_PLOT) > 100 * job.robot_motion_s * 0.9
+    assert recording.entities[paths.SHELF_SLOTS].static
+    perceived = recording.entities[paths.SHELF_PERCEIVED].columns["Boxes3D:labels"]
+    assert perceived[-1] == ["R", "G", "B"]  # the last perceived shelf is the target
+    lines = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
+    assert lines[0].startswith("queued -> scanning")
+    assert lines[-1].startswith("final_verification -> succeeded")
+    assert sum(line.startswith("move ") for line in lines) == job.moves_done
