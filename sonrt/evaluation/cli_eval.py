@@ -80,7 +80,7 @@ def _trial_line(r: TrialRecord, results: CampaignResults) -> str:
     s = results.summary
     verdict = {"success": "ok", "failure": "FAILED", "silent_failure": "SILENT FAILURE"}[r.outcome]
     return (
-        f"trial {r.spec.index + 1:3d}/{results.settings.trials} {r.spec.fault:<7} {shelf_text(r.initial_truth):<11} -> "
+        f"trial #{r.spec.index:<3d} ({len(results.trials)}/{results.settings.trials}) {r.spec.fault:<7} {shelf_text(r.initial_truth):<11} -> "
         f"{verdict:<14} job {r.job_state or '-':<9} truth {shelf_text(r.final_truth):<11} moves {r.moves_done} "
         f"(min {r.lower_bound}) replans {r.replans} retries {r.grasp_retries} wall {r.wall_s:5.1f} s"
         f"   [{s.overall.successes}/{s.trials} ok]" + (f"\n    {r.reason}" if r.reason else "")

@@ -70,10 +70,14 @@ def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.1f}%"
 
 
-def _spread(s: Spread, unit: str, digits: int = 1) -> str:
+def _spread(s: Spread, unit: str = "", digits: int = 1) -> str:
     if not s.count:
         return "-"
-    return f"median {s.median:.{digits}f} {unit}, mean {s.mean:.{digits}f}, p90 {s.p90:.{digits}f}, max {s.max:.{digits}f} (n={s.count})"
+    unit = f" {unit}" if unit else ""
+    return (
+        f"median {s.median:.{digits}f}{unit}, mean {s.mean:.{digits}f}, p90 {s.p90:.{digits}f}, "
+        f"max {s.max:.{digits}f} (n={s.count})"
+    )
 
 
 def report_markdown(results: CampaignResults) -> str:
@@ -134,8 +138,8 @@ def report_markdown(results: CampaignResults) -> str:
         f"- wall time per trial (POST /sort to the job's end): {_spread(s.wall_s, 's')}",
         f"- robot motion time per trial (sim): {_spread(s.robot_motion_s, 's')}",
         f"- robot motion time per move (sim): {_spread(s.move_motion_s, 's')}",
-        f"- re-plans per trial: {_spread(s.replans, '', 2)}; total {s.replans.total:.0f}",
-        f"- grasp retries per trial: {_spread(s.grasp_retries, '', 2)}; total {s.grasp_retries.total:.0f}",
+        f"- re-plans per trial: {_spread(s.replans, digits=2)}; total {s.replans.total:.0f}",
+        f"- grasp retries per trial: {_spread(s.grasp_retries, digits=2)}; total {s.grasp_retries.total:.0f}",
         f"- trials that needed a scan-only job first (POST /sort refused from the executive's stale last scan): {s.look_jobs}",
         "",
         "## Plots",
@@ -148,7 +152,7 @@ def report_markdown(results: CampaignResults) -> str:
     for f in s.failures:
         loud = "**SILENT** " if f.outcome == "silent_failure" else ""
         lines.append(
-            f"- {loud}trial {f.index} ({FAULT_LABELS[f.fault]}), job `{f.job_id}`: {f.reason}; "
+            f"- {loud}trial #{f.index} ({FAULT_LABELS[f.fault]}), job `{f.job_id}`: {f.reason}; "
             f"recording: {_recording(f.recording)}"
         )
         if f.timeline:

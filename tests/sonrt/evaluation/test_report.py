@@ -46,7 +46,7 @@ def test_report_states_rates_paper_and_every_failure():
     assert "| clean | 1/1 = 100.0% |" in text and "| grasp slips, fault applied in 1 | 0/1 = 0.0% |" in text
     assert "9/10 = 90.0%" in text and "96%" in text  # the paper's claim and what its own count gives
     assert "SILENT FAILURE" not in text and "silent failures (job `succeeded`, truth differs): **0**" in text
-    assert "trial 2 (grasp slips), job `job2`: job failed: book(s) G left the shelf" in text
+    assert "trial #2 (grasp slips), job `job2`: job failed: book(s) G left the shelf" in text
     assert "`/nowhere/job2.rrd` (not written" in text
     assert "a person moved R 5->0" in text
     assert "  2. failed: book(s) G left the shelf" in text  # the failed job's own account
@@ -55,7 +55,7 @@ def test_report_states_rates_paper_and_every_failure():
 def test_a_silent_failure_is_reported_loudly_and_an_early_stop_is_said():
     text = report_markdown(results([record(0), record(1, truth=["G", "R", "B", None, None, None])], complete=False))
     assert "## !!! 1 SILENT FAILURE(S)" in text
-    assert "- **SILENT** trial 1 (clean)" in text
+    assert "- **SILENT** trial #1 (clean)" in text
     assert "INCOMPLETE" in text
 
 
