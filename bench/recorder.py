@@ -61,7 +61,10 @@ def main() -> None:
     size = path.stat().st_size
 
     mean_state = statistics.fmean(state_s)
-    print(f"arm state:   {mean_state * 1e6:7.0f} us mean, {max(state_s) * 1e3:5.1f} ms max ({len(states)} states, 100 Hz)")
+    print(
+        f"arm state:   {mean_state * 1e6:7.0f} us mean, {max(state_s) * 1e3:5.1f} ms max"
+        f" ({len(states)} states, 100 Hz)"
+    )
     print(f"             keeps up with {0.01 / mean_state:5.1f}x real time of arm state on one core")
     print(f"camera frame: {statistics.fmean(frame_s) * 1e3:6.1f} ms mean (640x480 RGB + depth, FK pose)")
     print(f"detections:   {statistics.fmean(detections_s) * 1e3:6.2f} ms mean")

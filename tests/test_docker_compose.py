@@ -99,7 +99,8 @@ def test_depends_on_waits_for_healthy_services_without_cycles(services):
     executive = services["executive"]["depends_on"]
     for dependency in DEPENDENCIES:
         assert executive[dependency] == {"condition": "service_healthy"}
-    assert not any("recorder" in entry.get("depends_on", {}) for entry in services.values()), "nothing needs the recorder"
+    needing_recorder = [name for name, entry in services.items() if "recorder" in entry.get("depends_on", {})]
+    assert needing_recorder == [], "nothing may wait for the recorder"
 
     def reaches(start: str, seen: tuple[str, ...] = ()) -> None:
         assert start not in seen, f"depends_on cycle: {' -> '.join((*seen, start))}"
@@ -121,7 +122,7 @@ def test_recordings_are_a_volume_the_recorder_writes_and_the_executive_reads(res
     def mounts(entry) -> dict[str, tuple[str, str]]:
         found = {}
         for volume in entry.get("volumes", []):
-            source, target, *mode = volume.split(":") if isinstance(volume, str) else (volume["source"], volume["target"])
+            source, target, *mode = volume.split(":")
             found[target] = (source, mode[0] if mode else "rw")
         return found
 

@@ -15,7 +15,9 @@ from pathlib import Path
 
 from services.recorder.files import recording_path, recordings_dir
 
-VIEWER_HINT = "install rerun-sdk==0.41.0 (it provides the `rerun` viewer command), or copy the file to a machine that has it"
+VIEWER_HINT = (
+    "install rerun-sdk==0.41.0 (it provides the `rerun` viewer command), or copy the file to a machine that has it"
+)
 
 
 def viewer_command(path: Path) -> list[str] | None:

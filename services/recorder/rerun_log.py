@@ -74,7 +74,8 @@ def log_scene(rec: rr.RecordingStream, cell: CellConfig, robot: RobotMeshes) -> 
         if link.mesh is not None:
             rec.log(path, rr.Asset3D(path=link.mesh, albedo_factor=[0.85, 0.85, 0.88, 1.0]), static=True)
         else:
-            rec.log(path, rr.Boxes3D(half_sizes=[link.half_size], colors=[(60, 60, 60)], fill_mode="solid"), static=True)
+            box = rr.Boxes3D(half_sizes=[link.half_size], colors=[(60, 60, 60)], fill_mode="solid")
+            rec.log(path, box, static=True)
     parts = cell.shelf.boxes()
     rec.log(
         SHELF_STRUCTURE,

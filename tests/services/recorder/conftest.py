@@ -4,6 +4,7 @@ opens a recording with the rerun SDK's own RRD reader."""
 from __future__ import annotations
 
 import os
+import re
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ from schemas.executive import JobEvent  # noqa: E402
 from schemas.perception import Detections, SegmentationMasks, ShelfState  # noqa: E402
 from schemas.sim import SimSettings  # noqa: E402
 from services.motion.trajectory import Limits, joint_motion  # noqa: E402
+from services.recorder import rerun_log as paths  # noqa: E402
 from services.perception.pipeline import Perception  # noqa: E402
 from services.perception.segmentation import load_color_dictionary  # noqa: E402
 from services.perception.slots import ShelfTracker  # noqa: E402
@@ -114,6 +116,16 @@ class Recording:
 
     def rows(self, entity: str) -> int:
         return self.entities[entity].rows if entity in self.entities else 0
+
+
+TRANSITION_LINE = re.compile(r"^\w+ -> \w+ \[\w+\]: ")
+
+
+def transition_lines(recording: Recording) -> list[str]:
+    """The job log's state machine transitions, in the order they were recorded. Other lines (shelf states,
+    trajectories) come from other keys, which Zenoh may deliver in another order than they were sent."""
+    texts = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
+    return [t for t in texts if TRANSITION_LINE.match(t)]
 
 
 def read_recording(path: Path) -> Recording:

@@ -17,7 +17,7 @@ from services.recorder import rerun_log as paths
 from services.recorder.files import recording_path
 from sonrt.bus import request
 from tests.conftest import running_cell
-from tests.services.recorder.conftest import finished_recording
+from tests.services.recorder.conftest import finished_recording, transition_lines
 
 pytestmark = pytest.mark.e2e
 CELL = "recordere2e"
@@ -72,7 +72,8 @@ def test_the_recording_holds_the_robot_the_plots_the_shelf_and_the_job_log(sorte
     assert recording.entities[paths.SHELF_SLOTS].static
     perceived = recording.entities[paths.SHELF_PERCEIVED].columns["Boxes3D:labels"]
     assert perceived[-1] == ["R", "G", "B"]  # the last perceived shelf is the target
+    transitions = transition_lines(recording)
+    assert transitions[0].startswith("queued -> scanning")
+    assert transitions[-1].startswith("final_verification -> succeeded")
     lines = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
-    assert lines[0].startswith("queued -> scanning")
-    assert lines[-1].startswith("final_verification -> succeeded")
     assert sum(line.startswith("move ") for line in lines) == job.moves_done

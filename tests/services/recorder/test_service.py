@@ -11,7 +11,7 @@ from schemas.keys import Keys
 from services.recorder import rerun_log as paths
 from sonrt.bus import alive_services, encode
 from tests.conftest import running_cell
-from tests.services.recorder.conftest import finished_recording, job_events, wait_until
+from tests.services.recorder.conftest import finished_recording, job_events, transition_lines, wait_until
 
 pytestmark = pytest.mark.e2e
 CELL = "recordertest"
@@ -56,8 +56,9 @@ def test_a_job_on_the_bus_becomes_its_recording(recordings, scanned):
     assert recording.rows(paths.DETECTIONS_3D) == recording.rows(paths.SEGMENTATION) == len(scanned.frames)
     assert recording.rows(paths.PLANNED_PATH) == len(scanned.trajectories)
     assert recording.rows(paths.JOINT_PLOT) == len(scanned.states)
-    texts = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
-    assert texts[-1] == "final_verification -> succeeded [succeeded]: final_verification done"
+    transitions = transition_lines(recording)
+    assert len(transitions) == len(events)
+    assert transitions[-1] == "final_verification -> succeeded [succeeded]: final_verification done"
 
 
 def test_a_bad_sample_is_dropped_and_the_recorder_keeps_recording(recordings):
@@ -67,6 +68,5 @@ def test_a_bad_sample_is_dropped_and_the_recorder_keeps_recording(recordings):
     for event in events:
         put(session, KEYS.executive_events, event)
     recording = finished_recording(directory / "bus2.rrd")
-    texts = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
-    assert texts[-1] == "scanning -> cancelled [cancelled]: scanning done"
+    assert transition_lines(recording)[-1] == "scanning -> cancelled [cancelled]: scanning done"
     assert "recorder" in alive_services(session, KEYS)
