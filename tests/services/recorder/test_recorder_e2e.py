@@ -4,7 +4,6 @@ it exists, loads with rerun's reader, holds the expected entities and one frame 
 from __future__ import annotations
 
 import io
-import socket
 
 import httpx
 import pytest
@@ -16,7 +15,7 @@ from services.executive.cli_sort import follow
 from services.recorder import rerun_log as paths
 from services.recorder.files import recording_path
 from sonrt.bus import request
-from tests.conftest import running_cell
+from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines
 
 pytestmark = pytest.mark.e2e
@@ -24,17 +23,11 @@ CELL = "recordere2e"
 LAYOUT = ["G", "B", None, "R", None, None]  # the paper's hard case: three moves
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def sorted_job(tmp_path_factory):
     """(job record, its recording path) of one sort of LAYOUT into the default target."""
     directory = tmp_path_factory.mktemp("e2e")
-    port = free_port()
+    port = int(free_tcp_endpoint().rsplit(":", 1)[1])
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("SONRT_API_PORT", str(port))
         patch.setenv("SONRT_EXECUTIVE_DB", str(directory / "jobs.sqlite3"))
