@@ -91,12 +91,12 @@ def main() -> int:
     cell = f"bench{os.getpid()}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     port = free_port()
-    workdir = tempfile.mkdtemp(prefix="sonrt-e2e-")
+    workdir = tempfile.TemporaryDirectory(prefix="sonrt-e2e-")  # the job database of this run only
     env = dict(
         os.environ,
         SONRT_CELL=cell,
         SONRT_API_PORT=str(port),
-        SONRT_EXECUTIVE_DB=str(Path(workdir) / "jobs.sqlite3"),
+        SONRT_EXECUTIVE_DB=str(Path(workdir.name) / "jobs.sqlite3"),
         MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
     )
     launched = Launched(env, endpoint)
@@ -125,6 +125,7 @@ def main() -> int:
         session.close()
     finally:
         launched.stop()
+        workdir.cleanup()
 
     succeeded = [r for r in rows if r[2].state == "succeeded"]
     print(f"\njobs: {len(rows)}, succeeded {len(succeeded)}, job state agrees with sim truth in {sum(r[5] for r in rows)}")
