@@ -8,6 +8,7 @@ every trial. Exits 0 only when every trial succeeded.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from contextlib import ExitStack
@@ -67,13 +68,20 @@ def run_campaign(
             say(_trial_line(record, results))
         else:
             results.complete = True
+    except (KeyboardInterrupt, SystemExit) as exc:
+        results.stopped_because = f"interrupted ({type(exc).__name__}) after {len(records)} trials"
+        raise
     finally:
-        if sensor and results.stopped_because is None:
+        if sensor and "stopped answering" not in (results.stopped_because or ""):
             cell.fault(**{k: getattr(before, k) for k in sensor})  # leave the cell's sensors as we found them
         results.finished_at = time.time()
         results.summary = summarize(records)
         write_results(results, folder)
     return results
+
+
+def _stop(signum, _frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _trial_line(r: TrialRecord, results: CampaignResults) -> str:
@@ -146,6 +154,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"sonrt eval: {exc}", file=sys.stderr)
         return 2
+    # SIGTERM (kill, nohup'ed runs) stops like Ctrl-C: the report is written and a started cell stopped
+    signal.signal(signal.SIGTERM, _stop)
     run = args.run or time.strftime("%Y%m%d-%H%M%S")
     folder = args.out / run
     target = args.target if args.target is not None else list(load_cell_config().default_target)

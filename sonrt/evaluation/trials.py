@@ -27,6 +27,7 @@ from services.executive.cli_sort import sse_data
 from services.recorder.files import recording_path
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_id
+from sonrt.launcher import _die_with_parent as die_with_parent
 from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance, shelf_text
 
 SIM_TIMEOUT_S = 30.0
@@ -123,8 +124,11 @@ class CellClient:
 
 
 class _Person:
-    """The disturbance: after the first move the job reports done, a person moves one book (not the
-    one the robot just placed) to an empty slot. The arm is then at a view pose, away from the shelf."""
+    """The disturbance, between two moves: after the first move the job reports done with another
+    still planned, a person moves one book (not the one the robot just placed) to an empty slot.
+
+    Only then: the move event comes after the job's scan of the shelf, and after the last move that
+    scan is also its final verification, so a book moved then is moved after the job's last look."""
 
     def __init__(self, cell: CellClient, seed: int):
         self.cell, self.seed = cell, seed
@@ -134,19 +138,21 @@ class _Person:
     def on_event(self, event: JobEvent) -> None:
         if self.detail is not None or event.kind != "move" or event.move is None:
             return
+        if event.moves_done >= event.moves_planned:
+            return  # the last move of the plan: no gap before another move
         layout = self.cell.truth()
         choice = choose_disturbance(layout, self.seed, keep=[event.move.dst])
         if choice is None:
-            self.detail = f"no book to move after move 1 (truth {shelf_text(layout)})"
+            self.detail = f"not applied: no book to move after move {event.moves_done} (truth {shelf_text(layout)})"
             return
         src, dst = choice
         try:
             after = self.cell.disturb(src, dst)
         except RequestFailed as exc:
-            self.detail = f"the sim refused to move slot {src} -> {dst}: {exc}"
+            self.detail = f"not applied: the sim refused to move slot {src} -> {dst}: {exc}"
             return
         self.applied = True
-        self.detail = f"after move 1 a person moved {layout[src]} {src}->{dst}: {shelf_text(layout)} -> {shelf_text(after)}"
+        self.detail = f"after move {event.moves_done} a person moved {layout[src]} {src}->{dst}: {shelf_text(layout)} -> {shelf_text(after)}"
 
 
 def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) -> TrialRecord:
@@ -179,7 +185,8 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
         record.wall_s = time.monotonic() - started
         _take_job(record, job)
         if person is not None:
-            record.fault_applied, record.fault_detail = person.applied, person.detail or "the job made no move"
+            record.fault_applied = person.applied
+            record.fault_detail = person.detail or "not applied: no move was followed by another"
         if spec.fault == "slip":
             # a slip armed but never consumed (a job with no grasp) must not leak into the next trial
             left_armed = cell.fault().slip_next_grasp
@@ -266,6 +273,7 @@ def started_cell(workdir: Path, services: Sequence[str] = (), ready_timeout_s: f
             stdout=subprocess.PIPE,
             stderr=log_file,
             text=True,
+            preexec_fn=die_with_parent,  # no cell outlives a campaign killed hard
         )
     ready = threading.Event()
     lines: list[str] = []
