@@ -54,8 +54,9 @@ def test_the_job_succeeded_with_scans(sorted_job):
 def test_the_recording_holds_one_frame_per_scan(sorted_job):
     job, recording = sorted_job
     assert recording.recording_id == job.job_id and recording.blueprints == 1
-    for entity in (paths.RGB, paths.DEPTH, paths.CAMERA, paths.DETECTIONS_2D, paths.DETECTIONS_3D, paths.SEGMENTATION):
-        assert recording.rows(entity) == job.scans, entity
+    per_frame = (paths.RGB, paths.DEPTH, paths.CAMERA, paths.DETECTIONS_2D, paths.DETECTIONS_3D, paths.SEGMENTATION)
+    counts = {entity: recording.rows(entity) for entity in per_frame}
+    assert counts == dict.fromkeys(per_frame, job.scans), f"{job.scans} scans, retries {job.grasp_retries}"
 
 
 def test_the_recording_holds_the_robot_the_plots_the_shelf_and_the_job_log(sorted_job):
