@@ -40,25 +40,8 @@ class Box:
 
 
 def shelf_boxes(shelf: ShelfConfig) -> list[Box]:
-    """Boards (one under each row and a roof), side walls, back, and the plinth under the lowest board."""
-    bt, wt, depth = shelf.board_thickness, shelf.wall_thickness, shelf.inner_depth
-    x_mid = shelf.front_x + depth / 2
-    half_width = shelf.width / 2
-    roof_z = shelf.row_board_z[0] + shelf.inner_height
-    top = roof_z + bt
-    boxes = [
-        Box(f"board{row}", (x_mid, shelf.center_y, z - bt / 2), (depth / 2, half_width, bt / 2))
-        for row, z in enumerate(shelf.row_board_z)
-    ]
-    boxes.append(Box("roof", (x_mid, shelf.center_y, roof_z + bt / 2), (depth / 2, half_width + wt, bt / 2)))
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        y = shelf.center_y + sign * (half_width + wt / 2)
-        boxes.append(Box(f"wall_{side}", (x_mid, y, top / 2), (depth / 2, wt / 2, top / 2)))
-    boxes.append(Box("back", (shelf.front_x + depth + wt / 2, shelf.center_y, top / 2), (wt / 2, half_width + wt, top / 2)))
-    lowest = min(shelf.row_board_z) - bt
-    if lowest > 0:
-        boxes.append(Box("plinth", (x_mid, shelf.center_y, lowest / 2), (depth / 2, half_width + wt, lowest / 2)))
-    return boxes
+    """The shelf's solid parts, as the simulator builds them (`ShelfConfig.boxes`)."""
+    return [Box(name, center, half) for name, center, half in shelf.boxes()]
 
 
 def book_boxes(books: dict[str, tuple[np.ndarray, BookBox]]) -> list[Box]:
