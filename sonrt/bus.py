@@ -168,8 +168,11 @@ class ServiceNode:
         data, encoding = encode(ErrorReply(error=message, kind=kind))
         query.reply_err(data, encoding=encoding)
 
-    def publisher(self, key: str) -> Publisher:
-        publisher = self.session.declare_publisher(key)
+    def publisher(self, key: str, lossless: bool = False) -> Publisher:
+        """`lossless`: block rather than drop when the link is congested (frames a recorder must not lose);
+        the default drops, which suits high-rate state where the next sample supersedes the last."""
+        congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
+        publisher = self.session.declare_publisher(key, congestion_control=congestion)
         self._declared.append(publisher)
         return Publisher(publisher)
 

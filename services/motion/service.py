@@ -30,6 +30,7 @@ class ZenohArm:
     def __init__(self, node):
         self.node = node
         self.keys = node.keys
+        self.trajectories = node.publisher(node.keys.motion_trajectories, lossless=True)
 
     def _request(self, key: str, message, reply_model, timeout_s: float):
         try:
@@ -39,6 +40,7 @@ class ZenohArm:
 
     def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
         timeout = 2 * trajectory.samples[-1].t + EXECUTE_TIMEOUT_MARGIN_S
+        self.trajectories.put(trajectory)  # what the arm is told to do, for the recorder
         return self._request(self.keys.arm_execute, trajectory, ExecuteReply, timeout)
 
     def gripper_move(self, request: GripperMove) -> GripperReply:

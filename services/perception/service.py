@@ -31,8 +31,8 @@ def setup(node) -> None:
     perception = Perception(cell, load_color_dictionary(os.environ.get("SONRT_PERCEPTION_COLORS")))
     tracker = ShelfTracker(cell)
     lock = threading.Lock()  # scan and shelf queries run on different worker threads
-    detections = node.publisher(node.keys.perception_detections)
-    masks = node.publisher(node.keys.perception_masks)
+    detections = node.publisher(node.keys.perception_detections, lossless=True)
+    masks = node.publisher(node.keys.perception_masks, lossless=True)
 
     def scan(request: ScanRequest) -> ShelfState:
         bad = [row for row in request.rows if not 0 <= row < cell.shelf.rows]

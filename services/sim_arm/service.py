@@ -81,7 +81,7 @@ def setup(node) -> Callable[[], None]:
     node.queryable(keys.arm_execute, JointTrajectory, on_physics(sim.execute))
     node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
     node.queryable(keys.gripper_grasp, GripperGrasp, on_physics(sim.gripper_grasp))
-    frames = node.publisher(keys.camera_frames)
+    frames = node.publisher(keys.camera_frames, lossless=True)
 
     def capture(request: CaptureRequest):
         frame = sim.capture(request)

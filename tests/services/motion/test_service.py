@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 
+from schemas.arm import JointTrajectory
 from schemas.keys import Keys
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
@@ -37,11 +40,27 @@ def test_plan_only_returns_checked_trajectories(session):
 def test_pick_and_place_over_the_bus_moves_the_book(session):
     request(session, KEYS.sim_reset, SimReset(layout=["R", None, "G", None, None, None]), LayoutReply)
     neighbour = [BookObstacle(centroid=center(2))]
-    picked = request(
-        session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour),
-        MotionExecuteReply, timeout_s=120,
-    )
+    streamed: list[bytes] = []
+    arrived = threading.Condition()
+
+    def on_trajectory(sample) -> None:
+        with arrived:
+            streamed.append(sample.payload.to_bytes())
+            arrived.notify_all()
+
+    subscriber = session.declare_subscriber(KEYS.motion_trajectories, on_trajectory)
+    try:
+        picked = request(
+            session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour),
+            MotionExecuteReply, timeout_s=120,
+        )
+        sent = [step.trajectory for step in picked.plan.steps if step.kind == "trajectory"]
+        with arrived:
+            arrived.wait_for(lambda: len(streamed) >= len(sent), timeout=10)
+    finally:
+        subscriber.undeclare()
     assert [s.ok for s in picked.steps] == [True] * 4 and picked.contacts == []
+    assert [JointTrajectory.model_validate_json(raw) for raw in streamed] == sent  # every one, for the recorder
     placed = request(
         session, KEYS.motion_execute, MotionRequest(primitive="place", slot=4, obstacles=neighbour),
         MotionExecuteReply, timeout_s=120,
