@@ -131,3 +131,18 @@ def test_client_session_without_router_fails_clearly():
 
     with pytest.raises(ConnectionError, match="cannot open a zenoh client session"):
         open_session(connect=[free_tcp_endpoint()], timeout_s=1.0)
+
+
+def test_publishers_drop_by_default_and_block_when_lossless(router_endpoint):
+    node = ServiceNode("sim_arm", session=open_session(connect=[router_endpoint]), cell="test")
+    received: list[EchoReply] = []
+    done = threading.Event()
+    node.subscribe("sonrt/test/frames", EchoReply, lambda m: (received.append(m), done.set()))
+    try:
+        state, frames = node.publisher("sonrt/test/state"), node.publisher("sonrt/test/frames", lossless=True)
+        assert state._publisher.congestion_control == zenoh.CongestionControl.DROP
+        assert frames._publisher.congestion_control == zenoh.CongestionControl.BLOCK
+        frames.put(EchoReply(text="frame"))
+        assert done.wait(10) and received == [EchoReply(text="frame")]
+    finally:
+        node.close()
