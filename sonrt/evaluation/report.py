@@ -135,7 +135,7 @@ def report_markdown(results: CampaignResults) -> str:
         "",
         "## Times and recovery",
         "",
-        f"- wall time per trial (POST /sort to the job's end): {_spread(s.wall_s, 's')}",
+        f"- wall time per trial (the job accepted to the job ended): {_spread(s.wall_s, 's')}",
         f"- robot motion time per trial (sim): {_spread(s.robot_motion_s, 's')}",
         f"- robot motion time per move (sim): {_spread(s.move_motion_s, 's')}",
         f"- re-plans per trial: {_spread(s.replans, digits=2)}; total {s.replans.total:.0f}",

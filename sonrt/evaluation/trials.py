@@ -182,7 +182,8 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
                 person.on_event(event)
 
         job = cell.follow(record.job_id, on_event)
-        record.wall_s = time.monotonic() - started
+        # the job's own span (accepted -> ended), without a look job before it
+        record.wall_s = job.finished_at - job.created_at if job.finished_at else time.monotonic() - started
         _take_job(record, job)
         if person is not None:
             record.fault_applied = person.applied
