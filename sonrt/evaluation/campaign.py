@@ -50,7 +50,6 @@ class TrialRecord(_Record):
     final_truth: list[Token] | None = None
     books_off_slots: list[str] = Field(default_factory=list, description="truth: books in no slot at the end, and where")
     job_id: str | None = None
-    look_job: str | None = Field(None, description="a scan-only job needed first (the executive's stale-shelf check)")
     job_state: JobState | None = None
     job_error: str | None = None
     fault_applied: bool = False
@@ -247,7 +246,6 @@ class Summary(_Record):
     move_motion_s: Spread
     replans: Spread
     grasp_retries: Spread
-    look_jobs: int = Field(0, description="trials that needed a scan-only job before POST /sort was accepted")
     failures: list[Failure]
 
 
@@ -280,7 +278,6 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         move_motion_s=Spread.of([m for r in records for m in r.move_motion_s]),
         replans=Spread.of([r.replans for r in records]),
         grasp_retries=Spread.of([r.grasp_retries for r in records]),
-        look_jobs=sum(r.look_job is not None for r in records),
         failures=[
             Failure(
                 index=r.spec.index,

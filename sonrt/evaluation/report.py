@@ -140,7 +140,6 @@ def report_markdown(results: CampaignResults) -> str:
         f"- robot motion time per move (sim): {_spread(s.move_motion_s, 's')}",
         f"- re-plans per trial: {_spread(s.replans, digits=2)}; total {s.replans.total:.0f}",
         f"- grasp retries per trial: {_spread(s.grasp_retries, digits=2)}; total {s.grasp_retries.total:.0f}",
-        f"- trials that needed a scan-only job first (POST /sort refused from the executive's stale last scan): {s.look_jobs}",
         "",
         "## Plots",
         "",

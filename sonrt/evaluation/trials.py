@@ -22,7 +22,7 @@ import httpx
 from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
-from schemas.sorter import ANY, PlanReply, PlanRequest
+from schemas.sorter import PlanReply, PlanRequest
 from services.executive.cli_sort import sse_data
 from services.recorder.files import recording_path
 from sonrt.bus import RequestFailed, open_session, request
@@ -33,7 +33,6 @@ from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance
 SIM_TIMEOUT_S = 30.0
 JOB_TIMEOUT_S = 600.0
 CELL_READY_TIMEOUT_S = 300.0
-STALE_SHELF = "the sorter finds no way from"  # the executive's 422 for a target infeasible from its last scan
 
 
 class CellGone(RuntimeError):
@@ -75,28 +74,11 @@ class CellClient:
         return self._ask(self.keys.sorter_plan, message, PlanReply)
 
     # the executive, as a user
-    def post_sort(self, target: Sequence[TargetToken]) -> httpx.Response:
-        return self.http.post("/sort", json={"target": list(target)})
-
-    def start_job(self, target: Sequence[TargetToken]) -> tuple[str, str | None]:
-        """POST /sort; returns the job id and the id of a look job, if one was needed first.
-
-        The executive checks a target against the shelf it perceived *last*, so after a job that lost a
-        book it refuses every target needing that book, even once the shelf is whole again (the sim was
-        reset). A user then has the cell look first: a job whose target is all don't-care scans the shelf
-        and moves nothing. We do that once, and say so in the trial's record."""
-        answer = self.post_sort(target)
-        look_job = None
-        if answer.status_code == 422 and STALE_SHELF in answer.text:
-            look = self.post_sort([ANY] * len(target))
-            if look.status_code != 202:
-                raise RuntimeError(f"POST /sort (look job) answered {look.status_code}: {look.text}")
-            look_job = look.json()["job_id"]
-            self.follow(look_job, lambda event: None)
-            answer = self.post_sort(target)
+    def start_job(self, target: Sequence[TargetToken]) -> str:
+        answer = self.http.post("/sort", json={"target": list(target)})
         if answer.status_code != 202:
             raise RuntimeError(f"POST /sort answered {answer.status_code}: {answer.text}")
-        return answer.json()["job_id"], look_job
+        return answer.json()["job_id"]
 
     def follow(self, job_id: str, on_event: Callable[[JobEvent], None], timeout_s: float = JOB_TIMEOUT_S) -> JobRecord:
         """Read the job's event stream to its end (it ends with the job); then the job's record."""
@@ -169,7 +151,7 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
         if spec.fault == "slip":
             record.fault_applied = cell.fault(slip_next_grasp=True).slip_next_grasp
         started = time.monotonic()
-        record.job_id, record.look_job = cell.start_job(target)
+        record.job_id = cell.start_job(target)
         record.recording = cell.recording_of(record.job_id)
 
         timeline: list[str] = []
@@ -182,7 +164,7 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
                 person.on_event(event)
 
         job = cell.follow(record.job_id, on_event)
-        # the job's own span (accepted -> ended), without a look job before it
+        # the job's own span, accepted to ended
         record.wall_s = job.finished_at - job.created_at if job.finished_at else time.monotonic() - started
         _take_job(record, job)
         if person is not None:
