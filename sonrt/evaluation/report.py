@@ -252,15 +252,15 @@ def _plot_histogram(values: Sequence[float], label: str, path: Path) -> None:
 
 
 def _plot_recovery(records: Sequence[TrialRecord], path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 4))
-    index = [r.spec.index for r in records]
-    ax.bar([i - 0.2 for i in index], [r.replans for r in records], width=0.4, label="re-plans")
-    ax.bar([i + 0.2 for i in index], [r.grasp_retries for r in records], width=0.4, label="grasp retries")
-    for r in records:
-        if r.spec.fault != "none":
-            ax.annotate("D" if r.spec.fault == "disturb" else "S", (r.spec.index, 0), ha="center", va="top", fontsize=6)
-    ax.set_xlabel("trial (D: person moved a book, S: grasp slipped)")
-    ax.set_ylabel("count")
+    """Re-plans and grasp retries per kind of trial: the total, over that kind's trial count."""
+    kinds = [f for f in FAULTS if any(r.spec.fault == f for r in records)]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for offset, (label, value) in zip((-0.2, 0.2), (("re-plans", "replans"), ("grasp retries", "grasp_retries"))):
+        totals = [sum(getattr(r, value) for r in records if r.spec.fault == f) for f in kinds]
+        bars = ax.bar([k + offset for k in range(len(kinds))], totals, width=0.4, label=label)
+        ax.bar_label(bars, fontsize=8)
+    ax.set_xticks(range(len(kinds)), [f"{FAULT_LABELS[f]}\n{sum(r.spec.fault == f for r in records)} trials" for f in kinds])
+    ax.set_ylabel("total over the trials")
     ax.legend()
     _save(fig, path)
 
