@@ -124,7 +124,12 @@ def _configure_robot(spec: mujoco.MjSpec, cell: CellConfig) -> None:
         actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
     for name in FINGER_JOINTS:
-        spec.joint(name).armature = 0.01
+        finger = spec.joint(name)
+        finger.armature = 0.01
+        # A hard stop at "closed": the servo presses past it (GRIPPER_CTRL_MIN) and a soft limit would let
+        # empty fingers cross to a negative width, which no real hand reports.
+        finger.solref_limit = (0.002, 1.0)
+        finger.solimp_limit = (0.95, 0.99, 0.001, 0.5, 2.0)
     for equality in spec.equalities:  # the URDF mimic: stiff, or the coupling stretches under load
         equality.solref = (0.005, 1.0)
         equality.solimp = (0.95, 0.99, 0.001, 0.5, 2.0)

@@ -202,6 +202,8 @@ def test_grasp_on_nothing_closes_and_holds_nothing(sim: Simulator) -> None:
     reply = sim.gripper_grasp(GripperGrasp(width=0.035, force=30.0))
     assert not reply.holding
     assert reply.width < 0.002
+    full_force = sim.gripper_grasp(GripperGrasp(width=0.035, force=70.0))
+    assert -0.002 < full_force.width < 0.002, "empty fingers must stop at closed, not cross"
 
 
 def test_gripper_move_reaches_the_width(sim: Simulator) -> None:
