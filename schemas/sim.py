@@ -6,12 +6,14 @@ Only tests, evaluation and the CLI use these; no robot service may, since a real
 from __future__ import annotations
 
 import os
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.common import Message, Token
 
 Vec3 = tuple[float, float, float]
+SlipWhen = Literal["transfer", "lift"]
 
 
 class SimReset(Message):
@@ -57,7 +59,12 @@ class SimDisturb(Message):
 class SimFault(Message):
     """Faults for tests and evaluation; unset fields leave that fault as it is."""
 
-    slip_next_grasp: bool | None = Field(None, description="the next grasp slips and the book drops in transfer")
+    slip_next_grasp: bool | None = Field(None, description="the next grasp slips and the book drops")
+    slip_when: SlipWhen | None = Field(
+        None,
+        description='"transfer": the book drops once it is out of its slot (the paper\'s failure); '
+        '"lift": an incomplete grasp, the book slides out of the fingers as it is lifted and falls back into its slot',
+    )
     camera_mount_offset_xyz: Vec3 | None = Field(None, description="real mount minus nominal, in the mount frame [m]")
     camera_mount_offset_rpy: Vec3 | None = Field(None, description="rotation of the real mount from the nominal [rad]")
     depth_noise: float | None = Field(None, ge=0, description="extra depth noise std at 1 m [m]")
@@ -65,6 +72,7 @@ class SimFault(Message):
 
 class FaultReply(Message):
     slip_next_grasp: bool
+    slip_when: SlipWhen
     camera_mount_offset_xyz: Vec3
     camera_mount_offset_rpy: Vec3
     depth_noise: float

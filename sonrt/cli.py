@@ -107,6 +107,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         else:
             message = sim.SimFault(
                 slip_next_grasp=True if args.slip_next_grasp else None,
+                slip_when=args.slip_when,
                 camera_mount_offset_xyz=args.camera_offset,
                 camera_mount_offset_rpy=args.camera_rpy,
                 depth_noise=args.depth_noise,
@@ -172,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--dst", type=int, required=True)
     q = sim_sub.add_parser("fault", help="inject faults for tests and evaluation")
     q.add_argument("--slip-next-grasp", action="store_true")
+    q.add_argument("--slip-when", choices=["transfer", "lift"], help="drop in transfer, or slip out at the lift")
     q.add_argument("--camera-offset", type=lambda t: _floats(t, 3), help="x,y,z of the real mount minus nominal [m]")
     q.add_argument("--camera-rpy", type=lambda t: _floats(t, 3), help="roll,pitch,yaw of the real mount [rad]")
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")

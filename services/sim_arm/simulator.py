@@ -48,6 +48,7 @@ GRIPPER_MIN_WIDTH_HOLDING = 0.002  # m: fingers closer than this hold nothing
 # depth and this margin), the pads lose their grip, as a worn or dusty pad would, and the book slides
 # out under its own weight.
 SLIP_CLEAR_MARGIN = 0.02  # m
+SLIP_LIFT_RISE = 0.004  # m: a "lift" slip lets go this far into the lift, while the book is still in its slot
 SLIP_FRICTION = 0.01
 # A book is "in a slot" when its center is within these bounds of the slot's standing pose.
 SLOT_TOLERANCE_XY = 0.04  # m
@@ -63,6 +64,7 @@ class SimError(ValueError):
 @dataclass
 class _Faults:
     slip_next_grasp: bool = False
+    slip_when: str = "transfer"
     camera_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     camera_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
     extra_depth_noise: float = 0.0
@@ -424,7 +426,12 @@ class Simulator:
         if self._slip_book is None:
             return
         book, grasped_at = self._slip_book
-        if np.linalg.norm(self._book_position(book) - grasped_at) > self._books[book].size[1] + SLIP_CLEAR_MARGIN:
+        moved = self._book_position(book) - grasped_at
+        if self._faults.slip_when == "lift":
+            slipping = moved[2] > SLIP_LIFT_RISE
+        else:
+            slipping = np.linalg.norm(moved) > self._books[book].size[1] + SLIP_CLEAR_MARGIN
+        if slipping:
             self.model.geom_friction[self._pads, 0] = SLIP_FRICTION
             self._slip_book = None
 
@@ -550,6 +557,8 @@ class Simulator:
         f = self._faults
         if fault.slip_next_grasp is not None:
             f.slip_next_grasp = fault.slip_next_grasp
+        if fault.slip_when is not None:
+            f.slip_when = fault.slip_when
         if fault.camera_mount_offset_xyz is not None:
             f.camera_offset_xyz = fault.camera_mount_offset_xyz
         if fault.camera_mount_offset_rpy is not None:
@@ -562,6 +571,7 @@ class Simulator:
         f = self._faults
         return FaultReply(
             slip_next_grasp=f.slip_next_grasp,
+            slip_when=f.slip_when,
             camera_mount_offset_xyz=f.camera_offset_xyz,
             camera_mount_offset_rpy=f.camera_offset_rpy,
             depth_noise=f.extra_depth_noise,

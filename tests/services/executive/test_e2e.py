@@ -130,6 +130,19 @@ def test_a_book_slipping_in_transit_is_detected_and_the_job_agrees_with_truth(ce
     cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=False), FaultReply)
 
 
+def test_a_grasp_that_slips_at_the_lift_is_caught_and_retried_and_the_job_succeeds(cell):
+    cell.reset(layout=HARD_CASE)
+    fault = cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=True, slip_when="lift"), FaultReply)
+    assert fault.slip_next_grasp and fault.slip_when == "lift"
+    events: list[JobEvent] = []
+    job = cell.sort(on_event=events.append)
+    assert job.state == "succeeded", job.error
+    assert job.grasp_retries == 1 and job.moves_done == 3
+    assert any(re.search(r"grasp 1 failed", e.reason) for e in events), [e.reason for e in events]
+    assert cell.truth() == TARGET
+    cell.sim(cell.keys.sim_fault, SimFault(slip_when="transfer"), FaultReply)
+
+
 def test_bad_input_while_busy_gets_4xx_and_the_running_job_is_undisturbed(cell):
     cell.reset(layout=HARD_CASE)
     job_id = cell.start()

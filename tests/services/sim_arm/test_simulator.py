@@ -81,6 +81,25 @@ def test_injected_slip_drops_the_book_out_of_its_slot_during_the_transfer(sim: S
     assert not sim.faults().slip_next_grasp  # the fault was used up by that grasp
 
 
+def test_a_lift_slip_lets_the_book_fall_back_into_its_slot(sim: Simulator) -> None:
+    """An incomplete grasp: the book slides out of the fingers as it is lifted, so the hand leaves
+    without it (the fingers close on nothing) and the book still stands in its slot."""
+    layout = ["R", None, None, None, "G", None]
+    sim.reset(layout=layout)
+    sim.inject_fault(SimFault(slip_next_grasp=True, slip_when="lift"))
+    assert sim.faults().slip_when == "lift"
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+
+    assert arm.pick(0, size)  # the grasp closes on the book...
+    assert sim.held_book() is None and sim.gripper_width() < 0.005  # ...which is gone after the lift
+    truth = sim.truth()
+    assert truth.layout == layout
+    assert next(b for b in truth.books if b.id == "book_r").upright
+    assert not sim.faults().slip_next_grasp
+    assert arm.pick(0, size) and sim.held_book() == "book_r"  # a second grasp holds
+
+
 def test_reset_by_seed_is_deterministic(sim: Simulator) -> None:
     first = sim.reset(seed=11)
     positions = [b.position for b in sim.truth().books]
