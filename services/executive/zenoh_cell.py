@@ -38,8 +38,15 @@ MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall cloc
 GRIPPER_TIMEOUT_S = 20.0
 DETECTIONS_WAIT_S = 2.0  # the frame's detections are published just before the scan replies
 ARM_STATE_WAIT_S = 2.0
+ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
 FINGER_MOTION_M = 0.004  # a width change this large means the fingers are closing or opening
 VIEW_PRIMITIVES = ("view_top", "view_bottom")  # one view pose per shelf row, as in the paper
+
+
+def final_q(reply: MotionExecuteReply) -> list[float] | None:
+    """Where the arm ends up: the last sample of the motion's last trajectory."""
+    trajectories = [step.trajectory for step in reply.plan.steps if step.trajectory is not None]
+    return trajectories[-1].samples[-1].q if trajectories else None
 
 
 def nearest_detection(detections: Detections, cls: str, center: np.ndarray) -> Vec3 | None:
@@ -221,14 +228,24 @@ class ZenohCell:
     def gripper_width(self) -> float:
         return self._fresh_arm_state().gripper_width
 
-    def _fresh_arm_state(self) -> ArmState:
-        """An arm state that arrived after this call began (the width after a motion, not before it)."""
+    def _fresh_arm_state(self, at_q: Sequence[float] | None = None) -> ArmState:
+        """An arm state that arrived after this call began and, given `at_q` (where a motion ended), shows
+        the arm there: states published during a motion can still arrive after its reply, so "arrived
+        later" alone may be a width from the middle of the motion (a closing, an opening)."""
+
+        def arrived(seen: int) -> bool:
+            if self._arm_states <= seen:
+                return False
+            return at_q is None or float(np.max(np.abs(np.subtract(self._arm_state.q, at_q)))) < ARRIVED_TOLERANCE_RAD
+
         with self._changed:
             seen = self._arm_states
-            self._changed.wait_for(lambda: self._arm_states > seen, ARM_STATE_WAIT_S)
+            at_end = self._changed.wait_for(lambda: arrived(seen), ARM_STATE_WAIT_S)
             state = self._arm_state if self._arm_states > seen else None
         if state is None:
             raise DependencyLost({"sim_arm"}, f"no arm state on {self.keys.arm_state} for {ARM_STATE_WAIT_S:g} s")
+        if not at_end:
+            log.warning("no arm state at the motion's end within %g s; using the latest", ARM_STATE_WAIT_S)
         return state
 
     def release(self) -> float:
@@ -283,7 +300,8 @@ class ZenohCell:
         grasps = [o for step, o in zip(reply.plan.steps, reply.steps) if step.kind == "gripper_grasp"]
         holding = bool(grasps) and all(o.holding for o in grasps)
         self._books.pop(slot, None)
-        return GraspResult(width=self.gripper_width(), holding=holding, motion_s=reply.executed_duration_s)
+        width = self._fresh_arm_state(at_q=final_q(reply)).gripper_width  # after the lift and retreat
+        return GraspResult(width=width, holding=holding, motion_s=reply.executed_duration_s)
 
     def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
         size = self._book_size(item)

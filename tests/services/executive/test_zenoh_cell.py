@@ -139,3 +139,25 @@ def _try(action):
         return action()
     except Exception as exc:  # the test inspects what was raised
         return exc
+
+
+def test_the_width_after_a_motion_comes_from_a_state_at_its_end(bus, cell):
+    """States published during a motion can arrive after its reply: a late one from the closing must not
+    pass for the width after the lift."""
+    from schemas.arm import ArmState
+
+    arm = bus("sim_arm")
+    states = arm.publisher(arm.keys.arm_state)
+    closing_q, end_q = [0.0] * 7, [0.1, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]
+    widths: list[float] = []
+    reader = threading.Thread(target=lambda: widths.append(cell._fresh_arm_state(at_q=end_q).gripper_width))
+    reader.start()
+    # a stream as after a motion's reply: a backlog from the closing, then states at the motion's end
+    for k in range(20):
+        states.put(ArmState(q=closing_q, dq=[0.0] * 7, gripper_width=0.061, sim_time=1.0 + 0.01 * k))
+    k = 0
+    while reader.is_alive() and k < 500:
+        states.put(ArmState(q=end_q, dq=[0.0] * 7, gripper_width=0.0345, sim_time=3.5 + 0.01 * k))
+        reader.join(0.01)
+        k += 1
+    assert widths == [0.0345]
