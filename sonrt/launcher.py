@@ -26,7 +26,7 @@ STOP_TIMEOUT_S = 8.0  # then SIGKILL: everything is down within 10 s
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Runs in each child before exec: the kernel sends it SIGTERM when the launcher dies, even by SIGKILL,
     so no service outlives its cell (Linux; elsewhere the orderly stop below still applies)."""
     try:
@@ -78,7 +78,7 @@ class Cell:
                 stderr=subprocess.STDOUT,
                 text=True,
                 bufsize=1,
-                preexec_fn=_die_with_parent,
+                preexec_fn=die_with_parent,
             )
             child = Child(name, process, time.monotonic())
             self.children[name] = child

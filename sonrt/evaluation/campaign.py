@@ -299,6 +299,7 @@ class CampaignSettings(_Record):
     seed: int
     disturb_rate: float
     slip_rate: float
+    slip_when: Literal["lift", "transfer"] = "lift"
     target: list[TargetToken]
     depth_noise: float | None = None
     camera_offset_xyz: tuple[float, float, float] | None = None

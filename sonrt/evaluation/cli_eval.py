@@ -57,7 +57,7 @@ def run_campaign(
             cell.fault(**sensor)
         for spec in specs:
             try:
-                record = run_trial(cell, spec, settings.target)
+                record = run_trial(cell, spec, settings.target, settings.slip_when)
             except CellGone as exc:
                 results.stopped_because = f"the cell stopped answering in trial {spec.index}: {exc}"
                 say(results.stopped_because)
@@ -125,7 +125,14 @@ def configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--trials", type=int, required=True, help="how many trials")
     parser.add_argument("--seed", type=int, default=0, help="seeds the layouts and which trials get which fault")
     parser.add_argument("--disturb-rate", type=_rate, default=0.0, help="share of trials where a person moves a book mid-job")
-    parser.add_argument("--slip-rate", type=_rate, default=0.0, help="share of trials whose first grasp slips in transfer")
+    parser.add_argument("--slip-rate", type=_rate, default=0.0, help="share of trials whose first grasp slips")
+    parser.add_argument(
+        "--slip-when",
+        choices=["lift", "transfer"],
+        default="lift",
+        help="lift: an incomplete grasp slips out as the book is lifted (default); "
+        "transfer: the book drops once out of its slot (the paper's failure)",
+    )
     parser.add_argument("--noise", type=float, default=None, metavar="M", help="extra depth noise std at 1 m [m], whole campaign")
     parser.add_argument("--camera-offset", type=_triple, default=None, metavar="X,Y,Z", help="camera mount miscalibration [m]")
     parser.add_argument("--camera-rpy", type=_triple, default=None, metavar="R,P,Y", help="camera mount miscalibration [rad]")
@@ -179,6 +186,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             seed=args.seed,
             disturb_rate=args.disturb_rate,
             slip_rate=args.slip_rate,
+            slip_when=args.slip_when,
             target=target,
             depth_noise=args.noise,
             camera_offset_xyz=args.camera_offset,

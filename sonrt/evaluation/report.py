@@ -87,7 +87,8 @@ def report_markdown(results: CampaignResults) -> str:
     status = "complete" if results.complete else f"INCOMPLETE: {results.stopped_because or 'still running'}"
     lines += [
         f"- trials run: **{s.trials}** of {settings.trials} requested ({status})",
-        f"- seed {settings.seed}; disturbed share {settings.disturb_rate:g}, slip share {settings.slip_rate:g}; "
+        f"- seed {settings.seed}; disturbed share {settings.disturb_rate:g}, slip share {settings.slip_rate:g} "
+        f"(slips {'as the book is lifted' if settings.slip_when == 'lift' else 'in transfer'}); "
         f"target `{shelf_text(settings.target)}`",
         f"- sensor faults for the whole campaign: depth noise {settings.depth_noise or 0:g} m at 1 m, "
         f"camera mount offset {settings.camera_offset_xyz or (0, 0, 0)} m, rpy {settings.camera_offset_rpy or (0, 0, 0)} rad",

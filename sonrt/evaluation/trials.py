@@ -27,7 +27,7 @@ from services.executive.cli_sort import sse_data
 from services.recorder.files import recording_path
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_id
-from sonrt.launcher import _die_with_parent as die_with_parent
+from sonrt.launcher import die_with_parent
 from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance, shelf_text
 
 SIM_TIMEOUT_S = 30.0
@@ -137,7 +137,7 @@ class _Person:
         self.detail = f"after move {event.moves_done} a person moved {layout[src]} {src}->{dst}: {shelf_text(layout)} -> {shelf_text(after)}"
 
 
-def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) -> TrialRecord:
+def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], slip_when: str = "lift") -> TrialRecord:
     """One trial: seeded layout, the fault, the job to its end, and truth; never raises for a job's failure.
     Raises CellGone when the cell stops answering."""
     record = TrialRecord(spec=spec, target=list(target))
@@ -149,7 +149,7 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
         record.paper_greedy_moves = paper.num_moves if paper.feasible else None
         person = _Person(cell, spec.fault_seed) if spec.fault == "disturb" else None
         if spec.fault == "slip":
-            record.fault_applied = cell.fault(slip_next_grasp=True).slip_next_grasp
+            record.fault_applied = cell.fault(slip_next_grasp=True, slip_when=slip_when).slip_next_grasp
         started = time.monotonic()
         record.job_id = cell.start_job(target)
         record.recording = cell.recording_of(record.job_id)
@@ -176,7 +176,8 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken]) 
             if left_armed:
                 cell.fault(slip_next_grasp=False)
             record.fault_applied = not left_armed
-            record.fault_detail = "the first grasp slips in transfer" + (" (never used: no grasp)" if left_armed else "")
+            what = "slips as it is lifted" if slip_when == "lift" else "drops the book in transfer"
+            record.fault_detail = f"the first grasp {what}" + (" (never used: no grasp)" if left_armed else "")
         _take_truth(record, cell.full_truth())
         if record.outcome != "success":
             record.timeline = timeline  # the job's own account, to explain the failure
