@@ -353,16 +353,40 @@ class SortJob:
                 full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
                 return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts
             centroid = look.centroids[move.src]
-        self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {move.dst}")
-        opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {move.dst}")
+        dst = self._free_destination(move, n)
+        self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {dst}")
+        opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
         self._motion(
             "moving_to_place",
             "",
-            lambda: self.cell.place(move.dst, move.item, opening),
+            lambda: self.cell.place(dst, move.item, opening),
             on_resume=lambda: self._place_left(thicknesses),
         )
         opening()
-        return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {move.dst}"), None, attempts
+        return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {dst}"), None, attempts
+
+    def _free_destination(self, move: Move, n: str) -> int:
+        """Look at the destination's row before placing: a person may have put a book there since the last
+        scan. If the slot is taken, the held book goes to the free slot from which the sorter needs the
+        fewest moves (its own slot among them); the scan after the place then re-plans the rest."""
+        look = self._look_at(move.dst, f"{n}: checking that slot {move.dst} is still free")
+        if look.slots[move.dst] is None:
+            return move.dst
+        shelf = list(look.slots)
+        shelf[move.src] = None  # the book is in the hand
+        candidates = [k for k, token in enumerate(shelf) if token is None]
+        if not candidates:
+            raise JobFailed(f"slot {move.dst} is taken by {look.slots[move.dst]} and no slot is free for {move.item}")
+
+        def moves_left(slot: int) -> int:
+            after = list(shelf)
+            after[slot] = move.item
+            plan = self._attempt("scanning", lambda: self.cell.plan(after, self.record.target))
+            return len(plan.moves) if plan.feasible else len(shelf) * len(shelf)
+
+        best = min(candidates, key=lambda k: (moves_left(k), k != move.src))
+        self.machine.go("scanning", f"{n}: slot {move.dst} is taken by {look.slots[move.dst]}; placing {move.item} in slot {best}")
+        return best
 
     def _on_stage(self, during: str, stage: str, reason: str) -> Callable[[], None]:
         """A callback that moves the machine to `stage` once, if it is still in `during`."""

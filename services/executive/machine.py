@@ -20,8 +20,9 @@ _EXITS = frozenset({"failed", "cancelled", "paused"})
 
 _FORWARD: dict[str, frozenset[str]] = {
     "queued": frozenset({"scanning"}),
-    # scanning -> scanning: a look at one slot that turns into a scan of the whole shelf
-    "scanning": frozenset({"scanning", "planning", "moving_to_pick", "final_verification"}),
+    # scanning -> scanning: a look at one slot that turns into a scan of the whole shelf;
+    # scanning -> moving_to_place: the look at the destination's row before a place
+    "scanning": frozenset({"scanning", "planning", "moving_to_pick", "moving_to_place", "final_verification"}),
     "planning": frozenset({"moving_to_pick", "final_verification"}),
     "moving_to_pick": frozenset({"grasping"}),
     "grasping": frozenset({"verifying_grasp"}),
