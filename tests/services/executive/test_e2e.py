@@ -6,6 +6,8 @@ Only this test reads simulation truth (and disturbs or faults the simulator); th
 
 from __future__ import annotations
 
+import contextlib
+
 import json
 import re
 import threading
@@ -59,25 +61,35 @@ class Cell:
         return self.follow(self.start(target), on_event)
 
 
-@pytest.fixture(scope="module")
-def cell(tmp_path_factory):
+@contextlib.contextmanager
+def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell):
+    """`sonrt up SERVICES` with the executive's API on a free port and a throw-away job database; yields
+    `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys for truth)."""
     endpoint = free_tcp_endpoint()
     port = int(free_tcp_endpoint().rsplit(":", 1)[1])
     env = {
-        "SONRT_CELL": CELL,
+        "SONRT_CELL": cell,
         "SONRT_API_PORT": str(port),
         "SONRT_EXECUTIVE_DB": str(tmp_path_factory.mktemp("executive") / "jobs.sqlite3"),
-        "SONRT_DEPENDENCY_TIMEOUT_S": "20",
+        "SONRT_DEPENDENCY_TIMEOUT_S": str(dependency_timeout_s),
     }
-    launched = Launched(["up", "--listen", endpoint], env=env)
+    launched = Launched(["up", *services, "--listen", endpoint], env=env)
     try:
         launched.expect(r"all services up", timeout_s=300)
-        node = ServiceNode("e2e", session=open_session(connect=[endpoint]), cell=CELL)
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as api:
-            yield Cell(api, node)
-        node.close()
+        node = ServiceNode("e2e", session=open_session(connect=[endpoint]), cell=cell)
+        try:
+            with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as api:
+                yield make(api, node, endpoint, env)
+        finally:
+            node.close()
     finally:
         launched.stop()
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    with cell_over_rest(tmp_path_factory, CELL, [], 20, make=lambda api, node, _endpoint, _env: Cell(api, node)) as c:
+        yield c
 
 
 def test_the_papers_hard_case_sorts_in_the_minimal_three_moves(cell):

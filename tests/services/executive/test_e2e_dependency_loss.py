@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import threading
 
-import httpx
 import pytest
 
 from schemas.executive import JobEvent
-from sonrt.bus import ServiceNode, open_session, wait_for_services
-from tests.conftest import Launched, free_tcp_endpoint
-from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell
+from sonrt.bus import wait_for_services
+from tests.conftest import Launched
+from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell, cell_over_rest
 
 pytestmark = pytest.mark.e2e
 
@@ -36,26 +35,13 @@ class SplitCell(Cell):
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
-    endpoint = free_tcp_endpoint()
-    port = int(free_tcp_endpoint().rsplit(":", 1)[1])
-    env = {
-        "SONRT_CELL": CELL,
-        "SONRT_API_PORT": str(port),
-        "SONRT_EXECUTIVE_DB": str(tmp_path_factory.mktemp("executive") / "jobs.sqlite3"),
-        "SONRT_DEPENDENCY_TIMEOUT_S": str(DEPENDENCY_TIMEOUT_S),
-    }
-    launched = Launched(["up", "sim_arm", "sorter", "motion", "executive", "--listen", endpoint], env=env)
-    try:
-        launched.expect(r"all services up", timeout_s=300)
-        node = ServiceNode("e2e", session=open_session(connect=[endpoint]), cell=CELL)
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as api:
-            split = SplitCell(api, node, endpoint, env)
-            split.start_perception()
+    services = ["sim_arm", "sorter", "motion", "executive"]  # perception runs on its own, below
+    with cell_over_rest(tmp_path_factory, CELL, services, DEPENDENCY_TIMEOUT_S, make=SplitCell) as split:
+        split.start_perception()
+        try:
             yield split
+        finally:
             split.stop_perception()
-        node.close()
-    finally:
-        launched.stop()
 
 
 def test_perception_lost_mid_job_pauses_and_the_job_resumes_when_it_is_back(cell):
