@@ -27,7 +27,8 @@ import httpx
 from schemas.executive import JobRecord
 from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
-from services.executive.cli_sort import parse_target, shelf_text, sse_data
+from schemas.common import parse_shelf, shelf_text
+from services.executive.cli_sort import sse_data
 from sonrt.bus import open_session, request
 
 READY_TIMEOUT_S = 300.0
@@ -86,7 +87,7 @@ def main() -> int:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--target", default="R,G,B,_,_,_")
     args = parser.parse_args()
-    target = parse_target(args.target)
+    target = parse_shelf(args.target)
 
     cell = f"bench{os.getpid()}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"

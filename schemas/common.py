@@ -2,9 +2,28 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 from pydantic import BaseModel, ConfigDict, Field
 
 Token = str | None  # a slot's content: an item class such as "R", or None for empty
+EMPTY_TEXT = "_"  # an empty slot in the text form of a shelf, e.g. "G,B,_,R,_,_"
+
+
+def parse_shelf(text: str) -> list[Token]:
+    """`G,B,_,R,_,_` -> ['G', 'B', None, 'R', None, None]; `_` is empty, `*` stays '*' (don't care).
+
+    Only splits and maps `_`; whether a token is a valid class (and '*' only in a target) is the
+    messages' to say."""
+    tokens = [t.strip() for t in text.split(",")]
+    if any(t == "" for t in tokens):
+        raise ValueError(f"empty slot token in {text!r}: write {EMPTY_TEXT} for an empty slot")
+    return [None if t == EMPTY_TEXT else t for t in tokens]
+
+
+def shelf_text(slots: Sequence[Token] | None) -> str:
+    """The text form of a shelf ('?' when it is not known)."""
+    return "?" if slots is None else ",".join(EMPTY_TEXT if s is None else s for s in slots)
 
 
 class Message(BaseModel):

@@ -18,7 +18,7 @@ import msgpack
 import pydantic
 import zenoh
 
-from schemas.common import ErrorReply, Message
+from schemas.common import ErrorReply
 from schemas.keys import Keys
 from sonrt.config import cell_id, zenoh_connect
 
@@ -234,13 +234,33 @@ def request(
     raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
 
 
-def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> set[str]:
-    """Names of the services whose liveliness tokens are present now."""
-    found = set()
-    for reply in session.liveliness().get(keys.alive_any, timeout=timeout_s):
-        if reply.ok is not None:
-            found.add(str(reply.ok.key_expr).split("/")[-2])
-    return found
+def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0, settle_s: float = 0.2) -> set[str]:
+    """Names of the services whose liveliness tokens are present now.
+
+    Read with a liveliness subscriber's history, which the router answers with every current token
+    at once; a plain liveliness get() came back empty at times on this Zenoh version although the
+    tokens were there. Returns `settle_s` after the last token arrived, or at `timeout_s` if none did."""
+    found: set[str] = set()
+    arrived = threading.Condition()
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            with arrived:
+                found.add(str(sample.key_expr).split("/")[-2])
+                arrived.notify_all()
+
+    subscriber = session.liveliness().declare_subscriber(keys.alive_any, on_token, history=True)
+    try:
+        deadline = time.monotonic() + timeout_s
+        with arrived:
+            arrived.wait_for(lambda: found, timeout=timeout_s)
+            while found and time.monotonic() < deadline:  # more tokens of the same burst
+                count = len(found)
+                if not arrived.wait_for(lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())):
+                    break
+            return set(found)
+    finally:
+        subscriber.undeclare()
 
 
 def wait_for_services(session: zenoh.Session, keys: Keys, names: set[str], timeout_s: float) -> set[str]:

@@ -32,7 +32,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from schemas.sorter import PlanRequest
-    from services.sorter.planner import parse_shelf, plan
+    from schemas.common import parse_shelf
+    from services.sorter.planner import plan
 
     try:
         request = PlanRequest(current=parse_shelf(args.current), target=parse_shelf(args.target), strategy=args.strategy)
@@ -92,7 +93,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     """The simulator's own interface (sim only): reset, truth, disturb, fault."""
     from schemas import sim
     from schemas.keys import keys_for_cell
-    from services.sorter.planner import parse_shelf
+    from schemas.common import parse_shelf
     from sonrt.bus import RequestFailed, open_session, request
 
     keys = keys_for_cell()

@@ -14,8 +14,8 @@ import httpx
 
 from schemas.executive import JobRecord
 from schemas.sim import LayoutReply, SimReset
-from services.executive.cli_sort import follow, parse_target, result_text
-from services.executive.job import shelf_text
+from schemas.common import parse_shelf, shelf_text
+from services.executive.cli_sort import follow, result_text
 from sonrt.bus import RequestFailed, request
 from sonrt.launcher import Cell
 from sonrt.runner import available_services
@@ -24,7 +24,7 @@ from sonrt.runner import available_services
 def demo(seed: int | None, target: str | None, endpoint: str, out=sys.stdout) -> int:
     seed = secrets.randbelow(10_000) if seed is None else seed
     api = f"http://127.0.0.1:{os.environ.get('SONRT_API_PORT', '8080')}"
-    body = {"target": parse_target(target)} if target else {}
+    body = {"target": parse_shelf(target)} if target else {}
     cell = Cell(available_services(), endpoint)
     cell.say(f"sonrt demo: seed {seed}; starting the cell on {endpoint}")
     try:

@@ -15,18 +15,9 @@ from typing import Iterable, Iterator, TextIO
 import httpx
 
 from schemas.executive import JobEvent, JobRecord
-from services.executive.job import shelf_text
+from schemas.common import parse_shelf, shelf_text
 
-EMPTY = "_"
 BAR_WIDTH = 24
-
-
-def parse_target(text: str) -> list[str | None]:
-    """'R,G,B,_,_,_' -> ['R', 'G', 'B', None, None, None] ('*' stays: don't care)."""
-    tokens = [t.strip() for t in text.split(",")]
-    if any(t == "" for t in tokens):
-        raise ValueError(f"empty token in {text!r}: write {EMPTY} for an empty slot")
-    return [None if t == EMPTY else t for t in tokens]
 
 
 def sse_data(lines: Iterable[str]) -> Iterator[str]:
@@ -95,7 +86,7 @@ def run_sort(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = s
     body = {}
     if args.target is not None:
         try:
-            body["target"] = parse_target(args.target)
+            body["target"] = parse_shelf(args.target)
         except ValueError as exc:
             print(f"sonrt sort: {exc}", file=err)
             return 2

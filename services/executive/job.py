@@ -25,7 +25,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
-from schemas.common import Token
+from schemas.common import Token, shelf_text
 from schemas.config import BookConfig
 from schemas.executive import JobRecord, MoveRecord, TargetToken
 from schemas.sorter import ANY, Move
@@ -162,10 +162,6 @@ def apply_move(slots: Sequence[Token], move: Move) -> tuple[Token, ...]:
 
 def matches_target(slots: Sequence[Token], target: Sequence[TargetToken]) -> bool:
     return len(slots) == len(target) and all(t == ANY or s == t for s, t in zip(slots, target))
-
-
-def shelf_text(slots: Sequence[TargetToken]) -> str:
-    return ",".join("_" if s is None else s for s in slots)
 
 
 def lost_books(inventory: Counter, scan: ShelfScan) -> list[str]:

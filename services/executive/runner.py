@@ -15,7 +15,8 @@ from typing import Callable, Iterator, Sequence
 from schemas.config import CellConfig
 from schemas.executive import Health, JobEvent, JobRecord, ShelfView, TargetToken
 from schemas.sorter import ANY
-from services.executive.job import Cell, DependencyLost, Policy, ShelfScan, SortJob, StepFailed, shelf_text
+from schemas.common import shelf_text
+from services.executive.job import Cell, DependencyLost, Policy, ShelfScan, SortJob, StepFailed
 
 log = logging.getLogger("sonrt.executive")
 

@@ -53,6 +53,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from schemas.common import shelf_text
 from schemas.sorter import ANY, Move, PlanReply, PlanRequest
 from services.sorter import geometry
 from services.sorter.paper import paper_sort
@@ -67,26 +68,6 @@ _HUB = ("*",)  # the hub vertex of the "*" slots; a tuple, so no class string ca
 Token = str | None
 Shelf = tuple[Token, ...]
 Dist = Sequence[Sequence[float]]
-
-
-# ---------------------------------------------------------------------------------------------------
-# CLI helpers
-
-
-def parse_shelf(text: str) -> list[Token]:
-    """`G,B,_,R,_,_` -> ['G', 'B', None, 'R', None, None]; `_` is empty, `*` stays '*' (don't care).
-
-    Only splits and maps `_`; whether a token is a valid class (and '*' only in a target) is
-    PlanRequest's to say.
-    """
-    tokens = [t.strip() for t in text.split(",")]
-    if any(t == "" for t in tokens):
-        raise ValueError(f"empty slot token in {text!r}: write _ for an empty slot")
-    return [EMPTY if t == "_" else t for t in tokens]
-
-
-def format_shelf(tokens: Sequence[Token]) -> str:
-    return ",".join("_" if t is None else t for t in tokens)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -684,9 +665,9 @@ def _paper_reply(current, target, dist, bound, reason) -> PlanReply:
     why = None
     if not reached:
         why = "paper algorithm " + (
-            f"stops: {result.failure}" if result.failure else f"ends in a wrong shelf {format_shelf(result.shelf)}"
+            f"stops: {result.failure}" if result.failure else f"ends in a wrong shelf {shelf_text(result.shelf)}"
         )
-        why += f" (target {format_shelf(target)})"
+        why += f" (target {shelf_text(target)})"
         if reason:
             why += f"; and the instance is infeasible: {reason}"
     return PlanReply(

@@ -15,7 +15,7 @@ from typing import Literal, Sequence
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field
 
-from schemas.common import Token
+from schemas.common import Token, shelf_text
 from schemas.executive import JobState, TargetToken
 from schemas.sorter import ANY
 
@@ -92,10 +92,6 @@ def outcome_of(job_state: JobState | None, truth_matches: bool) -> Outcome:
     if job_state == "succeeded":
         return "success" if truth_matches else "silent_failure"
     return "failure"
-
-
-def shelf_text(slots: Sequence[TargetToken] | None) -> str:
-    return "?" if slots is None else ",".join("_" if s is None else s for s in slots)
 
 
 def failure_reason(record: TrialRecord) -> str | None:

@@ -21,9 +21,9 @@ from sonrt.evaluation.campaign import (
     TrialRecord,
     TrialSpec,
     plan_trials,
-    shelf_text,
     summarize,
 )
+from schemas.common import shelf_text
 from sonrt.evaluation.report import write_results
 from sonrt.evaluation.trials import CellClient, CellGone, connected, run_trial, started_cell
 
@@ -113,10 +113,10 @@ def _rate(text: str) -> float:
 
 
 def _target(text: str):
-    from services.executive.cli_sort import parse_target
+    from schemas.common import parse_shelf
 
     try:
-        return parse_target(text)
+        return parse_shelf(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

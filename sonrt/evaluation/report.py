@@ -25,8 +25,8 @@ from sonrt.evaluation.campaign import (  # noqa: E402
     Spread,
     Summary,
     TrialRecord,
-    shelf_text,
 )
+from schemas.common import shelf_text  # noqa: E402
 
 # The paper (reference/sonrt-paper.txt, results): 10 runs, target [R, G, B, None, None, None].
 PAPER_TRIALS = 10

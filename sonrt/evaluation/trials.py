@@ -28,7 +28,8 @@ from services.recorder.files import recording_path
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_id
 from sonrt.launcher import die_with_parent
-from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance, shelf_text
+from schemas.common import shelf_text
+from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance
 
 SIM_TIMEOUT_S = 30.0
 JOB_TIMEOUT_S = 600.0

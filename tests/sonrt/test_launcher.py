@@ -40,6 +40,21 @@ def test_up_starts_the_sorter_serves_plans_and_stops_on_sigint(launched):
     cell.expect(r"sonrt: stopped", timeout_s=1)
 
 
+def test_health_says_which_services_are_alive(launched):
+    import subprocess
+    import sys
+
+    endpoint = free_tcp_endpoint()
+    cell = launched(["up", "sorter", "--listen", endpoint], env={"SONRT_CELL": "healthtest"})
+    cell.expect(r"all services up")
+    env = dict(os.environ, SONRT_ZENOH_CONNECT=endpoint, SONRT_CELL="healthtest")
+    health = [sys.executable, "-m", "sonrt.cli", "health"]
+    alive = subprocess.run(health + ["sorter"], capture_output=True, text=True, env=env, timeout=60)
+    assert alive.returncode == 0 and "sorter      alive" in alive.stdout
+    missing = subprocess.run(health + ["sorter", "motion"], capture_output=True, text=True, env=env, timeout=60)
+    assert missing.returncode == 1 and "motion      MISSING" in missing.stdout
+
+
 def test_up_reports_a_dead_child_and_exits_nonzero(launched):
     cell = launched(["up", "sorter", "--listen", free_tcp_endpoint()])
     pid = int(cell.expect(r"^sorter\s+up \(pid (\d+)").group(1))

@@ -9,7 +9,7 @@ import pytest
 
 from schemas.executive import JobEvent
 from services.executive.api import create_app
-from services.executive.cli_sort import add_sort_command, parse_target, progress_bar, sse_data
+from services.executive.cli_sort import add_sort_command, progress_bar, sse_data
 from services.executive.runner import JobRunner
 from services.executive.server import ApiServer
 from services.executive.store import JobStore
@@ -37,12 +37,6 @@ def sort(*argv: str) -> tuple[int, str, str]:
     args = parser.parse_args(["sort", *argv])
     out, err = io.StringIO(), io.StringIO()
     return args.func(args, out, err), out.getvalue(), err.getvalue()
-
-
-def test_parse_target():
-    assert parse_target("R,G,B,_,_,*") == ["R", "G", "B", None, None, "*"]
-    with pytest.raises(ValueError, match="empty token"):
-        parse_target("R,,B")
 
 
 def test_sse_data_joins_lines_and_skips_comments():

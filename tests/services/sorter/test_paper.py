@@ -8,7 +8,8 @@ import pytest
 
 from schemas.sorter import PlanRequest
 from services.sorter.paper import paper_sort
-from services.sorter.planner import parse_shelf, plan
+from schemas.common import parse_shelf
+from services.sorter.planner import plan
 from tests.services.sorter.brute import ANY, distances_to_goal, is_goal, line_positions, orbit, replay
 
 PAPER_TARGET = ["R", "G", "B", None, None, None]

@@ -14,15 +14,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from schemas.common import parse_shelf, shelf_text
 from schemas.sorter import PlanRequest
 from services.sorter import planner
 from services.sorter.geometry import default_slot_positions, distance_matrix, travel
 from services.sorter.planner import (
-    format_shelf,
     infeasibility,
     lower_bound,
     optimal_moves,
-    parse_shelf,
     plan,
 )
 from sonrt.config import load_cell_config
@@ -50,7 +49,7 @@ def check_reply(current, target, expected_moves, positions=None):
     """plan() agrees with the BFS optimum `expected_moves` (None: unreachable) and its plan is real."""
     positions = positions or random_positions(len(current), seed=len(current))
     reply = plan(PlanRequest(current=list(current), target=list(target), slot_positions=positions))
-    where = f"{format_shelf(current)} -> {format_shelf(target)}"
+    where = f"{shelf_text(current)} -> {shelf_text(target)}"
     if expected_moves is None:
         assert not reply.feasible and reply.moves == [] and reply.reason, where
         assert reply.lower_bound is None, where
@@ -84,7 +83,7 @@ def test_every_start_of_the_paper_case_is_minimal_in_moves_then_travel():
     d = distance_matrix(default_slot_positions())
     for start in starts:
         reply = check_reply(start, PAPER_TARGET, dist[start], default_slot_positions())
-        assert reply.travel_m == pytest.approx(least_travel(start, dist, d), abs=1e-6), format_shelf(start)
+        assert reply.travel_m == pytest.approx(least_travel(start, dist, d), abs=1e-6), shelf_text(start)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -192,7 +191,7 @@ def test_travel_is_least_among_shortest_plans(items, n, target):
     starts = [s for s in states if s in dist]
     for start in random.Random(str(target)).sample(starts, min(25, len(starts))):
         reply = check_reply(start, target, dist[start], positions)
-        assert reply.travel_m == pytest.approx(least_travel(start, dist, d), abs=1e-6), format_shelf(start)
+        assert reply.travel_m == pytest.approx(least_travel(start, dist, d), abs=1e-6), shelf_text(start)
 
 
 def test_travel_counts_carry_and_transit_but_not_the_first_approach():
@@ -367,9 +366,3 @@ def test_plans_are_deterministic():
     assert plan(req) == plan(req)
 
 
-def test_parse_shelf():
-    assert parse_shelf("G,B,_,R,_,_") == ["G", "B", None, "R", None, None]
-    assert parse_shelf(" R , * ,_") == ["R", "*", None]
-    assert format_shelf(parse_shelf("G,*,_")) == "G,*,_"
-    with pytest.raises(ValueError, match="empty slot token"):
-        parse_shelf("G,,B")
