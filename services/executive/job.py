@@ -352,12 +352,21 @@ class SortJob:
         dst = self._free_destination(move, n)
         self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {dst}")
         opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
-        self._motion(
-            "moving_to_place",
-            "",
-            lambda: self.cell.place(dst, move.item, opening),
-            on_resume=lambda: self._place_left(thicknesses),
-        )
+        try:
+            self._motion(
+                "moving_to_place",
+                "",
+                lambda: self.cell.place(dst, move.item, opening),
+                on_resume=lambda: self._place_left(thicknesses),
+            )
+        except JobFailed as failed:
+            # The hand let go and then the arm was stopped (something was in the way, e.g. a book a person
+            # put there during the carry): where the books are is for the camera to say, and the re-plan.
+            step = failed.__cause__
+            if not (isinstance(step, StepFailed) and step.kind == "arm_error" and self.machine.phase == "placing"):
+                raise
+            scan = self._full_scan("verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf")
+            return scan, f"the place of {move.item} in slot {dst} was stopped: {step}", attempts
         opening()
         return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {dst}"), None, attempts
 

@@ -57,6 +57,7 @@ class FakeCell:
     drops: dict[int, int | None] = field(default_factory=dict)  # place number -> slot the book falls into (None: off the shelf)
     lose_after_grasp: str | None = None  # this service disappears once the book is in the hand
     on_place: Callable[["FakeCell", int], None] | None = None  # called after the n-th place (0-based)
+    stopped_places: dict[int, str] = field(default_factory=dict)  # place number -> "before" or "after" the release
     on_call: Callable[["FakeCell", str], None] | None = None  # called at the start of every primitive
     missing: set[str] = field(default_factory=set)
     comes_back: bool = True
@@ -119,6 +120,9 @@ class FakeCell:
         self._enter(f"place {slot}")
         if self.held is None:
             raise StepFailed("placing with an empty hand")
+        if self.stopped_places.get(self.places) == "before":  # blocked on the way in, the book still held
+            self.places += 1
+            raise StepFailed("insert: the arm was stopped by a contact", kind="arm_error")
         if self.places in self.drops:  # the book slips out on the way
             fell_into = self.drops[self.places]
             if fell_into is None:
@@ -133,6 +137,8 @@ class FakeCell:
         if self.on_place is not None:
             self.on_place(self, self.places)
         self.places += 1
+        if self.stopped_places.get(self.places - 1) == "after":  # let go, then the retreat was blocked
+            raise StepFailed("retreat: trajectory starts 0.076 rad from the arm's position", kind="arm_error")
         return 3.5
 
     def gripper_width(self) -> float:

@@ -134,6 +134,20 @@ def test_a_destination_taken_since_the_last_scan_is_not_placed_into():
     assert record.replans == 1
 
 
+def test_a_place_stopped_after_the_release_is_rescanned_and_replanned():
+    cell = FakeCell(list(HARD_CASE), stopped_places={0: "after"})
+    events = []
+    record = make_job(cell, listener=events.append).run()
+    assert record.state == "succeeded", record.error
+    assert cell.shelf == TARGET and record.replans == 1
+    assert any("the place in slot 2 was stopped" in e.reason for e in events)
+
+
+def test_a_place_stopped_before_the_release_fails_the_job():
+    record = make_job(FakeCell(list(HARD_CASE), stopped_places={0: "before"})).run()
+    assert record.state == "failed" and "stopped by a contact" in record.error
+
+
 def test_scans_start_with_the_row_the_arm_already_views():
     cell = FakeCell(list(HARD_CASE))
     make_job(cell).run()
