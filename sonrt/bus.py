@@ -7,6 +7,7 @@ against its model; a bad one gets an error reply that says what is wrong, and th
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
@@ -234,51 +235,43 @@ def request(
     raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
 
 
-def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0, settle_s: float = 0.2) -> set[str]:
-    """Names of the services whose liveliness tokens are present now.
-
-    Read with a liveliness subscriber's history, which the router answers with every current token
-    at once; a plain liveliness get() came back empty at times on this Zenoh version although the
-    tokens were there. Returns `settle_s` after the last token arrived, or at `timeout_s` if none did."""
-    found: set[str] = set()
+@contextlib.contextmanager
+def _alive_tokens(session: zenoh.Session, keys: Keys):
+    """The names of services with a liveliness token, filled by a subscriber with history (the router
+    sends every current token at once, then changes); yields (names, condition notified on each arrival).
+    A plain liveliness get() came back empty at times on this Zenoh version although the tokens were there."""
+    names: set[str] = set()
     arrived = threading.Condition()
 
     def on_token(sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
             with arrived:
-                found.add(str(sample.key_expr).split("/")[-2])
+                names.add(str(sample.key_expr).split("/")[-2])
                 arrived.notify_all()
 
     subscriber = session.liveliness().declare_subscriber(keys.alive_any, on_token, history=True)
     try:
-        deadline = time.monotonic() + timeout_s
-        with arrived:
-            arrived.wait_for(lambda: found, timeout=timeout_s)
-            while found and time.monotonic() < deadline:  # more tokens of the same burst
-                count = len(found)
-                if not arrived.wait_for(lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())):
-                    break
-            return set(found)
+        yield names, arrived
     finally:
         subscriber.undeclare()
+
+
+def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0, settle_s: float = 0.2) -> set[str]:
+    """Names of the services whose liveliness tokens are present now: `settle_s` after the last token
+    of the router's burst arrived, or at `timeout_s` if none did."""
+    deadline = time.monotonic() + timeout_s
+    with _alive_tokens(session, keys) as (found, arrived), arrived:
+        arrived.wait_for(lambda: found, timeout=timeout_s)
+        while found and time.monotonic() < deadline:  # more tokens of the same burst
+            count = len(found)
+            if not arrived.wait_for(lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())):
+                break
+        return set(found)
 
 
 def wait_for_services(session: zenoh.Session, keys: Keys, names: set[str], timeout_s: float) -> set[str]:
-    """Block until every named service's token is present (a liveliness subscriber with history, no polling);
-    returns the names still missing at the timeout."""
-    missing = set(names)
-    changed = threading.Condition()
-
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            with changed:
-                missing.discard(str(sample.key_expr).split("/")[-2])
-                changed.notify_all()
-
-    subscriber = session.liveliness().declare_subscriber(keys.alive_any, on_token, history=True)
-    try:
-        with changed:
-            changed.wait_for(lambda: not missing, timeout=timeout_s)
-            return set(missing)
-    finally:
-        subscriber.undeclare()
+    """Block until every named service's token is present (no polling); returns the names still missing
+    at the timeout."""
+    with _alive_tokens(session, keys) as (found, arrived), arrived:
+        arrived.wait_for(lambda: names <= found, timeout=timeout_s)
+        return set(names) - found
