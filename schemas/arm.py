@@ -76,6 +76,9 @@ class ExecuteReply(Message):
     max_tracking_error: float = Field(description="largest |q_commanded - q_measured| over the run [rad]")
     final_q: Joints
     contacts: list[Contact] = Field(default_factory=list, description="arm contacts with the shelf or other books")
+    stopped: bool = Field(
+        False, description="the collision reflex stopped the arm mid-trajectory; it holds where it stopped (final_q)"
+    )
     error: str | None = None
 
 

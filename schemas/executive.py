@@ -71,6 +71,7 @@ class JobRecord(Message):
     moves_done: int = Field(0, ge=0)
     replans: int = Field(0, ge=0)
     grasp_retries: int = Field(0, ge=0)
+    place_retries: int = Field(0, ge=0, description="carries the collision reflex stopped and that were tried again")
     scans: int = Field(0, ge=0, description="camera captures taken")
     robot_motion_s: float = Field(0.0, ge=0, description="total arm motion time, sim seconds")
     created_at: float = Field(description="unix time the job was accepted")

@@ -1,7 +1,9 @@
 """Motion service messages: plan a primitive (and optionally run it on the arm).
 
 Served on `Keys.motion_plan` (plan only) and `Keys.motion_execute` (plan, then execute on the arm).
-Errors come back as `ErrorReply` with kind "invalid_request", "unreachable", "collision" or "arm_error".
+Errors come back as `ErrorReply` with kind "invalid_request", "unreachable", "collision", "arm_error"
+(the arm refused or failed a step) or "arm_stopped" (its collision reflex stopped it mid-trajectory:
+it holds where it stopped, still holding whatever it held, and the plan's later steps were not run).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class MotionRequest(Message):
     centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
     slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
     book_size: Size3 | None = Field(None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size")
+    holding: bool = Field(False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too")
     obstacles: list[BookObstacle] = Field(default_factory=list, description="every other book on the shelf")
     strategy: Strategy = Field("direct", description="direct: straight to the next pre-pose; via_home: the paper's home visits")
     speed_factor: float = Field(0.5, gt=0, le=1, description="fraction of the Franka joint limits (time scaling)")

@@ -58,7 +58,7 @@ def result_text(job: JobRecord) -> str:
         f"  target         {shelf_text(job.target)}",
         f"  final shelf    {shelf_text(job.final_shelf or [])}",
         f"  moves          {job.moves_done} done ({', '.join(f'{m.item} {m.src}->{m.dst}' for m in job.moves) or 'none'})",
-        f"  re-plans {job.replans}, grasp retries {job.grasp_retries}, captures {job.scans}",
+        f"  re-plans {job.replans}, grasp retries {job.grasp_retries}, place retries {job.place_retries}, captures {job.scans}",
         f"  time           {job.robot_motion_s:.1f} s robot motion" + (f", {wall:.1f} s wall" if wall is not None else ""),
     ]
     return "\n".join(lines)

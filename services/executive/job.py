@@ -53,6 +53,7 @@ class GraspResult:
     width: float  # gripper width after the lift and retreat [m]
     holding: bool  # the gripper reported an object held when it closed
     motion_s: float  # arm motion time of the whole pick [s]
+    stopped: str | None = None  # why the arm's collision reflex stopped the pick part-way, if it did
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,7 @@ class Cell(Protocol):
 @dataclass(frozen=True)
 class Policy:
     max_grasp_attempts: int = 3
+    max_place_attempts: int = 3  # carries to a slot that the reflex stopped, for one move
     max_replans: int = 3
     width_tolerance_m: float = 0.006  # the pads sink in and the book may be slightly rotated
     dependency_timeout_s: float = 30.0
@@ -148,6 +150,8 @@ def width_problem(width: float, thicknesses: Sequence[float], tolerance: float) 
 
 def grasp_problem(result: GraspResult, thicknesses: Sequence[float], tolerance: float) -> str | None:
     """A grasp holds when the gripper closed on an object and, after the lift, is still as wide as the book."""
+    if result.stopped is not None and not result.holding:
+        return f"the arm was stopped before it held the book ({result.stopped})"
     if not result.holding:
         return "the gripper closed on nothing it could hold"
     problem = width_problem(result.width, thicknesses, tolerance)
@@ -349,24 +353,41 @@ class SortJob:
                 full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
                 return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts
             centroid = look.centroids[move.src]
-        dst = self._free_destination(move, n)
-        self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {dst}")
-        opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
-        try:
-            self._motion(
-                "moving_to_place",
-                "",
-                lambda: self.cell.place(dst, move.item, opening),
-                on_resume=lambda: self._place_left(thicknesses),
-            )
-        except JobFailed as failed:
-            # The hand let go and then the arm was stopped (something was in the way, e.g. a book a person
-            # put there during the carry): where the books are is for the camera to say, and the re-plan.
-            step = failed.__cause__
-            if not (isinstance(step, StepFailed) and step.kind == "arm_error" and self.machine.phase == "placing"):
-                raise
-            scan = self._full_scan("verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf")
-            return scan, f"the place of {move.item} in slot {dst} was stopped: {step}", attempts
+        places = 0
+        while True:
+            places += 1
+            dst = self._free_destination(move, n)
+            self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {dst}")
+            opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
+            try:
+                self._motion(
+                    "moving_to_place",
+                    "",
+                    lambda: self.cell.place(dst, move.item, opening),
+                    on_resume=lambda: self._place_left(thicknesses),
+                )
+                break
+            except JobFailed as failed:
+                step = failed.__cause__
+                if not isinstance(step, StepFailed) or step.kind not in ("arm_error", "arm_stopped"):
+                    raise
+                if self.machine.phase == "placing":
+                    # The hand let go and then the arm was stopped (something in the way of the retreat):
+                    # where the books are is for the camera to say, and the re-plan.
+                    scan = self._full_scan("verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf")
+                    return scan, f"the place of {move.item} in slot {dst} was stopped: {step}", attempts
+                if step.kind != "arm_stopped":
+                    raise
+            # The reflex stopped the carry or the insertion (a book a person put there since the look, say):
+            # the hand still holds the book, the next look backs it out of the shelf, and it goes on from there.
+            lost = width_problem(self.cell.gripper_width(), thicknesses, self.policy.width_tolerance_m)
+            if lost is not None:
+                scan = self._full_scan("scanning", f"the carry to slot {dst} was stopped ({step}) and {lost}; looking at the shelf")
+                return scan, f"{move.item} was lost when the carry to slot {dst} was stopped: {step}", attempts
+            if places >= self.policy.max_place_attempts:
+                raise JobFailed(f"could not place {move.item}: stopped {places} times, last on the way to slot {dst}: {step}")
+            self.record.place_retries += 1
+            self.machine.go("scanning", f"{n}: the carry to slot {dst} was stopped ({step}); backing out with {move.item} to look again")
         opening()
         return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {dst}"), None, attempts
 

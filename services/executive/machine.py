@@ -28,7 +28,8 @@ _FORWARD: dict[str, frozenset[str]] = {
     "grasping": frozenset({"verifying_grasp"}),
     # a failed grasp looks at the slot again (scanning), or the slot turned out empty and the shelf is re-planned
     "verifying_grasp": frozenset({"moving_to_place", "scanning"}),
-    "moving_to_place": frozenset({"placing"}),
+    # a carry the collision reflex stopped backs out with the book and looks again (scanning)
+    "moving_to_place": frozenset({"placing", "scanning"}),
     "placing": frozenset({"verifying_place"}),
     "verifying_place": frozenset({"moving_to_pick", "planning", "final_verification"}),
     "final_verification": frozenset({"succeeded", "planning"}),

@@ -14,12 +14,14 @@ import numpy as np
 import pinocchio as pin
 
 from schemas.config import ShelfConfig
-from services.motion.grasps import BookBox, book_in_tool
+from services.motion.grasps import FINGER_INSERTION, BookBox, book_in_tool
 from sonrt.robot_model import ArmModel
 
-# Clearance the arm keeps from the scene [m]; the held book keeps less, for it is set down 3 mm above its board.
+# Clearance the arm keeps from the scene [m]; the held book keeps less where it is set down, 3 mm above
+# its board, and as much as the arm on the way there (a graze there is a collision the reflex stops).
 ARM_MARGIN = 0.005
 HELD_BOOK_MARGIN = 0.001
+HELD_BOOK_CARRY_MARGIN = 0.005
 # No two checked configurations of a path are further apart than this at the hand [m].
 CHECK_SPACING = 0.01
 FLOOR = "floor"
@@ -68,8 +70,12 @@ class PathCheck:
 class CollisionScene:
     """The arm (at the finger width of `arm`) among `obstacles`, holding `held_book` if given."""
 
-    def __init__(self, arm: ArmModel, obstacles: list[Box], held_book: BookBox | None = None):
+    def __init__(
+        self, arm: ArmModel, obstacles: list[Box], held_book: BookBox | None = None, held_margin: float = HELD_BOOK_MARGIN
+    ):
         self.arm = arm
+        # the held book's far end, in the tool frame: it sweeps further than the hand when the hand turns
+        self._book_end = None if held_book is None else np.array([0.0, 0.0, held_book.depth - FINGER_INSERTION])
         self.geometry = pin.GeometryModel(arm.collision)
         model = arm.model
         robot_ids = list(range(self.geometry.ngeoms))
@@ -95,7 +101,7 @@ class CollisionScene:
                 pin.GeometryObject(HELD_BOOK, tool.parentJoint, arm.tool_frame_id, tool.placement * book_in_tool(held_book), shape)
             )
             for o in obstacle_ids:
-                margins[(held, o)] = HELD_BOOK_MARGIN
+                margins[(held, o)] = held_margin
             for r in robot_ids:
                 if robot_link[r] not in HOLDING_LINKS:
                     margins[(r, held)] = ARM_MARGIN
@@ -124,9 +130,13 @@ class CollisionScene:
         ]
 
     def hand_points(self, q: np.ndarray) -> np.ndarray:
-        """Hand flange and fingertip center: the points whose travel sets the check spacing."""
+        """Hand flange, fingertip center and the held book's far end: the points whose travel sets the check spacing."""
         pin.framesForwardKinematics(self.arm.model, self.data, q)
-        return np.array([self.data.oMf[self.arm.hand_frame_id].translation, self.data.oMf[self.arm.tool_frame_id].translation])
+        tool = self.data.oMf[self.arm.tool_frame_id]
+        points = [self.data.oMf[self.arm.hand_frame_id].translation, tool.translation]
+        if self._book_end is not None:
+            points.append(tool.act(self._book_end))
+        return np.array(points)
 
     def check_path(self, qs: np.ndarray) -> PathCheck:
         """Check configurations along `qs` (joint-interpolated between rows) no more than CHECK_SPACING apart

@@ -22,12 +22,14 @@ class Arm(Protocol):
 
 
 class ExecutionError(Exception):
-    """The arm failed a step (refused a trajectory, or the grasp closed on nothing)."""
+    """The arm failed a step (refused a trajectory, or the grasp closed on nothing); `stopped` when its
+    collision reflex stopped it mid-trajectory (it holds there, and the later steps were not run)."""
 
-    def __init__(self, message: str, outcomes: list[StepOutcome], contacts: list[Contact]):
+    def __init__(self, message: str, outcomes: list[StepOutcome], contacts: list[Contact], stopped: bool = False):
         super().__init__(message)
         self.outcomes = outcomes
         self.contacts = contacts
+        self.stopped = stopped
 
 
 def plan_reply(primitive: Primitive, plan: MotionPlan) -> MotionPlanReply:
@@ -48,9 +50,11 @@ def execute_plan(arm: Arm, reply: MotionPlanReply) -> MotionExecuteReply:
     """Run every step in order; stop at the first that fails (raising ExecutionError)."""
     outcomes: list[StepOutcome] = []
     contacts: list[Contact] = []
+    stopped = False
     for step in reply.steps:
         if step.kind == "trajectory":
             result = arm.execute(step.trajectory)
+            stopped = result.stopped
             contacts += result.contacts
             outcome = StepOutcome(label=step.label, ok=result.ok, duration_s=result.duration_s, error=result.error)
         elif step.kind == "gripper_move":
@@ -62,6 +66,6 @@ def execute_plan(arm: Arm, reply: MotionPlanReply) -> MotionExecuteReply:
             outcome = StepOutcome(label=step.label, ok=gripper.holding, duration_s=0.0, holding=gripper.holding, error=error)
         outcomes.append(outcome)
         if not outcome.ok:
-            raise ExecutionError(f"{step.label}: {outcome.error}", outcomes, contacts)
+            raise ExecutionError(f"{step.label}: {outcome.error}", outcomes, contacts, stopped)
     executed = sum(o.duration_s for o in outcomes)
     return MotionExecuteReply(plan=reply, steps=outcomes, executed_duration_s=executed, contacts=contacts)

@@ -21,7 +21,7 @@ import pinocchio as pin
 from schemas.config import CellConfig
 from schemas.motion import MotionRequest
 from services.motion.cartesian import straight_line
-from services.motion.collision import Box, CollisionScene, book_boxes, shelf_boxes
+from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, shelf_boxes
 from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
 from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
@@ -102,11 +102,14 @@ class Planner:
     def _rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
 
-    def _scene(self, books: dict[str, tuple[np.ndarray, BookBox]], held: BookBox | None = None) -> CollisionScene:
+    def _scene(
+        self, books: dict[str, tuple[np.ndarray, BookBox]], held: BookBox | None = None, held_margin: float = HELD_BOOK_CARRY_MARGIN
+    ) -> CollisionScene:
+        """The scene with the arm open, or holding `held` with `held_margin` around it (less only where it is set down)."""
         obstacles: list[Box] = shelf_boxes(self.shelf) + book_boxes(books)
         if held is None:
             return CollisionScene(self.open_arm, obstacles)
-        return CollisionScene(arm_with_fingers(held.thickness), obstacles, held)
+        return CollisionScene(arm_with_fingers(held.thickness), obstacles, held, held_margin)
 
     def _checked(self, samples: Samples, scene: CollisionScene, limits: Limits, label: str, checks: list[str]) -> Samples:
         """`samples` once verified within `limits` and collision-free; what was verified goes into `checks`."""
@@ -183,9 +186,10 @@ class Planner:
             return self.pick(q_start, np.array(request.centroid), book, books, strategy=request.strategy, **options)
         if request.primitive == "place":
             return self.place(q_start, request.slot, book, books, strategy=request.strategy, **options)
+        held = book if request.holding else None
         if request.primitive == "home":
-            return self.move_to(q_start, self.home, books, label="home", **options)
-        return self.view(q_start, "top" if request.primitive == "view_top" else "bottom", books, **options)
+            return self.move_to(q_start, self.home, books, held=held, label="home", **options)
+        return self.view(q_start, "top" if request.primitive == "view_top" else "bottom", books, held=held, **options)
 
     # primitives
     def move_to(
@@ -200,7 +204,8 @@ class Planner:
     ) -> MotionPlan:
         checks: list[str] = []
         limits, scene = Limits.official(speed_factor), self._scene(books, held)
-        out = self._way_out(q_start, scene, limits, speed_factor, held, checks)
+        out_scene = self._scene(books, held, HELD_BOOK_MARGIN)  # it may start with the book just above a board
+        out = self._way_out(q_start, out_scene, limits, speed_factor, held, checks)
         traj = out.then(self.connect(out.end, q_goal, scene, limits, label, checks))
         return MotionPlan([Step("trajectory", label, traj, holding=held is not None)], checks)
 
@@ -216,9 +221,17 @@ class Planner:
         line = straight_line(self.open_arm, q_start, target, limits, speed_factor)
         return self._checked(line, scene, limits, "back out of the shelf", checks)
 
-    def view(self, q_start: np.ndarray, row: Literal["top", "bottom"], books, speed_factor=DEFAULT_SPEED_FACTOR) -> MotionPlan:
+    def view(
+        self,
+        q_start: np.ndarray,
+        row: Literal["top", "bottom"],
+        books,
+        *,
+        held: BookBox | None = None,
+        speed_factor: float = DEFAULT_SPEED_FACTOR,
+    ) -> MotionPlan:
         goal = self.cell.poses.view_top if row == "top" else self.cell.poses.view_bottom
-        return self.move_to(q_start, np.array(goal), books, speed_factor=speed_factor, label=f"view_{row}")
+        return self.move_to(q_start, np.array(goal), books, held=held, speed_factor=speed_factor, label=f"view_{row}")
 
     def pick(
         self,
@@ -277,19 +290,20 @@ class Planner:
         """Go to the pre-place with the held book, insert, lower, release, retreat (and home, with `via_home`)."""
         limits = Limits.official(speed_factor)
         carry_scene = self._scene(others, held=book)
+        set_down_scene = self._scene(others, held=book, held_margin=HELD_BOOK_MARGIN)  # 3 mm above the board
         placed_scene = self._scene({**others, "placed": (slot_center(self.shelf, slot, book), book)})
 
         def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = place_poses(self.shelf, slot, book, candidate.rotation)
-            self._free_at(candidate.q, carry_scene, "place")
+            self._free_at(candidate.q, set_down_scene, "place")
             lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
             insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
             self._checked(insert, carry_scene, limits, "insert", checks)
-            self._checked(lower, carry_scene, limits, "lower", checks)
+            self._checked(lower, set_down_scene, limits, "lower", checks)
             retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
             self._checked(retreat, placed_scene, limits, "retreat", checks)
             to_pre_place = self._transfer(
-                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, speed_factor, book
+                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, speed_factor, book, set_down_scene
             )
             after = [retreat]
             if strategy == "via_home":
@@ -314,10 +328,11 @@ class Planner:
         checks: list[str],
         speed_factor: float,
         held: BookBox | None,
+        out_scene: CollisionScene | None = None,
     ) -> Samples:
-        """From `q_start` (backing out of the shelf first if the hand is in it) to `q_goal`, via home
-        with `via_home`."""
-        out = self._way_out(q_start, scene, limits, speed_factor, held, checks)
+        """From `q_start` (backing out of the shelf first if the hand is in it, checked in `out_scene`) to
+        `q_goal`, via home with `via_home`."""
+        out = self._way_out(q_start, out_scene or scene, limits, speed_factor, held, checks)
         if strategy == "via_home" and not np.allclose(out.end, self.home, atol=1e-3):
             to_home = out.then(self.connect(out.end, self.home, scene, limits, f"{label}: to home", checks))
             return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))

@@ -82,7 +82,7 @@ class MotionService:
         try:
             return execute_plan(self.arm, planned)
         except ExecutionError as exc:
-            raise ServiceError("arm_error", str(exc)) from exc
+            raise ServiceError("arm_stopped" if exc.stopped else "arm_error", str(exc)) from exc
 
 
 def setup(node) -> Callable[[], None] | None:

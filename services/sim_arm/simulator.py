@@ -39,6 +39,17 @@ LIMIT_TOLERANCE = 1e-6  # rad, for limits met exactly by a planner
 VELOCITY_TOLERANCE = 1.01  # relative: rounding of a planner that samples at its velocity limit
 SETTLE_MAX_S = 0.5  # after the last sample the servos get this long to come to rest
 SETTLE_SPEED = 0.01  # rad/s, "at rest"
+# The collision reflex: the arm stops where it is once a joint lags its command by this much, as a
+# Panda stops when the external torque passes its threshold (the stiff servos' lag is that torque).
+# Free motion, carrying a book included, lags at most 0.003 rad; a held book pushing into another
+# lags 0.07-0.26 rad before it would have reached its goal.
+REFLEX_TRACKING_ERROR = 0.02  # rad
+REFLEX_HOLD_S = 0.2  # the arm holds still this long after a reflex stop before it reports
+# A held book is carried clear of everything, so a sideways push on it (a Panda's Cartesian collision
+# threshold on the hand) means it has met something: stop before shoving it along. Below a standing
+# book's sliding friction on its board (0.6 * 0.35 kg * g = 2 N); the board's support at the start of
+# a lift pushes up, not sideways, and does not count.
+REFLEX_HELD_PUSH_N = 1.0
 RESET_SETTLE_S = 0.3  # books placed a hair above their board drop onto it
 # The gripper servo lags its ramped target by this much once something blocks the fingers.
 GRIPPER_BLOCKED_LAG = 0.002  # m of half-width
@@ -114,6 +125,7 @@ class Simulator:
         self._in_play: list[str] = []
         self._faults = _Faults()
         self._slip_book: tuple[str, np.ndarray] | None = None  # (book id, position at the grasp)
+        self._wrench = np.zeros(6)  # scratch for mj_contactForce
         self._renderer: mujoco.Renderer | None = None
         self._frame_id = 0
         self._noise_rng = np.random.default_rng(self.settings.noise_seed)
@@ -269,6 +281,7 @@ class Simulator:
         except SimError as exc:
             return self._execute_reply(False, 0.0, 0.0, [], str(exc))
         held = self.held_book() if traj.grasped_book_allowed else None
+        held_geom = self._book_geom[held] if held is not None else None
         contacts: dict[tuple[str, str], Contact] = {}
         dt = self.model.opt.timestep
         start = self.sim_time
@@ -279,9 +292,13 @@ class Simulator:
         for k in range(len(step_times)):
             self.data.ctrl[self._arm_act] = targets[k]
             self.step()
-            max_error = max(max_error, float(np.max(np.abs(q_des[k] - self.data.qpos[self._arm_qpos]))))
+            lag = np.abs(q_des[k] - self.data.qpos[self._arm_qpos])
+            max_error = max(max_error, float(np.max(lag)))
             self._record_contacts(contacts, held)
             self._advance_slip()
+            push = self._held_push(held_geom) if held_geom is not None else 0.0
+            if max_error > REFLEX_TRACKING_ERROR or push > REFLEX_HELD_PUSH_N:
+                return self._reflex_stop(start, step_times[k], lag, push, contacts, held)
         final = q_samples[-1]
         self.data.ctrl[self._arm_act] = final
         settle_deadline = self.sim_time + SETTLE_MAX_S
@@ -290,6 +307,58 @@ class Simulator:
             self._record_contacts(contacts, held)
             self._advance_slip()
         return self._execute_reply(True, self.sim_time - start, max_error, list(contacts.values()), None)
+
+    def _held_push(self, geom: int) -> float:
+        """The largest horizontal normal force [N] on the held book from anything but the robot: being
+        pushed against something. Friction is left out: a book dragged along its board is not a collision."""
+        ncon = self.data.ncon
+        pairs = self.data.contact.geom[:ncon]
+        mine = (pairs[:, 0] == geom) | (pairs[:, 1] == geom)
+        others = np.where(pairs[:, 0] == geom, pairs[:, 1], pairs[:, 0])
+        strongest = 0.0
+        for i in np.flatnonzero(mine & ~self._robot_geom[others]):
+            mujoco.mj_contactForce(self.model, self.data, int(i), self._wrench)
+            normal = self.data.contact.frame[i][:3]  # the contact frame's first axis, in world coordinates
+            strongest = max(strongest, abs(float(self._wrench[0])) * float(np.hypot(normal[0], normal[1])))
+        return strongest
+
+    def _reflex_stop(
+        self,
+        start: float,
+        t: float,
+        lag: np.ndarray,
+        push: float,
+        contacts: dict[tuple[str, str], Contact],
+        held: str | None,
+    ) -> ExecuteReply:
+        """Stop where the arm is and hold there: the rest of the trajectory is dropped."""
+        joint = int(np.argmax(lag))
+        self.data.ctrl[self._arm_act] = self._arm_q()
+        for _ in range(self._steps(REFLEX_HOLD_S)):
+            self.step()
+            self._record_contacts(contacts, held)
+            self._advance_slip()
+        touched = [f"{c.robot_part}-{c.other}" for c in contacts.values()]
+        if held is not None:
+            touched += [f"{held} (held)-{other}" for other in self._touching(self._book_geom[held])]
+        touched = ", ".join(dict.fromkeys(touched))
+        if push > REFLEX_HELD_PUSH_N:
+            cause = f"the held book was pushed sideways with {push:.1f} N (limit {REFLEX_HELD_PUSH_N:g} N)"
+        else:
+            cause = f"{ARM_JOINTS[joint]} lagged its command by {lag[joint]:.3f} rad (limit {REFLEX_TRACKING_ERROR:g})"
+        message = f"stopped by the collision reflex at t={t:.2f}s: {cause}{'; touching: ' + touched if touched else ''}"
+        reply = self._execute_reply(False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message)
+        return reply.model_copy(update={"stopped": True})
+
+    def _touching(self, geom: int) -> list[str]:
+        """What `geom` is in contact with now, by book id or geom name (the robot left out)."""
+        names = []
+        for a, b in self.data.contact.geom[: self.data.ncon]:
+            if geom in (a, b):
+                other = int(b if a == geom else a)
+                if not self._robot_geom[other]:
+                    names.append(self._geom_book.get(other) or self._geom_names[other] or f"geom{other}")
+        return names
 
     def _execute_reply(
         self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None
@@ -547,10 +616,30 @@ class Simulator:
         occupant = self._slot_occupant(dst)
         if occupant is not None:
             raise SimError(f"slot {dst} is occupied by {occupant}")
+        adr = self._book_qpos[book]
+        before = self.data.qpos[adr : adr + 7].copy()
         self._place_book(book, dst)
         mujoco.mj_forward(self.model, self.data)
+        in_the_way = self._in_the_way(self._book_geom[book])
+        if in_the_way:
+            # A person cannot put a book where the hand (or the book it holds) is: put it back untouched.
+            self.data.qpos[adr : adr + 7] = before
+            mujoco.mj_forward(self.model, self.data)
+            raise SimError(f"slot {dst} is blocked by the robot ({', '.join(in_the_way)})")
         self.step(self._steps(RESET_SETTLE_S))
         return self.truth().layout
+
+    def _in_the_way(self, geom: int) -> list[str]:
+        """Robot parts and other books that `geom` touches now (a board or wall does not count)."""
+        found = []
+        for a, b in self.data.contact.geom[: self.data.ncon]:
+            if geom in (a, b):
+                other = int(b if a == geom else a)
+                if self._robot_geom[other]:
+                    found.append(self._body_names[self.model.geom_bodyid[other]])
+                elif other in self._geom_book:
+                    found.append(self._geom_book[other])
+        return list(dict.fromkeys(found))
 
     # faults
     def inject_fault(self, fault: SimFault) -> None:

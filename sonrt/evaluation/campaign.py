@@ -61,6 +61,7 @@ class TrialRecord(_Record):
     moves_done: int = 0
     replans: int = 0
     grasp_retries: int = 0
+    place_retries: int = 0
     scans: int = 0
     robot_motion_s: float = 0.0
     move_motion_s: list[float] = Field(default_factory=list, description="robot motion time of each move [sim s]")
@@ -242,6 +243,7 @@ class Summary(_Record):
     move_motion_s: Spread
     replans: Spread
     grasp_retries: Spread
+    place_retries: Spread
     failures: list[Failure]
 
 
@@ -274,6 +276,7 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         move_motion_s=Spread.of([m for r in records for m in r.move_motion_s]),
         replans=Spread.of([r.replans for r in records]),
         grasp_retries=Spread.of([r.grasp_retries for r in records]),
+        place_retries=Spread.of([r.place_retries for r in records]),
         failures=[
             Failure(
                 index=r.spec.index,

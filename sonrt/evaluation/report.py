@@ -141,6 +141,7 @@ def report_markdown(results: CampaignResults) -> str:
         f"- robot motion time per move (sim): {_spread(s.move_motion_s, 's')}",
         f"- re-plans per trial: {_spread(s.replans, digits=2)}; total {s.replans.total:.0f}",
         f"- grasp retries per trial: {_spread(s.grasp_retries, digits=2)}; total {s.grasp_retries.total:.0f}",
+        f"- carries stopped by the collision reflex and tried again: total {s.place_retries.total:.0f}",
         "",
         "## Plots",
         "",

@@ -106,36 +106,62 @@ class CellClient:
         return str(recording_path(job_id, self.recordings)) if self.recordings is not None else None
 
 
+# A person waiting for the robot's hand to leave a slot tries again at the job's next step, but only
+# at steps the job's camera will still look after (not from the final verification on).
+_PERSON_RETRY_PHASES = frozenset({"moving_to_pick", "grasping", "verifying_grasp", "scanning", "moving_to_place", "placing"})
+
+
 class _Person:
     """The disturbance, between two moves: after the first move the job reports done with another
     still planned, a person moves one book (not the one the robot just placed) to an empty slot.
 
     Only then: the move event comes after the job's scan of the shelf, and after the last move that
-    scan is also its final verification, so a book moved then is moved after the job's last look."""
+    scan is also its final verification, so a book moved then is moved after the job's last look.
+    A person cannot put a book where the robot's hand is (the sim refuses): they wait and try again."""
 
     def __init__(self, cell: CellClient, seed: int):
         self.cell, self.seed = cell, seed
         self.detail: str | None = None
         self.applied = False
+        self.waited = 0  # tries the robot was in the way of
+        self._chosen: tuple[int, int, list] | None = None  # (src, dst, the truth it was chosen from)
 
     def on_event(self, event: JobEvent) -> None:
-        if self.detail is not None or event.kind != "move" or event.move is None:
+        if self.detail is not None:
             return
-        if event.moves_done >= event.moves_planned:
-            return  # the last move of the plan: no gap before another move
-        layout = self.cell.truth()
-        choice = choose_disturbance(layout, self.seed, keep=[event.move.dst])
-        if choice is None:
-            self.detail = f"not applied: no book to move after move {event.moves_done} (truth {shelf_text(layout)})"
+        if self._chosen is None:
+            if event.kind != "move" or event.move is None:
+                return
+            if event.moves_done >= event.moves_planned:
+                return  # the last move of the plan: no gap before another move
+            layout = self.cell.truth()
+            choice = choose_disturbance(layout, self.seed, keep=[event.move.dst])
+            if choice is None:
+                self.detail = f"not applied: no book to move after move {event.moves_done} (truth {shelf_text(layout)})"
+                return
+            self._chosen = (*choice, layout)
+        elif event.to_phase not in _PERSON_RETRY_PHASES:
             return
-        src, dst = choice
+        src, dst, layout = self._chosen
         try:
             after = self.cell.disturb(src, dst)
         except RequestFailed as exc:
+            if "blocked by the robot" in exc.message:
+                self.waited += 1
+                return
             self.detail = f"not applied: the sim refused to move slot {src} -> {dst}: {exc}"
             return
         self.applied = True
-        self.detail = f"after move {event.moves_done} a person moved {layout[src]} {src}->{dst}: {shelf_text(layout)} -> {shelf_text(after)}"
+        waited = f" (after waiting {self.waited} step(s) for the robot's hand to leave)" if self.waited else ""
+        self.detail = (
+            f"after move {event.moves_done} a person moved {layout[src]} {src}->{dst}{waited}: "
+            f"{shelf_text(layout)} -> {shelf_text(after)}"
+        )
+
+    def finish(self) -> None:
+        if self.detail is None and self._chosen is not None:
+            src, dst, _ = self._chosen
+            self.detail = f"not applied: the robot's hand was in the way of {src}->{dst} at every later step"
 
 
 def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], slip_when: str = "lift") -> TrialRecord:
@@ -169,6 +195,7 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], 
         record.wall_s = job.finished_at - job.created_at if job.finished_at else time.monotonic() - started
         _take_job(record, job)
         if person is not None:
+            person.finish()
             record.fault_applied = person.applied
             record.fault_detail = person.detail or "not applied: no move was followed by another"
         if spec.fault == "slip":
@@ -210,6 +237,7 @@ def _take_job(record: TrialRecord, job: JobRecord) -> None:
     record.job_state, record.job_error = job.state, job.error
     record.moves_planned, record.moves_done = job.moves_planned, job.moves_done
     record.replans, record.grasp_retries, record.scans = job.replans, job.grasp_retries, job.scans
+    record.place_retries = job.place_retries
     record.robot_motion_s = job.robot_motion_s
     record.move_motion_s = [m.robot_motion_s for m in job.moves]
 

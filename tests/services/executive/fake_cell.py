@@ -57,7 +57,9 @@ class FakeCell:
     drops: dict[int, int | None] = field(default_factory=dict)  # place number -> slot the book falls into (None: off the shelf)
     lose_after_grasp: str | None = None  # this service disappears once the book is in the hand
     on_place: Callable[["FakeCell", int], None] | None = None  # called after the n-th place (0-based)
-    stopped_places: dict[int, str] = field(default_factory=dict)  # place number -> "before" or "after" the release
+    # place number -> "before" the release (the collision reflex stops the carry), "refused" (the arm refuses
+    # the trajectory, the book still held) or "after" the release (the retreat is blocked)
+    stopped_places: dict[int, str] = field(default_factory=dict)
     on_call: Callable[["FakeCell", str], None] | None = None  # called at the start of every primitive
     missing: set[str] = field(default_factory=set)
     comes_back: bool = True
@@ -120,9 +122,13 @@ class FakeCell:
         self._enter(f"place {slot}")
         if self.held is None:
             raise StepFailed("placing with an empty hand")
-        if self.stopped_places.get(self.places) == "before":  # blocked on the way in, the book still held
+        if self.stopped_places.get(self.places) == "refused":
             self.places += 1
-            raise StepFailed("insert: the arm was stopped by a contact", kind="arm_error")
+            raise StepFailed("motion: arm_error: insert: the arm refused the trajectory", kind="arm_error")
+        if self.stopped_places.get(self.places) == "before" or self.shelf[slot] is not None:
+            # the held book meets a book in the way (or whatever): the reflex stops the arm, the book still held
+            self.places += 1
+            raise StepFailed("motion: arm_stopped: stopped by the collision reflex: the held book was pushed", kind="arm_stopped")
         if self.places in self.drops:  # the book slips out on the way
             fell_into = self.drops[self.places]
             if fell_into is None:

@@ -143,9 +143,35 @@ def test_a_place_stopped_after_the_release_is_rescanned_and_replanned():
     assert any("the place in slot 2 was stopped" in e.reason for e in events)
 
 
-def test_a_place_stopped_before_the_release_fails_the_job():
-    record = make_job(FakeCell(list(HARD_CASE), stopped_places={0: "before"})).run()
-    assert record.state == "failed" and "stopped by a contact" in record.error
+def test_a_book_put_into_the_destination_during_the_carry_stops_the_place_and_is_placed_around():
+    """A person puts R into slot 2 after the look, while B is on its way there: the reflex stops the carry,
+    the hand backs out with B, looks again, and B goes to the free slot the sorter finishes from soonest."""
+
+    def person(cell: FakeCell, name: str) -> None:
+        if name == "place 2" and cell.held == "B" and cell.shelf[2] is None:
+            cell.shelf[3], cell.shelf[2] = None, cell.shelf[3]  # R from slot 3 to slot 2
+
+    cell = FakeCell(list(HARD_CASE), on_call=person)
+    events = []
+    record = make_job(cell, listener=events.append).run()
+    assert record.state == "succeeded", record.error
+    assert cell.shelf == TARGET
+    assert cell.motions()[:3] == ["pick 1", "place 2", "place 3"]
+    assert any("the carry to slot 2 was stopped" in e.reason and "backing out with B" in e.reason for e in events)
+    assert any("slot 2 is taken by R; placing B in slot 3" in e.reason for e in events)
+    assert record.place_retries == 1 and record.replans == 1
+
+
+def test_stopped_carries_are_bounded():
+    cell = FakeCell(list(HARD_CASE), stopped_places={0: "before", 1: "before", 2: "before"})
+    record = make_job(cell).run()
+    assert record.state == "failed" and "could not place B: stopped 3 times" in record.error
+    assert record.place_retries == 2 and cell.held == "B"
+
+
+def test_a_place_the_arm_refuses_before_the_release_fails_the_job():
+    record = make_job(FakeCell(list(HARD_CASE), stopped_places={0: "refused"})).run()
+    assert record.state == "failed" and "refused the trajectory" in record.error
 
 
 def test_scans_start_with_the_row_the_arm_already_views():

@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
+from schemas.motion import MotionRequest
 from services.motion.cartesian import tool_positions
 from services.motion.collision import CollisionScene, shelf_boxes
-from services.motion.grasps import FRONT_CLEARANCE, BookBox, slot_center
+from services.motion.grasps import FINGER_INSERTION, FRONT_CLEARANCE, BookBox, slot_center
 from services.motion.primitives import Planner, PlanningError, arm_with_fingers
 from services.motion.trajectory import Limits, limit_violations
 from sonrt.config import load_cell_config
@@ -106,3 +107,21 @@ def test_after_a_failed_grasp_the_hand_backs_straight_out_of_the_shelf(planner):
     backing = path[: out + 1]
     assert np.ptp(backing[:, 1]) < 0.005 and np.ptp(backing[:, 2]) < 0.005  # straight back, not sideways
     assert_executable(plan, at_grasp, 0.5)
+
+
+def test_a_view_with_a_book_in_hand_backs_the_book_out_of_the_shelf_first(planner):
+    """A carry stopped part-way into slot 4: the look that follows backs out until the held book, not just
+    the fingertips, is clear of the shelf, and the whole motion is checked with the book in the hand."""
+    place = planner.place(HOME, 4, BOOK, {})
+    inserting = place.steps[0].trajectory
+    stopped_at = inserting.q[int(0.9 * len(inserting.q))]  # most of the way in
+    request = MotionRequest(primitive="view_top", holding=True, book_size=(BOOK.thickness, BOOK.depth, BOOK.height))
+    plan = planner.plan(request, stopped_at)
+    assert plan.checks[0].startswith("back out of the shelf")
+    path = tool_positions(planner.open_arm, plan.trajectories[0].q)
+    book_clear_x = CELL.shelf.front_x - FRONT_CLEARANCE - (BOOK.depth - FINGER_INSERTION)
+    out = int(np.argmax(path[:, 0] <= book_clear_x + 1e-3))
+    assert out > 0 and np.ptp(path[: out + 1, 1]) < 0.005  # straight back along the row's normal
+    held_scene = CollisionScene(arm_with_fingers(BOOK.thickness), shelf_boxes(CELL.shelf), BOOK)
+    assert held_scene.check_path(plan.trajectories[0].q).ok
+    assert_executable(plan, stopped_at, 0.5)

@@ -89,9 +89,9 @@ class ScriptedArm:
                 samples.append(TrajectorySample(t=t + s * duration, q=q.tolist(), dq=velocity.tolist()))
             t += duration
         reply = self.sim.execute(JointTrajectory(samples=samples))
+        self.contacts = getattr(self, "contacts", []) + reply.contacts
         if not reply.ok:
             raise PlanError(reply.error)
-        self.contacts = getattr(self, "contacts", []) + reply.contacts
 
     # the task
     def grasp_point(self, slot: int, book_size: tuple[float, float, float]) -> np.ndarray:

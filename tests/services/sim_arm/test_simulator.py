@@ -12,7 +12,7 @@ from services.sim_arm.scene import book_body
 from services.sim_arm.simulator import SimError, Simulator
 from sonrt.config import load_cell_config
 from sonrt.robot_model import Q_MAX, V_MAX
-from tests.services.sim_arm.scripted import ScriptedArm
+from tests.services.sim_arm.scripted import PlanError, ScriptedArm
 
 
 @pytest.fixture(scope="module")
@@ -155,6 +155,54 @@ def test_disturb_rejects_bad_moves(sim: Simulator, src: int, dst: int, message: 
     assert sim.truth().layout == ["R", "G", None, None, "B", None]
 
 
+def test_disturb_cannot_put_a_book_where_the_hand_is(sim: Simulator) -> None:
+    """The hand closed on nothing in an empty slot (a missed grasp): a person cannot put a book there,
+    and nothing moves."""
+    sim.reset(layout=["R", "G", None, None, None, None])
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+    sim.gripper_move(GripperMove(width=0.075))
+    grasp = arm.grasp_point(2, size)
+    arm.joint_move(arm.ik(np.array([arm.retract_x(size), grasp[1], grasp[2]]), None))
+    arm.line_to(grasp)
+    sim.gripper_move(GripperMove(width=0.0))
+    q = arm.q()
+    with pytest.raises(SimError, match="slot 2 is blocked by the robot .*finger"):
+        sim.disturb(1, 2)
+    assert sim.truth().layout == ["R", "G", None, None, None, None]
+    np.testing.assert_allclose(arm.q(), q, atol=1e-3)
+
+
+def test_the_collision_reflex_stops_a_held_book_at_a_book_in_the_way(sim: Simulator) -> None:
+    """A book is where the held one is being inserted: the arm stops at the first push, leaving it standing."""
+    sim.reset(layout=["R", None, "G", None, None, None])
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+    assert arm.pick(0, size)
+    grasp = arm.grasp_point(2, size)
+    arm.line_to(np.array([arm.retract_x(size), grasp[1], grasp[2]]))
+    with pytest.raises(PlanError, match="stopped by the collision reflex.*held book was pushed"):
+        arm.line_to(grasp)
+    stopped_at = arm.q()
+    sim.idle(0.5)
+    np.testing.assert_allclose(arm.q(), stopped_at, atol=2e-3)  # it holds where it stopped
+    g = next(b for b in sim.truth().books if b.id == "book_g")
+    assert g.slot == 2 and g.upright
+    np.testing.assert_allclose(g.position, sim.slot_pose(2, "book_g"), atol=5e-3)  # barely nudged
+    assert sim.held_book() == "book_r"
+    arm.line_to(np.array([arm.retract_x(size), grasp[1], grasp[2]]))  # and backs out from there
+    assert sim.held_book() == "book_r"
+
+
+def test_a_free_carry_does_not_trip_the_reflex(sim: Simulator) -> None:
+    sim.reset(layout=["R", None, None, None, None, None])
+    arm = ScriptedArm(sim)
+    size = sim.cell.books[0].size
+    assert arm.pick(0, size)
+    arm.place(4, size)  # raises PlanError on any stop
+    assert sim.truth().layout == [None, None, None, None, "R", None]
+
+
 def _trajectory(start: list[float], goal: np.ndarray, duration: float) -> JointTrajectory:
     return JointTrajectory(
         samples=[TrajectorySample(t=0.0, q=list(start)), TrajectorySample(t=duration, q=goal.tolist())]
@@ -204,14 +252,15 @@ def test_execute_tracks_a_smooth_motion_and_reports_the_error(sim: Simulator) ->
     assert 1.99 <= reply.duration_s <= 2.6
 
 
-def test_execute_reports_contacts_with_the_shelf(sim: Simulator) -> None:
+def test_the_reflex_stops_the_hand_pressing_into_the_shelf_and_reports_the_contact(sim: Simulator) -> None:
     sim.reset(layout=[None] * 6)
     arm = ScriptedArm(sim)
     grasp = arm.grasp_point(1, sim.cell.books[0].size)
     arm.joint_move(arm.ik(grasp - [0.12, 0, 0], None))
     arm.line_to(grasp)
     assert arm.contacts == []
-    arm.line_to(grasp - [0, 0, grasp[2] - sim.cell.shelf.row_board_z[0] + 0.01])  # fingers 1 cm into the board
+    with pytest.raises(PlanError, match="stopped by the collision reflex.*lagged its command"):
+        arm.line_to(grasp - [0, 0, grasp[2] - sim.cell.shelf.row_board_z[0] + 0.01])  # fingers 1 cm into the board
     parts = {(c.robot_part, c.other) for c in arm.contacts}
     assert ("panda_leftfinger", "shelf_board0") in parts, parts
 
