@@ -6,7 +6,8 @@ No Zenoh here: `zenoh_cell.ZenohCell` is the real cell, tests use a fake one. Th
 2. per move: pick (one motion: approach, close, lift, retreat), verify the grasp (the hand closed on
    an object, and after the lift the gripper is still as wide as a book of that class; a failed grasp
    is retried from a fresh look at the slot, a bounded number of times), place, look at the whole
-   shelf again;
+   shelf again. No look while a book is in the hand: it fills the wrist camera's view. A carry the
+   arm's collision reflex stops (the slot was taken since the last scan) goes to another free slot;
 3. a perceived shelf that differs from the expected one (a book dropped in transit into another slot,
    a person moved one) is re-planned from what was perceived, a bounded number of times; a book that
    is no longer on the shelf fails the job and says so;
@@ -353,11 +354,12 @@ class SortJob:
                 full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
                 return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts
             centroid = look.centroids[move.src]
-        places = 0
+        believed = list(scan.slots)
+        believed[move.src] = None  # the book is in the hand
+        blocked: list[int] = []
+        dst = move.dst
+        self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {dst}")
         while True:
-            places += 1
-            dst = self._free_destination(move, n)
-            self.machine.go("moving_to_place", f"{n}: carrying {move.item} to slot {dst}")
             opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
             try:
                 self._motion(
@@ -378,41 +380,40 @@ class SortJob:
                     return scan, f"the place of {move.item} in slot {dst} was stopped: {step}", attempts
                 if step.kind != "arm_stopped":
                     raise
-            # The reflex stopped the carry or the insertion (a book a person put there since the look, say):
-            # the hand still holds the book, the next look backs it out of the shelf, and it goes on from there.
+            # The reflex stopped the carry or the insertion: something is in slot `dst` (a book a person put
+            # there since the last scan, say). The camera cannot tell what while the hand holds a book (the
+            # book fills its view), so the book goes to another slot believed free; the scan after the place
+            # then shows the shelf and the job re-plans from it.
             lost = width_problem(self.cell.gripper_width(), thicknesses, self.policy.width_tolerance_m)
             if lost is not None:
                 scan = self._full_scan("scanning", f"the carry to slot {dst} was stopped ({step}) and {lost}; looking at the shelf")
                 return scan, f"{move.item} was lost when the carry to slot {dst} was stopped: {step}", attempts
-            if places >= self.policy.max_place_attempts:
-                raise JobFailed(f"could not place {move.item}: stopped {places} times, last on the way to slot {dst}: {step}")
+            blocked.append(dst)
+            if len(blocked) >= self.policy.max_place_attempts:
+                raise JobFailed(f"could not place {move.item}: stopped at slots {', '.join(map(str, blocked))}; last: {step}")
             self.record.place_retries += 1
-            self.machine.go("scanning", f"{n}: the carry to slot {dst} was stopped ({step}); backing out with {move.item} to look again")
+            stopped_at, dst = dst, self._another_destination(move, believed, blocked)
+            self.machine.go(
+                "moving_to_place",
+                f"{n}: the carry to slot {stopped_at} was stopped ({step}); backing out and placing {move.item} in slot {dst}",
+            )
         opening()
         return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {dst}"), None, attempts
 
-    def _free_destination(self, move: Move, n: str) -> int:
-        """Look at the destination's row before placing: a person may have put a book there since the last
-        scan. If the slot is taken, the held book goes to the free slot from which the sorter needs the
-        fewest moves (its own slot among them); the scan after the place then re-plans the rest."""
-        look = self._look_at(move.dst, f"{n}: checking that slot {move.dst} is still free")
-        if look.slots[move.dst] is None:
-            return move.dst
-        shelf = list(look.slots)
-        shelf[move.src] = None  # the book is in the hand
-        candidates = [k for k, token in enumerate(shelf) if token is None]
+    def _another_destination(self, move: Move, believed: Sequence[Token], blocked: Sequence[int]) -> int:
+        """A slot for the held book other than the `blocked` ones: of those the last scan showed free (and
+        the book's own), the one from which the sorter needs the fewest moves."""
+        candidates = [k for k, token in enumerate(believed) if token is None and k not in blocked]
         if not candidates:
-            raise JobFailed(f"slot {move.dst} is taken by {look.slots[move.dst]} and no slot is free for {move.item}")
+            raise JobFailed(f"slot(s) {', '.join(map(str, blocked))} are blocked and no other slot is free for {move.item}")
 
         def moves_left(slot: int) -> int:
-            after = list(shelf)
+            after = list(believed)
             after[slot] = move.item
-            plan = self._attempt("scanning", lambda: self.cell.plan(after, self.record.target))
-            return len(plan.moves) if plan.feasible else len(shelf) * len(shelf)
+            plan = self._attempt("moving_to_place", lambda: self.cell.plan(after, self.record.target))
+            return len(plan.moves) if plan.feasible else len(believed) * len(believed)
 
-        best = min(candidates, key=lambda k: (moves_left(k), k != move.src))
-        self.machine.go("scanning", f"{n}: slot {move.dst} is taken by {look.slots[move.dst]}; placing {move.item} in slot {best}")
-        return best
+        return min(candidates, key=lambda k: (moves_left(k), k != move.src))
 
     def _on_stage(self, during: str, stage: str, reason: str) -> Callable[[], None]:
         """A callback that moves the machine to `stage` once, if it is still in `during`."""

@@ -20,16 +20,16 @@ _EXITS = frozenset({"failed", "cancelled", "paused"})
 
 _FORWARD: dict[str, frozenset[str]] = {
     "queued": frozenset({"scanning"}),
-    # scanning -> scanning: a look at one slot that turns into a scan of the whole shelf;
-    # scanning -> moving_to_place: the look at the destination's row before a place
-    "scanning": frozenset({"scanning", "planning", "moving_to_pick", "moving_to_place", "final_verification"}),
+    # scanning -> scanning: a look at one slot that turns into a scan of the whole shelf
+    "scanning": frozenset({"scanning", "planning", "moving_to_pick", "final_verification"}),
     "planning": frozenset({"moving_to_pick", "final_verification"}),
     "moving_to_pick": frozenset({"grasping"}),
     "grasping": frozenset({"verifying_grasp"}),
     # a failed grasp looks at the slot again (scanning), or the slot turned out empty and the shelf is re-planned
     "verifying_grasp": frozenset({"moving_to_place", "scanning"}),
-    # a carry the collision reflex stopped backs out with the book and looks again (scanning)
-    "moving_to_place": frozenset({"placing", "scanning"}),
+    # a carry the collision reflex stopped goes to another slot (moving_to_place), or, the book lost, the
+    # shelf is scanned (scanning)
+    "moving_to_place": frozenset({"placing", "moving_to_place", "scanning"}),
     "placing": frozenset({"verifying_place"}),
     "verifying_place": frozenset({"moving_to_pick", "planning", "final_verification"}),
     "final_verification": frozenset({"succeeded", "planning"}),

@@ -103,35 +103,17 @@ def test_normal_sort_succeeds_with_one_verification_per_move():
     assert record.initial_shelf == HARD_CASE and record.final_shelf == TARGET
     assert record.moves_done == record.moves_planned == len(record.moves) == 3
     assert record.replans == 0 and record.grasp_retries == 0
-    # initial scan: 2 captures; per move: a look at the destination's row, then 2 captures after the place
-    assert record.scans == 2 + 3 * 3
-    # view 1 s x 11, per move pick 3.5 + place 3.5
-    assert record.robot_motion_s == pytest.approx(11 * 1.0 + 3 * 7.0)
+    # initial scan: 2 captures; per move 2 captures after the place (none while a book in the hand fills the view)
+    assert record.scans == 2 + 3 * 2
+    # view 1 s x 8, per move pick 3.5 + place 3.5
+    assert record.robot_motion_s == pytest.approx(8 * 1.0 + 3 * 7.0)
     assert cell.motions() == ["pick 1", "place 2", "pick 0", "place 1", "pick 3", "place 0"]
-    per_move = ["moving_to_pick", "grasping", "verifying_grasp", "scanning", "moving_to_place", "placing", "verifying_place"]
-    assert [dst for _, dst in transitions(job)][1:9] == ["planning", *per_move]
+    per_move = ["moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"]
+    assert [dst for _, dst in transitions(job)][1:8] == ["planning", *per_move]
     assert_valid_history(job)
     assert events == job.machine.events
     assert [e.move.index for e in events if e.kind == "move"] == [0, 1, 2]
     assert record.started_at is not None and record.finished_at >= record.started_at
-
-
-def test_a_destination_taken_since_the_last_scan_is_not_placed_into():
-    """A person puts R into slot 2 while the robot carries B there: the look before the place sees it, B
-    goes to the free slot the sorter finishes from soonest, and the rest is re-planned."""
-
-    def person(cell: FakeCell, name: str) -> None:
-        if name == "view 0" and cell.held == "B" and cell.shelf[2] is None:
-            cell.shelf[3], cell.shelf[2] = None, cell.shelf[3]  # R from slot 3 to slot 2
-
-    cell = FakeCell(list(HARD_CASE), on_call=person)
-    events = []
-    record = make_job(cell, listener=events.append).run()
-    assert record.state == "succeeded", record.error
-    assert cell.shelf == TARGET
-    assert cell.motions()[:2] == ["pick 1", "place 3"]  # not into slot 2, where R now stands
-    assert any("slot 2 is taken by R; placing B in slot 3" in e.reason for e in events)
-    assert record.replans == 1
 
 
 def test_a_place_stopped_after_the_release_is_rescanned_and_replanned():
@@ -144,11 +126,12 @@ def test_a_place_stopped_after_the_release_is_rescanned_and_replanned():
 
 
 def test_a_book_put_into_the_destination_during_the_carry_stops_the_place_and_is_placed_around():
-    """A person puts R into slot 2 after the look, while B is on its way there: the reflex stops the carry,
-    the hand backs out with B, looks again, and B goes to the free slot the sorter finishes from soonest."""
+    """A person puts R into slot 2 while B is on its way there: the reflex stops the carry, and B (which
+    fills the wrist camera's view while held) goes to the free slot the sorter finishes from soonest by
+    the last scan; the scan after that place shows what happened and the rest is re-planned."""
 
     def person(cell: FakeCell, name: str) -> None:
-        if name == "place 2" and cell.held == "B" and cell.shelf[2] is None:
+        if name == "place 2" and cell.places == 0:
             cell.shelf[3], cell.shelf[2] = None, cell.shelf[3]  # R from slot 3 to slot 2
 
     cell = FakeCell(list(HARD_CASE), on_call=person)
@@ -156,16 +139,16 @@ def test_a_book_put_into_the_destination_during_the_carry_stops_the_place_and_is
     record = make_job(cell, listener=events.append).run()
     assert record.state == "succeeded", record.error
     assert cell.shelf == TARGET
-    assert cell.motions()[:3] == ["pick 1", "place 2", "place 3"]
-    assert any("the carry to slot 2 was stopped" in e.reason and "backing out with B" in e.reason for e in events)
-    assert any("slot 2 is taken by R; placing B in slot 3" in e.reason for e in events)
+    assert cell.motions()[:3] == ["pick 1", "place 2", "place 1"]  # back where it came from
+    assert not any(c.startswith("view") for c in cell.calls[cell.calls.index("pick 1") : cell.calls.index("place 1")])
+    assert any("the carry to slot 2 was stopped" in e.reason and "placing B in slot 1" in e.reason for e in events)
     assert record.place_retries == 1 and record.replans == 1
 
 
 def test_stopped_carries_are_bounded():
     cell = FakeCell(list(HARD_CASE), stopped_places={0: "before", 1: "before", 2: "before"})
     record = make_job(cell).run()
-    assert record.state == "failed" and "could not place B: stopped 3 times" in record.error
+    assert record.state == "failed" and "could not place B: stopped at slots 2, " in record.error
     assert record.place_retries == 2 and cell.held == "B"
 
 
@@ -178,9 +161,8 @@ def test_scans_start_with_the_row_the_arm_already_views():
     cell = FakeCell(list(HARD_CASE))
     make_job(cell).run()
     views = [c for c in cell.calls if c.startswith("view")]
-    # initial pass; the look at the first destination's row (0); the scan after that place starts with
-    # the row just looked at, where the arm placed, and ends with the other
-    assert views[:5] == ["view 0", "view 1", "view 0", "view 0", "view 1"]
+    # initial pass; the scan after the first place starts with the row the arm viewed last
+    assert views[:4] == ["view 0", "view 1", "view 1", "view 0"]
 
 
 def test_already_sorted_shelf_needs_no_motion():
