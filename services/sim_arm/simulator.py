@@ -55,12 +55,20 @@ RESET_SETTLE_S = 0.3  # books placed a hair above their board drop onto it
 GRIPPER_BLOCKED_LAG = 0.002  # m of half-width
 GRIPPER_SQUEEZE_S = 0.15  # time for the grasp force to build up once the fingers are blocked
 GRIPPER_MIN_WIDTH_HOLDING = 0.002  # m: fingers closer than this hold nothing
+# Once blocked, the hand presses with the grasp force, but like any motor it loses force with speed: the
+# fingers close no faster than this when nothing is left between them (a slip), instead of snapping
+# shut at metres per second onto whatever they pass. A DC motor's torque-speed line, as finger damping.
+GRIPPER_FREE_SPEED = 0.1  # m/s of the width (both fingers together), the Franka hand's top speed
 # Slip fault: once the held book is out of its slot (further from where it was grasped than its own
 # depth and this margin), the pads lose their grip, as a worn or dusty pad would, and the book slides
 # out under its own weight.
 SLIP_CLEAR_MARGIN = 0.02  # m
 SLIP_LIFT_RISE = 0.004  # m: a "lift" slip lets go this far into the lift, while the book is still in its slot
 SLIP_FRICTION = 0.01
+# While the pads slip, the squeezed book escapes from between them: the two pads slide off its edge
+# microseconds apart, and in one whole step one pad would still press with the full grasp force after
+# the other let go (a shove that spins the book over). Finer steps resolve that escape.
+SLIP_SUBSTEPS = 10
 # A book is "in a slot" when its center is within these bounds of the slot's standing pose.
 SLOT_TOLERANCE_XY = 0.04  # m
 SLOT_TOLERANCE_Z = 0.008  # m
@@ -97,6 +105,7 @@ class Simulator:
         # Velocity feed-forward: a target kv/kp * dq ahead makes the PD servo track a moving setpoint.
         self._feedforward = -m.actuator_biasprm[self._arm_act, 2] / m.actuator_gainprm[self._arm_act, 0]
         self._gripper_act = m.actuator(scene.GRIPPER_ACTUATOR).id
+        self._finger_damping = m.dof_damping[self._finger_qvel].copy()
         self._pads = np.array([m.geom(p).id for p in scene.PADS])
         self._fingers = tuple(m.body(f).id for f in ("panda_leftfinger", "panda_rightfinger"))
         self._pad_friction = m.geom_friction[self._pads].copy()
@@ -125,6 +134,7 @@ class Simulator:
         self._in_play: list[str] = []
         self._faults = _Faults()
         self._slip_book: tuple[str, np.ndarray] | None = None  # (book id, position at the grasp)
+        self._pads_slipping = False
         self._wrench = np.zeros(6)  # scratch for mj_contactForce
         self._renderer: mujoco.Renderer | None = None
         self._frame_id = 0
@@ -148,7 +158,7 @@ class Simulator:
         """Advance physics `n` steps; paced to the wall clock when settings.realtime."""
         half_step = self.model.opt.timestep / 2  # sim time accumulates rounding: compare with slack
         for _ in range(n):
-            mujoco.mj_step(self.model, self.data)
+            self._mj_step()
             for i, (period, callback) in enumerate(self._listeners):
                 if self.data.time >= self._next_notify[i] - half_step:
                     # On a fixed grid, so the period does not stretch by a step each time.
@@ -156,6 +166,20 @@ class Simulator:
                     callback()
             if self.settings.realtime:
                 self._pace()
+
+    def _mj_step(self) -> None:
+        if self._pads_slipping and self.gripper_width() < GRIPPER_MIN_WIDTH_HOLDING:
+            self._pads_slipping = False  # the fingers have closed: nothing is left between them
+        if not self._pads_slipping:
+            mujoco.mj_step(self.model, self.data)
+            return
+        dt = self.model.opt.timestep
+        self.model.opt.timestep = dt / SLIP_SUBSTEPS
+        try:
+            for _ in range(SLIP_SUBSTEPS):
+                mujoco.mj_step(self.model, self.data)
+        finally:
+            self.model.opt.timestep = dt
 
     def _pace(self) -> None:
         now = time.monotonic()
@@ -183,6 +207,7 @@ class Simulator:
         mujoco.mj_resetData(self.model, self.data)
         self.data.time = t  # sim time never runs backwards: subscribers order messages by it
         self._restore_pads()
+        self.model.dof_damping[self._finger_qvel] = self._finger_damping
         self._slip_book = None
         home = np.array(self.cell.poses.home)
         self.data.qpos[self._arm_qpos] = home
@@ -453,6 +478,7 @@ class Simulator:
     def _drive_gripper(self, target: float, speed: float, force: float, squeeze: bool) -> None:
         """Ramp the finger servo to half-width `target` at `speed` (of the width); with `squeeze`,
         press with `force` once something blocks the fingers."""
+        self.model.dof_damping[self._finger_qvel] = self._finger_damping
         self.model.actuator_forcerange[self._gripper_act] = (-2 * force, 2 * force)
         dt = self.model.opt.timestep
         rate = speed / 2 * dt  # half-width per step
@@ -471,6 +497,8 @@ class Simulator:
         if squeeze:
             self.data.ctrl[self._gripper_act] = scene.GRIPPER_CTRL_MIN  # press with the force limit
             self.step(self._steps(GRIPPER_SQUEEZE_S))
+            # Holding: each finger is pushed with `force`, so this damping lets it move at most half the free speed.
+            self.model.dof_damping[self._finger_qvel] = force / (GRIPPER_FREE_SPEED / 2)
 
     def gripper_move(self, req: GripperMove) -> GripperReply:
         self._restore_pads()
@@ -502,10 +530,12 @@ class Simulator:
             slipping = np.linalg.norm(moved) > self._books[book].size[1] + SLIP_CLEAR_MARGIN
         if slipping:
             self.model.geom_friction[self._pads, 0] = SLIP_FRICTION
+            self._pads_slipping = True
             self._slip_book = None
 
     def _restore_pads(self) -> None:
         self.model.geom_friction[self._pads] = self._pad_friction
+        self._pads_slipping = False
 
     # camera
     def camera_intrinsics(self) -> CameraIntrinsics:

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from services.motion.executor import execute_plan, plan_reply
+from schemas.arm import GripperMove
+from schemas.sim import SimFault
+from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.grasps import BookBox, slot_center
 from services.motion.primitives import Planner
 from services.sim_arm.simulator import Simulator
@@ -60,3 +62,31 @@ def test_pick_and_place_moves_the_book_upright_without_arm_contact(sim, planner,
         expected = list(layout)
         expected[source], expected[target] = None, layout[source]
         assert truth.layout == expected, strategy
+
+
+# Grasps a few mm off centre (as perception may give) that used to end with the slipped book thrown over.
+SLIPS_THAT_TOPPLED = [(3, (-3.0, 1.8, -2.7)), (5, (-2.4, 4.0, 0.5))]
+
+
+@pytest.mark.parametrize("slot,offset_mm", SLIPS_THAT_TOPPLED)
+def test_a_lift_slip_off_centre_leaves_the_book_standing_in_its_slot(sim, planner, slot, offset_mm):
+    """An incomplete grasp: the book slides out of the pads as it is lifted and must stay upright in its
+    slot, with the fingers closed on nothing, so that a second grasp can take it."""
+    layout = ["R", "G", None, None, None, None]
+    layout[slot] = "B"
+    sim.reset(layout=layout)
+    sim.inject_fault(SimFault(slip_next_grasp=True, slip_when="lift"))
+    book = BookBox.of(CELL.books[0])
+    others = {c: (slot_center(CELL.shelf, s, book), book) for s, c in enumerate(layout) if c not in (None, "B")}
+    centroid = slot_center(CELL.shelf, slot, book) + np.array(offset_mm) * 1e-3
+    pick = planner.pick(np.array(sim.arm_state().q), centroid, book, others)
+    try:
+        execute_plan(sim, plan_reply("pick", pick))
+    except ExecutionError:
+        pass  # the reflex may stop the retreat once the book is loose: where the book stands is what counts
+    sim.gripper_move(GripperMove(width=0.08))
+    sim.idle(1.0)
+    truth = sim.truth()
+    slipped = next(b for b in truth.books if b.id == "book_b")
+    assert slipped.slot == slot and slipped.upright, slipped
+    assert truth.layout == layout
