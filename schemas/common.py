@@ -37,3 +37,13 @@ class ErrorReply(Message):
 
     error: str = Field(description="what went wrong, for a person")
     kind: str = Field("invalid_request", description="invalid_request | unreachable | collision | internal | ...")
+
+
+class StopRequest(Message):
+    """Stop what is in flight now (served by sim_arm's `arm_stop` and motion's `motion_stop`)."""
+
+    reason: str = Field("stop requested", max_length=200, description="why, for the logs and the stopped step's error")
+
+
+class StopReply(Message):
+    stopping: bool = Field(description="something was in flight and is being stopped")

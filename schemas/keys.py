@@ -40,6 +40,11 @@ class Keys:
         return self.key("sim_arm", "execute")
 
     @property
+    def arm_stop(self) -> str:
+        """Stop the trajectory in flight where the arm is (as libfranka's stop); answered at once."""
+        return self.key("sim_arm", "stop")
+
+    @property
     def gripper_move(self) -> str:
         return self.key("sim_arm", "gripper/move")
 
@@ -95,6 +100,11 @@ class Keys:
     @property
     def motion_plan(self) -> str:
         return self.key("motion", "plan")
+
+    @property
+    def motion_stop(self) -> str:
+        """Stop the primitive in flight: no further step starts and the arm's trajectory is stopped."""
+        return self.key("motion", "stop")
 
     @property
     def motion_execute(self) -> str:

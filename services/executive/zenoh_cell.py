@@ -17,7 +17,7 @@ import pydantic
 import zenoh
 
 from schemas.arm import ArmState, GripperMove, GripperReply
-from schemas.common import Token
+from schemas.common import StopReply, StopRequest, Token
 from schemas.config import CellConfig
 from schemas.executive import TargetToken
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Strategy
@@ -36,6 +36,7 @@ PLAN_TIMEOUT_S = 10.0
 SCAN_TIMEOUT_S = 20.0  # a capture renders a frame (tens of ms) plus the pipeline
 MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall clock in a demo
 GRIPPER_TIMEOUT_S = 20.0
+STOP_TIMEOUT_S = 2.0
 DETECTIONS_WAIT_S = 2.0  # the frame's detections are published just before the scan replies
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
@@ -159,9 +160,14 @@ class ZenohCell:
             return set(names) - self._alive
 
     def stop(self) -> None:
-        """Wake the waits in progress so they look at their interruption again. TODO(sim_arm): the robot
-        interface has no stop/abort key yet, so a trajectory in flight runs to its end; a cancel then
-        takes effect before the next step."""
+        """Stop the primitive in flight (motion starts no further step and the arm stops its trajectory where
+        it is), and wake the waits in progress so they look at their interruption again."""
+        try:
+            answer = self.node.request(self.keys.motion_stop, StopRequest(reason="the executive stopped the job"), StopReply, STOP_TIMEOUT_S)
+            if answer.stopping:
+                log.info("motion is stopping the primitive in flight")
+        except RequestFailed as exc:  # motion gone: nothing of it is moving the arm
+            log.warning("motion did not take the stop: %s", exc)
         self._notify()
 
     def _call(self, service: str, key: str, message: pydantic.BaseModel | None, reply: type[M], timeout_s: float) -> M:

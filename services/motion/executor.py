@@ -6,7 +6,7 @@ tests drive the real simulator directly and the service drives it through reques
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Callable, Protocol
 
 from schemas.arm import Contact, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
 from schemas.motion import MotionExecuteReply, MotionPlanReply, PlannedStep, Primitive, StepOutcome
@@ -46,12 +46,16 @@ def plan_reply(primitive: Primitive, plan: MotionPlan) -> MotionPlanReply:
     return MotionPlanReply(primitive=primitive, steps=steps, duration_s=plan.duration, checks=plan.checks)
 
 
-def execute_plan(arm: Arm, reply: MotionPlanReply) -> MotionExecuteReply:
-    """Run every step in order; stop at the first that fails (raising ExecutionError)."""
+def execute_plan(arm: Arm, reply: MotionPlanReply, stop_requested: Callable[[], str | None] = lambda: None) -> MotionExecuteReply:
+    """Run every step in order; stop at the first that fails (raising ExecutionError), or before the next
+    step once `stop_requested()` gives a reason."""
     outcomes: list[StepOutcome] = []
     contacts: list[Contact] = []
     stopped = False
     for step in reply.steps:
+        reason = stop_requested()
+        if reason is not None:
+            raise ExecutionError(f"stopped on request before {step.label}: {reason}", outcomes, contacts, stopped=True)
         if step.kind == "trajectory":
             result = arm.execute(step.trajectory)
             stopped = result.stopped

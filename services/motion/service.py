@@ -1,4 +1,5 @@
-"""motion on the bus: plan a primitive (`Keys.motion_plan`), or plan and run it on the arm (`Keys.motion_execute`).
+"""motion on the bus: plan a primitive (`Keys.motion_plan`), or plan and run it on the arm (`Keys.motion_execute`);
+`Keys.motion_stop` stops the one in flight (no further step, and the arm stops its trajectory).
 
 The start configuration is the request's `q_start`, else the latest arm state. Planning is pure
 (services.motion.primitives); this module only wires it to keys and to the arm's interface.
@@ -6,19 +7,24 @@ The start configuration is the request's `q_start`, else the latest arm state. P
 
 from __future__ import annotations
 
+import logging
 import threading
 from typing import Callable
 
 import numpy as np
 
 from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
+from schemas.common import StopReply, StopRequest
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
 from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
 from sonrt.config import load_cell_config
 
+log = logging.getLogger("sonrt.motion")
+
 GRIPPER_TIMEOUT_S = 20.0
+STOP_TIMEOUT_S = 2.0
 ARM_STATE_WAIT_S = 2.0  # for the first arm state after start-up
 # The arm replies when a trajectory has run (in sim time, possibly paced by the wall clock) and settled.
 EXECUTE_TIMEOUT_MARGIN_S = 20.0
@@ -46,6 +52,14 @@ class ZenohArm:
     def gripper_move(self, request: GripperMove) -> GripperReply:
         return self._request(self.keys.gripper_move, request, GripperReply, GRIPPER_TIMEOUT_S)
 
+    def stop(self, reason: str) -> bool:
+        """Stop the arm's trajectory in flight; False when none was running (or the arm did not answer)."""
+        try:
+            return self.node.request(self.keys.arm_stop, StopRequest(reason=reason), StopReply, STOP_TIMEOUT_S).stopping
+        except RequestFailed as exc:
+            log.warning("the arm did not take the stop: %s", exc)
+            return False
+
     def gripper_grasp(self, request: GripperGrasp) -> GripperReply:
         return self._request(self.keys.gripper_grasp, request, GripperReply, GRIPPER_TIMEOUT_S)
 
@@ -57,6 +71,8 @@ class MotionService:
         self._state_lock = threading.Lock()
         self._first_state = threading.Event()
         self._q: list[float] | None = None
+        self._stop_reason: str | None = None  # set by a stop request while a primitive runs
+        self._executing = threading.Lock()
 
     def on_arm_state(self, state: ArmState) -> None:
         with self._state_lock:
@@ -78,11 +94,22 @@ class MotionService:
             raise ServiceError("invalid_request", str(exc)) from exc
 
     def execute(self, request: MotionRequest) -> MotionExecuteReply:
-        planned = self.plan(request)
-        try:
-            return execute_plan(self.arm, planned)
-        except ExecutionError as exc:
-            raise ServiceError("arm_stopped" if exc.stopped else "arm_error", str(exc)) from exc
+        with self._executing:
+            self._stop_reason = None  # a stop asked for before this primitive began is not for it
+            planned = self.plan(request)
+            try:
+                return execute_plan(self.arm, planned, lambda: self._stop_reason)
+            except ExecutionError as exc:
+                raise ServiceError("arm_stopped" if exc.stopped else "arm_error", str(exc)) from exc
+
+    def stop(self, request: StopRequest) -> StopReply:
+        """No further step of the primitive in flight starts, and the arm stops the trajectory it runs."""
+        if not self._executing.locked():
+            return StopReply(stopping=False)
+        self._stop_reason = request.reason
+        self.arm.stop(request.reason)
+        log.info("stopping the primitive in flight: %s", request.reason)
+        return StopReply(stopping=True)
 
 
 def setup(node) -> Callable[[], None] | None:
@@ -90,4 +117,5 @@ def setup(node) -> Callable[[], None] | None:
     node.subscribe(node.keys.arm_state, ArmState, service.on_arm_state)
     node.queryable(node.keys.motion_plan, MotionRequest, service.plan)
     node.queryable(node.keys.motion_execute, MotionRequest, service.execute)
+    node.queryable(node.keys.motion_stop, StopRequest, service.stop)
     return None

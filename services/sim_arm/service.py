@@ -15,6 +15,7 @@ from concurrent.futures import Future
 from typing import Callable, TypeVar
 
 from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
+from schemas.common import StopReply, StopRequest
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimSettings, SimTruthRequest
 from services.sim_arm.simulator import SimError, Simulator
 from sonrt.bus import ServiceError
@@ -79,6 +80,8 @@ def setup(node) -> Callable[[], None]:
         return handler
 
     node.queryable(keys.arm_execute, JointTrajectory, on_physics(sim.execute))
+    # Not through the physics thread: that one is busy running the trajectory to be stopped.
+    node.queryable(keys.arm_stop, StopRequest, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
     node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
     node.queryable(keys.gripper_grasp, GripperGrasp, on_physics(sim.gripper_grasp))
     frames = node.publisher(keys.camera_frames, lossless=True)

@@ -136,6 +136,9 @@ class Simulator:
         self._slip_book: tuple[str, np.ndarray] | None = None  # (book id, position at the grasp)
         self._pads_slipping = False
         self._wrench = np.zeros(6)  # scratch for mj_contactForce
+        # Set from any thread (a stop request arrives while the physics thread runs a trajectory).
+        self._stop_requested: str | None = None
+        self._executing = False
         self._renderer: mujoco.Renderer | None = None
         self._frame_id = 0
         self._noise_rng = np.random.default_rng(self.settings.noise_seed)
@@ -149,10 +152,18 @@ class Simulator:
     def sim_time(self) -> float:
         return float(self.data.time)
 
-    def add_step_listener(self, callback: Callable[[], None], period_s: float) -> None:
-        """Call `callback` from the physics loop every `period_s` of sim time (e.g. to publish state)."""
-        self._listeners.append((period_s, callback))
+    def add_step_listener(self, callback: Callable[[], None], period_s: float) -> Callable[[], None]:
+        """Call `callback` from the physics loop every `period_s` of sim time (e.g. to publish state);
+        returns what removes it."""
+        entry = (period_s, callback)
+        self._listeners.append(entry)
         self._next_notify.append(self.sim_time)
+
+        def remove() -> None:
+            i = self._listeners.index(entry)
+            del self._listeners[i], self._next_notify[i]
+
+        return remove
 
     def step(self, n: int = 1) -> None:
         """Advance physics `n` steps; paced to the wall clock when settings.realtime."""
@@ -299,7 +310,22 @@ class Simulator:
         return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
 
     # trajectories
+    def request_stop(self, reason: str) -> bool:
+        """Stop the trajectory in flight (thread-safe); False when none is running."""
+        if not self._executing:
+            return False
+        self._stop_requested = reason
+        return True
+
     def execute(self, traj: JointTrajectory) -> ExecuteReply:
+        self._stop_requested = None  # a stop asked for before this trajectory began is not for it
+        self._executing = True
+        try:
+            return self._execute(traj)
+        finally:
+            self._executing = False
+
+    def _execute(self, traj: JointTrajectory) -> ExecuteReply:
         q_now = self._arm_q()
         try:
             times, q_samples, dq_samples = self._checked_samples(traj, q_now)
@@ -322,7 +348,7 @@ class Simulator:
             self._record_contacts(contacts, held)
             self._advance_slip()
             push = self._held_push(held_geom) if held_geom is not None else 0.0
-            if max_error > REFLEX_TRACKING_ERROR or push > REFLEX_HELD_PUSH_N:
+            if max_error > REFLEX_TRACKING_ERROR or push > REFLEX_HELD_PUSH_N or self._stop_requested is not None:
                 return self._reflex_stop(start, step_times[k], lag, push, contacts, held)
         final = q_samples[-1]
         self.data.ctrl[self._arm_act] = final
@@ -356,8 +382,15 @@ class Simulator:
         contacts: dict[tuple[str, str], Contact],
         held: str | None,
     ) -> ExecuteReply:
-        """Stop where the arm is and hold there: the rest of the trajectory is dropped."""
+        """Stop where the arm is and hold there: the rest of the trajectory is dropped. The reply says why:
+        the collision reflex (a joint's lag, a push on the held book) or a stop request."""
         joint = int(np.argmax(lag))
+        if push > REFLEX_HELD_PUSH_N:
+            cause = f"stopped by the collision reflex at t={t:.2f}s: the held book was pushed sideways with {push:.1f} N (limit {REFLEX_HELD_PUSH_N:g} N)"
+        elif lag[joint] > REFLEX_TRACKING_ERROR:
+            cause = f"stopped by the collision reflex at t={t:.2f}s: {ARM_JOINTS[joint]} lagged its command by {lag[joint]:.3f} rad (limit {REFLEX_TRACKING_ERROR:g})"
+        else:
+            cause = f"stopped on request at t={t:.2f}s: {self._stop_requested}"
         self.data.ctrl[self._arm_act] = self._arm_q()
         for _ in range(self._steps(REFLEX_HOLD_S)):
             self.step()
@@ -367,11 +400,7 @@ class Simulator:
         if held is not None:
             touched += [f"{held} (held)-{other}" for other in self._touching(self._book_geom[held])]
         touched = ", ".join(dict.fromkeys(touched))
-        if push > REFLEX_HELD_PUSH_N:
-            cause = f"the held book was pushed sideways with {push:.1f} N (limit {REFLEX_HELD_PUSH_N:g} N)"
-        else:
-            cause = f"{ARM_JOINTS[joint]} lagged its command by {lag[joint]:.3f} rad (limit {REFLEX_TRACKING_ERROR:g})"
-        message = f"stopped by the collision reflex at t={t:.2f}s: {cause}{'; touching: ' + touched if touched else ''}"
+        message = f"{cause}{'; touching: ' + touched if touched else ''}"
         reply = self._execute_reply(False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message)
         return reply.model_copy(update={"stopped": True})
 

@@ -13,6 +13,8 @@ import re
 import threading
 
 import httpx
+import numpy as np
+import pinocchio as pin
 import pytest
 
 from schemas.arm import ArmState
@@ -20,6 +22,9 @@ from schemas.executive import JobEvent, JobRecord
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from services.executive.cli_sort import sse_data
+from services.motion.grasps import FRONT_CLEARANCE
+from sonrt.config import load_cell_config
+from sonrt.robot_model import load_arm_model
 from sonrt.bus import ServiceNode, open_session, request
 from tests.conftest import Launched, free_tcp_endpoint
 
@@ -28,6 +33,7 @@ pytestmark = pytest.mark.e2e
 CELL = "e2eexec"
 TARGET = ["R", "G", "B", None, None, None]
 HARD_CASE = ["G", "B", None, "R", None, None]
+SHELF = load_cell_config().shelf
 JOB_TIMEOUT_S = 600.0
 
 
@@ -173,7 +179,7 @@ def test_bad_input_while_busy_gets_4xx_and_the_running_job_is_undisturbed(cell):
     assert infeasible.status_code == 422 and "sorter" in infeasible.json()["error"]
 
 
-def test_cancel_mid_job_leaves_the_arm_stopped_and_the_job_cancelled(cell):
+def test_cancel_mid_pick_stops_the_arm_where_it_is_and_cancels_the_job(cell):
     cell.reset(layout=HARD_CASE)
     job_id = cell.start()
 
@@ -197,3 +203,9 @@ def test_cancel_mid_job_leaves_the_arm_stopped_and_the_job_cancelled(cell):
     history = cell.api.get(f"/jobs/{job_id}/events")
     phases = [json.loads(line[6:])["to_phase"] for line in history.text.splitlines() if line.startswith("data: ")]
     assert phases[-1] == "cancelled" and "placing" not in phases
+    # The pick was stopped where it was: the hand never made its retreat out of the shelf.
+    arm = load_arm_model()
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, np.array(states[-1].q))
+    tool_x = data.oMf[arm.tool_frame_id].translation[0]
+    assert tool_x > SHELF.front_x - FRONT_CLEARANCE + 0.01, f"the hand is {tool_x:.3f} m out, clear of the shelf"

@@ -63,3 +63,11 @@ def test_a_refused_trajectory_is_not_a_stop():
     with pytest.raises(ExecutionError) as error:
         execute_plan(arm, _place_plan())
     assert not error.value.stopped
+
+
+def test_a_stop_request_ends_the_plan_before_its_next_step():
+    arm = ScriptedArm([_reply(), _reply()])
+    asked: list[str | None] = [None, "cancelled by request"]  # after the first step
+    with pytest.raises(ExecutionError, match="stopped on request before release: cancelled by request") as error:
+        execute_plan(arm, _place_plan(), lambda: asked.pop(0) if asked else "cancelled by request")
+    assert error.value.stopped and arm.done == ["trajectory"]

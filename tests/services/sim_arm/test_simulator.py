@@ -194,6 +194,27 @@ def test_the_collision_reflex_stops_a_held_book_at_a_book_in_the_way(sim: Simula
     assert sim.held_book() == "book_r"
 
 
+def test_a_stop_request_stops_the_trajectory_in_flight_where_the_arm_is(sim: Simulator) -> None:
+    sim.reset(seed=0)
+    start = np.array(sim.arm_state().q)
+    goal = start + np.array([0.6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert not sim.request_stop("nothing is moving")  # no trajectory in flight: nothing to stop
+    begun = sim.sim_time
+    # as the stop request's thread would, half a second into the motion
+    remove = sim.add_step_listener(lambda: sim.sim_time - begun > 0.5 and sim.request_stop("cancelled by request"), 0.01)
+    try:
+        reply = sim.execute(_trajectory(start.tolist(), goal, 3.0))
+    finally:
+        remove()
+    assert not reply.ok and reply.stopped
+    assert reply.error.startswith("stopped on request at t=0.5") and "cancelled by request" in reply.error
+    stopped_at = np.array(reply.final_q)
+    assert 0.02 < stopped_at[0] - start[0] < 0.3  # part of the way, not the whole 0.6 rad
+    sim.idle(0.5)
+    np.testing.assert_allclose(sim.arm_state().q, stopped_at, atol=2e-3)  # and it holds there
+    assert sim.execute(_trajectory(sim.arm_state().q, goal, 3.0)).ok  # the next trajectory runs
+
+
 def test_a_free_carry_does_not_trip_the_reflex(sim: Simulator) -> None:
     sim.reset(layout=["R", None, None, None, None, None])
     arm = ScriptedArm(sim)
