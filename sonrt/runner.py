@@ -26,9 +26,26 @@ def setup_logging(name: str) -> None:
     )
 
 
+SHUTDOWN_GRACE_S = 8.0  # within the launcher's 10 s for the whole cell
+
+
 def available_services() -> list[str]:
     """The services that have a service module, in start order."""
     return [name for name in SERVICES if importlib.util.find_spec(f"services.{name}.service") is not None]
+
+
+def _exit_if_stuck(log: logging.Logger, grace_s: float) -> None:
+    """A shutdown that waits on something gone (a request in flight, a dead router) must not keep the
+    process alive: past `grace_s` it exits anyway, saying so."""
+
+    def give_up() -> None:
+        log.error("did not stop within %g s; exiting without a clean shutdown", grace_s)
+        logging.shutdown()
+        os._exit(1)
+
+    timer = threading.Timer(grace_s, give_up)
+    timer.daemon = True
+    timer.start()
 
 
 def run_service(name: str) -> int:
@@ -50,6 +67,7 @@ def run_service(name: str) -> int:
         while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
             pass
         log.info("stopping")
+        _exit_if_stuck(log, SHUTDOWN_GRACE_S)
         return 0
     finally:
         try:
