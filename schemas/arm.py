@@ -77,7 +77,8 @@ class ExecuteReply(Message):
     final_q: Joints
     contacts: list[Contact] = Field(default_factory=list, description="arm contacts with the shelf or other books")
     stopped: bool = Field(
-        False, description="the collision reflex stopped the arm mid-trajectory; it holds where it stopped (final_q)"
+        False,
+        description="the collision reflex or a stop request (`arm_stop`) stopped the arm mid-trajectory; it holds where it stopped (final_q)",
     )
     error: str | None = None
 

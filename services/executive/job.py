@@ -54,7 +54,7 @@ class GraspResult:
     width: float  # gripper width after the lift and retreat [m]
     holding: bool  # the gripper reported an object held when it closed
     motion_s: float  # arm motion time of the whole pick [s]
-    stopped: str | None = None  # why the arm's collision reflex stopped the pick part-way, if it did
+    stopped: str | None = None  # why the pick was stopped part-way (the arm's reflex), if it was: judged by width
 
 
 @dataclass(frozen=True)
@@ -151,8 +151,9 @@ def width_problem(width: float, thicknesses: Sequence[float], tolerance: float) 
 
 def grasp_problem(result: GraspResult, thicknesses: Sequence[float], tolerance: float) -> str | None:
     """A grasp holds when the gripper closed on an object and, after the lift, is still as wide as the book."""
-    if result.stopped is not None and not result.holding:
-        return f"the arm was stopped before it held the book ({result.stopped})"
+    if result.stopped is not None:  # whether the fingers had closed on the book, only the width tells
+        problem = width_problem(result.width, thicknesses, tolerance)
+        return None if problem is None else f"the pick was stopped ({result.stopped}) and {problem}"
     if not result.holding:
         return "the gripper closed on nothing it could hold"
     problem = width_problem(result.width, thicknesses, tolerance)

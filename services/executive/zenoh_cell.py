@@ -23,7 +23,7 @@ from schemas.executive import TargetToken
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import Detections, ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
-from services.executive.job import DependencyLost, GraspResult, Plan, Policy, ShelfScan, StepFailed, Vec3, width_problem
+from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed, Vec3
 from sonrt.bus import RequestFailed, ServiceNode
 from sonrt.robot_model import GRIPPER_MAX_WIDTH
 
@@ -105,7 +105,6 @@ class ZenohCell:
         self._arm_states = 0  # how many arrived: a state newer than a given moment is one counted after it
         self._finger_watch: FingerWatch | None = None
         self._books: dict[int, tuple[Vec3, str]] = {}  # slot -> perceived book center and class: motion's obstacles
-        self._held: str | None = None  # the class of the book in the hand, which views must keep clear too
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
         self._liveliness = node.session.liveliness().declare_subscriber(
             self.keys.alive_any, self._on_token, history=True
@@ -257,7 +256,6 @@ class ZenohCell:
 
     def release(self) -> float:
         self._call("sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S)
-        self._held = None
         return 0.0
 
     # motion
@@ -284,13 +282,9 @@ class ZenohCell:
     def view(self, row: int) -> float:
         if not 0 <= row < len(VIEW_PRIMITIVES):
             raise StepFailed(f"motion has view poses for {len(VIEW_PRIMITIVES)} rows, not row {row}", "invalid_request")
+        # The job never looks with a book in the hand (it would fill the camera's view): views go empty-handed.
         request = MotionRequest(
-            primitive=VIEW_PRIMITIVES[row],
-            holding=self._held is not None,
-            book_size=self._book_size(self._held) if self._held is not None else None,
-            obstacles=self._obstacles(),
-            strategy=self.strategy,
-            speed_factor=self.speed_factor,
+            primitive=VIEW_PRIMITIVES[row], obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor
         )
         return self._execute(request).executed_duration_s
 
@@ -310,18 +304,14 @@ class ZenohCell:
             if exc.kind == "arm_error" and "grasp" in str(exc):
                 return GraspResult(width=self.gripper_width(), holding=False, motion_s=0.0)
             if exc.kind == "arm_stopped":
-                # The reflex stopped the arm on its way to the book or out with it: the job judges the
-                # grasp by the width, and the next motion backs out of the shelf from where the arm is.
-                width = self.gripper_width()
-                in_hand = width_problem(width, [self._book_size(item)[0]], Policy().width_tolerance_m) is None
-                self._held = item if in_hand else None
+                # Stopped on its way to the book or out with it: the job judges the grasp by the width,
+                # and the next motion backs out of the shelf from where the arm is.
                 log.warning("the pick of %s in slot %d was stopped: %s", item, slot, exc)
-                return GraspResult(width=width, holding=in_hand, motion_s=0.0, stopped=str(exc))
+                return GraspResult(width=self.gripper_width(), holding=False, motion_s=0.0, stopped=str(exc))
             raise
         grasps = [o for step, o in zip(reply.plan.steps, reply.steps) if step.kind == "gripper_grasp"]
         holding = bool(grasps) and all(o.holding for o in grasps)
         self._books.pop(slot, None)
-        self._held = item if holding else None
         width = self._fresh_arm_state(at_q=final_q(reply)).gripper_width  # after the lift and retreat
         return GraspResult(width=width, holding=holding, motion_s=reply.executed_duration_s)
 
@@ -335,14 +325,7 @@ class ZenohCell:
             strategy=self.strategy,
             speed_factor=self.speed_factor,
         )
-        watch = FingerWatch(closing=False, callback=on_release)
-        try:
-            reply = self._execute(request, watch)
-        except StepFailed as exc:
-            if not (exc.kind == "arm_stopped" and not watch.fired):
-                self._held = None  # it let go (or nobody knows): the scan after will tell where the book is
-            raise
-        self._held = None
+        reply = self._execute(request, FingerWatch(closing=False, callback=on_release))
         center = np.array(self.config.shelf.slot_floor(slot)) + [0.0, 0.0, size[2] / 2]
         self._books[slot] = ((float(center[0]), float(center[1]), float(center[2])), item)  # until a scan shows it
         return reply.executed_duration_s

@@ -204,7 +204,8 @@ class Planner:
     ) -> MotionPlan:
         checks: list[str] = []
         limits, scene = Limits.official(speed_factor), self._scene(books, held)
-        out_scene = self._scene(books, held, HELD_BOOK_MARGIN)  # it may start with the book just above a board
+        # it may start with the book just above a board
+        out_scene = scene if held is None else self._scene(books, held, HELD_BOOK_MARGIN)
         out = self._way_out(q_start, out_scene, limits, speed_factor, held, checks)
         traj = out.then(self.connect(out.end, q_goal, scene, limits, label, checks))
         return MotionPlan([Step("trajectory", label, traj, holding=held is not None)], checks)

@@ -17,7 +17,7 @@ from typing import Callable, TypeVar
 from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
 from schemas.common import StopReply, StopRequest
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimSettings, SimTruthRequest
-from services.sim_arm.simulator import SimError, Simulator
+from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.bus import ServiceError
 
 STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
@@ -74,6 +74,8 @@ def setup(node) -> Callable[[], None]:
         def handler(request: T) -> object:
             try:
                 return physics.call(lambda: work(request))
+            except SlotBlocked as exc:  # possible later: the asker may wait and try again
+                raise ServiceError("blocked", str(exc)) from exc
             except SimError as exc:
                 raise ServiceError("invalid_request", str(exc)) from exc
 

@@ -80,6 +80,10 @@ class SimError(ValueError):
     """A request the simulator refuses (bad input or impossible now); the message says why."""
 
 
+class SlotBlocked(SimError):
+    """A person's move the robot is in the way of: possible once the hand has left."""
+
+
 @dataclass
 class _Faults:
     slip_next_grasp: bool = False
@@ -398,24 +402,27 @@ class Simulator:
             self._advance_slip()
         touched = [f"{c.robot_part}-{c.other}" for c in contacts.values()]
         if held is not None:
-            touched += [f"{held} (held)-{other}" for other in self._touching(self._book_geom[held])]
+            touched += [
+                f"{held} (held)-{self._geom_label(g)}" for g in self._touching(self._book_geom[held]) if not self._robot_geom[g]
+            ]
         touched = ", ".join(dict.fromkeys(touched))
         message = f"{cause}{'; touching: ' + touched if touched else ''}"
-        reply = self._execute_reply(False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message)
-        return reply.model_copy(update={"stopped": True})
+        return self._execute_reply(False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message, stopped=True)
 
-    def _touching(self, geom: int) -> list[str]:
-        """What `geom` is in contact with now, by book id or geom name (the robot left out)."""
-        names = []
-        for a, b in self.data.contact.geom[: self.data.ncon]:
-            if geom in (a, b):
-                other = int(b if a == geom else a)
-                if not self._robot_geom[other]:
-                    names.append(self._geom_book.get(other) or self._geom_names[other] or f"geom{other}")
-        return names
+    def _touching(self, geom: int) -> list[int]:
+        """The geoms `geom` is in contact with now."""
+        return [int(b if a == geom else a) for a, b in self.data.contact.geom[: self.data.ncon] if geom in (a, b)]
+
+    def _geom_label(self, geom: int) -> str:
+        """A book by its id, a robot geom by its body, anything else by its geom name."""
+        if geom in self._geom_book:
+            return self._geom_book[geom]
+        if self._robot_geom[geom]:
+            return self._body_names[self.model.geom_bodyid[geom]]
+        return self._geom_names[geom] or f"geom{geom}"
 
     def _execute_reply(
-        self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None
+        self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None, stopped: bool = False
     ) -> ExecuteReply:
         return ExecuteReply(
             ok=ok,
@@ -423,6 +430,7 @@ class Simulator:
             max_tracking_error=error,
             final_q=self._arm_q().tolist(),
             contacts=contacts,
+            stopped=stopped,
             error=message,
         )
 
@@ -679,26 +687,17 @@ class Simulator:
         before = self.data.qpos[adr : adr + 7].copy()
         self._place_book(book, dst)
         mujoco.mj_forward(self.model, self.data)
-        in_the_way = self._in_the_way(self._book_geom[book])
+        # robot parts and other books where the book now is (a board or a wall does not count)
+        in_the_way = [
+            self._geom_label(g) for g in self._touching(self._book_geom[book]) if self._robot_geom[g] or g in self._geom_book
+        ]
         if in_the_way:
             # A person cannot put a book where the hand (or the book it holds) is: put it back untouched.
             self.data.qpos[adr : adr + 7] = before
             mujoco.mj_forward(self.model, self.data)
-            raise SimError(f"slot {dst} is blocked by the robot ({', '.join(in_the_way)})")
+            raise SlotBlocked(f"slot {dst} is blocked by the robot ({', '.join(dict.fromkeys(in_the_way))})")
         self.step(self._steps(RESET_SETTLE_S))
         return self.truth().layout
-
-    def _in_the_way(self, geom: int) -> list[str]:
-        """Robot parts and other books that `geom` touches now (a board or wall does not count)."""
-        found = []
-        for a, b in self.data.contact.geom[: self.data.ncon]:
-            if geom in (a, b):
-                other = int(b if a == geom else a)
-                if self._robot_geom[other]:
-                    found.append(self._body_names[self.model.geom_bodyid[other]])
-                elif other in self._geom_book:
-                    found.append(self._geom_book[other])
-        return list(dict.fromkeys(found))
 
     # faults
     def inject_fault(self, fault: SimFault) -> None:

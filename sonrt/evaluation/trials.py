@@ -146,7 +146,7 @@ class _Person:
         try:
             after = self.cell.disturb(src, dst)
         except RequestFailed as exc:
-            if "blocked by the robot" in exc.message:
+            if exc.kind == "blocked":  # the robot's hand is in the way
                 self.waited += 1
                 return
             self.detail = f"not applied: the sim refused to move slot {src} -> {dst}: {exc}"

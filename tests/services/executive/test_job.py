@@ -21,7 +21,7 @@ from services.executive.job import (
     width_problem,
 )
 from services.executive.machine import TRANSITIONS
-from tests.services.executive.fake_cell import SLOTS_PER_ROW, THICKNESS, FakeCell, greedy_plan
+from tests.services.executive.fake_cell import OPEN_WIDTH, SLOTS_PER_ROW, THICKNESS, FakeCell, greedy_plan
 
 BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=(THICKNESS, 0.13, 0.2)) for c in "RGB"]
 TARGET = ["R", "G", "B", None, None, None]
@@ -69,6 +69,13 @@ def test_grasp_problem_needs_the_book_still_held_after_the_lift():
     assert grasp_problem(GraspResult(THICKNESS, True, 1.0), [THICKNESS], 0.006) is None
     assert "closed on nothing" in grasp_problem(GraspResult(THICKNESS, False, 1.0), [THICKNESS], 0.006)
     assert "after the lift the fingers closed" in grasp_problem(GraspResult(0.0, True, 1.0), [THICKNESS], 0.006)
+
+
+def test_a_pick_stopped_part_way_is_judged_by_the_width_alone():
+    stopped = "stopped by the collision reflex at t=1.20s"
+    assert grasp_problem(GraspResult(THICKNESS, False, 1.0, stopped=stopped), [THICKNESS], 0.006) is None
+    problem = grasp_problem(GraspResult(OPEN_WIDTH, False, 1.0, stopped=stopped), [THICKNESS], 0.006)
+    assert problem.startswith(f"the pick was stopped ({stopped}) and the gripper stayed open")
 
 
 def test_book_thicknesses_per_class():

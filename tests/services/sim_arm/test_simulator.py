@@ -9,7 +9,7 @@ from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySa
 from schemas.config import BookClassConfig, BookConfig
 from schemas.sim import SimFault
 from services.sim_arm.scene import book_body
-from services.sim_arm.simulator import SimError, Simulator
+from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.config import load_cell_config
 from sonrt.robot_model import Q_MAX, V_MAX
 from tests.services.sim_arm.scripted import PlanError, ScriptedArm
@@ -167,7 +167,7 @@ def test_disturb_cannot_put_a_book_where_the_hand_is(sim: Simulator) -> None:
     arm.line_to(grasp)
     sim.gripper_move(GripperMove(width=0.0))
     q = arm.q()
-    with pytest.raises(SimError, match="slot 2 is blocked by the robot .*finger"):
+    with pytest.raises(SlotBlocked, match="slot 2 is blocked by the robot .*finger"):
         sim.disturb(1, 2)
     assert sim.truth().layout == ["R", "G", None, None, None, None]
     np.testing.assert_allclose(arm.q(), q, atol=1e-3)

@@ -24,7 +24,7 @@ class ScriptedSim:
         self.tries.append((src, dst))
         if self.blocked > 0:
             self.blocked -= 1
-            raise RequestFailed("invalid_request", f"slot {dst} is blocked by the robot (panda_leftfinger)")
+            raise RequestFailed("blocked", f"slot {dst} is blocked by the robot (panda_leftfinger)")
         self.layout[dst], self.layout[src] = self.layout[src], None
         return list(self.layout)
 
