@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Annotated, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -30,6 +30,17 @@ class Message(BaseModel):
     """Base of every wire message: unknown fields are an error, not silently dropped."""
 
     model_config = ConfigDict(extra="forbid")
+
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+FiniteVec3 = tuple[Finite, Finite, Finite]
+
+
+class Pose(Message):
+    """A rigid placement: position [m] and roll-pitch-yaw [rad] (URDF's R = Rz(yaw) Ry(pitch) Rx(roll))."""
+
+    xyz: FiniteVec3
+    rpy: FiniteVec3
 
 
 class ErrorReply(Message):

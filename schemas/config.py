@@ -119,6 +119,38 @@ class CameraConfig(Strict):
     depth_max: float = Field(3.0, gt=0)
 
 
+class CalibrationBoardConfig(Strict):
+    """A ChArUco board fixed in the cell, for hand-eye calibration of the wrist camera.
+
+    The board frame is OpenCV's: origin at the chessboard's first outer corner, x along the squares'
+    columns, y along their rows, z into the board (so the printed face looks along -z). `xyz` and
+    `rpy` place the board's center (on its face) in the robot base frame. They are where calibration
+    views are aimed; the hand-eye estimate itself does not use them.
+    """
+
+    dictionary: str = Field(pattern=r"^DICT_[4-7]X[4-7]_(50|100|250|1000)$", description="OpenCV ArUco dictionary name")
+    squares: tuple[int, int] = Field(description="squares along the board's x and y")
+    square_length: float = Field(gt=0, description="side of a chessboard square [m]")
+    marker_length: float = Field(gt=0, description="side of an ArUco marker inside a white square [m]")
+    margin: float = Field(0.01, ge=0, description="white border around the chessboard [m]")
+    thickness: float = Field(0.003, gt=0, description="of the plate the board is printed on [m]")
+    xyz: Vec3 = Field(description="the board's center, on its face, in the robot base frame [m]")
+    rpy: Vec3 = Field(description="the board frame's orientation in the base frame, roll-pitch-yaw [rad]")
+
+    @model_validator(mode="after")
+    def _fits(self) -> "CalibrationBoardConfig":
+        if min(self.squares) < 3:
+            raise ValueError(f"a ChArUco board needs at least 3 x 3 squares, got {self.squares}")
+        if self.marker_length >= self.square_length:
+            raise ValueError("marker_length must be smaller than square_length")
+        return self
+
+    @property
+    def size(self) -> tuple[float, float]:
+        """The chessboard's extent along its x and y [m] (without the margin)."""
+        return self.squares[0] * self.square_length, self.squares[1] * self.square_length
+
+
 class PosesConfig(Strict):
     """Named arm configurations (7 joint angles, rad)."""
 
@@ -134,6 +166,7 @@ class CellConfig(Strict):
     camera: CameraConfig
     poses: PosesConfig
     default_target: list[str | None]
+    calibration_board: CalibrationBoardConfig | None = Field(None, description="a cell without one cannot calibrate its camera")
 
     @model_validator(mode="after")
     def _consistent(self) -> "CellConfig":

@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas.common import Message, Token
+from schemas.common import Message, Pose, Token
 
 Vec3 = tuple[float, float, float]
 SlipWhen = Literal["transfer", "lift"]
@@ -49,6 +49,10 @@ class SimTruth(Message):
     layout: list[Token]
     books: list[BookTruth]
     sim_time: float
+    camera_mount: Pose = Field(
+        description="the real optical frame in the mount frame, injected faults included, in cell.yaml's camera.mount_* convention"
+    )
+    calibration_board: Pose | None = Field(None, description="the board frame (OpenCV's, at its first corner) in the base frame")
 
 
 class SimDisturb(Message):
@@ -87,6 +91,7 @@ class SimSettings(BaseModel):
     realtime: bool = Field(False, description="pace physics to the wall clock (demo)")
     depth_noise: float = Field(0.0, ge=0, description="depth noise std at 1 m, growing with depth squared [m]")
     depth_hole_fraction: float = Field(0.0, ge=0, le=0.5, description="share of depth pixels lost in holes")
+    rgb_noise: float = Field(0.0, ge=0, le=50, description="color noise std per channel [8-bit levels]")
     lighting_variation: float = Field(0.0, ge=0, le=1, description="relative random change of light per reset")
     noise_seed: int = 0
 
@@ -98,5 +103,7 @@ class SimSettings(BaseModel):
             # A D415 (55 mm baseline, 0.08 px subpixel) at 605 px focal: z^2 * 0.08 / (605 * 0.055) = 2.4 mm at 1 m.
             depth_noise=float(env.get("SONRT_SIM_DEPTH_NOISE", "0.0024")),
             depth_hole_fraction=float(env.get("SONRT_SIM_DEPTH_HOLES", "0.01")),
+            # A D415's color stream in room light: about 2 levels of noise per channel.
+            rgb_noise=float(env.get("SONRT_SIM_RGB_NOISE", "2.0")),
             lighting_variation=float(env.get("SONRT_SIM_LIGHTING", "0.2")),
         )

@@ -13,8 +13,9 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from schemas.config import ShelfConfig
+from schemas.config import CellConfig, ShelfConfig
 from services.motion.grasps import FINGER_INSERTION, BookBox, book_in_tool
+from sonrt import charuco
 from sonrt.robot_model import ArmModel
 
 # Clearance the arm keeps from the scene [m]; the held book keeps less where it is set down, 3 mm above
@@ -25,6 +26,7 @@ HELD_BOOK_CARRY_MARGIN = 0.005
 # No two checked configurations of a path are further apart than this at the hand [m].
 CHECK_SPACING = 0.01
 FLOOR = "floor"
+CALIBRATION_BOARD = "calibration_board"
 # The base stands on the floor: these links touch it by design.
 FLOOR_CONTACT_LINKS = ("panda_link0", "panda_link1")
 # The held book lies between these; touching them is holding it.
@@ -34,16 +36,31 @@ HELD_BOOK = "held_book"
 
 @dataclass(frozen=True)
 class Box:
-    """An axis-aligned box obstacle in the robot base frame."""
+    """A box obstacle in the robot base frame; axis-aligned unless `rotation` (its axes' directions) is given."""
 
     name: str
     center: tuple[float, float, float]
     half_size: tuple[float, float, float]
+    rotation: np.ndarray | None = None
+
+    @property
+    def placement(self) -> pin.SE3:
+        return pin.SE3(np.eye(3) if self.rotation is None else np.asarray(self.rotation, float), np.array(self.center, float))
 
 
 def shelf_boxes(shelf: ShelfConfig) -> list[Box]:
     """The shelf's solid parts, as the simulator builds them (`ShelfConfig.boxes`)."""
     return [Box(name, center, half) for name, center, half in shelf.boxes()]
+
+
+def fixture_boxes(cell: CellConfig) -> list[Box]:
+    """Everything fixed in the cell: the shelf and, if the cell has one, the calibration board's plate."""
+    boxes = shelf_boxes(cell.shelf)
+    board = cell.calibration_board
+    if board is not None:
+        plate = charuco.plate_center(board)
+        boxes.append(Box(CALIBRATION_BOARD, tuple(plate.translation), charuco.plate_half_size(board), plate.rotation))
+    return boxes
 
 
 def book_boxes(books: dict[str, tuple[np.ndarray, BookBox]]) -> list[Box]:
@@ -84,9 +101,8 @@ class CollisionScene:
 
         obstacle_ids = []
         for box in [floor_box(), *obstacles]:
-            placement = pin.SE3(np.eye(3), np.array(box.center, dtype=float))
             shape = coal.Box(*(2 * np.array(box.half_size, dtype=float)))
-            obstacle_ids.append(self.geometry.addGeometryObject(pin.GeometryObject(box.name, 0, 0, placement, shape)))
+            obstacle_ids.append(self.geometry.addGeometryObject(pin.GeometryObject(box.name, 0, 0, box.placement, shape)))
         for o in obstacle_ids:
             is_floor = self.geometry.geometryObjects[o].name == FLOOR
             for r in robot_ids:

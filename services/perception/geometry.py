@@ -7,12 +7,15 @@ camera (pinhole, optical frame x right, y down, z forward)
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pinocchio as pin
 
 from schemas.arm import CameraIntrinsics
 from schemas.config import CameraConfig
 from sonrt.robot_model import ArmModel, load_arm_model
+from sonrt.transforms import pose
 
 
 def back_project(
@@ -40,7 +43,7 @@ def robust_depth(values: np.ndarray, depth_min: float, depth_max: float) -> tupl
 
 def mount_transform(camera: CameraConfig) -> pin.SE3:
     """The optical frame in the mount frame, from the configured xyz and roll-pitch-yaw."""
-    return pin.SE3(pin.rpy.rpyToMatrix(*camera.mount_rpy), np.array(camera.mount_xyz, float))
+    return pose(camera.mount_xyz, camera.mount_rpy)
 
 
 class CameraPose:
@@ -52,17 +55,16 @@ class CameraPose:
             raise ValueError(f"camera mount frame {camera.mount_frame!r} is not in the robot model")
         self._mount_frame_id = self.arm.model.getFrameId(camera.mount_frame)
         self._data = self.arm.model.createData()
+        self._lock = threading.Lock()  # scans and board views ask from different threads
         self.hand_eye = mount_transform(camera)
 
-    def base_from_camera(self, q: list[float] | np.ndarray) -> pin.SE3:
+    def base_from_mount(self, q: list[float] | np.ndarray) -> pin.SE3:
         q = np.asarray(q, float)
         if q.shape != (self.arm.model.nq,):
             raise ValueError(f"expected {self.arm.model.nq} joint values, got shape {q.shape}")
-        pin.forwardKinematics(self.arm.model, self._data, q)
-        base_from_mount = pin.updateFramePlacement(self.arm.model, self._data, self._mount_frame_id)
-        return base_from_mount * self.hand_eye
+        with self._lock:
+            pin.forwardKinematics(self.arm.model, self._data, q)
+            return pin.updateFramePlacement(self.arm.model, self._data, self._mount_frame_id).copy()
 
-
-def transform_points(pose: pin.SE3, points: np.ndarray) -> np.ndarray:
-    """Apply `pose` to points (..., 3)."""
-    return np.asarray(points, float) @ pose.rotation.T + pose.translation
+    def base_from_camera(self, q: list[float] | np.ndarray) -> pin.SE3:
+        return self.base_from_mount(q) * self.hand_eye

@@ -25,12 +25,13 @@ import numpy as np
 import pinocchio as pin
 
 from schemas.arm import CameraFrame, CameraIntrinsics
-from schemas.config import CellConfig
+from schemas.config import CameraConfig, CellConfig
 from schemas.perception import ColorDictionary, Detection
-from services.perception.geometry import CameraPose, back_project, project, robust_depth, transform_points
+from services.perception.geometry import CameraPose, back_project, project, robust_depth
 from services.perception.segmentation import Blob, Segmentation, segment
 from services.perception.slots import DEFAULT_TOLERANCE, RowScan, assign_slots, book_size, occupied_without_color
 from sonrt.robot_model import ArmModel
+from sonrt.transforms import transform_points
 
 SHELF_INWARD = np.array([1.0, 0.0, 0.0])  # the shelf opens towards -x: into the shelf is +x
 MIN_POINTS = 20  # valid depth pixels a blob needs to be localized
@@ -115,6 +116,10 @@ class Perception:
         self.colors = colors
         self.tolerance = tolerance
         self.camera_pose = CameraPose(cell.camera, arm)
+
+    def set_camera(self, camera: CameraConfig) -> None:
+        """Use another camera mount (a new calibration) from the next frame on."""
+        self.camera_pose = CameraPose(camera, self.camera_pose.arm)
 
     def detect_at(self, rgb: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, q) -> FrameResult:
         """Detections in a frame captured at joint state `q`."""

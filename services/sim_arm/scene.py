@@ -6,13 +6,13 @@ where a slot is. Names of the elements the simulator drives are the constants be
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
-from schemas.config import BookConfig, CellConfig
+from schemas.config import BookConfig, CalibrationBoardConfig, CellConfig
+from sonrt import charuco
 from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, Q_MAX, Q_MIN, panda_mjspec
+from sonrt.transforms import rpy_matrix
 
 # Arm position servos (measured to track well, see stack-facts): stiffness per joint, damping a tenth.
 ARM_KP = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
@@ -29,6 +29,7 @@ PAD_FRICTION = 1.5
 
 FLOOR = "floor"
 SHELF_BODY = "shelf"
+CALIBRATION_BOARD = "calibration_board"
 CAMERA = "wrist_camera"
 TCP_SITE = "tcp"
 GRIPPER_ACTUATOR = "gripper"
@@ -53,19 +54,6 @@ def arm_actuator(joint: str) -> str:
 
 def book_body(book_id: str) -> str:
     return f"book_{book_id}"
-
-
-def rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
-    """Roll-pitch-yaw (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
 
 
 def matrix_quat(rotation: np.ndarray) -> np.ndarray:
@@ -94,9 +82,14 @@ def build_scene(cell: CellConfig, timestep: float = 0.002) -> mujoco.MjSpec:
     spec.visual.global_.offwidth = max(cell.camera.width, 640)
     spec.visual.global_.offheight = max(cell.camera.height, 480)
     spec.visual.map.znear = 0.01  # of the model extent: keeps near-field depth precise
+    # The URDF's visual meshes were dropped when it was parsed; left on, the flag would also drop
+    # every material and texture at compile time (the calibration board's print among them).
+    spec.compiler.discardvisual = False
     _configure_robot(spec, cell)
     _add_world(spec)
     _add_shelf(spec, cell)
+    if cell.calibration_board is not None:
+        _add_calibration_board(spec, cell.calibration_board)
     for book in cell.books:
         _add_book(spec, book, cell.classes[book.cls].rgba)
     return spec
@@ -158,7 +151,9 @@ def _configure_robot(spec: mujoco.MjSpec, cell: CellConfig) -> None:
     camera.resolution = (cam.width, cam.height)
     camera.sensor_size = (cam.width * 1e-6, cam.height * 1e-6)  # 1 um pixels: focal and principal in pixels
     camera.focal_pixel = (cam.fx, cam.fy)
-    camera.principal_pixel = (cam.cx - cam.width / 2, cam.cy - cam.height / 2)
+    # MuJoCo puts the principal point at (size/2 - 0.5 - principal_pixel) in OpenCV's pixel convention
+    # (pixel centers at integers), measured on renders of the calibration board: this puts it at (cx, cy).
+    camera.principal_pixel = (cam.width / 2 - 0.5 - cam.cx, cam.height / 2 - 0.5 - cam.cy)
 
 
 def _add_world(spec: mujoco.MjSpec) -> None:
@@ -202,6 +197,30 @@ def _add_shelf(spec: mujoco.MjSpec, cell: CellConfig) -> None:
             contype=WORLD_CONTYPE,
             conaffinity=WORLD_CONAFFINITY,
         )
+
+
+def _add_calibration_board(spec: mujoco.MjSpec, board: CalibrationBoardConfig) -> None:
+    """A plate with the ChArUco board printed on its face, as a texture the camera sees like paper."""
+    image = charuco.board_image(board)
+    texture = spec.add_texture(
+        name=CALIBRATION_BOARD, type=mujoco.mjtTexture.mjTEXTURE_2D, width=image.shape[1], height=image.shape[0], nchannel=3
+    )
+    texture.data = np.repeat(image[:, :, None], 3, axis=2).tobytes()
+    material = spec.add_material(name=CALIBRATION_BOARD, specular=0.0, shininess=0.0, reflectance=0.0)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = CALIBRATION_BOARD
+    plate = charuco.plate_center(board)
+    # A box's face shows a 2D texture with its first row at the face's +y edge and its first column at
+    # -x: the plate's y runs against the board's, and its z out of the printed face.
+    rotation = plate.rotation @ np.diag([1.0, -1.0, -1.0])
+    body = spec.worldbody.add_body(name=CALIBRATION_BOARD, pos=plate.translation, quat=matrix_quat(rotation))
+    body.add_geom(
+        name=CALIBRATION_BOARD,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=charuco.plate_half_size(board),
+        material=CALIBRATION_BOARD,
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONAFFINITY,
+    )
 
 
 def _add_book(spec: mujoco.MjSpec, book: BookConfig, rgba: tuple[float, float, float, float]) -> None:

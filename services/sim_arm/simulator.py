@@ -13,6 +13,7 @@ from typing import Callable
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 
 from schemas.arm import (
     ArmState,
@@ -26,12 +27,14 @@ from schemas.arm import (
     GripperReply,
     JointTrajectory,
 )
-from schemas.common import Token
+from schemas.common import Pose, Token
 from schemas.config import CellConfig
 from schemas.sim import BookTruth, FaultReply, SimFault, SimSettings, SimTruth
 from services.sim_arm import scene
 from sonrt.config import load_cell_config
 from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, Q_MAX, Q_MIN, V_MAX
+from sonrt import charuco
+from sonrt.transforms import as_pose, rpy_matrix
 
 # A trajectory whose first sample is at t=0 must start where the arm is.
 START_TOLERANCE = 0.05  # rad
@@ -122,7 +125,9 @@ class Simulator:
         shelf_body = m.body(scene.SHELF_BODY).id
         shelf_geom = m.geom_bodyid == shelf_body
         book_geom = np.isin(m.geom_bodyid, [m.body(scene.book_body(b.id)).id for b in self.cell.books])
-        obstacle = shelf_geom | book_geom
+        self._board_body = m.body(scene.CALIBRATION_BOARD).id if self.cell.calibration_board is not None else None
+        board_geom = m.geom_bodyid == self._board_body
+        obstacle = shelf_geom | book_geom | board_geom
         # Contacts an execution reports: a robot geom against the shelf or a book, either way round.
         self._reportable = np.outer(self._robot_geom, obstacle) | np.outer(obstacle, self._robot_geom)
         self._geom_names = [mujoco.mj_id2name(m, name.mjOBJ_GEOM, g) for g in range(m.ngeom)]
@@ -585,7 +590,7 @@ class Simulator:
             self._renderer = mujoco.Renderer(self.model, cam.height, cam.width)
         renderer = self._renderer
         renderer.update_scene(self.data, camera=self._camera)
-        rgb = renderer.render()
+        rgb = self._degrade_color(renderer.render())
         depth_bytes = None
         if req.depth:
             renderer.enable_depth_rendering()
@@ -604,6 +609,14 @@ class Simulator:
             sim_time=self.sim_time,
             frame_id=self._frame_id,
         )
+
+    def _degrade_color(self, rgb: np.ndarray) -> np.ndarray:
+        """Sensor noise on each color channel, as a real camera's image has."""
+        noise = self.settings.rgb_noise
+        if noise <= 0:
+            return rgb
+        noisy = rgb + self._noise_rng.standard_normal(rgb.shape, dtype=np.float32) * noise
+        return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
 
     def _degrade_depth(self, depth: np.ndarray) -> np.ndarray:
         """Stereo-like depth: noise growing with depth squared, holes, nothing outside the working range."""
@@ -665,7 +678,28 @@ class Simulator:
                     upright=self._book_upright(bid),
                 )
             )
-        return SimTruth(layout=layout, books=books, sim_time=self.sim_time)
+        return SimTruth(
+            layout=layout,
+            books=books,
+            sim_time=self.sim_time,
+            camera_mount=as_pose(self._camera_mount),
+            calibration_board=self._board_truth(),
+        )
+
+    @property
+    def _camera_mount(self) -> pin.SE3:
+        """The real optical frame in the mount frame: position nominal + offset, orientation R(offset) R(nominal)."""
+        cam, faults = self.cell.camera, self._faults
+        rotation = rpy_matrix(faults.camera_offset_rpy) @ rpy_matrix(cam.mount_rpy)
+        return pin.SE3(rotation, np.add(cam.mount_xyz, faults.camera_offset_xyz))
+
+    def _board_truth(self) -> Pose | None:
+        """The board frame where the plate really is (the scene prints it with its y against the plate's)."""
+        if self._board_body is None:
+            return None
+        board = self.cell.calibration_board
+        plate = pin.SE3(self.data.xmat[self._board_body].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0]), self.data.xpos[self._board_body].copy())
+        return as_pose(plate * charuco.plate_center(board).actInv(charuco.board_origin(board)))
 
     # a person in the cell
     def disturb(self, src: int, dst: int) -> list[Token]:
@@ -725,12 +759,10 @@ class Simulator:
         )
 
     def _apply_camera_offset(self) -> None:
-        """The rendered camera sits at the real mount; the config keeps the nominal one others read.
-        Real optical frame in the mount frame: position nominal + offset, orientation R(offset) R(nominal)."""
-        cam = self.cell.camera
-        optical = scene.rpy_matrix(self._faults.camera_offset_rpy) @ scene.rpy_matrix(cam.mount_rpy)
-        self.model.cam_pos[self._camera] = np.array(cam.mount_xyz) + np.array(self._faults.camera_offset_xyz)
-        self.model.cam_quat[self._camera] = scene.camera_quat(optical)
+        """The rendered camera sits at the real mount; the config keeps the nominal one others read."""
+        mount = self._camera_mount
+        self.model.cam_pos[self._camera] = mount.translation
+        self.model.cam_quat[self._camera] = scene.camera_quat(mount.rotation)
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -37,4 +37,13 @@ poses:
   home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
   view_top: [0.0, -1.189, 0.0, -1.826, 0.0, 2.033, 0.785]      # camera 0.55 m from the top row, 10 deg down
   view_bottom: [0.0, -1.096, 0.0, -1.852, 0.0, 1.716, 0.785]   # camera 0.55 m from the bottom row, 35 deg down
+calibration_board:   # ChArUco, lying face up on the table left of the shelf, clear of every pick and place
+  dictionary: DICT_5X5_100
+  squares: [7, 5]
+  square_length: 0.035
+  marker_length: 0.026
+  margin: 0.01
+  thickness: 0.003
+  xyz: [0.35, 0.40, 0.003]            # the face's center: where views aim (the estimate does not use it)
+  rpy: [3.141592653589793, 0.0, 0.0]  # board x along base x, board z (into the board) down
 default_target: [R, G, B, null, null, null]

@@ -15,7 +15,8 @@ import pytest
 
 from schemas.arm import CameraIntrinsics
 from sonrt.config import load_cell_config
-from services.perception.geometry import project, transform_points
+from services.perception.geometry import project
+from sonrt.transforms import transform_points
 from services.perception.segmentation import load_color_dictionary
 
 GREY = (128, 128, 128)

@@ -11,9 +11,9 @@ from services.perception.geometry import (
     mount_transform,
     project,
     robust_depth,
-    transform_points,
 )
 from sonrt.robot_model import Q_MAX, Q_MIN, load_arm_model
+from sonrt.transforms import transform_points
 
 
 @pytest.fixture(scope="module")

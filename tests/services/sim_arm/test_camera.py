@@ -8,7 +8,7 @@ import pytest
 
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.sim import SimFault, SimSettings
-from services.sim_arm.scene import rpy_matrix
+from sonrt.transforms import rpy_matrix
 from services.sim_arm.simulator import Simulator
 from sonrt.config import load_cell_config
 from sonrt.robot_model import load_arm_model
@@ -136,3 +136,19 @@ def test_depth_noise_and_holes_are_applied_when_configured() -> None:
     finally:
         noisy.close()
         clean.close()
+
+
+def test_truth_reports_the_real_camera_mount_with_its_fault_and_where_the_board_is(sim: Simulator) -> None:
+    cam = sim.cell.camera
+    assert sim.truth().camera_mount.xyz == pytest.approx(cam.mount_xyz)
+    sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.01, -0.02, 0.005), camera_mount_offset_rpy=(0.0, 0.03, 0.0)))
+    try:
+        truth = sim.truth()
+        model_camera = sim.model.cam_pos[sim.model.camera("wrist_camera").id].copy()
+    finally:
+        sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.0, 0.0), camera_mount_offset_rpy=(0.0, 0.0, 0.0)))
+    assert truth.camera_mount.xyz == pytest.approx(np.add(cam.mount_xyz, (0.01, -0.02, 0.005)))
+    assert rpy_matrix(truth.camera_mount.rpy) == pytest.approx(rpy_matrix((0.0, 0.03, 0.0)) @ rpy_matrix(cam.mount_rpy))
+    assert model_camera == pytest.approx(truth.camera_mount.xyz)  # the rendered camera is the real one
+    board = sim.cell.calibration_board
+    assert truth.calibration_board.xyz == pytest.approx(np.subtract(board.xyz, (board.size[0] / 2, -board.size[1] / 2, 0.0)))
