@@ -92,6 +92,21 @@ class Keys:
         return self.key("perception", "shelf")
 
     @property
+    def perception_board(self) -> str:
+        """Capture a frame and find the calibration board in it (BoardRequest -> BoardObservation)."""
+        return self.key("perception", "board")
+
+    @property
+    def perception_board_observations(self) -> str:
+        """Every board observation, for the recorder."""
+        return self.key("perception", "board_observations")
+
+    @property
+    def perception_calibration_solve(self) -> str:
+        """Hand-eye calibration from board observations (CalibrationSolveRequest -> CalibrationSolveReply)."""
+        return self.key("perception", "calibration/solve")
+
+    @property
     def perception_masks(self) -> str:
         """Segmentation masks per frame, for the recorder."""
         return self.key("perception", "masks")
@@ -107,6 +122,10 @@ class Keys:
         return self.key("motion", "stop")
 
     @property
+    def motion_calibration_views(self) -> str:
+        return self.key("motion", "calibration_views")
+
+    @property
     def motion_execute(self) -> str:
         return self.key("motion", "execute")
 
@@ -119,6 +138,11 @@ class Keys:
     @property
     def executive_events(self) -> str:
         return self.key("executive", "events")
+
+    @property
+    def calibration_changes(self) -> str:
+        """A new camera mount in force (CalibrationChanged), announced by the executive."""
+        return self.key("executive", "calibration")
 
 
 def keys_for_cell(cell: str | None = None) -> Keys:

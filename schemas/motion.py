@@ -14,12 +14,11 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from schemas.arm import Contact, JointTrajectory
-from schemas.common import Message
+from schemas.common import Finite, FiniteVec3, Message
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Vec3 = tuple[Finite, Finite, Finite]
+Vec3 = FiniteVec3
 Size3 = tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...]
-Primitive = Literal["home", "view_top", "view_bottom", "pick", "place"]
+Primitive = Literal["home", "view_top", "view_bottom", "pick", "place", "joints"]
 Strategy = Literal["direct", "via_home"]
 
 
@@ -34,6 +33,7 @@ class MotionRequest(Message):
     primitive: Primitive
     centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
     slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
+    q_goal: list[Finite] | None = Field(None, description="joints: the configuration to move to (collision-checked, as every motion)")
     book_size: Size3 | None = Field(None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size")
     holding: bool = Field(False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too")
     obstacles: list[BookObstacle] = Field(default_factory=list, description="every other book on the shelf")
@@ -47,8 +47,12 @@ class MotionRequest(Message):
             raise ValueError("a pick needs the perceived 'centroid' of the book")
         if self.primitive == "place" and self.slot is None:
             raise ValueError("a place needs the target 'slot'")
-        if self.q_start is not None and len(self.q_start) != 7:
-            raise ValueError(f"q_start needs 7 joint values, got {len(self.q_start)}")
+        if self.primitive == "joints" and self.q_goal is None:
+            raise ValueError("a joints motion needs 'q_goal'")
+        for name in ("q_start", "q_goal"):
+            values = getattr(self, name)
+            if values is not None and len(values) != 7:
+                raise ValueError(f"{name} needs 7 joint values, got {len(values)}")
         return self
 
 

@@ -61,6 +61,16 @@ def panda_files() -> PandaFiles:
     return PandaFiles(share=share, description=share / "example-robot-data" / "robots" / "panda_description")
 
 
+@functools.cache
+def robot_frames() -> frozenset[str]:
+    """Names of the robot's frames (its URDF links and joints, as pinocchio names its frames), read
+    without building a model: enough to check a camera mount frame."""
+    import xml.etree.ElementTree as ElementTree
+
+    root = ElementTree.parse(panda_files().urdf).getroot()
+    return frozenset(e.get("name") for e in root if e.tag in ("link", "joint"))
+
+
 @dataclass(frozen=True)
 class ArmModel:
     """Pinocchio model of the 7-joint arm (fingers locked), with its collision geometry."""

@@ -18,6 +18,19 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def no_calibration_from_the_user(tmp_path_factory):
+    """Every service a test starts reads and writes its camera calibration in a throw-away folder: a
+    calibration in the user's ~/.sonrt (or one a test wrote) must never change what another test sees."""
+    before = os.environ.get("SONRT_CALIBRATION")
+    os.environ["SONRT_CALIBRATION"] = str(tmp_path_factory.mktemp("calibration") / "calibration.json")
+    yield
+    if before is None:
+        os.environ.pop("SONRT_CALIBRATION", None)
+    else:
+        os.environ["SONRT_CALIBRATION"] = before
+
+
 def free_tcp_endpoint() -> str:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

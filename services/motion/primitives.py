@@ -20,8 +20,9 @@ import pinocchio as pin
 
 from schemas.config import CellConfig
 from schemas.motion import MotionRequest
+from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
 from services.motion.cartesian import straight_line
-from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, shelf_boxes
+from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, fixture_boxes
 from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
 from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
@@ -106,7 +107,7 @@ class Planner:
         self, books: dict[str, tuple[np.ndarray, BookBox]], held: BookBox | None = None, held_margin: float = HELD_BOOK_CARRY_MARGIN
     ) -> CollisionScene:
         """The scene with the arm open, or holding `held` with `held_margin` around it (less only where it is set down)."""
-        obstacles: list[Box] = shelf_boxes(self.shelf) + book_boxes(books)
+        obstacles: list[Box] = fixture_boxes(self.cell) + book_boxes(books)
         if held is None:
             return CollisionScene(self.open_arm, obstacles)
         return CollisionScene(arm_with_fingers(held.thickness), obstacles, held, held_margin)
@@ -189,7 +190,22 @@ class Planner:
         held = book if request.holding else None
         if request.primitive == "home":
             return self.move_to(q_start, self.home, books, held=held, label="home", **options)
+        if request.primitive == "joints":
+            q_goal = np.asarray(request.q_goal, dtype=float)
+            if np.any(q_goal < Q_MIN) or np.any(q_goal > Q_MAX):
+                raise ValueError(f"goal configuration {np.round(q_goal, 4).tolist()} is outside the joint limits")
+            return self.move_to(q_start, q_goal, books, held=held, label="joints", **options)
         return self.view(q_start, "top" if request.primitive == "view_top" else "bottom", books, held=held, **options)
+
+    def calibration_views(
+        self, count: int, mount_from_camera: pin.SE3, mount_frame: str, q_start: np.ndarray
+    ) -> list[CalibrationView]:
+        """Views of the calibration board for hand-eye calibration (see `calibration_views`), ordered
+        for travel from `q_start`; IK starts from home, which already looks down at the table."""
+        views = plan_calibration_views(
+            self.cell, self.open_arm, self._scene({}), mount_from_camera, mount_frame, count, self.home, self._rng()
+        )
+        return nearest_neighbour_order(views, np.asarray(q_start, float))
 
     # primitives
     def move_to(
@@ -250,7 +266,7 @@ class Planner:
         open_scene = self._scene({**others, "target": (centroid, book)})
         carry_scene = self._scene(others, held=book)
         # Lifting starts with the held book on its board: the book is checked from the retreat on.
-        lift_scene = CollisionScene(arm_with_fingers(book.thickness), shelf_boxes(self.shelf) + book_boxes(others))
+        lift_scene = CollisionScene(arm_with_fingers(book.thickness), fixture_boxes(self.cell) + book_boxes(others))
 
         def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)

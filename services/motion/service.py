@@ -1,5 +1,7 @@
 """motion on the bus: plan a primitive (`Keys.motion_plan`), or plan and run it on the arm (`Keys.motion_execute`);
-`Keys.motion_stop` stops the one in flight (no further step, and the arm stops its trajectory).
+`Keys.motion_stop` stops the one in flight (no further step, and the arm stops its trajectory);
+`Keys.motion_calibration_views` plans the arm configurations that show the camera the calibration board,
+aimed with the camera mount in force (`sonrt.calibration.MountFollower`).
 
 The start configuration is the request's `q_start`, else the latest arm state. Planning is pure
 (services.motion.primitives); this module only wires it to keys and to the arm's interface.
@@ -14,12 +16,16 @@ from typing import Callable
 import numpy as np
 
 from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
-from schemas.common import StopReply, StopRequest
+from schemas.calibration import CalibrationViewsReply, CalibrationViewsRequest, PlannedView
+from schemas.common import Pose, StopReply, StopRequest
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
+from services.motion.calibration_views import ViewPlanningError, rotation_spans_deg
 from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
+from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
+from sonrt.transforms import as_pose, pose
 
 log = logging.getLogger("sonrt.motion")
 
@@ -65,9 +71,10 @@ class ZenohArm:
 
 
 class MotionService:
-    def __init__(self, planner: Planner, arm):
+    def __init__(self, planner: Planner, arm, mount: MountFollower | None = None):
         self.planner = planner
         self.arm = arm
+        self.mount = mount
         self._state_lock = threading.Lock()
         self._first_state = threading.Event()
         self._q: list[float] | None = None
@@ -79,15 +86,19 @@ class MotionService:
             self._q = state.q
         self._first_state.set()
 
-    def plan(self, request: MotionRequest) -> MotionPlanReply:
-        if request.q_start is None:
+    def _q_start(self, given: list[float] | None) -> np.ndarray:
+        if given is None:
             self._first_state.wait(ARM_STATE_WAIT_S)
         with self._state_lock:
-            q_start = request.q_start or self._q
+            q_start = given or self._q
         if q_start is None:
             raise ServiceError("unavailable", "no arm state received yet: give q_start or start the arm")
+        return np.array(q_start)
+
+    def plan(self, request: MotionRequest) -> MotionPlanReply:
+        q_start = self._q_start(request.q_start)
         try:
-            return plan_reply(request.primitive, self.planner.plan(request, np.array(q_start)))
+            return plan_reply(request.primitive, self.planner.plan(request, q_start))
         except PlanningError as exc:
             raise ServiceError(exc.kind, exc.message) from exc
         except ValueError as exc:
@@ -102,6 +113,19 @@ class MotionService:
             except ExecutionError as exc:
                 raise ServiceError("arm_stopped" if exc.stopped else "arm_error", str(exc)) from exc
 
+    def calibration_views(self, request: CalibrationViewsRequest) -> CalibrationViewsReply:
+        camera = self.mount.camera if self.mount is not None else self.planner.cell.camera
+        mount = pose(camera.mount_xyz, camera.mount_rpy)
+        try:
+            views = self.planner.calibration_views(request.count, mount, camera.mount_frame, self._q_start(None))
+        except ViewPlanningError as exc:
+            raise ServiceError("unreachable", str(exc)) from exc
+        return CalibrationViewsReply(
+            views=[PlannedView(label=v.label, q=v.q.tolist(), camera=as_pose(v.base_from_camera)) for v in views],
+            rotation_span_deg=rotation_spans_deg([v.base_from_camera for v in views]),
+            mount=Pose(xyz=camera.mount_xyz, rpy=camera.mount_rpy),
+        )
+
     def stop(self, request: StopRequest) -> StopReply:
         """No further step of the primitive in flight starts, and the arm stops the trajectory it runs."""
         if not self._executing.locked():
@@ -113,9 +137,12 @@ class MotionService:
 
 
 def setup(node) -> Callable[[], None] | None:
-    service = MotionService(Planner(load_cell_config()), ZenohArm(node))
+    planner = Planner(load_cell_config())
+    mount = MountFollower(node, planner.cell.camera)
+    service = MotionService(planner, ZenohArm(node), mount)
     node.subscribe(node.keys.arm_state, ArmState, service.on_arm_state)
     node.queryable(node.keys.motion_plan, MotionRequest, service.plan)
     node.queryable(node.keys.motion_execute, MotionRequest, service.execute)
     node.queryable(node.keys.motion_stop, StopRequest, service.stop)
+    node.queryable(node.keys.motion_calibration_views, CalibrationViewsRequest, service.calibration_views)
     return None

@@ -6,6 +6,13 @@
 - `perception/detections` (Detections) and `perception/masks` (SegmentationMasks): published for
   every frame a scan processed.
 - `perception/shelf` (ShelfQuery -> ShelfState): the latest state, without capturing.
+- `perception/board` (BoardRequest -> BoardObservation): capture a frame and find the calibration board
+  in it; every observation is also published on `perception/board_observations` (for the recorder).
+- `perception/calibration/solve` (CalibrationSolveRequest -> CalibrationSolveReply): the hand-eye
+  calibration of the camera mount from board observations.
+
+The camera mount is cell.yaml's or the calibration's in force (`sonrt.calibration.MountFollower`),
+replaced without a restart when the executive announces a new one.
 
 The color dictionary is `services/perception/colors.yaml`, or the file named by SONRT_PERCEPTION_COLORS.
 """
@@ -16,11 +23,15 @@ import os
 import threading
 
 from schemas.arm import CameraFrame, CaptureRequest
+from schemas.calibration import BoardObservation, BoardRequest, CalibrationSolveReply, CalibrationSolveRequest
 from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
+from services.perception.calibration import observe_board, solve_calibration
+from services.perception.handeye import CalibrationError
 from services.perception.pipeline import Perception
 from services.perception.segmentation import load_color_dictionary
 from services.perception.slots import ShelfTracker
 from sonrt.bus import RequestFailed, ServiceError
+from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
 CAPTURE_TIMEOUT_S = 5.0
@@ -33,15 +44,21 @@ def setup(node) -> None:
     lock = threading.Lock()  # scan and shelf queries run on different worker threads
     detections = node.publisher(node.keys.perception_detections, lossless=True)
     masks = node.publisher(node.keys.perception_masks, lossless=True)
+    board_observations = node.publisher(node.keys.perception_board_observations, lossless=True)
+    mount = MountFollower(node, cell.camera, perception.set_camera)
+    perception.set_camera(mount.camera)
+
+    def capture(depth: bool) -> CameraFrame:
+        try:
+            return node.request(node.keys.camera_capture, CaptureRequest(depth=depth), CameraFrame, CAPTURE_TIMEOUT_S)
+        except RequestFailed as exc:
+            raise ServiceError("unavailable", f"camera capture failed: {exc}") from exc
 
     def scan(request: ScanRequest) -> ShelfState:
         bad = [row for row in request.rows if not 0 <= row < cell.shelf.rows]
         if bad:
             raise ServiceError("invalid_request", f"rows {bad} outside 0..{cell.shelf.rows - 1}")
-        try:
-            frame = node.request(node.keys.camera_capture, CaptureRequest(depth=True), CameraFrame, CAPTURE_TIMEOUT_S)
-        except RequestFailed as exc:
-            raise ServiceError("unavailable", f"camera capture failed: {exc}") from exc
+        frame = capture(depth=True)
         try:
             result, row_scan = perception.process(frame, request.rows)
         except ValueError as exc:  # a frame that does not fit the pipeline (no depth, wrong size)
@@ -62,5 +79,27 @@ def setup(node) -> None:
         with lock:
             return tracker.state()
 
+    def board(_: BoardRequest) -> BoardObservation:
+        if cell.calibration_board is None:
+            raise ServiceError("invalid_request", "the cell config has no calibration_board")
+        frame = capture(depth=False)
+        try:
+            observation = observe_board(frame, cell.calibration_board)
+        except ValueError as exc:
+            raise ServiceError("bad_frame", str(exc)) from exc
+        board_observations.put(observation)
+        return observation
+
+    def solve(request: CalibrationSolveRequest) -> CalibrationSolveReply:
+        if cell.calibration_board is None:
+            raise ServiceError("invalid_request", "the cell config has no calibration_board")
+        camera = mount.camera
+        try:
+            return solve_calibration(request, perception.camera_pose, camera.mount_frame, cell.calibration_board, camera)
+        except CalibrationError as exc:
+            raise ServiceError("calibration_failed", str(exc)) from exc
+
     node.queryable(node.keys.perception_scan, ScanRequest, scan)
     node.queryable(node.keys.perception_shelf, ShelfQuery, shelf)
+    node.queryable(node.keys.perception_board, BoardRequest, board)
+    node.queryable(node.keys.perception_calibration_solve, CalibrationSolveRequest, solve)
