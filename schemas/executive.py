@@ -1,8 +1,10 @@
 """The executive's messages: REST bodies, the job record and the job events.
 
-A job's coarse `state` is what a user asks about (queued, running, succeeded, failed, cancelled);
-its `phase` is where the state machine is (scanning, grasping, ...). Every phase change and every
-finished move is a `JobEvent`, published on `Keys.executive_events` and kept with the job.
+A job sorts the shelf (kind `sort`) or calibrates the camera mount (kind `calibrate`). Its coarse
+`state` is what a user asks about (queued, running, succeeded, failed, cancelled); its `phase` is where
+the state machine is (scanning, grasping, calibrating, ...). Every phase change, every finished move,
+every calibration view and result and every drift alarm is a `JobEvent`, published on
+`Keys.executive_events` and kept with the job.
 """
 
 from __future__ import annotations
@@ -11,9 +13,13 @@ from typing import Literal
 
 from pydantic import Field
 
+from schemas.calibration import CameraCalibration
 from schemas.common import Message, Token
+from schemas.perception import MountCheck
 
 JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobKind = Literal["sort", "calibrate"]
+EventKind = Literal["transition", "move", "progress", "calibration_drift", "calibration"]
 Phase = Literal[
     "queued",
     "scanning",
@@ -25,6 +31,7 @@ Phase = Literal[
     "placing",
     "verifying_place",
     "final_verification",
+    "calibrating",
     "paused",
     "succeeded",
     "failed",
@@ -62,9 +69,10 @@ class MoveRecord(Message):
 
 class JobRecord(Message):
     job_id: str
+    kind: JobKind = "sort"
     state: JobState
     phase: Phase
-    target: list[TargetToken]
+    target: list[TargetToken] = Field(default_factory=list, description="a sort's target (empty for a calibration)")
     initial_shelf: list[Token] | None = None
     final_shelf: list[Token] | None = Field(None, description="the last perceived shelf of this job")
     moves_planned: int = Field(0, ge=0, description="moves in the latest plan plus those done before it")
@@ -74,6 +82,11 @@ class JobRecord(Message):
     place_retries: int = Field(0, ge=0, description="carries the collision reflex stopped and that were tried again")
     scans: int = Field(0, ge=0, description="camera captures taken")
     robot_motion_s: float = Field(0.0, ge=0, description="total arm motion time, sim seconds")
+    recalibrations: int = Field(0, ge=0, description="calibrations a drift alarm started during this job")
+    drift_alarms: list[MountCheck] = Field(default_factory=list, description="the mount checks that raised an alarm")
+    max_mount_shift_mm: float = Field(0.0, ge=0, description="the largest median book shift any scan of this job measured")
+    calibration: CameraCalibration | None = Field(None, description="the last calibration this job measured")
+    calibration_applied: bool | None = Field(None, description="whether it was put in force (not on a dry run, or a result too inconsistent)")
     created_at: float = Field(description="unix time the job was accepted")
     started_at: float | None = None
     finished_at: float | None = None
@@ -82,11 +95,13 @@ class JobRecord(Message):
 
 
 class JobEvent(Message):
-    """One transition of a job's state machine (kind `transition`) or one finished move (kind `move`)."""
+    """One transition of a job's state machine (kind `transition`), one finished move (`move`), a step of
+    progress within a phase (`progress`: a calibration view), a mount check that raised an alarm
+    (`calibration_drift`) or a finished calibration (`calibration`)."""
 
     job_id: str
     seq: int = Field(ge=0, description="0-based, increasing within a job")
-    kind: Literal["transition", "move"]
+    kind: EventKind
     from_phase: Phase
     to_phase: Phase
     state: JobState = Field(description="the job's coarse state after this event")
@@ -95,6 +110,8 @@ class JobEvent(Message):
     moves_done: int = Field(ge=0)
     moves_planned: int = Field(ge=0)
     move: MoveRecord | None = None
+    mount_check: MountCheck | None = None
+    calibration: CameraCalibration | None = None
 
 
 class JobList(Message):

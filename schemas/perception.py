@@ -10,7 +10,7 @@ from typing import ClassVar, Literal
 
 from pydantic import Field, model_validator
 
-from schemas.common import Message, Token
+from schemas.common import FiniteVec3, Message, Token
 
 Vec3 = tuple[float, float, float]
 Hsv = tuple[int, int, int]
@@ -120,6 +120,33 @@ class Anomaly(Message):
     detail: str
 
 
+class BookOffset(Message):
+    """Where a detected book is against the slot it is nearest: detected center minus that slot's center."""
+
+    slot: int = Field(ge=0)
+    cls: str
+    offset: FiniteVec3 = Field(description="base frame [m]")
+
+
+class MountCheck(Message):
+    """The books the latest scan of each row saw, against the shelf's geometry. A camera mount that is
+    off shifts every perceived book alike (and, far enough off, leaves no row readable); a book a person
+    or the robot set down a little off centre moves alone."""
+
+    books: int = Field(ge=0, description="books whose offsets were compared")
+    shift_mm: FiniteVec3 = Field(description="median offset of the books [mm]")
+    shift_norm_mm: float = Field(ge=0)
+    agreeing: int = Field(ge=0, description="books whose offset is close to the median offset")
+    unreadable_rows: list[int] = Field(default_factory=list, description="rows whose scan had anomalies")
+    shifted: bool = Field(description="the books agree on a shift beyond the threshold")
+    unreadable: bool = Field(description="no row of the shelf could be read")
+    detail: str
+
+    @property
+    def drift(self) -> bool:
+        return self.shifted or self.unreadable
+
+
 class ShelfState(Message):
     """The shelf as last scanned: one token per slot plus what did not fit.
 
@@ -131,3 +158,4 @@ class ShelfState(Message):
     rows_scanned: list[int] = Field(description="rows with at least one scan; the others are unknown, token None")
     frame_ids: dict[int, int] = Field(default_factory=dict, description="row -> id of the frame it was last seen in")
     ok: bool = Field(description="every row was scanned and nothing anomalous was seen")
+    mount_check: MountCheck | None = Field(None, description="the books seen against the shelf geometry (a camera mount check)")

@@ -180,11 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
     p.set_defaults(func=_cmd_sim)
 
+    from services.executive.cli_calibrate import add_calibrate_command
     from services.executive.cli_sort import add_sort_command
     from services.recorder.cli_view import add_view_command
     from sonrt.evaluation.cli_eval import add_eval_command
 
     add_sort_command(sub)
+    add_calibrate_command(sub)
     add_view_command(sub)
     add_eval_command(sub)
 

@@ -1,4 +1,5 @@
-"""The REST API (FastAPI): start a sort, follow it, cancel it, read the shelf and the cell's health.
+"""The REST API (FastAPI): start a sort or a calibration, follow it, cancel it, read the shelf, the
+camera calibration in force and the cell's health.
 
 Every error answer is `{"error": "<what is wrong>"}`: 400 for a body that is not JSON, 422 for a
 target the cell cannot reach, 404 for an unknown job, 409 while another job is active, 503 when the
@@ -14,6 +15,7 @@ from fastapi import FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 
+from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.executive import ApiError, Health, JobEvent, JobList, JobRecord, ShelfView, SortAccepted, SortRequest
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
 from services.recorder.files import recording_path
@@ -70,6 +72,39 @@ def create_app(runner: JobRunner) -> FastAPI:
         except Unavailable as exc:
             return _error(503, str(exc))
         return SortAccepted(job_id=record.job_id, state=record.state)
+
+    @app.post("/calibrate", status_code=202, response_model=SortAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
+    def calibrate(body: CalibrateRequest | None = None):
+        """Start a calibration job: the arm looks at the calibration board from the planned views, the
+        hand-eye calibration is solved and, unless `dry_run` or its views disagree, put in force."""
+        body = body or CalibrateRequest()
+        try:
+            record = runner.submit_calibration(body.views, body.dry_run)
+        except InvalidTarget as exc:
+            return _error(422, str(exc))
+        except Busy as exc:
+            return _error(409, str(exc))
+        except Unavailable as exc:
+            return _error(503, str(exc))
+        return SortAccepted(job_id=record.job_id, state=record.state)
+
+    @app.get("/calibration", response_model=CalibrationStatus, responses={503: _ERRORS[503]})
+    def calibration():
+        """The camera mount in force: the stored calibration's, or cell.yaml's (and why a file is not used)."""
+        try:
+            return runner.calibration()
+        except Unavailable as exc:
+            return _error(503, str(exc))
+
+    @app.delete("/calibration", response_model=CalibrationStatus, responses={k: _ERRORS[k] for k in (409, 503)})
+    def remove_calibration():
+        """Go back to cell.yaml's camera mount (the file is kept as `<name>.removed`); not while a job runs."""
+        try:
+            return runner.remove_calibration()
+        except Busy as exc:
+            return _error(409, str(exc))
+        except Unavailable as exc:
+            return _error(503, str(exc))
 
     @app.get("/jobs", response_model=JobList)
     def jobs(limit: int = Query(100, ge=1, le=1000, description="at most this many, newest first")):

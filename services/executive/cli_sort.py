@@ -59,6 +59,7 @@ def result_text(job: JobRecord) -> str:
         f"  final shelf    {shelf_text(job.final_shelf or [])}",
         f"  moves          {job.moves_done} done ({', '.join(f'{m.item} {m.src}->{m.dst}' for m in job.moves) or 'none'})",
         f"  re-plans {job.replans}, grasp retries {job.grasp_retries}, place retries {job.place_retries}, captures {job.scans}",
+        *([f"  camera mount   {len(job.drift_alarms)} drift alarm(s), {job.recalibrations} recalibration(s)"] if job.drift_alarms else []),
         f"  time           {job.robot_motion_s:.1f} s robot motion" + (f", {wall:.1f} s wall" if wall is not None else ""),
     ]
     return "\n".join(lines)
@@ -73,6 +74,8 @@ def follow(client: httpx.Client, job_id: str, out: TextIO) -> None:
             event = JobEvent.model_validate_json(data)
             if event.kind == "move":
                 out.write(("\r\033[K" if live else "") + move_line(event) + "\n")
+            elif event.kind in ("calibration_drift", "calibration"):
+                out.write(("\r\033[K" if live else "") + event.reason + "\n")
             elif live:
                 out.write("\r\033[K" + progress_bar(event))
             elif event.to_phase in ("scanning", "planning", "paused", "final_verification"):

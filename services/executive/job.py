@@ -13,6 +13,12 @@ No Zenoh here: `zenoh_cell.ZenohCell` is the real cell, tests use a fake one. Th
    is no longer on the shelf fails the job and says so;
 4. the job succeeds only when the last scan equals the target.
 
+Every full scan carries perception's mount check. When it raises a drift alarm (the books all shifted
+alike against the shelf, or no row readable) the policy decides: `recalibrate` (default) moves the arm
+through the calibration board's views, puts the new calibration in force and scans the shelf again;
+`fail` ends the job with the measured shift as its reason. A calibration job (`CalibrationJob`) runs
+the same calibration procedure on its own.
+
 Cancellation is checked before and after every step (the cell's `stop()` aborts a motion in flight
 where the robot allows it); a dependency that disappears pauses the job until it is back, or fails it
 after a bounded time; on resuming a pick or a place the hand is asked what it holds first.
@@ -24,16 +30,19 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Protocol, Sequence, TypeVar
+from typing import Callable, Iterable, Literal, Protocol, Sequence, TypeVar
 
-from schemas.common import Token, shelf_text
+from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
+from schemas.common import Pose, Token, shelf_text
 from schemas.config import BookConfig
-from schemas.executive import JobRecord, MoveRecord, TargetToken
+from schemas.executive import JobKind, JobRecord, MoveRecord, TargetToken
+from schemas.perception import MountCheck
 from schemas.sorter import ANY, Move
-from services.executive.machine import EventListener, JobMachine
+from services.executive.machine import TRANSITIONS_OF_KIND, EventListener, JobMachine
 
 Vec3 = tuple[float, float, float]
 T = TypeVar("T")
+DriftPolicy = Literal["recalibrate", "fail"]
 
 
 # What the cell reports ---------------------------------------------------------------------------
@@ -47,6 +56,7 @@ class ShelfScan:
     centroids: dict[int, Vec3] = field(default_factory=dict)  # slot -> perceived book center, base frame [m]
     problems: tuple[str, ...] = ()  # anomalies that do not fit "one known book per slot or empty"
     off_shelf: tuple[str, ...] = ()  # classes of books seen outside every slot
+    mount_check: MountCheck | None = None  # the books seen against the shelf geometry
 
 
 @dataclass(frozen=True)
@@ -115,6 +125,34 @@ class Cell(Protocol):
         """Block until those services are back, the timeout passes or `interrupted()` (checked at the start
         and after every `stop()`); returns those still missing."""
 
+    # calibration
+    def calibration_views(self, count: int) -> list[PlannedView]:
+        """Collision-free arm configurations from which the camera sees the calibration board."""
+
+    def move_to(self, q: Sequence[float]) -> float:
+        """A collision-checked motion to joint configuration `q`; returns the motion time [s]."""
+
+    def home(self) -> float:
+        """Move the arm to its home pose; returns the motion time [s]."""
+
+    def observe_board(self) -> BoardObservation:
+        """Capture where the arm is and find the calibration board."""
+
+    def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
+        """The hand-eye calibration from the observations."""
+
+
+class MountKeeper(Protocol):
+    """The camera calibration in force, and how a new one is put in force (stored and announced)."""
+
+    cell_id: str
+
+    def mount(self) -> Pose:
+        """The camera mount in force (the calibration's, else cell.yaml's)."""
+
+    def apply(self, calibration: CameraCalibration, reason: str) -> None:
+        """Store the calibration and announce it, so every service uses it from now on."""
+
 
 # Pure checks ---------------------------------------------------------------------------------------
 
@@ -126,6 +164,15 @@ class Policy:
     max_replans: int = 3
     width_tolerance_m: float = 0.006  # the pads sink in and the book may be slightly rotated
     dependency_timeout_s: float = 30.0
+    # A drift alarm: "recalibrate" against the board and go on, or "fail" the job saying what was measured.
+    on_drift: DriftPolicy = "recalibrate"
+    max_recalibrations: int = 2  # per job: a mount that keeps drifting needs a person
+    calibration_views: int = 18
+    min_board_views: int = 8  # views that must show the board's pose for a calibration
+    # A calibration whose views disagree more than this about where the board is (RMS) is reported, not
+    # applied: measured spreads of good calibrations are 0.05-0.07 mm and 0.035-0.04 degrees.
+    max_board_spread_mm: float = 1.0
+    max_board_spread_deg: float = 0.15
 
 
 def book_thicknesses(books: Sequence[BookConfig]) -> dict[str, tuple[float, ...]]:
@@ -195,36 +242,34 @@ class JobFailed(Exception):
     pass
 
 
-class SortJob:
-    """One sort job: drives `JobMachine` through the procedure above and keeps the job record."""
+class Job:
+    """What every job shares: the record and the state machine, cancellation, pausing for a lost
+    dependency, and the calibration procedure. Subclasses write `_procedure`."""
+
+    kind: JobKind = "sort"
 
     def __init__(
         self,
         job_id: str,
-        target: Sequence[TargetToken],
         cell: Cell,
         books: Sequence[BookConfig],
-        slots_per_row: int,
         policy: Policy = Policy(),
         listener: EventListener | None = None,
-        on_scan: Callable[[ShelfScan], None] | None = None,
         clock: Callable[[], float] = time.time,
+        keeper: MountKeeper | None = None,
+        target: Sequence[TargetToken] = (),
     ):
         self.cell = cell
         self.policy = policy
-        self.slots_per_row = slots_per_row
-        self.rows = range(-(-len(target) // slots_per_row))
+        self.keeper = keeper
         self.thicknesses = book_thicknesses(books)
         self.all_thicknesses = tuple(sorted({t for ts in self.thicknesses.values() for t in ts}))
         self._listener = listener
-        self._on_scan = on_scan
         self._clock = clock
         self._cancel = threading.Event()
         self._cancel_reason = "cancelled by request"
-        self._last_row: int | None = None
-        self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
-        self.record = JobRecord(job_id=job_id, state="queued", phase="queued", target=list(target), created_at=clock())
-        self.machine = JobMachine(job_id, self._on_event, clock)
+        self.record = JobRecord(job_id=job_id, kind=self.kind, state="queued", phase="queued", target=list(target), created_at=clock())
+        self.machine = JobMachine(job_id, self._on_event, clock, TRANSITIONS_OF_KIND[self.kind])
 
     # control from other threads
     def cancel(self, reason: str = "cancelled by request") -> None:
@@ -244,17 +289,12 @@ class SortJob:
         if self._listener is not None:
             self._listener(event)
 
-    # the procedure
     def run(self) -> JobRecord:
         self.record.started_at = self._clock()
         try:
             if self.cancel_requested:
                 raise Cancelled("cancelled before it started")
-            scan = self._full_scan("scanning", "job started: scanning the shelf")
-            self.record.initial_shelf = list(scan.slots)
-            self._inventory = Counter(s for s in scan.slots if s is not None)
-            self._sort_from(scan)
-            self.machine.go("succeeded", f"the shelf shows the target {shelf_text(self.record.target)}")
+            self.machine.go("succeeded", self._procedure())
         except Cancelled as exc:
             self._finish("cancelled", str(exc))
         except JobFailed as exc:
@@ -262,6 +302,10 @@ class SortJob:
         except Exception as exc:  # a bug or an unexpected reply must still end the job, never hang it
             self._finish("failed", f"internal error: {type(exc).__name__}: {exc}")
         return self.record
+
+    def _procedure(self) -> str:
+        """The job's work; returns the reason it succeeded, raises JobFailed or Cancelled otherwise."""
+        raise NotImplementedError
 
     def _finish(self, state: str, reason: str) -> None:
         try:
@@ -271,6 +315,174 @@ class SortJob:
             reason += " (the gripper could not be asked what it holds)"
         self.record.error = reason
         self.machine.go(state, reason)
+
+    # calibration
+    def _calibrate(self, views: int, dry_run: bool, reason: str) -> CameraCalibration:
+        """Look at the board from `views` planned views, solve the hand-eye calibration and, unless
+        `dry_run` or the views disagree too much, put it in force. The hand must be empty."""
+        if self.keeper is None:
+            raise JobFailed("this executive cannot store a calibration")
+        phase = "calibrating"
+        self.machine.go(phase, reason)
+        if width_problem(self._attempt(phase, self.cell.gripper_width), self.all_thicknesses, self.policy.width_tolerance_m) is None:
+            raise JobFailed("the gripper holds a book: the calibration views need an empty hand")
+        planned = self._attempt(phase, lambda: self.cell.calibration_views(views))
+        observations: list[BoardObservation] = []
+        for i, view in enumerate(planned, 1):
+            try:
+                self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.move_to(view.q))
+            except JobFailed as failed:  # one view out of reach leaves the others
+                self.machine.note(f"view {i}/{len(planned)} ({view.label}) skipped: {failed}")
+                continue
+            seen = self._attempt(phase, self.cell.observe_board)
+            self.record.scans += 1
+            observations.append(seen)
+            what = f"{len(seen.corner_ids)} corners, {seen.reprojection_px:.2f} px" if seen.camera_from_board else seen.problem
+            self.machine.note(f"view {i}/{len(planned)} ({view.label}): {what}")
+        usable = sum(o.camera_from_board is not None for o in observations)
+        if usable < self.policy.min_board_views:
+            raise JobFailed(
+                f"the board's pose was found in {usable} of {len(planned)} views (at least {self.policy.min_board_views} "
+                "needed); the calibration in force is kept"
+            )
+        solved = self._attempt(phase, lambda: self.cell.solve_calibration(observations))
+        calibration = CameraCalibration(
+            cell=self.keeper.cell_id,
+            created_at=self._clock(),
+            mount_frame=solved.mount_frame,
+            mount_xyz=solved.mount_xyz,
+            mount_rpy=solved.mount_rpy,
+            method=solved.method,
+            views_used=solved.views_used,
+            views_total=solved.views_total,
+            reprojection_px=solved.reprojection_px,
+            consistency_mm=solved.consistency_mm,
+            consistency_deg=solved.consistency_deg,
+            job_id=self.record.job_id,
+            previous_mount=self.keeper.mount(),
+            methods=solved.methods,
+        )
+        self.record.calibration = calibration
+        figures = (
+            f"{solved.method} on {solved.views_used} of {solved.views_total} views: mount xyz "
+            f"{[round(v, 4) for v in solved.mount_xyz]} m, rpy {[round(v, 4) for v in solved.mount_rpy]} rad; "
+            f"board positions agree to {solved.consistency_mm:.2f} mm / {solved.consistency_deg:.3f} deg RMS, "
+            f"reprojection {solved.reprojection_px:.2f} px"
+        )
+        too_loose = solved.consistency_mm > self.policy.max_board_spread_mm or solved.consistency_deg > self.policy.max_board_spread_deg
+        self.record.calibration_applied = not (too_loose or dry_run)
+        if too_loose:
+            self.machine.note(f"calibration not applied: {figures}", "calibration", calibration=calibration)
+            raise JobFailed(
+                f"the calibration's views disagree ({solved.consistency_mm:.2f} mm / {solved.consistency_deg:.3f} deg RMS, at "
+                f"most {self.policy.max_board_spread_mm:g} mm / {self.policy.max_board_spread_deg:g} deg): not applied"
+            )
+        if not dry_run:
+            self.keeper.apply(calibration, f"job {self.record.job_id}: {reason}")
+        self.machine.note(f"calibration {'measured (dry run, not applied)' if dry_run else 'in force'}: {figures}", "calibration", calibration=calibration)
+        return calibration
+
+    # steps: cancellation and dependency loss are handled here, once
+    def _step(self, phase: str, reason: str, action: Callable[[], T]) -> T:
+        self.machine.go(phase, reason)
+        return self._attempt(phase, action)
+
+    def _motion(
+        self, phase: str, reason: str, action: Callable[[], float], on_resume: Callable[[], float | None] | None = None
+    ) -> None:
+        """A step whose result is its motion time; an empty reason stays in the current phase."""
+        if reason:
+            self.machine.go(phase, reason)
+        self.record.robot_motion_s += self._attempt(phase, action, on_resume)
+
+    def _attempt(self, phase: str, action: Callable[[], T], on_resume: Callable[[], T | None] | None = None) -> T:
+        """Run `action`; on a lost dependency pause, then resume: `on_resume` may say the step is
+        already done (its result), else the action runs again."""
+        resumed = False
+        while True:
+            self._checkpoint()
+            try:
+                missing = self.cell.missing_services()
+                if missing:
+                    raise DependencyLost(missing)
+                result = on_resume() if resumed and on_resume is not None else None
+                if result is None:
+                    result = action()
+            except DependencyLost as lost:
+                if self.cancel_requested:
+                    raise Cancelled(f"cancelled during {phase}") from lost
+                self._pause(phase, lost)
+                resumed = True
+                continue
+            except StepFailed as exc:
+                self._checkpoint()  # an aborted motion after a cancel is the cancel, not a failure
+                raise JobFailed(f"{phase}: {exc}") from exc
+            self._checkpoint()
+            return result
+
+    def _checkpoint(self) -> None:
+        if self.cancel_requested:
+            raise Cancelled(f"{self._cancel_reason} during {self.machine.phase}")
+
+    def _pause(self, phase: str, lost: DependencyLost) -> None:
+        self.cell.stop()
+        names = set(lost.services)
+        timeout = self.policy.dependency_timeout_s
+        self.machine.go("paused", f"{lost}; the arm is stopped, waiting up to {timeout:g} s")
+        missing = self.cell.wait_for_services(names, timeout, lambda: self.cancel_requested)
+        self._checkpoint()
+        if missing:
+            raise JobFailed(f"{', '.join(sorted(missing))} did not come back within {timeout:g} s (lost during {phase})")
+        self.machine.go(phase, f"{', '.join(sorted(names))} back; resuming {phase}")
+
+
+class CalibrationJob(Job):
+    """Calibrate the camera mount against the board, then bring the arm home."""
+
+    kind: JobKind = "calibrate"
+
+    def __init__(self, job_id: str, cell: Cell, books: Sequence[BookConfig], views: int, dry_run: bool = False, **options):
+        super().__init__(job_id, cell, books, **options)
+        self.views, self.dry_run = views, dry_run
+
+    def _procedure(self) -> str:
+        calibration = self._calibrate(self.views, self.dry_run, f"calibrating the camera mount from {self.views} board views")
+        self._motion("calibrating", "", self.cell.home)
+        verb = "measured (dry run)" if self.dry_run else "in force"
+        return f"calibration {verb}: {calibration.method}, {calibration.consistency_mm:.2f} mm / {calibration.consistency_deg:.3f} deg RMS"
+
+
+class SortJob(Job):
+    """One sort job: drives `JobMachine` through the procedure above and keeps the job record."""
+
+    kind: JobKind = "sort"
+
+    def __init__(
+        self,
+        job_id: str,
+        target: Sequence[TargetToken],
+        cell: Cell,
+        books: Sequence[BookConfig],
+        slots_per_row: int,
+        policy: Policy = Policy(),
+        listener: EventListener | None = None,
+        on_scan: Callable[[ShelfScan], None] | None = None,
+        clock: Callable[[], float] = time.time,
+        keeper: MountKeeper | None = None,
+    ):
+        super().__init__(job_id, cell, books, policy, listener, clock, keeper, target)
+        self.slots_per_row = slots_per_row
+        self.rows = range(-(-len(target) // slots_per_row))
+        self._on_scan = on_scan
+        self._last_row: int | None = None
+        self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
+
+    def _procedure(self) -> str:
+        scan = self._full_scan("scanning", "job started: scanning the shelf")
+        self.record.initial_shelf = list(scan.slots)
+        self._inventory = Counter(s for s in scan.slots if s is not None)
+        self._sort_from(scan)
+        return f"the shelf shows the target {shelf_text(self.record.target)}"
 
     def _sort_from(self, scan: ShelfScan) -> None:
         reason = f"perceived {shelf_text(scan.slots)}, target {shelf_text(self.record.target)}"
@@ -447,15 +659,46 @@ class SortJob:
 
     # scanning
     def _full_scan(self, phase: str, reason: str) -> ShelfScan:
-        """Look at every row, starting with the one the arm is already viewing."""
+        """Look at every row, starting with the one the arm is already viewing; on a drift alarm,
+        recalibrate (or fail, by policy) and look again."""
         self.machine.go(phase, reason)
+        scan = self._scan_rows(phase)
+        while self._drifted(scan.mount_check):
+            self._on_drift(scan.mount_check)
+            self.machine.go(phase, "recalibrated: scanning the shelf again")
+            scan = self._scan_rows(phase)
+        self._check_usable(scan, self._inventory)
+        return scan
+
+    def _scan_rows(self, phase: str) -> ShelfScan:
         rows = sorted(self.rows, key=lambda r: r != self._last_row)
         scan = None
         for row in rows:
             scan = self._capture(phase, row)
         assert scan is not None
-        self._check_usable(scan, self._inventory)
+        if scan.mount_check is not None:
+            self.record.max_mount_shift_mm = max(self.record.max_mount_shift_mm, scan.mount_check.shift_norm_mm)
         return scan
+
+    def _drifted(self, check: MountCheck | None) -> bool:
+        """The books agree on a shift; or no row is readable, unless a calibration in this job already
+        found the mount (then something else is wrong with the shelf, and the usual checks say what)."""
+        if check is None:
+            return False
+        return check.shifted or (check.unreadable and self.record.recalibrations == 0)
+
+    def _on_drift(self, check: MountCheck) -> None:
+        self.record.drift_alarms.append(check)
+        self.machine.note(f"calibration_drift: {check.detail}", "calibration_drift", mount_check=check)
+        shift = f"median book shift {check.shift_norm_mm:.1f} mm {[round(v, 1) for v in check.shift_mm]}"
+        if self.policy.on_drift == "fail":
+            raise JobFailed(f"the camera mount seems to have moved ({check.detail}; {shift}); the drift policy is fail")
+        if self.record.recalibrations >= self.policy.max_recalibrations:
+            raise JobFailed(f"the camera mount still seems off after {self.record.recalibrations} recalibration(s): {check.detail}; {shift}")
+        self.record.recalibrations += 1
+        n = f"{self.record.recalibrations}/{self.policy.max_recalibrations}"
+        self._calibrate(self.policy.calibration_views, False, f"calibration_drift: {check.detail}; recalibrating ({n})")
+        self._last_row = None  # the arm is at the board now
 
     def _look_at(self, slot: int, reason: str) -> ShelfScan:
         self.machine.go("scanning", reason)
@@ -470,56 +713,3 @@ class SortJob:
         if self._on_scan is not None:
             self._on_scan(scan)
         return scan
-
-    # steps: cancellation and dependency loss are handled here, once
-    def _step(self, phase: str, reason: str, action: Callable[[], T]) -> T:
-        self.machine.go(phase, reason)
-        return self._attempt(phase, action)
-
-    def _motion(
-        self, phase: str, reason: str, action: Callable[[], float], on_resume: Callable[[], float | None] | None = None
-    ) -> None:
-        """A step whose result is its motion time; an empty reason stays in the current phase."""
-        if reason:
-            self.machine.go(phase, reason)
-        self.record.robot_motion_s += self._attempt(phase, action, on_resume)
-
-    def _attempt(self, phase: str, action: Callable[[], T], on_resume: Callable[[], T | None] | None = None) -> T:
-        """Run `action`; on a lost dependency pause, then resume: `on_resume` may say the step is
-        already done (its result), else the action runs again."""
-        resumed = False
-        while True:
-            self._checkpoint()
-            try:
-                missing = self.cell.missing_services()
-                if missing:
-                    raise DependencyLost(missing)
-                result = on_resume() if resumed and on_resume is not None else None
-                if result is None:
-                    result = action()
-            except DependencyLost as lost:
-                if self.cancel_requested:
-                    raise Cancelled(f"cancelled during {phase}") from lost
-                self._pause(phase, lost)
-                resumed = True
-                continue
-            except StepFailed as exc:
-                self._checkpoint()  # an aborted motion after a cancel is the cancel, not a failure
-                raise JobFailed(f"{phase}: {exc}") from exc
-            self._checkpoint()
-            return result
-
-    def _checkpoint(self) -> None:
-        if self.cancel_requested:
-            raise Cancelled(f"{self._cancel_reason} during {self.machine.phase}")
-
-    def _pause(self, phase: str, lost: DependencyLost) -> None:
-        self.cell.stop()
-        names = set(lost.services)
-        timeout = self.policy.dependency_timeout_s
-        self.machine.go("paused", f"{lost}; the arm is stopped, waiting up to {timeout:g} s")
-        missing = self.cell.wait_for_services(names, timeout, lambda: self.cancel_requested)
-        self._checkpoint()
-        if missing:
-            raise JobFailed(f"{', '.join(sorted(missing))} did not come back within {timeout:g} s (lost during {phase})")
-        self.machine.go(phase, f"{', '.join(sorted(names))} back; resuming {phase}")

@@ -1,6 +1,7 @@
-"""The job state machine: one explicit transition table, and an event for every transition.
+"""The job state machine: one explicit transition table per kind of job, and an event for every transition.
 
-The sort procedure (`job.py`) says where it goes next; this module only checks that the step is
+A sort succeeds only through its final verification; a calibration job only from calibrating. The
+procedure (`job.py`) says where it goes next; this module only checks that the step is
 allowed by the table, records it, and hands the event to a listener (the runner publishes and
 stores it). A step the table does not allow is a bug in the procedure and raises at once.
 """
@@ -11,17 +12,20 @@ import threading
 import time
 from typing import Callable, get_args
 
-from schemas.executive import TERMINAL_STATES, JobEvent, JobState, MoveRecord, Phase
+from schemas.calibration import CameraCalibration
+from schemas.executive import TERMINAL_STATES, EventKind, JobEvent, JobState, MoveRecord, Phase
+from schemas.perception import MountCheck
 
 PHASES: tuple[str, ...] = get_args(Phase)
 ACTIVE_PHASES = frozenset(PHASES) - TERMINAL_STATES - {"queued"}
 # Every active phase may end the job or pause it for a lost dependency.
 _EXITS = frozenset({"failed", "cancelled", "paused"})
 
-_FORWARD: dict[str, frozenset[str]] = {
+_SORT: dict[str, frozenset[str]] = {
     "queued": frozenset({"scanning"}),
-    # scanning -> scanning: a look at one slot that turns into a scan of the whole shelf
-    "scanning": frozenset({"scanning", "planning", "moving_to_pick", "final_verification"}),
+    # scanning -> scanning: a look at one slot that turns into a scan of the whole shelf;
+    # -> calibrating: the scan's mount check raised a drift alarm
+    "scanning": frozenset({"scanning", "planning", "moving_to_pick", "final_verification", "calibrating"}),
     "planning": frozenset({"moving_to_pick", "final_verification"}),
     "moving_to_pick": frozenset({"grasping"}),
     "grasping": frozenset({"verifying_grasp"}),
@@ -31,16 +35,32 @@ _FORWARD: dict[str, frozenset[str]] = {
     # shelf is scanned (scanning)
     "moving_to_place": frozenset({"placing", "moving_to_place", "scanning"}),
     "placing": frozenset({"verifying_place"}),
-    "verifying_place": frozenset({"moving_to_pick", "planning", "final_verification"}),
+    "verifying_place": frozenset({"moving_to_pick", "planning", "final_verification", "calibrating"}),
     "final_verification": frozenset({"succeeded", "planning"}),
-    "paused": ACTIVE_PHASES - {"paused"},  # resume where the job was
+    # a recalibration goes back to a fresh scan of the shelf
+    "calibrating": frozenset({"scanning", "verifying_place"}),
+}
+_CALIBRATE: dict[str, frozenset[str]] = {
+    "queued": frozenset({"calibrating"}),
+    "calibrating": frozenset({"succeeded"}),
 }
 
-TRANSITIONS: dict[str, frozenset[str]] = {
-    phase: (_FORWARD.get(phase, frozenset()) | (_EXITS - {phase} if phase in ACTIVE_PHASES else frozenset()))
-    for phase in PHASES
-}
-TRANSITIONS["queued"] = TRANSITIONS["queued"] | {"failed", "cancelled"}
+
+def _table(forward: dict[str, frozenset[str]]) -> dict[str, frozenset[str]]:
+    """The forward steps, and from every active phase of the job's the exits (end, or pause and resume)."""
+    used = set(forward) | {p for steps in forward.values() for p in steps} | {"paused"}
+    active = ACTIVE_PHASES & used
+    table = {phase: frozenset() for phase in PHASES}
+    for phase in active:
+        table[phase] = forward.get(phase, frozenset()) | (_EXITS - {phase})
+    table["paused"] = frozenset(active - {"paused"}) | {"failed", "cancelled"}  # resume where the job was
+    table["queued"] = forward["queued"] | {"failed", "cancelled"}
+    return table
+
+
+TRANSITIONS: dict[str, frozenset[str]] = _table(_SORT)
+CALIBRATION_TRANSITIONS: dict[str, frozenset[str]] = _table(_CALIBRATE)
+TRANSITIONS_OF_KIND = {"sort": TRANSITIONS, "calibrate": CALIBRATION_TRANSITIONS}
 
 
 def state_of(phase: str) -> JobState:
@@ -60,8 +80,15 @@ EventListener = Callable[[JobEvent], None]
 class JobMachine:
     """The phase of one job plus its event log. Thread-safe: the API reads it while the job runs."""
 
-    def __init__(self, job_id: str, listener: EventListener | None = None, clock: Callable[[], float] = time.time):
+    def __init__(
+        self,
+        job_id: str,
+        listener: EventListener | None = None,
+        clock: Callable[[], float] = time.time,
+        transitions: dict[str, frozenset[str]] = TRANSITIONS,
+    ):
         self.job_id = job_id
+        self.transitions = transitions
         self._listener = listener
         self._clock = clock
         self._lock = threading.Lock()
@@ -83,7 +110,7 @@ class JobMachine:
         return self._phase in TERMINAL_STATES
 
     def can_go(self, to: str) -> bool:
-        return to in TRANSITIONS[self._phase]
+        return to in self.transitions[self._phase]
 
     def go(self, to: str, reason: str) -> JobEvent:
         event = self._transition(to, reason)
@@ -98,7 +125,7 @@ class JobMachine:
         with self._lock:
             if expected is not None and self._phase != expected:
                 return None
-            if to not in TRANSITIONS[self._phase]:
+            if to not in self.transitions[self._phase]:
                 raise IllegalTransition(f"job {self.job_id}: {self._phase} -> {to} is not a transition ({reason})")
             event = self._event("transition", self._phase, to, reason)
             self._phase = to
@@ -109,12 +136,27 @@ class JobMachine:
     def record_move(self, move: MoveRecord) -> JobEvent:
         with self._lock:
             self.moves_done = move.index + 1
-            event = self._event("move", self._phase, self._phase, f"moved {move.item} from slot {move.src} to {move.dst}", move)
+        return self.note(f"moved {move.item} from slot {move.src} to {move.dst}", "move", move=move)
+
+    def note(self, reason: str, kind: EventKind = "progress", **payload) -> JobEvent:
+        """An event within the current phase: a move done, a calibration view, a drift alarm, a calibration.
+        `payload`: the event's `move`, `mount_check` or `calibration`."""
+        with self._lock:
+            event = self._event(kind, self._phase, self._phase, reason, **payload)
             self.events.append(event)
         self._notify(event)
         return event
 
-    def _event(self, kind: str, src: str, dst: str, reason: str, move: MoveRecord | None = None) -> JobEvent:
+    def _event(
+        self,
+        kind: str,
+        src: str,
+        dst: str,
+        reason: str,
+        move: MoveRecord | None = None,
+        mount_check: MountCheck | None = None,
+        calibration: CameraCalibration | None = None,
+    ) -> JobEvent:
         return JobEvent(
             job_id=self.job_id,
             seq=len(self.events),
@@ -127,6 +169,8 @@ class JobMachine:
             moves_done=self.moves_done,
             moves_planned=self.moves_planned,
             move=move,
+            mount_check=mount_check,
+            calibration=calibration,
         )
 
     def _notify(self, event: JobEvent) -> None:

@@ -1,4 +1,5 @@
-"""The job runner: one sort job at a time on its own thread, its record and events stored and fanned out.
+"""The job runner: one job at a time (a sort or a calibration) on its own thread, its record and events
+stored and fanned out.
 
 No Zenoh and no HTTP here: the API calls it, and it calls a `Cell` and a `publish` function, so the
 whole of it runs in tests with a fake cell.
@@ -16,7 +17,9 @@ from schemas.config import CellConfig
 from schemas.executive import Health, JobEvent, JobRecord, ShelfView, TargetToken
 from schemas.sorter import ANY
 from schemas.common import shelf_text
-from services.executive.job import Cell, DependencyLost, Policy, ShelfScan, SortJob, StepFailed
+from schemas.calibration import CalibrationStatus
+from services.executive.calibration_keeper import CalibrationKeeper
+from services.executive.job import CalibrationJob, Cell, DependencyLost, Job, Policy, ShelfScan, SortJob, StepFailed
 
 log = logging.getLogger("sonrt.executive")
 
@@ -72,8 +75,10 @@ class JobRunner:
         publish: Callable[[JobEvent], None] | None = None,
         policy: Policy = Policy(),
         new_id: Callable[[], str] = lambda: uuid.uuid4().hex[:12],
+        keeper: CalibrationKeeper | None = None,
     ):
         self.cell = cell
+        self.keeper = keeper
         self.config = config
         self.store = store
         self.dependencies = tuple(dependencies)
@@ -82,7 +87,7 @@ class JobRunner:
         self._new_id = new_id
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
-        self._job: SortJob | None = None
+        self._job: Job | None = None
         self._thread: threading.Thread | None = None
         self._shelf = ShelfView(slots=None)
         interrupted = store.fail_unfinished("the executive stopped while this job was active")
@@ -91,33 +96,72 @@ class JobRunner:
 
     # requests
     def submit(self, target: Sequence[TargetToken] | None) -> JobRecord:
+        """Start a sort job."""
         target = list(self.config.default_target if target is None else target)
         problem = target_problem(target, self.config)
         if problem:
             raise InvalidTarget(problem)
-        with self._lock:
-            if self._job is not None and not self._job.machine.finished:
-                raise Busy(self._job.record.job_id)
+        self._check_idle()
         self._check_feasible(target)
-        with self._lock:
-            if self._job is not None and not self._job.machine.finished:  # another POST won the race
-                raise Busy(self._job.record.job_id)
-            job = SortJob(
-                self._new_id(),
+        return self._start(
+            lambda job_id: SortJob(
+                job_id,
                 target,
                 self.cell,
                 self.config.books,
                 self.config.shelf.slots_per_row,
                 policy=self.policy,
                 listener=self._on_event,
-                on_scan=lambda scan: self._on_scan(job.record.job_id, scan),
+                on_scan=lambda scan: self._on_scan(job_id, scan),
+                keeper=self.keeper,
             )
+        )
+
+    def submit_calibration(self, views: int, dry_run: bool = False) -> JobRecord:
+        """Start a calibration job."""
+        if self.config.calibration_board is None:
+            raise InvalidTarget("the cell config has no calibration_board: there is nothing to calibrate against")
+        if self.keeper is None:
+            raise Unavailable("this executive has no calibration store")
+        self._check_idle()
+        return self._start(
+            lambda job_id: CalibrationJob(
+                job_id, self.cell, self.config.books, views, dry_run, policy=self.policy, listener=self._on_event, keeper=self.keeper
+            )
+        )
+
+    def _check_idle(self) -> None:
+        with self._lock:
+            self._raise_if_busy()
+
+    def _raise_if_busy(self) -> None:
+        """The caller holds the lock."""
+        if self._job is not None and not self._job.machine.finished:
+            raise Busy(self._job.record.job_id)
+
+    def _start(self, make: Callable[[str], Job]) -> JobRecord:
+        with self._lock:
+            self._raise_if_busy()  # another POST may have won the race since the first check
+            job = make(self._new_id())
             self._job = job
             self.store.save(job.record)
             accepted = job.record.model_copy(deep=True)  # before the thread moves it on
             self._thread = threading.Thread(target=job.run, name=f"job-{job.record.job_id}", daemon=True)
             self._thread.start()
             return accepted
+
+    def calibration(self) -> CalibrationStatus:
+        if self.keeper is None:
+            raise Unavailable("this executive has no calibration store")
+        return self.keeper.status()
+
+    def remove_calibration(self) -> CalibrationStatus:
+        """Back to cell.yaml's camera mount (not while a job runs: it would change under it)."""
+        if self.keeper is None:
+            raise Unavailable("this executive has no calibration store")
+        with self._lock:  # no job may start while the mount changes
+            self._raise_if_busy()
+            return self.keeper.remove("removed through the executive's API")
 
     def _check_feasible(self, target: list[TargetToken]) -> None:
         """Ask the sorter whether the cell's book set can reach the target. Not the last perceived

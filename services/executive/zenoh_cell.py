@@ -17,6 +17,15 @@ import pydantic
 import zenoh
 
 from schemas.arm import ArmState, GripperMove, GripperReply
+from schemas.calibration import (
+    BoardObservation,
+    BoardRequest,
+    CalibrationSolveReply,
+    CalibrationSolveRequest,
+    CalibrationViewsReply,
+    CalibrationViewsRequest,
+    PlannedView,
+)
 from schemas.common import StopReply, StopRequest, Token
 from schemas.config import CellConfig
 from schemas.executive import TargetToken
@@ -33,6 +42,9 @@ M = TypeVar("M", bound=pydantic.BaseModel)
 
 DEPENDENCIES = ("sim_arm", "perception", "sorter", "motion")
 PLAN_TIMEOUT_S = 10.0
+VIEWS_TIMEOUT_S = 60.0  # IK and collision checks for up to 54 candidate views
+BOARD_TIMEOUT_S = 10.0  # a capture and the board's detection
+SOLVE_TIMEOUT_S = 60.0  # every hand-eye solver and the joint refinement
 SCAN_TIMEOUT_S = 20.0  # a capture renders a frame (tens of ms) plus the pipeline
 MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall clock in a demo
 GRIPPER_TIMEOUT_S = 20.0
@@ -62,7 +74,9 @@ def nearest_detection(detections: Detections, cls: str, center: np.ndarray) -> V
 def scan_from_state(state: ShelfState, centroids: dict[int, Vec3]) -> ShelfScan:
     problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind != "outside_shelf")
     off_shelf = tuple(c for a in state.anomalies if a.kind == "outside_shelf" for c in (a.classes or ["unknown"]))
-    return ShelfScan(slots=tuple(state.slots), centroids=centroids, problems=problems, off_shelf=off_shelf)
+    return ShelfScan(
+        slots=tuple(state.slots), centroids=centroids, problems=problems, off_shelf=off_shelf, mount_check=state.mount_check
+    )
 
 
 class FingerWatch:
@@ -314,6 +328,28 @@ class ZenohCell:
         self._books.pop(slot, None)
         width = self._fresh_arm_state(at_q=final_q(reply)).gripper_width  # after the lift and retreat
         return GraspResult(width=width, holding=holding, motion_s=reply.executed_duration_s)
+
+    def home(self) -> float:
+        request = MotionRequest(primitive="home", obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor)
+        return self._execute(request).executed_duration_s
+
+    # calibration
+    def calibration_views(self, count: int) -> list[PlannedView]:
+        request = CalibrationViewsRequest(count=count)
+        return self._call("motion", self.keys.motion_calibration_views, request, CalibrationViewsReply, VIEWS_TIMEOUT_S).views
+
+    def move_to(self, q: Sequence[float]) -> float:
+        request = MotionRequest(
+            primitive="joints", q_goal=list(q), obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor
+        )
+        return self._execute(request).executed_duration_s
+
+    def observe_board(self) -> BoardObservation:
+        return self._call("perception", self.keys.perception_board, BoardRequest(), BoardObservation, BOARD_TIMEOUT_S)
+
+    def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
+        request = CalibrationSolveRequest(observations=list(observations))
+        return self._call("perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S)
 
     def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
         size = self._book_size(item)

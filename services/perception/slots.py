@@ -15,10 +15,13 @@ import numpy as np
 from schemas.arm import CameraIntrinsics
 from schemas.common import Token
 from schemas.config import CellConfig, ShelfConfig, Vec3
-from schemas.perception import Anomaly, Detection, ShelfState
-from services.perception.geometry import back_project, project, transform_points
+from schemas.perception import Anomaly, BookOffset, Detection, ShelfState
+from services.perception.drift import mount_check, unreadable
+from services.perception.geometry import back_project, project
+from sonrt.transforms import transform_points
 
 DEFAULT_TOLERANCE = 0.04  # m; a slot pitch is 0.15 m, a book 0.035 m thick
+OFFSET_RADIUS = 0.12  # m: books further from every slot are not measured against one (off the shelf)
 
 
 def book_size(cell: CellConfig, cls: str) -> Vec3:
@@ -48,11 +51,13 @@ def inside_shelf(shelf: ShelfConfig, p: np.ndarray) -> bool:
 
 @dataclass
 class RowScan:
-    """The outcome of one view: tokens of the rows it covers and the anomalies seen there."""
+    """The outcome of one view: tokens of the rows it covers, the anomalies seen there, and where the
+    books seen are against their nearest slots (for the mount check)."""
 
     rows: list[int]
     tokens: dict[int, Token]
     anomalies: list[Anomaly] = field(default_factory=list)
+    offsets: list[BookOffset] = field(default_factory=list)
 
 
 def assign_slots(
@@ -70,12 +75,16 @@ def assign_slots(
     covered = slots_of_rows(shelf, rows)
     per_slot: dict[int, list[Detection]] = {k: [] for k in covered}
     anomalies: list[Anomaly] = []
+    offsets: list[BookOffset] = []
     for det in detections:
         p = np.array(det.position_base)
         distances = [np.linalg.norm(p - slot_center(cell, k, det.cls)) for k in range(shelf.num_slots)]
         nearest = int(np.argmin(distances))
         if nearest not in per_slot:
             continue
+        if distances[nearest] <= OFFSET_RADIUS:
+            offset = p - slot_center(cell, nearest, det.cls)
+            offsets.append(BookOffset(slot=nearest, cls=det.cls, offset=tuple(float(v) for v in offset)))
         if distances[nearest] <= tolerance:
             per_slot[nearest].append(det)
         elif inside_shelf(shelf, p):
@@ -109,7 +118,7 @@ def assign_slots(
             anomalies.append(
                 Anomaly(kind="unknown_occupied", slot=k, detail=f"slot {k} holds something no color class matches")
             )
-    return RowScan(rows=list(rows), tokens=tokens, anomalies=anomalies)
+    return RowScan(rows=list(rows), tokens=tokens, anomalies=anomalies, offsets=offsets)
 
 
 def occupied_without_color(
@@ -157,12 +166,20 @@ def occupied_without_color(
     return occupied
 
 
+@dataclass(frozen=True)
+class _Row:
+    tokens: list[Token]
+    anomalies: list[Anomaly]
+    frame_id: int
+    offsets: list[BookOffset]
+
+
 class ShelfTracker:
     """The latest scan of each row, combined into one shelf state."""
 
     def __init__(self, cell: CellConfig):
         self.cell = cell
-        self._rows: dict[int, tuple[list[Token], list[Anomaly], int]] = {}  # row -> tokens, anomalies, frame id
+        self._rows: dict[int, _Row] = {}
 
     def update(self, scan: RowScan, frame_id: int) -> None:
         shelf = self.cell.shelf
@@ -172,20 +189,27 @@ class ShelfTracker:
         for row in scan.rows:
             tokens = [scan.tokens.get(k) for k in slots_of_rows(shelf, [row])]
             anomalies = [a for a in scan.anomalies if shelf.slot_row_col(a.slot)[0] == row]
-            self._rows[row] = (tokens, anomalies, frame_id)
+            offsets = [o for o in scan.offsets if shelf.slot_row_col(o.slot)[0] == row]
+            self._rows[row] = _Row(tokens, anomalies, frame_id, offsets)
 
     def state(self) -> ShelfState:
         shelf = self.cell.shelf
         slots: list[Token] = [None] * shelf.num_slots
         anomalies: list[Anomaly] = []
-        for row, (tokens, row_anomalies, _) in sorted(self._rows.items()):
-            for k, token in zip(slots_of_rows(shelf, [row]), tokens):
+        for row, scanned in sorted(self._rows.items()):
+            for k, token in zip(slots_of_rows(shelf, [row]), scanned.tokens):
                 slots[k] = token
-            anomalies.extend(row_anomalies)
+            anomalies.extend(scanned.anomalies)
+        check = mount_check(
+            [o for scanned in self._rows.values() for o in scanned.offsets],
+            [row for row, scanned in self._rows.items() if unreadable(scanned.anomalies)],
+            shelf.rows,
+        )
         return ShelfState(
             slots=slots,
             anomalies=anomalies,
             rows_scanned=sorted(self._rows),
-            frame_ids={row: fid for row, (_, _, fid) in self._rows.items()},
+            frame_ids={row: scanned.frame_id for row, scanned in self._rows.items()},
             ok=not anomalies and len(self._rows) == shelf.rows,
+            mount_check=check,
         )

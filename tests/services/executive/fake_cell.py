@@ -10,8 +10,24 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
+from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, MethodReport, PlannedView
+from schemas.common import Pose
+from schemas.perception import MountCheck
 from schemas.sorter import ANY, Move
 from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed
+
+NOMINAL_MOUNT = Pose(xyz=(0.05, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708))
+GOOD_CHECK = MountCheck(
+    books=3, shift_mm=(0.5, -1.0, 0.8), shift_norm_mm=1.4, agreeing=3, shifted=False, unreadable=False, detail="median book offset 1.4 mm"
+)
+SHIFTED_CHECK = MountCheck(
+    books=3, shift_mm=(1.0, 19.0, -6.0), shift_norm_mm=20.0, agreeing=3, shifted=True, unreadable=False,
+    detail="3 of 3 books are shifted alike by 20.0 mm (threshold 8 mm)",
+)
+UNREADABLE_CHECK = MountCheck(
+    books=1, shift_mm=(0.0, 45.0, 0.0), shift_norm_mm=45.0, agreeing=1, unreadable_rows=[0, 1], shifted=False, unreadable=True,
+    detail="no row of the shelf could be read",
+)
 
 THICKNESS = 0.035
 OPEN_WIDTH = 0.08
@@ -72,6 +88,14 @@ class FakeCell:
     width: float = OPEN_WIDTH
     off_shelf: list[str] = field(default_factory=list)
     places: int = 0
+    # the camera mount: scans report `drift_check` while `mount_off`; a calibration in force puts it right
+    mount_off: bool = False
+    drift_check: MountCheck = field(default_factory=lambda: SHIFTED_CHECK)
+    on_scan: Callable[["FakeCell", int], None] | None = None  # called before the n-th scan (0-based) answers
+    scans: int = 0
+    board_views_seen: int | None = None  # how many calibration views show the board (None: all)
+    board_spread_mm: float = 0.06
+    views_out_of_reach: set[int] = field(default_factory=set)  # 0-based calibration views motion cannot reach
 
     def _enter(self, name: str) -> None:
         self.calls.append(name)
@@ -85,11 +109,15 @@ class FakeCell:
 
     def scan(self, rows: Sequence[int]) -> ShelfScan:
         self._enter(f"scan {list(rows)}")
+        if self.on_scan is not None:
+            self.on_scan(self, self.scans)
+        self.scans += 1
         return ShelfScan(
             slots=tuple(self.shelf),
             centroids={k: slot_center(k) for k, s in enumerate(self.shelf) if s is not None},
             problems=self.anomalies,
             off_shelf=tuple(self.off_shelf),
+            mount_check=self.drift_check if self.mount_off else GOOD_CHECK,
         )
 
     def plan(self, current, target) -> Plan:
@@ -170,6 +198,46 @@ class FakeCell:
             self.missing -= names
         return names & self.missing
 
+    # calibration
+    def calibration_views(self, count: int) -> list[PlannedView]:
+        self._enter(f"calibration_views {count}")
+        camera = Pose(xyz=(0.35, 0.4, 0.45), rpy=(3.14, 0.0, 0.0))
+        return [PlannedView(label=f"view {i}", q=[0.1 * i] * 7, camera=camera) for i in range(count)]
+
+    def move_to(self, q) -> float:
+        self._enter("move_to")
+        if round(q[0] * 10) in self.views_out_of_reach:
+            raise StepFailed("motion: collision: joints: no collision-free motion found", kind="collision")
+        return 1.0
+
+    def home(self) -> float:
+        self._enter("home")
+        return 2.0
+
+    def observe_board(self) -> BoardObservation:
+        self._enter("observe_board")
+        seen = len([c for c in self.calls if c == "observe_board"])
+        visible = self.board_views_seen is None or seen <= self.board_views_seen
+        return BoardObservation(
+            frame_id=seen, sim_time=float(seen), q=[0.0] * 7,
+            corner_ids=list(range(24)) if visible else [], corners_px=[(100.0 + i, 200.0) for i in range(24)] if visible else [],
+            markers=17 if visible else 0,
+            camera_from_board=Pose(xyz=(0.0, 0.0, 0.4), rpy=(0.0, 0.0, 0.0)) if visible else None,
+            reprojection_px=0.05 if visible else None,
+            problem=None if visible else "no ChArUco corner found (0 markers)",
+        )
+
+    def solve_calibration(self, observations) -> CalibrationSolveReply:
+        self._enter("solve_calibration")
+        used = sum(o.camera_from_board is not None for o in observations)
+        return CalibrationSolveReply(
+            mount_frame="panda_hand", mount_xyz=(0.07, 0.0, 0.04), mount_rpy=(0.0, 0.0, 1.5708), method="park+refined",
+            views_used=used, views_total=len(observations), reprojection_px=0.05,
+            consistency_mm=self.board_spread_mm, consistency_deg=0.04, consistency_max_mm=self.board_spread_mm * 2,
+            consistency_max_deg=0.08, board_in_base=Pose(xyz=(0.23, 0.49, 0.003), rpy=(3.14, 0.0, 0.0)),
+            methods=[MethodReport(name="park", mount=Pose(xyz=(0.07, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708)), consistency_mm=0.1, consistency_deg=0.04)],
+        )
+
     # helpers for tests
     def lose(self, service: str) -> None:
         self.missing.add(service)
@@ -177,3 +245,20 @@ class FakeCell:
 
     def motions(self) -> list[str]:
         return [c for c in self.calls if c.split()[0] in ("pick", "place")]
+
+
+@dataclass
+class FakeKeeper:
+    """The calibration store: what was applied, and (through `cell`) a camera mount that is right again."""
+
+    cell: FakeCell | None = None
+    cell_id: str = "cell1"
+    applied: list[tuple[CameraCalibration, str]] = field(default_factory=list)
+
+    def mount(self) -> Pose:
+        return NOMINAL_MOUNT if not self.applied else Pose(xyz=self.applied[-1][0].mount_xyz, rpy=self.applied[-1][0].mount_rpy)
+
+    def apply(self, calibration: CameraCalibration, reason: str) -> None:
+        self.applied.append((calibration, reason))
+        if self.cell is not None:
+            self.cell.mount_off = False

@@ -68,9 +68,9 @@ class Cell:
 
 
 @contextlib.contextmanager
-def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell):
-    """`sonrt up SERVICES` with the executive's API on a free port and a throw-away job database; yields
-    `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys for truth)."""
+def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell, env: dict | None = None):
+    """`sonrt up SERVICES` with the executive's API on a free port and a throw-away job database (and
+    `env` on top); yields `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys for truth)."""
     endpoint = free_tcp_endpoint()
     port = int(free_tcp_endpoint().rsplit(":", 1)[1])
     env = {
@@ -78,6 +78,7 @@ def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_
         "SONRT_API_PORT": str(port),
         "SONRT_EXECUTIVE_DB": str(tmp_path_factory.mktemp("executive") / "jobs.sqlite3"),
         "SONRT_DEPENDENCY_TIMEOUT_S": str(dependency_timeout_s),
+        **(env or {}),
     }
     launched = Launched(["up", *services, "--listen", endpoint], env=env)
     try:

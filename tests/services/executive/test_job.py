@@ -20,7 +20,6 @@ from services.executive.job import (
     matches_target,
     width_problem,
 )
-from services.executive.machine import TRANSITIONS
 from tests.services.executive.fake_cell import OPEN_WIDTH, SLOTS_PER_ROW, THICKNESS, FakeCell, greedy_plan
 
 BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=(THICKNESS, 0.13, 0.2)) for c in "RGB"]
@@ -51,7 +50,7 @@ def assert_valid_history(job: SortJob) -> None:
     assert [e.seq for e in events] == list(range(len(events)))
     assert events[0].from_phase == "queued"
     for src, dst in transitions(job):
-        assert dst in TRANSITIONS[src], f"{src} -> {dst}"
+        assert dst in job.machine.transitions[src], f"{src} -> {dst}"
     assert events[-1].to_phase == job.record.state
 
 

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from services.executive.machine import ACTIVE_PHASES, PHASES, TRANSITIONS, IllegalTransition, JobMachine, state_of
+from services.executive.machine import (
+    ACTIVE_PHASES,
+    CALIBRATION_TRANSITIONS,
+    PHASES,
+    TRANSITIONS,
+    IllegalTransition,
+    JobMachine,
+    state_of,
+)
 
 
 def test_every_phase_is_reachable_from_queued_and_every_active_phase_can_end():
@@ -26,6 +34,13 @@ def test_terminal_phases_have_no_way_out():
 
 def test_success_only_through_final_verification():
     assert [p for p in PHASES if "succeeded" in TRANSITIONS[p]] == ["final_verification"]
+
+
+def test_a_calibration_job_only_calibrates_and_succeeds_from_there():
+    reachable = {p for p, steps in CALIBRATION_TRANSITIONS.items() if steps} | {s for steps in CALIBRATION_TRANSITIONS.values() for s in steps}
+    assert reachable == {"queued", "calibrating", "paused", "succeeded", "failed", "cancelled"}
+    assert [p for p in PHASES if "succeeded" in CALIBRATION_TRANSITIONS[p]] == ["calibrating"]
+    assert CALIBRATION_TRANSITIONS["paused"] == {"calibrating", "failed", "cancelled"}
 
 
 def test_transitions_emit_numbered_events_and_illegal_ones_raise():
