@@ -21,7 +21,8 @@ import numpy as np
 import rerun as rr
 
 from schemas.arm import ArmState, CameraFrame, JointTrajectory
-from schemas.config import CellConfig
+from schemas.calibration import BoardObservation
+from schemas.config import CameraConfig, CellConfig
 from schemas.executive import TERMINAL_STATES, JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfState
 from services.perception.geometry import CameraPose
@@ -101,6 +102,9 @@ class JobRecording:
     def camera_frame(self, frame: CameraFrame, camera_pose: CameraPose) -> None:
         rerun_log.log_camera_frame(self.rec, frame, camera_pose.base_from_camera(frame.q))
         self.frames += 1
+
+    def board_observation(self, observation: BoardObservation, camera_pose: CameraPose) -> None:
+        rerun_log.log_board_observation(self.rec, observation, camera_pose.base_from_camera(observation.q))
 
     def detections(self, detections: Detections) -> None:
         rerun_log.log_detections(self.rec, detections, self._cell)
@@ -204,6 +208,13 @@ class CellRecorder:
 
     def on_camera_frame(self, frame: CameraFrame) -> None:
         self._to_job(lambda job: job.camera_frame(frame, self._camera_pose))
+
+    def on_board_observation(self, observation: BoardObservation) -> None:
+        self._to_job(lambda job: job.board_observation(observation, self._camera_pose))
+
+    def set_camera(self, camera: CameraConfig) -> None:
+        """A new camera mount (calibration) for the camera poses logged from now on."""
+        self._camera_pose = CameraPose(camera, self._camera_pose.arm)
 
     def on_detections(self, detections: Detections) -> None:
         self._to_job(lambda job: job.detections(detections))

@@ -15,11 +15,14 @@ import pinocchio as pin
 import rerun as rr
 
 from schemas.arm import ArmState, CameraFrame, JointTrajectory
+from schemas.calibration import BoardObservation
 from schemas.config import CellConfig
 from schemas.executive import JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfState
 from services.recorder.robot_meshes import RobotMeshes
+from sonrt import charuco
 from sonrt.robot_model import ARM_JOINTS
+from sonrt.transforms import from_pose
 
 TIMELINE = "sim_time"
 
@@ -32,6 +35,10 @@ DEPTH = "world/camera/image/depth"
 DETECTIONS_2D = "world/camera/image/detections"
 SEGMENTATION = "world/camera/image/segmentation"
 SEGMENT_BOXES = "world/camera/image/segments"
+BOARD_CORNERS = "world/camera/image/board_corners"
+CALIBRATION = "world/calibration"  # the board as each view saw it, and each view's camera axes
+CALIBRATION_BOARD = "world/calibration/board"
+CALIBRATION_VIEWS = "world/calibration/views"
 DETECTIONS_3D = "world/detections"
 SHELF_STRUCTURE = "world/shelf/structure"
 SHELF_SLOTS = "world/shelf/slots"
@@ -57,6 +64,10 @@ def class_rgb(cell: CellConfig, cls: str | None) -> tuple[int, int, int]:
     if config is None:
         return UNKNOWN_CLASS_RGB
     return tuple(int(round(255 * c)) for c in config.rgba[:3])  # type: ignore[return-value]
+
+
+def _quaternion(pose: pin.SE3) -> np.ndarray:
+    return pin.Quaternion(pose.rotation).coeffs()  # x, y, z, w
 
 
 def _transform(pose: pin.SE3) -> rr.Transform3D:
@@ -89,6 +100,17 @@ def log_scene(rec: rr.RecordingStream, cell: CellConfig, robot: RobotMeshes) -> 
         ),
         static=True,
     )
+    board = cell.calibration_board
+    if board is not None:
+        plate = charuco.plate_center(board)
+        rec.log(
+            CALIBRATION,
+            rr.Boxes3D(
+                centers=[plate.translation], half_sizes=[charuco.plate_half_size(board)], quaternions=[rr.Quaternion(xyzw=_quaternion(plate))],
+                colors=[(235, 235, 235)], fill_mode="solid", labels=["calibration board"],
+            ),
+            static=True,
+        )
     shelf = cell.shelf
     height = shelf.inner_height
     centers = [np.add(shelf.slot_floor(k), (0.0, 0.0, height / 2)) for k in range(shelf.num_slots)]
@@ -205,6 +227,25 @@ def log_masks(rec: rr.RecordingStream, masks: SegmentationMasks, cell: CellConfi
     )
 
 
+def log_board_observation(rec: rr.RecordingStream, observation: BoardObservation, base_from_camera: pin.SE3) -> None:
+    """A calibration view: the board's corners on the image (labelled by id), the camera's axes where
+    the view was taken, and the board where that view puts it (with the camera mount in force)."""
+    at(rec, observation.sim_time)
+    rec.log(
+        BOARD_CORNERS,
+        rr.Points2D(observation.corners_px, radii=2.5, colors=[(255, 0, 255)], labels=[str(i) for i in observation.corner_ids]),
+    )
+    view = f"{CALIBRATION_VIEWS}/{observation.frame_id}"
+    rec.log(view, _transform(base_from_camera), rr.TransformAxes3D(0.05), static=True)
+    if observation.camera_from_board is not None:
+        board = base_from_camera * from_pose(observation.camera_from_board)
+        rec.log(CALIBRATION_BOARD, _transform(board), rr.TransformAxes3D(0.08))
+    level = rr.TextLogLevel.INFO if observation.camera_from_board is not None else rr.TextLogLevel.WARN
+    text = f"board view (frame {observation.frame_id}): {len(observation.corner_ids)} corners"
+    text += f", {observation.reprojection_px:.2f} px" if observation.camera_from_board is not None else f": {observation.problem}"
+    rec.log(JOB_LOG, rr.TextLog(text, level=level))
+
+
 def log_shelf_state(rec: rr.RecordingStream, shelf: ShelfState, cell: CellConfig, sim_time: float) -> None:
     """The perceived shelf: a book-sized box in each slot perception saw occupied, in its class color."""
     config = cell.shelf
@@ -274,7 +315,7 @@ def log_job_event(rec: rr.RecordingStream, event: JobEvent, sim_time: float) -> 
     """A state machine transition or a finished move, as a text log line, and the move counts as plots."""
     if event.to_phase == "failed":
         level = rr.TextLogLevel.ERROR
-    elif event.to_phase in ("paused", "cancelled"):
+    elif event.to_phase in ("paused", "cancelled") or event.kind == "calibration_drift":
         level = rr.TextLogLevel.WARN
     else:
         level = rr.TextLogLevel.INFO

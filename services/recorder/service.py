@@ -1,8 +1,8 @@
 """The recorder on the bus: it only listens (and asks perception for its latest shelf state), so no other
 service depends on it or on rerun.
 
-Subscribes to the executive's job events, arm state, camera frames, perception's detections and masks,
-and motion's trajectories; writes `$SONRT_RECORDINGS_DIR/<job_id>.rrd` per job and, with
+Subscribes to the executive's job events, arm state, camera frames, perception's detections, masks and
+calibration board observations, and motion's trajectories (camera poses with the calibration in force); writes `$SONRT_RECORDINGS_DIR/<job_id>.rrd` per job and, with
 `SONRT_RERUN_CONNECT=<viewer url>` (e.g. rerun+http://localhost:9876/proxy), streams to a viewer too.
 """
 
@@ -16,12 +16,14 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable
 
 from schemas.arm import ArmState, CameraFrame, JointTrajectory
+from schemas.calibration import BoardObservation
 from schemas.executive import JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
 from services.recorder.files import recordings_dir
 from services.recorder.recorder import CellRecorder, RecorderSettings
 from schemas.common import Message
 from sonrt.bus import RequestFailed, decode
+from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
 RERUN_CONNECT_ENV = "SONRT_RERUN_CONNECT"
@@ -35,7 +37,10 @@ def settings_from_env() -> RecorderSettings:
 
 
 def setup(node) -> Callable[[], None]:
-    recorder = CellRecorder(load_cell_config(), settings_from_env())
+    cell = load_cell_config()
+    recorder = CellRecorder(cell, settings_from_env())
+    mount = MountFollower(node, cell.camera, recorder.set_camera)  # camera poses with the mount in force
+    recorder.set_camera(mount.camera)
     keys = node.keys
     # Zenoh callbacks only queue the raw sample: a callback that decodes a 2 MB frame, let alone logs it,
     # holds up the receive path, and a subscriber that falls behind loses samples (publishers drop on
@@ -93,6 +98,7 @@ def setup(node) -> Callable[[], None]:
         (keys.camera_frames, CameraFrame, recorder.on_camera_frame),
         (keys.perception_detections, Detections, recorder.on_detections),
         (keys.perception_masks, SegmentationMasks, recorder.on_masks),
+        (keys.perception_board_observations, BoardObservation, recorder.on_board_observation),
         (keys.motion_trajectories, JointTrajectory, recorder.on_trajectory),
     ):
         subscribers.append(
