@@ -10,6 +10,9 @@ x-sonrt-service: &sonrt-service
     SONRT_ZENOH_CONNECT: tcp/router:7447
     SONRT_CELL: ${SONRT_CELL:-cell1}
     SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
+    # the camera calibration: written by the executive, read at start by perception, motion and the
+    # recorder (which follow every new one on the bus)
+    SONRT_CALIBRATION: /data/calibration/calibration.json
   depends_on: &on-router
     router:
       condition: service_started
@@ -48,6 +51,8 @@ services:
   perception:
     <<: *sonrt-service
     command: ["run", "perception"]
+    volumes:
+      - calibration:/data/calibration:ro
     depends_on:
       <<: *on-router
       sim_arm:
@@ -59,6 +64,8 @@ services:
   motion:
     <<: *sonrt-service
     command: ["run", "motion"]
+    volumes:
+      - calibration:/data/calibration:ro
     depends_on:
       <<: *on-router
       sim_arm:
@@ -80,6 +87,7 @@ services:
       - "host.docker.internal:host-gateway"
     volumes:
       - recordings:/data/recordings
+      - calibration:/data/calibration:ro
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "sonrt", "health", "recorder"]
@@ -98,6 +106,7 @@ services:
     volumes:
       - executive:/data/executive
       - recordings:/data/recordings:ro
+      - calibration:/data/calibration
     depends_on:
       <<: *on-router
       sim_arm:
@@ -120,3 +129,4 @@ services:
 volumes:
   recordings: # the recorder's <job_id>.rrd files; the executive reads them
   executive: # the executive's SQLite job history
+  calibration: # the camera calibration in force (the executive writes it)

@@ -63,6 +63,11 @@ class TrialRecord(_Record):
     grasp_retries: int = 0
     place_retries: int = 0
     scans: int = 0
+    recalibrations: int = Field(0, description="calibrations a drift alarm started during the job")
+    drift_alarms: int = 0
+    max_mount_shift_mm: float = Field(0.0, description="the largest median book shift the job's scans measured")
+    calibration_error_mm: float | None = Field(None, description="truth: the mount in force after the trial against the real one [mm]")
+    calibration_error_deg: float | None = None
     robot_motion_s: float = 0.0
     move_motion_s: list[float] = Field(default_factory=list, description="robot motion time of each move [sim s]")
     wall_s: float = 0.0
@@ -244,6 +249,11 @@ class Summary(_Record):
     replans: Spread
     grasp_retries: Spread
     place_retries: Spread
+    recalibrations: Spread
+    drift_alarms: Spread
+    max_mount_shift_mm: Spread
+    calibration_error_mm: Spread
+    calibration_error_deg: Spread
     failures: list[Failure]
 
 
@@ -277,6 +287,11 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         replans=Spread.of([r.replans for r in records]),
         grasp_retries=Spread.of([r.grasp_retries for r in records]),
         place_retries=Spread.of([r.place_retries for r in records]),
+        recalibrations=Spread.of([r.recalibrations for r in records]),
+        drift_alarms=Spread.of([r.drift_alarms for r in records]),
+        max_mount_shift_mm=Spread.of([r.max_mount_shift_mm for r in records]),
+        calibration_error_mm=Spread.of([r.calibration_error_mm for r in records if r.calibration_error_mm is not None]),
+        calibration_error_deg=Spread.of([r.calibration_error_deg for r in records if r.calibration_error_deg is not None]),
         failures=[
             Failure(
                 index=r.spec.index,
@@ -303,6 +318,7 @@ class CampaignSettings(_Record):
     depth_noise: float | None = None
     camera_offset_xyz: tuple[float, float, float] | None = None
     camera_offset_rpy: tuple[float, float, float] | None = None
+    forget_calibration: bool = Field(False, description="every trial started from cell.yaml's camera mount (the calibration removed)")
     api: str
     started_cell: bool
 

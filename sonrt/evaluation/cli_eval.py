@@ -1,4 +1,5 @@
-"""`sonrt eval --trials N --seed S [--disturb-rate P] [--slip-rate P] [--noise M] [--start-cell]`.
+"""`sonrt eval --trials N --seed S [--disturb-rate P] [--slip-rate P] [--noise M] [--camera-offset X,Y,Z]
+[--camera-rpy R,P,Y] [--forget-calibration] [--start-cell]`.
 
 Runs a campaign of trials against a running cell (`sonrt up`), or against one it starts itself on free
 ports (`--start-cell`), and writes eval/<run>/: report.md, results.json and PNG plots, rewritten after
@@ -57,7 +58,7 @@ def run_campaign(
             cell.fault(**sensor)
         for spec in specs:
             try:
-                record = run_trial(cell, spec, settings.target, settings.slip_when)
+                record = run_trial(cell, spec, settings.target, settings.slip_when, settings.forget_calibration)
             except CellGone as exc:
                 results.stopped_because = f"the cell stopped answering in trial {spec.index}: {exc}"
                 say(results.stopped_because)
@@ -90,7 +91,7 @@ def _trial_line(r: TrialRecord, results: CampaignResults) -> str:
     return (
         f"trial #{r.spec.index:<3d} ({len(results.trials)}/{results.settings.trials}) {r.spec.fault:<7} {shelf_text(r.initial_truth):<11} -> "
         f"{verdict:<14} job {r.job_state or '-':<9} truth {shelf_text(r.final_truth):<11} moves {r.moves_done} "
-        f"(min {r.lower_bound}) replans {r.replans} retries {r.grasp_retries} wall {r.wall_s:5.1f} s"
+        f"(min {r.lower_bound}) replans {r.replans} retries {r.grasp_retries} recal {r.recalibrations} wall {r.wall_s:5.1f} s"
         f"   [{s.overall.successes}/{s.trials} ok]" + (f"\n    {r.reason}" if r.reason else "")
     )
 
@@ -136,6 +137,12 @@ def configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--noise", type=float, default=None, metavar="M", help="extra depth noise std at 1 m [m], whole campaign")
     parser.add_argument("--camera-offset", type=_triple, default=None, metavar="X,Y,Z", help="camera mount miscalibration [m]")
     parser.add_argument("--camera-rpy", type=_triple, default=None, metavar="R,P,Y", help="camera mount miscalibration [rad]")
+    parser.add_argument(
+        "--forget-calibration",
+        action="store_true",
+        help="remove the cell's calibration before every trial, so each one starts from cell.yaml's camera mount "
+        "(with --camera-offset: every trial must notice the drift and recalibrate)",
+    )
     parser.add_argument("--target", type=_target, default=None, help="e.g. R,G,B,_,_,_ (default: the cell config's)")
     parser.add_argument("--api", default=DEFAULT_API, help="the executive's REST API of a running cell")
     parser.add_argument("--zenoh", default=None, metavar="ENDPOINT", help="the cell's router (default SONRT_ZENOH_CONNECT)")
@@ -191,6 +198,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             depth_noise=args.noise,
             camera_offset_xyz=args.camera_offset,
             camera_offset_rpy=args.camera_rpy,
+            forget_calibration=args.forget_calibration,
             api=api,
             started_cell=args.start_cell,
         )

@@ -91,7 +91,8 @@ def report_markdown(results: CampaignResults) -> str:
         f"(slips {'as the book is lifted' if settings.slip_when == 'lift' else 'in transfer'}); "
         f"target `{shelf_text(settings.target)}`",
         f"- sensor faults for the whole campaign: depth noise {settings.depth_noise or 0:g} m at 1 m, "
-        f"camera mount offset {settings.camera_offset_xyz or (0, 0, 0)} m, rpy {settings.camera_offset_rpy or (0, 0, 0)} rad",
+        f"camera mount offset {settings.camera_offset_xyz or (0, 0, 0)} m, rpy {settings.camera_offset_rpy or (0, 0, 0)} rad"
+        + ("; the calibration removed before every trial (each starts from cell.yaml's mount)" if settings.forget_calibration else ""),
         f"- cell: {settings.api}" + (" (started for this campaign)" if settings.started_cell else ""),
         "",
     ]
@@ -143,6 +144,15 @@ def report_markdown(results: CampaignResults) -> str:
         f"- grasp retries per trial: {_spread(s.grasp_retries, digits=2)}; total {s.grasp_retries.total:.0f}",
         f"- carries stopped by the collision reflex and tried again: total {s.place_retries.total:.0f}",
         "",
+        "## Camera mount",
+        "",
+        f"- drift alarms per trial: {_spread(s.drift_alarms, digits=2)}; total {s.drift_alarms.total:.0f} "
+        f"(trials with one: {sum(r.drift_alarms > 0 for r in results.trials)})",
+        f"- recalibrations per trial: {_spread(s.recalibrations, digits=2)}; total {s.recalibrations.total:.0f}",
+        f"- largest median book shift a scan measured, per trial: {_spread(s.max_mount_shift_mm, 'mm', digits=1)}",
+        f"- the mount in force after each trial against the real one (truth): {_spread(s.calibration_error_mm, 'mm', digits=2)}; "
+        f"{_spread(s.calibration_error_deg, 'deg', digits=3)}",
+        "",
         "## Plots",
         "",
     ]
@@ -160,12 +170,16 @@ def report_markdown(results: CampaignResults) -> str:
             lines.append("  <details><summary>the job's events</summary>\n")
             lines += [f"  {k + 1}. {event}" for k, event in enumerate(f.timeline)]
             lines.append("  </details>")
-    lines += ["", "## Trials", "", "| # | fault | initial | job | truth | moves (min, first plan) | replans | retries | wall s | fault detail |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "", "## Trials", "",
+        "| # | fault | initial | job | truth | moves (min, first plan) | replans | retries | recalibrations | max shift mm | wall s | fault detail |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results.trials:
         lines.append(
             f"| {r.spec.index} | {r.spec.fault} | `{shelf_text(r.initial_truth)}` | {r.job_state or 'error'} | "
             f"`{shelf_text(r.final_truth)}` | {r.moves_done} ({r.lower_bound}, {r.first_plan_moves}) | {r.replans} | "
-            f"{r.grasp_retries} | {r.wall_s:.1f} | {r.fault_detail or ''} |"
+            f"{r.grasp_retries} | {r.recalibrations} | {r.max_mount_shift_mm:.1f} | {r.wall_s:.1f} | {r.fault_detail or ''} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 import httpx
+import numpy as np
 
+from schemas.calibration import CalibrationStatus
 from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
@@ -28,6 +30,7 @@ from services.recorder.files import recording_path
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_id
 from sonrt.launcher import die_with_parent
+from sonrt.transforms import from_pose, pose, rotation_angle
 from schemas.common import shelf_text
 from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance
 
@@ -97,6 +100,17 @@ class CellClient:
             raise TimeoutError(f"job {job_id} still {record.state} ({record.phase}) after {timeout_s:.0f} s: cancelled")
         return record
 
+    def forget_calibration(self) -> None:
+        """Back to cell.yaml's camera mount, as after a remount nobody calibrated."""
+        answer = self.http.delete("/calibration")
+        if answer.status_code != 200:
+            raise RuntimeError(f"DELETE /calibration answered {answer.status_code}: {answer.text}")
+
+    def calibration(self) -> CalibrationStatus:
+        answer = self.http.get("/calibration")
+        answer.raise_for_status()
+        return CalibrationStatus.model_validate(answer.json())
+
     def job(self, job_id: str) -> JobRecord:
         answer = self.http.get(f"/jobs/{job_id}")
         answer.raise_for_status()
@@ -164,12 +178,16 @@ class _Person:
             self.detail = f"not applied: the robot's hand was in the way of {src}->{dst} at every later step"
 
 
-def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], slip_when: str = "lift") -> TrialRecord:
+def run_trial(
+    cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], slip_when: str = "lift", forget_calibration: bool = False
+) -> TrialRecord:
     """One trial: seeded layout, the fault, the job to its end, and truth; never raises for a job's failure.
-    Raises CellGone when the cell stops answering."""
+    Raises CellGone when the cell stops answering. `forget_calibration`: start from cell.yaml's mount."""
     record = TrialRecord(spec=spec, target=list(target))
     started = time.monotonic()
     try:
+        if forget_calibration:
+            cell.forget_calibration()
         record.initial_truth = cell.reset(spec.layout_seed)
         record.lower_bound = cell.plan(record.initial_truth, target).lower_bound
         paper = cell.plan(record.initial_truth, target, strategy="paper")
@@ -206,7 +224,9 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], 
             record.fault_applied = not left_armed
             what = "slips as it is lifted" if slip_when == "lift" else "drops the book in transfer"
             record.fault_detail = f"the first grasp {what}" + (" (never used: no grasp)" if left_armed else "")
-        _take_truth(record, cell.full_truth())
+        truth = cell.full_truth()
+        _take_truth(record, truth)
+        record.calibration_error_mm, record.calibration_error_deg = mount_error(cell.calibration(), truth)
         if record.outcome != "success":
             record.timeline = timeline  # the job's own account, to explain the failure
     except (RequestFailed, httpx.TransportError) as exc:
@@ -224,6 +244,15 @@ def run_trial(cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], 
     return record
 
 
+def mount_error(status: CalibrationStatus, truth: SimTruth) -> tuple[float, float]:
+    """The mount in force against the real one: position [mm] and rotation [deg] apart."""
+    in_force, real = pose(status.mount_xyz, status.mount_rpy), from_pose(truth.camera_mount)
+    return (
+        float(np.linalg.norm(in_force.translation - real.translation) * 1e3),
+        float(np.degrees(rotation_angle(in_force.rotation, real.rotation))),
+    )
+
+
 def _take_truth(record: TrialRecord, truth: SimTruth) -> None:
     record.final_truth = truth.layout
     record.books_off_slots = [
@@ -238,6 +267,8 @@ def _take_job(record: TrialRecord, job: JobRecord) -> None:
     record.moves_planned, record.moves_done = job.moves_planned, job.moves_done
     record.replans, record.grasp_retries, record.scans = job.replans, job.grasp_retries, job.scans
     record.place_retries = job.place_retries
+    record.recalibrations, record.drift_alarms = job.recalibrations, len(job.drift_alarms)
+    record.max_mount_shift_mm = job.max_mount_shift_mm
     record.robot_motion_s = job.robot_motion_s
     record.move_motion_s = [m.robot_motion_s for m in job.moves]
 
@@ -267,6 +298,7 @@ def started_cell(workdir: Path, services: Sequence[str] = (), ready_timeout_s: f
     stopped as a user would (SIGINT) on exit. Its log goes to `workdir/cell.log`."""
     workdir.mkdir(parents=True, exist_ok=True)
     (workdir / "jobs.sqlite3").unlink(missing_ok=True)  # throw-away: a rerun of the same run starts empty
+    (workdir / "calibration.json").unlink(missing_ok=True)  # and with cell.yaml's camera mount
     cell = f"eval{os.getpid()}"
     endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
     recordings = workdir / "recordings"
@@ -275,6 +307,7 @@ def started_cell(workdir: Path, services: Sequence[str] = (), ready_timeout_s: f
         SONRT_CELL=cell,
         SONRT_API_PORT=str(port),
         SONRT_EXECUTIVE_DB=str(workdir / "jobs.sqlite3"),
+        SONRT_CALIBRATION=str((workdir / "calibration.json").resolve()),
         SONRT_RECORDINGS_DIR=str(recordings.resolve()),
         MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
     )

@@ -64,3 +64,21 @@ def test_a_short_campaign_with_each_fault_writes_a_report_that_agrees_with_its_t
     for failure in s.failures:
         assert failure.reason and failure.job_id in {t.job_id for t in trials}
         assert failure.reason in (folder / "report.md").read_text()
+
+
+@pytest.mark.e2e
+def test_a_campaign_on_a_moved_camera_that_forgets_its_calibration_recalibrates_in_every_trial(tmp_path: Path):
+    run = subprocess.run(
+        [sys.executable, "-m", "sonrt.evaluation.cli_eval", "--trials", "2", "--seed", "3", "--camera-offset", "0.02,0,0",
+         "--forget-calibration", "--start-cell", "--no-recorder", "--out", str(tmp_path), "--run", "moved"],
+        capture_output=True, text=True, timeout=CAMPAIGN_TIMEOUT_S,
+    )
+    results = load_results(tmp_path / "moved")
+    assert results.complete and run.returncode == 0, run.stdout + run.stderr
+    assert results.settings.forget_calibration and results.settings.camera_offset_xyz == (0.02, 0.0, 0.0)
+    for t in results.trials:
+        assert t.outcome == "success" and t.recalibrations == 1 and t.drift_alarms == 1, (t.job_error, t.timeline)
+        assert t.max_mount_shift_mm > 8.0 and t.calibration_error_mm < 1.0 and t.calibration_error_deg < 0.1
+    report = (tmp_path / "moved" / "report.md").read_text()
+    assert "## Camera mount" in report and "recalibrations per trial: median 1.00" in report
+    assert "the calibration removed before every trial" in report
