@@ -71,6 +71,10 @@ class SimFault(Message):
     )
     camera_mount_offset_xyz: Vec3 | None = Field(None, description="real mount minus nominal, in the mount frame [m]")
     camera_mount_offset_rpy: Vec3 | None = Field(None, description="rotation of the real mount from the nominal [rad]")
+    camera_principal_offset_px: tuple[float, float] | None = Field(
+        None, description="the real principal point minus the configured (cx, cy) [px]: intrinsics nobody calibrated"
+    )
+    camera_focal_scale: float | None = Field(None, gt=0.9, lt=1.1, description="the real focal length over the configured one")
     depth_noise: float | None = Field(None, ge=0, description="extra depth noise std at 1 m [m]")
 
 
@@ -79,6 +83,8 @@ class FaultReply(Message):
     slip_when: SlipWhen
     camera_mount_offset_xyz: Vec3
     camera_mount_offset_rpy: Vec3
+    camera_principal_offset_px: tuple[float, float]
+    camera_focal_scale: float
     depth_noise: float
 
 

@@ -111,6 +111,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
                 slip_when=args.slip_when,
                 camera_mount_offset_xyz=args.camera_offset,
                 camera_mount_offset_rpy=args.camera_rpy,
+                camera_principal_offset_px=args.principal_offset,
+                camera_focal_scale=args.focal_scale,
                 depth_noise=args.depth_noise,
             )
             key, reply_model = keys.sim_fault, sim.FaultReply
@@ -177,6 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--slip-when", choices=["transfer", "lift"], help="drop in transfer, or slip out at the lift")
     q.add_argument("--camera-offset", type=lambda t: _floats(t, 3), help="x,y,z of the real mount minus nominal [m]")
     q.add_argument("--camera-rpy", type=lambda t: _floats(t, 3), help="roll,pitch,yaw of the real mount [rad]")
+    q.add_argument("--principal-offset", type=lambda t: _floats(t, 2), help="du,dv of the real principal point from the configured [px]")
+    q.add_argument("--focal-scale", type=float, help="the real focal length over the configured one, e.g. 1.005")
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
     p.set_defaults(func=_cmd_sim)
 

@@ -93,6 +93,8 @@ class _Faults:
     slip_when: str = "transfer"
     camera_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     camera_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    principal_offset_px: tuple[float, float] = (0.0, 0.0)
+    focal_scale: float = 1.0
     extra_depth_noise: float = 0.0
 
 
@@ -117,6 +119,7 @@ class Simulator:
         self._fingers = tuple(m.body(f).id for f in ("panda_leftfinger", "panda_rightfinger"))
         self._pad_friction = m.geom_friction[self._pads].copy()
         self._camera = m.camera(scene.CAMERA).id
+        self._nominal_intrinsic = m.cam_intrinsic[self._camera].copy()
         self._lights = np.array([m.light(n).id for n in scene.LIGHTS])
         self._light_diffuse = m.light_diffuse[self._lights].copy()
 
@@ -744,9 +747,13 @@ class Simulator:
             f.camera_offset_xyz = fault.camera_mount_offset_xyz
         if fault.camera_mount_offset_rpy is not None:
             f.camera_offset_rpy = fault.camera_mount_offset_rpy
+        if fault.camera_principal_offset_px is not None:
+            f.principal_offset_px = fault.camera_principal_offset_px
+        if fault.camera_focal_scale is not None:
+            f.focal_scale = fault.camera_focal_scale
         if fault.depth_noise is not None:
             f.extra_depth_noise = fault.depth_noise
-        self._apply_camera_offset()
+        self._apply_camera_faults()
 
     def faults(self) -> FaultReply:
         f = self._faults
@@ -755,14 +762,20 @@ class Simulator:
             slip_when=f.slip_when,
             camera_mount_offset_xyz=f.camera_offset_xyz,
             camera_mount_offset_rpy=f.camera_offset_rpy,
+            camera_principal_offset_px=f.principal_offset_px,
+            camera_focal_scale=f.focal_scale,
             depth_noise=f.extra_depth_noise,
         )
 
-    def _apply_camera_offset(self) -> None:
-        """The rendered camera sits at the real mount; the config keeps the nominal one others read."""
-        mount = self._camera_mount
+    def _apply_camera_faults(self) -> None:
+        """The rendered camera sits at the real mount, with the real intrinsics; the config keeps the nominal
+        ones others read. Intrinsics are in sensor metres of 1 um pixels, the principal point's sign is
+        MuJoCo's (see scene.py)."""
+        mount, f = self._camera_mount, self._faults
         self.model.cam_pos[self._camera] = mount.translation
         self.model.cam_quat[self._camera] = scene.camera_quat(mount.rotation)
+        focal, principal = self._nominal_intrinsic[:2], self._nominal_intrinsic[2:]
+        self.model.cam_intrinsic[self._camera] = np.concatenate([focal * f.focal_scale, principal - np.array(f.principal_offset_px) * 1e-6])
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -152,3 +152,22 @@ def test_truth_reports_the_real_camera_mount_with_its_fault_and_where_the_board_
     assert model_camera == pytest.approx(truth.camera_mount.xyz)  # the rendered camera is the real one
     board = sim.cell.calibration_board
     assert truth.calibration_board.xyz == pytest.approx(np.subtract(board.xyz, (board.size[0] / 2, -board.size[1] / 2, 0.0)))
+
+
+def test_an_intrinsics_fault_shifts_and_scales_the_image_as_a_miscalibrated_camera_would(sim: Simulator) -> None:
+    frame = _capture_row(sim, 0)
+    nominal = _red_centroid(_images(frame)[0])
+    sim.inject_fault(SimFault(camera_principal_offset_px=(4.0, -3.0)))
+    try:
+        shifted = _red_centroid(_images(_capture_row(sim, 0))[0])
+        assert sim.faults().camera_principal_offset_px == (4.0, -3.0)
+    finally:
+        sim.inject_fault(SimFault(camera_principal_offset_px=(0.0, 0.0)))
+    assert shifted - nominal == pytest.approx([4.0, -3.0], abs=0.3)
+    sim.inject_fault(SimFault(camera_focal_scale=1.05))
+    try:
+        scaled = _red_centroid(_images(_capture_row(sim, 0))[0])
+    finally:
+        sim.inject_fault(SimFault(camera_focal_scale=1.0))
+    center = np.array([sim.cell.camera.cx, sim.cell.camera.cy])
+    assert scaled - center == pytest.approx(1.05 * (nominal - center), abs=1.0)  # the blob's edge pixels
