@@ -18,10 +18,12 @@ import numpy as np
 
 from schemas.perception import Anomaly, BookOffset, MountCheck
 
-# The median shift above which the books are taken to show a mount error, from bench/drift.py on renders
-# with the sim's depth noise, color noise and lighting, books set down up to 4 mm off their slots'
-# centers: clean shelves measured at most 4.1 mm; a 5 mm mount error 4-7 mm (below: it still sorts);
-# 1 cm along any axis or 1 degree of pitch 8.3-13.6 mm; 2 cm, or 2 degrees, 18-45 mm.
+# The median shift above which the books are taken to show a mount error. bench/drift.py, 40 seeded
+# layouts per error on renders with the sim's depth noise, color noise and lighting, books set down up to
+# 4 mm off their slots' centers: clean shelves measured 0.8-4.1 mm (no alarm); a 5 mm mount error
+# 4.6-8.0 mm (no alarm: it still sorts); 1 cm along any axis or 1 degree of pitch 8.1-13.6 mm (alarm in
+# 38-40 of 40); 2 cm, or 2 degrees, 18-45 mm (alarm in 36-40 of 40; a roll alone, about the line of
+# sight, shifts the middle book least).
 SHIFT_THRESHOLD_M = 0.008
 # A book agrees with the median shift when its own offset is this close to it.
 AGREEMENT_M = 0.006
