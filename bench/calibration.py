@@ -18,31 +18,17 @@ detection and solving (rendering and physics are the simulator's and counted apa
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
-from schemas.arm import CaptureRequest
-from schemas.calibration import CalibrationSolveRequest
+from lab.calibration import calibrate, mount_error
 from schemas.sim import SimFault, SimSettings
-from services.motion.executor import execute_plan, plan_reply
 from services.motion.primitives import Planner
-from services.perception.calibration import observe_board, solve_calibration
-from services.perception.geometry import CameraPose, mount_transform
 from services.sim_arm.simulator import Simulator
 from sonrt.config import load_cell_config
-from sonrt.transforms import from_pose, pose, rotation_angle
 
 MAX_OFFSET_M = 0.02
 MAX_ROTATION_DEG = 3.0
-
-
-def error(xyz, rpy, real) -> tuple[float, float]:
-    estimate = pose(xyz, rpy)
-    return (
-        float(np.linalg.norm(estimate.translation - real.translation) * 1e3),
-        float(np.degrees(rotation_angle(estimate.rotation, real.rotation))),
-    )
 
 
 def main() -> None:
@@ -57,8 +43,6 @@ def main() -> None:
     settings = SimSettings(depth_noise=0.0024, depth_hole_fraction=0.01, lighting_variation=0.2, rgb_noise=2.0, noise_seed=11)
     sim = Simulator(cell, settings)
     planner = Planner(cell)
-    camera_pose = CameraPose(cell.camera)
-    nominal = mount_transform(cell.camera)
     rows, per_method = [], {}
     print(
         f"{args.errors} mount errors, {args.views} views each; sim depth noise, color noise {settings.rgb_noise:g} levels, "
@@ -78,33 +62,11 @@ def main() -> None:
                     camera_principal_offset_px=tuple(args.principal_offset), camera_focal_scale=args.focal_scale,
                 )
             )
-            real = from_pose(sim.truth().camera_mount)
-            timers = dict(views=0.0, motion=0.0, detect=0.0, solve=0.0)
-            robot = 0.0
-            start = time.perf_counter()
-            views = planner.calibration_views(args.views, nominal, cell.camera.mount_frame, np.array(sim.arm_state().q))
-            timers["views"] = time.perf_counter() - start
-            observations = []
-            for view in views + [None]:  # the last leg goes home
-                goal = np.array(cell.poses.home) if view is None else view.q
-                start = time.perf_counter()
-                plan = planner.move_to(np.array(sim.arm_state().q), goal, {}, label="joints")
-                timers["motion"] += time.perf_counter() - start
-                robot += execute_plan(sim, plan_reply("joints", plan)).executed_duration_s
-                if view is None:
-                    break
-                frame = sim.capture(CaptureRequest(depth=False))
-                start = time.perf_counter()
-                observations.append(observe_board(frame, cell.calibration_board))
-                timers["detect"] += time.perf_counter() - start
-            start = time.perf_counter()
-            reply = solve_calibration(
-                CalibrationSolveRequest(observations=observations), camera_pose, cell.camera.mount_frame, cell.calibration_board, cell.camera
-            )
-            timers["solve"] = time.perf_counter() - start
-            mm, deg = error(reply.mount_xyz, reply.mount_rpy, real)
+            run = calibrate(sim, planner, args.views)
+            reply, robot, timers = run.reply, run.robot_s, run.compute_s
+            mm, deg = run.error(sim)
             for m in reply.methods:
-                per_method.setdefault(m.name, []).append(error(m.mount.xyz, m.mount.rpy, real) if m.mount else (np.nan, np.nan))
+                per_method.setdefault(m.name, []).append(mount_error(m.mount.xyz, m.mount.rpy, sim) if m.mount else (np.nan, np.nan))
             compute = sum(timers.values())
             rows.append((mm, deg, reply.consistency_mm, reply.consistency_deg, reply.reprojection_px, robot, compute, timers))
             print(

@@ -19,7 +19,7 @@ import numpy as np
 
 from schemas.sim import SimFault, SimSettings
 from services.perception.drift import SHIFT_THRESHOLD_M
-from services.perception.evaluation import scan_shelf
+from lab.scanning import scan_shelf
 from services.perception.pipeline import Perception
 from services.perception.segmentation import load_color_dictionary
 from services.sim_arm.simulator import Simulator

@@ -28,7 +28,7 @@ from schemas.executive import JobRecord
 from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from schemas.common import parse_shelf, shelf_text
-from services.executive.cli_sort import sse_data
+from sonrt.client import job, job_events
 from sonrt.bus import open_session, request
 
 READY_TIMEOUT_S = 300.0
@@ -75,10 +75,9 @@ def run_job(api: httpx.Client, target) -> tuple[JobRecord, float]:
     answer = api.post("/sort", json={"target": target})
     answer.raise_for_status()
     job_id = answer.json()["job_id"]
-    with api.stream("GET", f"/jobs/{job_id}/events", timeout=httpx.Timeout(10.0, read=JOB_TIMEOUT_S)) as stream:
-        for _ in sse_data(stream.iter_lines()):
-            pass  # the stream ends when the job does
-    return JobRecord.model_validate(api.get(f"/jobs/{job_id}").json()), time.monotonic() - started
+    for _ in job_events(api, job_id, read_timeout_s=JOB_TIMEOUT_S):
+        pass  # the stream ends when the job does
+    return job(api, job_id), time.monotonic() - started
 
 
 def main() -> int:

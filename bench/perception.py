@@ -17,7 +17,7 @@ import numpy as np
 
 from schemas.arm import CaptureRequest
 from schemas.sim import SimFault, SimSettings
-from services.perception.evaluation import View, localization_errors, move_to
+from lab.scanning import View, localization_errors, move_to
 from services.perception.pipeline import SHELF_INWARD, Perception, centroid_point, frame_arrays
 from services.perception.segmentation import load_color_dictionary, segment
 from services.perception.slots import ShelfTracker, book_size

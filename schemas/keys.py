@@ -143,9 +143,3 @@ class Keys:
     def calibration_changes(self) -> str:
         """A new camera mount in force (CalibrationChanged), announced by the executive."""
         return self.key("executive", "calibration")
-
-
-def keys_for_cell(cell: str | None = None) -> Keys:
-    from sonrt.config import cell_id
-
-    return Keys(cell or cell_id())

@@ -21,7 +21,7 @@ import zenoh
 
 from schemas.common import ErrorReply
 from schemas.keys import Keys
-from sonrt.config import cell_id, zenoh_connect
+from sonrt.config import cell_keys, zenoh_connect
 
 log = logging.getLogger("sonrt.bus")
 
@@ -124,7 +124,7 @@ class ServiceNode:
 
     def __init__(self, name: str, session: zenoh.Session | None = None, cell: str | None = None):
         self.name = name
-        self.keys = Keys(cell or cell_id())
+        self.keys = cell_keys(cell)
         self.log = logging.getLogger(f"sonrt.{name}")
         self.session = session or open_session()
         self._declared: list[Any] = []

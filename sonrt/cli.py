@@ -30,25 +30,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return run_service(args.service)
 
 
-def _cmd_plan(args: argparse.Namespace) -> int:
-    from schemas.sorter import PlanRequest
-    from schemas.common import parse_shelf
-    from services.sorter.planner import plan
-
-    try:
-        request = PlanRequest(current=parse_shelf(args.current), target=parse_shelf(args.target), strategy=args.strategy)
-    except ValueError as exc:
-        print(f"sonrt plan: {exc}", file=sys.stderr)
-        return 2
-    try:
-        reply = plan(request)
-    except ValueError as exc:  # a shelf that is not the cell config's size
-        print(f"sonrt plan: {exc}", file=sys.stderr)
-        return 2
-    print(reply.model_dump_json(indent=2))
-    return 0
-
-
 def _cmd_schemas(args: argparse.Namespace) -> int:
     from schemas.export import export_json_schemas, stale_json_schemas
 
@@ -64,7 +45,7 @@ def _cmd_schemas(args: argparse.Namespace) -> int:
 
 def _cmd_health(args: argparse.Namespace) -> int:
     """Exit 0 when every named service's liveliness token is on the bus (compose healthchecks)."""
-    from schemas.keys import keys_for_cell
+    from sonrt.config import cell_keys
     from sonrt.bus import alive_services, open_session
 
     try:
@@ -73,7 +54,7 @@ def _cmd_health(args: argparse.Namespace) -> int:
         print(f"sonrt health: {exc}", file=sys.stderr)
         return 1
     try:
-        alive = alive_services(session, keys_for_cell(), timeout_s=args.timeout)
+        alive = alive_services(session, cell_keys(), timeout_s=args.timeout)
     finally:
         session.close()
     wanted = args.services or sorted(alive)
@@ -92,11 +73,11 @@ def _floats(text: str, count: int) -> tuple[float, ...]:
 def _cmd_sim(args: argparse.Namespace) -> int:
     """The simulator's own interface (sim only): reset, truth, disturb, fault."""
     from schemas import sim
-    from schemas.keys import keys_for_cell
+    from sonrt.config import cell_keys
     from schemas.common import parse_shelf
     from sonrt.bus import RequestFailed, open_session, request
 
-    keys = keys_for_cell()
+    keys = cell_keys()
     try:
         if args.action == "reset":
             message = sim.SimReset(layout=parse_shelf(args.layout) if args.layout else None, seed=args.seed)
@@ -158,12 +139,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=3.0)
     p.set_defaults(func=_cmd_health)
 
-    p = sub.add_parser("plan", help="plan the fewest moves offline and print the reply JSON")
-    p.add_argument("--current", required=True, help="e.g. G,B,_,R,_,_ (_ empty)")
-    p.add_argument("--target", required=True, help="e.g. R,G,B,_,_,_ (_ empty, * don't care)")
-    p.add_argument("--strategy", default="optimal", choices=["optimal", "paper"])
-    p.set_defaults(func=_cmd_plan)
-
     p = sub.add_parser("sim", help="the simulator's own interface: reset, truth, disturb, fault (sim only)")
     sim_sub = p.add_subparsers(dest="action", required=True)
     q = sim_sub.add_parser("reset", help="arm to start pose, books to a layout")
@@ -184,11 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
     p.set_defaults(func=_cmd_sim)
 
-    from services.executive.cli_calibrate import add_calibrate_command
-    from services.executive.cli_sort import add_sort_command
-    from services.recorder.cli_view import add_view_command
+    from sonrt.commands.calibrate import add_calibrate_command
+    from sonrt.commands.sort import add_sort_command
+    from sonrt.commands.view import add_view_command
     from sonrt.evaluation.cli_eval import add_eval_command
+    from sonrt.runner import service_command_modules
 
+    for module in service_command_modules():  # commands a service brings (the sorter's offline `plan`)
+        module.add_commands(sub)
     add_sort_command(sub)
     add_calibrate_command(sub)
     add_view_command(sub)

@@ -10,12 +10,18 @@ from pathlib import Path
 import yaml
 
 from schemas.config import CellConfig
+from schemas.keys import Keys
 
 DEFAULT_CELL_CONFIG = resources.files("sonrt") / "data" / "cell.yaml"
 
 
 def cell_id() -> str:
     return os.environ.get("SONRT_CELL", "cell1")
+
+
+def cell_keys(cell: str | None = None) -> Keys:
+    """The key expressions of `cell`, else of this process's cell (SONRT_CELL)."""
+    return Keys(cell or cell_id())
 
 
 def zenoh_connect() -> list[str]:

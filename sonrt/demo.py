@@ -15,7 +15,7 @@ import httpx
 from schemas.executive import JobRecord
 from schemas.sim import LayoutReply, SimReset
 from schemas.common import parse_shelf, shelf_text
-from services.executive.cli_sort import follow, result_text
+from sonrt.commands.sort import follow, result_text
 from sonrt.bus import RequestFailed, request
 from sonrt.launcher import Cell
 from sonrt.runner import available_services

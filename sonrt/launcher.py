@@ -17,8 +17,7 @@ import time
 from dataclasses import dataclass, field
 
 from sonrt.bus import open_session, wait_for_services
-from schemas.keys import Keys
-from sonrt.config import cell_id
+from sonrt.config import cell_keys
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 120.0
@@ -57,7 +56,7 @@ class Cell:
         self.services = services
         self.endpoint = endpoint
         self.out = out
-        self.keys = Keys(cell_id())
+        self.keys = cell_keys()
         self.children: dict[str, Child] = {}
         self.router = None
         self.stopping = threading.Event()

@@ -34,6 +34,16 @@ def available_services() -> list[str]:
     return [name for name in SERVICES if importlib.util.find_spec(f"services.{name}.service") is not None]
 
 
+def service_command_modules() -> list:
+    """The `services.<name>.commands` modules (each with `add_commands(subparsers)`): commands a service
+    brings to the `sonrt` CLI. Found by name, as the services themselves are: sonrt imports no service."""
+    return [
+        importlib.import_module(f"services.{name}.commands")
+        for name in SERVICES
+        if importlib.util.find_spec(f"services.{name}.commands") is not None
+    ]
+
+
 def _exit_if_stuck(log: logging.Logger, grace_s: float) -> None:
     """A shutdown that waits on something gone (a request in flight, a dead router) must not keep the
     process alive: past `grace_s` it exits anyway, saying so."""

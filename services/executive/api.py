@@ -9,16 +9,20 @@ sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording` se
 
 from __future__ import annotations
 
+import itertools
 from typing import Iterator
 
 from fastapi import FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.responses import FileResponse, JSONResponse
+from sse_starlette import EventSourceResponse, ServerSentEvent
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.executive import ApiError, Health, JobEvent, JobList, JobRecord, ShelfView, SortAccepted, SortRequest
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
-from services.recorder.files import recording_path
+from sonrt.recordings import recording_path
+
+KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it open
 
 _ERRORS = {
     400: {"model": ApiError, "description": "the body is not valid JSON"},
@@ -43,10 +47,8 @@ def _describe(exc: RequestValidationError) -> tuple[int, str]:
     return status, "; ".join(problems)
 
 
-def _sse(event: JobEvent | None) -> str:
-    if event is None:
-        return ": keep-alive\n\n"
-    return f"id: {event.seq}\nevent: {event.kind}\ndata: {event.model_dump_json()}\n\n"
+def _sse(event: JobEvent) -> ServerSentEvent:
+    return ServerSentEvent(data=event.model_dump_json(), event=event.kind, id=str(event.seq))
 
 
 def create_app(runner: JobRunner) -> FastAPI:
@@ -128,13 +130,13 @@ def create_app(runner: JobRunner) -> FastAPI:
         except NotFound:
             return _error(404, f"no job {job_id!r}")
 
-        def body() -> Iterator[str]:
-            if first is not None:
-                yield _sse(first)
-            for event in stream:
-                yield _sse(event)
+        def body() -> Iterator[ServerSentEvent]:
+            # the runner yields None while nothing happens: sse-starlette sends its own keep-alive pings
+            for event in itertools.chain([first], stream):
+                if event is not None:
+                    yield _sse(event)
 
-        return StreamingResponse(body(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"})
+        return EventSourceResponse(body(), ping=KEEPALIVE_S, headers={"Cache-Control": "no-cache"})
 
     @app.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobRecord, responses={k: _ERRORS[k] for k in (404, 409)})
     def cancel(job_id: str):

@@ -1,21 +1,13 @@
-"""From pixels and depth to points in the robot base frame.
+"""From pixels and depth to points in the camera frame and back (the pinhole model).
 
-camera (pinhole, optical frame x right, y down, z forward)
-  -> hand (the configured hand-eye extrinsic, in `camera.mount_frame`)
-  -> base (forward kinematics of the joint state the frame was captured at).
+Camera frame to base: `sonrt.camera.CameraPose` (the hand-eye mount and forward kinematics).
 """
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
-import pinocchio as pin
 
 from schemas.arm import CameraIntrinsics
-from schemas.config import CameraConfig
-from sonrt.robot_model import ArmModel, load_arm_model
-from sonrt.transforms import pose
 
 
 def back_project(
@@ -39,32 +31,3 @@ def robust_depth(values: np.ndarray, depth_min: float, depth_max: float) -> tupl
     if valid.size == 0:
         return None, 0.0
     return float(np.median(valid)), valid.size / values.size
-
-
-def mount_transform(camera: CameraConfig) -> pin.SE3:
-    """The optical frame in the mount frame, from the configured xyz and roll-pitch-yaw."""
-    return pose(camera.mount_xyz, camera.mount_rpy)
-
-
-class CameraPose:
-    """Where the camera is for a joint state: FK of the mount frame times the hand-eye extrinsic."""
-
-    def __init__(self, camera: CameraConfig, arm: ArmModel | None = None):
-        self.arm = arm or load_arm_model()
-        if not self.arm.model.existFrame(camera.mount_frame):
-            raise ValueError(f"camera mount frame {camera.mount_frame!r} is not in the robot model")
-        self._mount_frame_id = self.arm.model.getFrameId(camera.mount_frame)
-        self._data = self.arm.model.createData()
-        self._lock = threading.Lock()  # scans and board views ask from different threads
-        self.hand_eye = mount_transform(camera)
-
-    def base_from_mount(self, q: list[float] | np.ndarray) -> pin.SE3:
-        q = np.asarray(q, float)
-        if q.shape != (self.arm.model.nq,):
-            raise ValueError(f"expected {self.arm.model.nq} joint values, got shape {q.shape}")
-        with self._lock:
-            pin.forwardKinematics(self.arm.model, self._data, q)
-            return pin.updateFramePlacement(self.arm.model, self._data, self._mount_frame_id).copy()
-
-    def base_from_camera(self, q: list[float] | np.ndarray) -> pin.SE3:
-        return self.base_from_mount(q) * self.hand_eye

@@ -25,10 +25,10 @@ from schemas.calibration import BoardObservation
 from schemas.config import CameraConfig, CellConfig
 from schemas.executive import TERMINAL_STATES, JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfState
-from services.perception.geometry import CameraPose
+from sonrt.camera import CameraPose
 from services.recorder import rerun_log
 from services.recorder.blueprint import cell_blueprint
-from services.recorder.files import recording_path
+from sonrt.recordings import recording_path
 from services.recorder.robot_meshes import RobotMeshes
 
 APPLICATION_ID = "sonrt"

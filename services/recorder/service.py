@@ -19,7 +19,7 @@ from schemas.arm import ArmState, CameraFrame, JointTrajectory
 from schemas.calibration import BoardObservation
 from schemas.executive import JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
-from services.recorder.files import recordings_dir
+from sonrt.recordings import recordings_dir
 from services.recorder.recorder import CellRecorder, RecorderSettings
 from schemas.common import Message
 from sonrt.bus import RequestFailed, decode

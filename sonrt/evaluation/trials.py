@@ -25,10 +25,10 @@ from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from schemas.sorter import PlanReply, PlanRequest
-from services.executive.cli_sort import sse_data
-from services.recorder.files import recording_path
+from sonrt.client import job_events
+from sonrt.recordings import recording_path
 from sonrt.bus import RequestFailed, open_session, request
-from sonrt.config import cell_id
+from sonrt.config import cell_keys
 from sonrt.launcher import die_with_parent
 from sonrt.transforms import from_pose, pose, rotation_angle
 from schemas.common import shelf_text
@@ -87,13 +87,10 @@ class CellClient:
     def follow(self, job_id: str, on_event: Callable[[JobEvent], None], timeout_s: float = JOB_TIMEOUT_S) -> JobRecord:
         """Read the job's event stream to its end (it ends with the job); then the job's record."""
         deadline = time.monotonic() + timeout_s
-        timeout = httpx.Timeout(10.0, read=timeout_s)
-        with self.http.stream("GET", f"/jobs/{job_id}/events", timeout=timeout) as stream:
-            stream.raise_for_status()
-            for data in sse_data(stream.iter_lines()):
-                on_event(JobEvent.model_validate_json(data))
-                if time.monotonic() > deadline:
-                    break
+        for event in job_events(self.http, job_id, read_timeout_s=timeout_s):
+            on_event(event)
+            if time.monotonic() > deadline:
+                break
         record = self.job(job_id)
         if record.state not in TERMINAL_STATES:
             self.http.post(f"/jobs/{job_id}/cancel")
@@ -351,7 +348,7 @@ def started_cell(workdir: Path, services: Sequence[str] = (), ready_timeout_s: f
 def connected(api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None) -> Iterator[CellClient]:
     """A client of a running cell: its REST API and a Zenoh session on its router."""
     session = open_session(connect=[endpoint] if endpoint else None)
-    client = CellClient(api, session, Keys(cell_name or cell_id()), recordings)
+    client = CellClient(api, session, cell_keys(cell_name), recordings)
     try:
         yield client
     finally:

@@ -21,7 +21,7 @@ from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
-from services.executive.cli_sort import sse_data
+from sonrt.client import job, job_events
 from services.motion.grasps import FRONT_CLEARANCE
 from sonrt.config import load_cell_config
 from sonrt.robot_model import load_arm_model
@@ -57,11 +57,10 @@ class Cell:
 
     def follow(self, job_id: str, on_event=None) -> JobRecord:
         """Read the job's SSE stream to its end, calling `on_event` for each event; return the record."""
-        with self.api.stream("GET", f"/jobs/{job_id}/events", timeout=httpx.Timeout(10.0, read=JOB_TIMEOUT_S)) as stream:
-            for data in sse_data(stream.iter_lines()):
-                if on_event is not None:
-                    on_event(JobEvent.model_validate_json(data))
-        return JobRecord.model_validate(self.api.get(f"/jobs/{job_id}").json())
+        for event in job_events(self.api, job_id, read_timeout_s=JOB_TIMEOUT_S):
+            if on_event is not None:
+                on_event(event)
+        return job(self.api, job_id)
 
     def sort(self, target=TARGET, on_event=None) -> JobRecord:
         return self.follow(self.start(target), on_event)

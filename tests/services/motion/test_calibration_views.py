@@ -16,7 +16,7 @@ from services.motion.calibration_views import (
 )
 from services.motion.collision import CollisionScene, fixture_boxes
 from services.motion.primitives import Planner
-from services.perception.geometry import CameraPose, mount_transform
+from sonrt.camera import CameraPose, mount_transform
 from sonrt.robot_model import Q_MAX, Q_MIN
 
 

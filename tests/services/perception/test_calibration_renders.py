@@ -8,17 +8,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from lab.calibration import calibrate, move
 from schemas.arm import CaptureRequest
-from schemas.calibration import CalibrationSolveRequest
 from schemas.sim import SimFault, SimSettings
 from services.motion.primitives import Planner
 from services.perception.board import camera_matrix, detect_board, object_points
-from services.perception.calibration import observe_board, solve_calibration
-from services.motion.executor import execute_plan, plan_reply
-from services.perception.geometry import CameraPose, mount_transform
+from services.perception.calibration import observe_board
 from services.perception.pipeline import frame_arrays
 from services.sim_arm.simulator import Simulator
-from sonrt.transforms import from_pose, pose, rotation_angle, transform_points
+from sonrt.camera import CameraPose, mount_transform
+from sonrt.transforms import from_pose, rotation_angle, transform_points
 
 # The sim's camera as a real one is: depth noise and holes, color noise, lighting that varies per reset.
 SETTINGS = SimSettings(depth_noise=0.0024, depth_hole_fraction=0.01, lighting_variation=0.2, rgb_noise=2.0, noise_seed=5)
@@ -36,16 +35,6 @@ def planner(cell):
     return Planner(cell)
 
 
-def views(planner: Planner, cell, count: int, q_start):
-    return planner.calibration_views(count, mount_transform(cell.camera), cell.camera.mount_frame, q_start)
-
-
-def go(sim: Simulator, planner: Planner, q) -> None:
-    """A collision-checked motion to `q`, as motion plans it for the executive."""
-    plan = planner.move_to(np.array(sim.arm_state().q), np.asarray(q, float), {}, label="joints")
-    execute_plan(sim, plan_reply("joints", plan))
-
-
 def true_camera(sim: Simulator, q) -> pin.SE3:
     truth = sim.truth()
     return CameraPose(sim.cell.camera).base_from_mount(q) * from_pose(truth.camera_mount)
@@ -55,8 +44,9 @@ def test_the_board_is_found_where_truth_says_in_every_planned_view(sim, planner,
     sim.reset(seed=1)
     board = cell.calibration_board
     board_truth = from_pose(sim.truth().calibration_board)
-    for view in views(planner, cell, 8, np.array(sim.arm_state().q)):
-        go(sim, planner, view.q)
+    planned = planner.calibration_views(8, mount_transform(cell.camera), cell.camera.mount_frame, np.array(sim.arm_state().q))
+    for view in planned:
+        move(sim, planner, view.q)
         frame = sim.capture(CaptureRequest(depth=False))
         found = detect_board(frame_arrays(frame)[0], board, frame.intrinsics)
         assert found.usable and len(found.ids) == 24, found.problem
@@ -72,7 +62,7 @@ def test_the_board_is_found_where_truth_says_in_every_planned_view(sim, planner,
 
 def test_a_frame_without_the_board_says_so(sim, planner, cell):
     sim.reset(seed=1)
-    go(sim, planner, cell.poses.view_top)
+    move(sim, planner, cell.poses.view_top)
     observation = observe_board(sim.capture(CaptureRequest(depth=False)), cell.calibration_board)
     assert observation.camera_from_board is None and observation.corner_ids == []
     assert "no ChArUco corner" in observation.problem
@@ -88,20 +78,12 @@ def test_a_seeded_mount_error_is_recovered_to_a_fraction_of_a_millimetre(sim, pl
     sim.reset(seed=3)
     sim.inject_fault(SimFault(camera_mount_offset_xyz=xyz, camera_mount_offset_rpy=rpy))
     try:
-        observations = []
-        for view in views(planner, cell, 15, np.array(sim.arm_state().q)):
-            go(sim, planner, view.q)
-            observations.append(observe_board(sim.capture(CaptureRequest(depth=False)), cell.calibration_board))
-        real = from_pose(sim.truth().camera_mount)
+        run = calibrate(sim, planner, 15, go_home=False)
+        mm, deg = run.error(sim)
     finally:
         sim.inject_fault(SimFault(camera_mount_offset_xyz=(0, 0, 0), camera_mount_offset_rpy=(0, 0, 0)))
-    reply = solve_calibration(
-        CalibrationSolveRequest(observations=observations), CameraPose(cell.camera), cell.camera.mount_frame,
-        cell.calibration_board, cell.camera,
-    )
+    reply = run.reply
     assert reply.views_used >= 14 and reply.views_without_board == 0
-    estimate = pose(reply.mount_xyz, reply.mount_rpy)
-    assert np.linalg.norm(estimate.translation - real.translation) < 5e-4
-    assert np.degrees(rotation_angle(estimate.rotation, real.rotation)) < 0.05
+    assert mm < 0.5 and deg < 0.05, (mm, deg)
     assert reply.consistency_mm < 0.5 and reply.reprojection_px < 0.3
     assert len(reply.methods) == 7 and reply.method.endswith("+refined")

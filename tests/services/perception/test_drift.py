@@ -9,7 +9,7 @@ import pytest
 from schemas.perception import Anomaly, BookOffset
 from schemas.sim import SimFault, SimSettings
 from services.perception.drift import SHIFT_THRESHOLD_M, mount_check, unreadable
-from services.perception.evaluation import scan_shelf
+from lab.scanning import scan_shelf
 from services.perception.pipeline import Perception
 from services.sim_arm.simulator import Simulator
 

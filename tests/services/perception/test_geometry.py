@@ -1,17 +1,10 @@
 import numpy as np
-import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from schemas.config import CameraConfig
-from services.perception.geometry import (
-    CameraPose,
-    back_project,
-    mount_transform,
-    project,
-    robust_depth,
-)
+from services.perception.geometry import back_project, project, robust_depth
+from sonrt.camera import CameraPose
 from sonrt.robot_model import Q_MAX, Q_MIN, load_arm_model
 from sonrt.transforms import transform_points
 
@@ -58,23 +51,6 @@ def test_robust_depth_of_only_holes_is_none():
     assert robust_depth(np.zeros(50, np.float32), 0.1, 3.0) == (None, 0.0)
 
 
-def test_camera_pose_is_mount_frame_fk_times_the_hand_eye(arm, cell):
-    q = np.array(cell.poses.home)
-    data = arm.model.createData()
-    pin.framesForwardKinematics(arm.model, data, q)
-    expected = data.oMf[arm.hand_frame_id] * mount_transform(cell.camera)
-    got = CameraPose(cell.camera, arm).base_from_camera(q)
-    assert got.isApprox(expected, 1e-12)
-
-
-def test_hand_eye_is_the_configured_translation_and_rotation(cell):
-    mount = mount_transform(cell.camera)
-    assert mount.translation == pytest.approx(cell.camera.mount_xyz)
-    # yaw pi/2: the optical x axis is the hand's y axis, the optical axis is the hand's z (approach) axis
-    assert mount.rotation[:, 0] == pytest.approx([0, 1, 0], abs=1e-12)
-    assert mount.rotation[:, 2] == pytest.approx([0, 0, 1], abs=1e-12)
-
-
 def test_round_trip_base_point_to_pixel_and_back_at_random_joint_states(arm, cell, intrinsics):
     """A point seen by a synthetic pinhole at its true depth back-projects onto itself in the base frame."""
     rng = np.random.default_rng(7)
@@ -88,14 +64,3 @@ def test_round_trip_base_point_to_pixel_and_back_at_random_joint_states(arm, cel
         depth = transform_points(base_from_camera.inverse(), point_base)[2]
         recovered = transform_points(base_from_camera, back_project(*pixel, depth, intrinsics))
         assert recovered == pytest.approx(point_base, abs=1e-9)
-
-
-def test_an_unknown_mount_frame_is_a_clear_error(arm, cell):
-    camera = CameraConfig.model_validate({**cell.camera.model_dump(), "mount_frame": "panda_nose"})
-    with pytest.raises(ValueError, match="panda_nose"):
-        CameraPose(camera, arm)
-
-
-def test_a_joint_state_of_the_wrong_size_is_a_clear_error(arm, cell):
-    with pytest.raises(ValueError, match="7 joint values"):
-        CameraPose(cell.camera, arm).base_from_camera([0.0] * 6)

@@ -9,8 +9,8 @@ import pytest
 
 from schemas.config import BookClassConfig, BookConfig, CellConfig
 from schemas.sim import SimFault, SimSettings
-from services.perception.evaluation import localization_errors, scan_shelf
-from services.perception.geometry import CameraPose, mount_transform
+from lab.scanning import localization_errors, scan_shelf
+from sonrt.camera import CameraPose, mount_transform
 from services.perception.pipeline import Perception
 from services.sim_arm.simulator import Simulator
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.perception.geometry import CameraPose
+from sonrt.camera import CameraPose
 from services.recorder import rerun_log as paths
 from services.recorder.recorder import CellRecorder, RecorderSettings
 from services.recorder.robot_meshes import RobotMeshes

@@ -11,9 +11,9 @@ import pytest
 from schemas.executive import JobRecord
 from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset
-from services.executive.cli_sort import follow
+from sonrt.commands.sort import follow
 from services.recorder import rerun_log as paths
-from services.recorder.files import recording_path
+from sonrt.recordings import recording_path
 from sonrt.bus import request
 from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines

@@ -7,7 +7,7 @@ import pytest
 import rerun as rr
 
 from schemas.perception import ShelfState
-from services.perception.geometry import CameraPose
+from sonrt.camera import CameraPose
 from services.recorder import rerun_log as paths
 from services.recorder.rerun_log import (
     describe_event,

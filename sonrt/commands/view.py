@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from services.recorder.files import recording_path, recordings_dir
+from sonrt.recordings import recording_path, recordings_dir
 
 VIEWER_HINT = (
     "install rerun-sdk==0.41.0 (it provides the `rerun` viewer command), or copy the file to a machine that has it"

@@ -7,31 +7,16 @@ server-sent events), then the result; exits 0 only when the job succeeded.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-from typing import Iterable, Iterator, TextIO
+from typing import TextIO
 
 import httpx
 
-from schemas.executive import JobEvent, JobRecord
 from schemas.common import parse_shelf, shelf_text
+from schemas.executive import JobEvent, JobRecord
+from sonrt.client import ApiRefused, default_url, job, job_events, start
 
 BAR_WIDTH = 24
-
-
-def sse_data(lines: Iterable[str]) -> Iterator[str]:
-    """The data of each server-sent event (multi-line data joined with newlines; comments skipped)."""
-    data: list[str] = []
-    for line in lines:
-        if line == "":
-            if data:
-                yield "\n".join(data)
-            data = []
-        elif line.startswith("data:"):
-            data.append(line[5:].removeprefix(" "))
-    if data:
-        yield "\n".join(data)
 
 
 def progress_bar(event: JobEvent, width: int = BAR_WIDTH) -> str:
@@ -68,19 +53,16 @@ def result_text(job: JobRecord) -> str:
 def follow(client: httpx.Client, job_id: str, out: TextIO) -> None:
     """Print the live progress until the event stream ends (the job ended)."""
     live = out.isatty()
-    with client.stream("GET", f"/jobs/{job_id}/events", timeout=httpx.Timeout(10.0, read=None)) as stream:
-        stream.raise_for_status()
-        for data in sse_data(stream.iter_lines()):
-            event = JobEvent.model_validate_json(data)
-            if event.kind == "move":
-                out.write(("\r\033[K" if live else "") + move_line(event) + "\n")
-            elif event.kind in ("calibration_drift", "calibration"):
-                out.write(("\r\033[K" if live else "") + event.reason + "\n")
-            elif live:
-                out.write("\r\033[K" + progress_bar(event))
-            elif event.to_phase in ("scanning", "planning", "paused", "final_verification"):
-                out.write(f"{progress_bar(event)}: {event.reason}\n")  # a log, not a redrawn bar
-            out.flush()
+    for event in job_events(client, job_id):
+        if event.kind == "move":
+            out.write(("\r\033[K" if live else "") + move_line(event) + "\n")
+        elif event.kind in ("calibration_drift", "calibration"):
+            out.write(("\r\033[K" if live else "") + event.reason + "\n")
+        elif live:
+            out.write("\r\033[K" + progress_bar(event))
+        elif event.to_phase in ("scanning", "planning", "paused", "final_verification"):
+            out.write(f"{progress_bar(event)}: {event.reason}\n")  # a log, not a redrawn bar
+        out.flush()
     if live:
         out.write("\n")
 
@@ -95,30 +77,18 @@ def run_sort(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = s
             return 2
     try:
         with httpx.Client(base_url=args.url, timeout=args.timeout) as client:
-            answer = client.post("/sort", json=body)
-            if answer.status_code != 202:
-                print(f"sonrt sort: {answer.status_code}: {_error_of(answer)}", file=err)
-                return 2 if 400 <= answer.status_code < 500 else 1
-            job_id = answer.json()["job_id"]
+            job_id = start(client, "/sort", body)
             out.write(f"job {job_id} queued\n")
             follow(client, job_id, out)
-            job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
+            record = job(client, job_id)
+    except ApiRefused as exc:
+        print(f"sonrt sort: {exc}", file=err)
+        return 2 if 400 <= exc.status < 500 else 1
     except httpx.HTTPError as exc:
         print(f"sonrt sort: cannot talk to the executive at {args.url}: {exc}", file=err)
         return 1
-    out.write(result_text(job) + "\n")
-    return 0 if job.state == "succeeded" else 1
-
-
-def _error_of(answer: httpx.Response) -> str:
-    try:
-        return answer.json().get("error") or json.dumps(answer.json())
-    except ValueError:
-        return answer.text
-
-
-def default_url() -> str:
-    return os.environ.get("SONRT_API_URL") or f"http://127.0.0.1:{os.environ.get('SONRT_API_PORT', '8080')}"
+    out.write(result_text(record) + "\n")
+    return 0 if record.state == "succeeded" else 1
 
 
 def add_sort_command(subparsers) -> argparse.ArgumentParser:

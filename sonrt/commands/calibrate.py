@@ -15,8 +15,8 @@ from typing import TextIO
 import httpx
 
 from schemas.calibration import DEFAULT_VIEWS, MAX_VIEWS
-from schemas.executive import JobEvent, JobRecord
-from services.executive.cli_sort import _error_of, default_url, sse_data
+from schemas.executive import JobRecord
+from sonrt.client import ApiRefused, default_url, job, job_events, start
 
 
 def result_text(job: JobRecord) -> str:
@@ -61,30 +61,25 @@ def result_json(job: JobRecord) -> str:
 
 
 def run_calibrate(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
-    body = {"views": args.views, "dry_run": args.dry_run}
     try:
         with httpx.Client(base_url=args.url, timeout=args.timeout) as client:
-            answer = client.post("/calibrate", json=body)
-            if answer.status_code != 202:
-                print(f"sonrt calibrate: {answer.status_code}: {_error_of(answer)}", file=err)
-                return 2 if 400 <= answer.status_code < 500 else 1
-            job_id = answer.json()["job_id"]
+            job_id = start(client, "/calibrate", {"views": args.views, "dry_run": args.dry_run})
             out.write(f"calibration job {job_id} queued\n")
-            with client.stream("GET", f"/jobs/{job_id}/events", timeout=httpx.Timeout(10.0, read=None)) as stream:
-                stream.raise_for_status()
-                for data in sse_data(stream.iter_lines()):
-                    event = JobEvent.model_validate_json(data)
-                    if event.kind in ("progress", "calibration") or event.to_phase in ("paused", "calibrating"):
-                        out.write(f"  {event.reason}\n")
-                        out.flush()
-            job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
+            for event in job_events(client, job_id):
+                if event.kind in ("progress", "calibration") or event.to_phase in ("paused", "calibrating"):
+                    out.write(f"  {event.reason}\n")
+                    out.flush()
+            record = job(client, job_id)
+    except ApiRefused as exc:
+        print(f"sonrt calibrate: {exc}", file=err)
+        return 2 if 400 <= exc.status < 500 else 1
     except httpx.HTTPError as exc:
         print(f"sonrt calibrate: cannot talk to the executive at {args.url}: {exc}", file=err)
         return 1
-    out.write(result_text(job) + "\n")
+    out.write(result_text(record) + "\n")
     if args.json:
-        out.write(result_json(job) + "\n")
-    return 0 if job.state == "succeeded" else 1
+        out.write(result_json(record) + "\n")
+    return 0 if record.state == "succeeded" else 1
 
 
 def add_calibrate_command(subparsers) -> argparse.ArgumentParser:

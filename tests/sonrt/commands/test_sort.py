@@ -9,7 +9,7 @@ import pytest
 
 from schemas.executive import JobEvent
 from services.executive.api import create_app
-from services.executive.cli_sort import add_sort_command, progress_bar, sse_data
+from sonrt.commands.sort import add_sort_command, progress_bar
 from services.executive.runner import JobRunner
 from services.executive.server import ApiServer
 from services.executive.store import JobStore
@@ -37,11 +37,6 @@ def sort(*argv: str) -> tuple[int, str, str]:
     args = parser.parse_args(["sort", *argv])
     out, err = io.StringIO(), io.StringIO()
     return args.func(args, out, err), out.getvalue(), err.getvalue()
-
-
-def test_sse_data_joins_lines_and_skips_comments():
-    lines = [": keep-alive", "", "id: 0", "event: move", "data: {\"a\":", "data: 1}", "", "data: x"]
-    assert list(sse_data(lines)) == ['{"a":\n1}', "x"]
 
 
 def test_progress_bar():

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from services.recorder.files import recording_path, recordings_dir
+from sonrt.recordings import recording_path, recordings_dir
 
 
 def test_the_directory_defaults_to_recordings_in_the_working_directory(monkeypatch):

@@ -7,9 +7,9 @@ import argparse
 import pytest
 
 from services.recorder import rerun_log as paths
-from services.recorder.cli_view import add_view_command, viewer_command
+from sonrt.commands.view import add_view_command, viewer_command
 from services.recorder.recorder import CellRecorder, RecorderSettings
-from tests.services.recorder.conftest import job_events
+from tests.services.recorder.conftest import cell, job_events, scanned  # noqa: F401 (fixtures: a real recording to view)
 
 
 def run(argv: list[str]) -> int:

@@ -1,0 +1,64 @@
+"""A client of the executive's REST API: start jobs, follow their server-sent events, read their records.
+
+One way for every client (the `sonrt sort` and `sonrt calibrate` commands, the demo, the evaluation,
+the benchmarks and the tests): events are parsed by httpx-sse, bodies validated against `schemas/`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Iterator
+
+import httpx
+from httpx_sse import connect_sse
+
+from schemas.executive import JobEvent, JobRecord
+
+DEFAULT_API_PORT = 8080
+
+
+def default_url() -> str:
+    """`SONRT_API_URL`, else the executive on this host at `SONRT_API_PORT`."""
+    return os.environ.get("SONRT_API_URL") or f"http://127.0.0.1:{os.environ.get('SONRT_API_PORT', DEFAULT_API_PORT)}"
+
+
+class ApiRefused(RuntimeError):
+    """The executive answered a request with an error status; the message is its `error`."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(f"{status}: {message}")
+        self.status, self.message = status, message
+
+
+def error_of(answer: httpx.Response) -> str:
+    try:
+        body: Any = answer.json()
+    except ValueError:
+        return answer.text
+    if isinstance(body, dict) and body.get("error"):
+        return body["error"]
+    return json.dumps(body)
+
+
+def start(client: httpx.Client, path: str, body: dict | None = None) -> str:
+    """POST a job (`/sort`, `/calibrate`); its id, or ApiRefused with the executive's reason."""
+    answer = client.post(path, json=body or {})
+    if answer.status_code != 202:
+        raise ApiRefused(answer.status_code, error_of(answer))
+    return answer.json()["job_id"]
+
+
+def job_events(client: httpx.Client, job_id: str, read_timeout_s: float | None = None) -> Iterator[JobEvent]:
+    """The job's events as they happen, until its stream ends (the job ended)."""
+    timeout = httpx.Timeout(10.0, read=read_timeout_s)
+    with connect_sse(client, "GET", f"/jobs/{job_id}/events", timeout=timeout) as source:
+        source.response.raise_for_status()
+        for event in source.iter_sse():
+            yield JobEvent.model_validate_json(event.data)
+
+
+def job(client: httpx.Client, job_id: str) -> JobRecord:
+    answer = client.get(f"/jobs/{job_id}")
+    answer.raise_for_status()
+    return JobRecord.model_validate(answer.json())
