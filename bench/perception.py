@@ -20,7 +20,7 @@ from schemas.sim import SimFault, SimSettings
 from lab.scanning import View, localization_errors, move_to
 from services.perception.pipeline import SHELF_INWARD, Perception, centroid_point, frame_arrays
 from services.perception.segmentation import load_color_dictionary, segment
-from services.perception.slots import ShelfTracker, book_size
+from services.perception.slots import ShelfTracker
 from services.sim_arm.simulator import Simulator
 from sonrt.config import load_cell_config
 
@@ -39,7 +39,7 @@ def paper_errors(perception: Perception, frame, result, truth, row: int) -> list
         point = centroid_point(blob, depth, frame.intrinsics, result.base_from_camera, cell.camera.depth_min,
                                cell.camera.depth_max)
         if point is not None:
-            errors.append(point + SHELF_INWARD * book_size(cell, blob.cls)[1] / 2 - np.array(book.position))
+            errors.append(point + SHELF_INWARD * cell.book_size(blob.cls)[1] / 2 - np.array(book.position))
     return errors
 
 

@@ -32,8 +32,9 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+Vec3 = tuple[float, float, float]  # a point or vector in the robot base frame [m], unless said otherwise
 Finite = Annotated[float, Field(allow_inf_nan=False)]
-FiniteVec3 = tuple[Finite, Finite, Finite]
+FiniteVec3 = tuple[Finite, Finite, Finite]  # one that comes in from outside: NaN and infinity refused
 
 
 class Pose(Message):

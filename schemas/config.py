@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-Vec3 = tuple[float, float, float]
+from schemas.common import Vec3
+
 JointVector = tuple[float, float, float, float, float, float, float]
 
 
@@ -87,6 +88,11 @@ class ShelfConfig(Strict):
         row, col = self.slot_row_col(slot)
         y = self.center_y + ((self.slots_per_row - 1) / 2 - col) * self.slot_pitch
         return (self.front_x + self.slot_depth, y, self.row_board_z[row])
+
+    def book_center(self, slot: int, height: float) -> Vec3:
+        """Where the center of a book `height` tall is when it stands in `slot`."""
+        x, y, z = self.slot_floor(slot)
+        return (x, y, z + height / 2)
 
 
 class BookClassConfig(Strict):
@@ -167,6 +173,16 @@ class CellConfig(Strict):
     poses: PosesConfig
     default_target: list[str | None]
     calibration_board: CalibrationBoardConfig | None = Field(None, description="a cell without one cannot calibrate its camera")
+
+    def book_size(self, cls: str | None = None) -> Vec3:
+        """Thickness, depth and height of a book of class `cls`: the largest of that class (the cautious
+        one, for collisions), or of all the cell's books when the class has none or is not given."""
+        sizes = [b.size for b in self.books if b.cls == cls] or [b.size for b in self.books]
+        return max(sizes, key=lambda size: size[1] * size[2])
+
+    def book_center(self, slot: int, cls: str | None = None) -> Vec3:
+        """Where the center of a book of class `cls` is when it stands in `slot`."""
+        return self.shelf.book_center(slot, self.book_size(cls)[2])
 
     @model_validator(mode="after")
     def _consistent(self) -> "CellConfig":

@@ -10,9 +10,8 @@ from typing import ClassVar, Literal
 
 from pydantic import Field, model_validator
 
-from schemas.common import FiniteVec3, Message, Token
+from schemas.common import FiniteVec3, Message, Token, Vec3
 
-Vec3 = tuple[float, float, float]
 Hsv = tuple[int, int, int]
 
 HUE_MAX = 179  # OpenCV 8-bit hue

@@ -10,9 +10,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas.common import Message, Pose, Token
+from schemas.common import Message, Pose, Token, Vec3
 
-Vec3 = tuple[float, float, float]
 SlipWhen = Literal["transfer", "lift"]
 
 

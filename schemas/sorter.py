@@ -8,11 +8,11 @@ One move takes the item in slot `src` to the empty slot `dst`; slots are numbere
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Literal, Sequence
 
 from pydantic import Field, model_validator
 
-from schemas.common import Message, Token
+from schemas.common import Message, Token, Vec3
 
 ANY = "*"  # a target slot whose final content does not matter
 MAX_SLOTS = 1000  # the heuristic planner is about quadratic in N; larger shelves are refused
@@ -20,7 +20,6 @@ MAX_CLASS_LEN = 64
 _RESERVED = {"", ANY, "_"}  # "_" is the CLI's empty slot, so it cannot be a class either
 
 Strategy = Literal["optimal", "paper"]
-Vec3 = tuple[float, float, float]
 
 
 def class_problem(token: str) -> str | None:
@@ -79,6 +78,18 @@ class Move(Message):
     item: str = Field(description="class of the item moved")
     src: int = Field(ge=0, description="slot the item is taken from (occupied before the move)")
     dst: int = Field(ge=0, description="slot it is put into (empty before the move)")
+
+
+def apply_move(slots: Sequence[Token], move: Move) -> tuple[Token, ...]:
+    """The shelf after `move`."""
+    out = list(slots)
+    out[move.dst], out[move.src] = out[move.src], None
+    return tuple(out)
+
+
+def matches_target(slots: Sequence[Token], target: Sequence[Token]) -> bool:
+    """Every slot holds what the target says, "*" matching anything."""
+    return len(slots) == len(target) and all(t == ANY or s == t for s, t in zip(slots, target))
 
 
 class PlanReply(Message):

@@ -7,7 +7,6 @@ against its model; a bad one gets an error reply that says what is wrong, and th
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import threading
@@ -235,43 +234,68 @@ def request(
     raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
 
 
-@contextlib.contextmanager
-def _alive_tokens(session: zenoh.Session, keys: Keys):
-    """The names of services with a liveliness token, filled by a subscriber with history (the router
-    sends every current token at once, then changes); yields (names, condition notified on each arrival).
-    A plain liveliness get() came back empty at times on this Zenoh version although the tokens were there."""
-    names: set[str] = set()
-    arrived = threading.Condition()
+class Liveliness:
+    """The services whose liveliness tokens are on the bus now, kept by a subscriber with history (the
+    router sends every current token at once, then each change). A plain liveliness get() came back empty
+    at times on this Zenoh version although the tokens were there.
 
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            with arrived:
-                names.add(str(sample.key_expr).split("/")[-2])
-                arrived.notify_all()
+    `changed` is notified on every change; give a condition of your own to be woken with your other waits."""
 
-    subscriber = session.liveliness().declare_subscriber(keys.alive_any, on_token, history=True)
-    try:
-        yield names, arrived
-    finally:
-        subscriber.undeclare()
+    def __init__(self, session: zenoh.Session, keys: Keys, changed: threading.Condition | None = None):
+        self.changed = changed or threading.Condition()
+        self._names: set[str] = set()
+        self._subscriber = session.liveliness().declare_subscriber(keys.alive_any, self._on_token, history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).split("/")[-2]
+        with self.changed:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._names.add(name)
+            elif name in self._names:
+                self._names.discard(name)
+                log.warning("%s's liveliness token is gone", name)
+            self.changed.notify_all()
+
+    @property
+    def names(self) -> set[str]:
+        """The services alive now (a copy)."""
+        with self.changed:
+            return set(self._names)
+
+    def wait_for(self, names: set[str], timeout_s: float, interrupted: Callable[[], bool] = lambda: False) -> set[str]:
+        """Block until every one of `names` is alive, `timeout_s` passes or `interrupted()` (checked on every
+        notification of `changed`); the names still missing."""
+        with self.changed:
+            self.changed.wait_for(lambda: names <= self._names or interrupted(), timeout_s)
+            return set(names) - self._names
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
 
 
 def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0, settle_s: float = 0.2) -> set[str]:
     """Names of the services whose liveliness tokens are present now: `settle_s` after the last token
     of the router's burst arrived, or at `timeout_s` if none did."""
     deadline = time.monotonic() + timeout_s
-    with _alive_tokens(session, keys) as (found, arrived), arrived:
-        arrived.wait_for(lambda: found, timeout=timeout_s)
-        while found and time.monotonic() < deadline:  # more tokens of the same burst
-            count = len(found)
-            if not arrived.wait_for(lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())):
-                break
-        return set(found)
+    liveliness = Liveliness(session, keys)
+    try:
+        with liveliness.changed:
+            found = liveliness._names
+            liveliness.changed.wait_for(lambda: found, timeout=timeout_s)
+            while found and time.monotonic() < deadline:  # more tokens of the same burst
+                count = len(found)
+                if not liveliness.changed.wait_for(lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())):
+                    break
+            return set(found)
+    finally:
+        liveliness.close()
 
 
 def wait_for_services(session: zenoh.Session, keys: Keys, names: set[str], timeout_s: float) -> set[str]:
     """Block until every named service's token is present (no polling); returns the names still missing
     at the timeout."""
-    with _alive_tokens(session, keys) as (found, arrived), arrived:
-        arrived.wait_for(lambda: names <= found, timeout=timeout_s)
-        return set(names) - found
+    liveliness = Liveliness(session, keys)
+    try:
+        return liveliness.wait_for(names, timeout_s)
+    finally:
+        liveliness.close()

@@ -33,14 +33,13 @@ from dataclasses import dataclass, field
 from typing import Callable, Iterable, Literal, Protocol, Sequence, TypeVar
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
-from schemas.common import Pose, Token, shelf_text
+from schemas.common import Pose, Token, Vec3, shelf_text
 from schemas.config import BookConfig
 from schemas.executive import JobKind, JobRecord, MoveRecord, TargetToken
 from schemas.perception import MountCheck
-from schemas.sorter import ANY, Move
+from schemas.sorter import Move, apply_move, matches_target
 from services.executive.machine import TRANSITIONS_OF_KIND, EventListener, JobMachine
 
-Vec3 = tuple[float, float, float]
 T = TypeVar("T")
 DriftPolicy = Literal["recalibrate", "fail"]
 
@@ -205,16 +204,6 @@ def grasp_problem(result: GraspResult, thicknesses: Sequence[float], tolerance: 
         return "the gripper closed on nothing it could hold"
     problem = width_problem(result.width, thicknesses, tolerance)
     return None if problem is None else f"after the lift {problem}"
-
-
-def apply_move(slots: Sequence[Token], move: Move) -> tuple[Token, ...]:
-    out = list(slots)
-    out[move.dst], out[move.src] = out[move.src], None
-    return tuple(out)
-
-
-def matches_target(slots: Sequence[Token], target: Sequence[TargetToken]) -> bool:
-    return len(slots) == len(target) and all(t == ANY or s == t for s, t in zip(slots, target))
 
 
 def lost_books(inventory: Counter, scan: ShelfScan) -> list[str]:

@@ -14,7 +14,6 @@ from typing import Callable, Sequence, TypeVar
 
 import numpy as np
 import pydantic
-import zenoh
 
 from schemas.arm import ArmState, GripperMove, GripperReply
 from schemas.calibration import (
@@ -33,7 +32,7 @@ from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Stra
 from schemas.perception import Detections, ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
 from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed, Vec3
-from sonrt.bus import RequestFailed, ServiceNode
+from sonrt.bus import Liveliness, RequestFailed, ServiceNode
 from sonrt.robot_model import GRIPPER_MAX_WIDTH
 
 log = logging.getLogger("sonrt.executive")
@@ -113,34 +112,21 @@ class ZenohCell:
         self.config = config
         self.dependencies = tuple(dependencies)
         self._changed = threading.Condition()
-        self._alive: set[str] = set()
         self._frames: dict[int, Detections] = {}
         self._arm_state: ArmState | None = None
         self._arm_states = 0  # how many arrived: a state newer than a given moment is one counted after it
         self._finger_watch: FingerWatch | None = None
         self._books: dict[int, tuple[Vec3, str]] = {}  # slot -> perceived book center and class: motion's obstacles
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
-        self._liveliness = node.session.liveliness().declare_subscriber(
-            self.keys.alive_any, self._on_token, history=True
-        )
+        self._liveliness = Liveliness(node.session, self.keys, self._changed)  # wakes the waits below on a change
         node.subscribe(self.keys.perception_detections, Detections, self._on_detections)
         node.subscribe(self.keys.arm_state, ArmState, self._on_arm_state)
 
     def close(self) -> None:
-        self._liveliness.undeclare()
+        self._liveliness.close()
         self._calls.shutdown(wait=False, cancel_futures=True)
 
     # what the bus tells us
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr).split("/")[-2]
-        with self._changed:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._alive.add(name)
-            else:
-                self._alive.discard(name)
-                log.warning("%s's liveliness token is gone", name)
-            self._changed.notify_all()
-
     def _on_detections(self, detections: Detections) -> None:
         with self._changed:
             self._frames[detections.frame_id] = detections
@@ -164,13 +150,10 @@ class ZenohCell:
 
     # liveliness
     def missing_services(self) -> set[str]:
-        with self._changed:
-            return set(self.dependencies) - self._alive
+        return set(self.dependencies) - self._liveliness.names
 
     def wait_for_services(self, names: set[str], timeout_s: float, interrupted: Callable[[], bool] = lambda: False) -> set[str]:
-        with self._changed:
-            self._changed.wait_for(lambda: names <= self._alive or interrupted(), timeout_s)
-            return set(names) - self._alive
+        return self._liveliness.wait_for(names, timeout_s, interrupted)
 
     def stop(self) -> None:
         """Stop the primitive in flight (motion starts no further step and the arm stops its trajectory where
@@ -190,7 +173,7 @@ class ZenohCell:
         future: Future = self._calls.submit(self.node.request, key, message, reply, timeout_s)
         future.add_done_callback(lambda _f: self._notify())
         with self._changed:
-            self._changed.wait_for(lambda: future.done() or service not in self._alive, timeout_s + 1.0)
+            self._changed.wait_for(lambda: future.done() or service not in self._liveliness.names, timeout_s + 1.0)
         if not future.done():
             raise DependencyLost({service}, f"during the request on {key}")
         try:
@@ -238,7 +221,7 @@ class ZenohCell:
             row = shelf.slot_row_col(k)[0]
             if token is None or frames.get(row) is None:
                 continue
-            center = np.array(shelf.slot_floor(k)) + [0.0, 0.0, self._book_size(token)[2] / 2]
+            center = np.array(self.config.book_center(k, token))
             found = nearest_detection(frames[row], token, center)
             if found is not None:
                 centroids[k] = found
@@ -273,13 +256,9 @@ class ZenohCell:
         return 0.0
 
     # motion
-    def _book_size(self, cls: str | None) -> Vec3:
-        sizes = [b.size for b in self.config.books if b.cls == cls] or [b.size for b in self.config.books]
-        return max(sizes, key=lambda size: size[1] * size[2])
-
     def _obstacles(self, leave_out: int | None = None) -> list[BookObstacle]:
         return [
-            BookObstacle(centroid=center, size=self._book_size(cls))
+            BookObstacle(centroid=center, size=self.config.book_size(cls))
             for k, (center, cls) in sorted(self._books.items())
             if k != leave_out
         ]
@@ -306,7 +285,7 @@ class ZenohCell:
         request = MotionRequest(
             primitive="pick",
             centroid=centroid,
-            book_size=self._book_size(item),
+            book_size=self.config.book_size(item),
             obstacles=self._obstacles(leave_out=slot),
             strategy=self.strategy,
             speed_factor=self.speed_factor,
@@ -352,7 +331,7 @@ class ZenohCell:
         return self._call("perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S)
 
     def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
-        size = self._book_size(item)
+        size = self.config.book_size(item)
         request = MotionRequest(
             primitive="place",
             slot=slot,
@@ -362,6 +341,5 @@ class ZenohCell:
             speed_factor=self.speed_factor,
         )
         reply = self._execute(request, FingerWatch(closing=False, callback=on_release))
-        center = np.array(self.config.shelf.slot_floor(slot)) + [0.0, 0.0, size[2] / 2]
-        self._books[slot] = ((float(center[0]), float(center[1]), float(center[2])), item)  # until a scan shows it
+        self._books[slot] = (self.config.book_center(slot, item), item)  # until a scan shows it
         return reply.executed_duration_s

@@ -115,8 +115,8 @@ def pick_poses(shelf: ShelfConfig, centroid: np.ndarray, book: BookBox, rotation
 
 
 def slot_center(shelf: ShelfConfig, slot: int, book: BookBox) -> np.ndarray:
-    """Where the center of `book` is when it stands in `slot`."""
-    return np.asarray(shelf.slot_floor(slot), dtype=float) + np.array([0.0, 0.0, book.height / 2])
+    """Where the center of `book` is when it stands in `slot` (as an array)."""
+    return np.array(shelf.book_center(slot, book.height))
 
 
 def place_poses(shelf: ShelfConfig, slot: int, book: BookBox, rotation: str) -> PlacePoses:

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from schemas.config import CellConfig
-from schemas.motion import MotionRequest
+from schemas.motion import MotionRequest, Strategy
 from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
 from services.motion.cartesian import straight_line
 from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, fixture_boxes
@@ -28,7 +28,6 @@ from services.motion.ik import ik_solutions, posture_cost
 from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
-Strategy = Literal["direct", "via_home"]
 DEFAULT_SPEED_FACTOR = 0.5
 # Random detours tried around the midpoint when a transfer collides, and how far they stray [rad].
 DETOUR_CANDIDATES = 40
@@ -168,9 +167,7 @@ class Planner:
     # requests
     def book_of(self, size: tuple[float, ...] | None) -> BookBox:
         """The given size, else the largest of the cell's books (the conservative choice for collisions)."""
-        if size is not None:
-            return BookBox(*size)
-        return BookBox(*np.max([book.size for book in self.cell.books], axis=0))
+        return BookBox(*(size if size is not None else self.cell.book_size()))
 
     def plan(self, request: MotionRequest, q_start: np.ndarray) -> MotionPlan:
         """The plan a validated request asks for, from `q_start`."""

@@ -30,7 +30,7 @@ from schemas.perception import ColorDictionary, Detection
 from services.perception.geometry import back_project, project, robust_depth
 from sonrt.camera import CameraPose
 from services.perception.segmentation import Blob, Segmentation, segment
-from services.perception.slots import DEFAULT_TOLERANCE, RowScan, assign_slots, book_size, occupied_without_color
+from services.perception.slots import DEFAULT_TOLERANCE, RowScan, assign_slots, occupied_without_color
 from sonrt.robot_model import ArmModel
 from sonrt.transforms import transform_points
 
@@ -142,7 +142,7 @@ class Perception:
         self, blob: Blob, depth: np.ndarray, intrinsics: CameraIntrinsics, base_from_camera: pin.SE3
     ) -> list[Detection]:
         camera = self.cell.camera
-        size = book_size(self.cell, blob.cls)
+        size = self.cell.book_size(blob.cls)
         points, in_interior = blob_points(blob, depth, intrinsics, base_from_camera, camera.depth_min, camera.depth_max)
         interior = points[in_interior]
         if len(interior) < MIN_POINTS:

@@ -24,15 +24,9 @@ DEFAULT_TOLERANCE = 0.04  # m; a slot pitch is 0.15 m, a book 0.035 m thick
 OFFSET_RADIUS = 0.12  # m: books further from every slot are not measured against one (off the shelf)
 
 
-def book_size(cell: CellConfig, cls: str) -> Vec3:
-    """Size (thickness, depth, height) of a book of class `cls`; the largest book if the class has none."""
-    sizes = [b.size for b in cell.books if b.cls == cls] or [b.size for b in cell.books]
-    return max(sizes, key=lambda s: s[1] * s[2])
-
-
 def slot_center(cell: CellConfig, slot: int, cls: str) -> np.ndarray:
-    """Where the center of a book of class `cls` is when it stands upright in `slot`."""
-    return np.array(cell.shelf.slot_floor(slot)) + [0.0, 0.0, book_size(cell, cls)[2] / 2]
+    """Where the center of a book of class `cls` is when it stands upright in `slot` (as an array)."""
+    return np.array(cell.book_center(slot, cls))
 
 
 def slots_of_rows(shelf: ShelfConfig, rows: list[int]) -> list[int]:

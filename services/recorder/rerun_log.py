@@ -52,7 +52,6 @@ MOVES_PLOT = "plots/moves"
 
 UNKNOWN_CLASS_RGB = (128, 128, 128)
 MIN_SEGMENT_AREA_PX = 50  # smaller connected pieces of a class mask get no box
-DEFAULT_BOOK_SIZE = (0.035, 0.13, 0.20)  # thickness (along the row), depth, height [m]
 
 
 def at(rec: rr.RecordingStream, sim_time: float) -> None:
@@ -252,7 +251,7 @@ def log_shelf_state(rec: rr.RecordingStream, shelf: ShelfState, cell: CellConfig
     occupied = [(k, token) for k, token in enumerate(shelf.slots) if token is not None and k < config.num_slots]
     centers, half_sizes = [], []
     for k, token in occupied:
-        thickness, depth, height = _book_size(cell, token)
+        thickness, depth, height = cell.book_size(token)
         centers.append(np.add(config.slot_floor(k), (0.0, 0.0, height / 2)))
         half_sizes.append((depth / 2, thickness / 2, height / 2))
     at(rec, sim_time)
@@ -271,13 +270,6 @@ def log_shelf_state(rec: rr.RecordingStream, shelf: ShelfState, cell: CellConfig
     problems = [f"{a.kind} at slot {a.slot}: {a.detail}" for a in shelf.anomalies]
     level = rr.TextLogLevel.INFO if shelf.ok else rr.TextLogLevel.WARN
     rec.log(JOB_LOG, rr.TextLog("; ".join([text, *problems]), level=level))
-
-
-def _book_size(cell: CellConfig, cls: str) -> tuple[float, float, float]:
-    for book in cell.books:
-        if book.cls == cls:
-            return book.size
-    return DEFAULT_BOOK_SIZE
 
 
 def log_planned_trajectory(

@@ -280,8 +280,7 @@ class Simulator:
 
     def slot_pose(self, slot: int, book_id: str) -> tuple[float, float, float]:
         """Where the center of `book_id` is when it stands in `slot`."""
-        x, y, z = self.cell.shelf.slot_floor(slot)
-        return (x, y, z + self._books[book_id].size[2] / 2)
+        return self.cell.shelf.book_center(slot, self._books[book_id].size[2])
 
     def _place_book(self, book_id: str, slot: int) -> None:
         x, y, z = self.slot_pose(slot, book_id)

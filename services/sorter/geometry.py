@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from schemas.common import Vec3
 from schemas.config import CellConfig
-
-Vec3 = tuple[float, float, float]
 
 
 def default_slot_positions(config: CellConfig | None = None) -> list[Vec3]:

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, computed_field
 
 from schemas.common import Token, shelf_text
 from schemas.executive import JobState, TargetToken
-from schemas.sorter import ANY
+from schemas.sorter import matches_target
 
 Fault = Literal["none", "disturb", "slip"]
 Outcome = Literal["success", "failure", "silent_failure"]
@@ -88,10 +88,6 @@ class TrialRecord(_Record):
     @property
     def reason(self) -> str | None:
         return failure_reason(self)
-
-
-def matches_target(slots: Sequence[Token], target: Sequence[TargetToken]) -> bool:
-    return len(slots) == len(target) and all(t == ANY or s == t for s, t in zip(slots, target))
 
 
 def outcome_of(job_state: JobState | None, truth_matches: bool) -> Outcome:

@@ -8,16 +8,15 @@ import itertools
 import pytest
 
 from schemas.config import BookConfig
+from schemas.sorter import apply_move, matches_target
 from services.executive.job import (
     GraspResult,
     StepFailed,
     Plan,
     Policy,
     SortJob,
-    apply_move,
     book_thicknesses,
     grasp_problem,
-    matches_target,
     width_problem,
 )
 from tests.services.executive.fake_cell import OPEN_WIDTH, SLOTS_PER_ROW, THICKNESS, FakeCell, greedy_plan
@@ -80,11 +79,6 @@ def test_a_pick_stopped_part_way_is_judged_by_the_width_alone():
 def test_book_thicknesses_per_class():
     books = BOOKS + [BookConfig(id="thick_r", cls="R", size=(0.05, 0.13, 0.2))]
     assert book_thicknesses(books) == {"R": (THICKNESS, 0.05), "G": (THICKNESS,), "B": (THICKNESS,)}
-
-
-def test_matches_target_treats_star_as_dont_care():
-    assert matches_target(["R", "G", None], ["R", "*", None])
-    assert not matches_target(["R", "G", "B"], ["R", "*", None])
 
 
 @pytest.mark.parametrize("layout", [HARD_CASE, ["B", "G", "R", None, None, None], [None, None, None, "R", "G", "B"]])

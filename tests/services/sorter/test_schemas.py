@@ -7,7 +7,7 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from schemas.sorter import MAX_SLOTS, Move, PlanReply, PlanRequest
+from schemas.sorter import MAX_SLOTS, Move, PlanReply, PlanRequest, apply_move, matches_target
 
 
 def test_the_issue_request_and_reply_parse():
@@ -63,3 +63,13 @@ def test_reply_checks_its_own_count():
         )
     with pytest.raises(ValidationError):
         Move(item="R", src=-1, dst=0)
+
+
+def test_matches_target_treats_star_as_dont_care():
+    assert matches_target(["R", "G", None], ["R", "*", None])
+    assert not matches_target(["R", "G", "B"], ["R", "*", None])
+    assert not matches_target(["R", "G"], ["R", "G", None])
+
+
+def test_apply_move_empties_the_source_and_fills_the_destination():
+    assert apply_move(["G", None, "B"], Move(item="G", src=0, dst=1)) == (None, "G", "B")
