@@ -22,7 +22,8 @@ import argparse
 import numpy as np
 
 from lab.calibration import calibrate, mount_error
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from services.motion.primitives import Planner
 from services.sim_arm.simulator import Simulator
 from sonrt.config import load_cell_config
@@ -40,7 +41,7 @@ def main() -> None:
     parser.add_argument("--focal-scale", type=float, default=1.0, help="the camera's real focal length over the configured one")
     args = parser.parse_args()
     cell = load_cell_config()
-    settings = SimSettings(depth_noise=0.0024, depth_hole_fraction=0.01, lighting_variation=0.2, rgb_noise=2.0, noise_seed=11)
+    settings = SimSettings(noise_seed=11)  # the realistic camera: noise, holes, varying light
     sim = Simulator(cell, settings)
     planner = Planner(cell)
     rows, per_method = [], {}

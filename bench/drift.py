@@ -17,7 +17,8 @@ import argparse
 
 import numpy as np
 
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from services.perception.drift import SHIFT_THRESHOLD_M
 from lab.scanning import scan_shelf
 from services.perception.pipeline import Perception
@@ -57,7 +58,7 @@ def main() -> None:
     args = parser.parse_args()
     cell = load_cell_config()
     perception = Perception(cell, load_color_dictionary())
-    settings = SimSettings(depth_noise=0.0024, depth_hole_fraction=0.01, lighting_variation=0.2, rgb_noise=2.0, noise_seed=7)
+    settings = SimSettings(noise_seed=7)  # the realistic camera: noise, holes, varying light
     sim = Simulator(cell, settings)
     print(f"threshold {SHIFT_THRESHOLD_M * 1e3:.0f} mm; {args.layouts} layouts per error, books within {args.jitter_mm:g} mm of slot centers")
     print(f"{'mount error':28s} {'shift p50':>9s} {'p5':>6s} {'p95':>6s} {'max':>6s}  {'alarms':>8s} {'shifted':>8s} {'unreadable':>10s}")

@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from schemas.arm import CaptureRequest
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from lab.scanning import View, localization_errors, move_to
 from services.perception.pipeline import SHELF_INWARD, Perception, centroid_point, frame_arrays
 from services.perception.segmentation import load_color_dictionary, segment
@@ -97,7 +98,7 @@ def main() -> None:
     args = parser.parse_args()
     n = args.layouts
 
-    nominal = run(SimSettings(), n, timed=True)
+    nominal = run(SimSettings.ideal(), n, timed=True)
     print(f"processing per 640x480 frame ({len(nominal['total'])} runs on {2 * n} rendered frames, no render)")
     print(f"  segmentation + geometry + slots  {ms(nominal['total'])}")
     print(f"  the same, this thread's CPU time {ms(nominal['cpu'])}   (the machine is shared: wall time is noisy)")
@@ -105,14 +106,14 @@ def main() -> None:
     print("localization error of book centers vs sim truth, base frame")
     print(f"  nominal hand-eye                 {mm(nominal['errors'])}   scans right: {nominal['correct']}/{n}")
     print(f"  paper's centroid+median depth    {mm(nominal['paper'])}")
-    noisy = run(SimSettings(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11), n)
+    noisy = run(SimSettings.ideal(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11), n)
     print("  depth noise 2 mm@1 m, 5% holes, lighting +-20%")
     print(f"                                   {mm(noisy['errors'])}   scans right: {noisy['correct']}/{n}")
     for label, fault in (
         ("mount offset 10 mm along hand x", SimFault(camera_mount_offset_xyz=(0.01, 0.0, 0.0))),
         ("mount offset 1.15 deg roll", SimFault(camera_mount_offset_rpy=(0.02, 0.0, 0.0))),
     ):
-        faulty = run(SimSettings(), min(n, 20), fault=fault)
+        faulty = run(SimSettings.ideal(), min(n, 20), fault=fault)
         print(f"  {label:33s}{mm(faulty['errors'])}   scans right: {faulty['correct']}/{faulty['layouts']}")
 
 

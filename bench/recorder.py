@@ -22,7 +22,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 from schemas.arm import ArmState  # noqa: E402
-from services.recorder.recorder import CellRecorder, RecorderSettings  # noqa: E402
+from schemas.settings import RecorderSettings
+from services.recorder.recorder import CellRecorder  # noqa: E402
 from sonrt.config import load_cell_config  # noqa: E402
 from tests.services.recorder.conftest import job_events, scanned  # noqa: E402
 
@@ -42,7 +43,7 @@ def main() -> None:
     cell = load_cell_config()
     job = scanned._get_wrapped_function()(cell)  # the recorder tests' fixture: two views of G B _ / R _ _
     directory = Path(tempfile.mkdtemp(prefix="sonrt-bench-recorder-"))
-    recorder = CellRecorder(cell, RecorderSettings(directory=directory, linger_s=0.0))
+    recorder = CellRecorder(cell, directory, RecorderSettings(linger_s=0.0))
     events = job_events("bench", ["queued", "scanning", "succeeded"])
     recorder.on_event(events[0])
 

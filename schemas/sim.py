@@ -1,14 +1,13 @@
-"""Simulation-only messages (reset, truth, disturb, fault) and the simulator's settings.
+"""Simulation-only messages (reset, truth, disturb, fault); the simulator's settings are `schemas.settings.SimSettings`.
 
 Only tests, evaluation and the CLI use these; no robot service may, since a real cell has no truth.
 """
 
 from __future__ import annotations
 
-import os
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from schemas.common import Message, Pose, Token, Vec3
 
@@ -85,30 +84,3 @@ class FaultReply(Message):
     camera_principal_offset_px: tuple[float, float]
     camera_focal_scale: float
     depth_noise: float
-
-
-class SimSettings(BaseModel):
-    """How the simulator behaves; defaults suit tests, `from_env` reads SONRT_SIM_* for a service."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    timestep: float = Field(0.002, gt=0, le=0.004, description="physics step [s]; the stiff servos need <= 4 ms")
-    realtime: bool = Field(False, description="pace physics to the wall clock (demo)")
-    depth_noise: float = Field(0.0, ge=0, description="depth noise std at 1 m, growing with depth squared [m]")
-    depth_hole_fraction: float = Field(0.0, ge=0, le=0.5, description="share of depth pixels lost in holes")
-    rgb_noise: float = Field(0.0, ge=0, le=50, description="color noise std per channel [8-bit levels]")
-    lighting_variation: float = Field(0.0, ge=0, le=1, description="relative random change of light per reset")
-    noise_seed: int = 0
-
-    @classmethod
-    def from_env(cls) -> "SimSettings":
-        env = os.environ
-        return cls(
-            realtime=env.get("SONRT_SIM_REALTIME", "0") == "1",
-            # A D415 (55 mm baseline, 0.08 px subpixel) at 605 px focal: z^2 * 0.08 / (605 * 0.055) = 2.4 mm at 1 m.
-            depth_noise=float(env.get("SONRT_SIM_DEPTH_NOISE", "0.0024")),
-            depth_hole_fraction=float(env.get("SONRT_SIM_DEPTH_HOLES", "0.01")),
-            # A D415's color stream in room light: about 2 levels of noise per channel.
-            rgb_noise=float(env.get("SONRT_SIM_RGB_NOISE", "2.0")),
-            lighting_variation=float(env.get("SONRT_SIM_LIGHTING", "0.2")),
-        )

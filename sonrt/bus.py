@@ -12,6 +12,7 @@ import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any, Callable, TypeVar
 
 import msgpack
@@ -20,7 +21,8 @@ import zenoh
 
 from schemas.common import ErrorReply
 from schemas.keys import Keys
-from sonrt.config import cell_keys, zenoh_connect
+from schemas.settings import BusSettings
+from sonrt.config import cell_keys
 
 log = logging.getLogger("sonrt.bus")
 
@@ -49,9 +51,12 @@ class RequestFailed(Exception):
         self.message = message
 
 
-def session_config(mode: str, connect: list[str] | None = None, listen: list[str] | None = None) -> zenoh.Config:
-    """Explicit endpoints, multicast scouting off: tests, local processes and containers behave alike."""
-    config = zenoh.Config()
+def session_config(
+    mode: str, connect: list[str] | None = None, listen: list[str] | None = None, base: Path | None = None
+) -> zenoh.Config:
+    """Explicit endpoints, multicast scouting off: tests, local processes and containers behave alike.
+    `base`: a Zenoh config file to start from (for what the cell does not set: TLS, authentication)."""
+    config = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     if connect:
         config.insert_json5("connect/endpoints", json.dumps(connect))
@@ -67,13 +72,15 @@ def open_session(
     listen: list[str] | None = None,
     timeout_s: float = CLIENT_OPEN_TIMEOUT_S,
 ) -> zenoh.Session:
-    """Open a session; a client retries while its router is still starting."""
+    """Open a session (endpoints and config file from `BusSettings`); a client retries while its router
+    is still starting."""
+    settings = BusSettings()
     if mode == "client" and connect is None:
-        connect = zenoh_connect()
+        connect = settings.zenoh_connect
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return zenoh.open(session_config(mode, connect, listen))
+            return zenoh.open(session_config(mode, connect, listen, settings.zenoh_config))
         except zenoh.ZError as exc:
             if mode != "client" or time.monotonic() > deadline:
                 raise ConnectionError(f"cannot open a zenoh {mode} session on {connect or listen}: {exc}") from exc

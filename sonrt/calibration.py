@@ -20,18 +20,15 @@ import pydantic
 
 from schemas.calibration import CalibrationChanged, CameraCalibration
 from schemas.config import CameraConfig
+from schemas.settings import SONRT_HOME, CellSettings
 from sonrt.config import cell_id
 from sonrt.robot_model import robot_frames
 
 log = logging.getLogger("sonrt.calibration")
 
-CALIBRATION_ENV = "SONRT_CALIBRATION"
-SONRT_HOME = Path.home() / ".sonrt"
-
-
 def calibration_path(cell: str | None = None) -> Path:
-    explicit = os.environ.get(CALIBRATION_ENV)
-    return Path(explicit) if explicit else SONRT_HOME / f"calibration-{cell or cell_id()}.json"
+    """SONRT_CALIBRATION, else the cell's file in the sonrt home."""
+    return CellSettings().calibration or SONRT_HOME / f"calibration-{cell or cell_id()}.json"
 
 
 class CalibrationRefused(ValueError):

@@ -43,6 +43,16 @@ def _cmd_schemas(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_settings(args: argparse.Namespace) -> int:
+    from schemas.settings import settings_table, unknown_variables
+
+    print(settings_table())
+    unknown = unknown_variables()
+    if unknown:
+        print(f"\nunknown SONRT_ variables in this environment (ignored): {', '.join(unknown)}", file=sys.stderr)
+    return 0
+
+
 def _cmd_health(args: argparse.Namespace) -> int:
     """Exit 0 when every named service's liveliness token is on the bus (compose healthchecks)."""
     from sonrt.config import cell_keys
@@ -171,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_calibrate_command(sub)
     add_view_command(sub)
     add_eval_command(sub)
+
+    p = sub.add_parser("settings", help="every setting (environment variable), its default and what it does")
+    p.set_defaults(func=_cmd_settings)
 
     p = sub.add_parser("schemas", help="export every message's JSON Schema to schemas/json/")
     p.add_argument("--check", action="store_true", help="exit 1 if the exported files are stale")

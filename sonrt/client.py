@@ -7,20 +7,18 @@ the benchmarks and the tests): events are parsed by httpx-sse, bodies validated 
 from __future__ import annotations
 
 import json
-import os
 from typing import Any, Iterator
 
 import httpx
 from httpx_sse import connect_sse
 
 from schemas.executive import JobEvent, JobRecord
-
-DEFAULT_API_PORT = 8080
+from schemas.settings import ClientSettings
 
 
 def default_url() -> str:
     """`SONRT_API_URL`, else the executive on this host at `SONRT_API_PORT`."""
-    return os.environ.get("SONRT_API_URL") or f"http://127.0.0.1:{os.environ.get('SONRT_API_PORT', DEFAULT_API_PORT)}"
+    return ClientSettings().url
 
 
 class ApiRefused(RuntimeError):

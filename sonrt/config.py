@@ -1,9 +1,8 @@
-"""Loading the cell config and the process settings (environment variables)."""
+"""The cell config file, and the cell's identity on the bus, from the process settings (`schemas.settings`)."""
 
 from __future__ import annotations
 
 import functools
-import os
 from importlib import resources
 from pathlib import Path
 
@@ -11,12 +10,13 @@ import yaml
 
 from schemas.config import CellConfig
 from schemas.keys import Keys
+from schemas.settings import BusSettings, CellSettings
 
 DEFAULT_CELL_CONFIG = resources.files("sonrt") / "data" / "cell.yaml"
 
 
 def cell_id() -> str:
-    return os.environ.get("SONRT_CELL", "cell1")
+    return BusSettings().cell
 
 
 def cell_keys(cell: str | None = None) -> Keys:
@@ -24,15 +24,9 @@ def cell_keys(cell: str | None = None) -> Keys:
     return Keys(cell or cell_id())
 
 
-def zenoh_connect() -> list[str]:
-    """Endpoints a service connects to; comma-separated in SONRT_ZENOH_CONNECT."""
-    raw = os.environ.get("SONRT_ZENOH_CONNECT", "tcp/127.0.0.1:7447")
-    return [e.strip() for e in raw.split(",") if e.strip()]
-
-
 def load_cell_config(path: str | Path | None = None) -> CellConfig:
     """The cell config from `path`, else SONRT_CELL_CONFIG, else the packaged default."""
-    path = path or os.environ.get("SONRT_CELL_CONFIG")
+    path = path or CellSettings().cell_config
     text = Path(path).read_text() if path else DEFAULT_CELL_CONFIG.read_text()
     return _parse(text)
 

@@ -6,7 +6,6 @@ posted to the executive's REST API and followed live, as `sonrt sort` does.
 
 from __future__ import annotations
 
-import os
 import secrets
 import sys
 
@@ -17,13 +16,14 @@ from schemas.sim import LayoutReply, SimReset
 from schemas.common import parse_shelf, shelf_text
 from sonrt.commands.sort import follow, result_text
 from sonrt.bus import RequestFailed, request
+from sonrt.client import default_url
 from sonrt.launcher import Cell
 from sonrt.runner import available_services
 
 
 def demo(seed: int | None, target: str | None, endpoint: str, out=sys.stdout) -> int:
     seed = secrets.randbelow(10_000) if seed is None else seed
-    api = f"http://127.0.0.1:{os.environ.get('SONRT_API_PORT', '8080')}"
+    api = default_url()
     body = {"target": parse_shelf(target)} if target else {}
     cell = Cell(available_services(), endpoint)
     cell.say(f"sonrt demo: seed {seed}; starting the cell on {endpoint}")

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
-RECORDINGS_DIR_ENV = "SONRT_RECORDINGS_DIR"
-DEFAULT_RECORDINGS_DIR = "recordings"
+from schemas.settings import CellSettings
+
 SUFFIX = ".rrd"
 # Job ids are the executive's 12 hex characters; any plain name of letters, digits, - and _ is accepted,
 # nothing that could leave the recordings directory (no separators, no dots).
@@ -16,7 +15,7 @@ _JOB_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 def recordings_dir() -> Path:
     """`$SONRT_RECORDINGS_DIR`, or `recordings/` in the working directory."""
-    return Path(os.environ.get(RECORDINGS_DIR_ENV) or DEFAULT_RECORDINGS_DIR)
+    return CellSettings().recordings_dir
 
 
 def recording_path(job_id: str, directory: Path | None = None) -> Path:

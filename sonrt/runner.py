@@ -15,15 +15,19 @@ import sys
 import threading
 
 from schemas.keys import SERVICES
+from schemas.settings import CellSettings, unknown_variables
 from sonrt.bus import ServiceNode
 
 
 def setup_logging(name: str) -> None:
     logging.basicConfig(
-        level=os.environ.get("SONRT_LOG_LEVEL", "INFO").upper(),
+        level=CellSettings().log_level,
         format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
+    unknown = unknown_variables()
+    if unknown:  # a misspelt setting would otherwise be silently ignored
+        logging.getLogger(f"sonrt.{name}").warning("unknown setting(s), ignored: %s (see `sonrt settings`)", ", ".join(unknown))
 
 
 SHUTDOWN_GRACE_S = 8.0  # within the launcher's 10 s for the whole cell

@@ -30,18 +30,18 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Literal, Protocol, Sequence, TypeVar
+from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
 from schemas.common import Pose, Token, Vec3, shelf_text
 from schemas.config import BookConfig
 from schemas.executive import JobKind, JobRecord, MoveRecord, TargetToken
 from schemas.perception import MountCheck
+from schemas.settings import Policy
 from schemas.sorter import Move, apply_move, matches_target
 from services.executive.machine import TRANSITIONS_OF_KIND, EventListener, JobMachine
 
 T = TypeVar("T")
-DriftPolicy = Literal["recalibrate", "fail"]
 
 
 # What the cell reports ---------------------------------------------------------------------------
@@ -154,24 +154,6 @@ class MountKeeper(Protocol):
 
 
 # Pure checks ---------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Policy:
-    max_grasp_attempts: int = 3
-    max_place_attempts: int = 3  # carries to a slot that the reflex stopped, for one move
-    max_replans: int = 3
-    width_tolerance_m: float = 0.006  # the pads sink in and the book may be slightly rotated
-    dependency_timeout_s: float = 30.0
-    # A drift alarm: "recalibrate" against the board and go on, or "fail" the job saying what was measured.
-    on_drift: DriftPolicy = "recalibrate"
-    max_recalibrations: int = 2  # per job: a mount that keeps drifting needs a person
-    calibration_views: int = 18
-    min_board_views: int = 8  # views that must show the board's pose for a calibration
-    # A calibration whose views disagree more than this about where the board is (RMS) is reported, not
-    # applied: measured spreads of good calibrations are 0.05-0.07 mm and 0.035-0.04 degrees.
-    max_board_spread_mm: float = 1.0
-    max_board_spread_deg: float = 0.15
 
 
 def book_thicknesses(books: Sequence[BookConfig]) -> dict[str, tuple[float, ...]]:

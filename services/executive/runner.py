@@ -19,7 +19,8 @@ from schemas.sorter import ANY
 from schemas.common import shelf_text
 from schemas.calibration import CalibrationStatus
 from services.executive.calibration_keeper import CalibrationKeeper
-from services.executive.job import CalibrationJob, Cell, DependencyLost, Job, Policy, ShelfScan, SortJob, StepFailed
+from schemas.settings import Policy
+from services.executive.job import CalibrationJob, Cell, DependencyLost, Job, ShelfScan, SortJob, StepFailed
 
 log = logging.getLogger("sonrt.executive")
 

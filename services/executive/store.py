@@ -7,15 +7,14 @@ stored as their JSON; the few columns beside them are for ordering and lookup.
 
 from __future__ import annotations
 
-import os
 import sqlite3
 import threading
 import time
 from pathlib import Path
 
 from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord
+from schemas.settings import ExecutiveSettings
 
-DEFAULT_DB = Path.home() / ".sonrt" / "executive.sqlite3"
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -33,15 +32,11 @@ CREATE TABLE IF NOT EXISTS events (
 """
 
 
-def db_path() -> Path:
-    return Path(os.environ.get("SONRT_EXECUTIVE_DB") or DEFAULT_DB)
-
-
 class JobStore:
     """Thread-safe: the job thread writes while API threads read."""
 
     def __init__(self, path: str | Path | None = None):
-        self.path = Path(path) if path else db_path()
+        self.path = Path(path) if path else ExecutiveSettings().job_db
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, check_same_thread=False)

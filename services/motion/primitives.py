@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from schemas.config import CellConfig
 from schemas.motion import MotionRequest, Strategy
+from schemas.settings import MotionSettings
 from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
 from services.motion.cartesian import straight_line
 from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, fixture_boxes
@@ -29,11 +30,6 @@ from services.motion.trajectory import Limits, Samples, TrajectoryError, concate
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
 DEFAULT_SPEED_FACTOR = 0.5
-# Random detours tried around the midpoint when a transfer collides, and how far they stray [rad].
-DETOUR_CANDIDATES = 40
-DETOUR_SPREAD = 0.6
-# IK solutions of a grasp or place pose tried, most comfortable first, before giving up.
-MAX_CANDIDATES = 6
 
 
 class PlanningError(Exception):
@@ -91,7 +87,8 @@ class _Candidate:
 class Planner:
     """Plans primitives in one cell; pure (no I/O), deterministic for a given `seed`."""
 
-    def __init__(self, cell: CellConfig, seed: int = 0):
+    def __init__(self, cell: CellConfig, seed: int = 0, settings: MotionSettings | None = None):
+        self.settings = settings or MotionSettings.model_construct()  # the defaults, not the environment
         self.cell = cell
         self.shelf = cell.shelf
         self.home = np.array(cell.poses.home)
@@ -134,7 +131,8 @@ class Planner:
         rng = self._rng()
         middle = (q_from + q_to) / 2
         vias = [np.array(self.cell.poses.view_top), np.array(self.cell.poses.view_bottom), self.home]
-        vias += [np.clip(middle + rng.normal(0.0, DETOUR_SPREAD, 7), Q_MIN, Q_MAX) for _ in range(DETOUR_CANDIDATES)]
+        spread, count = self.settings.detour_spread_rad, self.settings.detour_candidates
+        vias += [np.clip(middle + rng.normal(0.0, spread, 7), Q_MIN, Q_MAX) for _ in range(count)]
         vias.sort(key=lambda v: float(np.linalg.norm(v - q_from) + np.linalg.norm(q_to - v)))
         for via in vias:
             if scene.in_collision(via):
@@ -155,7 +153,7 @@ class Planner:
                 candidates.append(_Candidate(posture_cost(q, self.home), rotation, q))
         if not candidates:
             raise PlanningError("unreachable", f"no IK solution for the {anchor} pose")
-        return sorted(candidates, key=lambda c: c.cost)[:MAX_CANDIDATES]
+        return sorted(candidates, key=lambda c: c.cost)[: self.settings.ik_candidates]
 
     @staticmethod
     def _free_at(q: np.ndarray, scene: CollisionScene, label: str) -> None:

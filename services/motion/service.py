@@ -19,6 +19,7 @@ from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, Gripp
 from schemas.calibration import CalibrationViewsReply, CalibrationViewsRequest, PlannedView
 from schemas.common import Pose, StopReply, StopRequest
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
+from schemas.settings import MotionSettings
 from services.motion.calibration_views import ViewPlanningError, rotation_spans_deg
 from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
@@ -137,7 +138,7 @@ class MotionService:
 
 
 def setup(node) -> Callable[[], None] | None:
-    planner = Planner(load_cell_config())
+    planner = Planner(load_cell_config(), settings=MotionSettings())
     mount = MountFollower(node, planner.cell.camera)
     service = MotionService(planner, ZenohArm(node), mount)
     node.subscribe(node.keys.arm_state, ArmState, service.on_arm_state)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from schemas.perception import Anomaly, BookOffset, MountCheck
+from schemas.settings import PerceptionSettings, default
 
 # The median shift above which the books are taken to show a mount error. bench/drift.py, 40 seeded
 # layouts per error on renders with the sim's depth noise, color noise and lighting, books set down up to
@@ -24,7 +25,7 @@ from schemas.perception import Anomaly, BookOffset, MountCheck
 # 4.6-8.0 mm (no alarm: it still sorts); 1 cm along any axis or 1 degree of pitch 8.1-13.6 mm (alarm in
 # 38-40 of 40); 2 cm, or 2 degrees, 18-45 mm (alarm in 36-40 of 40; a roll alone, about the line of
 # sight, shifts the middle book least).
-SHIFT_THRESHOLD_M = 0.008
+SHIFT_THRESHOLD_M = default(PerceptionSettings, "drift_threshold_mm") / 1e3  # SONRT_PERCEPTION_DRIFT_THRESHOLD_MM
 # A book agrees with the median shift when its own offset is this close to it.
 AGREEMENT_M = 0.006
 MIN_AGREEING = 2

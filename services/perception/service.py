@@ -14,17 +14,17 @@
 The camera mount is cell.yaml's or the calibration's in force (`sonrt.calibration.MountFollower`),
 replaced without a restart when the executive announces a new one.
 
-The color dictionary is `services/perception/colors.yaml`, or the file named by SONRT_PERCEPTION_COLORS.
+Settings: `schemas.settings.PerceptionSettings` (the color dictionary, the slot tolerance, the drift threshold).
 """
 
 from __future__ import annotations
 
-import os
 import threading
 
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.calibration import BoardObservation, BoardRequest, CalibrationSolveReply, CalibrationSolveRequest
 from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.settings import PerceptionSettings
 from services.perception.calibration import observe_board, solve_calibration
 from services.perception.handeye import CalibrationError
 from services.perception.pipeline import Perception
@@ -38,9 +38,9 @@ CAPTURE_TIMEOUT_S = 5.0
 
 
 def setup(node) -> None:
-    cell = load_cell_config()
-    perception = Perception(cell, load_color_dictionary(os.environ.get("SONRT_PERCEPTION_COLORS")))
-    tracker = ShelfTracker(cell)
+    cell, settings = load_cell_config(), PerceptionSettings()
+    perception = Perception(cell, load_color_dictionary(settings.colors), tolerance=settings.slot_tolerance_m)
+    tracker = ShelfTracker(cell, settings.drift_threshold_mm / 1e3)
     lock = threading.Lock()  # scan and shelf queries run on different worker threads
     detections = node.publisher(node.keys.perception_detections, lossless=True)
     masks = node.publisher(node.keys.perception_masks, lossless=True)

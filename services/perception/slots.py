@@ -16,11 +16,12 @@ from schemas.arm import CameraIntrinsics
 from schemas.common import Token
 from schemas.config import CellConfig, ShelfConfig, Vec3
 from schemas.perception import Anomaly, BookOffset, Detection, ShelfState
-from services.perception.drift import mount_check, unreadable
+from schemas.settings import PerceptionSettings, default
+from services.perception.drift import SHIFT_THRESHOLD_M, mount_check, unreadable
 from services.perception.geometry import back_project, project
 from sonrt.transforms import transform_points
 
-DEFAULT_TOLERANCE = 0.04  # m; a slot pitch is 0.15 m, a book 0.035 m thick
+DEFAULT_TOLERANCE = default(PerceptionSettings, "slot_tolerance_m")  # m; a slot pitch is 0.15 m, a book 0.035 m thick
 OFFSET_RADIUS = 0.12  # m: books further from every slot are not measured against one (off the shelf)
 
 
@@ -171,8 +172,9 @@ class _Row:
 class ShelfTracker:
     """The latest scan of each row, combined into one shelf state."""
 
-    def __init__(self, cell: CellConfig):
+    def __init__(self, cell: CellConfig, drift_threshold_m: float = SHIFT_THRESHOLD_M):
         self.cell = cell
+        self.drift_threshold_m = drift_threshold_m
         self._rows: dict[int, _Row] = {}
 
     def update(self, scan: RowScan, frame_id: int) -> None:
@@ -198,6 +200,7 @@ class ShelfTracker:
             [o for scanned in self._rows.values() for o in scanned.offsets],
             [row for row, scanned in self._rows.items() if unreadable(scanned.anomalies)],
             shelf.rows,
+            self.drift_threshold_m,
         )
         return ShelfState(
             slots=slots,

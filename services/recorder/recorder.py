@@ -13,7 +13,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -25,6 +24,7 @@ from schemas.calibration import BoardObservation
 from schemas.config import CameraConfig, CellConfig
 from schemas.executive import TERMINAL_STATES, JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfState
+from schemas.settings import RecorderSettings
 from sonrt.camera import CameraPose
 from services.recorder import rerun_log
 from services.recorder.blueprint import cell_blueprint
@@ -32,22 +32,12 @@ from sonrt.recordings import recording_path
 from services.recorder.robot_meshes import RobotMeshes
 
 APPLICATION_ID = "sonrt"
-POSE_PERIOD_S = 0.05  # sim time between robot poses in 3D (20 Hz; the plots take every 100 Hz state)
 PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has moved this far
 MAX_PATH_POINTS = 5000
-LINGER_S = 2.0  # wall time a recording stays open after its job's terminal event
 FLUSH_TIMEOUT_S = 10.0
 STATES_PER_BATCH = 50  # half a second of sim time: what a live viewer lags behind at most
 
 log = logging.getLogger("sonrt.recorder")
-
-
-@dataclass(frozen=True)
-class RecorderSettings:
-    directory: Path
-    connect: str | None = None  # a viewer's gRPC url, e.g. rerun+http://host:9876/proxy
-    pose_period_s: float = POSE_PERIOD_S
-    linger_s: float = LINGER_S
 
 
 class JobRecording:
@@ -69,8 +59,8 @@ class JobRecording:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=job_id)
         sinks = [rr.FileSink(str(path))]
-        if settings.connect:
-            sinks.append(rr.GrpcSink(settings.connect))
+        if settings.rerun_connect:
+            sinks.append(rr.GrpcSink(settings.rerun_connect))
         self.rec.set_sinks(*sinks, default_blueprint=cell_blueprint())
         self.rec.send_recording_name(f"job {job_id}")
         rerun_log.log_scene(self.rec, cell, robot)
@@ -143,13 +133,15 @@ class CellRecorder:
     def __init__(
         self,
         cell: CellConfig,
-        settings: RecorderSettings,
+        directory: Path,
+        settings: RecorderSettings | None = None,
         robot: RobotMeshes | None = None,
         camera_pose: CameraPose | None = None,
         clock: Callable[[], float] = time.monotonic,
     ):
         self.cell = cell
-        self.settings = settings
+        self.directory = directory
+        self.settings = settings or RecorderSettings.model_construct()  # the defaults, not the environment
         self._robot = robot or RobotMeshes()
         self._camera_pose = camera_pose or CameraPose(cell.camera)
         self._clock = clock
@@ -176,7 +168,7 @@ class CellRecorder:
                     log.warning("job %s started before job %s ended", event.job_id, self._job.job_id)
                 self._close()
             if self._job is None:
-                path = recording_path(event.job_id, self.settings.directory)
+                path = recording_path(event.job_id, self.directory)
                 self._job = JobRecording(event.job_id, path, self.cell, self._robot, self.settings)
                 log.info("recording job %s to %s", event.job_id, path)
             self._job.event(event, self.sim_time)

@@ -9,7 +9,6 @@ calibration board observations, and motion's trajectories (camera poses with the
 from __future__ import annotations
 
 import functools
-import os
 import queue
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -19,26 +18,22 @@ from schemas.arm import ArmState, CameraFrame, JointTrajectory
 from schemas.calibration import BoardObservation
 from schemas.executive import JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.settings import RecorderSettings
 from sonrt.recordings import recordings_dir
-from services.recorder.recorder import CellRecorder, RecorderSettings
+from services.recorder.recorder import CellRecorder
 from schemas.common import Message
 from sonrt.bus import RequestFailed, decode
 from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
-RERUN_CONNECT_ENV = "SONRT_RERUN_CONNECT"
 SHELF_QUERY_TIMEOUT_S = 2.0
 SCANNING_PHASES = frozenset({"scanning", "verifying_place"})  # the executive's phases that capture frames
 EXPIRE_PERIOD_S = 0.5  # how often an ended job's lingering recording is checked for closing
 
 
-def settings_from_env() -> RecorderSettings:
-    return RecorderSettings(directory=recordings_dir(), connect=os.environ.get(RERUN_CONNECT_ENV) or None)
-
-
 def setup(node) -> Callable[[], None]:
     cell = load_cell_config()
-    recorder = CellRecorder(cell, settings_from_env())
+    recorder = CellRecorder(cell, recordings_dir(), RecorderSettings())
     mount = MountFollower(node, cell.camera, recorder.set_camera)  # camera poses with the mount in force
     recorder.set_camera(mount.camera)
     keys = node.keys
@@ -109,7 +104,7 @@ def setup(node) -> Callable[[], None]:
                 ),
             )
         )
-    node.log.info("recording jobs to %s", recorder.settings.directory.resolve())
+    node.log.info("recording jobs to %s", recorder.directory.resolve())
 
     def cleanup() -> None:
         for subscriber in subscribers:

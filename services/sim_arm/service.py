@@ -16,7 +16,8 @@ from typing import Callable, TypeVar
 
 from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
 from schemas.common import StopReply, StopRequest
-from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimSettings, SimTruthRequest
+from schemas.settings import SimSettings
+from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruthRequest
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.bus import ServiceError
 
@@ -64,7 +65,7 @@ class PhysicsThread:
 
 
 def setup(node) -> Callable[[], None]:
-    sim = Simulator(settings=SimSettings.from_env())
+    sim = Simulator(settings=SimSettings())  # SONRT_SIM_* over the defaults
     state = node.publisher(node.keys.arm_state)
     sim.add_step_listener(lambda: state.put(sim.arm_state()), STATE_PERIOD_S)
     physics = PhysicsThread(sim)

@@ -29,7 +29,8 @@ from schemas.arm import (
 )
 from schemas.common import Pose, Token
 from schemas.config import CellConfig
-from schemas.sim import BookTruth, FaultReply, SimFault, SimSettings, SimTruth
+from schemas.settings import SimSettings
+from schemas.sim import BookTruth, FaultReply, SimFault, SimTruth
 from services.sim_arm import scene
 from sonrt.config import load_cell_config
 from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, Q_MAX, Q_MIN, V_MAX
@@ -101,7 +102,7 @@ class _Faults:
 class Simulator:
     def __init__(self, cell: CellConfig | None = None, settings: SimSettings | None = None):
         self.cell = cell or load_cell_config()
-        self.settings = settings or SimSettings()
+        self.settings = settings or SimSettings()  # the realistic camera; tests that need exact images ask for SimSettings.ideal()
         self.model = scene.build_scene(self.cell, self.settings.timestep).compile()
         self.data = mujoco.MjData(self.model)
         m = self.model

@@ -4,7 +4,7 @@ import pytest
 import yaml
 from pydantic import ValidationError
 
-from sonrt.config import DEFAULT_CELL_CONFIG, cell_id, load_cell_config, zenoh_connect
+from sonrt.config import DEFAULT_CELL_CONFIG, cell_id, cell_keys, load_cell_config
 
 
 def test_default_config_describes_a_two_row_six_slot_shelf():
@@ -34,11 +34,6 @@ def test_invalid_configs_are_refused(tmp_path, edit, words):
         load_cell_config(path)
 
 
-def test_settings_come_from_the_environment(monkeypatch):
+def test_the_cell_id_comes_from_the_environment(monkeypatch):
     monkeypatch.setenv("SONRT_CELL", "cell7")
-    monkeypatch.setenv("SONRT_ZENOH_CONNECT", "tcp/10.0.0.2:7447, tcp/10.0.0.3:7447")
-    assert cell_id() == "cell7"
-    assert zenoh_connect() == ["tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447"]
-    monkeypatch.delenv("SONRT_CELL")
-    monkeypatch.delenv("SONRT_ZENOH_CONNECT")
-    assert (cell_id(), zenoh_connect()) == ("cell1", ["tcp/127.0.0.1:7447"])
+    assert cell_id() == "cell7" and cell_keys().arm_state == "sonrt/cell7/sim_arm/state"

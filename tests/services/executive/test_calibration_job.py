@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import itertools
 
-from services.executive.job import CalibrationJob, Policy, SortJob
+from schemas.settings import Policy
+from services.executive.job import CalibrationJob, SortJob
 from services.executive.machine import TRANSITIONS
 from tests.services.executive.fake_cell import SLOTS_PER_ROW, THICKNESS, UNREADABLE_CHECK, FakeCell, FakeKeeper
 from tests.services.executive.test_job import BOOKS, HARD_CASE, TARGET, assert_valid_history

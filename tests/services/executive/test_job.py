@@ -8,12 +8,12 @@ import itertools
 import pytest
 
 from schemas.config import BookConfig
+from schemas.settings import Policy
 from schemas.sorter import apply_move, matches_target
 from services.executive.job import (
     GraspResult,
     StepFailed,
     Plan,
-    Policy,
     SortJob,
     book_thicknesses,
     grasp_problem,

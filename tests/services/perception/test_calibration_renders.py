@@ -10,7 +10,8 @@ import pytest
 
 from lab.calibration import calibrate, move
 from schemas.arm import CaptureRequest
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from services.motion.primitives import Planner
 from services.perception.board import camera_matrix, detect_board, object_points
 from services.perception.calibration import observe_board
@@ -20,7 +21,7 @@ from sonrt.camera import CameraPose, mount_transform
 from sonrt.transforms import from_pose, rotation_angle, transform_points
 
 # The sim's camera as a real one is: depth noise and holes, color noise, lighting that varies per reset.
-SETTINGS = SimSettings(depth_noise=0.0024, depth_hole_fraction=0.01, lighting_variation=0.2, rgb_noise=2.0, noise_seed=5)
+SETTINGS = SimSettings(noise_seed=5)
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from schemas.perception import Anomaly, BookOffset
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from services.perception.drift import SHIFT_THRESHOLD_M, mount_check, unreadable
 from lab.scanning import scan_shelf
 from services.perception.pipeline import Perception
@@ -49,7 +50,7 @@ def test_what_makes_a_row_unreadable():
 
 @pytest.fixture(scope="module")
 def sim():
-    settings = SimSettings(depth_noise=0.0024, depth_hole_fraction=0.01, lighting_variation=0.2, rgb_noise=2.0, noise_seed=3)
+    settings = SimSettings(noise_seed=3)  # the realistic camera: noise, holes, varying light
     sim = Simulator(settings=settings)
     yield sim
     sim.close()

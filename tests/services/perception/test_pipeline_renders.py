@@ -8,7 +8,8 @@ import pinocchio as pin
 import pytest
 
 from schemas.config import BookClassConfig, BookConfig, CellConfig
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from lab.scanning import localization_errors, scan_shelf
 from sonrt.camera import CameraPose, mount_transform
 from services.perception.pipeline import Perception
@@ -40,7 +41,7 @@ def scan_layouts(cell, perception, settings: SimSettings, count: int):
 
 @pytest.fixture(scope="module")
 def nominal_run(cell, perception):
-    return scan_layouts(cell, perception, SimSettings(), LAYOUTS)
+    return scan_layouts(cell, perception, SimSettings.ideal(), LAYOUTS)
 
 
 def test_the_scanned_shelf_equals_the_layout_in_every_case(nominal_run):
@@ -57,7 +58,7 @@ def test_book_centers_are_localized_within_millimeters(nominal_run):
 
 
 def test_the_scan_holds_with_depth_noise_holes_and_lighting_varied(cell, perception):
-    settings = SimSettings(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11)
+    settings = SimSettings.ideal(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11)
     mismatches, errors = scan_layouts(cell, perception, settings, LAYOUTS)
     assert mismatches == []
     norms = np.linalg.norm(errors, axis=1)
@@ -84,7 +85,7 @@ def test_a_camera_mount_offset_moves_the_estimates_as_the_geometry_predicts(cell
     """The paper's failure: a miscalibrated hand-eye transform. One view cannot reveal it: the estimates
     move by what the wrong extrinsic predicts, well past the nominal error."""
     fault = SimFault(camera_mount_offset_xyz=offset_xyz, camera_mount_offset_rpy=offset_rpy)
-    sim = Simulator(cell, SimSettings())
+    sim = Simulator(cell, SimSettings.ideal())
     measured, predicted = [], []
     try:
         sim.inject_fault(fault)
@@ -111,7 +112,7 @@ def test_a_book_of_no_known_color_is_seen_in_depth_and_reported(cell, perception
             "books": [*cell.books, BookConfig(id="book_y", cls="Y", size=cell.books[0].size)],
         }
     )
-    sim = Simulator(yellow, SimSettings())
+    sim = Simulator(yellow, SimSettings.ideal())
     try:
         layout = ["Y", "R", None, None, "G", "B"]
         sim.reset(layout=layout)

@@ -22,7 +22,7 @@ from rerun_bindings import check_for_rrd_footer  # noqa: E402
 from schemas.arm import ArmState, CameraFrame, CaptureRequest, JointTrajectory  # noqa: E402
 from schemas.executive import JobEvent  # noqa: E402
 from schemas.perception import Detections, SegmentationMasks, ShelfState  # noqa: E402
-from schemas.sim import SimSettings  # noqa: E402
+from schemas.settings import SimSettings
 from services.motion.trajectory import Limits, joint_motion  # noqa: E402
 from services.recorder import rerun_log as paths  # noqa: E402
 from services.perception.pipeline import Perception  # noqa: E402
@@ -57,7 +57,7 @@ def scanned(cell) -> ScannedJob:
     colors = load_color_dictionary()
     perception = Perception(cell, colors)
     tracker = ShelfTracker(cell)
-    sim = Simulator(cell, SimSettings())
+    sim = Simulator(cell, SimSettings.ideal())
     job = ScannedJob()
     try:
         sim.reset(layout=LAYOUT)

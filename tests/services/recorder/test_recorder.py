@@ -16,7 +16,8 @@ import pytest
 
 from sonrt.camera import CameraPose
 from services.recorder import rerun_log as paths
-from services.recorder.recorder import CellRecorder, RecorderSettings
+from schemas.settings import RecorderSettings
+from services.recorder.recorder import CellRecorder
 from services.recorder.robot_meshes import RobotMeshes
 from tests.conftest import free_tcp_endpoint
 from tests.services.recorder.conftest import job_events, read_recording
@@ -51,8 +52,8 @@ def clock():
 
 @pytest.fixture
 def recorder(tmp_path, cell, robot, camera_pose, clock):
-    settings = RecorderSettings(directory=tmp_path / "recordings", linger_s=2.0)
-    recorder = CellRecorder(cell, settings, robot=robot, camera_pose=camera_pose, clock=clock)
+    settings = RecorderSettings(linger_s=2.0)
+    recorder = CellRecorder(cell, tmp_path / "recordings", settings, robot=robot, camera_pose=camera_pose, clock=clock)
     yield recorder
     recorder.close()
 
@@ -210,8 +211,8 @@ def receiver(tmp_path):
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the receiver's --save file is the legacy kind
 def test_a_viewer_url_gets_the_same_recording_streamed(tmp_path, cell, robot, camera_pose, scanned, receiver):
-    settings = RecorderSettings(directory=tmp_path / "recordings", connect=receiver.url, linger_s=0.0)
-    recorder = CellRecorder(cell, settings, robot=robot, camera_pose=camera_pose)
+    settings = RecorderSettings(rerun_connect=receiver.url, linger_s=0.0)
+    recorder = CellRecorder(cell, tmp_path / "recordings", settings, robot=robot, camera_pose=camera_pose)
     events = job_events("live", ["queued", "scanning", "succeeded"])
     recorder.on_event(events[0])
     for frame in scanned.frames:

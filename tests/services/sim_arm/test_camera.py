@@ -7,7 +7,8 @@ import pinocchio as pin
 import pytest
 
 from schemas.arm import CameraFrame, CaptureRequest
-from schemas.sim import SimFault, SimSettings
+from schemas.settings import SimSettings
+from schemas.sim import SimFault
 from sonrt.transforms import rpy_matrix
 from services.sim_arm.simulator import Simulator
 from sonrt.config import load_cell_config
@@ -20,7 +21,7 @@ VIEWS = {0: "view_top", 1: "view_bottom"}
 
 @pytest.fixture(scope="module")
 def sim() -> Simulator:
-    sim = Simulator()
+    sim = Simulator(settings=SimSettings.ideal())
     yield sim
     sim.close()
 
@@ -119,8 +120,8 @@ def test_camera_mount_fault_moves_the_rendered_camera_not_the_nominal_one(sim: S
 
 
 def test_depth_noise_and_holes_are_applied_when_configured() -> None:
-    noisy = Simulator(settings=SimSettings(depth_noise=0.002, depth_hole_fraction=0.05, noise_seed=1))
-    clean = Simulator()
+    noisy = Simulator(settings=SimSettings.ideal(depth_noise=0.002, depth_hole_fraction=0.05, noise_seed=1))
+    clean = Simulator(settings=SimSettings.ideal())
     try:
         frames = []
         for s in (noisy, clean):

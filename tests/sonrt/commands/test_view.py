@@ -8,7 +8,7 @@ import pytest
 
 from services.recorder import rerun_log as paths
 from sonrt.commands.view import add_view_command, viewer_command
-from services.recorder.recorder import CellRecorder, RecorderSettings
+from services.recorder.recorder import CellRecorder
 from tests.services.recorder.conftest import cell, job_events, scanned  # noqa: F401 (fixtures: a real recording to view)
 
 
@@ -22,7 +22,7 @@ def run(argv: list[str]) -> int:
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory, cell, scanned):
     directory = tmp_path_factory.mktemp("recordings")
-    recorder = CellRecorder(cell, RecorderSettings(directory=directory))
+    recorder = CellRecorder(cell, directory)
     events = job_events("viewjob", ["queued", "scanning", "succeeded"])
     recorder.on_event(events[0])
     for frame in scanned.frames:

@@ -1,0 +1,196 @@
+"""Every process setting of the cell, read from the environment once, validated, with one default each.
+
+One pydantic-settings class per service, and two that every service reads (the bus, the cell's files).
+A variable is the class's prefix and the field's name in capitals: `SimSettings.rgb_noise` is
+`SONRT_SIM_RGB_NOISE`. The README's settings table is generated from these classes (`sonrt settings`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_API_PORT = 8080
+SONRT_HOME = Path.home() / ".sonrt"
+
+TransferStrategy = Literal["direct", "via_home"]
+DriftPolicy = Literal["recalibrate", "fail"]
+
+
+def default(settings: type[BaseModel], field: str):
+    """A setting's default, for pure code that takes the setting as a parameter (one default, here)."""
+    return settings.model_fields[field].get_default(call_default_factory=True)
+
+
+def _settings(prefix: str) -> SettingsConfigDict:
+    return SettingsConfigDict(env_prefix=prefix, frozen=True, extra="forbid", populate_by_name=True)
+
+
+class BusSettings(BaseSettings):
+    """How a process reaches the bus (every service, the CLI and the tools)."""
+
+    model_config = _settings("SONRT_")
+
+    cell: str = Field("cell1", min_length=1, pattern=r"^[A-Za-z0-9_-]+$", description="the cell id: keys are sonrt/<cell>/...")
+    zenoh_connect: Annotated[list[str], NoDecode] = Field(
+        [DEFAULT_ENDPOINT], min_length=1, description="the router's endpoints, comma-separated"
+    )
+    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config file the session starts from (endpoints and scouting are set on top)")
+
+    @field_validator("zenoh_connect", mode="before")
+    @classmethod
+    def _comma_separated(cls, value):
+        return [e.strip() for e in value.split(",") if e.strip()] if isinstance(value, str) else value
+
+
+class CellSettings(BaseSettings):
+    """The cell's files, the same for every service of a cell."""
+
+    model_config = _settings("SONRT_")
+
+    cell_config: Path | None = Field(None, description="the cell config (shelf, books, camera, poses); default: the packaged cell.yaml")
+    calibration: Path | None = Field(None, description="the camera calibration file; default: ~/.sonrt/calibration-<cell>.json")
+    recordings_dir: Path = Field(Path("recordings"), description="where the recorder writes <job_id>.rrd and the executive serves them from")
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="service log level")
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _upper(cls, value):
+        return value.upper() if isinstance(value, str) else value
+
+
+class SimSettings(BaseSettings):
+    """How the simulator behaves; the defaults are a RealSense D415-like camera in room light."""
+
+    model_config = _settings("SONRT_SIM_")
+
+    timestep: float = Field(0.002, gt=0, le=0.004, description="physics step [s]; the stiff servos need <= 4 ms")
+    realtime: bool = Field(False, description="pace physics to the wall clock (for watching)")
+    # A D415 (55 mm baseline, 0.08 px subpixel) at 605 px focal: z^2 * 0.08 / (605 * 0.055) = 2.4 mm at 1 m.
+    depth_noise: float = Field(0.0024, ge=0, description="depth noise std at 1 m, growing with depth squared [m]")
+    depth_hole_fraction: float = Field(0.01, ge=0, le=0.5, description="share of depth pixels lost in holes")
+    lighting_variation: float = Field(0.2, ge=0, le=1, description="relative random change of the lights per reset")
+    rgb_noise: float = Field(2.0, ge=0, le=50, description="color noise std per channel [8-bit levels]")
+    noise_seed: int = Field(0, ge=0, description="seeds the camera's noise")
+
+    @classmethod
+    def ideal(cls, **changes) -> "SimSettings":
+        """A camera without noise, holes or varying light: images exactly as the geometry says (tests)."""
+        return cls(**({"depth_noise": 0.0, "depth_hole_fraction": 0.0, "lighting_variation": 0.0, "rgb_noise": 0.0} | changes))
+
+
+class PerceptionSettings(BaseSettings):
+    model_config = _settings("SONRT_PERCEPTION_")
+
+    colors: Path | None = Field(None, description="the color dictionary; default: services/perception/colors.yaml")
+    slot_tolerance_m: float = Field(0.04, gt=0, description="a book this close to a slot's center is in the slot [m]")
+    drift_threshold_mm: float = Field(
+        8.0, gt=0, description="median book shift that shows a moved camera mount (clean shelves: <= 4.1 mm, bench/drift.py)"
+    )
+
+
+class MotionSettings(BaseSettings):
+    model_config = _settings("SONRT_MOTION_")
+
+    detour_candidates: int = Field(40, ge=0, description="random intermediate configurations tried when a transfer collides")
+    detour_spread_rad: float = Field(0.6, gt=0, description="how far they stray from the midpoint [rad]")
+    ik_candidates: int = Field(6, ge=1, description="IK solutions of a grasp or place pose tried, most comfortable first")
+
+
+class Policy(BaseModel):
+    """How the executive runs a job: retries, tolerances, timeouts, what a drift alarm does, how fast."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    max_grasp_attempts: int = Field(3, ge=1, description="grasps of one book before the job fails")
+    max_place_attempts: int = Field(3, ge=1, description="carries of one book the collision reflex may stop")
+    max_replans: int = Field(3, ge=0, description="re-plans from a perceived shelf that differs from the expected one")
+    width_tolerance_m: float = Field(0.006, gt=0, description="gripper width off a book's thickness that still holds it [m]")
+    dependency_timeout_s: float = Field(30.0, gt=0, description="how long a job waits, paused, for a lost service [s]")
+    on_drift: DriftPolicy = Field("recalibrate", description="a drift alarm: recalibrate against the board and go on, or fail the job")
+    max_recalibrations: int = Field(2, ge=0, description="recalibrations per job (a mount that keeps drifting needs a person)")
+    calibration_views: int = Field(18, ge=8, le=54, description="board views of a recalibration")
+    min_board_views: int = Field(8, ge=6, description="views that must show the board's pose for a calibration")
+    # Measured spreads of good calibrations: 0.04-0.07 mm and 0.03-0.05 degrees (bench/calibration.py).
+    max_board_spread_mm: float = Field(1.0, gt=0, description="a calibration whose board positions spread more (RMS) is not applied [mm]")
+    max_board_spread_deg: float = Field(0.15, gt=0, description="the same for the board orientations [deg]")
+    transfer_strategy: TransferStrategy = Field("direct", description="direct to the next pre-pose, or via home as the paper")
+    speed_factor: float = Field(0.5, gt=0, le=1, description="fraction of the Franka joint limits the motions run at")
+
+
+class ExecutiveSettings(BaseSettings, Policy):
+    """The executive's REST API and job store, and its policy (the `Policy` fields)."""
+
+    model_config = _settings("SONRT_")
+
+    api_host: str = Field("127.0.0.1", description="the REST API's address (0.0.0.0 in a container)")
+    api_port: int = Field(DEFAULT_API_PORT, ge=0, le=65535, description="the REST API's port")
+    executive_db: Path | None = Field(None, description="the SQLite job history; default: ~/.sonrt/executive.sqlite3")
+
+    @property
+    def job_db(self) -> Path:
+        return self.executive_db or SONRT_HOME / "executive.sqlite3"
+
+    @property
+    def policy(self) -> Policy:
+        return Policy(**self.model_dump(include=set(Policy.model_fields)))
+
+
+class RecorderSettings(BaseSettings):
+    model_config = _settings("SONRT_RECORDER_")
+
+    rerun_connect: str | None = Field(
+        None, validation_alias="SONRT_RERUN_CONNECT", description="a rerun viewer to stream to as well, e.g. rerun+http://host:9876/proxy"
+    )
+    pose_period_s: float = Field(0.05, gt=0, description="sim time between robot poses in 3D [s]")
+    linger_s: float = Field(2.0, ge=0, description="wall time a recording stays open after its job's end [s]")
+
+
+class ClientSettings(BaseSettings):
+    """Where the command-line clients find the executive."""
+
+    model_config = _settings("SONRT_")
+
+    api_url: str | None = Field(None, description="the executive's REST API; default: this host at SONRT_API_PORT")
+    api_port: int = Field(DEFAULT_API_PORT, ge=0, le=65535, description="the REST API's port")
+
+    @property
+    def url(self) -> str:
+        return self.api_url or f"http://127.0.0.1:{self.api_port}"
+
+
+SETTINGS: tuple[type[BaseSettings], ...] = (
+    BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings, ClientSettings,
+)
+def variables() -> dict[str, tuple[type[BaseSettings], str]]:
+    """Every variable a settings class reads: name -> (class, field)."""
+    return {
+        (info.validation_alias if isinstance(info.validation_alias, str) else f"{cls.model_config['env_prefix']}{name}").upper(): (cls, name)
+        for cls in SETTINGS
+        for name, info in cls.model_fields.items()
+    }
+
+
+def unknown_variables(environ: dict[str, str] | None = None) -> list[str]:
+    """SONRT_* variables in the environment that no settings class reads (a misspelt setting)."""
+    import os
+
+    known = variables()
+    return sorted(k for k in (environ if environ is not None else os.environ) if k.startswith("SONRT_") and k not in known)
+
+
+def settings_table() -> str:
+    """The README's settings table: every variable, its default and what it does."""
+    lines = ["| variable | default | what it sets |", "|---|---|---|"]
+    for name, (cls, field) in variables().items():
+        info = cls.model_fields[field]
+        default = info.get_default(call_default_factory=True)
+        if isinstance(default, list):
+            default = ",".join(map(str, default))
+        shown = "-" if default is None else f"`{str(default).replace(str(Path.home()), '~')}`"
+        lines.append(f"| `{name}` | {shown} | {info.description or ''} |")
+    return "\n".join(lines)
