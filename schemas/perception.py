@@ -119,6 +119,15 @@ class Anomaly(Message):
     detail: str
 
 
+class PerceivedBook(Message):
+    """A book of a known class that a slot holds, where perception saw it (motion's obstacle, the pick's target)."""
+
+    slot: int = Field(ge=0)
+    cls: str
+    center: FiniteVec3 = Field(description="the book's center in the base frame [m]")
+    size: FiniteVec3 = Field(description="thickness (along the row), depth, height of a book of its class [m]")
+
+
 class BookOffset(Message):
     """Where a detected book is against the slot it is nearest: detected center minus that slot's center."""
 
@@ -157,4 +166,5 @@ class ShelfState(Message):
     rows_scanned: list[int] = Field(description="rows with at least one scan; the others are unknown, token None")
     frame_ids: dict[int, int] = Field(default_factory=dict, description="row -> id of the frame it was last seen in")
     ok: bool = Field(description="every row was scanned and nothing anomalous was seen")
+    books: list[PerceivedBook] = Field(default_factory=list, description="the book in each slot whose token is a class")
     mount_check: MountCheck | None = Field(None, description="the books seen against the shelf geometry (a camera mount check)")

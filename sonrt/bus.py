@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -136,6 +137,9 @@ class ServiceNode:
         self._declared: list[Any] = []
         self._workers: list[ThreadPoolExecutor] = []
         self._closed = threading.Event()
+        self._inbox: queue.Queue[Callable[[], None] | None] | None = None  # the ordered subscriptions' work
+        self._inbox_thread: threading.Thread | None = None
+        self._inbox_lock = threading.Lock()
 
     # serving
     def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel]) -> None:
@@ -183,19 +187,49 @@ class ServiceNode:
         self._declared.append(publisher)
         return Publisher(publisher)
 
-    def subscribe(self, key: str, model: type[M], callback: Callable[[M], None]) -> None:
-        def on_sample(sample: zenoh.Sample) -> None:
+    def subscribe(self, key: str, model: type[M], callback: Callable[[M], None], ordered: bool = False) -> None:
+        """Call `callback` with every valid message on `key` (an invalid one is logged and dropped).
+
+        `ordered`: Zenoh's thread only queues the raw sample, and one thread of the node decodes and calls
+        back, for every ordered subscription in the order the samples arrived (Zenoh keeps each key's order). For a subscriber whose work is slow (the
+        recorder decodes 2 MB frames): one that decodes on Zenoh's thread holds up its receive path, and
+        a subscriber that falls behind loses samples."""
+
+        def handle(key_expr: str, payload: bytes, encoding: str) -> None:
             try:
-                message = decode(sample.payload.to_bytes(), str(sample.encoding), model)
+                message = decode(payload, encoding, model)
             except ValueError as exc:
-                self.log.warning("%s: dropped a sample: %s", sample.key_expr, exc)
+                self.log.warning("%s: dropped a sample: %s", key_expr, exc)
                 return
             try:
                 callback(message)
             except Exception:
-                self.log.exception("%s: subscriber callback failed", sample.key_expr)
+                self.log.exception("%s: subscriber callback failed", key_expr)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            args = (str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding))
+            if ordered:
+                self.post(lambda: handle(*args))
+            else:
+                handle(*args)
 
         self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def post(self, work: Callable[[], None]) -> None:
+        """Run `work` on the node's ordered thread, after everything posted before it."""
+        with self._inbox_lock:
+            if self._inbox is None:
+                self._inbox = queue.Queue()
+                self._inbox_thread = threading.Thread(target=self._drain, name=f"{self.name}:ordered", daemon=True)
+                self._inbox_thread.start()
+        self._inbox.put(work)
+
+    def _drain(self) -> None:
+        while (work := self._inbox.get()) is not None:
+            try:
+                work()
+            except Exception:  # one message that cannot be handled must not end the others
+                self.log.exception("ordered work failed")
 
     def declare_alive(self) -> None:
         self._declared.append(self.session.liveliness().declare_token(self.keys.alive(self.name)))
@@ -216,6 +250,9 @@ class ServiceNode:
                 pass
         for worker in self._workers:
             worker.shutdown(wait=True, cancel_futures=True)
+        if self._inbox is not None:  # what was queued before the subscribers went is still handled
+            self._inbox.put(None)
+            self._inbox_thread.join()
         self.session.close()
 
 

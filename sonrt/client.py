@@ -53,7 +53,8 @@ def job_events(client: httpx.Client, job_id: str, read_timeout_s: float | None =
     with connect_sse(client, "GET", f"/jobs/{job_id}/events", timeout=timeout) as source:
         source.response.raise_for_status()
         for event in source.iter_sse():
-            yield JobEvent.model_validate_json(event.data)
+            if event.data:  # keep-alive pings carry none
+                yield JobEvent.model_validate_json(event.data)
 
 
 def job(client: httpx.Client, job_id: str) -> JobRecord:

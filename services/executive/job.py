@@ -34,7 +34,7 @@ from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
 from schemas.common import Pose, Token, Vec3, shelf_text
-from schemas.config import BookConfig
+from schemas.config import BookConfig, ShelfConfig
 from schemas.executive import JobKind, JobRecord, MoveRecord, TargetToken
 from schemas.perception import MountCheck
 from schemas.settings import Policy
@@ -53,6 +53,7 @@ class ShelfScan:
 
     slots: tuple[Token, ...]
     centroids: dict[int, Vec3] = field(default_factory=dict)  # slot -> perceived book center, base frame [m]
+    sizes: dict[int, Vec3] = field(default_factory=dict)  # slot -> that book's thickness, depth, height [m]
     problems: tuple[str, ...] = ()  # anomalies that do not fit "one known book per slot or empty"
     off_shelf: tuple[str, ...] = ()  # classes of books seen outside every slot
     mount_check: MountCheck | None = None  # the books seen against the shelf geometry
@@ -89,10 +90,45 @@ class StepFailed(Exception):
         self.kind = kind
 
 
-class Cell(Protocol):
-    """The robot cell as the executive sees it: motion, perception, the gripper and the sorter."""
+@dataclass(frozen=True)
+class Obstacle:
+    """A book standing on the shelf that a motion must keep clear of."""
 
-    def view(self, row: int) -> float:
+    center: Vec3
+    size: Vec3
+
+
+class BooksOnTheShelf:
+    """Where the job believes the books stand, for the collision checks of every motion: each row as its
+    last scan saw it, less the book the hand took, plus a book the hand set down (until a scan shows it)."""
+
+    def __init__(self, slots_per_row: int):
+        self.slots_per_row = slots_per_row
+        self._books: dict[int, Obstacle] = {}
+
+    def seen(self, scan: ShelfScan, rows: Sequence[int]) -> None:
+        """What a capture of `rows` showed replaces what was believed there."""
+        for slot in [k for k in self._books if k // self.slots_per_row in rows]:
+            del self._books[slot]
+        for slot, center in scan.centroids.items():
+            if slot // self.slots_per_row in rows:
+                self._books[slot] = Obstacle(center, scan.sizes[slot])
+
+    def picked(self, slot: int) -> Obstacle | None:
+        return self._books.pop(slot, None)
+
+    def placed(self, slot: int, book: Obstacle) -> None:
+        self._books[slot] = book
+
+    def obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
+        return [book for slot, book in sorted(self._books.items()) if slot != leave_out]
+
+
+class Cell(Protocol):
+    """The robot cell as the executive sees it: motion, perception, the gripper and the sorter. Every
+    motion is given the books it must keep clear of."""
+
+    def view(self, row: int, obstacles: Sequence[Obstacle]) -> float:
         """Move the arm to the view pose of `row`; returns the motion time [s]."""
 
     def scan(self, rows: Sequence[int]) -> ShelfScan:
@@ -100,13 +136,17 @@ class Cell(Protocol):
 
     def plan(self, current: Sequence[Token], target: Sequence[TargetToken]) -> Plan: ...
 
-    def pick(self, slot: int, centroid: Vec3, item: str, on_grasp: Callable[[], None]) -> GraspResult:
-        """One motion: open, pre-grasp, approach, close on the book, lift, retreat. Calls `on_grasp`
-        when the fingers start closing (as the hand reports it), from any thread."""
+    def pick(
+        self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]
+    ) -> GraspResult:
+        """One motion: open, pre-grasp, approach, close on the book (at `book.center`), lift, retreat.
+        Calls `on_grasp` when the fingers start closing (as the hand reports it), from any thread."""
 
-    def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
-        """One motion: carry the held book to the pre-place, insert, lower, release, retreat. Calls
-        `on_release` when the fingers start opening; returns the motion time [s]."""
+    def place(
+        self, slot: int, item: str, size: Vec3, obstacles: Sequence[Obstacle], on_release: Callable[[], None]
+    ) -> float:
+        """One motion: carry the held book (of `size`) to the pre-place, insert, lower, release, retreat.
+        Calls `on_release` when the fingers start opening; returns the motion time [s]."""
 
     def release(self) -> float:
         """Open the gripper where the arm is (after a failed grasp); returns the motion time [s]."""
@@ -128,10 +168,10 @@ class Cell(Protocol):
     def calibration_views(self, count: int) -> list[PlannedView]:
         """Collision-free arm configurations from which the camera sees the calibration board."""
 
-    def move_to(self, q: Sequence[float]) -> float:
+    def move_to(self, q: Sequence[float], obstacles: Sequence[Obstacle]) -> float:
         """A collision-checked motion to joint configuration `q`; returns the motion time [s]."""
 
-    def home(self) -> float:
+    def home(self, obstacles: Sequence[Obstacle]) -> float:
         """Move the arm to its home pose; returns the motion time [s]."""
 
     def observe_board(self) -> BoardObservation:
@@ -278,6 +318,10 @@ class Job:
         """The job's work; returns the reason it succeeded, raises JobFailed or Cancelled otherwise."""
         raise NotImplementedError
 
+    def _obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
+        """The books the job's motions keep clear of (a calibration job has seen none)."""
+        return []
+
     def _finish(self, state: str, reason: str) -> None:
         try:
             if width_problem(self.cell.gripper_width(), self.all_thicknesses, self.policy.width_tolerance_m) is None:
@@ -301,7 +345,7 @@ class Job:
         observations: list[BoardObservation] = []
         for i, view in enumerate(planned, 1):
             try:
-                self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.move_to(view.q))
+                self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.move_to(view.q, self._obstacles()))
             except JobFailed as failed:  # one view out of reach leaves the others
                 self.machine.note(f"view {i}/{len(planned)} ({view.label}) skipped: {failed}")
                 continue
@@ -418,7 +462,7 @@ class CalibrationJob(Job):
 
     def _procedure(self) -> str:
         calibration = self._calibrate(self.views, self.dry_run, f"calibrating the camera mount from {self.views} board views")
-        self._motion("calibrating", "", self.cell.home)
+        self._motion("calibrating", "", lambda: self.cell.home(self._obstacles()))
         verb = "measured (dry run)" if self.dry_run else "in force"
         return f"calibration {verb}: {calibration.method}, {calibration.consistency_mm:.2f} mm / {calibration.consistency_deg:.3f} deg RMS"
 
@@ -434,7 +478,7 @@ class SortJob(Job):
         target: Sequence[TargetToken],
         cell: Cell,
         books: Sequence[BookConfig],
-        slots_per_row: int,
+        shelf: ShelfConfig,
         policy: Policy = Policy(),
         listener: EventListener | None = None,
         on_scan: Callable[[ShelfScan], None] | None = None,
@@ -442,11 +486,16 @@ class SortJob(Job):
         keeper: MountKeeper | None = None,
     ):
         super().__init__(job_id, cell, books, policy, listener, clock, keeper, target)
-        self.slots_per_row = slots_per_row
-        self.rows = range(-(-len(target) // slots_per_row))
+        self.shelf = shelf
+        self.slots_per_row = shelf.slots_per_row
+        self.rows = range(shelf.rows)
+        self.books = BooksOnTheShelf(shelf.slots_per_row)
         self._on_scan = on_scan
         self._last_row: int | None = None
         self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
+
+    def _obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
+        return self.books.obstacles(leave_out)
 
     def _procedure(self) -> str:
         scan = self._full_scan("scanning", "job started: scanning the shelf")
@@ -512,7 +561,7 @@ class SortJob(Job):
         """Pick (retrying failed grasps from a fresh look), place, and scan the shelf again."""
         n = f"move {self.record.moves_done + 1}/{self.record.moves_planned}"
         thicknesses = self.thicknesses.get(move.item, self.all_thicknesses)
-        centroid = scan.centroids[move.src]
+        book = Obstacle(scan.centroids[move.src], scan.sizes[move.src])
         attempts = 0
         while True:
             attempts += 1
@@ -520,7 +569,7 @@ class SortJob(Job):
             closing = self._on_stage("moving_to_pick", "grasping", f"{n}: closing the gripper on {move.item}")
             grasp = self._attempt(
                 "moving_to_pick",
-                lambda: self.cell.pick(move.src, centroid, move.item, closing),
+                lambda: self.cell.pick(move.src, book, move.item, self._obstacles(leave_out=move.src), closing),
                 on_resume=lambda: self._grasp_in_hand(thicknesses),
             )
             closing()  # when the hand's report of the closing was not seen during the motion
@@ -537,7 +586,8 @@ class SortJob(Job):
             if look.slots[move.src] != move.item or move.src not in look.centroids:
                 full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
                 return full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts
-            centroid = look.centroids[move.src]
+            book = Obstacle(look.centroids[move.src], look.sizes[move.src])
+        self.books.picked(move.src)  # in the hand now: not an obstacle where it stood
         believed = list(scan.slots)
         believed[move.src] = None  # the book is in the hand
         blocked: list[int] = []
@@ -549,7 +599,7 @@ class SortJob(Job):
                 self._motion(
                     "moving_to_place",
                     "",
-                    lambda: self.cell.place(dst, move.item, opening),
+                    lambda: self.cell.place(dst, move.item, book.size, self._obstacles(leave_out=dst), opening),
                     on_resume=lambda: self._place_left(thicknesses),
                 )
                 break
@@ -582,6 +632,7 @@ class SortJob(Job):
                 f"{n}: the carry to slot {stopped_at} was stopped ({step}); backing out and placing {move.item} in slot {dst}",
             )
         opening()
+        self.books.placed(dst, Obstacle(self.shelf.book_center(dst, book.size[2]), book.size))  # until a scan shows it
         return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {dst}"), None, attempts
 
     def _another_destination(self, move: Move, believed: Sequence[Token], blocked: Sequence[int]) -> int:
@@ -676,9 +727,10 @@ class SortJob(Job):
         return self._capture("scanning", slot // self.slots_per_row)
 
     def _capture(self, phase: str, row: int) -> ShelfScan:
-        self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.view(row))
+        self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.view(row, self._obstacles()))
         self._last_row = row
         scan = self._attempt(phase, lambda: self.cell.scan([row]))
+        self.books.seen(scan, [row])
         self.record.scans += 1
         self.record.final_shelf = list(scan.slots)
         if self._on_scan is not None:

@@ -110,7 +110,7 @@ class JobRunner:
                 target,
                 self.cell,
                 self.config.books,
-                self.config.shelf.slots_per_row,
+                self.config.shelf,
                 policy=self.policy,
                 listener=self._on_event,
                 on_scan=lambda scan: self._on_scan(job_id, scan),

@@ -26,12 +26,12 @@ from schemas.calibration import (
     PlannedView,
 )
 from schemas.common import StopReply, StopRequest, Token
-from schemas.config import CellConfig
 from schemas.executive import TargetToken
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Strategy
-from schemas.perception import Detections, ScanRequest, ShelfState
+from schemas.perception import ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
-from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed, Vec3
+from services.executive.fingers import FingerWatch
+from services.executive.job import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed, Vec3
 from sonrt.bus import Liveliness, RequestFailed, ServiceNode
 from sonrt.robot_model import GRIPPER_MAX_WIDTH
 
@@ -48,10 +48,8 @@ SCAN_TIMEOUT_S = 20.0  # a capture renders a frame (tens of ms) plus the pipelin
 MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall clock in a demo
 GRIPPER_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 2.0
-DETECTIONS_WAIT_S = 2.0  # the frame's detections are published just before the scan replies
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
-FINGER_MOTION_M = 0.004  # a width change this large means the fingers are closing or opening
 VIEW_PRIMITIVES = ("view_top", "view_bottom")  # one view pose per shelf row, as in the paper
 
 
@@ -61,46 +59,28 @@ def final_q(reply: MotionExecuteReply) -> list[float] | None:
     return trajectories[-1].samples[-1].q if trajectories else None
 
 
-def nearest_detection(detections: Detections, cls: str, center: np.ndarray) -> Vec3 | None:
-    """The position of the detection of class `cls` nearest to a slot's center, if any."""
-    positions = [np.array(d.position_base) for d in detections.detections if d.cls == cls]
-    if not positions:
-        return None
-    best = min(positions, key=lambda p: float(np.linalg.norm(p - center)))
-    return (float(best[0]), float(best[1]), float(best[2]))
-
-
-def scan_from_state(state: ShelfState, centroids: dict[int, Vec3]) -> ShelfScan:
+def scan_from_state(state: ShelfState) -> ShelfScan:
+    """Perception's shelf state as the job reads it."""
     problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind != "outside_shelf")
     off_shelf = tuple(c for a in state.anomalies if a.kind == "outside_shelf" for c in (a.classes or ["unknown"]))
     return ShelfScan(
-        slots=tuple(state.slots), centroids=centroids, problems=problems, off_shelf=off_shelf, mount_check=state.mount_check
+        slots=tuple(state.slots),
+        centroids={b.slot: b.center for b in state.books},
+        sizes={b.slot: b.size for b in state.books},
+        problems=problems,
+        off_shelf=off_shelf,
+        mount_check=state.mount_check,
     )
 
 
-class FingerWatch:
-    """Calls back once when the reported gripper width has moved FINGER_MOTION_M from its extreme
-    in one direction (closing: below the widest seen; opening: above the narrowest seen)."""
-
-    def __init__(self, closing: bool, callback: Callable[[], None]):
-        self.closing, self.callback = closing, callback
-        self.extreme: float | None = None
-        self.fired = False
-
-    def update(self, width: float) -> bool:
-        if self.fired:
-            return False
-        if self.extreme is None or (width > self.extreme if self.closing else width < self.extreme):
-            self.extreme = width
-        self.fired = (self.extreme - width if self.closing else width - self.extreme) >= FINGER_MOTION_M
-        return self.fired
+def obstacle_messages(obstacles: Sequence[Obstacle]) -> list[BookObstacle]:
+    return [BookObstacle(centroid=o.center, size=o.size) for o in obstacles]
 
 
 class ZenohCell:
     def __init__(
         self,
         node: ServiceNode,
-        config: CellConfig,
         dependencies: Sequence[str] = DEPENDENCIES,
         strategy: Strategy = "direct",
         speed_factor: float = 0.5,
@@ -109,17 +89,13 @@ class ZenohCell:
         self.strategy = strategy
         self.speed_factor = speed_factor
         self.keys = node.keys
-        self.config = config
         self.dependencies = tuple(dependencies)
         self._changed = threading.Condition()
-        self._frames: dict[int, Detections] = {}
         self._arm_state: ArmState | None = None
         self._arm_states = 0  # how many arrived: a state newer than a given moment is one counted after it
         self._finger_watch: FingerWatch | None = None
-        self._books: dict[int, tuple[Vec3, str]] = {}  # slot -> perceived book center and class: motion's obstacles
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
         self._liveliness = Liveliness(node.session, self.keys, self._changed)  # wakes the waits below on a change
-        node.subscribe(self.keys.perception_detections, Detections, self._on_detections)
         node.subscribe(self.keys.arm_state, ArmState, self._on_arm_state)
 
     def close(self) -> None:
@@ -127,13 +103,6 @@ class ZenohCell:
         self._calls.shutdown(wait=False, cancel_futures=True)
 
     # what the bus tells us
-    def _on_detections(self, detections: Detections) -> None:
-        with self._changed:
-            self._frames[detections.frame_id] = detections
-            for old in sorted(self._frames)[:-8]:  # a scan needs the last frame of each row only
-                del self._frames[old]
-            self._changed.notify_all()
-
     def _on_arm_state(self, state: ArmState) -> None:
         with self._changed:
             self._arm_state = state
@@ -200,32 +169,7 @@ class ZenohCell:
     # perception
     def scan(self, rows: Sequence[int]) -> ShelfScan:
         state = self._call("perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S)
-        scan = scan_from_state(state, self._centroids(state, rows))
-        shelf = self.config.shelf
-        for k in range(shelf.num_slots):
-            if shelf.slot_row_col(k)[0] in rows:  # what this capture saw replaces what was believed
-                self._books.pop(k, None)
-                if k in scan.centroids:
-                    self._books[k] = (scan.centroids[k], scan.slots[k])
-        return scan
-
-    def _centroids(self, state: ShelfState, rows: Sequence[int]) -> dict[int, Vec3]:
-        """Per occupied slot, the detected book center, from the detections of the frame that row was last seen in."""
-        shelf = self.config.shelf
-        wanted = {row: state.frame_ids[row] for row in state.frame_ids}
-        with self._changed:
-            self._changed.wait_for(lambda: all(f in self._frames for r, f in wanted.items() if r in rows), DETECTIONS_WAIT_S)
-            frames = {row: self._frames.get(fid) for row, fid in wanted.items()}
-        centroids: dict[int, Vec3] = {}
-        for k, token in enumerate(state.slots):
-            row = shelf.slot_row_col(k)[0]
-            if token is None or frames.get(row) is None:
-                continue
-            center = np.array(self.config.book_center(k, token))
-            found = nearest_detection(frames[row], token, center)
-            if found is not None:
-                centroids[k] = found
-        return centroids
+        return scan_from_state(state)
 
     # the hand
     def gripper_width(self) -> float:
@@ -256,13 +200,6 @@ class ZenohCell:
         return 0.0
 
     # motion
-    def _obstacles(self, leave_out: int | None = None) -> list[BookObstacle]:
-        return [
-            BookObstacle(centroid=center, size=self.config.book_size(cls))
-            for k, (center, cls) in sorted(self._books.items())
-            if k != leave_out
-        ]
-
     def _execute(self, request: MotionRequest, watch: FingerWatch | None = None) -> MotionExecuteReply:
         with self._changed:
             self._finger_watch = watch
@@ -272,26 +209,22 @@ class ZenohCell:
             with self._changed:
                 self._finger_watch = None
 
-    def view(self, row: int) -> float:
+    def _motion(self, primitive: str, obstacles: Sequence[Obstacle], watch: FingerWatch | None = None, **fields) -> MotionExecuteReply:
+        request = MotionRequest(
+            primitive=primitive, obstacles=obstacle_messages(obstacles), strategy=self.strategy, speed_factor=self.speed_factor, **fields
+        )
+        return self._execute(request, watch)
+
+    def view(self, row: int, obstacles: Sequence[Obstacle]) -> float:
         if not 0 <= row < len(VIEW_PRIMITIVES):
             raise StepFailed(f"motion has view poses for {len(VIEW_PRIMITIVES)} rows, not row {row}", "invalid_request")
         # The job never looks with a book in the hand (it would fill the camera's view): views go empty-handed.
-        request = MotionRequest(
-            primitive=VIEW_PRIMITIVES[row], obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor
-        )
-        return self._execute(request).executed_duration_s
+        return self._motion(VIEW_PRIMITIVES[row], obstacles).executed_duration_s
 
-    def pick(self, slot: int, centroid: Vec3, item: str, on_grasp: Callable[[], None]) -> GraspResult:
-        request = MotionRequest(
-            primitive="pick",
-            centroid=centroid,
-            book_size=self.config.book_size(item),
-            obstacles=self._obstacles(leave_out=slot),
-            strategy=self.strategy,
-            speed_factor=self.speed_factor,
-        )
+    def pick(self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]) -> GraspResult:
+        watch = FingerWatch(closing=True, callback=on_grasp)
         try:
-            reply = self._execute(request, FingerWatch(closing=True, callback=on_grasp))
+            reply = self._motion("pick", obstacles, watch, centroid=book.center, book_size=book.size)
         except StepFailed as exc:
             # motion stops at a grasp that closes on nothing, with the hand still at the book: a failed grasp
             if exc.kind == "arm_error" and "grasp" in str(exc):
@@ -304,24 +237,23 @@ class ZenohCell:
             raise
         grasps = [o for step, o in zip(reply.plan.steps, reply.steps) if step.kind == "gripper_grasp"]
         holding = bool(grasps) and all(o.holding for o in grasps)
-        self._books.pop(slot, None)
         width = self._fresh_arm_state(at_q=final_q(reply)).gripper_width  # after the lift and retreat
         return GraspResult(width=width, holding=holding, motion_s=reply.executed_duration_s)
 
-    def home(self) -> float:
-        request = MotionRequest(primitive="home", obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor)
-        return self._execute(request).executed_duration_s
+    def place(self, slot: int, item: str, size: Vec3, obstacles: Sequence[Obstacle], on_release: Callable[[], None]) -> float:
+        watch = FingerWatch(closing=False, callback=on_release)
+        return self._motion("place", obstacles, watch, slot=slot, book_size=size).executed_duration_s
+
+    def home(self, obstacles: Sequence[Obstacle]) -> float:
+        return self._motion("home", obstacles).executed_duration_s
+
+    def move_to(self, q: Sequence[float], obstacles: Sequence[Obstacle]) -> float:
+        return self._motion("joints", obstacles, q_goal=list(q)).executed_duration_s
 
     # calibration
     def calibration_views(self, count: int) -> list[PlannedView]:
         request = CalibrationViewsRequest(count=count)
         return self._call("motion", self.keys.motion_calibration_views, request, CalibrationViewsReply, VIEWS_TIMEOUT_S).views
-
-    def move_to(self, q: Sequence[float]) -> float:
-        request = MotionRequest(
-            primitive="joints", q_goal=list(q), obstacles=self._obstacles(), strategy=self.strategy, speed_factor=self.speed_factor
-        )
-        return self._execute(request).executed_duration_s
 
     def observe_board(self) -> BoardObservation:
         return self._call("perception", self.keys.perception_board, BoardRequest(), BoardObservation, BOARD_TIMEOUT_S)
@@ -329,17 +261,3 @@ class ZenohCell:
     def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
         request = CalibrationSolveRequest(observations=list(observations))
         return self._call("perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S)
-
-    def place(self, slot: int, item: str, on_release: Callable[[], None]) -> float:
-        size = self.config.book_size(item)
-        request = MotionRequest(
-            primitive="place",
-            slot=slot,
-            book_size=size,
-            obstacles=self._obstacles(leave_out=slot),
-            strategy=self.strategy,
-            speed_factor=self.speed_factor,
-        )
-        reply = self._execute(request, FingerWatch(closing=False, callback=on_release))
-        self._books[slot] = (self.config.book_center(slot, item), item)  # until a scan shows it
-        return reply.executed_duration_s

@@ -15,7 +15,7 @@ import numpy as np
 from schemas.arm import CameraIntrinsics
 from schemas.common import Token
 from schemas.config import CellConfig, ShelfConfig, Vec3
-from schemas.perception import Anomaly, BookOffset, Detection, ShelfState
+from schemas.perception import Anomaly, BookOffset, Detection, PerceivedBook, ShelfState
 from schemas.settings import PerceptionSettings, default
 from services.perception.drift import SHIFT_THRESHOLD_M, mount_check, unreadable
 from services.perception.geometry import back_project, project
@@ -53,6 +53,7 @@ class RowScan:
     tokens: dict[int, Token]
     anomalies: list[Anomaly] = field(default_factory=list)
     offsets: list[BookOffset] = field(default_factory=list)
+    books: dict[int, PerceivedBook] = field(default_factory=dict)  # slot -> the book it holds (tokens that are a class)
 
 
 def assign_slots(
@@ -97,8 +98,11 @@ def assign_slots(
                 )
             )
     tokens: dict[int, Token] = {}
+    books: dict[int, PerceivedBook] = {}
     for k, dets in per_slot.items():
         tokens[k] = dets[0].cls if len(dets) == 1 else None
+        if len(dets) == 1:
+            books[k] = PerceivedBook(slot=k, cls=dets[0].cls, center=dets[0].position_base, size=cell.book_size(dets[0].cls))
         if len(dets) > 1:
             anomalies.append(
                 Anomaly(
@@ -113,7 +117,7 @@ def assign_slots(
             anomalies.append(
                 Anomaly(kind="unknown_occupied", slot=k, detail=f"slot {k} holds something no color class matches")
             )
-    return RowScan(rows=list(rows), tokens=tokens, anomalies=anomalies, offsets=offsets)
+    return RowScan(rows=list(rows), tokens=tokens, anomalies=anomalies, offsets=offsets, books=books)
 
 
 def occupied_without_color(
@@ -167,6 +171,7 @@ class _Row:
     anomalies: list[Anomaly]
     frame_id: int
     offsets: list[BookOffset]
+    books: list[PerceivedBook]
 
 
 class ShelfTracker:
@@ -186,7 +191,8 @@ class ShelfTracker:
             tokens = [scan.tokens.get(k) for k in slots_of_rows(shelf, [row])]
             anomalies = [a for a in scan.anomalies if shelf.slot_row_col(a.slot)[0] == row]
             offsets = [o for o in scan.offsets if shelf.slot_row_col(o.slot)[0] == row]
-            self._rows[row] = _Row(tokens, anomalies, frame_id, offsets)
+            books = [b for k, b in sorted(scan.books.items()) if shelf.slot_row_col(k)[0] == row]
+            self._rows[row] = _Row(tokens, anomalies, frame_id, offsets, books)
 
     def state(self) -> ShelfState:
         shelf = self.cell.shelf
@@ -209,4 +215,5 @@ class ShelfTracker:
             frame_ids={row: scanned.frame_id for row, scanned in self._rows.items()},
             ok=not anomalies and len(self._rows) == shelf.rows,
             mount_check=check,
+            books=[b for _, scanned in sorted(self._rows.items()) for b in scanned.books],
         )

@@ -8,11 +8,9 @@ calibration board observations, and motion's trajectories (camera poses with the
 
 from __future__ import annotations
 
-import functools
-import queue
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Callable
+from typing import Callable
 
 from schemas.arm import ArmState, CameraFrame, JointTrajectory
 from schemas.calibration import BoardObservation
@@ -21,8 +19,7 @@ from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfS
 from schemas.settings import RecorderSettings
 from sonrt.recordings import recordings_dir
 from services.recorder.recorder import CellRecorder
-from schemas.common import Message
-from sonrt.bus import RequestFailed, decode
+from sonrt.bus import RequestFailed
 from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
@@ -37,10 +34,6 @@ def setup(node) -> Callable[[], None]:
     mount = MountFollower(node, cell.camera, recorder.set_camera)  # camera poses with the mount in force
     recorder.set_camera(mount.camera)
     keys = node.keys
-    # Zenoh callbacks only queue the raw sample: a callback that decodes a 2 MB frame, let alone logs it,
-    # holds up the receive path, and a subscriber that falls behind loses samples (publishers drop on
-    # congestion). One thread decodes, validates (as ServiceNode.subscribe does) and records, in arrival order.
-    inbox: queue.Queue[Callable[[], None] | None] = queue.Queue()
     # The perceived shelf is a query, not a stream: ask when a phase that scans has ended (the scan
     # reply, and so perception's update, came before that event), off the recording thread.
     shelf_queries = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recorder:shelf")
@@ -55,38 +48,15 @@ def setup(node) -> Callable[[], None]:
         if last_shelf.get(job_id) != shelf:
             last_shelf.clear()
             last_shelf[job_id] = shelf
-            inbox.put(functools.partial(recorder.on_shelf_state, shelf))
+            node.post(lambda: recorder.on_shelf_state(shelf))  # in order with the frames and events
 
     def on_event(event: JobEvent) -> None:
         recorder.on_event(event)
         if event.kind == "transition" and event.from_phase in SCANNING_PHASES:
             shelf_queries.submit(query_shelf, event.job_id)
 
-    def record() -> None:
-        while True:
-            try:
-                item = inbox.get(timeout=EXPIRE_PERIOD_S)
-            except queue.Empty:
-                recorder.expire()
-                continue
-            if item is None:
-                return
-            try:
-                item()
-            except Exception:  # one message that cannot be recorded must not end the recording
-                node.log.exception("recording failed")
-
-    def record_sample(handler: Callable[[Any], None], model: type[Message], payload: bytes, encoding: str) -> None:
-        try:
-            message = decode(payload, encoding, model)
-        except ValueError as exc:
-            node.log.warning("dropped a sample: %s", exc)
-            return
-        handler(message)
-
-    worker = threading.Thread(target=record, name="recorder:record", daemon=True)
-    worker.start()
-    subscribers: list = []
+    # Ordered: Zenoh's threads only queue the samples, one thread decodes and records them in arrival
+    # order (decoding a 2 MB frame on Zenoh's thread held up its receive path, and samples were lost).
     for key, model, handler in (
         (keys.executive_events, JobEvent, on_event),
         (keys.arm_state, ArmState, recorder.on_arm_state),
@@ -96,22 +66,20 @@ def setup(node) -> Callable[[], None]:
         (keys.perception_board_observations, BoardObservation, recorder.on_board_observation),
         (keys.motion_trajectories, JointTrajectory, recorder.on_trajectory),
     ):
-        subscribers.append(
-            node.session.declare_subscriber(
-                key,
-                lambda sample, handler=handler, model=model: inbox.put(
-                    functools.partial(record_sample, handler, model, sample.payload.to_bytes(), str(sample.encoding))
-                ),
-            )
-        )
+        node.subscribe(key, model, handler, ordered=True)
+
+    stop = threading.Event()
+
+    def close_lingering_recordings() -> None:
+        while not stop.wait(EXPIRE_PERIOD_S):
+            recorder.expire()
+
+    threading.Thread(target=close_lingering_recordings, name="recorder:expire", daemon=True).start()
     node.log.info("recording jobs to %s", recorder.directory.resolve())
 
     def cleanup() -> None:
-        for subscriber in subscribers:
-            subscriber.undeclare()
+        stop.set()
         shelf_queries.shutdown(wait=True, cancel_futures=True)
-        inbox.put(None)
-        worker.join()
-        recorder.close()
+        node.post(recorder.close)  # after what is queued; the node drains its ordered thread as it closes
 
     return cleanup

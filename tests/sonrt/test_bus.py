@@ -146,3 +146,48 @@ def test_publishers_drop_by_default_and_block_when_lossless(router_endpoint):
         assert done.wait(10) and received == [EchoReply(text="frame")]
     finally:
         node.close()
+
+
+def test_ordered_subscriptions_are_handled_in_arrival_order_off_zenohs_threads(router_endpoint):
+    """Two keys, one ordered thread: each key's messages are handled in the order they were published
+    (Zenoh itself delivers different keys on different threads, so across keys the order is theirs),
+    decoded and handled on the node's own thread; an invalid one is dropped and the rest go on."""
+    import threading as _threading
+    import time as _time
+
+    from schemas.common import StopRequest
+
+    listener = ServiceNode("recorder", session=open_session(connect=[router_endpoint]), cell="test")
+    talker = ServiceNode("executive", session=open_session(connect=[router_endpoint]), cell="test")
+    seen: list[tuple[str, str]] = []
+    arrived = _threading.Condition()
+
+    def handle(message: StopRequest) -> None:
+        with arrived:
+            seen.append((message.reason, _threading.current_thread().name))
+            arrived.notify_all()
+
+    try:
+        for key in ("a", "b"):
+            listener.subscribe(listener.keys.key("test", key), StopRequest, handle, ordered=True)
+        publishers = {key: talker.publisher(talker.keys.key("test", key), lossless=True) for key in ("a", "b")}
+        # A subscription reaches the publisher's side asynchronously, with no event to wait for: probe both
+        # keys until each has come through once (bounded).
+        deadline = _time.monotonic() + 10
+        with arrived:
+            while {"probe a", "probe b"} - {r for r, _ in seen}:
+                assert _time.monotonic() < deadline, "the subscriptions never came through"
+                for key in ("a", "b"):
+                    publishers[key].put(StopRequest(reason=f"probe {key}"))
+                arrived.wait(0.05)
+        talker.session.put(talker.keys.key("test", "a"), b"{not json")
+        for i in range(6):
+            publishers["ab"[i % 2]].put(StopRequest(reason=str(i)))
+        with arrived:
+            assert arrived.wait_for(lambda: sum(not r.startswith("probe") for r, _ in seen) == 6, 10)
+        handled = [r for r, _ in seen if not r.startswith("probe")]
+        assert [r for r in handled if int(r) % 2 == 0] == ["0", "2", "4"] and [r for r in handled if int(r) % 2] == ["1", "3", "5"]
+        assert {name for _, name in seen} == {"recorder:ordered"}
+    finally:
+        talker.close()
+        listener.close()

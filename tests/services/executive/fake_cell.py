@@ -30,6 +30,7 @@ UNREADABLE_CHECK = MountCheck(
 )
 
 THICKNESS = 0.035
+BOOK_SIZE = (THICKNESS, 0.13, 0.2)
 OPEN_WIDTH = 0.08
 SLOTS_PER_ROW = 3
 
@@ -82,6 +83,7 @@ class FakeCell:
     plan_reply: Plan | None = None  # a fixed sorter answer instead of the greedy planner
     anomalies: tuple[str, ...] = ()
     calls: list[str] = field(default_factory=list)
+    obstacles_seen: list[tuple[str, list]] = field(default_factory=list)  # (motion, centers of the books it was told of)
     plans: list[tuple[tuple, tuple]] = field(default_factory=list)
     stops: int = 0
     held: str | None = None
@@ -103,8 +105,9 @@ class FakeCell:
             self.on_call(self, name)
 
     # Cell
-    def view(self, row: int) -> float:
+    def view(self, row: int, obstacles) -> float:
         self._enter(f"view {row}")
+        self.obstacles_seen.append((f"view {row}", [o.center for o in obstacles]))
         return 1.0
 
     def scan(self, rows: Sequence[int]) -> ShelfScan:
@@ -115,6 +118,7 @@ class FakeCell:
         return ShelfScan(
             slots=tuple(self.shelf),
             centroids={k: slot_center(k) for k, s in enumerate(self.shelf) if s is not None},
+            sizes={k: BOOK_SIZE for k, s in enumerate(self.shelf) if s is not None},
             problems=self.anomalies,
             off_shelf=tuple(self.off_shelf),
             mount_check=self.drift_check if self.mount_off else GOOD_CHECK,
@@ -125,10 +129,11 @@ class FakeCell:
         self.plans.append((tuple(current), tuple(target)))
         return self.plan_reply or greedy_plan(current, target)
 
-    def pick(self, slot: int, centroid, item: str, on_grasp) -> GraspResult:
+    def pick(self, slot: int, book, item: str, obstacles, on_grasp) -> GraspResult:
         self._enter(f"pick {slot}")
+        self.obstacles_seen.append((f"pick {slot}", [o.center for o in obstacles]))
         on_grasp()
-        if centroid != slot_center(slot) or self.shelf[slot] is None:
+        if book.center != slot_center(slot) or self.shelf[slot] is None:
             self.width = 0.0
             return GraspResult(width=0.0, holding=False, motion_s=3.5)
         if self.failing_grasps.get(slot, 0) > 0:
@@ -146,8 +151,9 @@ class FakeCell:
             self.lose(service)
         return GraspResult(width=THICKNESS, holding=True, motion_s=3.5)
 
-    def place(self, slot: int, item: str, on_release) -> float:
+    def place(self, slot: int, item: str, size, obstacles, on_release) -> float:
         self._enter(f"place {slot}")
+        self.obstacles_seen.append((f"place {slot}", [o.center for o in obstacles]))
         if self.held is None:
             raise StepFailed("placing with an empty hand")
         if self.stopped_places.get(self.places) == "refused":
@@ -204,13 +210,13 @@ class FakeCell:
         camera = Pose(xyz=(0.35, 0.4, 0.45), rpy=(3.14, 0.0, 0.0))
         return [PlannedView(label=f"view {i}", q=[0.1 * i] * 7, camera=camera) for i in range(count)]
 
-    def move_to(self, q) -> float:
+    def move_to(self, q, obstacles) -> float:
         self._enter("move_to")
         if round(q[0] * 10) in self.views_out_of_reach:
             raise StepFailed("motion: collision: joints: no collision-free motion found", kind="collision")
         return 1.0
 
-    def home(self) -> float:
+    def home(self, obstacles) -> float:
         self._enter("home")
         return 2.0
 

@@ -9,8 +9,8 @@ import itertools
 from schemas.settings import Policy
 from services.executive.job import CalibrationJob, SortJob
 from services.executive.machine import TRANSITIONS
-from tests.services.executive.fake_cell import SLOTS_PER_ROW, THICKNESS, UNREADABLE_CHECK, FakeCell, FakeKeeper
-from tests.services.executive.test_job import BOOKS, HARD_CASE, TARGET, assert_valid_history
+from tests.services.executive.fake_cell import THICKNESS, UNREADABLE_CHECK, FakeCell, FakeKeeper
+from tests.services.executive.test_job import BOOKS, HARD_CASE, SHELF, TARGET, assert_valid_history
 
 
 def ticking():
@@ -23,7 +23,7 @@ def calibration_job(cell: FakeCell, keeper: FakeKeeper, views: int = 18, dry_run
 
 
 def sort_job(cell: FakeCell, keeper: FakeKeeper, policy: Policy = Policy()) -> SortJob:
-    return SortJob("job-1", TARGET, cell, BOOKS, SLOTS_PER_ROW, policy=policy, clock=ticking(), keeper=keeper)
+    return SortJob("job-1", TARGET, cell, BOOKS, SHELF, policy=policy, clock=ticking(), keeper=keeper)
 
 
 def test_a_calibration_job_looks_from_every_view_applies_the_result_and_goes_home():

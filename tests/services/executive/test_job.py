@@ -19,9 +19,11 @@ from services.executive.job import (
     grasp_problem,
     width_problem,
 )
-from tests.services.executive.fake_cell import OPEN_WIDTH, SLOTS_PER_ROW, THICKNESS, FakeCell, greedy_plan
+from sonrt.config import load_cell_config
+from tests.services.executive.fake_cell import BOOK_SIZE, OPEN_WIDTH, THICKNESS, FakeCell, greedy_plan, slot_center
 
-BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=(THICKNESS, 0.13, 0.2)) for c in "RGB"]
+BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=BOOK_SIZE) for c in "RGB"]
+SHELF = load_cell_config().shelf
 TARGET = ["R", "G", "B", None, None, None]
 HARD_CASE = ["G", "B", None, "R", None, None]  # the paper's hard case
 
@@ -33,7 +35,7 @@ def make_job(cell: FakeCell, target=TARGET, policy: Policy = Policy(), listener=
         target,
         cell,
         BOOKS,
-        SLOTS_PER_ROW,
+        SHELF,
         policy=policy,
         listener=listener,
         clock=lambda: float(next(ticks)),
@@ -347,3 +349,19 @@ def test_missing_dependency_before_a_step_pauses_without_calling_it():
     assert record.state == "succeeded"
     assert "wait ['sorter']" in cell.calls
     assert transitions(job)[0] == ("queued", "scanning") and ("scanning", "paused") in transitions(job)
+
+
+def test_every_motion_is_told_of_the_books_the_job_believes_stand_on_the_shelf():
+    """The job keeps the books' positions (motion's obstacles): what the scans saw, less the book in the
+    hand, plus the one set down until a scan shows it."""
+    cell = FakeCell(list(HARD_CASE))  # G, B, _, R: first move B 1 -> 2
+    job = make_job(cell)
+    assert job.run().state == "succeeded"
+    told = dict(cell.obstacles_seen[: next(i for i, (m, _) in enumerate(cell.obstacles_seen) if m.startswith("place")) + 1])
+    first_view = cell.obstacles_seen[0]
+    assert first_view == ("view 0", [])  # nothing seen yet
+    assert told["pick 1"] == [slot_center(0), slot_center(3)]  # not the book it picks
+    assert told["place 2"] == [slot_center(0), slot_center(3)]  # nor the one in the hand
+    after_place = cell.obstacles_seen[cell.obstacles_seen.index(("place 2", told["place 2"])) + 1]
+    placed_center = SHELF.book_center(2, BOOK_SIZE[2])
+    assert after_place[0].startswith("view") and placed_center in after_place[1]  # set down: in the way until a scan

@@ -7,27 +7,13 @@ import time
 
 import pytest
 
-from schemas.perception import Anomaly, Detection, Detections, ScanRequest, ShelfState
+from schemas.perception import Anomaly, PerceivedBook, ScanRequest, ShelfState
 from services.executive.job import DependencyLost
-from services.executive.zenoh_cell import FingerWatch, ZenohCell, nearest_detection, scan_from_state
+from services.executive.zenoh_cell import ZenohCell, scan_from_state
 from sonrt.bus import ServiceNode, open_session
-from sonrt.config import load_cell_config
 
 CELL = "exectest"
 WAIT_S = 10.0
-
-
-def detection(cls: str, position) -> Detection:
-    return Detection(cls=cls, position_base=position, pixel=(1.0, 1.0), area=100, confidence=0.9)
-
-
-def test_nearest_detection_of_the_class():
-    frame = Detections(
-        frame_id=1, sim_time=0.0,
-        detections=[detection("R", (0.5, 0.15, 0.5)), detection("R", (0.5, 0.0, 0.5)), detection("G", (0.5, 0.15, 0.5))],
-    )
-    assert nearest_detection(frame, "R", [0.5, 0.01, 0.5]) == (0.5, 0.0, 0.5)
-    assert nearest_detection(frame, "B", [0.5, 0.0, 0.5]) is None
 
 
 def test_outside_shelf_anomalies_become_books_off_the_shelf():
@@ -39,19 +25,12 @@ def test_outside_shelf_anomalies_become_books_off_the_shelf():
         ],
         rows_scanned=[0, 1],
         ok=False,
+        books=[PerceivedBook(slot=0, cls="R", center=(0.5, 0.15, 0.5), size=(0.035, 0.12, 0.2))],
     )
-    scan = scan_from_state(state, {0: (0.5, 0.15, 0.5)})
+    scan = scan_from_state(state)
     assert scan.off_shelf == ("B",)
     assert scan.problems == ("two_in_slot at slot 4: two books",)
-    assert scan.centroids == {0: (0.5, 0.15, 0.5)}
-
-
-def test_finger_watch_fires_once_when_the_fingers_start_closing_or_opening():
-    closing = FingerWatch(closing=True, callback=lambda: None)
-    # open (0.08), opening a little more, then closing on a 35 mm book
-    assert [closing.update(w) for w in (0.078, 0.08, 0.079, 0.075, 0.05, 0.035)] == [False, False, False, True, False, False]
-    opening = FingerWatch(closing=False, callback=lambda: None)
-    assert [opening.update(w) for w in (0.035, 0.034, 0.036, 0.039, 0.06)] == [False, False, False, True, False]
+    assert scan.centroids == {0: (0.5, 0.15, 0.5)} and scan.sizes == {0: (0.035, 0.12, 0.2)}
 
 
 @pytest.fixture
@@ -69,7 +48,7 @@ def bus(router_endpoint):
 
 @pytest.fixture
 def cell(bus):
-    cell = ZenohCell(bus("executive"), load_cell_config())
+    cell = ZenohCell(bus("executive"))
     yield cell
     cell.close()
 
