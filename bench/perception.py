@@ -58,7 +58,7 @@ def run(settings: SimSettings, layouts: int, fault: SimFault | None = None, time
             truth = sim.truth()
             tracker = ShelfTracker(cell)
             views = []
-            for row, pose in ((0, cell.poses.view_top), (1, cell.poses.view_bottom)):
+            for row, pose in enumerate(cell.poses.views):
                 move_to(sim, pose)
                 frame = sim.capture(CaptureRequest())
                 for _ in range(REPEATS if timed else 1):

@@ -70,7 +70,7 @@ def real_time_factor(capture_every_s: float | None) -> tuple[float, float, int, 
 def capture_latency(n: int = 20) -> dict[str, list[float]]:
     sim = Simulator()
     sim.reset(layout=LAYOUT)
-    ScriptedArm(sim).joint_move(np.array(sim.cell.poses.view_top))
+    ScriptedArm(sim).joint_move(np.array(sim.cell.poses.views[0]))
     sim.capture(CaptureRequest())  # the first one creates the GL context
     out: dict[str, list[float]] = {"rgb+depth": [], "rgb": []}
     for _ in range(n):

@@ -13,6 +13,8 @@ import numpy as np
 from schemas.arm import CaptureRequest
 from schemas.perception import Detection, ShelfState
 from schemas.sim import BookTruth, SimTruth
+from schemas.config import CellConfig
+from services.motion.primitives import Planner
 from services.motion.trajectory import Limits, joint_motion
 from services.perception.pipeline import Perception
 from services.perception.slots import ShelfTracker
@@ -36,12 +38,17 @@ def move_to(sim: Simulator, q, speed_factor: float = 1.0) -> None:
         raise RuntimeError(f"move to {q} failed: {reply.error}")
 
 
+def view_poses(cell: CellConfig) -> list[np.ndarray]:
+    """One view pose per row: the cell config's, or motion's derived ones."""
+    return Planner(cell).view_poses
+
+
 def scan_shelf(sim: Simulator, perception: Perception) -> tuple[ShelfState, list[View]]:
-    """Both rows, as the executive scans them: to each view pose, capture, update that row."""
+    """Every row, as the executive scans them: to each row's view pose, capture, update that row."""
     cell = perception.cell
     tracker = ShelfTracker(cell)
     views = []
-    for row, pose in ((0, cell.poses.view_top), (1, cell.poses.view_bottom)):
+    for row, pose in enumerate(view_poses(cell)):
         move_to(sim, pose)
         frame = sim.capture(CaptureRequest())
         result, scan = perception.process(frame, rows=[row])

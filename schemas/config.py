@@ -161,8 +161,9 @@ class PosesConfig(Strict):
     """Named arm configurations (7 joint angles, rad)."""
 
     home: JointVector
-    view_top: JointVector
-    view_bottom: JointVector
+    views: list[JointVector] | None = Field(
+        None, description="one view pose per shelf row, top row first; default: motion derives them from the shelf (IK)"
+    )
 
 
 class CellConfig(Strict):
@@ -194,4 +195,6 @@ class CellConfig(Strict):
             raise ValueError("book ids must be unique")
         if len(self.default_target) != self.shelf.num_slots:
             raise ValueError(f"default_target has {len(self.default_target)} slots, the shelf {self.shelf.num_slots}")
+        if self.poses.views is not None and len(self.poses.views) != self.shelf.rows:
+            raise ValueError(f"poses.views has {len(self.poses.views)} view poses for {self.shelf.rows} rows")
         return self

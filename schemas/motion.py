@@ -18,7 +18,7 @@ from schemas.common import Finite, FiniteVec3, Message
 
 Vec3 = FiniteVec3
 Size3 = tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...]
-Primitive = Literal["home", "view_top", "view_bottom", "pick", "place", "joints"]
+Primitive = Literal["home", "view", "pick", "place", "joints"]
 Strategy = Literal["direct", "via_home"]
 
 
@@ -33,6 +33,7 @@ class MotionRequest(Message):
     primitive: Primitive
     centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
     slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
+    row: int | None = Field(None, ge=0, description="view: the shelf row to look at (0 = top)")
     q_goal: list[Finite] | None = Field(None, description="joints: the configuration to move to (collision-checked, as every motion)")
     book_size: Size3 | None = Field(None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size")
     holding: bool = Field(False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too")
@@ -47,6 +48,8 @@ class MotionRequest(Message):
             raise ValueError("a pick needs the perceived 'centroid' of the book")
         if self.primitive == "place" and self.slot is None:
             raise ValueError("a place needs the target 'slot'")
+        if self.primitive == "view" and self.row is None:
+            raise ValueError("a view needs the shelf 'row' to look at")
         if self.primitive == "joints" and self.q_goal is None:
             raise ValueError("a joints motion needs 'q_goal'")
         for name in ("q_start", "q_goal"):

@@ -50,7 +50,6 @@ GRIPPER_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 2.0
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
-VIEW_PRIMITIVES = ("view_top", "view_bottom")  # one view pose per shelf row, as in the paper
 
 
 def final_q(reply: MotionExecuteReply) -> list[float] | None:
@@ -216,10 +215,8 @@ class ZenohCell:
         return self._execute(request, watch)
 
     def view(self, row: int, obstacles: Sequence[Obstacle]) -> float:
-        if not 0 <= row < len(VIEW_PRIMITIVES):
-            raise StepFailed(f"motion has view poses for {len(VIEW_PRIMITIVES)} rows, not row {row}", "invalid_request")
         # The job never looks with a book in the hand (it would fill the camera's view): views go empty-handed.
-        return self._motion(VIEW_PRIMITIVES[row], obstacles).executed_duration_s
+        return self._motion("view", obstacles, row=row).executed_duration_s
 
     def pick(self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]) -> GraspResult:
         watch = FingerWatch(closing=True, callback=on_grasp)

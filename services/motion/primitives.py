@@ -26,6 +26,7 @@ from services.motion.cartesian import straight_line
 from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, fixture_boxes
 from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
+from services.motion.views import derive_view_poses
 from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
@@ -93,6 +94,9 @@ class Planner:
         self.shelf = cell.shelf
         self.home = np.array(cell.poses.home)
         self.open_arm = arm_with_fingers(GRIPPER_MAX_WIDTH)
+        listed = cell.poses.views
+        # One view pose per row: the config's, else derived from the shelf
+        self.view_poses = [np.array(q) for q in listed] if listed is not None else derive_view_poses(cell, self.open_arm, self._scene({}))
         self.seed = seed
 
     # building blocks
@@ -130,7 +134,7 @@ class Planner:
             pass
         rng = self._rng()
         middle = (q_from + q_to) / 2
-        vias = [np.array(self.cell.poses.view_top), np.array(self.cell.poses.view_bottom), self.home]
+        vias = [*self.view_poses, self.home]
         spread, count = self.settings.detour_spread_rad, self.settings.detour_candidates
         vias += [np.clip(middle + rng.normal(0.0, spread, 7), Q_MIN, Q_MAX) for _ in range(count)]
         vias.sort(key=lambda v: float(np.linalg.norm(v - q_from) + np.linalg.norm(q_to - v)))
@@ -190,7 +194,7 @@ class Planner:
             if np.any(q_goal < Q_MIN) or np.any(q_goal > Q_MAX):
                 raise ValueError(f"goal configuration {np.round(q_goal, 4).tolist()} is outside the joint limits")
             return self.move_to(q_start, q_goal, books, held=held, label="joints", **options)
-        return self.view(q_start, "top" if request.primitive == "view_top" else "bottom", books, held=held, **options)
+        return self.view(q_start, request.row, books, held=held, **options)
 
     def calibration_views(
         self, count: int, mount_from_camera: pin.SE3, mount_frame: str, q_start: np.ndarray
@@ -236,14 +240,15 @@ class Planner:
     def view(
         self,
         q_start: np.ndarray,
-        row: Literal["top", "bottom"],
+        row: int,
         books,
         *,
         held: BookBox | None = None,
         speed_factor: float = DEFAULT_SPEED_FACTOR,
     ) -> MotionPlan:
-        goal = self.cell.poses.view_top if row == "top" else self.cell.poses.view_bottom
-        return self.move_to(q_start, np.array(goal), books, held=held, speed_factor=speed_factor, label=f"view_{row}")
+        if not 0 <= row < len(self.view_poses):
+            raise ValueError(f"row {row} outside 0..{len(self.view_poses) - 1}")
+        return self.move_to(q_start, self.view_poses[row], books, held=held, speed_factor=speed_factor, label=f"view row {row}")
 
     def pick(
         self,

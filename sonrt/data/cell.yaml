@@ -35,8 +35,9 @@ camera:   # RealSense D415-like color stream at 640x480
   depth_max: 3.0
 poses:
   home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
-  view_top: [0.0, -1.189, 0.0, -1.826, 0.0, 2.033, 0.785]      # camera 0.55 m from the top row, 10 deg down
-  view_bottom: [0.0, -1.096, 0.0, -1.852, 0.0, 1.716, 0.785]   # camera 0.55 m from the bottom row, 35 deg down
+  views:   # one per row, top first (without them motion derives them from the shelf)
+    - [0.0, -1.189, 0.0, -1.826, 0.0, 2.033, 0.785]   # camera 0.55 m from the top row, 10 deg down
+    - [0.0, -1.096, 0.0, -1.852, 0.0, 1.716, 0.785]   # camera 0.55 m from the bottom row, 35 deg down
 calibration_board:   # ChArUco, lying face up on the table left of the shelf, clear of every pick and place
   dictionary: DICT_5X5_100
   squares: [7, 5]

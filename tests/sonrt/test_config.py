@@ -37,3 +37,14 @@ def test_invalid_configs_are_refused(tmp_path, edit, words):
 def test_the_cell_id_comes_from_the_environment(monkeypatch):
     monkeypatch.setenv("SONRT_CELL", "cell7")
     assert cell_id() == "cell7" and cell_keys().arm_state == "sonrt/cell7/sim_arm/state"
+
+def test_view_poses_are_one_per_row_or_none(tmp_path):
+    data = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text())
+    data["poses"]["views"] = data["poses"]["views"][:1]
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValidationError, match="1 view poses for 2 rows"):
+        load_cell_config(path)
+    del data["poses"]["views"]  # motion derives them
+    path.write_text(yaml.safe_dump(data))
+    assert load_cell_config(path).poses.views is None

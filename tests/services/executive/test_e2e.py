@@ -19,7 +19,6 @@ import pytest
 
 from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
-from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from sonrt.client import job, job_events
 from services.motion.grasps import FRONT_CLEARANCE
@@ -39,7 +38,7 @@ JOB_TIMEOUT_S = 600.0
 
 class Cell:
     def __init__(self, api: httpx.Client, node: ServiceNode):
-        self.api, self.node, self.keys = api, node, Keys(CELL)
+        self.api, self.node, self.keys = api, node, node.keys
 
     def sim(self, key: str, message, reply):
         return request(self.node.session, key, message, reply, timeout_s=30.0)

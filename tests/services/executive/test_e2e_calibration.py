@@ -30,7 +30,6 @@ class CalibratingCell(Cell):
     def __init__(self, api, node, env):
         super().__init__(api, node)
         self.env = env
-        self.keys = type(self.keys)(CELL)
 
     def fault(self, **fields) -> FaultReply:
         return self.sim(self.keys.sim_fault, SimFault(**fields), FaultReply)

@@ -89,7 +89,7 @@ def test_placing_into_an_occupied_slot_is_a_collision(planner):
 
 
 def test_view_poses_come_from_the_config(planner):
-    for row, goal in (("top", CELL.poses.view_top), ("bottom", CELL.poses.view_bottom)):
+    for row, goal in enumerate(CELL.poses.views):
         plan = planner.view(HOME, row, {})
         np.testing.assert_allclose(plan.end, goal, atol=1e-9)
         assert_executable(plan, HOME, 0.5)
@@ -99,7 +99,7 @@ def test_after_a_failed_grasp_the_hand_backs_straight_out_of_the_shelf(planner):
     """From the grasp configuration (fingers around where the book was), a view first retreats along -x."""
     pick = planner.pick(HOME, slot_center(CELL.shelf, 4, BOOK), BOOK, {})
     at_grasp = pick.steps[1].trajectory.end
-    plan = planner.view(at_grasp, "top", neighbours(3, 5))
+    plan = planner.view(at_grasp, 0, neighbours(3, 5))
     assert plan.checks[0].startswith("back out of the shelf")
     path = tool_positions(planner.open_arm, plan.trajectories[0].q)
     out = int(np.argmax(path[:, 0] <= CELL.shelf.front_x - FRONT_CLEARANCE + 1e-6))  # first sample clear of the shelf
@@ -115,7 +115,7 @@ def test_a_view_with_a_book_in_hand_backs_the_book_out_of_the_shelf_first(planne
     place = planner.place(HOME, 4, BOOK, {})
     inserting = place.steps[0].trajectory
     stopped_at = inserting.q[int(0.9 * len(inserting.q))]  # most of the way in
-    request = MotionRequest(primitive="view_top", holding=True, book_size=(BOOK.thickness, BOOK.depth, BOOK.height))
+    request = MotionRequest(primitive="view", row=0, holding=True, book_size=(BOOK.thickness, BOOK.depth, BOOK.height))
     plan = planner.plan(request, stopped_at)
     assert plan.checks[0].startswith("back out of the shelf")
     path = tool_positions(planner.open_arm, plan.trajectories[0].q)

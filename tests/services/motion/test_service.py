@@ -32,7 +32,7 @@ def center(slot):
 
 
 def test_plan_only_returns_checked_trajectories(session):
-    plan = request(session, KEYS.motion_plan, MotionRequest(primitive="view_top"), MotionPlanReply, timeout_s=30)
+    plan = request(session, KEYS.motion_plan, MotionRequest(primitive="view", row=0), MotionPlanReply, timeout_s=30)
     assert plan.duration_s > 0 and plan.steps[0].trajectory is not None
     assert plan.checks and all("collision-free" in c for c in plan.checks)
 

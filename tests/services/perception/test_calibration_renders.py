@@ -63,7 +63,7 @@ def test_the_board_is_found_where_truth_says_in_every_planned_view(sim, planner,
 
 def test_a_frame_without_the_board_says_so(sim, planner, cell):
     sim.reset(seed=1)
-    move(sim, planner, cell.poses.view_top)
+    move(sim, planner, cell.poses.views[0])
     observation = observe_board(sim.capture(CaptureRequest(depth=False)), cell.calibration_board)
     assert observation.camera_from_board is None and observation.corner_ids == []
     assert "no ChArUco corner" in observation.problem

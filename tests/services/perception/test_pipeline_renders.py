@@ -12,6 +12,7 @@ from schemas.settings import SimSettings
 from schemas.sim import SimFault
 from lab.scanning import localization_errors, scan_shelf
 from sonrt.camera import CameraPose, mount_transform
+from sonrt.config import load_cell_config
 from services.perception.pipeline import Perception
 from services.sim_arm.simulator import Simulator
 
@@ -122,3 +123,17 @@ def test_a_book_of_no_known_color_is_seen_in_depth_and_reported(cell, perception
     assert state.slots == [None, "R", None, None, "G", "B"]
     assert [(a.kind, a.slot) for a in state.anomalies] == [("unknown_occupied", 0)]
     assert not state.ok
+
+
+def test_a_three_row_shelf_is_read_row_by_row(colors):
+    """Rows are real: the sim builds a third row, motion's derived view poses look at each, perception reads them."""
+    three = load_cell_config("tests/data/three_rows.yaml")
+    sim = Simulator(three, SimSettings(noise_seed=4))
+    try:
+        for seed in (1, 5, 8):
+            layout = sim.reset(seed=seed)
+            state, _ = scan_shelf(sim, Perception(three, colors))
+            assert state.rows_scanned == [0, 1, 2] and state.ok, state.anomalies
+            assert state.slots == layout and len(state.books) == 3
+    finally:
+        sim.close()

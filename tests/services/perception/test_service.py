@@ -66,10 +66,10 @@ def test_a_two_view_scan_gives_the_layout_and_publishes_detections(session):
         ),
     ]
     try:
-        move_arm(session, cell.poses.view_top)
+        move_arm(session, cell.poses.views[0])
         half = request(session, KEYS.perception_scan, ScanRequest(rows=[0]), ShelfState, timeout_s=20)
         assert half.slots[:3] == layout[:3] and half.rows_scanned == [0] and not half.ok
-        move_arm(session, cell.poses.view_bottom)
+        move_arm(session, cell.poses.views[1])
         state = request(session, KEYS.perception_scan, ScanRequest(rows=[1]), ShelfState, timeout_s=20)
     finally:
         for subscriber in subscribers:

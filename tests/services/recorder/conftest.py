@@ -62,7 +62,7 @@ def scanned(cell) -> ScannedJob:
     try:
         sim.reset(layout=LAYOUT)
         sim.add_step_listener(lambda: job.states.append(sim.arm_state()), 0.01)
-        for row, pose in ((0, cell.poses.view_top), (1, cell.poses.view_bottom)):
+        for row, pose in enumerate(cell.poses.views):
             motion = joint_motion([np.array(sim.arm_state().q), np.array(pose)], Limits.official()).to_message()
             job.trajectories.append(motion)
             assert sim.execute(motion).ok

@@ -16,7 +16,6 @@ from sonrt.robot_model import load_arm_model
 from tests.services.sim_arm.scripted import ScriptedArm
 
 LAYOUT = ["R", None, "B", "G", None, None]
-VIEWS = {0: "view_top", 1: "view_bottom"}
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +65,7 @@ def _nearest_class(sim: Simulator, color: np.ndarray) -> str:
 
 def _capture_row(sim: Simulator, row: int) -> CameraFrame:
     sim.reset(layout=LAYOUT)
-    ScriptedArm(sim).joint_move(np.array(getattr(sim.cell.poses, VIEWS[row])))
+    ScriptedArm(sim).joint_move(np.array(sim.cell.poses.views[row]))
     return sim.capture(CaptureRequest(depth=True))
 
 
@@ -126,7 +125,7 @@ def test_depth_noise_and_holes_are_applied_when_configured() -> None:
         frames = []
         for s in (noisy, clean):
             s.reset(layout=LAYOUT)
-            ScriptedArm(s).joint_move(np.array(s.cell.poses.view_top))
+            ScriptedArm(s).joint_move(np.array(s.cell.poses.views[0]))
             frames.append(_images(s.capture(CaptureRequest()))[1])
         d_noisy, d_clean = frames
         valid = (d_noisy > 0) & (d_clean > 0)
