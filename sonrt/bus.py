@@ -142,8 +142,10 @@ class ServiceNode:
         self._inbox_lock = threading.Lock()
 
     # serving
-    def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel]) -> None:
-        worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}:{key.rsplit('/', 1)[-1]}")
+    def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel], workers: int = 1) -> None:
+        """Serve `key`; requests are handled one at a time in arrival order (`workers` at a time: a handler
+        that refuses work while it is busy needs a second worker to answer the refusal at once)."""
+        worker = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{key.rsplit('/', 1)[-1]}")
         self._workers.append(worker)
 
         def on_query(query: zenoh.Query) -> None:
@@ -285,20 +287,31 @@ class Liveliness:
 
     `changed` is notified on every change; give a condition of your own to be woken with your other waits."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, changed: threading.Condition | None = None):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        changed: threading.Condition | None = None,
+        on_gone: Callable[[str], None] | None = None,
+    ):
         self.changed = changed or threading.Condition()
+        self._on_gone = on_gone  # called (on Zenoh's thread) with the name of a service whose token went
         self._names: set[str] = set()
         self._subscriber = session.liveliness().declare_subscriber(keys.alive_any, self._on_token, history=True)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).split("/")[-2]
+        gone = False
         with self.changed:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._names.add(name)
             elif name in self._names:
                 self._names.discard(name)
                 log.warning("%s's liveliness token is gone", name)
+                gone = True
             self.changed.notify_all()
+        if gone and self._on_gone is not None:
+            self._on_gone(name)
 
     @property
     def names(self) -> set[str]:

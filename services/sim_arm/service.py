@@ -1,9 +1,11 @@
-"""sim_arm on the bus: the robot's interface (state, execute, gripper, camera) and the sim's own (reset,
-truth, disturb, fault).
+"""sim_arm on the bus: the robot's interface (docs/arm-contract.md: state, execute, stop, gripper,
+camera) and, apart from it, the sim's own (reset, truth, disturb, fault).
 
 One physics thread owns the simulator. Queryable handlers hand their work to it and wait, so requests
 never mutate the simulation concurrently; between requests the thread lets sim time pass at the wall
-clock's pace, and arm state is published from inside the physics loop at 100 Hz of sim time.
+clock's pace, and arm state is published from inside the physics loop at 100 Hz of sim time. A second
+trajectory while one runs is refused (busy). The watchdog: when the service that commands trajectories
+(motion) loses its liveliness token mid-trajectory, the arm stops where it is.
 """
 
 from __future__ import annotations
@@ -19,9 +21,10 @@ from schemas.common import StopReply, StopRequest
 from schemas.settings import SimSettings
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruthRequest
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
-from sonrt.bus import ServiceError
+from sonrt.bus import Liveliness, ServiceError
 
 STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
+COMMANDER = "motion"  # the service that sends trajectories: the watchdog stops the arm when it goes
 IDLE_SLICE_S = 0.02  # wall time the idle loop waits for work before it advances physics
 T = TypeVar("T")
 
@@ -82,7 +85,21 @@ def setup(node) -> Callable[[], None]:
 
         return handler
 
-    node.queryable(keys.arm_execute, JointTrajectory, on_physics(sim.execute))
+    execute = on_physics(sim.execute)
+
+    def execute_one_at_a_time(trajectory: JointTrajectory):
+        if not executing.acquire(blocking=False):
+            raise ServiceError("busy", "a trajectory is running: stop it first, or wait for its reply")
+        try:
+            return execute(trajectory)
+        finally:
+            executing.release()
+
+    executing = threading.Lock()
+    node.queryable(keys.arm_execute, JointTrajectory, execute_one_at_a_time, workers=2)  # the second answers "busy"
+    watchdog = Liveliness(
+        node.session, keys, on_gone=lambda name: name == COMMANDER and sim.request_stop(f"{COMMANDER} is gone (watchdog)")
+    )
     # Not through the physics thread: that one is busy running the trajectory to be stopped.
     node.queryable(keys.arm_stop, StopRequest, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
     node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
@@ -108,6 +125,7 @@ def setup(node) -> Callable[[], None]:
     node.queryable(keys.sim_fault, SimFault, on_physics(inject))
 
     def cleanup() -> None:
+        watchdog.close()
         physics.call(sim.close)  # the renderer's GL context is current on the physics thread only
         physics.stop()
 
