@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 
 from schemas.common import parse_shelf, shelf_text
 from schemas.sorter import PlanRequest
-from services.sorter import planner
+from services.sorter.bounds import Spec
 from services.sorter.geometry import default_slot_positions, distance_matrix, travel
+from services.sorter.shortest import moves_any_target, moves_fixed_target
 from services.sorter.planner import (
     infeasibility,
     lower_bound,
@@ -209,15 +210,15 @@ def test_moves_of_shortest_plans_are_exactly_those_of_bfs(items, n):
     states = orbit(list(items), n)
     for target in targets_for(items, n)[:5]:
         dist = distances_to_goal(states, target)
-        spec = planner._Spec(states[0], target)
-        generic = planner._moves_any_target(spec)
+        spec = Spec(states[0], target)
+        generic = moves_any_target(spec)
         for state in states:
             if state not in dist:
                 continue
             expected = shortest_plan_moves(state, dist)
             assert set(generic(state)) == expected, (state, target)
             if ANY not in target:
-                assert set(planner._moves_fixed_target(state, target)) == expected, (state, target)
+                assert set(moves_fixed_target(state, target)) == expected, (state, target)
 
 
 @pytest.mark.parametrize("pilots", [1, 3])

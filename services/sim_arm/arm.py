@@ -1,0 +1,239 @@
+"""The arm: trajectories checked against the limits and run on the position servos, the collision reflex,
+and stop requests. A mixin of `Simulator` (it uses the model, the data and the index arrays the
+simulator builds)."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from schemas.arm import Contact, ExecuteReply, JointTrajectory
+from services.sim_arm.errors import SimError
+from sonrt.robot_model import ARM_JOINTS, Q_MAX, Q_MIN, V_MAX
+
+# A trajectory whose first sample is at t=0 must start where the arm is.
+START_TOLERANCE = 0.05  # rad
+LIMIT_TOLERANCE = 1e-6  # rad, for limits met exactly by a planner
+VELOCITY_TOLERANCE = 1.01  # relative: rounding of a planner that samples at its velocity limit
+SETTLE_MAX_S = 0.5  # after the last sample the servos get this long to come to rest
+SETTLE_SPEED = 0.01  # rad/s, "at rest"
+# The collision reflex: the arm stops where it is once a joint lags its command by this much, as a
+# Panda stops when the external torque passes its threshold (the stiff servos' lag is that torque).
+# Free motion, carrying a book included, lags at most 0.003 rad; a held book pushing into another
+# lags 0.07-0.26 rad before it would have reached its goal.
+REFLEX_TRACKING_ERROR = 0.02  # rad
+REFLEX_HOLD_S = 0.2  # the arm holds still this long after a reflex stop before it reports
+# A held book is carried clear of everything, so a sideways push on it (a Panda's Cartesian collision
+# threshold on the hand) means it has met something: stop before shoving it along. Below a standing
+# book's sliding friction on its board (0.6 * 0.35 kg * g = 2 N); the board's support at the start of
+# a lift pushes up, not sideways, and does not count.
+REFLEX_HELD_PUSH_N = 1.0
+
+
+class ArmMotion:
+    def request_stop(self, reason: str) -> bool:
+        """Stop the trajectory in flight (thread-safe); False when none is running."""
+        if not self._executing:
+            return False
+        self._stop_requested = reason
+        return True
+
+    def execute(self, traj: JointTrajectory) -> ExecuteReply:
+        self._stop_requested = None  # a stop asked for before this trajectory began is not for it
+        self._executing = True
+        try:
+            return self._execute(traj)
+        finally:
+            self._executing = False
+
+    def _execute(self, traj: JointTrajectory) -> ExecuteReply:
+        q_now = self._arm_q()
+        try:
+            times, q_samples, dq_samples = self._checked_samples(traj, q_now)
+        except SimError as exc:
+            return self._execute_reply(False, 0.0, 0.0, [], str(exc))
+        held = self.held_book() if traj.grasped_book_allowed else None
+        held_geom = self._book_geom[held] if held is not None else None
+        contacts: dict[tuple[str, str], Contact] = {}
+        dt = self.model.opt.timestep
+        start = self.sim_time
+        max_error = 0.0
+        step_times = np.minimum(np.arange(1, int(math.ceil(times[-1] / dt)) + 1) * dt, times[-1])
+        q_des, dq_des = _interpolate(times, q_samples, dq_samples, step_times)
+        targets = q_des + self._feedforward * dq_des
+        for k in range(len(step_times)):
+            self.data.ctrl[self._arm_act] = targets[k]
+            self.step()
+            lag = np.abs(q_des[k] - self.data.qpos[self._arm_qpos])
+            max_error = max(max_error, float(np.max(lag)))
+            self._record_contacts(contacts, held)
+            self._advance_slip()
+            push = self._held_push(held_geom) if held_geom is not None else 0.0
+            if max_error > REFLEX_TRACKING_ERROR or push > REFLEX_HELD_PUSH_N or self._stop_requested is not None:
+                return self._reflex_stop(start, step_times[k], lag, push, contacts, held)
+        final = q_samples[-1]
+        self.data.ctrl[self._arm_act] = final
+        settle_deadline = self.sim_time + SETTLE_MAX_S
+        while self.sim_time < settle_deadline and np.max(np.abs(self.data.qvel[self._arm_qvel])) > SETTLE_SPEED:
+            self.step()
+            self._record_contacts(contacts, held)
+            self._advance_slip()
+        return self._execute_reply(True, self.sim_time - start, max_error, list(contacts.values()), None)
+
+    def _held_push(self, geom: int) -> float:
+        """The largest horizontal normal force [N] on the held book from anything but the robot: being
+        pushed against something. Friction is left out: a book dragged along its board is not a collision."""
+        ncon = self.data.ncon
+        pairs = self.data.contact.geom[:ncon]
+        mine = (pairs[:, 0] == geom) | (pairs[:, 1] == geom)
+        others = np.where(pairs[:, 0] == geom, pairs[:, 1], pairs[:, 0])
+        strongest = 0.0
+        for i in np.flatnonzero(mine & ~self._robot_geom[others]):
+            mujoco.mj_contactForce(self.model, self.data, int(i), self._wrench)
+            normal = self.data.contact.frame[i][:3]  # the contact frame's first axis, in world coordinates
+            strongest = max(strongest, abs(float(self._wrench[0])) * float(np.hypot(normal[0], normal[1])))
+        return strongest
+
+    def _reflex_stop(
+        self,
+        start: float,
+        t: float,
+        lag: np.ndarray,
+        push: float,
+        contacts: dict[tuple[str, str], Contact],
+        held: str | None,
+    ) -> ExecuteReply:
+        """Stop where the arm is and hold there: the rest of the trajectory is dropped. The reply says why:
+        the collision reflex (a joint's lag, a push on the held book) or a stop request."""
+        joint = int(np.argmax(lag))
+        if push > REFLEX_HELD_PUSH_N:
+            cause = f"stopped by the collision reflex at t={t:.2f}s: the held book was pushed sideways with {push:.1f} N (limit {REFLEX_HELD_PUSH_N:g} N)"
+        elif lag[joint] > REFLEX_TRACKING_ERROR:
+            cause = f"stopped by the collision reflex at t={t:.2f}s: {ARM_JOINTS[joint]} lagged its command by {lag[joint]:.3f} rad (limit {REFLEX_TRACKING_ERROR:g})"
+        else:
+            cause = f"stopped on request at t={t:.2f}s: {self._stop_requested}"
+        self.data.ctrl[self._arm_act] = self._arm_q()
+        for _ in range(self._steps(REFLEX_HOLD_S)):
+            self.step()
+            self._record_contacts(contacts, held)
+            self._advance_slip()
+        touched = [f"{c.robot_part}-{c.other}" for c in contacts.values()]
+        if held is not None:
+            touched += [
+                f"{held} (held)-{self._geom_label(g)}" for g in self._touching(self._book_geom[held]) if not self._robot_geom[g]
+            ]
+        touched = ", ".join(dict.fromkeys(touched))
+        message = f"{cause}{'; touching: ' + touched if touched else ''}"
+        return self._execute_reply(False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message, stopped=True)
+
+    def _touching(self, geom: int) -> list[int]:
+        """The geoms `geom` is in contact with now."""
+        return [int(b if a == geom else a) for a, b in self.data.contact.geom[: self.data.ncon] if geom in (a, b)]
+
+    def _geom_label(self, geom: int) -> str:
+        """A book by its id, a robot geom by its body, anything else by its geom name."""
+        if geom in self._geom_book:
+            return self._geom_book[geom]
+        if self._robot_geom[geom]:
+            return self._body_names[self.model.geom_bodyid[geom]]
+        return self._geom_names[geom] or f"geom{geom}"
+
+    def _execute_reply(
+        self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None, stopped: bool = False
+    ) -> ExecuteReply:
+        return ExecuteReply(
+            ok=ok,
+            duration_s=duration,
+            max_tracking_error=error,
+            final_q=self._arm_q().tolist(),
+            contacts=contacts,
+            stopped=stopped,
+            error=message,
+        )
+
+    def _checked_samples(
+        self, traj: JointTrajectory, q_now: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        times = np.array([s.t for s in traj.samples])
+        q = np.array([s.q for s in traj.samples])
+        has_dq = all(s.dq is not None for s in traj.samples)
+        dq = np.array([s.dq for s in traj.samples]) if has_dq else None
+        if not np.all(np.isfinite(q)) or (dq is not None and not np.all(np.isfinite(dq))):
+            raise SimError("trajectory has non-finite values")
+        low, high = q < Q_MIN - LIMIT_TOLERANCE, q > Q_MAX + LIMIT_TOLERANCE
+        if low.any() or high.any():
+            i, j = np.argwhere(low | high)[0]
+            raise SimError(
+                f"sample {i} (t={times[i]:.3f}s): {ARM_JOINTS[j]} = {q[i, j]:.4f} rad is outside its limits "
+                f"[{Q_MIN[j]:.4f}, {Q_MAX[j]:.4f}]"
+            )
+        if dq is not None:
+            fast = np.abs(dq) > V_MAX * VELOCITY_TOLERANCE
+            if fast.any():
+                i, j = np.argwhere(fast)[0]
+                raise SimError(
+                    f"sample {i} (t={times[i]:.3f}s): {ARM_JOINTS[j]} velocity {dq[i, j]:.3f} rad/s exceeds "
+                    f"its limit {V_MAX[j]:.3f}"
+                )
+        if times[0] > 0:  # the arm moves from where it is to the first sample
+            times = np.concatenate([[0.0], times])
+            q = np.vstack([q_now, q])
+            if dq is not None:
+                dq = np.vstack([np.zeros(7), dq])
+        else:
+            gap = np.abs(q[0] - q_now)
+            if gap.max() > START_TOLERANCE:
+                j = int(np.argmax(gap))
+                raise SimError(
+                    f"trajectory starts {gap[j]:.3f} rad from the arm's position at {ARM_JOINTS[j]} "
+                    f"(tolerance {START_TOLERANCE}); start at the current state or give the first sample t > 0"
+                )
+        if len(times) > 1:
+            speed = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+            fast = speed > V_MAX * VELOCITY_TOLERANCE
+            if fast.any():
+                i, j = np.argwhere(fast)[0]
+                raise SimError(
+                    f"between t={times[i]:.3f}s and t={times[i + 1]:.3f}s {ARM_JOINTS[j]} moves at "
+                    f"{speed[i, j]:.3f} rad/s, over its limit {V_MAX[j]:.3f}"
+                )
+        return times, q, dq
+
+    def _record_contacts(self, contacts: dict[tuple[str, str], Contact], held: str | None) -> None:
+        ncon = self.data.ncon
+        if ncon == 0:
+            return
+        pairs = self.data.contact.geom[:ncon]
+        hits = self._reportable[pairs[:, 0], pairs[:, 1]]
+        if not hits.any():  # the common case, checked every step: keep it to one lookup
+            return
+        for g1, g2 in pairs[hits]:
+            part, other = (g1, g2) if self._robot_geom[g1] else (g2, g1)
+            if held is not None and self._geom_book.get(other) == held:
+                continue  # the book the hand holds
+            other_name = self._geom_book.get(other) or self._geom_names[other]
+            key = (self._body_names[self.model.geom_bodyid[part]], other_name)
+            if key not in contacts:
+                contacts[key] = Contact(robot_part=key[0], other=key[1], sim_time=self.sim_time)
+
+
+def _interpolate(
+    times: np.ndarray, q: np.ndarray, dq: np.ndarray | None, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Desired positions and velocities (len(t) x 7) at the times `t`: cubic Hermite when the samples
+    carry velocities, else linear."""
+    if len(times) == 1:
+        return np.repeat(q[:1], len(t), axis=0), np.zeros((len(t), q.shape[1]))
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    h = (times[i + 1] - times[i])[:, None]
+    s = (t - times[i])[:, None]
+    s = s / h
+    q0, q1 = q[i], q[i + 1]
+    if dq is None:
+        return q0 + s * (q1 - q0), (q1 - q0) / h
+    v0, v1 = dq[i] * h, dq[i + 1] * h
+    pos = (2 * s**3 - 3 * s**2 + 1) * q0 + (s**3 - 2 * s**2 + s) * v0 + (-2 * s**3 + 3 * s**2) * q1 + (s**3 - s**2) * v1
+    vel = ((6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * v0 + (-6 * s**2 + 6 * s) * q1 + (3 * s**2 - 2 * s) * v1) / h
+    return pos, vel
