@@ -20,7 +20,10 @@ from schemas.common import shelf_text
 from schemas.calibration import CalibrationStatus
 from services.executive.calibration_keeper import CalibrationKeeper
 from schemas.settings import Policy
-from services.executive.job import CalibrationJob, Cell, DependencyLost, Job, ShelfScan, SortJob, StepFailed
+from services.executive.calibration_job import CalibrationJob
+from services.executive.cell import Cell, DependencyLost, ShelfScan, StepFailed
+from services.executive.job import Job
+from services.executive.sort_job import SortJob
 
 log = logging.getLogger("sonrt.executive")
 

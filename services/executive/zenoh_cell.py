@@ -25,13 +25,13 @@ from schemas.calibration import (
     CalibrationViewsRequest,
     PlannedView,
 )
-from schemas.common import StopReply, StopRequest, Token
+from schemas.common import StopReply, StopRequest, Token, Vec3
 from schemas.executive import TargetToken
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
 from services.executive.fingers import FingerWatch
-from services.executive.job import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed, Vec3
+from services.executive.cell import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed
 from sonrt.bus import Liveliness, RequestFailed, ServiceNode
 from sonrt.robot_model import GRIPPER_MAX_WIDTH
 

@@ -14,7 +14,7 @@ from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraC
 from schemas.common import Pose
 from schemas.perception import MountCheck
 from schemas.sorter import ANY, Move
-from services.executive.job import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed
+from services.executive.cell import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed
 
 NOMINAL_MOUNT = Pose(xyz=(0.05, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708))
 GOOD_CHECK = MountCheck(

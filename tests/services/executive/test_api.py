@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from services.executive.api import create_app
-from services.executive.job import DependencyLost
+from services.executive.cell import DependencyLost
 from services.executive.runner import JobRunner
 from services.executive.store import JobStore
 from sonrt.config import load_cell_config

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from schemas.perception import Anomaly, PerceivedBook, ScanRequest, ShelfState
-from services.executive.job import DependencyLost
+from services.executive.cell import DependencyLost
 from services.executive.zenoh_cell import ZenohCell, scan_from_state
 from sonrt.bus import ServiceNode, open_session
 

@@ -10,17 +10,10 @@ import pytest
 from schemas.config import BookConfig
 from schemas.settings import Policy
 from schemas.sorter import apply_move, matches_target
-from services.executive.job import (
-    GraspResult,
-    StepFailed,
-    Plan,
-    SortJob,
-    book_thicknesses,
-    grasp_problem,
-    width_problem,
-)
+from services.executive.cell import Plan, StepFailed
+from services.executive.sort_job import SortJob
 from sonrt.config import load_cell_config
-from tests.services.executive.fake_cell import BOOK_SIZE, OPEN_WIDTH, THICKNESS, FakeCell, greedy_plan, slot_center
+from tests.services.executive.fake_cell import BOOK_SIZE, FakeCell, greedy_plan, slot_center
 
 BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=BOOK_SIZE) for c in "RGB"]
 SHELF = load_cell_config().shelf
@@ -53,34 +46,6 @@ def assert_valid_history(job: SortJob) -> None:
     for src, dst in transitions(job):
         assert dst in job.machine.transitions[src], f"{src} -> {dst}"
     assert events[-1].to_phase == job.record.state
-
-
-# pure checks
-
-
-def test_width_problem_tells_closed_open_and_wrong_widths_apart():
-    assert width_problem(0.034, [0.035], 0.006) is None
-    assert "no book between them" in width_problem(0.001, [0.035], 0.006)
-    assert "stayed open" in width_problem(0.08, [0.035], 0.006)
-    assert "matches no book" in width_problem(0.040, [0.03, 0.05], 0.006)
-
-
-def test_grasp_problem_needs_the_book_still_held_after_the_lift():
-    assert grasp_problem(GraspResult(THICKNESS, True, 1.0), [THICKNESS], 0.006) is None
-    assert "closed on nothing" in grasp_problem(GraspResult(THICKNESS, False, 1.0), [THICKNESS], 0.006)
-    assert "after the lift the fingers closed" in grasp_problem(GraspResult(0.0, True, 1.0), [THICKNESS], 0.006)
-
-
-def test_a_pick_stopped_part_way_is_judged_by_the_width_alone():
-    stopped = "stopped by the collision reflex at t=1.20s"
-    assert grasp_problem(GraspResult(THICKNESS, False, 1.0, stopped=stopped), [THICKNESS], 0.006) is None
-    problem = grasp_problem(GraspResult(OPEN_WIDTH, False, 1.0, stopped=stopped), [THICKNESS], 0.006)
-    assert problem.startswith(f"the pick was stopped ({stopped}) and the gripper stayed open")
-
-
-def test_book_thicknesses_per_class():
-    books = BOOKS + [BookConfig(id="thick_r", cls="R", size=(0.05, 0.13, 0.2))]
-    assert book_thicknesses(books) == {"R": (THICKNESS, 0.05), "G": (THICKNESS,), "B": (THICKNESS,)}
 
 
 @pytest.mark.parametrize("layout", [HARD_CASE, ["B", "G", "R", None, None, None], [None, None, None, "R", "G", "B"]])
