@@ -11,40 +11,42 @@ import sys
 
 import httpx
 
-from schemas.executive import JobRecord
-from schemas.sim import LayoutReply, SimReset
 from schemas.common import parse_shelf, shelf_text
-from sonrt.commands.sort import follow, result_text
+from schemas.settings import SONRT_HOME
+from schemas.sim import LayoutReply, SimReset
 from sonrt.bus import RequestFailed, request
-from sonrt.client import default_url
-from sonrt.launcher import Cell
-from sonrt.runner import available_services
+from sonrt.client import ApiRefused, job, start
+from sonrt.commands.sort import follow, result_text
+from sonrt.harness import CellNotReady, started_cell
 
 
 def demo(seed: int | None, target: str | None, endpoint: str, out=sys.stdout) -> int:
+    """The whole cell on the user's own files and settings (`sonrt up` on `endpoint`), one sort, stopped."""
     seed = secrets.randbelow(10_000) if seed is None else seed
-    api = default_url()
     body = {"target": parse_shelf(target)} if target else {}
-    cell = Cell(available_services(), endpoint)
-    cell.say(f"sonrt demo: seed {seed}; starting the cell on {endpoint}")
+
+    def say(line: str) -> None:
+        print(line, file=out, flush=True)
+
+    say(f"sonrt demo: seed {seed}; starting the cell on {endpoint}")
     try:
-        cell.start()
-        if not cell.wait_ready():
-            return 1
-        layout = request(cell.router, cell.keys.sim_reset, SimReset(seed=seed), LayoutReply, timeout_s=30).layout
-        cell.say(f"sonrt demo: books placed at random: {shelf_text(layout)}")
-        with httpx.Client(base_url=api, timeout=30.0) as client:
-            answer = client.post("/sort", json=body)
-            if answer.status_code != 202:
-                cell.say(f"sonrt demo: the executive refused the job: {answer.status_code} {answer.text}")
-                return 1
-            job_id = answer.json()["job_id"]
-            follow(client, job_id, out)
-            job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
-        cell.say(result_text(job))
-        return 0 if job.state == "succeeded" else 1
-    except (RequestFailed, httpx.HTTPError) as exc:
-        cell.say(f"sonrt demo: {exc}")
+        with started_cell(SONRT_HOME / "demo", fresh=False, endpoint=endpoint, echo=out) as cell:
+            session = cell.session()
+            try:
+                layout = request(session, cell.keys.sim_reset, SimReset(seed=seed), LayoutReply, timeout_s=30).layout
+            finally:
+                session.close()
+            say(f"sonrt demo: books placed at random: {shelf_text(layout)}")
+            with httpx.Client(base_url=cell.api, timeout=30.0) as client:
+                job_id = start(client, "/sort", body)
+                follow(client, job_id, out)
+                record = job(client, job_id)
+            say(result_text(record))
+            say(f"sonrt demo: the services' logs are in {cell.log}")
+        return 0 if record.state == "succeeded" else 1
+    except ApiRefused as exc:
+        say(f"sonrt demo: the executive refused the job: {exc}")
         return 1
-    finally:
-        cell.stop()
+    except (CellNotReady, RequestFailed, httpx.HTTPError) as exc:
+        say(f"sonrt demo: {exc}")
+        return 1

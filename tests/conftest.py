@@ -10,8 +10,10 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -110,20 +112,15 @@ def launched():
 
 
 @contextlib.contextmanager
-def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0):
-    """`sonrt up SERVICES` on a free port, as a user starts it, and a client session on its router.
+def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0, env: dict | None = None):
+    """`sonrt up SERVICES` through the one harness (`sonrt.harness.started_cell`: free ports, throw-away
+    files, ready on liveliness), and a client session on its router, which it yields."""
+    from sonrt.harness import started_cell
 
-    Yields the session; stops the cell (and with it every service process) on exit."""
-    from sonrt.bus import open_session
-
-    endpoint = free_tcp_endpoint()
-    launched = Launched(["up", *services, "--listen", endpoint], env={"SONRT_CELL": cell})
-    try:
-        launched.expect(r"all services up", timeout_s=ready_timeout_s)
-        session = open_session(connect=[endpoint])
-        try:
-            yield session
-        finally:
-            session.close()
-    finally:
-        launched.stop()
+    with tempfile.TemporaryDirectory(prefix="sonrt-cell-") as workdir:
+        with started_cell(Path(workdir), services, cell=cell, env=env, ready_timeout_s=ready_timeout_s) as started:
+            session = started.session()
+            try:
+                yield session
+            finally:
+                session.close()

@@ -9,6 +9,7 @@ every trial. Exits 0 only when every trial succeeded.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -26,7 +27,8 @@ from sonrt.evaluation.campaign import (
 )
 from schemas.common import shelf_text
 from sonrt.evaluation.report import write_results
-from sonrt.evaluation.trials import CellClient, CellGone, connected, run_trial, started_cell
+from sonrt.evaluation.trials import CellClient, CellGone, connected, run_trial
+from sonrt.harness import CellNotReady, started_cell
 
 DEFAULT_API = "http://127.0.0.1:8080"
 DEFAULT_OUT = Path("eval")
@@ -181,11 +183,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
                 services = [s for s in available_services() if s != "recorder"] if args.no_recorder else []
                 print(f"sonrt eval: starting a cell (log {folder / 'cell.log'})", flush=True)
-                started = stack.enter_context(started_cell(folder, services))
+                started = stack.enter_context(started_cell(folder, services, cell=f"eval{os.getpid()}"))
                 api, endpoint, cell_name = started.api, started.endpoint, started.cell
                 recordings = None if args.no_recorder else started.recordings
             client = stack.enter_context(connected(api, endpoint, cell_name, recordings))
-        except (CellGone, ConnectionError) as exc:
+        except (CellGone, CellNotReady, ConnectionError) as exc:
             print(f"sonrt eval: {exc}", file=sys.stderr)
             return 1
         settings = CampaignSettings(

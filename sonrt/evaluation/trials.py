@@ -5,15 +5,8 @@ and the sorter for the proven fewest moves. Only the evaluation reads truth; the
 
 from __future__ import annotations
 
-import os
-import re
-import socket
-import subprocess
-import sys
-import threading
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
@@ -29,14 +22,12 @@ from sonrt.client import job_events
 from sonrt.recordings import recording_path
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_keys
-from sonrt.launcher import die_with_parent
 from sonrt.transforms import from_pose, pose, rotation_angle
 from schemas.common import shelf_text
 from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance
 
 SIM_TIMEOUT_S = 30.0
 JOB_TIMEOUT_S = 600.0
-CELL_READY_TIMEOUT_S = 300.0
 
 
 class CellGone(RuntimeError):
@@ -268,80 +259,6 @@ def _take_job(record: TrialRecord, job: JobRecord) -> None:
     record.max_mount_shift_mm = job.max_mount_shift_mm
     record.robot_motion_s = job.robot_motion_s
     record.move_motion_s = [m.robot_motion_s for m in job.moves]
-
-
-# A throw-away cell (`--start-cell`) -----------------------------------------------------------------
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-@dataclass
-class StartedCell:
-    api: str
-    endpoint: str
-    cell: str
-    recordings: Path
-    process: subprocess.Popen
-    log: Path
-
-
-@contextmanager
-def started_cell(workdir: Path, services: Sequence[str] = (), ready_timeout_s: float = CELL_READY_TIMEOUT_S) -> Iterator[StartedCell]:
-    """`sonrt up` on free ports with a throw-away job database and its recordings under `workdir`;
-    stopped as a user would (SIGINT) on exit. Its log goes to `workdir/cell.log`."""
-    workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "jobs.sqlite3").unlink(missing_ok=True)  # throw-away: a rerun of the same run starts empty
-    (workdir / "calibration.json").unlink(missing_ok=True)  # and with cell.yaml's camera mount
-    cell = f"eval{os.getpid()}"
-    endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
-    recordings = workdir / "recordings"
-    env = dict(
-        os.environ,
-        SONRT_CELL=cell,
-        SONRT_API_PORT=str(port),
-        SONRT_EXECUTIVE_DB=str(workdir / "jobs.sqlite3"),
-        SONRT_CALIBRATION=str((workdir / "calibration.json").resolve()),
-        SONRT_RECORDINGS_DIR=str(recordings.resolve()),
-        MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
-    )
-    log = workdir / "cell.log"
-    with open(log, "w") as log_file:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "sonrt.cli", "up", *services, "--listen", endpoint],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=log_file,
-            text=True,
-            preexec_fn=die_with_parent,  # no cell outlives a campaign killed hard
-        )
-    ready = threading.Event()
-    lines: list[str] = []
-
-    def read() -> None:
-        for line in process.stdout:
-            lines.append(line.rstrip())
-            if re.search(r"all services up", line):
-                ready.set()
-
-    threading.Thread(target=read, daemon=True).start()
-    try:
-        deadline = time.monotonic() + ready_timeout_s
-        while not ready.wait(0.5):
-            if process.poll() is not None or time.monotonic() > deadline:
-                raise CellGone("the cell did not come up:\n" + "\n".join(lines) + f"\n(log: {log})")
-        yield StartedCell(f"http://127.0.0.1:{port}", endpoint, cell, recordings, process, log)
-    finally:
-        if process.poll() is None:
-            process.send_signal(2)  # SIGINT, as Ctrl-C: the launcher stops its services itself
-            try:
-                process.wait(30)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
 
 
 @contextmanager

@@ -1,12 +1,14 @@
 """The arm contract's conformance suite: against a running driver (`--arm-cell`, `--arm-connect`), or
-against sim_arm started here (`sonrt up sim_arm` on a free port) when none is named."""
+against sim_arm started here through the harness when none is named."""
 
 from __future__ import annotations
+
+import contextlib
 
 import pytest
 
 from sonrt.bus import ServiceNode, open_session
-from tests.conftest import Launched, free_tcp_endpoint
+from sonrt.harness import started_cell
 
 CELL = "contract"
 
@@ -17,17 +19,12 @@ def pytest_addoption(parser):
 
 
 @pytest.fixture(scope="session")
-def arm_node(request):
+def arm_node(request, tmp_path_factory):
     cell, endpoint = request.config.getoption("--arm-cell"), request.config.getoption("--arm-connect")
-    launched = None
-    if cell is None:
-        cell, endpoint = CELL, free_tcp_endpoint()
-        launched = Launched(["up", "sim_arm", "--listen", endpoint], env={"SONRT_CELL": cell})
-        launched.expect(r"all services up", timeout_s=120)
-    node = ServiceNode("contract", session=open_session(connect=[endpoint] if endpoint else None), cell=cell)
-    try:
+    with contextlib.ExitStack() as stack:
+        if cell is None:
+            started = stack.enter_context(started_cell(tmp_path_factory.mktemp("contract"), ["sim_arm"], cell=CELL))
+            cell, endpoint = started.cell, started.endpoint
+        node = ServiceNode("contract", session=open_session(connect=[endpoint] if endpoint else None), cell=cell)
+        stack.callback(node.close)
         yield node
-    finally:
-        node.close()
-        if launched is not None:
-            launched.stop()

@@ -27,6 +27,7 @@ def test_demo_sorts_a_seeded_random_layout_and_prints_the_result(tmp_path):
         SONRT_API_PORT=str(_free_port()),
         SONRT_EXECUTIVE_DB=str(tmp_path / "jobs.sqlite3"),
         SONRT_RECORDINGS_DIR=str(tmp_path / "recordings"),
+        HOME=str(tmp_path),  # the demo keeps its log (and any default file) in ~/.sonrt: not the user's here
     )
     result = subprocess.run(
         [sys.executable, "-m", "sonrt.cli", "demo", "--seed", "11", "--listen", free_tcp_endpoint()],
@@ -38,3 +39,4 @@ def test_demo_sorts_a_seeded_random_layout_and_prints_the_result(tmp_path):
     assert ": SUCCEEDED" in out and "final shelf    R,G,B,_,_,_" in out
     assert "sonrt: stopped" in out
     assert list((tmp_path / "recordings").glob("*.rrd")), "the recorder wrote no recording of the job"
+    assert (tmp_path / ".sonrt" / "demo" / "cell.log").is_file() and "logs are in" in out

@@ -24,8 +24,8 @@ from sonrt.client import job, job_events
 from services.motion.grasps import FRONT_CLEARANCE
 from sonrt.config import load_cell_config
 from sonrt.robot_model import load_arm_model
-from sonrt.bus import ServiceNode, open_session, request
-from tests.conftest import Launched, free_tcp_endpoint
+from sonrt.bus import ServiceNode, request
+from sonrt.harness import started_cell
 
 pytestmark = pytest.mark.e2e
 
@@ -67,28 +67,17 @@ class Cell:
 
 @contextlib.contextmanager
 def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell, env: dict | None = None):
-    """`sonrt up SERVICES` with the executive's API on a free port and a throw-away job database (and
-    `env` on top); yields `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys for truth)."""
-    endpoint = free_tcp_endpoint()
-    port = int(free_tcp_endpoint().rsplit(":", 1)[1])
-    env = {
-        "SONRT_CELL": cell,
-        "SONRT_API_PORT": str(port),
-        "SONRT_EXECUTIVE_DB": str(tmp_path_factory.mktemp("executive") / "jobs.sqlite3"),
-        "SONRT_DEPENDENCY_TIMEOUT_S": str(dependency_timeout_s),
-        **(env or {}),
-    }
-    launched = Launched(["up", *services, "--listen", endpoint], env=env)
-    try:
-        launched.expect(r"all services up", timeout_s=300)
-        node = ServiceNode("e2e", session=open_session(connect=[endpoint]), cell=cell)
+    """`sonrt up SERVICES` through the one harness (free ports, throw-away files, ready on liveliness),
+    `env` on top; yields `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys
+    for truth)."""
+    settings = {"SONRT_DEPENDENCY_TIMEOUT_S": str(dependency_timeout_s), **(env or {})}
+    with started_cell(tmp_path_factory.mktemp(cell), services, cell=cell, env=settings) as started:
+        node = ServiceNode("e2e", session=started.session(), cell=cell)
         try:
-            with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as api:
-                yield make(api, node, endpoint, env)
+            with httpx.Client(base_url=started.api, timeout=30.0) as api:
+                yield make(api, node, started.endpoint, started.env)
         finally:
             node.close()
-    finally:
-        launched.stop()
 
 
 @pytest.fixture(scope="module")

@@ -28,20 +28,17 @@ def sorted_job(tmp_path_factory):
     """(job record, its recording path) of one sort of LAYOUT into the default target."""
     directory = tmp_path_factory.mktemp("e2e")
     port = int(free_tcp_endpoint().rsplit(":", 1)[1])
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("SONRT_API_PORT", str(port))
-        patch.setenv("SONRT_EXECUTIVE_DB", str(directory / "jobs.sqlite3"))
-        patch.setenv("SONRT_RECORDINGS_DIR", str(directory / "recordings"))
-        with running_cell(["sim_arm", "perception", "sorter", "motion", "executive", "recorder"], CELL) as session:
-            assert request(session, Keys(CELL).sim_reset, SimReset(layout=LAYOUT), LayoutReply, 30).layout == LAYOUT
-            with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as client:
-                answer = client.post("/sort", json={})
-                assert answer.status_code == 202, answer.text
-                job_id = answer.json()["job_id"]
-                follow(client, job_id, io.StringIO())  # returns when the job's event stream ends
-                job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
-            # the recorder closes the file a linger time after the last event, with the cell still up
-            recording = finished_recording(recording_path(job_id, directory / "recordings"))
+    env = {"SONRT_API_PORT": str(port), "SONRT_RECORDINGS_DIR": str(directory / "recordings")}
+    with running_cell(["sim_arm", "perception", "sorter", "motion", "executive", "recorder"], CELL, env=env) as session:
+        assert request(session, Keys(CELL).sim_reset, SimReset(layout=LAYOUT), LayoutReply, 30).layout == LAYOUT
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as client:
+            answer = client.post("/sort", json={})
+            assert answer.status_code == 202, answer.text
+            job_id = answer.json()["job_id"]
+            follow(client, job_id, io.StringIO())  # returns when the job's event stream ends
+            job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
+        # the recorder closes the file a linger time after the last event, with the cell still up
+        recording = finished_recording(recording_path(job_id, directory / "recordings"))
     return job, recording
 
 

@@ -21,10 +21,8 @@ PHASES = ["queued", "scanning", "planning", "final_verification", "succeeded"]
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory):
     directory = tmp_path_factory.mktemp("recordings")
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("SONRT_RECORDINGS_DIR", str(directory))
-        with running_cell(["recorder"], CELL) as session:
-            yield session, directory
+    with running_cell(["recorder"], CELL, env={"SONRT_RECORDINGS_DIR": str(directory)}) as session:
+        yield session, directory
 
 
 def put(session, key: str, message) -> None:

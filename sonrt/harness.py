@@ -1,0 +1,157 @@
+"""One way to start a whole cell from a program: `sonrt up` as a child process on free ports, as a user
+starts it, with its job database, calibration and recordings in a folder of its own; ready when every
+service's liveliness token is on its router (not when a line of text is printed); stopped as a user
+stops it (SIGINT, then SIGKILL). The tests, the demo, the evaluation and the benchmarks all use it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Sequence, TextIO
+
+import zenoh
+
+from schemas.keys import Keys
+from sonrt.bus import open_session, wait_for_services
+from schemas.settings import BusSettings, ClientSettings
+from sonrt.launcher import ROUTER_ENDPOINT, die_with_parent
+from sonrt.runner import available_services
+
+READY_TIMEOUT_S = 300.0
+STOP_TIMEOUT_S = 30.0
+
+
+class CellNotReady(RuntimeError):
+    """The cell did not come up: what it said, and where its log is."""
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class StartedCell:
+    cell: str
+    endpoint: str  # its router
+    api: str  # the executive's REST API
+    workdir: Path
+    env: dict[str, str]  # what its services were started with
+    process: subprocess.Popen
+    log: Path
+    services: tuple[str, ...]
+    status: list[str] = field(default_factory=list)  # the launcher's status lines so far
+
+    @property
+    def keys(self) -> Keys:
+        return Keys(self.cell)
+
+    @property
+    def recordings(self) -> Path:
+        return Path(self.env.get("SONRT_RECORDINGS_DIR", "recordings"))
+
+    def session(self) -> zenoh.Session:
+        """A new client session on the cell's router (the caller closes it)."""
+        return open_session(connect=[self.endpoint])
+
+
+@contextmanager
+def started_cell(
+    workdir: Path,
+    services: Sequence[str] = (),
+    *,
+    cell: str | None = None,
+    env: dict[str, str] | None = None,
+    echo: TextIO | None = None,
+    fresh: bool = True,
+    endpoint: str | None = None,
+    api_port: int | None = None,
+    ready_timeout_s: float = READY_TIMEOUT_S,
+) -> Iterator[StartedCell]:
+    """`sonrt up SERVICES` (all by default) with `env` on top of this process's environment.
+
+    `fresh` (tests, campaigns): its files under `workdir` (a job database, calibration and recordings of
+    its own, a rerun starting from nothing) and a cell id and ports nobody else uses; otherwise (the demo)
+    the user's files and settings, on `endpoint` and `api_port` if given. The launcher's status lines go
+    to `echo` if given; its services' logs always to `workdir/cell.log`."""
+    workdir = Path(workdir).resolve()
+    workdir.mkdir(parents=True, exist_ok=True)
+    child_env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    if fresh:
+        for leftover in ("jobs.sqlite3", "calibration.json"):
+            (workdir / leftover).unlink(missing_ok=True)
+        child_env.update(
+            SONRT_CELL=cell or f"cell{os.getpid()}x{free_port()}",
+            SONRT_EXECUTIVE_DB=str(workdir / "jobs.sqlite3"),
+            SONRT_CALIBRATION=str(workdir / "calibration.json"),
+            SONRT_RECORDINGS_DIR=str(workdir / "recordings"),
+        )
+    elif cell is not None:
+        child_env["SONRT_CELL"] = cell
+    endpoint = endpoint or (f"tcp/127.0.0.1:{free_port()}" if fresh else ROUTER_ENDPOINT)
+    port = api_port or (free_port() if fresh else ClientSettings().api_port)
+    child_env["SONRT_API_PORT"] = str(port)
+    child_env.update(env or {})
+    cell, port = child_env.get("SONRT_CELL") or BusSettings().cell, int(child_env["SONRT_API_PORT"])
+    names = tuple(services) or tuple(available_services())
+    log = workdir / "cell.log"
+    with open(log, "w") as log_file:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "sonrt.cli", "up", *services, "--listen", endpoint],
+            env=child_env, stdout=subprocess.PIPE, stderr=log_file, text=True, preexec_fn=die_with_parent,
+        )
+    started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names)
+
+    def relay() -> None:
+        for line in process.stdout:
+            started.status.append(line.rstrip())
+            if echo is not None:
+                echo.write(line)
+                echo.flush()
+
+    threading.Thread(target=relay, daemon=True).start()
+    try:
+        _wait_ready(started, ready_timeout_s)
+        yield started
+    finally:
+        _stop(process)
+
+
+def _wait_ready(started: StartedCell, timeout_s: float) -> None:
+    """Every service's token on the router; a launcher that exits first is not waited for."""
+    deadline = time.monotonic() + timeout_s
+    try:
+        session = open_session(connect=[started.endpoint], timeout_s=timeout_s)
+    except ConnectionError as exc:
+        raise CellNotReady(f"{exc}; the launcher said: {started.status} (log: {started.log})") from exc
+    try:
+        missing = set(started.services)
+        while missing:
+            if started.process.poll() is not None or time.monotonic() > deadline:
+                raise CellNotReady(
+                    f"{', '.join(sorted(missing))} did not come up; the launcher said: "
+                    + " | ".join(started.status) + f" (log: {started.log})"
+                )
+            missing = wait_for_services(session, started.keys, missing, timeout_s=1.0)  # wakes to see the launcher
+    finally:
+        session.close()
+
+
+def _stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)  # as Ctrl-C: the launcher stops its services itself
+        try:
+            process.wait(STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
