@@ -50,7 +50,9 @@ class SortRequest(Message):
     )
 
 
-class SortAccepted(Message):
+class JobAccepted(Message):
+    """The answer to `POST /sort` and `POST /calibrate`: the job is queued."""
+
     job_id: str
     state: JobState
 

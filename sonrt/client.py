@@ -7,7 +7,7 @@ the benchmarks and the tests): events are parsed by httpx-sse, bodies validated 
 from __future__ import annotations
 
 import json
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator, TextIO
 
 import httpx
 from httpx_sse import connect_sse
@@ -55,6 +55,20 @@ def job_events(client: httpx.Client, job_id: str, read_timeout_s: float | None =
         for event in source.iter_sse():
             if event.data:  # keep-alive pings carry none
                 yield JobEvent.model_validate_json(event.data)
+
+
+def talk(command: str, url: str, timeout_s: float, err: TextIO, work: Callable[[httpx.Client], int]) -> int:
+    """A command's conversation with the executive (`work`, given a client), its exit code; a refusal
+    is exit code 2 (the request) or 1 (the cell), an executive that cannot be reached 1."""
+    try:
+        with httpx.Client(base_url=url, timeout=timeout_s) as client:
+            return work(client)
+    except ApiRefused as exc:
+        print(f"sonrt {command}: {exc}", file=err)
+        return 2 if 400 <= exc.status < 500 else 1
+    except httpx.HTTPError as exc:
+        print(f"sonrt {command}: cannot talk to the executive at {url}: {exc}", file=err)
+        return 1
 
 
 def job(client: httpx.Client, job_id: str) -> JobRecord:

@@ -10,7 +10,7 @@ sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording` se
 from __future__ import annotations
 
 import itertools
-from typing import Iterator
+from typing import Callable, Iterator
 
 from fastapi import FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
@@ -18,10 +18,12 @@ from fastapi.responses import FileResponse, JSONResponse
 from sse_starlette import EventSourceResponse, ServerSentEvent
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
-from schemas.executive import ApiError, Health, JobEvent, JobList, JobRecord, ShelfView, SortAccepted, SortRequest
+from schemas.executive import ApiError, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
 from sonrt.recordings import recording_path
 
+# What the runner raises, as the status it answers with.
+_STATUS = {InvalidTarget: 422, Busy: 409, Unavailable: 503}
 KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it open
 
 _ERRORS = {
@@ -62,33 +64,24 @@ def create_app(runner: JobRunner) -> FastAPI:
     def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         return _error(*_describe(exc))
 
-    @app.post("/sort", status_code=202, response_model=SortAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
+    def accepted(submit: Callable[[], JobRecord]):
+        try:
+            record = submit()
+        except (InvalidTarget, Busy, Unavailable) as exc:
+            return _error(_STATUS[type(exc)], str(exc))
+        return JobAccepted(job_id=record.job_id, state=record.state)
+
+    @app.post("/sort", status_code=202, response_model=JobAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
     def sort(body: SortRequest | None = None):
         """Start a sort job; without a target the cell config's default target is used."""
-        try:
-            record = runner.submit(body.target if body is not None else None)
-        except InvalidTarget as exc:
-            return _error(422, str(exc))
-        except Busy as exc:
-            return _error(409, str(exc))
-        except Unavailable as exc:
-            return _error(503, str(exc))
-        return SortAccepted(job_id=record.job_id, state=record.state)
+        return accepted(lambda: runner.submit(body.target if body is not None else None))
 
-    @app.post("/calibrate", status_code=202, response_model=SortAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
+    @app.post("/calibrate", status_code=202, response_model=JobAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
     def calibrate(body: CalibrateRequest | None = None):
         """Start a calibration job: the arm looks at the calibration board from the planned views, the
         hand-eye calibration is solved and, unless `dry_run` or its views disagree, put in force."""
         body = body or CalibrateRequest()
-        try:
-            record = runner.submit_calibration(body.views, body.dry_run)
-        except InvalidTarget as exc:
-            return _error(422, str(exc))
-        except Busy as exc:
-            return _error(409, str(exc))
-        except Unavailable as exc:
-            return _error(503, str(exc))
-        return SortAccepted(job_id=record.job_id, state=record.state)
+        return accepted(lambda: runner.submit_calibration(body.views, body.dry_run))
 
     @app.get("/calibration", response_model=CalibrationStatus, responses={503: _ERRORS[503]})
     def calibration():

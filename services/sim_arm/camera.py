@@ -55,7 +55,7 @@ class Camera:
     def _degrade_depth(self, depth: np.ndarray) -> np.ndarray:
         """Stereo-like depth: noise growing with depth squared, holes, nothing outside the working range."""
         cam = self.cell.camera
-        noise = self.settings.depth_noise + self._faults.extra_depth_noise
+        noise = self.settings.depth_noise + self._faults.depth_noise
         if noise > 0:
             depth = depth + self._noise_rng.normal(0.0, 1.0, depth.shape).astype(np.float32) * noise * depth**2
         holes = self.settings.depth_hole_fraction
@@ -69,8 +69,8 @@ class Camera:
     def _camera_mount(self) -> pin.SE3:
         """The real optical frame in the mount frame: position nominal + offset, orientation R(offset) R(nominal)."""
         cam, faults = self.cell.camera, self._faults
-        rotation = rpy_matrix(faults.camera_offset_rpy) @ rpy_matrix(cam.mount_rpy)
-        return pin.SE3(rotation, np.add(cam.mount_xyz, faults.camera_offset_xyz))
+        rotation = rpy_matrix(faults.camera_mount_offset_rpy) @ rpy_matrix(cam.mount_rpy)
+        return pin.SE3(rotation, np.add(cam.mount_xyz, faults.camera_mount_offset_xyz))
 
     def _apply_camera_faults(self) -> None:
         """The rendered camera sits at the real mount, with the real intrinsics; the config keeps the nominal
@@ -80,4 +80,4 @@ class Camera:
         self.model.cam_pos[self._camera] = mount.translation
         self.model.cam_quat[self._camera] = scene.camera_quat(mount.rotation)
         focal, principal = self._nominal_intrinsic[:2], self._nominal_intrinsic[2:]
-        self.model.cam_intrinsic[self._camera] = np.concatenate([focal * f.focal_scale, principal - np.array(f.principal_offset_px) * 1e-6])
+        self.model.cam_intrinsic[self._camera] = np.concatenate([focal * f.camera_focal_scale, principal - np.array(f.camera_principal_offset_px) * 1e-6])

@@ -4,7 +4,7 @@ moving a book (disturb), and the faults tests and evaluations inject. A mixin of
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import mujoco
 import numpy as np
@@ -25,13 +25,15 @@ UPRIGHT_COS = math.cos(math.radians(10))
 
 @dataclass
 class _Faults:
+    """The faults in force, named as `SimFault` names them (what is not in a request stays as it is)."""
+
     slip_next_grasp: bool = False
     slip_when: str = "transfer"
-    camera_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    camera_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    principal_offset_px: tuple[float, float] = (0.0, 0.0)
-    focal_scale: float = 1.0
-    extra_depth_noise: float = 0.0
+    camera_mount_offset_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    camera_mount_offset_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    camera_principal_offset_px: tuple[float, float] = (0.0, 0.0)
+    camera_focal_scale: float = 1.0
+    depth_noise: float = 0.0  # on top of the settings' noise
 
 
 class Truth:
@@ -129,31 +131,9 @@ class Truth:
         return self.truth().layout
 
     def inject_fault(self, fault: SimFault) -> None:
-        f = self._faults
-        if fault.slip_next_grasp is not None:
-            f.slip_next_grasp = fault.slip_next_grasp
-        if fault.slip_when is not None:
-            f.slip_when = fault.slip_when
-        if fault.camera_mount_offset_xyz is not None:
-            f.camera_offset_xyz = fault.camera_mount_offset_xyz
-        if fault.camera_mount_offset_rpy is not None:
-            f.camera_offset_rpy = fault.camera_mount_offset_rpy
-        if fault.camera_principal_offset_px is not None:
-            f.principal_offset_px = fault.camera_principal_offset_px
-        if fault.camera_focal_scale is not None:
-            f.focal_scale = fault.camera_focal_scale
-        if fault.depth_noise is not None:
-            f.extra_depth_noise = fault.depth_noise
+        for name, value in fault.model_dump(exclude_none=True).items():
+            setattr(self._faults, name, value)
         self._apply_camera_faults()
 
     def faults(self) -> FaultReply:
-        f = self._faults
-        return FaultReply(
-            slip_next_grasp=f.slip_next_grasp,
-            slip_when=f.slip_when,
-            camera_mount_offset_xyz=f.camera_offset_xyz,
-            camera_mount_offset_rpy=f.camera_offset_rpy,
-            camera_principal_offset_px=f.principal_offset_px,
-            camera_focal_scale=f.focal_scale,
-            depth_noise=f.extra_depth_noise,
-        )
+        return FaultReply(**asdict(self._faults))

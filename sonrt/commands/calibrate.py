@@ -16,7 +16,7 @@ import httpx
 
 from schemas.calibration import DEFAULT_VIEWS, MAX_VIEWS
 from schemas.executive import JobRecord
-from sonrt.client import ApiRefused, default_url, job, job_events, start
+from sonrt.client import default_url, job, job_events, start, talk
 
 
 def result_text(job: JobRecord) -> str:
@@ -61,25 +61,20 @@ def result_json(job: JobRecord) -> str:
 
 
 def run_calibrate(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
-    try:
-        with httpx.Client(base_url=args.url, timeout=args.timeout) as client:
-            job_id = start(client, "/calibrate", {"views": args.views, "dry_run": args.dry_run})
-            out.write(f"calibration job {job_id} queued\n")
-            for event in job_events(client, job_id):
-                if event.kind in ("progress", "calibration") or event.to_phase in ("paused", "calibrating"):
-                    out.write(f"  {event.reason}\n")
-                    out.flush()
-            record = job(client, job_id)
-    except ApiRefused as exc:
-        print(f"sonrt calibrate: {exc}", file=err)
-        return 2 if 400 <= exc.status < 500 else 1
-    except httpx.HTTPError as exc:
-        print(f"sonrt calibrate: cannot talk to the executive at {args.url}: {exc}", file=err)
-        return 1
-    out.write(result_text(record) + "\n")
-    if args.json:
-        out.write(result_json(record) + "\n")
-    return 0 if record.state == "succeeded" else 1
+    def work(client: httpx.Client) -> int:
+        job_id = start(client, "/calibrate", {"views": args.views, "dry_run": args.dry_run})
+        out.write(f"calibration job {job_id} queued\n")
+        for event in job_events(client, job_id):
+            if event.kind in ("progress", "calibration") or event.to_phase in ("paused", "calibrating"):
+                out.write(f"  {event.reason}\n")
+                out.flush()
+        record = job(client, job_id)
+        out.write(result_text(record) + "\n")
+        if args.json:
+            out.write(result_json(record) + "\n")
+        return 0 if record.state == "succeeded" else 1
+
+    return talk("calibrate", args.url, args.timeout, err, work)
 
 
 def add_calibrate_command(subparsers) -> argparse.ArgumentParser:

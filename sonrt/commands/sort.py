@@ -14,7 +14,7 @@ import httpx
 
 from schemas.common import parse_shelf, shelf_text
 from schemas.executive import JobEvent, JobRecord
-from sonrt.client import ApiRefused, default_url, job, job_events, start
+from sonrt.client import default_url, job, job_events, start, talk
 
 BAR_WIDTH = 24
 
@@ -75,20 +75,16 @@ def run_sort(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = s
         except ValueError as exc:
             print(f"sonrt sort: {exc}", file=err)
             return 2
-    try:
-        with httpx.Client(base_url=args.url, timeout=args.timeout) as client:
-            job_id = start(client, "/sort", body)
-            out.write(f"job {job_id} queued\n")
-            follow(client, job_id, out)
-            record = job(client, job_id)
-    except ApiRefused as exc:
-        print(f"sonrt sort: {exc}", file=err)
-        return 2 if 400 <= exc.status < 500 else 1
-    except httpx.HTTPError as exc:
-        print(f"sonrt sort: cannot talk to the executive at {args.url}: {exc}", file=err)
-        return 1
-    out.write(result_text(record) + "\n")
-    return 0 if record.state == "succeeded" else 1
+
+    def work(client: httpx.Client) -> int:
+        job_id = start(client, "/sort", body)
+        out.write(f"job {job_id} queued\n")
+        follow(client, job_id, out)
+        record = job(client, job_id)
+        out.write(result_text(record) + "\n")
+        return 0 if record.state == "succeeded" else 1
+
+    return talk("sort", args.url, args.timeout, err, work)
 
 
 def add_sort_command(subparsers) -> argparse.ArgumentParser:

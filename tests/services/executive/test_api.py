@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 
@@ -38,13 +39,22 @@ def cell():
     return FakeCell(list(HARD_CASE))
 
 
+@contextlib.contextmanager
+def job_runner(cell, tmp_path, keeper=None):
+    """The runner over `cell` with a real job store in `tmp_path` (and a calibration keeper, if given)."""
+    store = JobStore(tmp_path / "jobs.sqlite3")
+    runner = JobRunner(cell, load_cell_config(), store, DEPENDENCIES, keeper=keeper)
+    try:
+        yield runner
+    finally:
+        runner.close()
+        store.close()
+
+
 @pytest.fixture
 def runner(cell, tmp_path):
-    store = JobStore(tmp_path / "jobs.sqlite3")
-    runner = JobRunner(cell, load_cell_config(), store, DEPENDENCIES)
-    yield runner
-    runner.close()
-    store.close()
+    with job_runner(cell, tmp_path) as runner:
+        yield runner
 
 
 @pytest.fixture

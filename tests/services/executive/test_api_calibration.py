@@ -12,11 +12,9 @@ from fastapi.testclient import TestClient
 from schemas.calibration import CalibrationChanged
 from services.executive.api import create_app
 from services.executive.calibration_keeper import CalibrationKeeper
-from services.executive.runner import JobRunner
-from services.executive.store import JobStore
 from sonrt.config import load_cell_config
 from tests.services.executive.fake_cell import FakeCell
-from tests.services.executive.test_api import DEPENDENCIES, HARD_CASE, TARGET, Gate, finish, sse_events
+from tests.services.executive.test_api import HARD_CASE, TARGET, Gate, finish, job_runner, sse_events
 
 
 @pytest.fixture
@@ -37,11 +35,8 @@ def cell():
 
 @pytest.fixture
 def runner(cell, keeper, tmp_path):
-    store = JobStore(tmp_path / "jobs.sqlite3")
-    runner = JobRunner(cell, load_cell_config(), store, DEPENDENCIES, keeper=keeper)
-    yield runner
-    runner.close()
-    store.close()
+    with job_runner(cell, tmp_path, keeper) as runner:
+        yield runner
 
 
 @pytest.fixture
