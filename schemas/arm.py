@@ -102,6 +102,7 @@ class GripperReply(Message):
     width: float
     holding: bool = Field(description="an object is between the fingers, held with force")
     sim_time: float
+    duration_s: float = Field(0.0, ge=0, description="how long the fingers took [s of robot time]")
 
 
 class CaptureRequest(Message):

@@ -63,8 +63,9 @@ class PlannedStep(Message):
     kind: Literal["trajectory", "gripper_move", "gripper_grasp"]
     label: str
     trajectory: JointTrajectory | None = None
-    duration_s: float = Field(0.0, description="trajectory duration [s]; 0 for gripper actions")
+    duration_s: float = Field(0.0, description="trajectory duration [s]; 0 for gripper actions (the arm reports their time)")
     width: float | None = Field(None, description="gripper target (move) or expected object width (grasp) [m]")
+    speed: float | None = Field(None, gt=0, le=0.2, description="gripper steps: finger speed [m/s]")
 
 
 class MotionPlanReply(Message):

@@ -99,6 +99,7 @@ class MotionSettings(BaseSettings):
     detour_candidates: int = Field(40, ge=0, description="random intermediate configurations tried when a transfer collides")
     detour_spread_rad: float = Field(0.6, gt=0, description="how far they stray from the midpoint [rad]")
     ik_candidates: int = Field(6, ge=1, description="IK solutions of a grasp or place pose tried, most comfortable first")
+    gripper_speed: float = Field(0.1, gt=0, le=0.2, description="finger speed of opening and grasping [m/s] (the Franka hand's top speed: 0.1)")
 
 
 class Policy(BaseModel):

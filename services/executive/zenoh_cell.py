@@ -195,8 +195,8 @@ class ZenohCell:
         return state
 
     def release(self) -> float:
-        self._call("sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S)
-        return 0.0
+        reply = self._call("sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S)
+        return reply.duration_s
 
     # motion
     def _execute(self, request: MotionRequest, watch: FingerWatch | None = None) -> MotionExecuteReply:

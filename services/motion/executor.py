@@ -40,6 +40,7 @@ def plan_reply(primitive: Primitive, plan: MotionPlan) -> MotionPlanReply:
             trajectory=step.trajectory.to_message(grasped_book_allowed=step.holding) if step.trajectory else None,
             duration_s=step.trajectory.duration if step.trajectory else 0.0,
             width=step.width,
+            speed=step.speed,
         )
         for step in plan.steps
     ]
@@ -62,14 +63,21 @@ def execute_plan(arm: Arm, reply: MotionPlanReply, stop_requested: Callable[[], 
             contacts += result.contacts
             outcome = StepOutcome(label=step.label, ok=result.ok, duration_s=result.duration_s, error=result.error)
         elif step.kind == "gripper_move":
-            gripper = arm.gripper_move(GripperMove(width=step.width))
-            outcome = StepOutcome(label=step.label, ok=True, duration_s=0.0, holding=gripper.holding)
+            gripper = arm.gripper_move(GripperMove(width=step.width, **_speed(step)))
+            outcome = StepOutcome(label=step.label, ok=True, duration_s=gripper.duration_s, holding=gripper.holding)
         else:
-            gripper = arm.gripper_grasp(GripperGrasp(width=step.width))
+            gripper = arm.gripper_grasp(GripperGrasp(width=step.width, **_speed(step)))
             error = None if gripper.holding else f"the grasp closed to {gripper.width * 1e3:.1f} mm and holds nothing"
-            outcome = StepOutcome(label=step.label, ok=gripper.holding, duration_s=0.0, holding=gripper.holding, error=error)
+            outcome = StepOutcome(
+                label=step.label, ok=gripper.holding, duration_s=gripper.duration_s, holding=gripper.holding, error=error
+            )
         outcomes.append(outcome)
         if not outcome.ok:
             raise ExecutionError(f"{step.label}: {outcome.error}", outcomes, contacts, stopped)
     executed = sum(o.duration_s for o in outcomes)
     return MotionExecuteReply(plan=reply, steps=outcomes, executed_duration_s=executed, contacts=contacts)
+
+
+def _speed(step: PlannedStep) -> dict[str, float]:
+    """The planned finger speed, else the arm's default."""
+    return {} if step.speed is None else {"speed": step.speed}

@@ -51,6 +51,7 @@ class Step:
     trajectory: Samples | None = None
     width: float | None = None
     holding: bool = False  # the hand carries a book during this trajectory
+    speed: float | None = None  # of the fingers, for gripper steps [m/s]
 
 
 @dataclass
@@ -64,7 +65,7 @@ class MotionPlan:
 
     @property
     def duration(self) -> float:
-        """Robot motion time of the trajectories [s] (gripper actions not included)."""
+        """Robot motion time of the trajectories [s] (gripper actions not included: the arm reports their time)."""
         return sum(t.duration for t in self.trajectories)
 
     @property
@@ -285,9 +286,9 @@ class Planner:
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, carry_scene, limits, "retreat to home", checks))
             return [
-                Step("gripper_move", "open", width=GRIPPER_MAX_WIDTH),
+                Step("gripper_move", "open", width=GRIPPER_MAX_WIDTH, speed=self.settings.gripper_speed),
                 Step("trajectory", "pre-grasp and approach", concatenate([to_pre_grasp, approach])),
-                Step("gripper_grasp", "grasp", width=book.thickness),
+                Step("gripper_grasp", "grasp", width=book.thickness, speed=self.settings.gripper_speed),
                 Step("trajectory", "lift and retreat", concatenate(after), holding=True),
             ]
 
@@ -327,7 +328,7 @@ class Planner:
                 after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
             return [
                 Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
-                Step("gripper_move", "release", width=GRIPPER_MAX_WIDTH),
+                Step("gripper_move", "release", width=GRIPPER_MAX_WIDTH, speed=self.settings.gripper_speed),
                 Step("trajectory", "retreat", concatenate(after)),
             ]
 

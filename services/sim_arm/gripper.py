@@ -11,6 +11,9 @@ from sonrt.robot_model import GRIPPER_MAX_FORCE
 
 # The gripper servo lags its ramped target by this much once something blocks the fingers.
 GRIPPER_BLOCKED_LAG = 0.002  # m of half-width
+# ... and moves at less than this share of the ramp's speed: a finger that lags while still moving is
+# only accelerating (a fast ramp outruns the servo in free motion), not blocked.
+GRIPPER_STALLED_FRACTION = 0.25
 GRIPPER_SQUEEZE_S = 0.15  # time for the grasp force to build up once the fingers are blocked
 GRIPPER_MIN_WIDTH_HOLDING = 0.002  # m: fingers closer than this hold nothing
 # Once blocked, the hand presses with the grasp force, but like any motor it loses force with speed: the
@@ -56,7 +59,8 @@ class Gripper:
         deadline = self.sim_time + scene.GRIPPER_HALF_STROKE * 2 / speed + 1.0
         while self.sim_time < deadline:
             half = float(self.data.qpos[self._finger_qpos].mean())
-            if squeeze and setpoint < half - GRIPPER_BLOCKED_LAG:
+            stalled = abs(float(self.data.qvel[self._finger_qvel].mean())) < GRIPPER_STALLED_FRACTION * speed / 2
+            if squeeze and setpoint < half - GRIPPER_BLOCKED_LAG and stalled:
                 break  # blocked by an object (or by the other finger)
             if abs(setpoint - target) < 1e-9 and abs(float(self.data.qvel[self._finger_qvel].mean())) < 1e-3:
                 break
@@ -71,12 +75,16 @@ class Gripper:
             self.model.dof_damping[self._finger_qvel] = force / (GRIPPER_FREE_SPEED / 2)
 
     def gripper_move(self, req: GripperMove) -> GripperReply:
+        started = self.sim_time
         self._restore_pads()
         self._slip_book = None
         self._drive_gripper(req.width / 2, req.speed, GRIPPER_MAX_FORCE, squeeze=False)
-        return GripperReply(width=self.gripper_width(), holding=self.held_book() is not None, sim_time=self.sim_time)
+        return GripperReply(
+            width=self.gripper_width(), holding=self.held_book() is not None, sim_time=self.sim_time, duration_s=self.sim_time - started
+        )
 
     def gripper_grasp(self, req: GripperGrasp) -> GripperReply:
+        started = self.sim_time
         self._restore_pads()
         self._slip_book = None
         self._drive_gripper(0.0, req.speed, req.force, squeeze=True)
@@ -87,7 +95,7 @@ class Gripper:
         if holding and self._faults.slip_next_grasp:
             self._faults.slip_next_grasp = False
             self._slip_book = (book, self._book_position(book))
-        return GripperReply(width=width, holding=holding, sim_time=self.sim_time)
+        return GripperReply(width=width, holding=holding, sim_time=self.sim_time, duration_s=self.sim_time - started)
 
     def _advance_slip(self) -> None:
         if self._slip_book is None:

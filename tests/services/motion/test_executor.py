@@ -15,6 +15,7 @@ class ScriptedArm:
     def __init__(self, replies: list[ExecuteReply]):
         self.replies = replies
         self.done: list[str] = []
+        self.finger_speeds: list[float] = []
 
     def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
         self.done.append("trajectory")
@@ -22,7 +23,8 @@ class ScriptedArm:
 
     def gripper_move(self, request) -> GripperReply:
         self.done.append("gripper_move")
-        return GripperReply(width=request.width, holding=False, sim_time=0.0)
+        self.finger_speeds.append(request.speed)
+        return GripperReply(width=request.width, holding=False, sim_time=0.0, duration_s=0.25)
 
     def gripper_grasp(self, request) -> GripperReply:
         self.done.append("gripper_grasp")
@@ -37,7 +39,7 @@ def _place_plan() -> MotionPlanReply:
     trajectory = JointTrajectory(samples=[TrajectorySample(t=0.0, q=Q), TrajectorySample(t=1.0, q=Q)])
     steps = [
         PlannedStep(kind="trajectory", label="pre-place, insert and lower", trajectory=trajectory, duration_s=1.0),
-        PlannedStep(kind="gripper_move", label="release", width=0.08),
+        PlannedStep(kind="gripper_move", label="release", width=0.08, speed=0.1),
         PlannedStep(kind="trajectory", label="retreat", trajectory=trajectory, duration_s=1.0),
     ]
     return MotionPlanReply(primitive="place", steps=steps, duration_s=2.0, checks=[])
@@ -47,7 +49,14 @@ def test_every_step_runs_in_order():
     arm = ScriptedArm([_reply(), _reply()])
     reply = execute_plan(arm, _place_plan())
     assert arm.done == ["trajectory", "gripper_move", "trajectory"]
-    assert [s.ok for s in reply.steps] == [True, True, True] and reply.executed_duration_s == 2.0
+    assert [s.ok for s in reply.steps] == [True, True, True]
+
+
+def test_the_robot_time_counts_the_fingers_at_the_planned_speed():
+    arm = ScriptedArm([_reply(), _reply()])
+    reply = execute_plan(arm, _place_plan())
+    assert arm.finger_speeds == [0.1]
+    assert reply.executed_duration_s == pytest.approx(2.25)  # two trajectories and the release
 
 
 def test_a_reflex_stop_ends_the_plan_before_the_release_and_says_it_was_a_stop():

@@ -8,6 +8,7 @@ import pytest
 from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
 from schemas.config import BookClassConfig, BookConfig
 from schemas.sim import SimFault
+from services.sim_arm.gripper import GRIPPER_SQUEEZE_S
 from services.sim_arm.scene import book_body
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.config import load_cell_config
@@ -293,6 +294,24 @@ def test_grasp_on_nothing_closes_and_holds_nothing(sim: Simulator) -> None:
     assert reply.width < 0.002
     full_force = sim.gripper_grasp(GripperGrasp(width=0.035, force=70.0))
     assert -0.002 < full_force.width < 0.002, "empty fingers must stop at closed, not cross"
+
+
+def test_an_empty_grasp_closes_at_the_commanded_speed_and_reports_its_time(sim: Simulator) -> None:
+    """Fingers that lag the ramp while still moving are accelerating, not blocked: the hand must not
+    take that for an object and snap shut faster than it was asked to."""
+    sim.reset(layout=[None] * 6)
+    sim.gripper_move(GripperMove(width=0.08, speed=0.1))
+    reply = sim.gripper_grasp(GripperGrasp(width=0.035, speed=0.1, force=70.0))
+    assert not reply.holding
+    travel_s = 0.08 / 0.1
+    assert travel_s <= reply.duration_s <= travel_s + GRIPPER_SQUEEZE_S + 0.25, reply.duration_s
+
+
+def test_gripper_move_reports_how_long_the_fingers_took(sim: Simulator) -> None:
+    sim.reset(layout=[None] * 6)
+    sim.gripper_move(GripperMove(width=0.02, speed=0.1))
+    reply = sim.gripper_move(GripperMove(width=0.06, speed=0.1))
+    assert 0.04 / 0.1 <= reply.duration_s <= 0.04 / 0.1 + 0.2, reply.duration_s
 
 
 def test_gripper_move_reaches_the_width(sim: Simulator) -> None:
