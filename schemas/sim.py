@@ -51,6 +51,10 @@ class SimTruth(Message):
         description="the real optical frame in the mount frame, injected faults included, in cell.yaml's camera.mount_* convention"
     )
     calibration_board: Pose | None = Field(None, description="the board frame (OpenCV's, at its first corner) in the base frame")
+    arm_contacts: list[str] = Field(
+        default_factory=list, description="since the last reset: each arm part-thing pair that touched (the held book aside)"
+    )
+    max_tracking_error: float = Field(0.0, ge=0, description="since the last reset: the servos' worst joint tracking error [rad]")
 
 
 class SimDisturb(Message):

@@ -143,6 +143,7 @@ class ArmMotion:
     def _execute_reply(
         self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None, stopped: bool = False
     ) -> ExecuteReply:
+        self._motions.add(error, contacts)
         return ExecuteReply(
             ok=ok,
             duration_s=duration,

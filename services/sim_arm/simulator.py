@@ -25,7 +25,7 @@ from services.sim_arm.arm import ArmMotion
 from services.sim_arm.camera import Camera
 from services.sim_arm.gripper import GRIPPER_MIN_WIDTH_HOLDING, SLIP_SUBSTEPS, Gripper
 from services.sim_arm.errors import SimError, SlotBlocked
-from services.sim_arm.truth import RESET_SETTLE_S, Truth, _Faults
+from services.sim_arm.truth import RESET_SETTLE_S, MotionRecord, Truth, _Faults
 from sonrt.config import load_cell_config
 from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS
 
@@ -81,6 +81,7 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
 
         self._in_play: list[str] = []
         self._faults = _Faults()
+        self._motions = MotionRecord()
         self._slip_book: tuple[str, np.ndarray] | None = None  # (book id, position at the grasp)
         self._pads_slipping = False
         self._wrench = np.zeros(6)  # scratch for mj_contactForce
@@ -166,6 +167,7 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         self._restore_pads()
         self.model.dof_damping[self._finger_qvel] = self._finger_damping
         self._slip_book = None
+        self._motions = MotionRecord()
         home = np.array(self.cell.poses.home)
         self.data.qpos[self._arm_qpos] = home
         self.data.ctrl[self._arm_act] = home

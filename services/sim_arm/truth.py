@@ -4,12 +4,13 @@ moving a book (disturb), and the faults tests and evaluations inject. A mixin of
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import mujoco
 import numpy as np
 import pinocchio as pin
 
+from schemas.arm import Contact
 from schemas.common import Pose, Token
 from schemas.sim import BookTruth, FaultReply, SimFault, SimTruth
 from services.sim_arm.errors import SimError, SlotBlocked
@@ -34,6 +35,19 @@ class _Faults:
     camera_principal_offset_px: tuple[float, float] = (0.0, 0.0)
     camera_focal_scale: float = 1.0
     depth_noise: float = 0.0  # on top of the settings' noise
+
+
+@dataclass
+class MotionRecord:
+    """What the arm's trajectories did since the last reset, for tests and benchmarks: the servos' worst
+    tracking error, and every part of the arm that touched something other than the book it held."""
+
+    max_tracking_error: float = 0.0
+    contacts: set[str] = field(default_factory=set)
+
+    def add(self, tracking_error: float, contacts: list[Contact]) -> None:
+        self.max_tracking_error = max(self.max_tracking_error, tracking_error)
+        self.contacts.update(f"{c.robot_part}-{c.other}" for c in contacts)
 
 
 class Truth:
@@ -89,6 +103,8 @@ class Truth:
             sim_time=self.sim_time,
             camera_mount=as_pose(self._camera_mount),
             calibration_board=self._board_truth(),
+            arm_contacts=sorted(self._motions.contacts),
+            max_tracking_error=self._motions.max_tracking_error,
         )
 
     def _board_truth(self) -> Pose | None:

@@ -272,6 +272,7 @@ def test_execute_tracks_a_smooth_motion_and_reports_the_error(sim: Simulator) ->
     assert reply.final_q == pytest.approx(goal.tolist(), abs=2e-3)
     assert 0.0 < reply.max_tracking_error < 0.01
     assert 1.99 <= reply.duration_s <= 2.6
+    assert sim.truth().max_tracking_error == reply.max_tracking_error  # the truth keeps the worst since the reset
 
 
 def test_the_reflex_stops_the_hand_pressing_into_the_shelf_and_reports_the_contact(sim: Simulator) -> None:
@@ -285,6 +286,9 @@ def test_the_reflex_stops_the_hand_pressing_into_the_shelf_and_reports_the_conta
         arm.line_to(grasp - [0, 0, grasp[2] - sim.cell.shelf.row_board_z[0] + 0.01])  # fingers 1 cm into the board
     parts = {(c.robot_part, c.other) for c in arm.contacts}
     assert ("panda_leftfinger", "shelf_board0") in parts, parts
+    assert "panda_leftfinger-shelf_board0" in sim.truth().arm_contacts  # benchmarks count them from the truth
+    sim.reset(layout=[None] * 6)
+    assert sim.truth().arm_contacts == [] and sim.truth().max_tracking_error == 0.0
 
 
 def test_grasp_on_nothing_closes_and_holds_nothing(sim: Simulator) -> None:
