@@ -20,6 +20,8 @@ Vec3 = FiniteVec3
 Size3 = tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...]
 Primitive = Literal["home", "view", "pick", "place", "joints"]
 Strategy = Literal["direct", "via_home"]
+# Motions are time-scaled by this fraction of their limits (which are already a share of Franka's).
+DEFAULT_SPEED_FACTOR = 1.0
 
 
 class BookObstacle(Message):
@@ -39,7 +41,7 @@ class MotionRequest(Message):
     holding: bool = Field(False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too")
     obstacles: list[BookObstacle] = Field(default_factory=list, description="every other book on the shelf")
     strategy: Strategy = Field("direct", description="direct: straight to the next pre-pose; via_home: the paper's home visits")
-    speed_factor: float = Field(0.5, gt=0, le=1, description="fraction of the Franka joint limits (time scaling)")
+    speed_factor: float = Field(DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of the motion's limits (0.5: half the speed)")
     q_start: list[Finite] | None = Field(None, description="start configuration; default: the arm's present one")
 
     @model_validator(mode="after")

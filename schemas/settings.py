@@ -13,11 +13,14 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from schemas.motion import DEFAULT_SPEED_FACTOR
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_API_PORT = 8080
 SONRT_HOME = Path.home() / ".sonrt"
 
 TransferStrategy = Literal["direct", "via_home"]
+PostPlaceLook = Literal["changed_rows", "all_rows"]
 DriftPolicy = Literal["recalibrate", "fail"]
 
 
@@ -99,6 +102,16 @@ class MotionSettings(BaseSettings):
     detour_candidates: int = Field(40, ge=0, description="random intermediate configurations tried when a transfer collides")
     detour_spread_rad: float = Field(0.6, gt=0, description="how far they stray from the midpoint [rad]")
     ik_candidates: int = Field(6, ge=1, description="IK solutions of a grasp or place pose tried, most comfortable first")
+    limit_share: float = Field(
+        0.9, gt=0, le=1, description="share of Franka's joint and Cartesian velocity, acceleration and jerk limits motions are planned to"
+    )
+    # Franka's Cartesian limits (sonrt.robot_model.TOOL_LIMITS), before the share
+    line_speed: float = Field(1.7, gt=0, le=1.7, description="the hand's top speed on straight lines in and out of the shelf [m/s]")
+    line_acceleration: float = Field(13.0, gt=0, le=13.0, description="its acceleration there [m/s^2]")
+    line_jerk: float = Field(6500.0, gt=0, le=6500.0, description="its jerk there [m/s^3]")
+    finger_clearance_m: float = Field(
+        0.012, gt=0, le=0.04, description="free space on each side of a book when the hand opens to grasp or release it [m]; 0.04: the full stroke"
+    )
     gripper_speed: float = Field(0.1, gt=0, le=0.2, description="finger speed of opening and grasping [m/s] (the Franka hand's top speed: 0.1)")
 
 
@@ -119,8 +132,11 @@ class Policy(BaseModel):
     # Measured spreads of good calibrations: 0.04-0.07 mm and 0.03-0.05 degrees (bench/calibration.py).
     max_board_spread_mm: float = Field(1.0, gt=0, description="a calibration whose board positions spread more (RMS) is not applied [mm]")
     max_board_spread_deg: float = Field(0.15, gt=0, description="the same for the board orientations [deg]")
+    post_place_look: PostPlaceLook = Field(
+        "changed_rows", description="after a place: the rows the move changed (every row after a plan's last move), or all_rows"
+    )
     transfer_strategy: TransferStrategy = Field("direct", description="direct to the next pre-pose, or via home as the paper")
-    speed_factor: float = Field(0.5, gt=0, le=1, description="fraction of the Franka joint limits the motions run at")
+    speed_factor: float = Field(DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of every motion (1: at the limits motion plans to, 0.5: half as fast)")
 
 
 class ExecutiveSettings(BaseSettings, Policy):

@@ -23,6 +23,8 @@ Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 V_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 A_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 J_MAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+# Franka's Cartesian limits of the hand's translation: velocity m/s, acceleration m/s^2, jerk m/s^3.
+TOOL_LIMITS = (1.7, 13.0, 6500.0)
 GRIPPER_MAX_WIDTH = 0.08  # m, 80 mm stroke
 GRIPPER_MAX_FORCE = 70.0  # N, continuous
 

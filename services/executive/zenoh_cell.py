@@ -27,7 +27,7 @@ from schemas.calibration import (
 )
 from schemas.common import StopReply, StopRequest, Token, Vec3
 from schemas.executive import TargetToken
-from schemas.motion import BookObstacle, MotionExecuteReply, MotionRequest, Strategy
+from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
 from services.executive.fingers import FingerWatch
@@ -82,7 +82,7 @@ class ZenohCell:
         node: ServiceNode,
         dependencies: Sequence[str] = DEPENDENCIES,
         strategy: Strategy = "direct",
-        speed_factor: float = 0.5,
+        speed_factor: float = DEFAULT_SPEED_FACTOR,
     ):
         self.node = node
         self.strategy = strategy

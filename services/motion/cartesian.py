@@ -1,6 +1,7 @@
 """Straight-line tool motions (approach, insertion, lift, retreat near the shelf).
 
-The tool's progress along the line is a jerk-limited 1-D ruckig profile; every sample of it is
+The tool's progress along the line is a jerk-limited 1-D ruckig profile at the tool's limits (Franka's
+Cartesian ones, in `Limits.tool`); every sample of it is
 solved by IK seeded from the previous sample, so the joints follow one continuous branch and
 the hand stays on the line (the arm interpolates linearly between samples 4 ms apart, which is
 checked too). When the joint limits do not hold, the line is run more slowly.
@@ -24,11 +25,6 @@ from services.motion.trajectory import (
 )
 from sonrt.robot_model import ArmModel
 
-# Tool speed, acceleration and jerk along a line at speed factor 1 (m/s, m/s^2, m/s^3), time-scaled as
-# the joint limits are. Slow enough to carry a book by friction without it slipping.
-LINE_SPEED = 0.5
-LINE_ACCELERATION = 3.0
-LINE_JERK = 60.0
 # A line that breaks the joint limits is run again, slower by what the worst excess asks for
 # (time scaling by f divides velocity by f, acceleration by f^2, jerk by f^3), with this margin.
 SLOWDOWN_MARGIN = 0.97
@@ -46,13 +42,11 @@ class CartesianError(TrajectoryError):
     """A line the arm cannot follow: a sample without IK solution, a branch jump, or drift."""
 
 
-def _progress_profile(length: float, speed_factor: float, period: float) -> Trajectory:
+def _progress_profile(length: float, tool: tuple[float, float, float], period: float) -> Trajectory:
     params = InputParameter(1)
     params.current_position = [0.0]
     params.target_position = [length]
-    params.max_velocity = [LINE_SPEED * speed_factor]
-    params.max_acceleration = [LINE_ACCELERATION * speed_factor**2]
-    params.max_jerk = [LINE_JERK * speed_factor**3]
+    params.max_velocity, params.max_acceleration, params.max_jerk = ([v] for v in tool)
     params.duration_discretization = DurationDiscretization.Discrete
     profile = Trajectory(1)
     result = Ruckig(1, period).calculate(params, profile)
@@ -91,13 +85,15 @@ def line_drift(arm: ArmModel, samples: Samples, start: pin.SE3, goal: pin.SE3) -
     return float(np.max(distance_to_segment(points, start.translation, goal.translation)))
 
 
-def _follow(arm: ArmModel, q_start: np.ndarray, start: pin.SE3, goal: pin.SE3, speed_factor: float, period: float) -> Samples:
+def _follow(
+    arm: ArmModel, q_start: np.ndarray, start: pin.SE3, goal: pin.SE3, tool: tuple[float, float, float], period: float
+) -> Samples:
     # Rotation counts as the distance the tool's fingertips (about 0.1 m off the wrist) travel.
     length = max(
         float(np.linalg.norm(goal.translation - start.translation)),
         0.1 * float(np.linalg.norm(pin.log3(start.rotation.T @ goal.rotation))),
     )
-    profile = _progress_profile(length, speed_factor, period)
+    profile = _progress_profile(length, tool, period)
     times = sample_times(profile.duration, period)
     qs = np.empty((len(times), len(q_start)))
     dqs = np.empty_like(qs)
@@ -133,16 +129,16 @@ def straight_line(
     q_start: np.ndarray,
     goal: pin.SE3,
     limits: Limits,
-    speed_factor: float,
     period: float = SAMPLE_PERIOD,
 ) -> Samples:
-    """Move the tool from where it is at `q_start` to `goal` in a straight line, within `limits`."""
+    """Move the tool from where it is at `q_start` to `goal` in a straight line, within `limits` (the
+    joints') and as fast as `limits.tool` allows where the joints do not bind first."""
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, np.asarray(q_start, dtype=float))
     start = data.oMf[arm.tool_frame_id].copy()
-    factor = speed_factor
+    factor = 1.0
     for _ in range(MAX_SLOWDOWNS + 1):
-        samples = _follow(arm, q_start, start, goal, factor, period)
+        samples = _follow(arm, q_start, start, goal, limits.slowed(factor).tool, period)
         broken = limit_violations(samples, limits)
         if not broken:
             drift = line_drift(arm, samples, start, goal)

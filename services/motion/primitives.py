@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from schemas.config import CellConfig
-from schemas.motion import MotionRequest, Strategy
+from schemas.motion import DEFAULT_SPEED_FACTOR, MotionRequest, Strategy
 from schemas.settings import MotionSettings
 from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
 from services.motion.cartesian import straight_line
@@ -30,7 +30,6 @@ from services.motion.views import derive_view_poses
 from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
-DEFAULT_SPEED_FACTOR = 0.5
 
 
 class PlanningError(Exception):
@@ -101,6 +100,16 @@ class Planner:
         self.seed = seed
 
     # building blocks
+    def opening(self, book: BookBox) -> float:
+        """How far the hand opens to grasp or let go of `book`: its thickness and the clearance on each
+        side, within the stroke. The collision checks keep assuming the full stroke (the wider hand)."""
+        return min(book.thickness + 2 * self.settings.finger_clearance_m, GRIPPER_MAX_WIDTH)
+
+    def _limits(self, speed_factor: float) -> Limits:
+        settings = self.settings
+        line = (settings.line_speed, settings.line_acceleration, settings.line_jerk)
+        return Limits.official(speed_factor, settings.limit_share, line)
+
     def _rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
 
@@ -172,8 +181,8 @@ class Planner:
         """The given size, else the largest of the cell's books (the conservative choice for collisions)."""
         return BookBox(*(size if size is not None else self.cell.book_size()))
 
-    def plan(self, request: MotionRequest, q_start: np.ndarray) -> MotionPlan:
-        """The plan a validated request asks for, from `q_start`."""
+    def plan(self, request: MotionRequest, q_start: np.ndarray, fingers: float | None = None) -> MotionPlan:
+        """The plan a validated request asks for, from `q_start` with the fingers `fingers` apart (if known)."""
         if request.slot is not None and request.slot >= self.shelf.num_slots:
             raise ValueError(f"slot {request.slot} outside 0..{self.shelf.num_slots - 1}")
         q_start = np.asarray(q_start, dtype=float)
@@ -184,7 +193,7 @@ class Planner:
         book = self.book_of(request.book_size)
         options = {"speed_factor": request.speed_factor}
         if request.primitive == "pick":
-            return self.pick(q_start, np.array(request.centroid), book, books, strategy=request.strategy, **options)
+            return self.pick(q_start, np.array(request.centroid), book, books, strategy=request.strategy, fingers=fingers, **options)
         if request.primitive == "place":
             return self.place(q_start, request.slot, book, books, strategy=request.strategy, **options)
         held = book if request.holding else None
@@ -219,15 +228,15 @@ class Planner:
         label: str = "move",
     ) -> MotionPlan:
         checks: list[str] = []
-        limits, scene = Limits.official(speed_factor), self._scene(books, held)
+        limits, scene = self._limits(speed_factor), self._scene(books, held)
         # it may start with the book just above a board
         out_scene = scene if held is None else self._scene(books, held, HELD_BOOK_MARGIN)
-        out = self._way_out(q_start, out_scene, limits, speed_factor, held, checks)
+        out = self._way_out(q_start, out_scene, limits, held, checks)
         traj = out.then(self.connect(out.end, q_goal, scene, limits, label, checks))
         return MotionPlan([Step("trajectory", label, traj, holding=held is not None)], checks)
 
     def _way_out(
-        self, q_start: np.ndarray, scene: CollisionScene, limits: Limits, speed_factor: float, held: BookBox | None, checks: list[str]
+        self, q_start: np.ndarray, scene: CollisionScene, limits: Limits, held: BookBox | None, checks: list[str]
     ) -> Samples:
         """A straight line back out of the shelf when the hand starts inside it, else staying put."""
         data = self.open_arm.model.createData()
@@ -235,7 +244,7 @@ class Planner:
         target = way_out(self.shelf, data.oMf[self.open_arm.tool_frame_id], held)
         if target is None:
             return stationary(q_start)
-        line = straight_line(self.open_arm, q_start, target, limits, speed_factor)
+        line = straight_line(self.open_arm, q_start, target, limits)
         return self._checked(line, scene, limits, "back out of the shelf", checks)
 
     def view(
@@ -260,10 +269,14 @@ class Planner:
         *,
         strategy: Strategy = "direct",
         speed_factor: float = DEFAULT_SPEED_FACTOR,
+        fingers: float | None = None,
     ) -> MotionPlan:
-        """Open, go to the pre-grasp, approach, grasp, lift, retreat (and home, with `via_home`)."""
+        """Open, go to the pre-grasp, approach, grasp, lift, retreat (and home, with `via_home`). The hand
+        opens to `opening(book)`, or stays as wide as it is (`fingers`) when that is wider: a hand that
+        closes before the grasp would look like a grasp begun to whoever watches its width."""
+        open_width = self.opening(book) if fingers is None else max(self.opening(book), min(fingers, GRIPPER_MAX_WIDTH))
         centroid = np.asarray(centroid, dtype=float)
-        limits = Limits.official(speed_factor)
+        limits = self._limits(speed_factor)
         open_scene = self._scene({**others, "target": (centroid, book)})
         carry_scene = self._scene(others, held=book)
         # Lifting starts with the held book on its board: the book is checked from the retreat on.
@@ -272,21 +285,21 @@ class Planner:
         def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)
             self._free_at(candidate.q, open_scene, "grasp")
-            approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, speed_factor).reversed()
+            approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits).reversed()
             self._checked(approach, open_scene, limits, "approach", checks)
             lift = self._checked(
-                straight_line(self.open_arm, candidate.q, poses.lift, limits, speed_factor), lift_scene, limits, "lift", checks
+                straight_line(self.open_arm, candidate.q, poses.lift, limits), lift_scene, limits, "lift", checks
             )
-            retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits, speed_factor)
+            retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits)
             self._checked(retreat, carry_scene, limits, "retreat", checks)
             to_pre_grasp = self._transfer(
-                q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks, speed_factor, None
+                q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks, None
             )
             after = [lift, retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, carry_scene, limits, "retreat to home", checks))
             return [
-                Step("gripper_move", "open", width=GRIPPER_MAX_WIDTH, speed=self.settings.gripper_speed),
+                Step("gripper_move", "open", width=open_width, speed=self.settings.gripper_speed),
                 Step("trajectory", "pre-grasp and approach", concatenate([to_pre_grasp, approach])),
                 Step("gripper_grasp", "grasp", width=book.thickness, speed=self.settings.gripper_speed),
                 Step("trajectory", "lift and retreat", concatenate(after), holding=True),
@@ -306,7 +319,7 @@ class Planner:
         speed_factor: float = DEFAULT_SPEED_FACTOR,
     ) -> MotionPlan:
         """Go to the pre-place with the held book, insert, lower, release, retreat (and home, with `via_home`)."""
-        limits = Limits.official(speed_factor)
+        limits = self._limits(speed_factor)
         carry_scene = self._scene(others, held=book)
         set_down_scene = self._scene(others, held=book, held_margin=HELD_BOOK_MARGIN)  # 3 mm above the board
         placed_scene = self._scene({**others, "placed": (slot_center(self.shelf, slot, book), book)})
@@ -314,21 +327,21 @@ class Planner:
         def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = place_poses(self.shelf, slot, book, candidate.rotation)
             self._free_at(candidate.q, set_down_scene, "place")
-            lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits, speed_factor).reversed()
-            insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, speed_factor).reversed()
+            lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits).reversed()
+            insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits).reversed()
             self._checked(insert, carry_scene, limits, "insert", checks)
             self._checked(lower, set_down_scene, limits, "lower", checks)
-            retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, speed_factor)
+            retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits)
             self._checked(retreat, placed_scene, limits, "retreat", checks)
             to_pre_place = self._transfer(
-                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, speed_factor, book, set_down_scene
+                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, book, set_down_scene
             )
             after = [retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
             return [
                 Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
-                Step("gripper_move", "release", width=GRIPPER_MAX_WIDTH, speed=self.settings.gripper_speed),
+                Step("gripper_move", "release", width=self.opening(book), speed=self.settings.gripper_speed),
                 Step("trajectory", "retreat", concatenate(after)),
             ]
 
@@ -344,13 +357,12 @@ class Planner:
         strategy: Strategy,
         label: str,
         checks: list[str],
-        speed_factor: float,
         held: BookBox | None,
         out_scene: CollisionScene | None = None,
     ) -> Samples:
         """From `q_start` (backing out of the shelf first if the hand is in it, checked in `out_scene`) to
         `q_goal`, via home with `via_home`."""
-        out = self._way_out(q_start, out_scene or scene, limits, speed_factor, held, checks)
+        out = self._way_out(q_start, out_scene or scene, limits, held, checks)
         if strategy == "via_home" and not np.allclose(out.end, self.home, atol=1e-3):
             to_home = out.then(self.connect(out.end, self.home, scene, limits, f"{label}: to home", checks))
             return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))

@@ -79,12 +79,14 @@ class MotionService:
         self._state_lock = threading.Lock()
         self._first_state = threading.Event()
         self._q: list[float] | None = None
+        self._fingers: float | None = None  # the gripper width with the latest state
         self._stop_reason: str | None = None  # set by a stop request while a primitive runs
         self._executing = threading.Lock()
 
     def on_arm_state(self, state: ArmState) -> None:
         with self._state_lock:
             self._q = state.q
+            self._fingers = state.gripper_width
         self._first_state.set()
 
     def _q_start(self, given: list[float] | None) -> np.ndarray:
@@ -98,8 +100,10 @@ class MotionService:
 
     def plan(self, request: MotionRequest) -> MotionPlanReply:
         q_start = self._q_start(request.q_start)
+        with self._state_lock:
+            fingers = self._fingers if request.q_start is None else None
         try:
-            return plan_reply(request.primitive, self.planner.plan(request, q_start))
+            return plan_reply(request.primitive, self.planner.plan(request, q_start, fingers))
         except PlanningError as exc:
             raise ServiceError(exc.kind, exc.message) from exc
         except ValueError as exc:

@@ -13,7 +13,7 @@ import numpy as np
 from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
 
 from schemas.arm import JointTrajectory, TrajectorySample
-from sonrt.robot_model import A_MAX, J_MAX, Q_MAX, Q_MIN, V_MAX
+from sonrt.robot_model import A_MAX, J_MAX, Q_MAX, Q_MIN, TOOL_LIMITS, V_MAX
 
 SAMPLE_PERIOD = 0.004  # s; 250 Hz, twice the simulator's 2 ms step, small enough for linear interpolation
 DOF = 7
@@ -27,19 +27,35 @@ class TrajectoryError(Exception):
 
 @dataclass(frozen=True)
 class Limits:
-    """Joint velocity, acceleration and jerk bounds; `speed_factor` slows every motion uniformly in time."""
+    """Joint velocity, acceleration and jerk bounds, and the tool's along straight lines (m/s, m/s^2,
+    m/s^3); `speed_factor` slows every motion uniformly in time."""
 
     velocity: np.ndarray
     acceleration: np.ndarray
     jerk: np.ndarray
+    tool: tuple[float, float, float] = TOOL_LIMITS
 
     @classmethod
-    def official(cls, speed_factor: float = 1.0) -> "Limits":
-        """Franka's limits, time-scaled by `speed_factor` (velocity x f, acceleration x f^2, jerk x f^3),
-        so that a factor of 0.5 runs the same motion at half the speed."""
+    def official(
+        cls, speed_factor: float = 1.0, share: float = 1.0, tool: tuple[float, float, float] = TOOL_LIMITS
+    ) -> "Limits":
+        """`share` of Franka's joint limits and of the `tool` limits (each bound; the rest is margin for the
+        servos), time-scaled by `speed_factor` (velocity x f, acceleration x f^2, jerk x f^3), so that a
+        factor of 0.5 runs the same motion at half the speed."""
         if not 0 < speed_factor <= 1:
             raise ValueError(f"speed factor must be in (0, 1], got {speed_factor}")
-        return cls(V_MAX * speed_factor, A_MAX * speed_factor**2, J_MAX * speed_factor**3)
+        if not 0 < share <= 1:
+            raise ValueError(f"limit share must be in (0, 1], got {share}")
+        if any(not 0 < v <= franka for v, franka in zip(tool, TOOL_LIMITS)):
+            raise ValueError(f"tool limits {tool} must be positive and within Franka's {TOOL_LIMITS}")
+        return cls(V_MAX * share, A_MAX * share, J_MAX * share, tuple(v * share for v in tool)).slowed(speed_factor)
+
+    def slowed(self, factor: float) -> "Limits":
+        """The same motions run `factor` times as fast (time scaling)."""
+        v, a, j = self.tool
+        return Limits(
+            self.velocity * factor, self.acceleration * factor**2, self.jerk * factor**3, (v * factor, a * factor**2, j * factor**3)
+        )
 
 
 @dataclass(frozen=True)

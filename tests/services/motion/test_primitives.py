@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from schemas.motion import MotionRequest
+from schemas.motion import DEFAULT_SPEED_FACTOR, MotionRequest
+from schemas.settings import MotionSettings
 from services.motion.cartesian import tool_positions
 from services.motion.collision import CollisionScene, shelf_boxes
 from services.motion.grasps import FINGER_INSERTION, FRONT_CLEARANCE, BookBox, slot_center
@@ -24,8 +25,8 @@ def neighbours(*slots):
     return {f"book{s}": (slot_center(CELL.shelf, s, BOOK), BOOK) for s in slots}
 
 
-def assert_executable(plan, q_start, speed_factor):
-    limits = Limits.official(speed_factor)
+def assert_executable(plan, q_start, speed_factor=DEFAULT_SPEED_FACTOR):
+    limits = Limits.official(speed_factor, MotionSettings.model_construct().limit_share)
     trajectories = plan.trajectories
     np.testing.assert_allclose(trajectories[0].start, q_start, atol=1e-9)
     for before, after in zip(trajectories, trajectories[1:]):
@@ -48,11 +49,25 @@ def test_pick_then_place_plans_are_continuous_within_limits_and_checked(planner,
     assert_executable(pick, HOME, 0.6)
     place = planner.place(pick.end, target, BOOK, others, strategy=strategy, speed_factor=0.6)
     assert [s.kind for s in place.steps] == ["trajectory", "gripper_move", "trajectory"]
-    assert place.steps[1].width == GRIPPER_MAX_WIDTH
+    assert place.steps[1].width == pytest.approx(planner.opening(BOOK))
     assert_executable(place, pick.end, 0.6)
     if strategy == "via_home":
         np.testing.assert_allclose(pick.end, HOME, atol=1e-9)
         np.testing.assert_allclose(place.end, HOME, atol=1e-9)
+
+
+def test_the_hand_opens_only_as_far_as_the_book_needs_and_never_closes_before_a_grasp(planner):
+    clearance = planner.settings.finger_clearance_m
+    assert planner.opening(BOOK) == pytest.approx(BOOK.thickness + 2 * clearance)
+    assert planner.opening(BOOK) < GRIPPER_MAX_WIDTH
+    centroid = slot_center(CELL.shelf, 1, BOOK)
+    after_a_place = planner.pick(HOME, centroid, BOOK, {}, fingers=planner.opening(BOOK))
+    assert after_a_place.steps[0].width == pytest.approx(planner.opening(BOOK))
+    wide_open = planner.pick(HOME, centroid, BOOK, {}, fingers=GRIPPER_MAX_WIDTH)
+    assert wide_open.steps[0].width == GRIPPER_MAX_WIDTH  # opening to less would be a closing
+    thick = BookBox(0.07, BOOK.depth, BOOK.height)
+    assert planner.opening(thick) == GRIPPER_MAX_WIDTH  # capped at the stroke
+    assert all(step.speed == planner.settings.gripper_speed for step in after_a_place.steps if step.kind != "trajectory")
 
 
 def test_direct_transfer_is_shorter_than_via_home(planner):
@@ -92,7 +107,7 @@ def test_view_poses_come_from_the_config(planner):
     for row, goal in enumerate(CELL.poses.views):
         plan = planner.view(HOME, row, {})
         np.testing.assert_allclose(plan.end, goal, atol=1e-9)
-        assert_executable(plan, HOME, 0.5)
+        assert_executable(plan, HOME)
 
 
 def test_after_a_failed_grasp_the_hand_backs_straight_out_of_the_shelf(planner):
@@ -106,7 +121,7 @@ def test_after_a_failed_grasp_the_hand_backs_straight_out_of_the_shelf(planner):
     assert out > 0
     backing = path[: out + 1]
     assert np.ptp(backing[:, 1]) < 0.005 and np.ptp(backing[:, 2]) < 0.005  # straight back, not sideways
-    assert_executable(plan, at_grasp, 0.5)
+    assert_executable(plan, at_grasp)
 
 
 def test_a_view_with_a_book_in_hand_backs_the_book_out_of_the_shelf_first(planner):
@@ -124,4 +139,4 @@ def test_a_view_with_a_book_in_hand_backs_the_book_out_of_the_shelf_first(planne
     assert out > 0 and np.ptp(path[: out + 1, 1]) < 0.005  # straight back along the row's normal
     held_scene = CollisionScene(arm_with_fingers(BOOK.thickness), shelf_boxes(CELL.shelf), BOOK)
     assert held_scene.check_path(plan.trajectories[0].q).ok
-    assert_executable(plan, stopped_at, 0.5)
+    assert_executable(plan, stopped_at)

@@ -45,9 +45,9 @@ def test_every_slot_of_a_three_row_shelf_can_be_picked_and_placed(three_rows, sl
     book = BookBox(*THREE_ROWS.book_size())
     home = np.array(THREE_ROWS.poses.home)
     pick = three_rows.pick(home, slot_center(THREE_ROWS.shelf, slot, book), book, {})
-    assert_executable(pick, home, 0.5)
+    assert_executable(pick, home)
     place = three_rows.place(pick.end, slot, book, {})
-    assert_executable(place, pick.end, 0.5)
+    assert_executable(place, pick.end)
 
 
 def test_a_view_for_a_row_the_shelf_does_not_have_is_refused(three_rows):
