@@ -5,8 +5,11 @@ No Zenoh here: `zenoh_cell.ZenohCell` is the real cell, tests use a fake one. Th
 1. scan every row (its view pose, a capture), plan with the sorter;
 2. per move: pick (one motion: approach, close, lift, retreat), verify the grasp (the hand closed on
    an object, and after the lift the gripper is still as wide as a book of that class; a failed grasp
-   is retried from a fresh look at the slot, a bounded number of times), place, look at the whole
-   shelf again. No look while a book is in the hand: it fills the wrist camera's view. A carry the
+   is retried from a fresh look at the slot, a bounded number of times), place, look at the rows the
+   move changed (the destination's, then the source's; every row after a plan's last move, or always
+   with the `all_rows` policy: a look at a row nothing touched repeats what the last capture proved).
+   Anything amiss in a partial look (a book missing, a mismatch) is looked at across every row first.
+   No look while a book is in the hand: it fills the wrist camera's view. A carry the
    arm's collision reflex stops (the slot was taken since the last scan) goes to another free slot;
 3. a perceived shelf that differs from the expected one (a book dropped in transit into another slot,
    a person moved one) is re-planned from what was perceived, a bounded number of times; a book that
@@ -65,13 +68,14 @@ class SortJob(Calibrating, Job):
         self.books = BooksOnTheShelf(shelf.slots_per_row)
         self._on_scan = on_scan
         self._last_row: int | None = None
+        self._stale_rows: set[int] = set()  # rows not looked at since the last place
         self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
 
     def _obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
         return self.books.obstacles(leave_out)
 
     def _procedure(self) -> str:
-        scan = self._full_scan("scanning", "job started: scanning the shelf")
+        scan = self._scan("scanning", "job started: scanning the shelf")
         self.record.initial_shelf = list(scan.slots)
         self._inventory = Counter(s for s in scan.slots if s is not None)
         self._sort_from(scan)
@@ -103,18 +107,24 @@ class SortJob(Calibrating, Job):
         """Do the moves, verifying each; returns the last scan and what differed from the expectation.
         A move counts as done when the scan after it shows the book in its destination."""
         expected = scan.slots
-        for move in moves:
+        for index, move in enumerate(moves):
             started, motion_before = self._clock(), self.record.robot_motion_s
-            scan, mismatch, attempts = self._do_move(move, scan)
+            scan, mismatch, attempts = self._do_move(move, scan, last=index == len(moves) - 1)
             if mismatch is not None:
-                return scan, mismatch
+                return self._seen_whole(scan), mismatch
             if scan.slots[move.dst] == move.item:
                 self._record_move(move, attempts, self.record.robot_motion_s - motion_before, self._clock() - started)
             expected = apply_move(expected, move)
             mismatch = scan_difference(scan, expected)
             if mismatch is not None:
-                return scan, f"after moving {move.item} {move.src}->{move.dst}: {mismatch}"
+                return self._seen_whole(scan), f"after moving {move.item} {move.src}->{move.dst}: {mismatch}"
         return scan, None
+
+    def _seen_whole(self, scan: ShelfScan) -> ShelfScan:
+        """`scan`, or a look at the rows it did not see since the last place: a re-plan needs all of them."""
+        if not self._stale_rows:
+            return scan
+        return self._scan("verifying_place", "a re-plan: looking at the rest of the shelf first", sorted(self._stale_rows))
 
     def _record_move(self, move: Move, attempts: int, motion_s: float, wall_s: float) -> None:
         done = MoveRecord(
@@ -130,8 +140,9 @@ class SortJob(Calibrating, Job):
         self.record.moves_done += 1
         self.machine.record_move(done)
 
-    def _do_move(self, move: Move, scan: ShelfScan) -> tuple[ShelfScan, str | None, int]:
-        """A verified pick, a place (re-routed when the carry is stopped), and a scan of the shelf after."""
+    def _do_move(self, move: Move, scan: ShelfScan, last: bool) -> tuple[ShelfScan, str | None, int]:
+        """A verified pick, a place (re-routed when the carry is stopped), and a look at the shelf after
+        (every row after the `last` move of a plan)."""
         n = f"move {self.record.moves_done + 1}/{self.record.moves_planned}"
         thicknesses = self.thicknesses.get(move.item, self.all_thicknesses)
         picked = self._verified_pick(move, scan, n, thicknesses)
@@ -142,7 +153,11 @@ class SortJob(Calibrating, Job):
         if isinstance(placed, Rescanned):
             return placed.scan, placed.mismatch, attempts
         self.books.placed(placed, Obstacle(self.shelf.book_center(placed, book.size[2]), book.size))  # until a scan shows it
-        return self._full_scan("verifying_place", f"looking at the shelf after placing {move.item} in slot {placed}"), None, attempts
+        changed = [placed // self.slots_per_row, move.src // self.slots_per_row]  # the arm is at the destination
+        whole = last or self.policy.post_place_look == "all_rows"
+        rows = list(dict.fromkeys([*changed, *self.rows] if whole else changed))
+        where = "the shelf" if whole else f"row{'s' if len(rows) > 1 else ''} {', '.join(map(str, rows))}"
+        return self._scan("verifying_place", f"looking at {where} after placing {move.item} in slot {placed}", rows), None, attempts
 
     def _verified_pick(
         self, move: Move, scan: ShelfScan, n: str, thicknesses: Sequence[float]
@@ -174,7 +189,7 @@ class SortJob(Calibrating, Job):
             self.record.grasp_retries += 1
             look = self._look_at(move.src, f"grasp {attempts} failed ({problem}); looking at slot {move.src} again")
             if look.slots[move.src] != move.item or move.src not in look.centroids:
-                full = self._full_scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
+                full = self._scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
                 return Rescanned(full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts)
             book = Obstacle(look.centroids[move.src], look.sizes[move.src])
 
@@ -199,6 +214,7 @@ class SortJob(Calibrating, Job):
                     on_resume=lambda: self._place_left(thicknesses),
                 )
                 opening()  # when the hand's report of the opening was not seen during the motion
+                self._stale_rows = set(self.rows)
                 return dst
             except JobFailed as failed:
                 step = failed.__cause__
@@ -207,7 +223,8 @@ class SortJob(Calibrating, Job):
                 if self.machine.phase == "placing":
                     # The hand let go and then the arm was stopped (something in the way of the retreat):
                     # where the books are is for the camera to say, and the re-plan.
-                    scan = self._full_scan("verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf")
+                    self._stale_rows = set(self.rows)
+                    scan = self._scan("verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf")
                     return Rescanned(scan, f"the place of {move.item} in slot {dst} was stopped: {step}")
                 if step.kind != "arm_stopped":
                     raise
@@ -217,7 +234,7 @@ class SortJob(Calibrating, Job):
             # then shows the shelf and the job re-plans from it.
             lost = width_problem(self.cell.gripper_width(), thicknesses, self.policy.width_tolerance_m)
             if lost is not None:
-                scan = self._full_scan("scanning", f"the carry to slot {dst} was stopped ({step}) and {lost}; looking at the shelf")
+                scan = self._scan("scanning", f"the carry to slot {dst} was stopped ({step}) and {lost}; looking at the shelf")
                 return Rescanned(scan, f"{move.item} was lost when the carry to slot {dst} was stopped: {step}")
             blocked.append(dst)
             if len(blocked) >= self.policy.max_place_attempts:
@@ -274,20 +291,24 @@ class SortJob(Calibrating, Job):
             raise JobFailed("the shelf cannot be read: " + "; ".join(scan.problems))
 
     # scanning
-    def _full_scan(self, phase: str, reason: str) -> ShelfScan:
-        """Look at every row, starting with the one the arm is already viewing; on a drift alarm,
-        recalibrate (or fail, by policy) and look again."""
+    def _scan(self, phase: str, reason: str, rows: Sequence[int] | None = None) -> ShelfScan:
+        """Look at `rows` in that order (default: every row, starting with the one the arm is already
+        viewing); on a drift alarm, recalibrate (or fail, by policy) and look at every row again. A book
+        missing from the rows looked at is looked for in the others before it counts as lost."""
         self.machine.go(phase, reason)
-        scan = self._scan_rows(phase)
+        scan = self._scan_rows(phase, rows)
         while self._drifted(scan.mount_check):
             self._on_drift(scan.mount_check)
             self.machine.go(phase, "recalibrated: scanning the shelf again")
             scan = self._scan_rows(phase)
+        if self._stale_rows and (scan.off_shelf or scan.problems or (self._inventory and lost_books(self._inventory, scan))):
+            self.machine.go(phase, "something is amiss in the rows looked at: looking at the rest of the shelf")
+            scan = self._scan_rows(phase, sorted(self._stale_rows))
         self._check_usable(scan, self._inventory)
         return scan
 
-    def _scan_rows(self, phase: str) -> ShelfScan:
-        rows = sorted(self.rows, key=lambda r: r != self._last_row)
+    def _scan_rows(self, phase: str, rows: Sequence[int] | None = None) -> ShelfScan:
+        rows = sorted(self.rows, key=lambda r: r != self._last_row) if rows is None else rows
         scan = None
         for row in rows:
             scan = self._capture(phase, row)
@@ -324,6 +345,7 @@ class SortJob(Calibrating, Job):
         self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.view(row, self._obstacles()))
         self._last_row = row
         scan = self._attempt(phase, lambda: self.cell.scan([row]))
+        self._stale_rows.discard(row)
         self.books.seen(scan, [row])
         self.record.scans += 1
         self.record.final_shelf = list(scan.slots)

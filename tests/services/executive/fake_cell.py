@@ -95,6 +95,7 @@ class FakeCell:
     drift_check: MountCheck = field(default_factory=lambda: SHIFTED_CHECK)
     on_scan: Callable[["FakeCell", int], None] | None = None  # called before the n-th scan (0-based) answers
     scans: int = 0
+    perceived: list[str | None] | None = None  # what the camera last saw in each slot, row by row
     board_views_seen: int | None = None  # how many calibration views show the board (None: all)
     board_spread_mm: float = 0.06
     views_out_of_reach: set[int] = field(default_factory=set)  # 0-based calibration views motion cannot reach
@@ -115,10 +116,16 @@ class FakeCell:
         if self.on_scan is not None:
             self.on_scan(self, self.scans)
         self.scans += 1
+        # Like perception: the rows captured now are updated, the others are as they were last seen.
+        if self.perceived is None:
+            self.perceived = [None] * len(self.shelf)
+        for row in rows:
+            span = slice(row * SLOTS_PER_ROW, (row + 1) * SLOTS_PER_ROW)
+            self.perceived[span] = self.shelf[span]
         return ShelfScan(
-            slots=tuple(self.shelf),
-            centroids={k: slot_center(k) for k, s in enumerate(self.shelf) if s is not None},
-            sizes={k: BOOK_SIZE for k, s in enumerate(self.shelf) if s is not None},
+            slots=tuple(self.perceived),
+            centroids={k: slot_center(k) for k, s in enumerate(self.perceived) if s is not None},
+            sizes={k: BOOK_SIZE for k, s in enumerate(self.perceived) if s is not None},
             problems=self.anomalies,
             off_shelf=tuple(self.off_shelf),
             mount_check=self.drift_check if self.mount_off else GOOD_CHECK,

@@ -70,10 +70,12 @@ def test_normal_sort_succeeds_with_one_verification_per_move():
     assert record.initial_shelf == HARD_CASE and record.final_shelf == TARGET
     assert record.moves_done == record.moves_planned == len(record.moves) == 3
     assert record.replans == 0 and record.grasp_retries == 0
-    # initial scan: 2 captures; per move 2 captures after the place (none while a book in the hand fills the view)
-    assert record.scans == 2 + 3 * 2
-    # view 1 s x 8, per move pick 3.5 + place 3.5
-    assert record.robot_motion_s == pytest.approx(8 * 1.0 + 3 * 7.0)
+    # initial scan: 2 captures; after the places 1 -> 2 and 0 -> 1 their row; after the last (3 -> 0) every
+    # row (none while a book in the hand fills the view)
+    assert record.scans == 2 + 1 + 1 + 2
+    assert [c for c in cell.calls if c.startswith("scan")][2:] == ["scan [0]", "scan [0]", "scan [0]", "scan [1]"]
+    # view 1 s x 6, per move pick 3.5 + place 3.5
+    assert record.robot_motion_s == pytest.approx(6 * 1.0 + 3 * 7.0)
     assert cell.motions() == ["pick 1", "place 2", "pick 0", "place 1", "pick 3", "place 0"]
     per_move = ["moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"]
     assert [dst for _, dst in transitions(job)][1:8] == ["planning", *per_move]
@@ -124,12 +126,23 @@ def test_a_place_the_arm_refuses_before_the_release_fails_the_job():
     assert record.state == "failed" and "refused the trajectory" in record.error
 
 
-def test_scans_start_with_the_row_the_arm_already_views():
+def test_the_all_rows_policy_looks_at_the_whole_shelf_after_every_move_from_the_row_of_the_place():
     cell = FakeCell(list(HARD_CASE))
-    make_job(cell).run()
+    make_job(cell, policy=Policy(post_place_look="all_rows")).run()
     views = [c for c in cell.calls if c.startswith("view")]
-    # initial pass; the scan after the first place starts with the row the arm viewed last
-    assert views[:4] == ["view 0", "view 1", "view 1", "view 0"]
+    # initial pass; the scan after the first place (in row 0) starts with the row of the place
+    assert views[:4] == ["view 0", "view 1", "view 0", "view 1"]
+    assert len(views) == 2 + 3 * 2
+
+
+def test_a_move_between_rows_is_verified_at_the_destination_row_first_then_the_source_row():
+    cell = FakeCell([None, "G", None, "R", None, "B"])  # R 3 -> 0, then B 5 -> 2 (the last: every row)
+    record = make_job(cell).run()
+    assert record.state == "succeeded", record.error
+    assert cell.motions() == ["pick 3", "place 0", "pick 5", "place 2"]
+    views_after = lambda place: [c for c in cell.calls[cell.calls.index(place) :] if c.startswith("view")]
+    assert views_after("place 0")[:2] == ["view 0", "view 1"]  # the arm is at the destination's row
+    assert views_after("place 2") == ["view 0", "view 1"]  # after the plan's last move: the whole shelf
 
 
 def test_already_sorted_shelf_needs_no_motion():
@@ -183,6 +196,10 @@ def test_book_dropped_into_another_slot_is_replanned():
     replan = next(e for e in job.machine.events if "re-planning" in e.reason)
     assert "slot 2 shows nothing, expected B; slot 4 shows B, expected empty" in replan.reason
     assert cell.plans[1][0] == ("G", None, None, "R", "B", None)
+    # B 1 -> 2 changed row 0 only; B missing there, the job looked at row 1 too before judging
+    verification = cell.calls[cell.calls.index("place 2") :]
+    assert [c for c in verification if c.startswith("scan")][:2] == ["scan [0]", "scan [1]"]
+    assert any("looking at the rest of the shelf" in e.reason for e in job.machine.events)
     # the failed move (B 1->2) is not counted as done: three verified moves after the re-plan
     assert sorted((m.item, m.src, m.dst) for m in record.moves) == [("B", 4, 2), ("G", 0, 1), ("R", 3, 0)]
     assert record.moves_done == record.moves_planned == 3
@@ -196,19 +213,27 @@ def test_book_dropped_off_the_shelf_fails_and_says_so():
     assert record.state != "succeeded"
 
 
-def test_a_person_moving_a_book_is_noticed_and_replanned():
+@pytest.mark.parametrize("look", ["all_rows", "changed_rows"])
+def test_a_person_moving_a_book_is_noticed_and_replanned(look):
+    """R goes from slot 3 to slot 5 after the first place (1 -> 2, in row 0). Looking at every row sees it
+    at once; looking only at the row the move changed sees it when the pick of slot 3 finds nothing."""
+
     def person(cell: FakeCell, n: int) -> None:
-        if n == 0:  # after the first place, R goes from slot 3 to slot 5
+        if n == 0:
             cell.shelf[5], cell.shelf[3] = cell.shelf[3], None
 
     cell = FakeCell(list(HARD_CASE), on_place=person)
-    job = make_job(cell)
+    job = make_job(cell, policy=Policy(post_place_look=look))
     record = job.run()
     assert record.state == "succeeded", record.error
     assert cell.shelf == TARGET and record.replans == 1
     replan = next(e for e in job.machine.events if e.to_phase == "planning" and "re-planning" in e.reason)
-    assert "slot 3 shows nothing, expected R; slot 5 shows R, expected empty" in replan.reason
-    assert cell.plans[1][0] == ("G", None, "B", None, None, "R")
+    if look == "all_rows":
+        assert "slot 3 shows nothing, expected R; slot 5 shows R, expected empty" in replan.reason
+        assert cell.plans[1][0] == ("G", None, "B", None, None, "R")
+    else:
+        assert "slot 3 showed nothing after a failed grasp" in replan.reason
+        assert cell.plans[1][0] == (None, "G", "B", None, None, "R") and record.grasp_retries == 1
     assert record.moves_planned == record.moves_done
 
 
@@ -301,7 +326,7 @@ def test_lost_during_a_pick_with_the_book_in_hand_resumes_without_picking_again(
 
 def test_dependency_that_stays_away_fails_the_job_with_a_clear_reason():
     cell = FakeCell(list(HARD_CASE), comes_back=False)
-    cell.on_call = lambda c, name: c.lose("perception") if name == "scan [1]" and c.places == 1 else None
+    cell.on_call = lambda c, name: c.lose("perception") if name.startswith("scan") and c.places == 1 else None
     record = make_job(cell, policy=Policy(dependency_timeout_s=5)).run()
     assert record.state == "failed"
     assert record.error == "perception did not come back within 5 s (lost during verifying_place)"
