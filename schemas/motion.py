@@ -35,7 +35,9 @@ class MotionRequest(Message):
     primitive: Primitive
     centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
     slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
-    row: int | None = Field(None, ge=0, description="view: the shelf row to look at (0 = top)")
+    row: int | None = Field(
+        None, ge=0, description="view: the shelf row to look at (0 = top); place: the row to look at next (the motion ends at its view pose)"
+    )
     q_goal: list[Finite] | None = Field(None, description="joints: the configuration to move to (collision-checked, as every motion)")
     book_size: Size3 | None = Field(None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size")
     holding: bool = Field(False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too")

@@ -103,7 +103,7 @@ class MotionSettings(BaseSettings):
     detour_spread_rad: float = Field(0.6, gt=0, description="how far they stray from the midpoint [rad]")
     ik_candidates: int = Field(6, ge=1, description="IK solutions of a grasp or place pose tried, most comfortable first")
     limit_share: float = Field(
-        0.9, gt=0, le=1, description="share of Franka's joint and Cartesian velocity, acceleration and jerk limits motions are planned to"
+        0.95, gt=0, le=1, description="share of Franka's joint and Cartesian velocity, acceleration and jerk limits motions are planned to"
     )
     # Franka's Cartesian limits (sonrt.robot_model.TOOL_LIMITS), before the share
     line_speed: float = Field(1.7, gt=0, le=1.7, description="the hand's top speed on straight lines in and out of the shelf [m/s]")
@@ -111,6 +111,9 @@ class MotionSettings(BaseSettings):
     line_jerk: float = Field(6500.0, gt=0, le=6500.0, description="its jerk there [m/s^3]")
     finger_clearance_m: float = Field(
         0.012, gt=0, le=0.04, description="free space on each side of a book when the hand opens to grasp or release it [m]; 0.04: the full stroke"
+    )
+    flying_share: float = Field(
+        0.7, ge=0, lt=1, description="transfers fly into the approach and insertion lines at this share of the speed the line could reach (0: stop first)"
     )
     gripper_speed: float = Field(0.1, gt=0, le=0.2, description="finger speed of opening and grasping [m/s] (the Franka hand's top speed: 0.1)")
 

@@ -84,9 +84,16 @@ class Cell(Protocol):
         Calls `on_grasp` when the fingers start closing (as the hand reports it), from any thread."""
 
     def place(
-        self, slot: int, item: str, size: Vec3, obstacles: Sequence[Obstacle], on_release: Callable[[], None]
+        self,
+        slot: int,
+        item: str,
+        size: Vec3,
+        obstacles: Sequence[Obstacle],
+        on_release: Callable[[], None],
+        then_view: int | None = None,
     ) -> float:
-        """One motion: carry the held book (of `size`) to the pre-place, insert, lower, release, retreat.
+        """One motion: carry the held book (of `size`) to the pre-place, insert, lower, release, retreat
+        (and on to the view pose of row `then_view`, without stopping after the retreat).
         Calls `on_release` when the fingers start opening; returns the motion time [s]."""
 
     def release(self) -> float:

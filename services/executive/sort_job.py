@@ -207,10 +207,12 @@ class SortJob(Calibrating, Job):
         while True:
             opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
             try:
+                # The look after the place starts at the destination's row: the place goes on to its view pose.
+                then_view = dst // self.slots_per_row
                 self._motion(
                     "moving_to_place",
                     "",
-                    lambda: self.cell.place(dst, move.item, book.size, self._obstacles(leave_out=dst), opening),
+                    lambda: self.cell.place(dst, move.item, book.size, self._obstacles(leave_out=dst), opening, then_view),
                     on_resume=lambda: self._place_left(thicknesses),
                 )
                 opening()  # when the hand's report of the opening was not seen during the motion

@@ -237,9 +237,17 @@ class ZenohCell:
         width = self._fresh_arm_state(at_q=final_q(reply)).gripper_width  # after the lift and retreat
         return GraspResult(width=width, holding=holding, motion_s=reply.executed_duration_s)
 
-    def place(self, slot: int, item: str, size: Vec3, obstacles: Sequence[Obstacle], on_release: Callable[[], None]) -> float:
+    def place(
+        self,
+        slot: int,
+        item: str,
+        size: Vec3,
+        obstacles: Sequence[Obstacle],
+        on_release: Callable[[], None],
+        then_view: int | None = None,
+    ) -> float:
         watch = FingerWatch(closing=False, callback=on_release)
-        return self._motion("place", obstacles, watch, slot=slot, book_size=size).executed_duration_s
+        return self._motion("place", obstacles, watch, slot=slot, book_size=size, row=then_view).executed_duration_s
 
     def home(self, obstacles: Sequence[Obstacle]) -> float:
         return self._motion("home", obstacles).executed_duration_s

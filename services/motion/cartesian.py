@@ -42,10 +42,12 @@ class CartesianError(TrajectoryError):
     """A line the arm cannot follow: a sample without IK solution, a branch jump, or drift."""
 
 
-def _progress_profile(length: float, tool: tuple[float, float, float], period: float) -> Trajectory:
+def _progress_profile(
+    length: float, tool: tuple[float, float, float], period: float, start_speed: float = 0.0, end_speed: float = 0.0
+) -> Trajectory:
     params = InputParameter(1)
-    params.current_position = [0.0]
-    params.target_position = [length]
+    params.current_position, params.current_velocity = [0.0], [start_speed]
+    params.target_position, params.target_velocity = [length], [end_speed]
     params.max_velocity, params.max_acceleration, params.max_jerk = ([v] for v in tool)
     params.duration_discretization = DurationDiscretization.Discrete
     profile = Trajectory(1)
@@ -53,6 +55,21 @@ def _progress_profile(length: float, tool: tuple[float, float, float], period: f
     if result not in (Result.Working, Result.Finished):
         raise CartesianError(f"ruckig could not time the line: {result}")
     return profile
+
+
+def _length(start: pin.SE3, goal: pin.SE3) -> float:
+    """Rotation counts as the distance the tool's fingertips (about 0.1 m off the wrist) travel."""
+    return max(
+        float(np.linalg.norm(goal.translation - start.translation)),
+        0.1 * float(np.linalg.norm(pin.log3(start.rotation.T @ goal.rotation))),
+    )
+
+
+def flying_speed(length: float, tool: tuple[float, float, float], share: float) -> float:
+    """`share` of the speed a line of `length` from rest could end at (top speed, or what the
+    acceleration gives over the length, whichever is lower)."""
+    speed, acceleration, _ = tool
+    return share * min(speed, float(np.sqrt(acceleration * length)))
 
 
 def _pose_at(start: pin.SE3, goal: pin.SE3, fraction: float) -> pin.SE3:
@@ -86,14 +103,16 @@ def line_drift(arm: ArmModel, samples: Samples, start: pin.SE3, goal: pin.SE3) -
 
 
 def _follow(
-    arm: ArmModel, q_start: np.ndarray, start: pin.SE3, goal: pin.SE3, tool: tuple[float, float, float], period: float
+    arm: ArmModel,
+    q_start: np.ndarray,
+    start: pin.SE3,
+    goal: pin.SE3,
+    tool: tuple[float, float, float],
+    period: float,
+    end_speed: float,
 ) -> Samples:
-    # Rotation counts as the distance the tool's fingertips (about 0.1 m off the wrist) travel.
-    length = max(
-        float(np.linalg.norm(goal.translation - start.translation)),
-        0.1 * float(np.linalg.norm(pin.log3(start.rotation.T @ goal.rotation))),
-    )
-    profile = _progress_profile(length, tool, period)
+    length = _length(start, goal)
+    profile = _progress_profile(length, tool, period, 0.0, min(end_speed, tool[0]))
     times = sample_times(profile.duration, period)
     qs = np.empty((len(times), len(q_start)))
     dqs = np.empty_like(qs)
@@ -130,15 +149,19 @@ def straight_line(
     goal: pin.SE3,
     limits: Limits,
     period: float = SAMPLE_PERIOD,
+    flying: float = 0.0,
 ) -> Samples:
     """Move the tool from where it is at `q_start` to `goal` in a straight line, within `limits` (the
-    joints') and as fast as `limits.tool` allows where the joints do not bind first."""
+    joints') and as fast as `limits.tool` allows where the joints do not bind first. With `flying` > 0
+    the line starts at rest but ends still moving, at that share of the fastest speed the line could
+    reach (a joint motion takes over from there: `Samples.dq[-1]`)."""
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, np.asarray(q_start, dtype=float))
     start = data.oMf[arm.tool_frame_id].copy()
     factor = 1.0
     for _ in range(MAX_SLOWDOWNS + 1):
-        samples = _follow(arm, q_start, start, goal, limits.slowed(factor).tool, period)
+        tool = limits.slowed(factor).tool
+        samples = _follow(arm, q_start, start, goal, tool, period, flying_speed(_length(start, goal), tool, flying))
         broken = limit_violations(samples, limits)
         if not broken:
             drift = line_drift(arm, samples, start, goal)

@@ -122,6 +122,13 @@ class Planner:
             return CollisionScene(self.open_arm, obstacles)
         return CollisionScene(arm_with_fingers(held.thickness), obstacles, held, held_margin)
 
+    @staticmethod
+    def _within(samples: Samples, limits: Limits, label: str) -> None:
+        """Pieces joined while moving keep the limits across the join too."""
+        broken = limit_violations(samples, limits)
+        if broken:
+            raise TrajectoryError(f"{label}: breaks the {', '.join(broken)} limits where its pieces join")
+
     def _checked(self, samples: Samples, scene: CollisionScene, limits: Limits, label: str, checks: list[str]) -> Samples:
         """`samples` once verified within `limits` and collision-free; what was verified goes into `checks`."""
         broken = limit_violations(samples, limits)
@@ -134,12 +141,22 @@ class Planner:
         return samples
 
     def connect(
-        self, q_from: np.ndarray, q_to: np.ndarray, scene: CollisionScene, limits: Limits, label: str, checks: list[str]
+        self,
+        q_from: np.ndarray,
+        q_to: np.ndarray,
+        scene: CollisionScene,
+        limits: Limits,
+        label: str,
+        checks: list[str],
+        v_to: np.ndarray | None = None,
+        v_from: np.ndarray | None = None,
     ) -> Samples:
-        """A collision-free joint motion, straight if possible, else through one intermediate configuration."""
+        """A collision-free joint motion, straight if possible, else through one intermediate configuration;
+        it leaves with the joint velocity `v_from` and arrives with `v_to` (default: at rest)."""
         q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+        moving = {"v_start": v_from, "v_goal": v_to}
         try:
-            return self._checked(joint_motion([q_from, q_to], limits), scene, limits, label, checks)
+            return self._checked(joint_motion([q_from, q_to], limits, **moving), scene, limits, label, checks)
         except PlanningError:
             pass
         rng = self._rng()
@@ -152,7 +169,7 @@ class Planner:
             if scene.in_collision(via):
                 continue
             try:
-                samples = joint_motion([q_from, via, q_to], limits)
+                samples = joint_motion([q_from, via, q_to], limits, **moving)
                 return self._checked(samples, scene, limits, f"{label} (via an intermediate configuration)", checks)
             except (TrajectoryError, PlanningError):
                 continue
@@ -195,7 +212,7 @@ class Planner:
         if request.primitive == "pick":
             return self.pick(q_start, np.array(request.centroid), book, books, strategy=request.strategy, fingers=fingers, **options)
         if request.primitive == "place":
-            return self.place(q_start, request.slot, book, books, strategy=request.strategy, **options)
+            return self.place(q_start, request.slot, book, books, strategy=request.strategy, then_view=request.row, **options)
         held = book if request.holding else None
         if request.primitive == "home":
             return self.move_to(q_start, self.home, books, held=held, label="home", **options)
@@ -276,7 +293,7 @@ class Planner:
         closes before the grasp would look like a grasp begun to whoever watches its width."""
         open_width = self.opening(book) if fingers is None else max(self.opening(book), min(fingers, GRIPPER_MAX_WIDTH))
         centroid = np.asarray(centroid, dtype=float)
-        limits = self._limits(speed_factor)
+        limits, fly = self._limits(speed_factor), self.settings.flying_share
         open_scene = self._scene({**others, "target": (centroid, book)})
         carry_scene = self._scene(others, held=book)
         # Lifting starts with the held book on its board: the book is checked from the retreat on.
@@ -285,7 +302,7 @@ class Planner:
         def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)
             self._free_at(candidate.q, open_scene, "grasp")
-            approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits).reversed()
+            approach = straight_line(self.open_arm, candidate.q, poses.pre_grasp, limits, flying=fly).reversed()
             self._checked(approach, open_scene, limits, "approach", checks)
             lift = self._checked(
                 straight_line(self.open_arm, candidate.q, poses.lift, limits), lift_scene, limits, "lift", checks
@@ -293,8 +310,9 @@ class Planner:
             retreat = straight_line(self.open_arm, lift.end, poses.retreat, limits)
             self._checked(retreat, carry_scene, limits, "retreat", checks)
             to_pre_grasp = self._transfer(
-                q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks, None
+                q_start, approach.start, open_scene, limits, strategy, "to pre-grasp", checks, None, v_to=approach.dq[0]
             )
+            self._within(concatenate([to_pre_grasp, approach]), limits, "pre-grasp and approach")
             after = [lift, retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, carry_scene, limits, "retreat to home", checks))
@@ -317,9 +335,13 @@ class Planner:
         *,
         strategy: Strategy = "direct",
         speed_factor: float = DEFAULT_SPEED_FACTOR,
+        then_view: int | None = None,
     ) -> MotionPlan:
-        """Go to the pre-place with the held book, insert, lower, release, retreat (and home, with `via_home`)."""
-        limits = self._limits(speed_factor)
+        """Go to the pre-place with the held book, insert, lower, release, retreat (and home, with `via_home`);
+        with `then_view`, on to that row's view pose, the retreat flying into the way there."""
+        if then_view is not None and not 0 <= then_view < len(self.view_poses):
+            raise ValueError(f"row {then_view} outside 0..{len(self.view_poses) - 1}")
+        limits, fly = self._limits(speed_factor), self.settings.flying_share
         carry_scene = self._scene(others, held=book)
         set_down_scene = self._scene(others, held=book, held_margin=HELD_BOOK_MARGIN)  # 3 mm above the board
         placed_scene = self._scene({**others, "placed": (slot_center(self.shelf, slot, book), book)})
@@ -328,17 +350,23 @@ class Planner:
             poses = place_poses(self.shelf, slot, book, candidate.rotation)
             self._free_at(candidate.q, set_down_scene, "place")
             lower = straight_line(self.open_arm, candidate.q, poses.inserted, limits).reversed()
-            insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits).reversed()
+            insert = straight_line(self.open_arm, lower.start, poses.pre_place, limits, flying=fly).reversed()
             self._checked(insert, carry_scene, limits, "insert", checks)
             self._checked(lower, set_down_scene, limits, "lower", checks)
-            retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits)
+            flying_on = then_view is not None and strategy == "direct"
+            retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, flying=fly if flying_on else 0.0)
             self._checked(retreat, placed_scene, limits, "retreat", checks)
             to_pre_place = self._transfer(
-                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, book, set_down_scene
+                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, book, set_down_scene, v_to=insert.dq[0]
             )
+            self._within(concatenate([to_pre_place, insert, lower]), limits, "pre-place, insert and lower")
             after = [retreat]
             if strategy == "via_home":
                 after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
+            if then_view is not None:
+                view, label = self.view_poses[then_view], f"on to view row {then_view}"
+                after.append(self.connect(after[-1].end, view, placed_scene, limits, label, checks, v_from=after[-1].dq[-1]))
+                self._within(concatenate(after), limits, f"retreat, {label}")
             return [
                 Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
                 Step("gripper_move", "release", width=self.opening(book), speed=self.settings.gripper_speed),
@@ -359,14 +387,15 @@ class Planner:
         checks: list[str],
         held: BookBox | None,
         out_scene: CollisionScene | None = None,
+        v_to: np.ndarray | None = None,
     ) -> Samples:
         """From `q_start` (backing out of the shelf first if the hand is in it, checked in `out_scene`) to
-        `q_goal`, via home with `via_home`."""
+        `q_goal`, arriving with the joint velocity `v_to`; via home with `via_home`."""
         out = self._way_out(q_start, out_scene or scene, limits, held, checks)
         if strategy == "via_home" and not np.allclose(out.end, self.home, atol=1e-3):
             to_home = out.then(self.connect(out.end, self.home, scene, limits, f"{label}: to home", checks))
-            return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks))
-        return out.then(self.connect(out.end, q_goal, scene, limits, label, checks))
+            return to_home.then(self.connect(self.home, q_goal, scene, limits, f"{label}: from home", checks, v_to))
+        return out.then(self.connect(out.end, q_goal, scene, limits, label, checks, v_to))
 
 
 def _first_feasible(

@@ -1,7 +1,8 @@
 """Time-optimal, jerk-limited joint trajectories (ruckig) and their sampled form.
 
 Ruckig's community edition plans one point-to-point motion at a time, so a path through several
-configurations is a chain of rest-to-rest segments. It accepts targets beyond the position limits
+configurations is a chain of segments; a segment may start or end moving (a velocity at its ends), which
+is how a transfer flies into a straight line instead of stopping before it. It accepts targets beyond the position limits
 without a word, so every segment's position extrema are checked here.
 """
 
@@ -79,7 +80,7 @@ class Samples:
         return self.q[-1]
 
     def reversed(self) -> "Samples":
-        """The same path run backwards (valid for rest-to-rest motions, whose limits are symmetric)."""
+        """The same path run backwards (the limits are symmetric; a velocity at one end is at the other)."""
         return Samples(self.duration - self.t[::-1], self.q[::-1].copy(), -self.dq[::-1])
 
     def then(self, other: "Samples") -> "Samples":
@@ -112,18 +113,30 @@ def concatenate(parts: list[Samples]) -> Samples:
     return total
 
 
-def plan_segment(q_start: np.ndarray, q_goal: np.ndarray, limits: Limits, period: float = SAMPLE_PERIOD) -> Trajectory:
-    """The time-optimal rest-to-rest motion from `q_start` to `q_goal`, all joints synchronized, lasting
-    a whole number of sample periods (so that chained segments share one even time grid)."""
+def plan_segment(
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    limits: Limits,
+    period: float = SAMPLE_PERIOD,
+    v_start: np.ndarray | None = None,
+    v_goal: np.ndarray | None = None,
+) -> Trajectory:
+    """The time-optimal motion from `q_start` to `q_goal` (at rest at both ends, or with the joint
+    velocities `v_start`, `v_goal` there; accelerations zero), all joints synchronized, lasting a whole
+    number of sample periods (so that chained segments share one even time grid)."""
     for name, q in (("start", q_start), ("goal", q_goal)):
         if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
             raise TrajectoryError(f"{name} configuration {np.round(q, 4).tolist()} is outside the joint limits")
+    v_start, v_goal = (np.zeros(DOF) if v is None else np.asarray(v, float) for v in (v_start, v_goal))
+    for name, v in (("start", v_start), ("goal", v_goal)):
+        if np.any(np.abs(v) > limits.velocity * (1 + LIMIT_TOLERANCE)):
+            raise TrajectoryError(f"the {name} velocity {np.round(v, 3).tolist()} is over the velocity limits")
     params = InputParameter(DOF)
     params.current_position = list(map(float, q_start))
-    params.current_velocity = [0.0] * DOF
+    params.current_velocity = list(map(float, v_start))
     params.current_acceleration = [0.0] * DOF
     params.target_position = list(map(float, q_goal))
-    params.target_velocity = [0.0] * DOF
+    params.target_velocity = list(map(float, v_goal))
     params.target_acceleration = [0.0] * DOF
     params.max_velocity = list(map(float, limits.velocity))
     params.max_acceleration = list(map(float, limits.acceleration))
@@ -154,14 +167,30 @@ def sample(trajectory: Trajectory, period: float = SAMPLE_PERIOD) -> Samples:
     return Samples(times, np.array([s[0] for s in states]), np.array([s[1] for s in states]))
 
 
-def joint_motion(waypoints: list[np.ndarray], limits: Limits, period: float = SAMPLE_PERIOD) -> Samples:
-    """Rest-to-rest segments through `waypoints` (the first is the start)."""
+def joint_motion(
+    waypoints: list[np.ndarray],
+    limits: Limits,
+    period: float = SAMPLE_PERIOD,
+    v_start: np.ndarray | None = None,
+    v_goal: np.ndarray | None = None,
+) -> Samples:
+    """Segments through `waypoints` (the first is the start), at rest at each inner one; the motion
+    starts with the joint velocity `v_start` and ends with `v_goal` (default: at rest)."""
+    moving = v_start is not None or v_goal is not None
     parts = [stationary(waypoints[0])]
-    for a, b in zip(waypoints, waypoints[1:]):
-        if np.allclose(a, b, atol=1e-9):
+    pairs = list(zip(waypoints, waypoints[1:]))
+    for k, (a, b) in enumerate(pairs):
+        first, last = k == 0, k == len(pairs) - 1
+        if np.allclose(a, b, atol=1e-9) and not moving:
             continue
-        parts.append(sample(plan_segment(np.asarray(a, float), np.asarray(b, float), limits, period), period))
-    return concatenate(parts)
+        segment = plan_segment(
+            np.asarray(a, float), np.asarray(b, float), limits, period, v_start if first else None, v_goal if last else None
+        )
+        parts.append(sample(segment, period))
+    total = concatenate(parts)
+    if v_start is not None:
+        total.dq[0] = v_start
+    return total
 
 
 def limit_ratios(samples: Samples, limits: Limits) -> dict[str, float]:

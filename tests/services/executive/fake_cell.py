@@ -95,6 +95,7 @@ class FakeCell:
     drift_check: MountCheck = field(default_factory=lambda: SHIFTED_CHECK)
     on_scan: Callable[["FakeCell", int], None] | None = None  # called before the n-th scan (0-based) answers
     scans: int = 0
+    place_views: list[int | None] = field(default_factory=list)  # the row each place was to end at the view of
     perceived: list[str | None] | None = None  # what the camera last saw in each slot, row by row
     board_views_seen: int | None = None  # how many calibration views show the board (None: all)
     board_spread_mm: float = 0.06
@@ -158,8 +159,9 @@ class FakeCell:
             self.lose(service)
         return GraspResult(width=THICKNESS, holding=True, motion_s=3.5)
 
-    def place(self, slot: int, item: str, size, obstacles, on_release) -> float:
+    def place(self, slot: int, item: str, size, obstacles, on_release, then_view: int | None = None) -> float:
         self._enter(f"place {slot}")
+        self.place_views.append(then_view)
         self.obstacles_seen.append((f"place {slot}", [o.center for o in obstacles]))
         if self.held is None:
             raise StepFailed("placing with an empty hand")

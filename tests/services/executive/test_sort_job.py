@@ -77,6 +77,7 @@ def test_normal_sort_succeeds_with_one_verification_per_move():
     # view 1 s x 6, per move pick 3.5 + place 3.5
     assert record.robot_motion_s == pytest.approx(6 * 1.0 + 3 * 7.0)
     assert cell.motions() == ["pick 1", "place 2", "pick 0", "place 1", "pick 3", "place 0"]
+    assert cell.place_views == [0, 0, 0]  # each place goes on to the view of its row, where the look starts
     per_move = ["moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"]
     assert [dst for _, dst in transitions(job)][1:8] == ["planning", *per_move]
     assert_valid_history(job)
@@ -140,6 +141,7 @@ def test_a_move_between_rows_is_verified_at_the_destination_row_first_then_the_s
     record = make_job(cell).run()
     assert record.state == "succeeded", record.error
     assert cell.motions() == ["pick 3", "place 0", "pick 5", "place 2"]
+    assert cell.place_views == [0, 0]
     views_after = lambda place: [c for c in cell.calls[cell.calls.index(place) :] if c.startswith("view")]
     assert views_after("place 0")[:2] == ["view 0", "view 1"]  # the arm is at the destination's row
     assert views_after("place 2") == ["view 0", "view 1"]  # after the plan's last move: the whole shelf

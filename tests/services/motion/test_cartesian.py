@@ -6,7 +6,7 @@ from services.motion.cartesian import MAX_DRIFT, CartesianError, line_drift, str
 from services.motion.grasps import BookBox, pick_poses, place_poses, slot_center
 from services.motion.ik import ik_solutions
 from schemas.settings import MotionSettings
-from services.motion.trajectory import Limits, limit_ratios, limit_violations
+from services.motion.trajectory import Limits, joint_motion, limit_ratios, limit_violations
 from tests.services.motion.conftest import tool_pose
 
 FINE = 0.001
@@ -65,3 +65,18 @@ def test_a_line_runs_as_fast_as_the_joints_allow_and_no_faster(arm, cell):
     assert max(ratios.values()) <= 1 + 1e-6
     slow = straight_line(arm, q_grasp, poses.pre_grasp, LIMITS.slowed(0.5))
     assert samples.duration < 0.7 * slow.duration
+
+
+def test_a_flying_line_ends_moving_along_the_line_and_a_joint_motion_takes_over(arm, cell):
+    book = BookBox.of(cell.books[0])
+    poses = pick_poses(cell.shelf, slot_center(cell.shelf, 1, book), book, "fingers_up")
+    q_grasp = ik_solutions(arm, poses.grasp, np.array(cell.poses.home))[0]
+    line = straight_line(arm, q_grasp, poses.pre_grasp, LIMITS, period=FINE, flying=0.7)
+    assert np.allclose(line.dq[0], 0)
+    end = tool_positions(arm, line.q[-2:])
+    speed = np.linalg.norm(end[1] - end[0]) / FINE
+    assert 0.1 < speed <= LIMITS.tool[0]
+    direction = (poses.pre_grasp.translation - poses.grasp.translation) / np.linalg.norm(poses.pre_grasp.translation - poses.grasp.translation)
+    assert np.dot(end[1] - end[0], direction) > 0.99 * np.linalg.norm(end[1] - end[0])  # still along the line
+    on = joint_motion([line.end, np.array(cell.poses.home)], LIMITS, period=FINE, v_start=line.dq[-1])
+    assert limit_violations(line.then(on), LIMITS) == []  # no jump in velocity where they join

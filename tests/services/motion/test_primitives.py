@@ -70,6 +70,31 @@ def test_the_hand_opens_only_as_far_as_the_book_needs_and_never_closes_before_a_
     assert all(step.speed == planner.settings.gripper_speed for step in after_a_place.steps if step.kind != "trajectory")
 
 
+def test_a_place_can_go_on_to_a_view_without_stopping_after_the_retreat(planner):
+    pick = planner.pick(HOME, slot_center(CELL.shelf, 1, BOOK), BOOK, {})
+    stopping = planner.place(pick.end, 3, BOOK, {})
+    flying = planner.place(pick.end, 3, BOOK, {}, then_view=1)
+    np.testing.assert_allclose(flying.end, planner.view_poses[1], atol=1e-9)
+    assert_executable(flying, pick.end)
+    view_after = planner.view(stopping.end, 1, {})
+    assert flying.duration < stopping.duration + view_after.duration
+    assert any("on to view row 1" in check for check in flying.checks)
+    with pytest.raises(ValueError, match="row 5"):
+        planner.place(pick.end, 3, BOOK, {}, then_view=5)
+
+
+def test_transfers_fly_into_their_lines_and_are_faster_for_it(planner):
+    stopping = Planner(CELL, settings=MotionSettings.model_construct(flying_share=0.0))
+    centroid = slot_center(CELL.shelf, 4, BOOK)
+    for make in (planner, stopping):
+        pick = make.pick(HOME, centroid, BOOK, {})
+        assert_executable(pick, HOME)
+    fast, slow = planner.pick(HOME, centroid, BOOK, {}), stopping.pick(HOME, centroid, BOOK, {})
+    assert fast.steps[1].trajectory.duration < slow.steps[1].trajectory.duration
+    moving = np.linalg.norm(fast.steps[1].trajectory.dq, axis=1)
+    assert np.min(moving[1:-1]) > 1e-3  # no stop at the pre-grasp (a rest-to-rest join has a sample at rest)
+
+
 def test_direct_transfer_is_shorter_than_via_home(planner):
     durations = {}
     for strategy in ("direct", "via_home"):

@@ -51,10 +51,13 @@ def test_pick_and_place_moves_the_book_upright_without_arm_contact(sim, planner,
             np.array(sim.arm_state().q), slot_center(CELL.shelf, source, book), book, others, strategy=strategy
         )
         picked = execute_plan(sim, plan_reply("pick", pick))
-        place = planner.place(np.array(sim.arm_state().q), target, book, others, strategy=strategy)
+        # as the executive places: on to the view of the destination's row
+        row = target // CELL.shelf.slots_per_row
+        place = planner.place(np.array(sim.arm_state().q), target, book, others, strategy=strategy, then_view=row)
         placed = execute_plan(sim, plan_reply("place", place))
 
         assert picked.contacts == [] and placed.contacts == [], strategy
+        assert sim.truth().arm_contacts == [], strategy
         truth = sim.truth()
         moved = next(b for b in truth.books if b.id == CELL.books[0].id)
         assert moved.slot == target and moved.upright, (strategy, moved)

@@ -78,3 +78,26 @@ def test_message_has_strictly_increasing_times_and_seven_joints():
     assert not message.grasped_book_allowed
     assert all(len(s.q) == 7 and len(s.dq) == 7 for s in message.samples)
     assert message.samples[0].t == 0.0
+
+
+def test_a_segment_can_start_and_end_moving_within_the_limits():
+    rng = np.random.default_rng(7)
+    a, b = random_waypoints(rng, 2)
+    limits = Limits.official(1.0, 0.9)
+    v_start, v_goal = 0.3 * limits.velocity * rng.choice([-1, 1], 7), 0.5 * limits.velocity * rng.choice([-1, 1], 7)
+    samples = joint_motion([a, b], limits, period=FINE, v_start=v_start, v_goal=v_goal)
+    np.testing.assert_allclose(samples.dq[0], v_start, atol=1e-9)
+    np.testing.assert_allclose(samples.dq[-1], v_goal, atol=1e-6)
+    np.testing.assert_allclose(samples.end, b, atol=1e-9)
+    assert limit_violations(samples, limits) == []
+    with pytest.raises(TrajectoryError, match="over the velocity limits"):
+        joint_motion([a, b], limits, v_goal=1.1 * limits.velocity)
+
+
+def test_the_limit_share_scales_every_bound():
+    full, share = Limits.official(1.0), Limits.official(1.0, 0.9)
+    for name in ("velocity", "acceleration", "jerk"):
+        np.testing.assert_allclose(getattr(share, name), 0.9 * getattr(full, name))
+    assert share.tool == pytest.approx(tuple(0.9 * v for v in full.tool))
+    with pytest.raises(ValueError):
+        Limits.official(1.0, 1.2)
