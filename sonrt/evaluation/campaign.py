@@ -70,6 +70,8 @@ class TrialRecord(_Record):
     calibration_error_deg: float | None = None
     robot_motion_s: float = 0.0
     move_motion_s: list[float] = Field(default_factory=list, description="robot motion time of each move [sim s]")
+    arm_contacts: list[str] = Field(default_factory=list, description="truth: arm part-thing pairs that touched in the trial")
+    max_tracking_error: float = Field(0.0, description="truth: the servos' worst joint tracking error in the trial [rad]")
     wall_s: float = 0.0
     recording: str | None = Field(None, description="the job's recording file, if the recorder wrote one")
     error: str | None = Field(None, description="the evaluation itself could not finish the trial")
@@ -242,6 +244,9 @@ class Summary(_Record):
     wall_s: Spread
     robot_motion_s: Spread
     move_motion_s: Spread
+    robot_s_per_move: Spread = Field(description="per trial with moves: its robot motion time (views, checks, fingers) / moves done")
+    trials_with_contacts: int = Field(0, description="trials in which the arm touched anything but the book it held")
+    max_tracking_error: float = Field(0.0, description="the servos' worst joint tracking error over the campaign [rad]")
     replans: Spread
     grasp_retries: Spread
     place_retries: Spread
@@ -280,6 +285,9 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         wall_s=Spread.of([r.wall_s for r in records]),
         robot_motion_s=Spread.of([r.robot_motion_s for r in records]),
         move_motion_s=Spread.of([m for r in records for m in r.move_motion_s]),
+        robot_s_per_move=Spread.of([r.robot_motion_s / r.moves_done for r in records if r.moves_done]),
+        trials_with_contacts=sum(bool(r.arm_contacts) for r in records),
+        max_tracking_error=max((r.max_tracking_error for r in records), default=0.0),
         replans=Spread.of([r.replans for r in records]),
         grasp_retries=Spread.of([r.grasp_retries for r in records]),
         place_retries=Spread.of([r.place_retries for r in records]),

@@ -140,6 +140,9 @@ def report_markdown(results: CampaignResults) -> str:
         f"- wall time per trial (the job accepted to the job ended): {_spread(s.wall_s, 's')}",
         f"- robot motion time per trial (sim): {_spread(s.robot_motion_s, 's')}",
         f"- robot motion time per move (sim): {_spread(s.move_motion_s, 's')}",
+        f"- robot time per move over whole jobs (sim; views, checks and fingers included): {_spread(s.robot_s_per_move, 's')}",
+        f"- trials in which the arm touched anything but the book it held: {s.trials_with_contacts}; "
+        f"the servos' worst tracking error: {s.max_tracking_error:.4f} rad",
         f"- re-plans per trial: {_spread(s.replans, digits=2)}; total {s.replans.total:.0f}",
         f"- grasp retries per trial: {_spread(s.grasp_retries, digits=2)}; total {s.grasp_retries.total:.0f}",
         f"- carries stopped by the collision reflex and tried again: total {s.place_retries.total:.0f}",

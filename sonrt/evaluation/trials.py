@@ -243,6 +243,7 @@ def mount_error(status: CalibrationStatus, truth: SimTruth) -> tuple[float, floa
 
 def _take_truth(record: TrialRecord, truth: SimTruth) -> None:
     record.final_truth = truth.layout
+    record.arm_contacts, record.max_tracking_error = truth.arm_contacts, truth.max_tracking_error
     record.books_off_slots = [
         f"{b.color} at ({b.position[0]:.2f}, {b.position[1]:.2f}, {b.position[2]:.2f}) m, {'upright' if b.upright else 'fallen over'}"
         for b in truth.books

@@ -127,7 +127,7 @@ def test_summary_counts_outcomes_faults_and_minimum_moves():
         record(1, fault="disturb", replans=1, fault_applied=True, moves_done=4, first_plan_moves=3),
         record(2, fault="slip", state="failed", truth=["R", None, "B", None, None, None], fault_applied=True,
                job_error="book(s) G left the shelf", grasp_retries=1, recording="recordings/job2.rrd"),
-        record(3, truth=["G", "R", "B", None, None, None]),  # silent
+        record(3, truth=["G", "R", "B", None, None, None], arm_contacts=["panda_hand-shelf_board0"], max_tracking_error=0.01),  # silent
         record(4, lower_bound=2, first_plan_moves=3, moves_done=3, paper_greedy_moves=4),
     ]
     s = summarize(records)
@@ -143,9 +143,12 @@ def test_summary_counts_outcomes_faults_and_minimum_moves():
     assert (s.paper_greedy_feasible, s.paper_greedy_above_minimum, s.paper_greedy_extra_moves) == (1, 1, 2)
     assert s.replans.total == 1 and s.grasp_retries.total == 1
     assert s.move_motion_s.count == 15 and s.move_motion_s.median == 11.0
+    # 33 s over 3 moves in four trials, over 4 moves in trial 1
+    assert s.robot_s_per_move.count == 5 and s.robot_s_per_move.median == 11.0 and s.robot_s_per_move.mean == (4 * 11.0 + 8.25) / 5
     assert [(f.index, f.outcome) for f in s.failures] == [(2, "failure"), (3, "silent_failure")]
     assert "left the shelf" in s.failures[0].reason and s.failures[0].recording == "recordings/job2.rrd"
     assert s.failures[1].reason.startswith("SILENT")
+    assert s.trials_with_contacts == 1 and s.max_tracking_error == 0.01
 
 
 def test_a_trial_record_round_trips_through_json_with_its_outcome():
