@@ -196,6 +196,8 @@ def test_the_gripper_moves_to_a_width_and_a_grasp_on_nothing_holds_nothing(arm):
     assert not empty.holding and empty.width < 0.005
     opened = arm.node.request(arm.keys.gripper_move, GripperMove(width=0.08), GripperReply, 20)
     assert abs(opened.width - 0.08) < 0.002
+    # the reply says how long the fingers took: no less than the travel at the requested speed
+    assert opened.duration_s >= (opened.width - empty.width) / GripperMove(width=0.08).speed - 0.01
     assert abs(arm.state().gripper_width - 0.08) < 0.002
 
 
