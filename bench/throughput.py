@@ -11,7 +11,9 @@ of real processes (the harness) that sorts every layout through the REST API:
           move, speed factor 0.5 of Franka's joint limits, lines at 0.5 m/s, 3 m/s^2, 60 m/s^3 (at
           factor 1), stopping before every line, the fingers fully open, at 0.05 m/s (the gripper
           fix of this change, which stops a free finger being taken for a blocked one, stays in);
-- new:    today's defaults.
+- new:    today's defaults;
+- half-speed, share-0.8, old-lines, no-flying, full-open, all-rows: the new defaults with one lever
+          taken back, to show what each pays (`--configs new,no-flying,all-rows`).
 
 Robot time is the job's robot motion time in sim seconds: trajectories and fingers, views and
 verification included, divided by the moves done. Wall time is this machine's (2 cores, no GPU: the
@@ -70,6 +72,13 @@ CONFIGS = {
     "paper": {**OLD_MOTION, "SONRT_TRANSFER_STRATEGY": "via_home"},
     "before": OLD_MOTION,
     "new": {},
+    # the new defaults with one lever taken back (--configs new,no-flying,...): what each one pays
+    "half-speed": {"SONRT_SPEED_FACTOR": "0.5"},
+    "share-0.8": {"SONRT_MOTION_LIMIT_SHARE": "0.8"},
+    "old-lines": {k: OLD_MOTION[k] for k in ("SONRT_MOTION_LINE_SPEED", "SONRT_MOTION_LINE_ACCELERATION", "SONRT_MOTION_LINE_JERK")},
+    "no-flying": {"SONRT_MOTION_FLYING_SHARE": "0"},
+    "full-open": {"SONRT_MOTION_FINGER_CLEARANCE_M": "0.04"},
+    "all-rows": {"SONRT_POST_PLACE_LOOK": "all_rows"},
 }
 
 
@@ -189,7 +198,7 @@ def main() -> int:
             f"{statistics.median(run.walls):.1f} | {run.sorted_ok}/{len(run.records)} | {len(run.contacts)} | {run.tracking:.4f} rad |"
         )
 
-    if "new" in runs:
+    if "new" in runs and runs["new"].records:
         cell = load_cell_config()
         planner = Planner(cell, settings=MotionSettings.model_construct())
         sizes = {b.cls: BookBox.of(b) for b in cell.books}
