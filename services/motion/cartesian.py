@@ -42,11 +42,10 @@ class CartesianError(TrajectoryError):
     """A line the arm cannot follow: a sample without IK solution, a branch jump, or drift."""
 
 
-def _progress_profile(
-    length: float, tool: tuple[float, float, float], period: float, start_speed: float = 0.0, end_speed: float = 0.0
-) -> Trajectory:
+def _progress_profile(length: float, tool: tuple[float, float, float], period: float, end_speed: float) -> Trajectory:
+    """From rest to `length`, arriving at `end_speed`."""
     params = InputParameter(1)
-    params.current_position, params.current_velocity = [0.0], [start_speed]
+    params.current_position = [0.0]
     params.target_position, params.target_velocity = [length], [end_speed]
     params.max_velocity, params.max_acceleration, params.max_jerk = ([v] for v in tool)
     params.duration_discretization = DurationDiscretization.Discrete
@@ -112,7 +111,7 @@ def _follow(
     end_speed: float,
 ) -> Samples:
     length = _length(start, goal)
-    profile = _progress_profile(length, tool, period, 0.0, min(end_speed, tool[0]))
+    profile = _progress_profile(length, tool, period, end_speed)
     times = sample_times(profile.duration, period)
     qs = np.empty((len(times), len(q_start)))
     dqs = np.empty_like(qs)
