@@ -183,8 +183,19 @@ class ClientSettings(BaseSettings):
         return self.api_url or f"http://127.0.0.1:{self.api_port}"
 
 
+class LauncherSettings(BaseSettings):
+    """How `sonrt up` supervises its services."""
+
+    model_config = _settings("SONRT_UP_")
+
+    max_restarts: int = Field(5, ge=0, description="restarts of one service within restart_window_s; one more death stops the cell")
+    restart_window_s: float = Field(60.0, gt=0, description="the window those restarts are counted in [s]")
+    restart_backoff_s: float = Field(0.5, ge=0, description="wait before a restart, doubled for each recent one (at most 8 s) [s]")
+
+
 SETTINGS: tuple[type[BaseSettings], ...] = (
-    BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings, ClientSettings,
+    BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings,
+    ClientSettings, LauncherSettings,
 )
 def variables() -> dict[str, tuple[type[BaseSettings], str]]:
     """Every variable a settings class reads: name -> (class, field)."""

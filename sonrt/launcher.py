@@ -1,7 +1,9 @@
 """`sonrt up [SERVICE ...]`: an embedded Zenoh router and the services as child processes.
 
 The router is a Python session in router mode on tcp/127.0.0.1:7447. Each child runs
-`sonrt run <name>` against it; a service counts as up when its liveliness token appears.
+`sonrt run <name>` against it; a service counts as up when its liveliness token appears. A service
+that dies is restarted, after a back-off, like a process manager would (the executive pauses a job
+while a dependency is gone); one that keeps dying stops the cell, saying which and why.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from schemas.settings import LauncherSettings
 from sonrt.bus import open_session, wait_for_services
 from sonrt.config import cell_keys
 
@@ -23,6 +26,31 @@ ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 120.0
 STOP_TIMEOUT_S = 8.0  # then SIGKILL: everything is down within 10 s
 PR_SET_PDEATHSIG = 1
+MAX_BACKOFF_S = 8.0
+# The simulator is the robot and its world: a fresh sim_arm would be a fresh world (books back in their
+# seeded slots, the arm at home), which no restart of a real driver does. Its death stops the cell.
+NOT_RESTARTED = frozenset({"sim_arm"})
+
+
+class RestartPolicy:
+    """When a dead service is started again (pure: deaths and clock in, a delay or a refusal out)."""
+
+    def __init__(self, settings: LauncherSettings):
+        self.settings = settings
+        self.deaths: dict[str, collections.deque] = collections.defaultdict(collections.deque)
+
+    def after_death(self, name: str, now: float) -> tuple[float | None, str]:
+        """The wait before `name` is started again, or None to stop the cell; and why, in words."""
+        if name in NOT_RESTARTED:
+            return None, f"{name} is not restarted (a new simulator would be a new world): stopping the cell"
+        window, recent = self.settings.restart_window_s, self.deaths[name]
+        while recent and now - recent[0] > window:
+            recent.popleft()
+        if len(recent) >= self.settings.max_restarts:
+            return None, f"{name} died {len(recent) + 1} times within {window:.0f} s: stopping the cell"
+        delay = min(self.settings.restart_backoff_s * 2 ** len(recent), MAX_BACKOFF_S)
+        recent.append(now)
+        return delay, f"restarting {name} in {delay:.1f} s (restart {len(recent)} of at most {self.settings.max_restarts} within {window:.0f} s)"
 
 
 def die_with_parent() -> None:
@@ -40,6 +68,8 @@ class Child:
     name: str
     process: subprocess.Popen
     started: float
+    up: bool = False  # its liveliness token has been seen since this process started
+    restarts: int = 0
     last_lines: collections.deque = field(default_factory=lambda: collections.deque(maxlen=20))
 
     def why(self) -> str:
@@ -60,6 +90,7 @@ class Cell:
         self.children: dict[str, Child] = {}
         self.router = None
         self.stopping = threading.Event()
+        self.policy = RestartPolicy(LauncherSettings())
         self._print_lock = threading.Lock()
 
     def say(self, line: str) -> None:
@@ -68,20 +99,23 @@ class Cell:
 
     def start(self) -> None:
         self.router = open_session("router", listen=[self.endpoint])
-        env = dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint)
         for name in self.services:
-            process = subprocess.Popen(
-                [sys.executable, "-m", "sonrt.cli", "run", name],
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                bufsize=1,
-                preexec_fn=die_with_parent,
-            )
-            child = Child(name, process, time.monotonic())
-            self.children[name] = child
-            threading.Thread(target=self._relay, args=(child,), daemon=True).start()
+            self._spawn(name)
+
+    def _spawn(self, name: str, restarts: int = 0) -> Child:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "sonrt.cli", "run", name],
+            env=dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            preexec_fn=die_with_parent,
+        )
+        child = Child(name, process, time.monotonic(), restarts=restarts)
+        self.children[name] = child
+        threading.Thread(target=self._relay, args=(child,), daemon=True).start()
+        return child
 
     def _relay(self, child: Child) -> None:
         """Pass a child's log through to stderr, prefixed (stdout keeps one status line per service),
@@ -105,6 +139,7 @@ class Cell:
             missing = wait_for_services(self.router, self.keys, pending, timeout_s=0.5)
             for name in sorted(pending - missing):
                 child = self.children[name]
+                child.up = True
                 self.say(f"{name:<11} up (pid {child.process.pid}, {time.monotonic() - child.started:.1f} s)")
             pending = missing
         for name in sorted(pending):
@@ -112,12 +147,28 @@ class Cell:
         return not pending
 
     def watch(self) -> str | None:
-        """Block until a signal asks us to stop (returns None) or a child dies (returns its name)."""
-        while not self.stopping.wait(0.2):
-            for name, child in self.children.items():
-                if child.process.poll() is not None:
-                    self.say(f"{name:<11} DIED: {child.why()}")
+        """Block until a signal asks us to stop (returns None) or a child dies for good (returns its
+        name); children that die meanwhile are restarted as the policy allows."""
+        while not self.stopping.is_set():
+            for name, child in list(self.children.items()):
+                if child.process.poll() is None:
+                    continue
+                self.say(f"{name:<11} DIED: {child.why()}")
+                delay, why = self.policy.after_death(name, time.monotonic())
+                self.say(f"{name:<11} {why}")
+                if delay is None:
                     return name
+                if self.stopping.wait(delay):
+                    return None
+                self._spawn(name, child.restarts + 1)
+            starting = {name for name, child in self.children.items() if not child.up}
+            if not starting:
+                self.stopping.wait(0.2)
+                continue
+            for name in sorted(starting - wait_for_services(self.router, self.keys, starting, timeout_s=0.2)):
+                child = self.children[name]
+                child.up = True
+                self.say(f"{name:<11} up again (pid {child.process.pid}, restart {child.restarts}, {time.monotonic() - child.started:.1f} s)")
         return None
 
     def stop(self) -> None:

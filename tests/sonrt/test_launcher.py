@@ -55,12 +55,44 @@ def test_health_says_which_services_are_alive(launched):
     assert missing.returncode == 1 and "motion      MISSING" in missing.stdout
 
 
-def test_up_reports_a_dead_child_and_exits_nonzero(launched):
-    cell = launched(["up", "sorter", "--listen", free_tcp_endpoint()])
+def _plans(endpoint: str, cell: str) -> int:
+    session = open_session(connect=[endpoint])
+    try:
+        req = PlanRequest(current=["G", "B", None, "R", None, None], target=["R", "G", "B", None, None, None])
+        return request(session, Keys(cell).sorter_plan, req, PlanReply).num_moves
+    finally:
+        session.close()
+
+
+def test_up_restarts_a_child_killed_twice_and_it_serves_again(launched):
+    endpoint = free_tcp_endpoint()
+    env = {"SONRT_CELL": "restarttest", "SONRT_UP_RESTART_BACKOFF_S": "0.2"}
+    cell = launched(["up", "sorter", "--listen", endpoint], env=env)
+    pid = int(cell.expect(r"^sorter\s+up \(pid (\d+)").group(1))
+    cell.expect(r"all services up")
+    for restart in (1, 2):
+        os.kill(pid, signal.SIGKILL)
+        cell.expect(r"^sorter\s+DIED: killed by signal 9", timeout_s=10)
+        cell.expect(rf"^sorter\s+restarting sorter in {0.2 * 2 ** (restart - 1):.1f} s \(restart {restart} of at most 5 within 60 s\)")
+        again = cell.expect(rf"^sorter\s+up again \(pid (\d+), restart {restart}", timeout_s=60)
+        assert int(again.group(1)) != pid
+        pid = int(again.group(1))
+        assert _plans(endpoint, "restarttest") == 3
+    assert cell.process.poll() is None  # the cell runs on
+    cell.process.send_signal(signal.SIGINT)
+    assert cell.process.wait(timeout=10) == 0
+
+
+def test_up_stops_the_cell_when_a_child_keeps_dying_and_says_why(launched):
+    env = {"SONRT_UP_MAX_RESTARTS": "1", "SONRT_UP_RESTART_BACKOFF_S": "0"}
+    cell = launched(["up", "sorter", "--listen", free_tcp_endpoint()], env=env)
     pid = int(cell.expect(r"^sorter\s+up \(pid (\d+)").group(1))
     cell.expect(r"all services up")
     os.kill(pid, signal.SIGKILL)
+    pid = int(cell.expect(r"^sorter\s+up again \(pid (\d+), restart 1", timeout_s=60).group(1))
+    os.kill(pid, signal.SIGKILL)
     cell.expect(r"^sorter\s+DIED: killed by signal 9", timeout_s=10)
+    cell.expect(r"^sorter\s+sorter died 2 times within 60 s: stopping the cell")
     assert cell.process.wait(timeout=10) == 1
 
 
