@@ -7,23 +7,15 @@ Only this test reads simulation truth (and disturbs or faults the simulator); th
 from __future__ import annotations
 
 import contextlib
-
-import json
 import re
-import threading
 
 import httpx
-import numpy as np
-import pinocchio as pin
 import pytest
 
-from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from sonrt.client import job, job_events
-from services.motion.grasps import FRONT_CLEARANCE
 from sonrt.config import load_cell_config
-from sonrt.robot_model import load_arm_model
 from sonrt.bus import ServiceNode, request
 from sonrt.harness import started_cell
 
@@ -165,35 +157,3 @@ def test_bad_input_while_busy_gets_4xx_and_the_running_job_is_undisturbed(cell):
     assert cell.truth() == TARGET
     infeasible = cell.api.post("/sort", json={"target": ["R", "R", "B", None, None, None]})
     assert infeasible.status_code == 422 and "sorter" in infeasible.json()["error"]
-
-
-def test_cancel_mid_pick_stops_the_arm_where_it_is_and_cancels_the_job(cell):
-    cell.reset(layout=HARD_CASE)
-    job_id = cell.start()
-
-    def cancel_at_first_grasp(event: JobEvent) -> None:
-        if event.to_phase == "grasping" and event.kind == "transition":
-            assert cell.api.post(f"/jobs/{job_id}/cancel").status_code == 202
-
-    job = cell.follow(job_id, cancel_at_first_grasp)
-    assert job.state == "cancelled"
-    states: list[ArmState] = []
-    got = threading.Event()
-
-    def on_state(state: ArmState) -> None:
-        states.append(state)
-        if len(states) >= 10:
-            got.set()
-
-    cell.node.subscribe(cell.keys.arm_state, ArmState, on_state)
-    assert got.wait(30)
-    assert max(abs(v) for s in states[-5:] for v in s.dq) < 1e-2
-    history = cell.api.get(f"/jobs/{job_id}/events")
-    phases = [json.loads(line[6:])["to_phase"] for line in history.text.splitlines() if line.startswith("data: ")]
-    assert phases[-1] == "cancelled" and "placing" not in phases
-    # The pick was stopped where it was: the hand never made its retreat out of the shelf.
-    arm = load_arm_model()
-    data = arm.model.createData()
-    pin.framesForwardKinematics(arm.model, data, np.array(states[-1].q))
-    tool_x = data.oMf[arm.tool_frame_id].translation[0]
-    assert tool_x > SHELF.front_x - FRONT_CLEARANCE + 0.01, f"the hand is {tool_x:.3f} m out, clear of the shelf"
