@@ -53,7 +53,7 @@ from sonrt.bus import request
 from sonrt.client import job, job_events
 from sonrt.config import load_cell_config
 from sonrt.harness import CellNotReady, started_cell
-from sonrt.robot_model import GRIPPER_MAX_WIDTH, TOOL_LIMITS
+from sonrt.robot_model import TOOL_LIMITS
 
 JOB_TIMEOUT_S = 900.0
 FINGER_TOP_SPEED = 0.1  # m/s, the Franka hand's
@@ -152,8 +152,7 @@ def move_floor(planner: Planner, src: int, dst: int, book: BookBox) -> float:
     q_pre_place = solve_ik(arm, placed.pre_place, q_placed).q
     transfers = [(view_before, q_pre_grasp), (q_retreat, q_pre_place), (q_after, view_after)]
     transfer_time = sum(plan_segment(np.asarray(a), np.asarray(b), Limits.official()).duration for a, b in transfers)
-    opening = min(book.thickness + 2 * planner.settings.finger_clearance_m, GRIPPER_MAX_WIDTH)
-    return line_time + transfer_time + 2 * (opening - book.thickness) / FINGER_TOP_SPEED  # close on the book, open off it
+    return line_time + transfer_time + 2 * (planner.opening(book) - book.thickness) / FINGER_TOP_SPEED  # close on the book, open off it
 
 
 def _rotation(arm, q) -> str:

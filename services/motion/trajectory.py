@@ -176,16 +176,13 @@ def joint_motion(
 ) -> Samples:
     """Segments through `waypoints` (the first is the start), at rest at each inner one; the motion
     starts with the joint velocity `v_start` and ends with `v_goal` (default: at rest)."""
-    moving = v_start is not None or v_goal is not None
     parts = [stationary(waypoints[0])]
     pairs = list(zip(waypoints, waypoints[1:]))
     for k, (a, b) in enumerate(pairs):
-        first, last = k == 0, k == len(pairs) - 1
-        if np.allclose(a, b, atol=1e-9) and not moving:
-            continue
-        segment = plan_segment(
-            np.asarray(a, float), np.asarray(b, float), limits, period, v_start if first else None, v_goal if last else None
-        )
+        v_a, v_b = v_start if k == 0 else None, v_goal if k == len(pairs) - 1 else None
+        if np.allclose(a, b, atol=1e-9) and v_a is None and v_b is None:
+            continue  # nowhere to go and nothing moving
+        segment = plan_segment(np.asarray(a, float), np.asarray(b, float), limits, period, v_a, v_b)
         parts.append(sample(segment, period))
     total = concatenate(parts)
     if v_start is not None:

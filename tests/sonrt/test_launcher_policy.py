@@ -9,7 +9,7 @@ from sonrt.launcher import MAX_BACKOFF_S, RestartPolicy
 
 
 def policy(**settings) -> RestartPolicy:
-    return RestartPolicy(LauncherSettings.model_construct(**{**LauncherSettings.model_construct().model_dump(), **settings}))
+    return RestartPolicy(LauncherSettings.model_construct(**settings))  # the defaults, with `settings` on top
 
 
 def test_a_dead_service_is_restarted_after_a_back_off_that_doubles():
