@@ -16,8 +16,12 @@ from pydantic import Field
 from schemas.calibration import CameraCalibration
 from schemas.common import Message, Token
 from schemas.perception import MountCheck
+from schemas.sorter import Move
 
-JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+# needs_help: the job waits for a person (a book off the shelf, a lying book) and goes on after
+# `POST /jobs/{id}/resume`; interrupted: the executive stopped while the job was active (no thread runs
+# it any more), a resume continues it from a fresh scan.
+JobState = Literal["queued", "running", "needs_help", "succeeded", "failed", "cancelled", "interrupted"]
 JobKind = Literal["sort", "calibrate"]
 EventKind = Literal["transition", "move", "progress", "calibration_drift", "calibration"]
 Phase = Literal[
@@ -33,11 +37,14 @@ Phase = Literal[
     "final_verification",
     "calibrating",
     "paused",
+    "needs_help",
     "succeeded",
     "failed",
     "cancelled",
+    "interrupted",
 ]
-TERMINAL_STATES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
+# States no thread moves on from: a job ended; an interrupted one only by a resume (a new run of it).
+TERMINAL_STATES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled", "interrupted"})
 
 TargetToken = str | None  # an item class, None (must end empty) or "*" (don't care)
 
@@ -93,6 +100,10 @@ class JobRecord(Message):
     started_at: float | None = None
     finished_at: float | None = None
     error: str | None = None
+    help_needed: str | None = Field(None, description="while needs_help: what a person must do before `POST /jobs/{id}/resume`")
+    helped: int = Field(0, ge=0, description="times the job needed a person and was resumed")
+    resumed_runs: int = Field(0, ge=0, description="times an interrupted run of this job was resumed")
+    move_in_progress: Move | None = Field(None, description="the move being executed (picked, not yet placed), for a resume")
     moves: list[MoveRecord] = Field(default_factory=list)
 
 

@@ -61,6 +61,9 @@ class Detection(Message):
     pixel: tuple[float, float] = Field(description="blob centroid (u, v) [px]")
     area: int = Field(gt=0, description="blob area [px]")
     confidence: float = Field(ge=0.0, le=1.0, description="blob rectangularity times the share of valid depth")
+    pose: BookPose = Field(
+        "upright", description="upright, or lying on its side (knocked over: its cloud as long as a book is tall along the row, and low)"
+    )
 
 
 class Detections(Message):
@@ -106,7 +109,8 @@ class ShelfQuery(Message):
     """Ask for the latest shelf state."""
 
 
-AnomalyKind = Literal["two_in_slot", "between_slots", "unknown_occupied", "outside_shelf"]
+AnomalyKind = Literal["two_in_slot", "between_slots", "unknown_occupied", "outside_shelf", "lying"]
+BookPose = Literal["upright", "lying"]
 
 
 class Anomaly(Message):

@@ -22,6 +22,7 @@ SONRT_HOME = Path.home() / ".sonrt"
 TransferStrategy = Literal["direct", "via_home"]
 PostPlaceLook = Literal["changed_rows", "all_rows"]
 DriftPolicy = Literal["recalibrate", "fail"]
+InterruptedJobPolicy = Literal["interrupt", "resume"]
 
 
 def default(settings: type[BaseModel], field: str):
@@ -139,6 +140,12 @@ class Policy(BaseModel):
         "changed_rows", description="after a place: the rows the move changed (every row after a plan's last move), or all_rows"
     )
     transfer_strategy: TransferStrategy = Field("direct", description="direct to the next pre-pose, or via home as the paper")
+    help_timeout_s: float = Field(1800.0, gt=0, description="how long a job waits in needs_help for a person's resume before it fails [s]")
+    # A robot that starts moving by itself when a process comes back surprises whoever stands at the
+    # shelf meanwhile (restarting after a stop is a deliberate act in ISO 10218): interrupt by default.
+    on_restart: InterruptedJobPolicy = Field(
+        "interrupt", description="a job a stopped executive left active: marked interrupted (resume by request), or resumed at once"
+    )
     speed_factor: float = Field(DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of every motion (1: at the limits motion plans to, 0.5: half as fast)")
 
 

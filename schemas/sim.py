@@ -57,9 +57,27 @@ class SimTruth(Message):
     max_tracking_error: float = Field(0.0, ge=0, description="since the last reset: the servos' worst joint tracking error [rad]")
 
 
+PersonAction = Literal["move", "take", "return", "knock"]
+
+
 class SimDisturb(Message):
-    src: int = Field(ge=0)
-    dst: int = Field(ge=0)
+    """A person at the shelf. `move`: the upright book in `src` to the empty slot `dst`; `take`: the book in
+    `src` off the shelf (onto the floor behind the robot); `return`: a book in no slot (dropped, taken,
+    knocked over; of class `cls` if given) upright into the empty slot `dst`; `knock`: the book in `src`
+    falls over onto its side where it stands. Refused (kind `blocked`) while the robot is in the way."""
+
+    action: PersonAction = "move"
+    src: int | None = Field(None, ge=0)
+    dst: int | None = Field(None, ge=0)
+    cls: str | None = Field(None, description="return: the class of the book to put back (default: any book in no slot)")
+
+    @model_validator(mode="after")
+    def _slots_of_the_action(self) -> "SimDisturb":
+        needs = {"move": ("src", "dst"), "take": ("src",), "return": ("dst",), "knock": ("src",)}[self.action]
+        missing = [name for name in needs if getattr(self, name) is None]
+        if missing:
+            raise ValueError(f"{self.action} needs {' and '.join(missing)}")
+        return self
 
 
 class SimFault(Message):

@@ -95,7 +95,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         elif args.action == "truth":
             message, key, reply_model = sim.SimTruthRequest(), keys.sim_truth, sim.SimTruth
         elif args.action == "disturb":
-            message, key, reply_model = sim.SimDisturb(src=args.src, dst=args.dst), keys.sim_disturb, sim.LayoutReply
+            message = sim.SimDisturb(action=args.person, src=args.src, dst=args.dst, cls=args.cls)
+            key, reply_model = keys.sim_disturb, sim.LayoutReply
         else:
             message = sim.SimFault(
                 slip_next_grasp=True if args.slip_next_grasp else None,
@@ -156,9 +157,11 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--layout", help="e.g. G,B,_,R,_,_")
     group.add_argument("--seed", type=int, help="a reproducible random layout")
     sim_sub.add_parser("truth", help="where every book really is")
-    q = sim_sub.add_parser("disturb", help="move a book as a person would")
-    q.add_argument("--src", type=int, required=True)
-    q.add_argument("--dst", type=int, required=True)
+    q = sim_sub.add_parser("disturb", help="act at the shelf as a person would: move, take, return or knock over a book")
+    q.add_argument("--person", choices=["move", "take", "return", "knock"], default="move", help="what the person does (default move)")
+    q.add_argument("--src", type=int, help="the slot of the book moved, taken or knocked over")
+    q.add_argument("--dst", type=int, help="the slot a book is moved or returned to")
+    q.add_argument("--cls", help="return: the class of the book put back (default: any book in no slot)")
     q = sim_sub.add_parser("fault", help="inject faults for tests and evaluation")
     q.add_argument("--slip-next-grasp", action="store_true")
     q.add_argument("--slip-when", choices=["transfer", "lift"], help="drop in transfer, or slip out at the lift")

@@ -19,7 +19,7 @@ from sse_starlette import EventSourceResponse, ServerSentEvent
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.executive import ApiError, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
-from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
+from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, NotResumable, Unavailable
 from sonrt.recordings import recording_path
 
 # What the runner raises, as the status it answers with.
@@ -139,6 +139,18 @@ def create_app(runner: JobRunner) -> FastAPI:
         except NotFound:
             return _error(404, f"no job {job_id!r}")
         except AlreadyFinished as exc:
+            return _error(409, str(exc))
+
+    @app.post("/jobs/{job_id}/resume", status_code=202, response_model=JobRecord, responses={k: _ERRORS[k] for k in (404, 409)})
+    def resume(job_id: str):
+        """Go on with a job that needs help once a person has fixed the shelf (its `help_needed` says
+        what), or run an interrupted job on (the executive stopped while it was active); either way the
+        job starts again from a fresh scan of the shelf."""
+        try:
+            return runner.resume(job_id)
+        except NotFound:
+            return _error(404, f"no job {job_id!r}")
+        except (NotResumable, Busy) as exc:
             return _error(409, str(exc))
 
     @app.get(

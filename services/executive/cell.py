@@ -23,6 +23,7 @@ class ShelfScan:
     sizes: dict[int, Vec3] = field(default_factory=dict)  # slot -> that book's thickness, depth, height [m]
     problems: tuple[str, ...] = ()  # anomalies that do not fit "one known book per slot or empty"
     off_shelf: tuple[str, ...] = ()  # classes of books seen outside every slot
+    lying: dict[int, str] = field(default_factory=dict)  # slot -> class of a book lying (knocked over) there
     mount_check: MountCheck | None = None  # the books seen against the shelf geometry
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Callable, Sequence, TypeVar
 
 from schemas.config import BookConfig
-from schemas.executive import JobKind, JobRecord, TargetToken
+from schemas.executive import TERMINAL_STATES, JobKind, JobRecord, TargetToken
 from schemas.settings import Policy
 from services.executive.cell import Cell, DependencyLost, MountKeeper, Obstacle, ShelfScan, StepFailed
 from services.executive.checks import book_thicknesses, width_problem
@@ -36,6 +36,10 @@ class Rescanned:
 
 class JobFailed(Exception):
     pass
+
+
+class NeedsHelp(Exception):
+    """What only a person can fix (a book off the shelf, a lying book): the job waits in needs_help."""
 
 
 class Job:
@@ -64,23 +68,47 @@ class Job:
         self._clock = clock
         self._cancel = threading.Event()
         self._cancel_reason = "cancelled by request"
+        self.continuing = False
+        self._resumed = threading.Event()  # a person's resume of a job in needs_help
+        self._wake = threading.Condition()
         self.record = JobRecord(job_id=job_id, kind=self.kind, state="queued", phase="queued", target=list(target), created_at=clock())
         self.machine = JobMachine(job_id, self._on_event, clock, TRANSITIONS_OF_KIND[self.kind])
+
+    def continue_run(self, earlier: JobRecord, events: int) -> None:
+        """Make this job a new run of `earlier`, which an executive's stop interrupted (`events` of its
+        events are stored): its record and counters go on, its next event is number `events`."""
+        self.continuing = True  # until its first event: the phase is still the earlier run's end
+        self.record = earlier.model_copy(deep=True)
+        self.record.resumed_runs += 1
+        self.record.error = None
+        self.record.finished_at = None
+        self.machine = JobMachine(
+            self.record.job_id, self._on_event, self._clock, TRANSITIONS_OF_KIND[self.kind], (earlier.phase, events)
+        )
 
     # control from other threads
     def cancel(self, reason: str = "cancelled by request") -> None:
         self._cancel_reason = reason
         self._cancel.set()
+        with self._wake:
+            self._wake.notify_all()
         self.cell.stop()
+
+    def resume(self) -> None:
+        """A person fixed what the job needed help with: it goes on from a fresh scan."""
+        self._resumed.set()
+        with self._wake:
+            self._wake.notify_all()
 
     @property
     def cancel_requested(self) -> bool:
         return self._cancel.is_set()
 
     def _on_event(self, event) -> None:
+        self.continuing = False
         self.record.phase = event.to_phase
         self.record.state = event.state
-        if event.state in ("succeeded", "failed", "cancelled"):
+        if event.state in TERMINAL_STATES:
             self.record.finished_at = event.time
         if self._listener is not None:
             self._listener(event)
@@ -157,6 +185,24 @@ class Job:
     def _checkpoint(self) -> None:
         if self.cancel_requested:
             raise Cancelled(f"{self._cancel_reason} during {self.machine.phase}")
+
+    def _await_help(self, reason: str) -> None:
+        """Wait in needs_help until a person resumes the job (then it is in scanning), or cancels it, or
+        the policy's help timeout passes (then it fails)."""
+        self._resumed.clear()
+        self.record.help_needed = reason
+        timeout = self.policy.help_timeout_s
+        self.machine.go("needs_help", f"{reason}; waiting up to {timeout:g} s for POST /jobs/{self.record.job_id}/resume")
+        deadline = time.monotonic() + timeout
+        with self._wake:
+            while not self._resumed.is_set() and not self.cancel_requested and time.monotonic() < deadline:
+                self._wake.wait(deadline - time.monotonic())
+        self._checkpoint()
+        if not self._resumed.is_set():
+            raise JobFailed(f"nobody resumed the job within {timeout:g} s: {reason}")
+        self.record.help_needed = None
+        self.record.helped += 1
+        self.machine.go("scanning", "resumed by a person: scanning the shelf")
 
     def _pause(self, phase: str, lost: DependencyLost) -> None:
         self.cell.stop()

@@ -20,6 +20,10 @@ PHASES: tuple[str, ...] = get_args(Phase)
 ACTIVE_PHASES = frozenset(PHASES) - TERMINAL_STATES - {"queued"}
 # Every active phase may end the job or pause it for a lost dependency.
 _EXITS = frozenset({"failed", "cancelled", "paused"})
+# A sort may stop for a person from any active phase (a book off the shelf, a lying book); a person's
+# resume, or a resumed interrupted run, starts again from a scan of the shelf.
+_WAITS = frozenset({"needs_help"})
+_FROM_A_SCAN = frozenset({"scanning", "failed", "cancelled"})
 
 _SORT: dict[str, frozenset[str]] = {
     "queued": frozenset({"scanning"}),
@@ -47,26 +51,32 @@ _CALIBRATE: dict[str, frozenset[str]] = {
 }
 
 
-def _table(forward: dict[str, frozenset[str]]) -> dict[str, frozenset[str]]:
-    """The forward steps, and from every active phase of the job's the exits (end, or pause and resume)."""
-    used = set(forward) | {p for steps in forward.values() for p in steps} | {"paused"}
+def _table(forward: dict[str, frozenset[str]], waits: frozenset[str] = frozenset()) -> dict[str, frozenset[str]]:
+    """The forward steps, and from every active phase of the job's the exits (end, or pause and resume)
+    and the `waits` for a person (resumed from a scan)."""
+    used = set(forward) | {p for steps in forward.values() for p in steps} | {"paused"} | waits
     active = ACTIVE_PHASES & used
     table = {phase: frozenset() for phase in PHASES}
     for phase in active:
-        table[phase] = forward.get(phase, frozenset()) | (_EXITS - {phase})
-    table["paused"] = frozenset(active - {"paused"}) | {"failed", "cancelled"}  # resume where the job was
+        table[phase] = forward.get(phase, frozenset()) | ((_EXITS | waits) - {phase})
+    table["paused"] = frozenset(active - {"paused"} - waits) | {"failed", "cancelled"}  # resume where the job was
+    for wait in waits:
+        table[wait] = _FROM_A_SCAN
     table["queued"] = forward["queued"] | {"failed", "cancelled"}
+    if waits:
+        # a new run of a job the executive's stop interrupted: it asks the hand what it holds first
+        table["interrupted"] = _FROM_A_SCAN | {"verifying_grasp"}
     return table
 
 
-TRANSITIONS: dict[str, frozenset[str]] = _table(_SORT)
+TRANSITIONS: dict[str, frozenset[str]] = _table(_SORT, _WAITS)
 CALIBRATION_TRANSITIONS: dict[str, frozenset[str]] = _table(_CALIBRATE)
 TRANSITIONS_OF_KIND = {"sort": TRANSITIONS, "calibrate": CALIBRATION_TRANSITIONS}
 
 
 def state_of(phase: str) -> JobState:
     """The coarse state a user sees for a phase."""
-    if phase in TERMINAL_STATES or phase == "queued":
+    if phase in TERMINAL_STATES or phase in ("queued", "needs_help"):
         return phase  # type: ignore[return-value]
     return "running"
 
@@ -87,13 +97,16 @@ class JobMachine:
         listener: EventListener | None = None,
         clock: Callable[[], float] = time.time,
         transitions: dict[str, frozenset[str]] = TRANSITIONS,
+        resumed_from: tuple[str, int] | None = None,
     ):
+        """`resumed_from`: (phase, number of events) of an earlier run of this job that this one continues."""
         self.job_id = job_id
         self.transitions = transitions
         self._listener = listener
         self._clock = clock
         self._lock = threading.Lock()
-        self._phase: str = "queued"
+        self._phase: str = "queued" if resumed_from is None else resumed_from[0]
+        self._first_seq = 0 if resumed_from is None else resumed_from[1]
         self.events: list[JobEvent] = []
         self.moves_done = 0
         self.moves_planned = 0
@@ -101,6 +114,16 @@ class JobMachine:
     @property
     def phase(self) -> str:
         return self._phase
+
+    @property
+    def first_seq(self) -> int:
+        """The seq of this run's first event (an earlier run's events are in the store)."""
+        return self._first_seq
+
+    def events_after(self, seq: int) -> list[JobEvent]:
+        """This run's events with a seq above `seq`."""
+        with self._lock:
+            return self.events[max(0, seq + 1 - self._first_seq) :]
 
     @property
     def state(self) -> JobState:
@@ -160,7 +183,7 @@ class JobMachine:
     ) -> JobEvent:
         return JobEvent(
             job_id=self.job_id,
-            seq=len(self.events),
+            seq=self._first_seq + len(self.events),
             kind=kind,  # type: ignore[arg-type]
             from_phase=src,  # type: ignore[arg-type]
             to_phase=dst,  # type: ignore[arg-type]

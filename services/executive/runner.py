@@ -33,9 +33,16 @@ class InvalidTarget(ValueError):
 
 
 class Busy(RuntimeError):
-    def __init__(self, job_id: str):
-        super().__init__(f"job {job_id} is still active; cancel it or wait until it ends")
+    def __init__(self, job_id: str, help_needed: str | None = None):
+        if help_needed:
+            super().__init__(f"job {job_id} needs help ({help_needed}); resume it (POST /jobs/{job_id}/resume) or cancel it")
+        else:
+            super().__init__(f"job {job_id} is still active; cancel it or wait until it ends")
         self.job_id = job_id
+
+
+class NotResumable(RuntimeError):
+    """A resume of a job that is neither waiting for help nor interrupted."""
 
 
 class Unavailable(RuntimeError):
@@ -94,9 +101,13 @@ class JobRunner:
         self._job: Job | None = None
         self._thread: threading.Thread | None = None
         self._shelf = ShelfView(slots=None)
-        interrupted = store.fail_unfinished("the executive stopped while this job was active")
+        interrupted = store.interrupt_unfinished("the executive stopped while this job was active")
         if interrupted:
-            log.warning("marked %d interrupted job(s) failed: %s", len(interrupted), ", ".join(interrupted))
+            log.warning("marked %d job(s) interrupted: %s", len(interrupted), ", ".join(interrupted))
+            newest = max((store.get(j) for j in interrupted), key=lambda r: r.created_at)
+            if policy.on_restart == "resume" and newest.kind == "sort":
+                log.warning("the restart policy is resume: resuming job %s", newest.job_id)
+                self.resume(newest.job_id)
 
     # requests
     def submit(self, target: Sequence[TargetToken] | None) -> JobRecord:
@@ -107,19 +118,7 @@ class JobRunner:
             raise InvalidTarget(problem)
         self._check_idle()
         self._check_feasible(target)
-        return self._start(
-            lambda job_id: SortJob(
-                job_id,
-                target,
-                self.cell,
-                self.config.books,
-                self.config.shelf,
-                policy=self.policy,
-                listener=self._on_event,
-                on_scan=lambda scan: self._on_scan(job_id, scan),
-                keeper=self.keeper,
-            )
-        )
+        return self._start(lambda job_id: self._sort_job(job_id, target))
 
     def submit_calibration(self, views: int, dry_run: bool = False) -> JobRecord:
         """Start a calibration job."""
@@ -140,8 +139,43 @@ class JobRunner:
 
     def _raise_if_busy(self) -> None:
         """The caller holds the lock."""
-        if self._job is not None and not self._job.machine.finished:
-            raise Busy(self._job.record.job_id)
+        if self._job is not None and (not self._job.machine.finished or self._job.continuing):
+            raise Busy(self._job.record.job_id, self._job.record.help_needed)
+
+    def resume(self, job_id: str) -> JobRecord:
+        """Go on with a job a person has helped (needs_help), or run an interrupted job on; either
+        starts from a fresh scan of the shelf."""
+        with self._lock:
+            live = self._job if self._job is not None and self._job.record.job_id == job_id else None
+        if live is not None and live.machine.phase == "needs_help":
+            live.resume()
+            return live.record.model_copy(deep=True)
+        record = self.get(job_id)  # raises NotFound
+        if record.state != "interrupted":
+            raise NotResumable(f"job {job_id} is {record.state} ({record.phase}): only a job that needs help or was interrupted resumes")
+        if record.kind != "sort":
+            raise NotResumable(f"job {job_id} is a {record.kind} job: start a new one instead")
+        events = self.store.next_seq(job_id)
+
+        def make(_: str) -> Job:
+            job = self._sort_job(job_id, record.target)
+            job.continue_run(record, events)
+            return job
+
+        return self._start(make)
+
+    def _sort_job(self, job_id: str, target: Sequence[TargetToken]) -> SortJob:
+        return SortJob(
+            job_id,
+            target,
+            self.cell,
+            self.config.books,
+            self.config.shelf,
+            policy=self.policy,
+            listener=self._on_event,
+            on_scan=lambda scan: self._on_scan(job_id, scan),
+            keeper=self.keeper,
+        )
 
     def _start(self, make: Callable[[str], Job]) -> JobRecord:
         with self._lock:
@@ -212,12 +246,17 @@ class JobRunner:
                 live = self._job if self._job is not None and self._job.record.job_id == job_id else None
                 if live is None:
                     break
+                if after_seq + 1 < live.machine.first_seq:  # an earlier run's events first (a resumed job)
+                    earlier = [e for e in self.store.events(job_id, after_seq) if e.seq < live.machine.first_seq]
+                else:
+                    earlier = []
                 # `finished` first: once it is true the terminal event is already in the list
                 finished = live.machine.finished
-                if not finished and len(live.machine.events) <= after_seq + 1:
+                if not earlier and not finished and not live.machine.events_after(after_seq):
                     self._changed.wait(keepalive_s)
                     finished = live.machine.finished
-                fresh = live.machine.events[after_seq + 1 :]
+                fresh = earlier or live.machine.events_after(after_seq)
+                finished = finished and not earlier
             if not fresh and not finished:
                 yield None
             for event in fresh:

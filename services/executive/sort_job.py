@@ -35,11 +35,11 @@ from schemas.config import BookConfig, ShelfConfig
 from schemas.executive import JobKind, MoveRecord, TargetToken
 from schemas.perception import MountCheck
 from schemas.settings import Policy
-from schemas.sorter import Move, apply_move, matches_target
+from schemas.sorter import ANY, Move, apply_move, matches_target
 from services.executive.calibration_job import Calibrating
 from services.executive.cell import Cell, GraspResult, MountKeeper, Obstacle, ShelfScan, StepFailed
 from services.executive.checks import BooksOnTheShelf, grasp_problem, lost_books, scan_difference, width_problem
-from services.executive.job import Job, JobFailed, Rescanned
+from services.executive.job import Job, JobFailed, NeedsHelp, Rescanned
 from services.executive.machine import EventListener
 
 
@@ -69,26 +69,48 @@ class SortJob(Calibrating, Job):
         self._on_scan = on_scan
         self._last_row: int | None = None
         self._stale_rows: set[int] = set()  # rows not looked at since the last place
-        self._inventory: Counter | None = None  # the books of the first scan; none may leave the shelf
+        self._inventory: Counter | None = None  # the books of the first scan: one missing is looked for in every row
+        self._replans_before = 0  # re-plans before the last time a person fixed the shelf
+        self._size_of = {b.cls: b.size for b in books}
+        self._largest = max((b.size for b in books), key=lambda size: size[1] * size[2])
 
     def _obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
         return self.books.obstacles(leave_out)
 
     def _procedure(self) -> str:
-        scan = self._scan("scanning", "job started: scanning the shelf")
-        self.record.initial_shelf = list(scan.slots)
-        self._inventory = Counter(s for s in scan.slots if s is not None)
-        self._sort_from(scan)
-        return f"the shelf shows the target {shelf_text(self.record.target)}"
+        scan = self._finish_interrupted_move() if self.machine.phase == "interrupted" else None
+        reason = "job started: scanning the shelf"
+        while True:
+            try:
+                if scan is None:
+                    scan = self._scan("scanning", reason)
+                if self.record.initial_shelf is None:
+                    self.record.initial_shelf = list(scan.slots)
+                self._inventory = self._inventory or Counter(s for s in scan.slots if s is not None)
+                self._sort_from(scan)
+                return f"the shelf shows the target {shelf_text(self.record.target)}"
+            except NeedsHelp as needed:
+                self._await_help(str(needed))
+                self._replans_before = self.record.replans  # a fixed shelf gets its own re-plans
+                # what the person left is the shelf from now on (a book taken away for good, one added)
+                self._inventory = None
+                scan, reason = None, "scanning the shelf a person fixed"
 
     def _sort_from(self, scan: ShelfScan) -> None:
-        reason = f"perceived {shelf_text(scan.slots)}, target {shelf_text(self.record.target)}"
+        mismatch = None
         while True:
             current = scan
-            plan = self._step("planning", reason, lambda: self.cell.plan(current.slots, self.record.target))
+            target, notes = self._reachable_target(current.slots)
+            reason = f"perceived {shelf_text(current.slots)}, target {shelf_text(target)}"
+            if notes:
+                reason += f" (as far as the shelf allows: {'; '.join(notes)})"
+            if mismatch is not None:
+                n = f"{self.record.replans - self._replans_before}/{self.policy.max_replans}"
+                reason = f"re-planning ({n}) from the perceived shelf: {mismatch}; {reason}"
+            plan = self._step("planning", reason, lambda: self.cell.plan(current.slots, target))
             if not plan.feasible:
                 raise JobFailed(
-                    f"the sorter finds no way from {shelf_text(current.slots)} to {shelf_text(self.record.target)}: "
+                    f"the sorter finds no way from {shelf_text(current.slots)} to {shelf_text(target)}: "
                     f"{plan.reason or 'infeasible'}"
                 )
             self.record.moves_planned = self.machine.moves_planned = self.record.moves_done + len(plan.moves)
@@ -97,11 +119,37 @@ class SortJob(Calibrating, Job):
                 self.machine.go("final_verification", f"comparing {shelf_text(scan.slots)} with the target")
                 if matches_target(scan.slots, self.record.target):
                     return
-                mismatch = f"the shelf shows {shelf_text(scan.slots)}, not the target {shelf_text(self.record.target)}"
-            if self.record.replans >= self.policy.max_replans:
+                if matches_target(scan.slots, target) and notes:
+                    raise NeedsHelp("; ".join(notes))
+                mismatch = f"the shelf shows {shelf_text(scan.slots)}, not the target {shelf_text(target)}"
+            if self.record.replans - self._replans_before >= self.policy.max_replans:
                 raise JobFailed(f"gave up after {self.record.replans} re-plans: {mismatch}")
             self.record.replans += 1
-            reason = f"re-planning ({self.record.replans}/{self.policy.max_replans}) from the perceived shelf: {mismatch}"
+
+    def _reachable_target(self, slots: Sequence[Token]) -> tuple[list[TargetToken], list[str]]:
+        """The target as far as the books on the shelf allow it, and what a person must do for the rest:
+        a target slot whose class has too few books stays empty (where the person puts the missing book),
+        an extra book the target has no slot for is left where it stands (for the person to take away)."""
+        target = list(self.record.target)
+        notes = []
+        present = Counter(s for s in slots if s is not None)
+        wanted = Counter(t for t in target if t is not None and t != ANY)
+        for cls, count in (wanted - present).items():
+            open_slots = [k for k, t in enumerate(target) if t == cls and slots[k] != cls][-count:]
+            for k in open_slots:
+                target[k] = None
+            where = ", ".join(map(str, open_slots))
+            notes.append(f"{count} {cls} book{'s' if count > 1 else ''} not on the shelf: put {'them' if count > 1 else 'it'} in slot {where} (or anywhere on the shelf) and resume")
+        surplus = present - wanted
+        room = sum(1 for t in target if t == ANY)
+        if sum(surplus.values()) > room:
+            for cls in surplus:
+                extra = [k for k, s in enumerate(slots) if s == cls and target[k] in (None, ANY)][: surplus[cls]]
+                for k in extra:
+                    target[k] = ANY
+                if extra:
+                    notes.append(f"the target has no place for the {cls} book in slot {', '.join(map(str, extra))}: take it away and resume")
+        return target, notes
 
     def _execute(self, moves: Sequence[Move], scan: ShelfScan) -> tuple[ShelfScan, str | None]:
         """Do the moves, verifying each; returns the last scan and what differed from the expectation.
@@ -149,7 +197,9 @@ class SortJob(Calibrating, Job):
         if isinstance(picked, Rescanned):
             return picked.scan, picked.mismatch, picked.attempts
         book, attempts = picked
+        self.record.move_in_progress = move  # an executive restarted while the hand holds the book finishes it
         placed = self._rerouted_place(move, book, scan.slots, n, thicknesses)
+        self.record.move_in_progress = None
         if isinstance(placed, Rescanned):
             return placed.scan, placed.mismatch, attempts
         self.books.placed(placed, Obstacle(self.shelf.book_center(placed, book.size[2]), book.size))  # until a scan shows it
@@ -281,16 +331,43 @@ class SortJob(Calibrating, Job):
             return None
         return 0.0
 
-    def _check_usable(self, scan: ShelfScan, inventory: Counter | None) -> None:
-        """Fail on what cannot be re-planned: a book off the shelf, or a scan perception could not resolve."""
-        if scan.off_shelf:
-            raise JobFailed(f"book(s) {', '.join(scan.off_shelf)} left the shelf: seen outside every slot")
-        if inventory is not None:
-            lost = lost_books(inventory, scan)
-            if lost:
-                raise JobFailed(f"book(s) {', '.join(lost)} left the shelf: in no slot of {shelf_text(scan.slots)}")
+    def _check_usable(self, scan: ShelfScan) -> None:
+        """What the robot cannot fix: a lying book (no primitive of a parallel hand reaching in from the
+        front can stand one up: it lies on its broad face, 35 mm high, and a level grasp would need a
+        finger under it), or a shelf perception cannot resolve: the job waits for a person."""
+        if scan.lying:
+            where = "; ".join(f"a {cls} book lies on its side in slot {k}" for k, cls in sorted(scan.lying.items()))
+            raise NeedsHelp(f"{where}: this hand cannot stand it up; set it upright and resume")
         if scan.problems:
-            raise JobFailed("the shelf cannot be read: " + "; ".join(scan.problems))
+            raise NeedsHelp("the shelf cannot be read: " + "; ".join(scan.problems) + "; clear it up and resume")
+
+    def _finish_interrupted_move(self) -> ShelfScan | None:
+        """A new run of an interrupted job: if the hand still holds a book (the executive stopped between
+        a pick and its place), the place goes on into the move's slot, among the books last seen, and the
+        shelf is looked at; None when the hand is empty (the run starts from a scan)."""
+        run = f"run {self.record.resumed_runs + 1} of the job (the executive had stopped)"
+        self.machine.go("verifying_grasp", f"{run}: does the hand still hold a book?")
+        thicknesses = self.all_thicknesses
+        width = self._attempt("verifying_grasp", self.cell.gripper_width)
+        if width_problem(width, thicknesses, self.policy.width_tolerance_m) is not None:
+            return None  # the hand is empty: the scan says where everything is
+        move = self.record.move_in_progress
+        if move is None:
+            raise JobFailed("the gripper holds a book and the interrupted run recorded no move in progress: take it out of the hand")
+        believed = list(self.record.final_shelf or [None] * self.shelf.num_slots)
+        believed[move.src] = None
+        for k, token in enumerate(believed):
+            if token is not None:
+                size = self._size_of.get(token, self._largest)
+                self.books.placed(k, Obstacle(self.shelf.book_center(k, size[2]), size))
+        size = self._size_of.get(move.item, self._largest)
+        book = Obstacle(self.shelf.book_center(move.src, size[2]), size)
+        n = f"{run}: the interrupted move of {move.item} {move.src}->{move.dst}"
+        placed = self._rerouted_place(move, book, believed, n, self.thicknesses.get(move.item, thicknesses))
+        self.record.move_in_progress = None
+        if isinstance(placed, Rescanned):
+            return placed.scan
+        return self._scan("verifying_place", f"{n}: set down in slot {placed}; looking at the shelf")
 
     # scanning
     def _scan(self, phase: str, reason: str, rows: Sequence[int] | None = None) -> ShelfScan:
@@ -306,7 +383,10 @@ class SortJob(Calibrating, Job):
         if self._stale_rows and (scan.off_shelf or scan.problems or (self._inventory and lost_books(self._inventory, scan))):
             self.machine.go(phase, "something is amiss in the rows looked at: looking at the rest of the shelf")
             scan = self._scan_rows(phase, sorted(self._stale_rows))
-        self._check_usable(scan, self._inventory)
+        if scan.problems and not scan.lying:  # a look again first: a noisy frame, a reflection
+            self.machine.go(phase, "the shelf cannot be read (" + "; ".join(scan.problems) + "): looking again")
+            scan = self._scan_rows(phase)
+        self._check_usable(scan)
         return scan
 
     def _scan_rows(self, phase: str, rows: Sequence[int] | None = None) -> ShelfScan:

@@ -76,22 +76,29 @@ class JobStore:
             ).fetchall()
         return [JobEvent.model_validate_json(r[0]) for r in rows]
 
-    def fail_unfinished(self, reason: str) -> list[str]:
-        """Mark jobs a previous executive left running as failed (it cannot know what the arm did since)."""
+    def interrupt_unfinished(self, reason: str) -> list[str]:
+        """Mark jobs a previous executive left active as interrupted, the shelf as their last scan saw it
+        (it cannot know what the arm did since); a resume runs them on from a fresh scan."""
         with self._lock:
             rows = self._db.execute(
                 "SELECT record FROM jobs WHERE state NOT IN (%s)" % ",".join("?" * len(TERMINAL_STATES)),
                 tuple(TERMINAL_STATES),
             ).fetchall()
-        failed = []
+        interrupted = []
         for (text,) in rows:
             record = JobRecord.model_validate_json(text)
-            record.state = record.phase = "failed"
+            record.state = record.phase = "interrupted"
             record.error = reason
             record.finished_at = time.time()
             self.save(record)
-            failed.append(record.job_id)
-        return failed
+            interrupted.append(record.job_id)
+        return interrupted
+
+    def next_seq(self, job_id: str) -> int:
+        """The seq the job's next event gets."""
+        with self._lock:
+            row = self._db.execute("SELECT MAX(seq) FROM events WHERE job_id = ?", (job_id,)).fetchone()
+        return 0 if row[0] is None else row[0] + 1
 
     def close(self) -> None:
         with self._lock:

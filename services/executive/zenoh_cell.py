@@ -60,9 +60,10 @@ def final_q(reply: MotionExecuteReply) -> list[float] | None:
 
 def scan_from_state(state: ShelfState) -> ShelfScan:
     """Perception's shelf state as the job reads it."""
-    problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind != "outside_shelf")
+    problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind not in ("outside_shelf", "lying"))
     off_shelf = tuple(c for a in state.anomalies if a.kind == "outside_shelf" for c in (a.classes or ["unknown"]))
     return ShelfScan(
+        lying={a.slot: a.classes[0] if a.classes else "unknown" for a in state.anomalies if a.kind == "lying"},
         slots=tuple(state.slots),
         centroids={b.slot: b.center for b in state.books},
         sizes={b.slot: b.size for b in state.books},

@@ -15,6 +15,10 @@ back-projected into the base frame and the book center is read off the point clo
      when the image border cuts the book's top off (a view of the row below sees only the feet of the
      books above), the bottom of the cloud plus half the height instead.
 Points past the book's back (seen around its edges) are dropped first.
+
+A book knocked over lies on its side: its cloud is about a book's height long along the row and only
+its thickness high. Split into books as wide as it is, it would be six phantoms low in the shelf (and
+those nearest the row below silently dropped): it is one book, `lying`, centered in its cloud.
 """
 
 from __future__ import annotations
@@ -72,6 +76,21 @@ def book_centers(
     count = max(1, round((y_high - y_low) / thickness))
     ys = y_low + (np.arange(count) + 0.5) * (y_high - y_low) / count
     return [np.array([x_front, y, z]) + SHELF_INWARD * book_depth / 2 for y in ys]
+
+
+def lying_center(points: np.ndarray, interior: np.ndarray, size: tuple[float, float, float]) -> np.ndarray | None:
+    """The center of a book lying on its side that the blob shows, or None if the cloud is not one: along
+    the row at least 3/4 of the book's height, and in height less than half of it (upright books of one class
+    side by side are as long, but full height)."""
+    thickness, book_depth, height = size
+    x_front = float(np.quantile(interior[:, 0], FRONT_QUANTILE))
+    on_book = points[(points[:, 0] >= x_front - 0.005) & (points[:, 0] <= x_front + book_depth + 0.005)]
+    if len(on_book) < MIN_POINTS:
+        return None
+    (y_low, z_low), (y_high, z_high) = np.quantile(on_book[:, 1:], [EXTENT_QUANTILE, 1 - EXTENT_QUANTILE], axis=0)
+    if y_high - y_low < 0.75 * height or z_high - z_low > 0.5 * height:
+        return None
+    return np.array([x_front + book_depth / 2, (y_low + y_high) / 2, z_high - thickness / 2])
 
 
 def top_cut_off(blob: Blob, image_height: int, base_from_camera: pin.SE3) -> bool:
@@ -148,8 +167,16 @@ class Perception:
         if len(interior) < MIN_POINTS:
             return []  # (almost) no depth on this blob: it cannot be localized
         cut = top_cut_off(blob, depth.shape[0], base_from_camera)
-        centers = book_centers(interior, points, size, cut)
         confidence = float(np.clip(blob.rectangularity * len(interior) / int(blob.interior.sum()), 0.0, 1.0))
+        lying = None if cut else lying_center(points, interior, size)
+        if lying is not None:
+            return [
+                Detection(
+                    cls=blob.cls, position_base=tuple(float(c) for c in lying), pixel=blob.centroid, area=blob.area,
+                    confidence=confidence, pose="lying",
+                )
+            ]
+        centers = book_centers(interior, points, size, cut)
         if len(centers) == 1:
             pixels = [blob.centroid]
         else:  # each book of a split blob: where its front face's middle is in the image

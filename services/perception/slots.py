@@ -74,6 +74,18 @@ def assign_slots(
     offsets: list[BookOffset] = []
     for det in detections:
         p = np.array(det.position_base)
+        if det.pose == "lying":  # not a slot's book: the slot it lies in, for a person to set it upright
+            floors = [np.array(shelf.slot_floor(k)) for k in range(shelf.num_slots)]
+            gaps = [np.linalg.norm((p - f)[1:] - (0.0, cell.book_size(det.cls)[0] / 2)) for f in floors]
+            nearest = int(np.argmin(gaps))
+            if nearest in per_slot and gaps[nearest] <= OFFSET_RADIUS:
+                anomalies.append(
+                    Anomaly(
+                        kind="lying", slot=nearest, classes=[det.cls], positions=[det.position_base],
+                        detail=f"a {det.cls} book lies on its side in slot {nearest}",
+                    )
+                )
+            continue
         distances = [np.linalg.norm(p - slot_center(cell, k, det.cls)) for k in range(shelf.num_slots)]
         nearest = int(np.argmin(distances))
         if nearest not in per_slot:

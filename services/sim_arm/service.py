@@ -116,7 +116,7 @@ def setup(node) -> Callable[[], None]:
         keys.sim_reset, SimReset, on_physics(lambda r: LayoutReply(layout=sim.reset(layout=r.layout, seed=r.seed)))
     )
     node.queryable(keys.sim_truth, SimTruthRequest, on_physics(lambda _r: sim.truth()))
-    node.queryable(keys.sim_disturb, SimDisturb, on_physics(lambda r: LayoutReply(layout=sim.disturb(r.src, r.dst))))
+    node.queryable(keys.sim_disturb, SimDisturb, on_physics(lambda r: LayoutReply(layout=sim.disturb(r.src, r.dst, r.action, r.cls))))
 
     def inject(fault: SimFault) -> FaultReply:
         sim.inject_fault(fault)

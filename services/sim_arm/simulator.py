@@ -25,7 +25,7 @@ from services.sim_arm.arm import ArmMotion
 from services.sim_arm.camera import Camera
 from services.sim_arm.gripper import GRIPPER_MIN_WIDTH_HOLDING, SLIP_SUBSTEPS, Gripper
 from services.sim_arm.errors import SimError, SlotBlocked
-from services.sim_arm.truth import RESET_SETTLE_S, MotionRecord, Truth, _Faults
+from services.sim_arm.truth import RESET_SETTLE_S, UPRIGHT, MotionRecord, Truth, _Faults
 from sonrt.config import load_cell_config
 from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS
 
@@ -222,10 +222,10 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         x, y, z = self.slot_pose(slot, book_id)
         self._set_book_pose(book_id, (x, y, z + 5e-4))
 
-    def _set_book_pose(self, book_id: str, position: tuple[float, float, float]) -> None:
+    def _set_book_pose(self, book_id: str, position: tuple[float, float, float], orientation: tuple[float, ...] = UPRIGHT) -> None:
         adr, vadr = self._book_qpos[book_id], self._book_qvel[book_id]
         self.data.qpos[adr : adr + 3] = position
-        self.data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
+        self.data.qpos[adr + 3 : adr + 7] = orientation
         self.data.qvel[vadr : vadr + 6] = 0.0
 
     def _vary_lighting(self, seed: int | None) -> None:

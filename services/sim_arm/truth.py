@@ -22,6 +22,9 @@ RESET_SETTLE_S = 0.3  # books set a hair above their board (a reset, a person) d
 SLOT_TOLERANCE_XY = 0.04  # m
 SLOT_TOLERANCE_Z = 0.008  # m
 UPRIGHT_COS = math.cos(math.radians(10))
+UPRIGHT = (1.0, 0.0, 0.0, 0.0)  # a book's orientation standing in a slot (quaternion w, x, y, z)
+LYING = (math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0)  # on its side: its height along the row
+PERSON_SHELF_XY = (-0.8, -1.0)  # m: where a person leaves the books taken away (behind the robot, out of view)
 
 
 @dataclass
@@ -70,11 +73,13 @@ class Truth:
                 return slot
         return None
 
-    def _slot_occupant(self, slot: int) -> str | None:
-        """Any book in play near `slot`'s standing pose, upright or not."""
+    def _slot_occupant(self, slot: int, besides: str | None = None) -> str | None:
+        """Any book in play (other than `besides`) near `slot`'s standing pose, upright or not."""
         shelf = self.cell.shelf
         x, y, board = shelf.slot_floor(slot)
         for bid in self._in_play:
+            if bid == besides:
+                continue
             pos = self._book_position(bid)
             on_row = board - 0.01 < pos[2] < board + shelf.inner_height
             if on_row and abs(pos[1] - y) < shelf.slot_pitch / 2 and abs(pos[0] - x) < shelf.inner_depth:
@@ -115,36 +120,64 @@ class Truth:
         plate = pin.SE3(self.data.xmat[self._board_body].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0]), self.data.xpos[self._board_body].copy())
         return as_pose(plate * charuco.plate_center(board).actInv(charuco.board_origin(board)))
 
-    def disturb(self, src: int, dst: int) -> list[Token]:
+    def disturb(self, src: int | None, dst: int | None, action: str = "move", cls: str | None = None) -> list[Token]:
+        """A person's act at the shelf (`SimDisturb` says which); returns the layout after it."""
         n = self.cell.shelf.num_slots
         for name, slot in (("src", src), ("dst", dst)):
-            if not 0 <= slot < n:
+            if slot is not None and not 0 <= slot < n:
                 raise SimError(f"{name} slot {slot} is outside 0..{n - 1}")
-        if src == dst:
+        if action == "move" and src == dst:
             raise SimError("src and dst are the same slot")
-        book = next((bid for bid in self._in_play if self.book_slot(bid) == src), None)
-        if book is None:
-            raise SimError(f"slot {src} holds no upright book")
-        if book == self.held_book():
-            raise SimError(f"the book in slot {src} is in the gripper")
-        occupant = self._slot_occupant(dst)
-        if occupant is not None:
-            raise SimError(f"slot {dst} is occupied by {occupant}")
+        if action == "return":
+            book = self._book_in_no_slot(cls)
+        else:
+            book = next((bid for bid in self._in_play if self.book_slot(bid) == src), None)
+            if book is None:
+                raise SimError(f"slot {src} holds no upright book")
+            if book == self.held_book():
+                raise SimError(f"the book in slot {src} is in the gripper")
+        if action in ("move", "return"):
+            occupant = self._slot_occupant(dst, besides=book)  # a book knocked over is set upright where it lies
+            if occupant is not None:
+                raise SimError(f"slot {dst} is occupied by {occupant}")
+            self._person_sets(book, self._standing_pose(book, dst), f"slot {dst}")
+        elif action == "take":
+            x, y = PERSON_SHELF_XY
+            taken = sum(1 for b in self._in_play if self._book_position(b)[0] < x + 0.2)
+            self._person_sets(book, ((x, y + 0.1 * taken, self._books[book].size[2] / 2 + 1e-3), UPRIGHT), "the floor")
+        else:  # knock: over onto its side in its slot, its height along the row, its thickness up
+            x, y, _ = self.slot_pose(src, book)
+            board = self.cell.shelf.slot_floor(src)[2]
+            self._person_sets(book, ((x, y, board + self._books[book].size[0] / 2 + 5e-4), LYING), f"slot {src}")
+        return self.truth().layout
+
+    def _book_in_no_slot(self, cls: str | None) -> str:
+        held = self.held_book()
+        for bid in self._in_play:
+            if bid != held and self.book_slot(bid) is None and cls in (None, self._books[bid].cls):
+                return bid
+        raise SimError(f"no {cls + ' ' if cls else ''}book is out of its slots (and out of the hand)")
+
+    def _standing_pose(self, book_id: str, slot: int) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+        x, y, z = self.slot_pose(slot, book_id)
+        return (x, y, z + 5e-4), UPRIGHT
+
+    def _person_sets(self, book: str, pose: tuple[tuple[float, float, float], tuple[float, ...]], where: str) -> None:
+        """Put `book` at `pose` (position, quaternion) and let it settle, unless the robot is in the way:
+        a person cannot put a book where the hand (or the book it holds) is; it is put back untouched."""
         adr = self._book_qpos[book]
         before = self.data.qpos[adr : adr + 7].copy()
-        self._place_book(book, dst)
+        self._set_book_pose(book, pose[0], pose[1])
         mujoco.mj_forward(self.model, self.data)
         # robot parts and other books where the book now is (a board or a wall does not count)
         in_the_way = [
             self._geom_label(g) for g in self._touching(self._book_geom[book]) if self._robot_geom[g] or g in self._geom_book
         ]
         if in_the_way:
-            # A person cannot put a book where the hand (or the book it holds) is: put it back untouched.
             self.data.qpos[adr : adr + 7] = before
             mujoco.mj_forward(self.model, self.data)
-            raise SlotBlocked(f"slot {dst} is blocked by the robot ({', '.join(dict.fromkeys(in_the_way))})")
+            raise SlotBlocked(f"{where} is blocked by the robot ({', '.join(dict.fromkeys(in_the_way))})")
         self.step(self._steps(RESET_SETTLE_S))
-        return self.truth().layout
 
     def inject_fault(self, fault: SimFault) -> None:
         for name, value in fault.model_dump(exclude_none=True).items():

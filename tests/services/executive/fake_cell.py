@@ -82,6 +82,7 @@ class FakeCell:
     comes_back: bool = True
     plan_reply: Plan | None = None  # a fixed sorter answer instead of the greedy planner
     anomalies: tuple[str, ...] = ()
+    lying: dict[int, str] = field(default_factory=dict)  # slot -> class of a book knocked over there
     calls: list[str] = field(default_factory=list)
     obstacles_seen: list[tuple[str, list]] = field(default_factory=list)  # (motion, centers of the books it was told of)
     plans: list[tuple[tuple, tuple]] = field(default_factory=list)
@@ -129,6 +130,7 @@ class FakeCell:
             sizes={k: BOOK_SIZE for k, s in enumerate(self.perceived) if s is not None},
             problems=self.anomalies,
             off_shelf=tuple(self.off_shelf),
+            lying=dict(self.lying),
             mount_check=self.drift_check if self.mount_off else GOOD_CHECK,
         )
 

@@ -14,7 +14,8 @@ from services.executive.cell import DependencyLost
 from services.executive.runner import JobRunner
 from services.executive.store import JobStore
 from sonrt.config import load_cell_config
-from tests.services.executive.fake_cell import FakeCell
+from schemas.settings import Policy
+from tests.services.executive.fake_cell import THICKNESS, FakeCell
 
 HARD_CASE = ["G", "B", None, "R", None, None]
 TARGET = ["R", "G", "B", None, None, None]
@@ -167,19 +168,83 @@ def test_history_survives_a_restart(tmp_path, cell):
     assert sse_events(client.get(f"/jobs/{job_id}/events").text) == [e.model_dump(mode="json") for e in events]
 
 
-def test_a_job_left_running_by_a_crashed_executive_is_marked_failed(tmp_path, cell):
-    path = tmp_path / "jobs.sqlite3"
-    gate = Gate("pick 1")
+def crash_during_the_first_carry(path, cell) -> tuple[JobRunner, Gate, str]:
+    """An executive whose job is held in its first place (1 -> 2) with B in the hand, as if it had died there."""
+    gate = Gate("place 2")
     cell.on_call = gate
     crashed = JobRunner(cell, load_cell_config(), JobStore(path), DEPENDENCIES)
     job_id = crashed.submit(TARGET).job_id
     assert gate.reached.wait(WAIT_S)
+    return crashed, gate, job_id
+
+
+def world_after_the_crash() -> FakeCell:
+    """What the restarted executive finds: B still in the hand (motion finished the pick), slot 1 empty."""
+    return FakeCell(["G", None, None, "R", None, None], held="B", width=THICKNESS)
+
+
+def test_a_job_a_stopped_executive_left_active_is_interrupted_and_resumes_with_the_book_in_the_hand(tmp_path, cell):
+    path = tmp_path / "jobs.sqlite3"
+    crashed, gate, job_id = crash_during_the_first_carry(path, cell)
     # a second executive opens the same database while the first one's job is still "running"
-    restarted = JobRunner(FakeCell(list(HARD_CASE)), load_cell_config(), JobStore(path), DEPENDENCIES)
-    job = restarted.get(job_id)
-    assert job.state == "failed" and "executive stopped" in job.error
+    world = world_after_the_crash()
+    restarted = JobRunner(world, load_cell_config(), JobStore(path), DEPENDENCIES)
+    client = TestClient(create_app(restarted))
+    job = client.get(f"/jobs/{job_id}").json()
+    assert (job["state"], job["phase"]) == ("interrupted", "interrupted") and "executive stopped" in job["error"]
+    assert job["move_in_progress"] == {"item": "B", "src": 1, "dst": 2}
+    assert world.motions() == []  # an interrupted job waits for a person's resume (the default policy)
+    answer = client.post(f"/jobs/{job_id}/resume")
+    assert answer.status_code == 202, answer.text
+    finish(restarted)
+    job = client.get(f"/jobs/{job_id}").json()
+    assert job["state"] == "succeeded" and job["resumed_runs"] == 1 and job["error"] is None
+    assert world.motions()[0] == "place 2" and world.shelf == TARGET  # the carry in the hand went on first
+    events = sse_events(client.get(f"/jobs/{job_id}/events").text)
+    assert [e["seq"] for e in events] == list(range(len(events)))  # both runs, one numbering
+    assert any(e["to_phase"] == "verifying_grasp" and "does the hand still hold" in e["reason"] for e in events)
     gate.opened.set()
     crashed.close()
+
+
+def test_the_resume_restart_policy_runs_an_interrupted_job_on_by_itself(tmp_path, cell):
+    path = tmp_path / "jobs.sqlite3"
+    crashed, gate, job_id = crash_during_the_first_carry(path, cell)
+    world = world_after_the_crash()
+    restarted = JobRunner(world, load_cell_config(), JobStore(path), DEPENDENCIES, policy=Policy(on_restart="resume"))
+    finish(restarted)
+    assert restarted.get(job_id).state == "succeeded" and world.shelf == TARGET
+    gate.opened.set()
+    crashed.close()
+
+
+def test_a_job_that_needs_help_holds_the_cell_until_a_person_resumes_it(client, runner, cell):
+    cell.drops = {1: None}  # G falls off the shelf in the second carry
+    job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    job = wait_for(client, runner, job_id, "needs_help")
+    assert "G book not on the shelf: put it in slot 1" in job["help_needed"]
+    busy = client.post("/sort", json={"target": TARGET})
+    assert busy.status_code == 409 and "needs help" in busy.json()["error"] and f"/jobs/{job_id}/resume" in busy.json()["error"]
+    cell.off_shelf.remove("G")
+    cell.shelf[1] = "G"  # a person puts it back
+    assert client.post(f"/jobs/{job_id}/resume").status_code == 202
+    finish(runner)
+    job = client.get(f"/jobs/{job_id}").json()
+    assert job["state"] == "succeeded" and job["helped"] == 1 and cell.shelf == TARGET
+    again = client.post(f"/jobs/{job_id}/resume")
+    assert again.status_code == 409 and "only a job that needs help or was interrupted resumes" in again.json()["error"]
+    assert client.post("/jobs/nope/resume").status_code == 404
+
+
+def wait_for(client, runner: JobRunner, job_id: str, state: str) -> dict:
+    """Follow the job's events until it is in `state` (the events are the condition, not a sleep)."""
+    for event in runner.follow(job_id, keepalive_s=WAIT_S):
+        assert event is not None, f"no event within {WAIT_S} s"
+        if event.state == state:
+            break
+    job = client.get(f"/jobs/{job_id}").json()
+    assert job["state"] == state, job
+    return job
 
 
 def test_stopping_the_executive_cancels_the_active_job_and_says_why(tmp_path, cell):
@@ -212,10 +277,12 @@ def test_sorter_unreachable_at_submit_is_a_503(client, cell):
 
 
 def test_feasibility_is_checked_on_the_book_set_not_on_a_stale_scan(client, runner, cell):
-    cell.drops = {0: None}  # the first book falls off the shelf: the job fails, the last scan lacks it
+    cell.drops = {0: None}  # the first book falls off the shelf: the job needs help, the last scan lacks it
     first = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    wait_for(client, runner, first, "needs_help")
+    assert client.post(f"/jobs/{first}/cancel").status_code == 202  # nobody will help: the operator gives up
     finish(runner)
-    assert client.get(f"/jobs/{first}").json()["state"] == "failed"
+    assert client.get(f"/jobs/{first}").json()["state"] == "cancelled"
     assert "B" not in client.get("/shelf").json()["slots"]
     cell.shelf, cell.off_shelf, cell.drops = list(HARD_CASE), [], {}  # someone put it back
     second = client.post("/sort", json={"target": TARGET})

@@ -141,9 +141,9 @@ def test_a_mount_that_stays_off_after_recalibrating_fails_in_bounded_time():
 def test_an_unreadable_shelf_raises_the_alarm_once_then_the_usual_checks_say_what_is_wrong():
     cell = FakeCell(list(HARD_CASE), mount_off=True, drift_check=UNREADABLE_CHECK, anomalies=("unknown_occupied at slot 2: ...",))
     keeper = FakeKeeper()  # the calibration finds the mount was right: the shelf is unreadable for another reason
-    record = sort_job(cell, keeper).run()
+    record = sort_job(cell, keeper, Policy(help_timeout_s=0.05)).run()  # nobody helps: it fails in bounded time
     assert record.recalibrations == 1
-    assert record.state == "failed" and "the shelf cannot be read" in record.error
+    assert record.state == "failed" and "the shelf cannot be read" in record.error and "nobody resumed" in record.error
 
 
 def test_calibrating_is_reachable_only_where_the_hand_is_empty():

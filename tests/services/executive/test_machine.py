@@ -22,14 +22,33 @@ def test_every_phase_is_reachable_from_queued_and_every_active_phase_can_end():
             if nxt not in reached:
                 reached.add(nxt)
                 frontier.append(nxt)
-    assert reached == set(PHASES)
+    assert reached == set(PHASES) - {"interrupted"}  # the job store marks a job interrupted, not the job
     for phase in ACTIVE_PHASES:
         assert {"failed", "cancelled"} <= TRANSITIONS[phase]
+
+
+def test_a_sort_may_wait_for_a_person_anywhere_and_goes_on_only_from_a_scan():
+    for phase in ACTIVE_PHASES - {"needs_help", "paused"}:
+        assert "needs_help" in TRANSITIONS[phase], phase
+    assert TRANSITIONS["needs_help"] == {"scanning", "failed", "cancelled"}
+    assert "needs_help" not in TRANSITIONS["paused"]  # a pause resumes where the job was, not into a wait
+    assert all("needs_help" not in steps for steps in CALIBRATION_TRANSITIONS.values())
+
+
+def test_an_interrupted_job_runs_on_from_the_hand_or_a_scan_numbering_its_events_on():
+    assert TRANSITIONS["interrupted"] == {"verifying_grasp", "scanning", "failed", "cancelled"}
+    seen = []
+    machine = JobMachine("j", seen.append, clock=lambda: 1.0, resumed_from=("interrupted", 17))
+    assert machine.first_seq == 17 and not machine.can_go("placing")
+    machine.go("verifying_grasp", "does the hand hold a book?")
+    assert [(e.seq, e.from_phase) for e in seen] == [(17, "interrupted")]
+    assert machine.events_after(16) == seen and machine.events_after(17) == []
 
 
 def test_terminal_phases_have_no_way_out():
     for phase in ("succeeded", "failed", "cancelled"):
         assert TRANSITIONS[phase] == frozenset()
+    assert CALIBRATION_TRANSITIONS["interrupted"] == frozenset()  # a calibration is started again, not resumed
 
 
 def test_success_only_through_final_verification():
@@ -61,3 +80,4 @@ def test_coarse_states():
     assert state_of("queued") == "queued"
     assert state_of("grasping") == state_of("paused") == "running"
     assert state_of("cancelled") == "cancelled"
+    assert state_of("needs_help") == "needs_help" and state_of("interrupted") == "interrupted"

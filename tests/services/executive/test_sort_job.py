@@ -207,12 +207,103 @@ def test_book_dropped_into_another_slot_is_replanned():
     assert record.moves_done == record.moves_planned == 3
 
 
-def test_book_dropped_off_the_shelf_fails_and_says_so():
+class Person:
+    """Helps a job in needs_help: on that event, `fix` changes the fake shelf, then the job is resumed
+    (from the job's own thread, before it starts to wait: the resume must not be lost)."""
+
+    def __init__(self, fix, times: int = 1):
+        self.fix, self.times, self.reasons = fix, times, []
+        self.job: SortJob | None = None
+
+    def __call__(self, event) -> None:
+        if event.to_phase == "needs_help" and event.kind == "transition":
+            self.reasons.append(event.reason)
+            if len(self.reasons) <= self.times:
+                self.fix(self.job.cell)
+                self.job.resume()
+
+
+def helped_job(cell: FakeCell, fix, times: int = 1, target=TARGET, policy: Policy = Policy()) -> tuple[SortJob, Person]:
+    person = Person(fix, times)
+    person.job = make_job(cell, target=target, policy=policy, listener=person)
+    return person.job, person
+
+
+def put_back(slot: int, cls: str):
+    def fix(cell: FakeCell) -> None:
+        cell.off_shelf.remove(cls)
+        cell.shelf[slot] = cls
+
+    return fix
+
+
+def test_book_dropped_off_the_shelf_the_rest_is_sorted_and_a_person_is_asked():
+    """G falls off the shelf in the second carry: R and B still go to their slots, slot 1 is left empty for G,
+    and the job waits for a person; G put back in slot 1 and a resume, the job ends succeeded."""
     cell = FakeCell(list(HARD_CASE), drops={1: None})
-    record = make_job(cell).run()
-    assert record.state == "failed"
-    assert "left the shelf" in record.error
-    assert record.state != "succeeded"
+    job, person = helped_job(cell, put_back(1, "G"))
+    record = job.run()
+    assert len(person.reasons) == 1 and "1 G book not on the shelf: put it in slot 1" in person.reasons[0]
+    assert record.state == "succeeded", record.error
+    assert cell.shelf == TARGET and record.helped == 1 and record.help_needed is None
+    phases = [dst for _, dst in transitions(job)]
+    assert phases[phases.index("needs_help") + 1] == "scanning"  # a fresh scan after the person's help
+    assert_valid_history(job)
+
+
+def test_a_job_nobody_helps_fails_after_the_help_timeout_with_the_shelf_sorted_as_far_as_it_goes():
+    cell = FakeCell(list(HARD_CASE), drops={1: None})
+    job, person = helped_job(cell, lambda cell: None, times=0, policy=Policy(help_timeout_s=0.05))
+    record = job.run()
+    assert record.state == "failed" and "nobody resumed the job within 0.05 s" in record.error
+    assert "G book not on the shelf" in record.error
+    assert cell.shelf == ["R", None, "B", None, None, None]  # R and B in their target slots, slot 1 open for G
+
+
+def test_a_book_taken_away_before_the_job_leaves_its_slot_empty_and_asks_for_it():
+    cell = FakeCell(["G", None, None, "R", None, None])
+    job, person = helped_job(cell, lambda cell: cell.shelf.__setitem__(4, "B"))  # the person puts B anywhere
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert "put it in slot 2 (or anywhere on the shelf)" in person.reasons[0]
+    assert cell.shelf == TARGET and record.helped == 1
+
+
+def test_a_lying_book_stops_the_job_before_any_motion_until_a_person_sets_it_upright():
+    def set_upright(cell: FakeCell) -> None:
+        cell.lying.clear()
+        cell.shelf[3] = "R"
+
+    cell = FakeCell(["G", "B", None, None, None, None], lying={3: "R"})
+    job, person = helped_job(cell, set_upright)
+    calls_before_help = []
+    person.fix = lambda c: (calls_before_help.extend(c.motions()), set_upright(c))
+    record = job.run()
+    assert "a R book lies on its side in slot 3" in person.reasons[0] and "cannot stand it up" in person.reasons[0]
+    assert calls_before_help == []  # no motion among a lying book
+    assert record.state == "succeeded", record.error and cell.shelf == TARGET
+
+
+def test_an_unreadable_shelf_is_looked_at_again_then_waits_for_help_and_can_be_cancelled():
+    cell = FakeCell(list(HARD_CASE), anomalies=("two_in_slot: slot 2 holds R and G",))
+    def cancel_when_waiting(event) -> None:
+        if event.to_phase == "needs_help":
+            job.cancel("the operator gave up")
+
+    job = make_job(cell, policy=Policy(help_timeout_s=5.0), listener=cancel_when_waiting)
+    record = job.run()
+    assert record.state == "cancelled" and "the operator gave up" in record.error
+    assert cell.calls.count("scan [0]") == 2 and cell.motions() == []  # looked twice, never moved
+    assert "cannot be read" in (record.help_needed or "") and "two_in_slot" in record.help_needed
+
+
+def test_an_extra_book_the_target_has_no_slot_for_is_sorted_around_and_reported():
+    cell = FakeCell(["G", "B", None, "R", "R", None])
+    job, person = helped_job(cell, lambda cell: cell.shelf.__setitem__(3, None))  # the person takes it away
+    record = job.run()
+    assert "the target has no place for the R book in slot 3: take it away" in person.reasons[0]
+    assert cell.plans[0][1] == ("R", "G", "B", "*", None, None)  # the extra R stays where it stands
+    assert record.state == "succeeded", record.error and cell.shelf == TARGET
 
 
 @pytest.mark.parametrize("look", ["all_rows", "changed_rows"])
@@ -249,13 +340,6 @@ def test_replans_are_bounded():
     record = make_job(cell, policy=Policy(max_replans=2)).run()
     assert record.state == "failed" and record.replans == 2
     assert "gave up after 2 re-plans" in record.error
-
-
-def test_unreadable_shelf_fails_before_any_motion():
-    cell = FakeCell(list(HARD_CASE), anomalies=("two_in_slot: slot 2 holds R and G",))
-    record = make_job(cell).run()
-    assert record.state == "failed" and "cannot be read" in record.error and "two_in_slot" in record.error
-    assert cell.motions() == []
 
 
 def test_infeasible_plan_fails_with_the_sorters_reason():

@@ -38,14 +38,15 @@ def test_events_in_order_after_a_given_seq(tmp_path):
     assert [e.seq for e in store.events("a", after_seq=0)] == [1, 2]
 
 
-def test_history_is_on_disk_and_unfinished_jobs_are_failed_on_reopen(tmp_path):
+def test_history_is_on_disk_and_unfinished_jobs_are_interrupted_on_reopen(tmp_path):
     path = tmp_path / "jobs.sqlite3"
     first = JobStore(path)
     first.save(record("done", 1.0))
     first.save(record("running", 2.0, "running"))
     first.close()
     second = JobStore(path)
-    assert second.fail_unfinished("the executive stopped") == ["running"]
+    assert second.interrupt_unfinished("the executive stopped") == ["running"]
     job = second.get("running")
-    assert (job.state, job.phase, job.error) == ("failed", "failed", "the executive stopped") and job.finished_at
+    assert (job.state, job.phase, job.error) == ("interrupted", "interrupted", "the executive stopped") and job.finished_at
+    assert second.interrupt_unfinished("again") == []  # interrupted is where a run ended: not marked twice
     assert second.get("done").state == "succeeded"

@@ -137,3 +137,21 @@ def test_a_three_row_shelf_is_read_row_by_row(colors):
             assert state.slots == layout and len(state.books) == 3
     finally:
         sim.close()
+
+
+@pytest.mark.parametrize("settings", [SimSettings.ideal(), SimSettings()], ids=["ideal", "realistic"])
+def test_a_knocked_over_book_is_reported_lying_in_its_slot_in_every_slot(cell, perception, settings):
+    """A book on its side is one lying book in its slot, not six phantoms (or nothing: those nearest the
+    row below would be dropped), and the slot does not read as empty-and-fine."""
+    sim = Simulator(cell, settings)
+    try:
+        for slot in range(cell.shelf.num_slots):
+            layout = [None] * cell.shelf.num_slots
+            layout[slot], layout[(slot + 1) % 6], layout[(slot + 3) % 6] = "B", "R", "G"
+            sim.reset(layout=layout)
+            sim.disturb(slot, None, "knock")
+            state, _ = scan_shelf(sim, perception)
+            assert [(a.kind, a.slot, a.classes) for a in state.anomalies] == [("lying", slot, ["B"])], slot
+            assert state.slots == [token if k != slot else None for k, token in enumerate(layout)]
+    finally:
+        sim.close()

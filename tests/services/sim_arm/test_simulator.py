@@ -145,6 +145,25 @@ def test_disturb_moves_a_book_like_a_person(sim: Simulator) -> None:
     assert sim.truth().layout == [None, "G", None, None, "B", "R"]
 
 
+def test_a_person_takes_a_book_away_knocks_one_over_and_puts_them_back(sim: Simulator) -> None:
+    sim.reset(layout=["R", "G", None, None, "B", None])
+    assert sim.disturb(0, None, "take") == [None, "G", None, None, "B", None]
+    taken = next(b for b in sim.truth().books if b.color == "R")
+    assert taken.slot is None and taken.upright and taken.position[0] < 0  # on the floor behind the robot
+    assert sim.disturb(4, None, "knock") == [None, "G", None, None, None, None]
+    fallen = next(b for b in sim.truth().books if b.color == "B")
+    # lying on its side where it stood, settled by physics on the board: its thickness (35 mm) is its height now
+    board = sim.cell.shelf.slot_floor(4)[2]
+    assert not fallen.upright and fallen.position[2] == pytest.approx(board + 0.0175, abs=0.003)
+    assert abs(fallen.position[1] - sim.cell.shelf.slot_floor(4)[1]) < 0.005
+    with pytest.raises(SimError, match="slot 1 is occupied"):
+        sim.disturb(None, 1, "return", "B")
+    assert sim.disturb(None, 4, "return", "B") == [None, "G", None, None, "B", None]
+    assert sim.disturb(None, 2, "return") == [None, "G", "R", None, "B", None]
+    with pytest.raises(SimError, match="no book is out of its slots"):
+        sim.disturb(None, 3, "return")
+
+
 @pytest.mark.parametrize(
     "src, dst, message",
     [(2, 3, "slot 2 holds no upright book"), (0, 1, "slot 1 is occupied"), (0, 6, "outside 0..5"), (0, 0, "same slot")],
