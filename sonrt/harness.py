@@ -64,6 +64,21 @@ class StartedCell:
         """A new client session on the cell's router (the caller closes it)."""
         return open_session(connect=[self.endpoint])
 
+    def service_pid(self, name: str) -> int | None:
+        """The process id of the launcher's child running service `name` now (Linux /proc), or None."""
+        launcher = str(self.process.pid)
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[1]
+                argv = (entry / "cmdline").read_bytes().split(b"\0")
+            except OSError:  # it ended while we looked
+                continue
+            if ppid == launcher and argv[-3:-1] == [b"run", name.encode()]:
+                return int(entry.name)
+        return None
+
 
 @contextmanager
 def started_cell(

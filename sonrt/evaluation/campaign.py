@@ -1,9 +1,18 @@
 """Trial bookkeeping and the campaign's statistics: pure, no I/O.
 
-A campaign is N trials. Each trial has a seeded random layout and at most one fault: a person moving
-a book between two moves (`disturb`) or a grasp that slips in transfer (`slip`). A trial succeeds only
-when the job says `succeeded` and the simulator's truth equals the target; a job that says `succeeded`
-while truth differs is a *silent* failure, the worst outcome a cell can have.
+A campaign is N trials. Each trial has a seeded random layout and at most one fault:
+- `disturb`: a person moves a book between two moves;
+- `slip`: the first grasp slips as the book is lifted (`--slip-when transfer`: drops it in transfer);
+- `anytime`: a person moves a book at a random moment of the job (while the arm approaches, carries or
+  inserts; half the time into the slot the arm is carrying a book to);
+- `take`: a person takes a book off the shelf at a random moment;
+- `knock`: a person knocks a standing book over in its slot at a random moment;
+- `drop`: the first grasp drops its book in transfer (the paper's failure), where physics puts it;
+- `kill`: a service (perception, sorter, motion, recorder or the executive) is SIGKILLed at a random moment.
+Where only a person can fix what happened (a book off the shelf or lying, an executive restarted), the
+evaluation plays that person: after a seeded delay it puts things right and resumes the job.
+A trial succeeds only when the job says `succeeded` and the simulator's truth equals the target; a job
+that says `succeeded` while truth differs is a *silent* failure, the worst outcome a cell can have.
 """
 
 from __future__ import annotations
@@ -19,9 +28,11 @@ from schemas.common import Token, shelf_text
 from schemas.executive import JobState, TargetToken
 from schemas.sorter import matches_target
 
-Fault = Literal["none", "disturb", "slip"]
+Fault = Literal["none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill"]
 Outcome = Literal["success", "failure", "silent_failure"]
-FAULTS: tuple[Fault, ...] = ("none", "disturb", "slip")
+FAULTS: tuple[Fault, ...] = ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill")
+# the services a `kill` trial may kill (sim_arm stands in for the robot: it is never restarted)
+KILLABLE = ("perception", "sorter", "motion", "recorder", "executive")
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
@@ -35,7 +46,7 @@ class TrialSpec(_Record):
     index: int = Field(ge=0)
     layout_seed: int = Field(ge=0, description="the simulator's seeded random layout")
     fault: Fault = "none"
-    fault_seed: int = Field(0, ge=0, description="which book the person moves, and where")
+    fault_seed: int = Field(0, ge=0, description="which book the person moves, and where; when; which service dies")
 
 
 class TrialRecord(_Record):
@@ -73,6 +84,9 @@ class TrialRecord(_Record):
     arm_contacts: list[str] = Field(default_factory=list, description="truth: arm part-thing pairs that touched in the trial")
     max_tracking_error: float = Field(0.0, description="truth: the servos' worst joint tracking error in the trial [rad]")
     wall_s: float = 0.0
+    recovery_s: float | None = Field(None, description="wall time from the fault to the job's end, person's help included")
+    helped: int = Field(0, description="times the simulated person helped (a needs_help or an interrupted job resumed)")
+    help_reasons: list[str] = Field(default_factory=list, description="what the job said it needed a person for")
     recording: str | None = Field(None, description="the job's recording file, if the recorder wrote one")
     error: str | None = Field(None, description="the evaluation itself could not finish the trial")
     timeline: list[str] = Field(default_factory=list, description="a failed trial's job events: 'phase: reason'")
@@ -113,27 +127,29 @@ def failure_reason(record: TrialRecord) -> str | None:
     return f"job {state}: {record.job_error or 'no error given'} ({truth})"
 
 
-def plan_trials(trials: int, seed: int, disturb_rate: float = 0.0, slip_rate: float = 0.0) -> list[TrialSpec]:
-    """N trial specs from one seed: random layouts, and the faults in exactly round(rate * N) trials
-    each (disjoint, at seeded random positions)."""
+def plan_trials(trials: int, seed: int, disturb_rate: float = 0.0, slip_rate: float = 0.0, **rates: float) -> list[TrialSpec]:
+    """N trial specs from one seed: random layouts, and each fault (`rates`: the other kinds by name) in
+    exactly round(rate * N) trials (disjoint, at seeded random positions)."""
     if trials < 0:
         raise ValueError(f"trials must be >= 0, got {trials}")
-    for name, rate in (("disturb rate", disturb_rate), ("slip rate", slip_rate)):
+    shares = {"disturb": disturb_rate, "slip": slip_rate, **rates}
+    for name, rate in shares.items():
+        if name not in FAULTS or name == "none":
+            raise ValueError(f"no fault {name!r}: one of {', '.join(FAULTS[1:])}")
         if not 0.0 <= rate <= 1.0:
-            raise ValueError(f"{name} must be in [0, 1], got {rate}")
-    if disturb_rate + slip_rate > 1.0 + 1e-9:
-        raise ValueError(f"disturb rate + slip rate = {disturb_rate + slip_rate:g} > 1: a trial has one fault at most")
+            raise ValueError(f"{name} rate must be in [0, 1], got {rate}")
+    if sum(shares.values()) > 1.0 + 1e-9:
+        raise ValueError(f"the fault rates add up to {sum(shares.values()):g} > 1: a trial has one fault at most")
     rng = np.random.default_rng(seed)
     layout_seeds = rng.integers(0, 2**31 - 1, size=trials)
     fault_seeds = rng.integers(0, 2**31 - 1, size=trials)
-    n_disturb, n_slip = round(disturb_rate * trials), round(slip_rate * trials)
-    n_slip = min(n_slip, trials - n_disturb)
-    order = rng.permutation(trials)
+    order = list(rng.permutation(trials))
     faults: list[Fault] = ["none"] * trials
-    for position in order[:n_disturb]:
-        faults[int(position)] = "disturb"
-    for position in order[n_disturb : n_disturb + n_slip]:
-        faults[int(position)] = "slip"
+    for name in FAULTS[1:]:  # a fixed order: the same seed gives the same trials whatever the flags' order
+        count = min(round(shares.get(name, 0.0) * trials), len(order))
+        for position in order[:count]:
+            faults[int(position)] = name
+        order = order[count:]
     return [
         TrialSpec(index=i, layout_seed=int(layout_seeds[i]), fault=faults[i], fault_seed=int(fault_seeds[i]))
         for i in range(trials)
@@ -247,6 +263,10 @@ class Summary(_Record):
     robot_s_per_move: Spread = Field(description="per trial with moves: its robot motion time (views, checks, fingers) / moves done")
     trials_with_contacts: int = Field(0, description="trials in which the arm touched anything but the book it held")
     max_tracking_error: float = Field(0.0, description="the servos' worst joint tracking error over the campaign [rad]")
+    recovery_s: dict[str, Spread] = Field(default_factory=dict, description="per fault kind: wall time from the fault to the job's end")
+    robot_motion_by_fault: dict[str, Spread] = Field(default_factory=dict, description="per fault kind: robot motion time per trial")
+    needed_a_person: int = Field(0, description="trials where the job asked for a person (needs_help) or was interrupted and resumed")
+    jobs_left_unfinished: int = Field(0, description="trials whose job was lost or still running/needs_help at the end")
     replans: Spread
     grasp_retries: Spread
     place_retries: Spread
@@ -271,7 +291,7 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         trials=len(records),
         overall=Rate.of(sum(r.outcome == "success" for r in records), len(records)),
         by_fault=by_fault,
-        faults_applied={f: sum(r.fault_applied for r in records if r.spec.fault == f) for f in FAULTS if f != "none"},
+        faults_applied={f: sum(r.fault_applied for r in records if r.spec.fault == f) for f in by_fault if f != "none"},
         silent_failures=sum(r.outcome == "silent_failure" for r in records),
         job_agrees_with_truth=sum((r.job_state == "succeeded") == r.truth_matches for r in records),
         at_minimum=sum(r.first_plan_moves == r.lower_bound for r in planned),
@@ -288,6 +308,14 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         robot_s_per_move=Spread.of([r.robot_motion_s / r.moves_done for r in records if r.moves_done]),
         trials_with_contacts=sum(bool(r.arm_contacts) for r in records),
         max_tracking_error=max((r.max_tracking_error for r in records), default=0.0),
+        recovery_s={
+            f: Spread.of([r.recovery_s for r in records if r.spec.fault == f and r.recovery_s is not None])
+            for f in FAULTS[1:]
+            if any(r.spec.fault == f for r in records)
+        },
+        robot_motion_by_fault={f: Spread.of([r.robot_motion_s for r in records if r.spec.fault == f]) for f in by_fault},
+        needed_a_person=sum(r.helped > 0 for r in records),
+        jobs_left_unfinished=sum(r.job_state not in ("succeeded", "failed", "cancelled") for r in records),
         replans=Spread.of([r.replans for r in records]),
         grasp_retries=Spread.of([r.grasp_retries for r in records]),
         place_retries=Spread.of([r.place_retries for r in records]),
@@ -317,6 +345,7 @@ class CampaignSettings(_Record):
     seed: int
     disturb_rate: float
     slip_rate: float
+    fault_rates: dict[str, float] = Field(default_factory=dict, description="the other fault kinds' shares")
     slip_when: Literal["lift", "transfer"] = "lift"
     target: list[TargetToken]
     depth_noise: float | None = None

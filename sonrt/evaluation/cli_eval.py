@@ -9,6 +9,7 @@ every trial. Exits 0 only when every trial succeeded.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import signal
 import sys
@@ -31,6 +32,13 @@ from sonrt.evaluation.trials import CellClient, CellGone, connected, run_trial
 from sonrt.harness import CellNotReady, started_cell
 
 DEFAULT_API = "http://127.0.0.1:8080"
+MOMENT_FAULTS = {
+    "anytime": "a person moves a book at a random moment (approach, carry, insert; half the time into the slot the arm heads for)",
+    "take": "a person takes a book off the shelf at a random moment (and puts it back when the job asks)",
+    "knock": "a person knocks a standing book over at a random moment (and sets it upright when the job asks)",
+    "drop": "the first grasp drops its book in transfer, where physics puts it (the paper's failure)",
+    "kill": "a random service (perception, sorter, motion, recorder, executive) is SIGKILLed at a random moment (needs --start-cell)",
+}
 DEFAULT_OUT = Path("eval")
 
 
@@ -81,6 +89,15 @@ def run_campaign(
         results.summary = summarize(records)
         write_results(results, folder)
     return results
+
+
+def _kill_service(started, name: str) -> str | None:
+    """SIGKILL the cell's `name` service (its supervisor restarts it); None when it is not running now."""
+    pid = started.service_pid(name)
+    if pid is None:
+        return None
+    os.kill(pid, signal.SIGKILL)
+    return f"SIGKILLed {name} (pid {pid})"
 
 
 def _stop(signum, _frame) -> None:
@@ -136,6 +153,8 @@ def configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="lift: an incomplete grasp slips out as the book is lifted (default); "
         "transfer: the book drops once out of its slot (the paper's failure)",
     )
+    for name, what in MOMENT_FAULTS.items():
+        parser.add_argument(f"--{name}-rate", type=_rate, default=0.0, help=f"share of trials where {what}")
     parser.add_argument("--noise", type=float, default=None, metavar="M", help="extra depth noise std at 1 m [m], whole campaign")
     parser.add_argument("--camera-offset", type=_triple, default=None, metavar="X,Y,Z", help="camera mount miscalibration [m]")
     parser.add_argument("--camera-rpy", type=_triple, default=None, metavar="R,P,Y", help="camera mount miscalibration [rad]")
@@ -166,7 +185,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from sonrt.config import load_cell_config
 
     try:
-        specs = plan_trials(args.trials, args.seed, args.disturb_rate, args.slip_rate)
+        rates = {name: getattr(args, f"{name}_rate") for name in MOMENT_FAULTS if getattr(args, f"{name}_rate")}
+        specs = plan_trials(args.trials, args.seed, args.disturb_rate, args.slip_rate, **rates)
     except ValueError as exc:
         print(f"sonrt eval: {exc}", file=sys.stderr)
         return 2
@@ -176,7 +196,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     folder = args.out / run
     target = args.target if args.target is not None else list(load_cell_config().default_target)
     with ExitStack() as stack:
-        api, endpoint, cell_name, recordings = args.api, args.zenoh, None, args.recordings
+        api, endpoint, cell_name, recordings, kill = args.api, args.zenoh, None, args.recordings, None
         try:
             if args.start_cell:
                 from sonrt.runner import available_services
@@ -186,7 +206,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 started = stack.enter_context(started_cell(folder, services, cell=f"eval{os.getpid()}"))
                 api, endpoint, cell_name = started.api, started.endpoint, started.cell
                 recordings = None if args.no_recorder else started.recordings
-            client = stack.enter_context(connected(api, endpoint, cell_name, recordings))
+                kill = functools.partial(_kill_service, started)
+            client = stack.enter_context(connected(api, endpoint, cell_name, recordings, kill))
         except (CellGone, CellNotReady, ConnectionError) as exc:
             print(f"sonrt eval: {exc}", file=sys.stderr)
             return 1
@@ -195,6 +216,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             seed=args.seed,
             disturb_rate=args.disturb_rate,
             slip_rate=args.slip_rate,
+            fault_rates=rates,
             slip_when=args.slip_when,
             target=target,
             depth_noise=args.noise,

@@ -41,7 +41,16 @@ PAPER_NOTES = (
     "10 runs with randomized placements; only clean runs (no person, no injected faults)",
 )
 
-FAULT_LABELS = {"none": "clean", "disturb": "person moves a book", "slip": "grasp slips"}
+FAULT_LABELS = {
+    "none": "clean",
+    "disturb": "person moves a book",
+    "slip": "grasp slips",
+    "anytime": "person moves a book at any moment",
+    "take": "person takes a book away",
+    "knock": "person knocks a book over",
+    "drop": "book dropped in transfer",
+    "kill": "a service SIGKILLed",
+}
 PLOTS = {
     "success": "success_rate.png",
     "moves": "moves_vs_minimum.png",
@@ -66,6 +75,10 @@ def load_results(folder: Path) -> CampaignResults:
 # report.md -----------------------------------------------------------------------------------------
 
 
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def _pct(value: float | None) -> str:
     return "-" if value is None else f"{100 * value:.1f}%"
 
@@ -87,7 +100,9 @@ def report_markdown(results: CampaignResults) -> str:
     status = "complete" if results.complete else f"INCOMPLETE: {results.stopped_because or 'still running'}"
     lines += [
         f"- trials run: **{s.trials}** of {settings.trials} requested ({status})",
-        f"- seed {settings.seed}; disturbed share {settings.disturb_rate:g}, slip share {settings.slip_rate:g} "
+        f"- seed {settings.seed}; disturbed share {settings.disturb_rate:g}, slip share {settings.slip_rate:g}"
+        + "".join(f", {name} share {rate:g}" for name, rate in settings.fault_rates.items())
+        + " "
         f"(slips {'as the book is lifted' if settings.slip_when == 'lift' else 'in transfer'}); "
         f"target `{shelf_text(settings.target)}`",
         f"- sensor faults for the whole campaign: depth noise {settings.depth_noise or 0:g} m at 1 m, "
@@ -108,8 +123,27 @@ def report_markdown(results: CampaignResults) -> str:
             r = s.by_fault[fault]
             applied = f", fault applied in {s.faults_applied[fault]}" if fault in s.faults_applied else ""
             lines.append(f"| {FAULT_LABELS[fault]}{applied} | {r.successes}/{r.trials} = {_pct(r.rate)} | {_ci(r)} |")
+    if s.recovery_s:
+        lines += [
+            "",
+            "## Recovery per fault kind",
+            "",
+            "| fault | trials | wall s from the fault to the job's end: median | p90 | robot motion s per trial: median | vs clean median |",
+            "|---|---|---|---|---|---|",
+        ]
+        clean = s.robot_motion_by_fault.get("none")
+        for fault, spread in s.recovery_s.items():
+            motion = s.robot_motion_by_fault.get(fault)
+            extra = (
+                f"{motion.median - clean.median:+.1f}" if motion and motion.median is not None and clean and clean.median is not None else "-"
+            )
+            lines.append(
+                f"| {FAULT_LABELS[fault]} | {s.by_fault[fault].trials} | {_num(spread.median)} | {_num(spread.p90)} | "
+                f"{_num(motion.median if motion else None)} | {extra} |"
+            )
     lines += [
         "",
+        f"- trials that needed the (simulated) person: {s.needed_a_person}; jobs lost or left unfinished: {s.jobs_left_unfinished}",
         f"- silent failures (job `succeeded`, truth differs): **{s.silent_failures}**",
         f"- the job's verdict agrees with simulator truth in {s.job_agrees_with_truth}/{s.trials} trials",
         "",

@@ -5,6 +5,7 @@ and the sorter for the proven fewest moves. Only the evaluation reads truth; the
 
 from __future__ import annotations
 
+import re
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,10 +25,12 @@ from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_keys
 from sonrt.transforms import from_pose, pose, rotation_angle
 from schemas.common import shelf_text
-from sonrt.evaluation.campaign import TrialRecord, TrialSpec, choose_disturbance
+from schemas.config import ShelfConfig
+from sonrt.evaluation.campaign import KILLABLE, TrialRecord, TrialSpec, choose_disturbance
 
 SIM_TIMEOUT_S = 30.0
 JOB_TIMEOUT_S = 600.0
+API_BACK_S = 60.0  # an executive the supervisor restarts answers within seconds
 
 
 class CellGone(RuntimeError):
@@ -37,10 +40,12 @@ class CellGone(RuntimeError):
 class CellClient:
     """The executive's REST API and the simulator's and sorter's Zenoh keys of one cell."""
 
-    def __init__(self, api: str, session, keys: Keys, recordings: Path | None = None):
+    def __init__(self, api: str, session, keys: Keys, recordings: Path | None = None, kill: Callable[[str], str | None] | None = None):
+        """`kill`: SIGKILLs a service of the cell by name and says what it did (a cell this campaign started)."""
         self.http = httpx.Client(base_url=api, timeout=30.0)
         self.session, self.keys = session, keys
         self.recordings = recordings
+        self.kill = kill
 
     def close(self) -> None:
         self.http.close()
@@ -58,8 +63,8 @@ class CellClient:
     def full_truth(self) -> SimTruth:
         return self._ask(self.keys.sim_truth, SimTruthRequest(), SimTruth)
 
-    def disturb(self, src: int, dst: int) -> list:
-        return self._ask(self.keys.sim_disturb, SimDisturb(src=src, dst=dst), LayoutReply).layout
+    def disturb(self, src: int | None, dst: int | None, action: str = "move", cls: str | None = None) -> list:
+        return self._ask(self.keys.sim_disturb, SimDisturb(action=action, src=src, dst=dst, cls=cls), LayoutReply).layout
 
     def fault(self, **fields) -> FaultReply:
         return self._ask(self.keys.sim_fault, SimFault(**fields), FaultReply)
@@ -75,18 +80,54 @@ class CellClient:
             raise RuntimeError(f"POST /sort answered {answer.status_code}: {answer.text}")
         return answer.json()["job_id"]
 
-    def follow(self, job_id: str, on_event: Callable[[JobEvent], None], timeout_s: float = JOB_TIMEOUT_S) -> JobRecord:
-        """Read the job's event stream to its end (it ends with the job); then the job's record."""
+    def follow(
+        self,
+        job_id: str,
+        on_event: Callable[[JobEvent], None],
+        on_help: Callable[[JobRecord], None] | None = None,
+        timeout_s: float = JOB_TIMEOUT_S,
+    ) -> JobRecord:
+        """Read the job's event stream to its end; then the job's record. A job that needs help or was
+        interrupted (its executive restarted) is handed to `on_help` (the person), then resumed; a stream
+        cut by an executive's death is read on once the executive is back."""
         deadline = time.monotonic() + timeout_s
-        for event in job_events(self.http, job_id, read_timeout_s=timeout_s):
-            on_event(event)
-            if time.monotonic() > deadline:
+        after = -1
+        while time.monotonic() < deadline:
+            try:
+                for event in job_events(self.http, job_id, read_timeout_s=timeout_s, after_seq=after):
+                    after = event.seq
+                    on_event(event)
+                    if event.state == "needs_help" or time.monotonic() > deadline:
+                        break
+                record = self.job(job_id)
+            except httpx.TransportError:
+                self.wait_for_api(deadline)
+                continue
+            if record.state in ("needs_help", "interrupted") and on_help is not None:
+                on_help(record)
+                answer = self.http.post(f"/jobs/{job_id}/resume")
+                if answer.status_code != 202:
+                    raise RuntimeError(f"POST /jobs/{job_id}/resume answered {answer.status_code}: {answer.text}")
+                continue
+            if record.state in TERMINAL_STATES or record.state == "needs_help":
                 break
         record = self.job(job_id)
         if record.state not in TERMINAL_STATES:
             self.http.post(f"/jobs/{job_id}/cancel")
             raise TimeoutError(f"job {job_id} still {record.state} ({record.phase}) after {timeout_s:.0f} s: cancelled")
         return record
+
+    def wait_for_api(self, deadline: float, every_s: float = 0.2) -> None:
+        """Until the executive answers again (it was restarted); CellGone at `deadline` or after 60 s."""
+        give_up = min(deadline, time.monotonic() + API_BACK_S)
+        while True:
+            try:
+                self.http.get("/health").raise_for_status()
+                return
+            except httpx.HTTPError as exc:
+                if time.monotonic() > give_up:
+                    raise CellGone(f"the executive did not come back within {API_BACK_S:.0f} s: {exc}") from exc
+                time.sleep(every_s)  # polling a process that is starting: nothing to wait on but its port
 
     def forget_calibration(self) -> None:
         """Back to cell.yaml's camera mount, as after a remount nobody calibrated."""
@@ -166,11 +207,142 @@ class _Person:
             self.detail = f"not applied: the robot's hand was in the way of {src}->{dst} at every later step"
 
 
+# Where a fault at "any moment" may strike: the arm approaching, grasping, carrying, inserting, looking.
+_MOMENT_PHASES = frozenset({"moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"})
+_HEADING_TO = re.compile(r"(?:carrying|placing) \S+ (?:in|to) slot (\d+)")
+
+
+class _AtAMoment:
+    """A fault at a seeded random moment of the job: the n-th event in one of `_MOMENT_PHASES` (or the first
+    one after it where the fault can be applied: a person waits while the robot's hand is in the way)."""
+
+    def __init__(self, cell: CellClient, kind: str, seed: int):
+        self.cell, self.kind = cell, kind
+        self.rng = np.random.default_rng(seed)
+        self.at = int(self.rng.integers(1, 16))
+        self.seen = 0
+        self.detail: str | None = None
+        self.applied_at: float | None = None  # monotonic time the fault struck
+        self.waited = 0
+
+    def on_event(self, event: JobEvent) -> None:
+        if self.applied_at is not None or self.detail is not None or event.to_phase not in _MOMENT_PHASES:
+            return
+        self.seen += 1
+        if self.seen < self.at:
+            return
+        moment = f"during {event.to_phase} ({event.reason})"
+        try:
+            what = self._strike(event)
+        except RequestFailed as exc:
+            if exc.kind == "blocked":
+                self.waited += 1
+                return
+            self.detail = f"not applied {moment}: {exc}"
+            return
+        if what is None:
+            return  # nothing to act on now: the next moment
+        self.applied_at = time.monotonic()
+        waited = f" (after waiting {self.waited} step(s) for the robot's hand)" if self.waited else ""
+        self.detail = f"{what} {moment}{waited}"
+
+    def _strike(self, event: JobEvent) -> str | None:
+        if self.kind == "kill":
+            if self.cell.kill is None:
+                self.detail = "not applied: the campaign did not start the cell (no process to kill)"
+                return None
+            return self.cell.kill(str(self.rng.choice(KILLABLE)))
+        truth = self.cell.full_truth()
+        standing = [b.slot for b in truth.books if b.slot is not None]
+        if not standing:
+            return None
+        src = int(self.rng.choice(standing))
+        layout = truth.layout
+        if self.kind == "take":
+            self.cell.disturb(src, None, "take")
+            return f"a person took {layout[src]} from slot {src}"
+        if self.kind == "knock":
+            self.cell.disturb(src, None, "knock")
+            return f"a person knocked {layout[src]} over in slot {src}"
+        empties = [k for k, token in enumerate(layout) if token is None]
+        heading = _HEADING_TO.search(event.reason) if event.to_phase in ("moving_to_place", "placing") else None
+        if heading and int(heading.group(1)) in empties and self.rng.random() < 0.5:
+            dst = int(heading.group(1))  # into the slot the arm is carrying a book to
+        elif empties:
+            dst = int(self.rng.choice(empties))
+        else:
+            return None
+        if dst == src:
+            return None
+        self.cell.disturb(src, dst)
+        return f"a person moved {layout[src]} {src}->{dst}" + (" (the slot the arm was heading for)" if heading and dst == int(heading.group(1)) else "")
+
+    def finish(self) -> str:
+        if self.detail is None:
+            self.detail = f"not applied: the job had {self.seen} moment(s), the fault was due at the {self.at}th"
+        return self.detail
+
+
+def person_fixes(truth: SimTruth, target: Sequence[TargetToken], shelf: ShelfConfig) -> list[SimDisturb]:
+    """What a person does for a job that needs help: every book in no slot (dropped, taken away, knocked
+    over) back upright: a lying one in the slot it lies in, another in an empty slot the target wants
+    its class in (else any empty slot). Pure: from truth."""
+    taken = {k for k, token in enumerate(truth.layout) if token is not None}
+    fixes = []
+    stray = [b for b in truth.books if b.slot is None]
+    for book in sorted(stray, key=lambda b: b.upright):  # lying ones first: their own slot
+        if not book.upright:
+            floors = [shelf.slot_floor(k) for k in range(shelf.num_slots)]
+            near = min(range(shelf.num_slots), key=lambda k: abs(floors[k][1] - book.position[1]) + abs(floors[k][2] - book.position[2]))
+            if near not in taken:
+                fixes.append(SimDisturb(action="return", dst=near, cls=book.color))
+                taken.add(near)
+                continue
+        free = [k for k in range(shelf.num_slots) if k not in taken]
+        wanted = [k for k in free if target[k] == book.color] or free
+        if wanted:
+            fixes.append(SimDisturb(action="return", dst=wanted[0], cls=book.color))
+            taken.add(wanted[0])
+    return fixes
+
+
+class _Helper:
+    """The simulated person (or operator) a job asks for: after a seeded delay, puts the shelf right
+    (`person_fixes`) and lets the trial resume the job."""
+
+    def __init__(self, cell: CellClient, target: Sequence[TargetToken], shelf: ShelfConfig, seed: int, delay_s: tuple[float, float]):
+        self.cell, self.target, self.shelf = cell, target, shelf
+        self.rng = np.random.default_rng(seed + 17)
+        self.delay_s = delay_s
+        self.reasons: list[str] = []
+
+    def __call__(self, record: JobRecord) -> None:
+        self.reasons.append(record.help_needed or f"{record.state}: {record.error}")
+        if len(self.reasons) > MAX_HELPS:
+            raise RuntimeError(f"the job asked for a person {len(self.reasons)} times: {self.reasons[-1]}")
+        time.sleep(float(self.rng.uniform(*self.delay_s)))  # the person's walk to the shelf (the modelled delay)
+        for fix in person_fixes(self.cell.full_truth(), self.target, self.shelf):
+            self.cell.disturb(fix.src, fix.dst, fix.action, fix.cls)
+
+
+MAX_HELPS = 3
+PERSON_DELAY_S = (0.5, 2.0)
+
+
 def run_trial(
-    cell: CellClient, spec: TrialSpec, target: Sequence[TargetToken], slip_when: str = "lift", forget_calibration: bool = False
+    cell: CellClient,
+    spec: TrialSpec,
+    target: Sequence[TargetToken],
+    slip_when: str = "lift",
+    forget_calibration: bool = False,
+    shelf: ShelfConfig | None = None,
+    person_delay_s: tuple[float, float] = PERSON_DELAY_S,
 ) -> TrialRecord:
-    """One trial: seeded layout, the fault, the job to its end, and truth; never raises for a job's failure.
-    Raises CellGone when the cell stops answering. `forget_calibration`: start from cell.yaml's mount."""
+    """One trial: seeded layout, the fault, the job to its end (a person helping where it asks), and
+    truth; never raises for a job's failure. Raises CellGone when the cell stops answering.
+    `forget_calibration`: start from cell.yaml's mount."""
+    from sonrt.config import load_cell_config
+
     record = TrialRecord(spec=spec, target=list(target))
     started = time.monotonic()
     try:
@@ -181,37 +353,56 @@ def run_trial(
         paper = cell.plan(record.initial_truth, target, strategy="paper")
         record.paper_greedy_moves = paper.num_moves if paper.feasible else None
         person = _Person(cell, spec.fault_seed) if spec.fault == "disturb" else None
-        if spec.fault == "slip":
-            record.fault_applied = cell.fault(slip_next_grasp=True, slip_when=slip_when).slip_next_grasp
+        moment = _AtAMoment(cell, spec.fault, spec.fault_seed) if spec.fault in ("anytime", "take", "knock", "kill") else None
+        slip = {"slip": slip_when, "drop": "transfer"}.get(spec.fault)
+        if slip is not None:
+            record.fault_applied = cell.fault(slip_next_grasp=True, slip_when=slip).slip_next_grasp
+        helper = _Helper(cell, target, shelf or load_cell_config().shelf, spec.fault_seed, person_delay_s)
         started = time.monotonic()
         record.job_id = cell.start_job(target)
         record.recording = cell.recording_of(record.job_id)
 
         timeline: list[str] = []
+        struck: list[float] = []
 
         def on_event(event: JobEvent) -> None:
             timeline.append(f"{event.to_phase}: {event.reason}")
             if record.first_plan_moves is None and event.from_phase == "planning":
                 record.first_plan_moves = event.moves_planned
-            if person is not None:
+            if person is not None and not person.applied:
                 person.on_event(event)
+                if person.applied:
+                    struck.append(time.monotonic())
+            if moment is not None:
+                moment.on_event(event)
+            if slip is not None and not struck and event.to_phase == "moving_to_place":
+                struck.append(time.monotonic())  # the first carry: where the armed slip strikes
 
-        job = cell.follow(record.job_id, on_event)
+        job = cell.follow(record.job_id, on_event, on_help=helper)
+        ended = time.monotonic()
         # the job's own span, accepted to ended
-        record.wall_s = job.finished_at - job.created_at if job.finished_at else time.monotonic() - started
+        record.wall_s = job.finished_at - job.created_at if job.finished_at else ended - started
         _take_job(record, job)
+        record.helped, record.help_reasons = len(helper.reasons), helper.reasons
         if person is not None:
             person.finish()
             record.fault_applied = person.applied
             record.fault_detail = person.detail or "not applied: no move was followed by another"
-        if spec.fault == "slip":
+        if moment is not None:
+            record.fault_detail = moment.finish()
+            record.fault_applied = moment.applied_at is not None
+            if moment.applied_at is not None:
+                struck.append(moment.applied_at)
+        if slip is not None:
             # a slip armed but never consumed (a job with no grasp) must not leak into the next trial
             left_armed = cell.fault().slip_next_grasp
             if left_armed:
                 cell.fault(slip_next_grasp=False)
             record.fault_applied = not left_armed
-            what = "slips as it is lifted" if slip_when == "lift" else "drops the book in transfer"
+            what = "slips as it is lifted" if slip == "lift" else "drops the book in transfer"
             record.fault_detail = f"the first grasp {what}" + (" (never used: no grasp)" if left_armed else "")
+        if record.fault_applied and struck:
+            record.recovery_s = ended - struck[0]
         truth = cell.full_truth()
         _take_truth(record, truth)
         record.calibration_error_mm, record.calibration_error_deg = mount_error(cell.calibration(), truth)
@@ -263,10 +454,12 @@ def _take_job(record: TrialRecord, job: JobRecord) -> None:
 
 
 @contextmanager
-def connected(api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None) -> Iterator[CellClient]:
+def connected(
+    api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None, kill: Callable[[str], str | None] | None = None
+) -> Iterator[CellClient]:
     """A client of a running cell: its REST API and a Zenoh session on its router."""
     session = open_session(connect=[endpoint] if endpoint else None)
-    client = CellClient(api, session, cell_keys(cell_name), recordings)
+    client = CellClient(api, session, cell_keys(cell_name), recordings, kill)
     try:
         yield client
     finally:

@@ -161,3 +161,14 @@ def test_a_trial_record_round_trips_through_json_with_its_outcome():
 def test_an_empty_campaign_summarizes_to_no_rate():
     s = summarize([])
     assert s.trials == 0 and s.overall.rate is None and s.failures == [] and s.wall_s.median is None
+
+
+def test_every_fault_kind_gets_its_exact_share_and_unknown_kinds_are_refused():
+    specs = plan_trials(200, seed=3, disturb_rate=0.1, slip_rate=0.1, anytime=0.1, take=0.1, knock=0.1, drop=0.05, kill=0.05)
+    counts = {f: sum(s.fault == f for s in specs) for f in ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill")}
+    assert counts == {"none": 80, "disturb": 20, "slip": 20, "anytime": 20, "take": 20, "knock": 20, "drop": 10, "kill": 10}
+    assert specs == plan_trials(200, seed=3, kill=0.05, drop=0.05, knock=0.1, take=0.1, anytime=0.1, slip_rate=0.1, disturb_rate=0.1)
+    with pytest.raises(ValueError, match="no fault 'flood'"):
+        plan_trials(10, 0, flood=0.1)
+    with pytest.raises(ValueError, match="add up to 1.2"):
+        plan_trials(10, 0, take=0.6, knock=0.6)
