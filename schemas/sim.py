@@ -37,6 +37,7 @@ class BookTruth(Message):
     position: Vec3 = Field(description="center of the book in the robot base frame [m]")
     slot: int | None = Field(description="the slot the book stands upright in, or None")
     upright: bool
+    held: bool = Field(False, description="between the fingers of the hand")
 
 
 class SimTruthRequest(Message):

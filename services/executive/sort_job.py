@@ -193,11 +193,12 @@ class SortJob(Calibrating, Job):
         (every row after the `last` move of a plan)."""
         n = f"move {self.record.moves_done + 1}/{self.record.moves_planned}"
         thicknesses = self.thicknesses.get(move.item, self.all_thicknesses)
+        self.record.move_in_progress = move  # an executive restarted while the hand holds the book finishes it
         picked = self._verified_pick(move, scan, n, thicknesses)
         if isinstance(picked, Rescanned):
+            self.record.move_in_progress = None
             return picked.scan, picked.mismatch, picked.attempts
         book, attempts = picked
-        self.record.move_in_progress = move  # an executive restarted while the hand holds the book finishes it
         placed = self._rerouted_place(move, book, scan.slots, n, thicknesses)
         self.record.move_in_progress = None
         if isinstance(placed, Rescanned):

@@ -48,6 +48,7 @@ SCAN_TIMEOUT_S = 20.0  # a capture renders a frame (tens of ms) plus the pipelin
 MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall clock in a demo
 GRIPPER_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 2.0
+LIVELINESS_SETTLE_S = 2.0
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
 
@@ -148,6 +149,11 @@ class ZenohCell:
         try:
             return future.result()
         except RequestFailed as exc:
+            if exc.kind == "timeout":
+                # A query ends without a reply as soon as its queryable's process dies, which can be before
+                # the router reports its liveliness token gone: give that news a moment to arrive.
+                with self._changed:
+                    self._changed.wait_for(lambda: service not in self._liveliness.names, LIVELINESS_SETTLE_S)
             if service in self.missing_services():
                 raise DependencyLost({service}, exc.message) from exc
             raise StepFailed(f"{service}: {exc.kind}: {exc.message}", exc.kind) from exc

@@ -24,7 +24,7 @@ from schemas.settings import MotionSettings
 from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
 from services.motion.cartesian import straight_line
 from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, fixture_boxes
-from services.motion.grasps import TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
+from services.motion.grasps import LIFT, TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
 from services.motion.views import derive_view_poses
 from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
@@ -262,7 +262,19 @@ class Planner:
         if target is None:
             return stationary(q_start)
         line = straight_line(self.open_arm, q_start, target, limits)
-        return self._checked(line, scene, limits, "back out of the shelf", checks)
+        try:
+            return self._checked(line, scene, limits, "back out of the shelf", checks)
+        except PlanningError:
+            if held is None:
+                raise
+        # The held book still rests on its board: a pick stopped between its close and its lift (its
+        # motion service died, say). Lift it as the pick would have (the hand and the shelf checked:
+        # the book between the fingers touches its board at the start), then back out.
+        tool = data.oMf[self.open_arm.tool_frame_id]
+        lifted = pin.SE3(tool.rotation.copy(), tool.translation + np.array([0.0, 0.0, LIFT]))
+        up = self._checked(straight_line(self.open_arm, q_start, lifted, limits), self._scene({}), limits, "lift the held book off its board", checks)
+        out = straight_line(self.open_arm, up.end, way_out(self.shelf, lifted, held) or lifted, limits)
+        return up.then(self._checked(out, scene, limits, "back out of the shelf", checks))
 
     def view(
         self,

@@ -89,6 +89,7 @@ class Truth:
     def truth(self) -> SimTruth:
         layout: list[Token] = [None] * self.cell.shelf.num_slots
         books = []
+        held = self.held_book()
         for bid in self._in_play:
             slot = self.book_slot(bid)
             if slot is not None:
@@ -100,6 +101,7 @@ class Truth:
                     position=tuple(float(v) for v in self._book_position(bid)),
                     slot=slot,
                     upright=self._book_upright(bid),
+                    held=bid == held,
                 )
             )
         return SimTruth(

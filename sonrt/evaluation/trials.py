@@ -289,7 +289,7 @@ def person_fixes(truth: SimTruth, target: Sequence[TargetToken], shelf: ShelfCon
     its class in (else any empty slot). Pure: from truth."""
     taken = {k for k, token in enumerate(truth.layout) if token is not None}
     fixes = []
-    stray = [b for b in truth.books if b.slot is None]
+    stray = [b for b in truth.books if b.slot is None and not b.held]
     for book in sorted(stray, key=lambda b: b.upright):  # lying ones first: their own slot
         if not book.upright:
             floors = [shelf.slot_floor(k) for k in range(shelf.num_slots)]
@@ -321,6 +321,8 @@ class _Helper:
         if len(self.reasons) > MAX_HELPS:
             raise RuntimeError(f"the job asked for a person {len(self.reasons)} times: {self.reasons[-1]}")
         time.sleep(float(self.rng.uniform(*self.delay_s)))  # the person's walk to the shelf (the modelled delay)
+        if record.state == "interrupted":
+            return  # the operator only resumes: nothing on the shelf needs a hand
         for fix in person_fixes(self.cell.full_truth(), self.target, self.shelf):
             self.cell.disturb(fix.src, fix.dst, fix.action, fix.cls)
 
