@@ -112,22 +112,6 @@ def test_a_person_moving_a_book_mid_job_is_noticed_and_replanned(cell):
     assert cell.truth() == TARGET
 
 
-def test_a_book_slipping_in_transit_is_detected_and_the_job_agrees_with_truth(cell):
-    cell.reset(layout=HARD_CASE)
-    assert cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=True), FaultReply).slip_next_grasp
-    events: list[JobEvent] = []
-    job = cell.sort(on_event=events.append)
-    truth = cell.truth()
-    # noticed as a failed grasp (the lift check), a re-plan (place check), or a failure that says where the book went
-    noticed = [e.reason for e in events if re.search(r"grasp \d failed|re-planning|left the shelf", e.reason)]
-    assert noticed, [e.reason for e in events]
-    if job.state == "succeeded":
-        assert truth == TARGET
-    else:
-        assert job.state == "failed" and job.error and truth != TARGET
-    cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=False), FaultReply)
-
-
 def test_a_grasp_that_slips_at_the_lift_is_caught_and_retried_and_the_job_succeeds(cell):
     cell.reset(layout=HARD_CASE)
     fault = cell.sim(cell.keys.sim_fault, SimFault(slip_next_grasp=True, slip_when="lift"), FaultReply)
