@@ -97,6 +97,9 @@ class SimFault(Message):
     )
     camera_focal_scale: float | None = Field(None, gt=0.9, lt=1.1, description="the real focal length over the configured one")
     depth_noise: float | None = Field(None, ge=0, description="extra depth noise std at 1 m [m]")
+    lose_frames: int | None = Field(None, ge=0, le=10, description="the next N capture requests are never answered")
+    noise_burst_frames: int | None = Field(None, ge=0, le=10, description="the next N frames carry `noise_burst_depth` on top")
+    noise_burst_depth: float | None = Field(None, ge=0, le=0.5, description="a burst's extra depth noise std at 1 m [m]")
 
 
 class FaultReply(Message):
@@ -107,3 +110,6 @@ class FaultReply(Message):
     camera_principal_offset_px: tuple[float, float]
     camera_focal_scale: float
     depth_noise: float
+    lose_frames: int
+    noise_burst_frames: int
+    noise_burst_depth: float

@@ -142,7 +142,7 @@ class ServiceNode:
         self._inbox_lock = threading.Lock()
 
     # serving
-    def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel], workers: int = 1) -> None:
+    def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel | None], workers: int = 1) -> None:
         """Serve `key`; requests are handled one at a time in arrival order (`workers` at a time: a handler
         that refuses work while it is busy needs a second worker to answer the refusal at once)."""
         worker = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{key.rsplit('/', 1)[-1]}")
@@ -165,6 +165,8 @@ class ServiceNode:
             except ValueError as exc:
                 raise ServiceError("invalid_request", str(exc)) from exc
             reply = handler(request)
+            if reply is None:  # the handler chose not to answer (a sim's lost frame): the asker sees no reply
+                return
             data, encoding = encode(reply)
             query.reply(query.key_expr, data, encoding=encoding)
         except ServiceError as exc:

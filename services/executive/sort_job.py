@@ -377,6 +377,9 @@ class SortJob(Calibrating, Job):
         missing from the rows looked at is looked for in the others before it counts as lost."""
         self.machine.go(phase, reason)
         scan = self._scan_rows(phase, rows)
+        if self._drifted(scan.mount_check):  # one noisy frame (a reflection) is not a moved mount: look again
+            self.machine.go(phase, f"the books seem shifted ({scan.mount_check.detail}): looking again before recalibrating")
+            scan = self._scan_rows(phase)
         while self._drifted(scan.mount_check):
             self._on_drift(scan.mount_check)
             self.machine.go(phase, "recalibrated: scanning the shelf again")

@@ -35,6 +35,7 @@ from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
 CAPTURE_TIMEOUT_S = 5.0
+CAPTURE_ATTEMPTS = 3
 
 
 def setup(node) -> None:
@@ -49,10 +50,16 @@ def setup(node) -> None:
     perception.set_camera(mount.camera)
 
     def capture(depth: bool) -> CameraFrame:
-        try:
-            return node.request(node.keys.camera_capture, CaptureRequest(depth=depth), CameraFrame, CAPTURE_TIMEOUT_S)
-        except RequestFailed as exc:
-            raise ServiceError("unavailable", f"camera capture failed: {exc}") from exc
+        """A frame from the wrist camera; a frame that does not arrive is asked for again (a driver drops one
+        now and then), up to CAPTURE_ATTEMPTS times."""
+        for attempt in range(1, CAPTURE_ATTEMPTS + 1):
+            try:
+                return node.request(node.keys.camera_capture, CaptureRequest(depth=depth), CameraFrame, CAPTURE_TIMEOUT_S)
+            except RequestFailed as exc:
+                if attempt == CAPTURE_ATTEMPTS or exc.kind not in ("timeout", "unavailable"):
+                    raise ServiceError("unavailable", f"camera capture failed ({attempt} attempt(s)): {exc}") from exc
+                node.log.warning("capture %d/%d failed (%s): asking again", attempt, CAPTURE_ATTEMPTS, exc)
+        raise AssertionError("unreachable")
 
     def scan(request: ScanRequest) -> ShelfState:
         bad = [row for row in request.rows if not 0 <= row < cell.shelf.rows]

@@ -18,6 +18,13 @@ class Camera:
         c = self.cell.camera
         return CameraIntrinsics(width=c.width, height=c.height, fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy)
 
+    def frame_lost(self) -> bool:
+        """Whether this capture request is one an injected fault loses (counting it down)."""
+        if self._faults.lose_frames <= 0:
+            return False
+        self._faults.lose_frames -= 1
+        return True
+
     def capture(self, req: CaptureRequest) -> CameraFrame:
         cam = self.cell.camera
         if self._renderer is None:
@@ -56,6 +63,9 @@ class Camera:
         """Stereo-like depth: noise growing with depth squared, holes, nothing outside the working range."""
         cam = self.cell.camera
         noise = self.settings.depth_noise + self._faults.depth_noise
+        if self._faults.noise_burst_frames > 0:  # a burst: a reflection, sunlight through a window
+            self._faults.noise_burst_frames -= 1
+            noise += self._faults.noise_burst_depth
         if noise > 0:
             depth = depth + self._noise_rng.normal(0.0, 1.0, depth.shape).astype(np.float32) * noise * depth**2
         holes = self.settings.depth_hole_fraction

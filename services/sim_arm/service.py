@@ -107,6 +107,9 @@ def setup(node) -> Callable[[], None]:
     frames = node.publisher(keys.camera_frames, lossless=True)
 
     def capture(request: CaptureRequest):
+        if sim.frame_lost():
+            node.log.warning("capture: an injected fault loses this frame (no reply)")
+            return None
         frame = sim.capture(request)
         frames.put(frame)  # streamed as a camera driver does, for the recorder; the reply goes to the asker
         return frame

@@ -38,6 +38,9 @@ class _Faults:
     camera_principal_offset_px: tuple[float, float] = (0.0, 0.0)
     camera_focal_scale: float = 1.0
     depth_noise: float = 0.0  # on top of the settings' noise
+    lose_frames: int = 0
+    noise_burst_frames: int = 0
+    noise_burst_depth: float = 0.05
 
 
 @dataclass

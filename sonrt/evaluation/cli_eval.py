@@ -38,6 +38,8 @@ MOMENT_FAULTS = {
     "knock": "a person knocks a standing book over at a random moment (and sets it upright when the job asks)",
     "drop": "the first grasp drops its book in transfer, where physics puts it (the paper's failure)",
     "kill": "a random service (perception, sorter, motion, recorder, executive) is SIGKILLed at a random moment (needs --start-cell)",
+    "frames": "the next 2 camera frames from a random moment on never arrive",
+    "noise": "the next 2 camera frames from a random moment on carry a burst of heavy depth noise",
 }
 DEFAULT_OUT = Path("eval")
 

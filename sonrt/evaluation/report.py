@@ -50,6 +50,8 @@ FAULT_LABELS = {
     "knock": "person knocks a book over",
     "drop": "book dropped in transfer",
     "kill": "a service SIGKILLed",
+    "frames": "camera frames lost",
+    "noise": "a depth noise burst",
 }
 PLOTS = {
     "success": "success_rate.png",

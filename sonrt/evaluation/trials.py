@@ -207,6 +207,8 @@ class _Person:
             self.detail = f"not applied: the robot's hand was in the way of {src}->{dst} at every later step"
 
 
+LOST_FRAMES = 2
+BURST_FRAMES, BURST_DEPTH_NOISE = 2, 0.05
 # Where a fault at "any moment" may strike: the arm approaching, grasping, carrying, inserting, looking.
 _MOMENT_PHASES = frozenset({"moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"})
 _HEADING_TO = re.compile(r"(?:carrying|placing) \S+ (?:in|to) slot (\d+)")
@@ -247,6 +249,12 @@ class _AtAMoment:
         self.detail = f"{what} {moment}{waited}"
 
     def _strike(self, event: JobEvent) -> str | None:
+        if self.kind == "frames":
+            self.cell.fault(lose_frames=LOST_FRAMES)
+            return f"the next {LOST_FRAMES} camera frames lost"
+        if self.kind == "noise":
+            self.cell.fault(noise_burst_frames=BURST_FRAMES, noise_burst_depth=BURST_DEPTH_NOISE)
+            return f"a burst of depth noise ({BURST_DEPTH_NOISE * 100:.0f} cm at 1 m) on the next {BURST_FRAMES} frames"
         if self.kind == "kill":
             if self.cell.kill is None:
                 self.detail = "not applied: the campaign did not start the cell (no process to kill)"
@@ -355,7 +363,7 @@ def run_trial(
         paper = cell.plan(record.initial_truth, target, strategy="paper")
         record.paper_greedy_moves = paper.num_moves if paper.feasible else None
         person = _Person(cell, spec.fault_seed) if spec.fault == "disturb" else None
-        moment = _AtAMoment(cell, spec.fault, spec.fault_seed) if spec.fault in ("anytime", "take", "knock", "kill") else None
+        moment = _AtAMoment(cell, spec.fault, spec.fault_seed) if spec.fault in ("anytime", "take", "knock", "kill", "frames", "noise") else None
         slip = {"slip": slip_when, "drop": "transfer"}.get(spec.fault)
         if slip is not None:
             record.fault_applied = cell.fault(slip_next_grasp=True, slip_when=slip).slip_next_grasp
@@ -390,6 +398,10 @@ def run_trial(
             person.finish()
             record.fault_applied = person.applied
             record.fault_detail = person.detail or "not applied: no move was followed by another"
+        if spec.fault in ("frames", "noise"):
+            left = cell.fault()  # frames a job never asked for must not leak into the next trial
+            if left.lose_frames or left.noise_burst_frames:
+                cell.fault(lose_frames=0, noise_burst_frames=0)
         if moment is not None:
             record.fault_detail = moment.finish()
             record.fault_applied = moment.applied_at is not None

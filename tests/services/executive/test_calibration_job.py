@@ -150,3 +150,19 @@ def test_calibrating_is_reachable_only_where_the_hand_is_empty():
     assert "calibrating" in TRANSITIONS["scanning"] and "calibrating" in TRANSITIONS["verifying_place"]
     for phase in ("moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing"):
         assert "calibrating" not in TRANSITIONS[phase]
+
+
+def test_a_drift_alarm_a_second_look_does_not_confirm_costs_a_look_not_a_recalibration():
+    """A burst of depth noise (a reflection) shifts the books in one scan: the shelf is looked at again,
+    the mount is fine there, and the job goes on without moving the arm to the board."""
+
+    def noisy_first_scan(cell: FakeCell, n: int) -> None:
+        cell.mount_off = n < 2  # the two captures of the first scan
+
+    cell, keeper = FakeCell(list(HARD_CASE), on_scan=noisy_first_scan), FakeKeeper()
+    job = sort_job(cell, keeper)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert record.recalibrations == 0 and keeper.applied == [] and "observe_board" not in cell.calls
+    assert record.drift_alarms == []  # an alarm is raised only once a second look agrees
+    assert any("looking again before recalibrating" in e.reason for e in job.machine.events)

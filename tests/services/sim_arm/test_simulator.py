@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
+from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
 from schemas.config import BookClassConfig, BookConfig
 from schemas.sim import SimFault
 from services.sim_arm.gripper import GRIPPER_SQUEEZE_S
@@ -355,3 +355,14 @@ def test_books_of_a_class_outside_the_target_can_be_added() -> None:
     book = next(b for b in sim.truth().books if b.id == "book_y")
     assert book.color == "Y" and book.slot == 1 and book.upright
     assert sorted(b.id for b in sim.truth().books) == ["book_b", "book_r", "book_y"]  # the unused G waits off-shelf
+
+
+def test_lost_frames_and_a_noise_burst_count_down_frame_by_frame(sim: Simulator) -> None:
+    sim.reset(layout=["R", "G", None, None, "B", None])
+    sim.inject_fault(SimFault(lose_frames=2, noise_burst_frames=1, noise_burst_depth=0.05))
+    assert [sim.frame_lost() for _ in range(3)] == [True, True, False]
+    request = CaptureRequest(depth=True)
+    burst, calm = (np.frombuffer(sim.capture(request).depth, np.float32) for _ in range(2))
+    seen = (burst > 0) & (calm > 0)
+    assert np.std(burst[seen] - calm[seen]) > 0.005  # centimeters of noise at half a meter, then none on top
+    assert sim.faults().noise_burst_frames == 0 and sim.faults().lose_frames == 0
