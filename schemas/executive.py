@@ -47,6 +47,8 @@ Phase = Literal[
 TERMINAL_STATES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled", "interrupted"})
 
 TargetToken = str | None  # an item class, None (must end empty) or "*" (don't care)
+# In a perceived shelf: a slot perception sees occupied by something of no known color (left where it stands)
+UNKNOWN_OBJECT = "?"
 
 
 class SortRequest(Message):

@@ -58,14 +58,16 @@ class SimTruth(Message):
     max_tracking_error: float = Field(0.0, ge=0, description="since the last reset: the servos' worst joint tracking error [rad]")
 
 
-PersonAction = Literal["move", "take", "return", "knock"]
+PersonAction = Literal["move", "take", "return", "knock", "add"]
 
 
 class SimDisturb(Message):
     """A person at the shelf. `move`: the upright book in `src` to the empty slot `dst`; `take`: the book in
     `src` off the shelf (onto the floor behind the robot); `return`: a book in no slot (dropped, taken,
     knocked over; of class `cls` if given) upright into the empty slot `dst`; `knock`: the book in `src`
-    falls over onto its side where it stands. Refused (kind `blocked`) while the robot is in the way."""
+    falls over onto its side where it stands; `add`: a book the cell does not own, of class `cls` (one of the
+    cell's first class, or `grey`: a color no class has), into the empty slot `dst`. Refused (kind
+    `blocked`) while the robot is in the way."""
 
     action: PersonAction = "move"
     src: int | None = Field(None, ge=0)
@@ -74,7 +76,7 @@ class SimDisturb(Message):
 
     @model_validator(mode="after")
     def _slots_of_the_action(self) -> "SimDisturb":
-        needs = {"move": ("src", "dst"), "take": ("src",), "return": ("dst",), "knock": ("src",)}[self.action]
+        needs = {"move": ("src", "dst"), "take": ("src",), "return": ("dst",), "knock": ("src",), "add": ("dst", "cls")}[self.action]
         missing = [name for name in needs if getattr(self, name) is None]
         if missing:
             raise ValueError(f"{self.action} needs {' and '.join(missing)}")

@@ -22,7 +22,7 @@ from sonrt.config import load_cell_config
 def setup(node) -> Callable[[], None]:
     config, settings = load_cell_config(), ExecutiveSettings()
     policy = settings.policy
-    cell = ZenohCell(node, strategy=policy.transfer_strategy, speed_factor=policy.speed_factor)
+    cell = ZenohCell(node, strategy=policy.transfer_strategy, speed_factor=policy.speed_factor, config=config)
     store = JobStore(settings.job_db)
     events = node.publisher(node.keys.executive_events)
     changes = node.publisher(node.keys.calibration_changes, lossless=True)

@@ -32,12 +32,12 @@ from typing import Callable, Sequence
 
 from schemas.common import Token, shelf_text
 from schemas.config import BookConfig, ShelfConfig
-from schemas.executive import JobKind, MoveRecord, TargetToken
+from schemas.executive import UNKNOWN_OBJECT, JobKind, MoveRecord, TargetToken
 from schemas.perception import MountCheck
 from schemas.settings import Policy
 from schemas.sorter import ANY, Move, apply_move, matches_target
 from services.executive.calibration_job import Calibrating
-from services.executive.cell import Cell, GraspResult, MountKeeper, Obstacle, ShelfScan, StepFailed
+from services.executive.cell import Cell, GraspResult, MountKeeper, Obstacle, Plan, ShelfScan, StepFailed
 from services.executive.checks import BooksOnTheShelf, grasp_problem, lost_books, scan_difference, width_problem
 from services.executive.job import Job, JobFailed, NeedsHelp, Rescanned
 from services.executive.machine import EventListener
@@ -108,6 +108,10 @@ class SortJob(Calibrating, Job):
                 n = f"{self.record.replans - self._replans_before}/{self.policy.max_replans}"
                 reason = f"re-planning ({n}) from the perceived shelf: {mismatch}; {reason}"
             plan = self._step("planning", reason, lambda: self.cell.plan(current.slots, target))
+            if plan.feasible and any(m.item == UNKNOWN_OBJECT for m in plan.moves):
+                plan = Plan(False, (), "only by moving the object of no known color")
+            if not plan.feasible and notes:  # what a person must do first is what stands in the way
+                raise NeedsHelp("; ".join(notes))
             if not plan.feasible:
                 raise JobFailed(
                     f"the sorter finds no way from {shelf_text(current.slots)} to {shelf_text(target)}: "
@@ -132,7 +136,13 @@ class SortJob(Calibrating, Job):
         an extra book the target has no slot for is left where it stands (for the person to take away)."""
         target = list(self.record.target)
         notes = []
-        present = Counter(s for s in slots if s is not None)
+        for k in [k for k, token in enumerate(slots) if token == UNKNOWN_OBJECT]:  # left where it stands
+            wanted_there, target[k] = target[k], UNKNOWN_OBJECT
+            if wanted_there is None:
+                notes.append(f"slot {k} holds an object of no known color (left in place): take it away and resume")
+            elif wanted_there != ANY:
+                notes.append(f"slot {k} holds an object of no known color where the target wants {wanted_there}: take it away and resume")
+        present = Counter(s for s in slots if s is not None and s != UNKNOWN_OBJECT)
         wanted = Counter(t for t in target if t is not None and t != ANY)
         for cls, count in (wanted - present).items():
             open_slots = [k for k, t in enumerate(target) if t == cls and slots[k] != cls][-count:]

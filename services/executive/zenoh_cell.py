@@ -26,7 +26,9 @@ from schemas.calibration import (
     PlannedView,
 )
 from schemas.common import StopReply, StopRequest, Token, Vec3
-from schemas.executive import TargetToken
+from schemas.config import CellConfig
+from sonrt.config import load_cell_config
+from schemas.executive import UNKNOWN_OBJECT, TargetToken
 from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
@@ -59,15 +61,19 @@ def final_q(reply: MotionExecuteReply) -> list[float] | None:
     return trajectories[-1].samples[-1].q if trajectories else None
 
 
-def scan_from_state(state: ShelfState) -> ShelfScan:
-    """Perception's shelf state as the job reads it."""
-    problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind not in ("outside_shelf", "lying"))
+def scan_from_state(state: ShelfState, cell: CellConfig) -> ShelfScan:
+    """Perception's shelf state as the job reads it: an object of no known color is `UNKNOWN_OBJECT` in its
+    slot, an obstacle the size of the cell's largest book where a book would stand."""
+    handled = ("outside_shelf", "lying", "unknown_occupied")
+    problems = tuple(f"{a.kind} at slot {a.slot}: {a.detail}" for a in state.anomalies if a.kind not in handled)
     off_shelf = tuple(c for a in state.anomalies if a.kind == "outside_shelf" for c in (a.classes or ["unknown"]))
+    unknown = {a.slot for a in state.anomalies if a.kind == "unknown_occupied"}
+    slots = tuple(UNKNOWN_OBJECT if k in unknown else token for k, token in enumerate(state.slots))
     return ShelfScan(
         lying={a.slot: a.classes[0] if a.classes else "unknown" for a in state.anomalies if a.kind == "lying"},
-        slots=tuple(state.slots),
-        centroids={b.slot: b.center for b in state.books},
-        sizes={b.slot: b.size for b in state.books},
+        slots=slots,
+        centroids={b.slot: b.center for b in state.books} | {k: cell.book_center(k) for k in unknown},
+        sizes={b.slot: b.size for b in state.books} | {k: cell.book_size() for k in unknown},
         problems=problems,
         off_shelf=off_shelf,
         mount_check=state.mount_check,
@@ -85,8 +91,10 @@ class ZenohCell:
         dependencies: Sequence[str] = DEPENDENCIES,
         strategy: Strategy = "direct",
         speed_factor: float = DEFAULT_SPEED_FACTOR,
+        config: CellConfig | None = None,
     ):
         self.node = node
+        self.config = config or load_cell_config()
         self.strategy = strategy
         self.speed_factor = speed_factor
         self.keys = node.keys
@@ -175,7 +183,7 @@ class ZenohCell:
     # perception
     def scan(self, rows: Sequence[int]) -> ShelfScan:
         state = self._call("perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S)
-        return scan_from_state(state)
+        return scan_from_state(state, self.config)
 
     # the hand
     def gripper_width(self) -> float:

@@ -77,6 +77,8 @@ class MotionService:
         self.arm = arm
         self.mount = mount
         self._state_lock = threading.Lock()
+        self._state_arrived = threading.Condition(self._state_lock)
+        self._sim_time = float("-inf")  # of the latest arm state
         self._first_state = threading.Event()
         self._q: list[float] | None = None
         self._fingers: float | None = None  # the gripper width with the latest state
@@ -87,7 +89,15 @@ class MotionService:
         with self._state_lock:
             self._q = state.q
             self._fingers = state.gripper_width
+            self._sim_time = state.sim_time
+            self._state_arrived.notify_all()
         self._first_state.set()
+
+    def _await_state_after(self, sim_time: float) -> None:
+        """Until an arm state from `sim_time` on has arrived: the next plan must start where this execution
+        ended, not at a state still on its way (a loaded machine delivers them late)."""
+        with self._state_arrived:
+            self._state_arrived.wait_for(lambda: self._sim_time >= sim_time, ARM_STATE_WAIT_S)
 
     def _q_start(self, given: list[float] | None) -> np.ndarray:
         if given is None:
@@ -113,10 +123,15 @@ class MotionService:
         with self._executing:
             self._stop_reason = None  # a stop asked for before this primitive began is not for it
             planned = self.plan(request)
+            with self._state_lock:
+                began = self._sim_time  # at or before the execution's start
             try:
-                return execute_plan(self.arm, planned, lambda: self._stop_reason)
+                reply = execute_plan(self.arm, planned, lambda: self._stop_reason)
             except ExecutionError as exc:
+                self._await_state_after(began + sum(o.duration_s for o in exc.outcomes))
                 raise ServiceError("arm_stopped" if exc.stopped else "arm_error", str(exc)) from exc
+            self._await_state_after(began + reply.executed_duration_s)
+            return reply
 
     def calibration_views(self, request: CalibrationViewsRequest) -> CalibrationViewsReply:
         camera = self.mount.camera if self.mount is not None else self.planner.cell.camera

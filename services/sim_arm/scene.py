@@ -90,9 +90,27 @@ def build_scene(cell: CellConfig, timestep: float = 0.002) -> mujoco.MjSpec:
     _add_shelf(spec, cell)
     if cell.calibration_board is not None:
         _add_calibration_board(spec, cell.calibration_board)
-    for book in cell.books:
-        _add_book(spec, book, cell.classes[book.cls].rgba)
+    for book, rgba in world_books(cell):
+        _add_book(spec, book, rgba)
     return spec
+
+
+STRANGER_SIZE = (0.035, 0.12, 0.20)
+UNKNOWN_COLOR_CLASS = "grey"  # no hue: nothing in an HSV color dictionary matches it
+UNKNOWN_COLOR_RGBA = (0.55, 0.55, 0.55, 1.0)
+
+
+def world_books(cell: CellConfig) -> list[tuple[BookConfig, tuple[float, float, float, float]]]:
+    """Every book in the simulated world with its color: the cell's own, and two it does not own that a
+    person may bring to the shelf (sim only): one more of the cell's first class, and one of a color no
+    class has."""
+    own = [(book, cell.classes[book.cls].rgba) for book in cell.books]
+    first = next(iter(cell.classes))
+    strangers = [
+        (BookConfig(id=f"stranger_{first.lower()}", cls=first, size=STRANGER_SIZE), cell.classes[first].rgba),
+        (BookConfig(id=f"stranger_{UNKNOWN_COLOR_CLASS}", cls=UNKNOWN_COLOR_CLASS, size=STRANGER_SIZE), UNKNOWN_COLOR_RGBA),
+    ]
+    return own + strangers
 
 
 def _configure_robot(spec: mujoco.MjSpec, cell: CellConfig) -> None:

@@ -63,7 +63,8 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         self._robot_geom = np.array([m.geom_bodyid[g] in robot_bodies for g in range(m.ngeom)])
         shelf_body = m.body(scene.SHELF_BODY).id
         shelf_geom = m.geom_bodyid == shelf_body
-        book_geom = np.isin(m.geom_bodyid, [m.body(scene.book_body(b.id)).id for b in self.cell.books])
+        world = [book for book, _ in scene.world_books(self.cell)]  # the cell's books and the strangers a person may bring
+        book_geom = np.isin(m.geom_bodyid, [m.body(scene.book_body(b.id)).id for b in world])
         self._board_body = m.body(scene.CALIBRATION_BOARD).id if self.cell.calibration_board is not None else None
         board_geom = m.geom_bodyid == self._board_body
         obstacle = shelf_geom | book_geom | board_geom
@@ -72,12 +73,12 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         self._geom_names = [mujoco.mj_id2name(m, name.mjOBJ_GEOM, g) for g in range(m.ngeom)]
         self._body_names = [mujoco.mj_id2name(m, name.mjOBJ_BODY, b) for b in range(m.nbody)]
 
-        self._books = {b.id: b for b in self.cell.books}
-        self._book_body = {b.id: m.body(scene.book_body(b.id)).id for b in self.cell.books}
-        self._book_geom = {b.id: m.geom(scene.book_body(b.id)).id for b in self.cell.books}
+        self._books = {b.id: b for b in world}
+        self._book_body = {b.id: m.body(scene.book_body(b.id)).id for b in world}
+        self._book_geom = {b.id: m.geom(scene.book_body(b.id)).id for b in world}
         self._geom_book = {g: bid for bid, g in self._book_geom.items()}
-        self._book_qpos = {b.id: m.jnt_qposadr[m.joint(f"{scene.book_body(b.id)}_free").id] for b in self.cell.books}
-        self._book_qvel = {b.id: m.jnt_dofadr[m.joint(f"{scene.book_body(b.id)}_free").id] for b in self.cell.books}
+        self._book_qpos = {b.id: m.jnt_qposadr[m.joint(f"{scene.book_body(b.id)}_free").id] for b in world}
+        self._book_qvel = {b.id: m.jnt_dofadr[m.joint(f"{scene.book_body(b.id)}_free").id] for b in world}
 
         self._in_play: list[str] = []
         self._faults = _Faults()
@@ -174,7 +175,7 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         self.data.qpos[self._finger_qpos] = scene.GRIPPER_HALF_STROKE
         self.data.ctrl[self._gripper_act] = scene.GRIPPER_HALF_STROKE
         self._in_play = [bid for bid in assignment if bid is not None]
-        parked = [b.id for b in self.cell.books if b.id not in self._in_play]
+        parked = [bid for bid in self._books if bid not in self._in_play]
         for slot, bid in enumerate(assignment):
             if bid is not None:
                 self._place_book(bid, slot)

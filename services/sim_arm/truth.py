@@ -56,6 +56,11 @@ class MotionRecord:
         self.contacts.update(f"{c.robot_part}-{c.other}" for c in contacts)
 
 
+def own_books(sim) -> set[str]:
+    """The ids of the cell's own books (not the strangers a person may bring)."""
+    return {b.id for b in sim.cell.books}
+
+
 class Truth:
     def _book_position(self, book_id: str) -> np.ndarray:
         return self.data.xpos[self._book_body[book_id]].copy()
@@ -135,17 +140,23 @@ class Truth:
             raise SimError("src and dst are the same slot")
         if action == "return":
             book = self._book_in_no_slot(cls)
+        elif action == "add":
+            book = next((b for b in self._books if b not in self._in_play and b not in own_books(self) and self._books[b].cls == cls), None)
+            if book is None:
+                raise SimError(f"no book of class {cls!r} the cell does not own is left to bring")
         else:
             book = next((bid for bid in self._in_play if self.book_slot(bid) == src), None)
             if book is None:
                 raise SimError(f"slot {src} holds no upright book")
             if book == self.held_book():
                 raise SimError(f"the book in slot {src} is in the gripper")
-        if action in ("move", "return"):
+        if action in ("move", "return", "add"):
             occupant = self._slot_occupant(dst, besides=book)  # a book knocked over is set upright where it lies
             if occupant is not None:
                 raise SimError(f"slot {dst} is occupied by {occupant}")
             self._person_sets(book, self._standing_pose(book, dst), f"slot {dst}")
+            if book not in self._in_play:
+                self._in_play.append(book)
         elif action == "take":
             x, y = PERSON_SHELF_XY
             taken = sum(1 for b in self._in_play if self._book_position(b)[0] < x + 0.2)

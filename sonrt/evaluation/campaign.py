@@ -10,7 +10,9 @@ A campaign is N trials. Each trial has a seeded random layout and at most one fa
 - `drop`: the first grasp drops its book in transfer (the paper's failure), where physics puts it;
 - `kill`: a service (perception, sorter, motion, recorder or the executive) is SIGKILLed at a random moment;
 - `frames`: the next two camera frames from a random moment on never arrive;
-- `noise`: the next two frames from a random moment on carry a burst of heavy depth noise (5 cm at 1 m).
+- `noise`: the next two frames from a random moment on carry a burst of heavy depth noise (5 cm at 1 m);
+- `add`: a person puts a book the cell does not own into an empty slot at a random moment: one more R,
+  or a grey one (a color no class has).
 Where only a person can fix what happened (a book off the shelf or lying, an executive restarted), the
 evaluation plays that person: after a seeded delay it puts things right and resumes the job.
 A trial succeeds only when the job says `succeeded` and the simulator's truth equals the target; a job
@@ -30,9 +32,9 @@ from schemas.common import Token, shelf_text
 from schemas.executive import JobState, TargetToken
 from schemas.sorter import matches_target
 
-Fault = Literal["none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise"]
+Fault = Literal["none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise", "add"]
 Outcome = Literal["success", "failure", "silent_failure"]
-FAULTS: tuple[Fault, ...] = ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise")
+FAULTS: tuple[Fault, ...] = ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise", "add")
 # the services a `kill` trial may kill (sim_arm stands in for the robot: it is never restarted)
 KILLABLE = ("perception", "sorter", "motion", "recorder", "executive")
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile

@@ -40,6 +40,7 @@ MOMENT_FAULTS = {
     "kill": "a random service (perception, sorter, motion, recorder, executive) is SIGKILLed at a random moment (needs --start-cell)",
     "frames": "the next 2 camera frames from a random moment on never arrive",
     "noise": "the next 2 camera frames from a random moment on carry a burst of heavy depth noise",
+    "add": "a person puts a book the cell does not own (one more R, or a grey one) into an empty slot at a random moment",
 }
 DEFAULT_OUT = Path("eval")
 

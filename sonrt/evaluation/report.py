@@ -52,6 +52,7 @@ FAULT_LABELS = {
     "kill": "a service SIGKILLed",
     "frames": "camera frames lost",
     "noise": "a depth noise burst",
+    "add": "person adds a book (R or no known color)",
 }
 PLOTS = {
     "success": "success_rate.png",

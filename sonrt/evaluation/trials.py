@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 import time
+from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -26,6 +27,7 @@ from sonrt.config import cell_keys
 from sonrt.transforms import from_pose, pose, rotation_angle
 from schemas.common import shelf_text
 from schemas.config import ShelfConfig
+from schemas.sorter import ANY
 from sonrt.evaluation.campaign import KILLABLE, TrialRecord, TrialSpec, choose_disturbance
 
 SIM_TIMEOUT_S = 30.0
@@ -208,9 +210,11 @@ class _Person:
 
 
 LOST_FRAMES = 2
+ADDED_CLASSES = ("R", "grey")  # the strangers the simulator has: one more R, one of a color no class has
 BURST_FRAMES, BURST_DEPTH_NOISE = 2, 0.05
 # Where a fault at "any moment" may strike: the arm approaching, grasping, carrying, inserting, looking.
-_MOMENT_PHASES = frozenset({"moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"})
+# Not while the job looks at the shelf after a place: after its last look, nothing the cell could do would see it.
+_MOMENT_PHASES = frozenset({"moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing"})
 _HEADING_TO = re.compile(r"(?:carrying|placing) \S+ (?:in|to) slot (\d+)")
 
 
@@ -261,6 +265,13 @@ class _AtAMoment:
                 return None
             return self.cell.kill(str(self.rng.choice(KILLABLE)))
         truth = self.cell.full_truth()
+        if self.kind == "add":
+            empties = [k for k, token in enumerate(truth.layout) if token is None]
+            if not empties:
+                return None
+            dst, cls = int(self.rng.choice(empties)), str(self.rng.choice(ADDED_CLASSES))
+            self.cell.disturb(None, dst, "add", cls)
+            return f"a person put a {cls} book the cell does not own into slot {dst}"
         standing = [b.slot for b in truth.books if b.slot is not None]
         if not standing:
             return None
@@ -311,6 +322,12 @@ def person_fixes(truth: SimTruth, target: Sequence[TargetToken], shelf: ShelfCon
         if wanted:
             fixes.append(SimDisturb(action="return", dst=wanted[0], cls=book.color))
             taken.add(wanted[0])
+    # books the target has no place for (a person brought them): taken away, from slots that want another
+    wanted_count = Counter(t for t in target if t is not None and t != ANY)
+    present = Counter(token for token in truth.layout if token is not None)
+    for cls, surplus in (present - wanted_count).items():
+        extra = [k for k, token in enumerate(truth.layout) if token == cls and target[k] not in (cls, ANY)]
+        fixes += [SimDisturb(action="take", src=k) for k in extra[:surplus]]
     return fixes
 
 
@@ -363,7 +380,7 @@ def run_trial(
         paper = cell.plan(record.initial_truth, target, strategy="paper")
         record.paper_greedy_moves = paper.num_moves if paper.feasible else None
         person = _Person(cell, spec.fault_seed) if spec.fault == "disturb" else None
-        moment = _AtAMoment(cell, spec.fault, spec.fault_seed) if spec.fault in ("anytime", "take", "knock", "kill", "frames", "noise") else None
+        moment = _AtAMoment(cell, spec.fault, spec.fault_seed) if spec.fault in ("anytime", "take", "knock", "kill", "frames", "noise", "add") else None
         slip = {"slip": slip_when, "drop": "transfer"}.get(spec.fault)
         if slip is not None:
             record.fault_applied = cell.fault(slip_next_grasp=True, slip_when=slip).slip_next_grasp

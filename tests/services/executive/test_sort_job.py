@@ -441,3 +441,27 @@ def test_every_motion_is_told_of_the_books_the_job_believes_stand_on_the_shelf()
     after_place = cell.obstacles_seen[cell.obstacles_seen.index(("place 2", told["place 2"])) + 1]
     placed_center = SHELF.book_center(2, BOOK_SIZE[2])
     assert after_place[0].startswith("view") and placed_center in after_place[1]  # set down: in the way until a scan
+
+
+def test_an_object_of_no_known_color_is_sorted_around_and_reported():
+    cell = FakeCell(["G", "B", None, "R", "?", None])  # "?": perception's occupied-but-no-color slot
+    job, person = helped_job(cell, lambda cell: cell.shelf.__setitem__(4, None))
+    record = job.run()
+    assert "slot 4 holds an object of no known color (left in place): take it away" in person.reasons[0]
+    assert cell.plans[0] == (("G", "B", None, "R", "?", None), ("R", "G", "B", None, "?", None))
+    assert record.state == "succeeded", record.error and cell.shelf == TARGET
+
+
+def test_an_object_of_no_known_color_where_the_target_wants_a_book_stops_the_job_before_any_motion():
+    cell = FakeCell(["?", "G", "B", "R", None, None])
+    moved_before_help = []
+    job, person = helped_job(cell, lambda cell: (moved_before_help.extend(cell.motions()), cell.shelf.__setitem__(0, None)))
+    record = job.run()
+    assert "slot 0 holds an object of no known color where the target wants R" in person.reasons[0]
+    assert moved_before_help == [] and record.state == "succeeded", record.error
+
+
+def test_an_object_of_no_known_color_in_a_dont_care_slot_is_left_there_and_the_job_succeeds():
+    cell = FakeCell(["G", "B", None, "R", "?", None])
+    record = make_job(cell, target=["R", "G", "B", None, "*", None]).run()
+    assert record.state == "succeeded", record.error and cell.shelf == ["R", "G", "B", None, "?", None]

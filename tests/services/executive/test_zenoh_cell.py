@@ -11,6 +11,7 @@ from schemas.perception import Anomaly, PerceivedBook, ScanRequest, ShelfState
 from services.executive.cell import DependencyLost
 from services.executive.zenoh_cell import ZenohCell, scan_from_state
 from sonrt.bus import ServiceNode, open_session
+from sonrt.config import load_cell_config
 
 CELL = "exectest"
 WAIT_S = 10.0
@@ -22,15 +23,20 @@ def test_outside_shelf_anomalies_become_books_off_the_shelf():
         anomalies=[
             Anomaly(kind="outside_shelf", slot=2, classes=["B"], detail="below the shelf"),
             Anomaly(kind="two_in_slot", slot=4, classes=["G", "G"], detail="two books"),
+            Anomaly(kind="unknown_occupied", slot=5, detail="slot 5 holds something no color class matches"),
         ],
         rows_scanned=[0, 1],
         ok=False,
         books=[PerceivedBook(slot=0, cls="R", center=(0.5, 0.15, 0.5), size=(0.035, 0.12, 0.2))],
     )
-    scan = scan_from_state(state)
+    config = load_cell_config()
+    scan = scan_from_state(state, config)
     assert scan.off_shelf == ("B",)
     assert scan.problems == ("two_in_slot at slot 4: two books",)
-    assert scan.centroids == {0: (0.5, 0.15, 0.5)} and scan.sizes == {0: (0.035, 0.12, 0.2)}
+    # an object of no known color: in its slot for the planner, an obstacle where a book would stand
+    assert scan.slots == ("R", None, None, None, None, "?")
+    assert scan.centroids == {0: (0.5, 0.15, 0.5), 5: config.book_center(5)}
+    assert scan.sizes == {0: (0.035, 0.12, 0.2), 5: config.book_size()}
 
 
 @pytest.fixture

@@ -366,3 +366,13 @@ def test_lost_frames_and_a_noise_burst_count_down_frame_by_frame(sim: Simulator)
     seen = (burst > 0) & (calm > 0)
     assert np.std(burst[seen] - calm[seen]) > 0.005  # centimeters of noise at half a meter, then none on top
     assert sim.faults().noise_burst_frames == 0 and sim.faults().lose_frames == 0
+
+
+def test_a_person_brings_books_the_cell_does_not_own(sim: Simulator) -> None:
+    sim.reset(layout=["R", "G", None, None, "B", None])
+    assert sim.disturb(None, 2, "add", "R") == ["R", "G", "R", None, "B", None]
+    assert sim.disturb(None, 3, "add", "grey") == ["R", "G", "R", "grey", "B", None]
+    with pytest.raises(SimError, match="no book of class 'R' the cell does not own is left"):
+        sim.disturb(None, 5, "add", "R")
+    assert sim.disturb(3, None, "take") == ["R", "G", "R", None, "B", None]
+    assert sim.reset(layout=["R", "G", None, None, "B", None]) == ["R", "G", None, None, "B", None]  # strangers gone again

@@ -35,3 +35,13 @@ def test_a_lying_book_is_set_upright_in_the_slot_it_lies_in_and_a_taken_one_goes
         SimDisturb(action="return", dst=4, cls="G"),
         SimDisturb(action="return", dst=0, cls="R"),
     ]
+
+
+def test_books_the_target_has_no_place_for_are_taken_away_from_the_slots_that_want_another():
+    books = [book("R", 0, SHELF.slot_floor(0)), book("G", 1, SHELF.slot_floor(1)), book("B", 2, SHELF.slot_floor(2)),
+             book("R", 4, SHELF.slot_floor(4)), book("grey", 5, SHELF.slot_floor(5))]
+    layout = ["R", "G", "B", None, "R", "grey"]
+    assert person_fixes(truth(layout, books), TARGET, SHELF) == [
+        SimDisturb(action="take", src=4),
+        SimDisturb(action="take", src=5),
+    ]

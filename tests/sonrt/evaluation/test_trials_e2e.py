@@ -19,7 +19,7 @@ pytestmark = pytest.mark.e2e
 TARGET = ["R", "G", "B", None, None, None]
 LAYOUT_SEED = 1  # a layout that needs three moves
 # fault seeds whose moment comes within the first move (the 3rd moment); for kill, the one that kills the executive
-FAULT_SEEDS = {"take": 11, "knock": 11, "anytime": 11, "drop": 0, "kill": 14, "frames": 11, "noise": 11}
+FAULT_SEEDS = {"take": 11, "knock": 11, "anytime": 11, "drop": 0, "kill": 14, "frames": 11, "noise": 11, "add": 11}
 
 
 @pytest.fixture(scope="module")
@@ -36,9 +36,9 @@ def test_each_fault_kind_strikes_mid_job_and_the_shelf_ends_right(chaos_cell, fa
     assert record.error is None, record.error
     assert record.fault_applied, record.fault_detail
     assert record.outcome == "success", (record.reason, record.fault_detail, record.timeline)
-    if fault in ("take", "knock"):  # only a person can put the book back or stand it up: the job asked, then went on
+    if fault in ("take", "knock", "add"):  # only a person can put a book back, stand it up, take it away
         assert record.helped == 1 and record.job_state == "succeeded", record.help_reasons
-        expected = "not on the shelf" if fault == "take" else "lies on its side"
+        expected = {"take": "not on the shelf", "knock": "lies on its side", "add": "take it away"}[fault]
         assert expected in record.help_reasons[0], record.help_reasons
     if fault == "kill":
         assert "SIGKILLed executive" in record.fault_detail
