@@ -124,6 +124,7 @@ class SortJob(Calibrating, Job):
                 if matches_target(scan.slots, self.record.target):
                     return
                 if matches_target(scan.slots, target) and notes:
+                    _, notes = self._reachable_target(scan.slots)  # where the books stand now
                     raise NeedsHelp("; ".join(notes))
                 mismatch = f"the shelf shows {shelf_text(scan.slots)}, not the target {shelf_text(target)}"
             if self.record.replans - self._replans_before >= self.policy.max_replans:
@@ -153,12 +154,18 @@ class SortJob(Calibrating, Job):
         surplus = present - wanted
         room = sum(1 for t in target if t == ANY)
         if sum(surplus.values()) > room:
-            for cls in surplus:
-                extra = [k for k, s in enumerate(slots) if s == cls and target[k] in (None, ANY)][: surplus[cls]]
-                for k in extra:
+            for cls, count in surplus.items():
+                # the extra book stays, or goes, where the target leaves a slot empty: a person takes it from there
+                standing = [k for k, s in enumerate(slots) if s == cls and target[k] in (None, ANY)]
+                empty = [k for k, t in enumerate(target) if t is None and slots[k] is None]
+                chosen = list(dict.fromkeys(standing + empty + [k for k, t in enumerate(target) if t is None]))[:count]
+                for k in chosen:
                     target[k] = ANY
-                if extra:
-                    notes.append(f"the target has no place for the {cls} book in slot {', '.join(map(str, extra))}: take it away and resume")
+                if standing:
+                    where = f"in slot {', '.join(map(str, standing[:count]))}"
+                else:
+                    where = f"(set down in slot {', '.join(map(str, chosen))}, where the target wants nothing)"
+                notes.append(f"the target has no place for the {cls} book {where}: take it away and resume")
         return target, notes
 
     def _execute(self, moves: Sequence[Move], scan: ShelfScan) -> tuple[ShelfScan, str | None]:

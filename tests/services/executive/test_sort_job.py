@@ -465,3 +465,21 @@ def test_an_object_of_no_known_color_in_a_dont_care_slot_is_left_there_and_the_j
     cell = FakeCell(["G", "B", None, "R", "?", None])
     record = make_job(cell, target=["R", "G", "B", None, "*", None]).run()
     assert record.state == "succeeded", record.error and cell.shelf == ["R", "G", "B", None, "?", None]
+
+
+def test_an_extra_book_standing_where_the_target_wants_another_is_moved_to_a_free_slot_and_reported():
+    """A person put a second R into slot 2, which the target wants B in: the R goes where the target wants
+    nothing, B into slot 2, and the person is told where the extra R stands."""
+    cell = FakeCell([None, None, "R", "R", "B", "G"])
+    fixes = []
+
+    def take_the_extra(cell: FakeCell) -> None:
+        slot = next(k for k in (3, 4, 5) if cell.shelf[k] == "R")
+        fixes.append(slot)
+        cell.shelf[slot] = None
+
+    job, person = helped_job(cell, take_the_extra)
+    record = job.run()
+    assert record.state == "succeeded", record.error
+    assert f"the target has no place for the R book in slot {fixes[0]}: take it away" in person.reasons[0]
+    assert cell.shelf == TARGET
