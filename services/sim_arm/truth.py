@@ -152,6 +152,8 @@ class Truth:
                 raise SimError(f"the book in slot {src} is in the gripper")
         if action in ("move", "return", "add"):
             occupant = self._slot_occupant(dst, besides=book)  # a book knocked over is set upright where it lies
+            if occupant is not None and occupant == self.held_book():  # possible once the hand has left
+                raise SlotBlocked(f"slot {dst} is blocked by the robot (the book in its hand, {occupant})")
             if occupant is not None:
                 raise SimError(f"slot {dst} is occupied by {occupant}")
             self._person_sets(book, self._standing_pose(book, dst), f"slot {dst}")
