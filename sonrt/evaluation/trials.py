@@ -210,6 +210,7 @@ class _Person:
 
 
 LOST_FRAMES = 2
+MOMENTS = 5  # the fault strikes at one of a job's first moments: a one-move job has five
 ADDED_CLASSES = ("R", "grey")  # the strangers the simulator has: one more R, one of a color no class has
 BURST_FRAMES, BURST_DEPTH_NOISE = 2, 0.05
 # Where a fault at "any moment" may strike: the arm approaching, grasping, carrying, inserting, looking.
@@ -225,7 +226,7 @@ class _AtAMoment:
     def __init__(self, cell: CellClient, kind: str, seed: int):
         self.cell, self.kind = cell, kind
         self.rng = np.random.default_rng(seed)
-        self.at = int(self.rng.integers(1, 16))
+        self.at = int(self.rng.integers(1, MOMENTS + 1))
         self.seen = 0
         self.detail: str | None = None
         self.applied_at: float | None = None  # monotonic time the fault struck

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.e2e
 
 TARGET = ["R", "G", "B", None, None, None]
 LAYOUT_SEED = 1  # a layout that needs three moves
-# fault seeds whose moment comes within the first move (the 3rd moment); for kill, the one that kills the executive
+# fault seeds whose moment comes in the first move; for kill, the one that kills the executive
 FAULT_SEEDS = {"take": 11, "knock": 11, "anytime": 11, "drop": 0, "kill": 14, "frames": 11, "noise": 11, "add": 11}
 
 
