@@ -269,6 +269,10 @@ class Summary(_Record):
     max_tracking_error: float = Field(0.0, description="the servos' worst joint tracking error over the campaign [rad]")
     recovery_s: dict[str, Spread] = Field(default_factory=dict, description="per fault kind: wall time from the fault to the job's end")
     robot_motion_by_fault: dict[str, Spread] = Field(default_factory=dict, description="per fault kind: robot motion time per trial")
+    robot_s_lost: dict[str, Spread] = Field(
+        default_factory=dict,
+        description="per fault kind (trials it struck): robot motion time minus the clean trials' median for the same minimum moves",
+    )
     needed_a_person: int = Field(0, description="trials where the job asked for a person (needs_help) or was interrupted and resumed")
     jobs_left_unfinished: int = Field(0, description="trials whose job was lost or still running/needs_help at the end")
     replans: Spread
@@ -318,6 +322,7 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
             if any(r.spec.fault == f for r in records)
         },
         robot_motion_by_fault={f: Spread.of([r.robot_motion_s for r in records if r.spec.fault == f]) for f in by_fault},
+        robot_s_lost=robot_time_lost(records),
         needed_a_person=sum(r.helped > 0 for r in records),
         jobs_left_unfinished=sum(r.job_state not in ("succeeded", "failed", "cancelled") for r in records),
         replans=Spread.of([r.replans for r in records]),
@@ -342,6 +347,22 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
             if r.outcome != "success"
         ],
     )
+
+
+def robot_time_lost(records: Sequence[TrialRecord]) -> dict[str, Spread]:
+    """Per fault kind, over the trials it struck: each trial's robot motion time minus the median of the
+    clean successful trials that needed the same minimum number of moves (trials with no such clean
+    trial are left out)."""
+    clean: dict[int, list[float]] = {}
+    for r in records:
+        if r.spec.fault == "none" and r.outcome == "success" and r.lower_bound is not None:
+            clean.setdefault(r.lower_bound, []).append(r.robot_motion_s)
+    baseline = {moves: statistics.median(times) for moves, times in clean.items()}
+    lost: dict[str, list[float]] = {}
+    for r in records:
+        if r.spec.fault != "none" and r.fault_applied and r.lower_bound in baseline:
+            lost.setdefault(r.spec.fault, []).append(r.robot_motion_s - baseline[r.lower_bound])
+    return {fault: Spread.of(values) for fault, values in lost.items()}
 
 
 class CampaignSettings(_Record):

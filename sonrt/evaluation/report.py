@@ -131,19 +131,19 @@ def report_markdown(results: CampaignResults) -> str:
             "",
             "## Recovery per fault kind",
             "",
-            "| fault | trials | wall s from the fault to the job's end: median | p90 | robot motion s per trial: median | vs clean median |",
+            "| fault | trials (struck) | wall s from the fault to the job's end: median | p90 | robot s lost: median | p90 |",
             "|---|---|---|---|---|---|",
         ]
-        clean = s.robot_motion_by_fault.get("none")
         for fault, spread in s.recovery_s.items():
-            motion = s.robot_motion_by_fault.get(fault)
-            extra = (
-                f"{motion.median - clean.median:+.1f}" if motion and motion.median is not None and clean and clean.median is not None else "-"
-            )
+            lost = s.robot_s_lost.get(fault)
             lines.append(
-                f"| {FAULT_LABELS[fault]} | {s.by_fault[fault].trials} | {_num(spread.median)} | {_num(spread.p90)} | "
-                f"{_num(motion.median if motion else None)} | {extra} |"
+                f"| {FAULT_LABELS[fault]} | {s.by_fault[fault].trials} ({s.faults_applied.get(fault, 0)}) | {_num(spread.median)} | "
+                f"{_num(spread.p90)} | {_num(lost.median if lost else None)} | {_num(lost.p90 if lost else None)} |"
             )
+        lines += [
+            "",
+            "Robot s lost: the trial's robot motion time minus the median of the clean trials that needed the same minimum number of moves.",
+        ]
     lines += [
         "",
         f"- trials that needed the (simulated) person: {s.needed_a_person}; jobs lost or left unfinished: {s.jobs_left_unfinished}",

@@ -14,6 +14,7 @@ from sonrt.evaluation.campaign import (
     choose_disturbance,
     outcome_of,
     plan_trials,
+    robot_time_lost,
     summarize,
     wilson_interval,
 )
@@ -172,3 +173,18 @@ def test_every_fault_kind_gets_its_exact_share_and_unknown_kinds_are_refused():
         plan_trials(10, 0, flood=0.1)
     with pytest.raises(ValueError, match="add up to 1.2"):
         plan_trials(10, 0, take=0.6, knock=0.6)
+
+
+def test_robot_time_lost_is_measured_against_clean_trials_of_the_same_minimum():
+    records = [
+        record(0, lower_bound=2, robot_motion_s=10.0),
+        record(1, lower_bound=2, robot_motion_s=12.0),
+        record(2, lower_bound=3, robot_motion_s=15.0),
+        record(3, fault="take", fault_applied=True, lower_bound=2, robot_motion_s=14.0),
+        record(4, fault="take", fault_applied=True, lower_bound=3, robot_motion_s=16.0),
+        record(5, fault="take", fault_applied=False, lower_bound=3, robot_motion_s=99.0),  # never struck: left out
+        record(6, fault="kill", fault_applied=True, lower_bound=5, robot_motion_s=30.0),  # no clean trial of 5 moves
+    ]
+    lost = robot_time_lost(records)
+    assert set(lost) == {"take"} and lost["take"].count == 2
+    assert (lost["take"].median, lost["take"].max) == (2.0, 3.0)  # 14 - 11 and 16 - 15
