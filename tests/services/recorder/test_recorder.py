@@ -197,7 +197,7 @@ class Receiver:
         """Stop as Ctrl-C does (it finishes the file) and return what it saved."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
-            self.process.wait(timeout=10)
+            self.process.wait(timeout=60)  # it flushes the file first: seconds on a loaded 2-core machine
         self.process.stderr.close()
         return self.saved
 
