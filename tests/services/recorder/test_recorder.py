@@ -184,6 +184,7 @@ class Receiver:
         self.process = subprocess.Popen(
             [rerun, "--port", str(port), "--save", str(saved)],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"},
+            start_new_session=True,  # its own process group: the `rerun` script and the viewer binary it runs
         )
         for line in self.process.stderr:  # ready once it says it listens
             if "Listening for gRPC connections" in line:
@@ -194,9 +195,9 @@ class Receiver:
         threading.Thread(target=self.process.stderr.read, daemon=True).start()
 
     def stop(self) -> Path:
-        """Stop as Ctrl-C does (it finishes the file) and return what it saved."""
+        """Stop as Ctrl-C does, to the whole process group (the binary finishes the file), and return what it saved."""
         if self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)
+            os.killpg(self.process.pid, signal.SIGINT)
             self.process.wait(timeout=60)  # it flushes the file first: seconds on a loaded 2-core machine
         self.process.stderr.close()
         return self.saved
