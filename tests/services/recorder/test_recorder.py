@@ -185,6 +185,9 @@ class Receiver:
             [rerun, "--port", str(port), "--save", str(saved)],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"},
             start_new_session=True,  # its own process group: the `rerun` script and the viewer binary it runs
+            # Ctrl-C must reach it even when the tests themselves run as a background job (a shell starts
+            # those with SIGINT ignored, and an ignored signal stays ignored across exec)
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
         )
         for line in self.process.stderr:  # ready once it says it listens
             if "Listening for gRPC connections" in line:
