@@ -1,9 +1,15 @@
-# The whole cell: a Zenoh router and one container per service, all from one image (Dockerfile).
-#   docker compose up --build     then     curl -X POST localhost:8080/sort ...   (docs/deployment.md)
+# The whole cell: the cell's Zenoh router and one container per service, all from one image (Dockerfile).
+#   scripts/docker-up.sh     builds the image (without a registry too), starts the stack, waits for healthy
+#   docker compose up -d --wait     the same on a machine that has the image (or a registry) and compose v2
+# then `sonrt sort` or curl -X POST localhost:8080/sort ... (docs/deployment.md).
 # Services connect to tcp/router:7447. A service is healthy once its liveliness token is on the router
 # (`sonrt health <name>`); the executive once its REST API answers /health. depends_on waits for those.
+# docker-compose.eclipse-zenoh.yml swaps the router for eclipse/zenoh, where that image can be pulled.
 x-sonrt-service: &sonrt-service
-  build: .
+  build:
+    context: .
+    args:
+      BASE: ${SONRT_BASE_IMAGE:-python:3.11-slim-bookworm} # scripts/docker-build.sh: a base without a registry
   image: sonrt:0.1.0
   restart: unless-stopped
   environment: &sonrt-environment
@@ -15,7 +21,7 @@ x-sonrt-service: &sonrt-service
     SONRT_CALIBRATION: /data/calibration/calibration.json
   depends_on: &on-router
     router:
-      condition: service_started
+      condition: service_healthy
 
 x-liveliness-check: &liveliness-check
   interval: 10s
@@ -24,12 +30,22 @@ x-liveliness-check: &liveliness-check
   start_period: 20s
 
 services:
+  # The cell's own router (`sonrt router`, the router `sonrt up` embeds), from the image the services
+  # build (no build key of its own, so that the override file can swap the image).
   router:
-    image: eclipse/zenoh:1.10.2
+    image: sonrt:0.1.0
     restart: unless-stopped
-    command: ["--listen", "tcp/[::]:7447", "--no-multicast-scouting"]
+    command: ["router", "--listen", "tcp/[::]:7447"]
+    environment:
+      SONRT_ZENOH_CONNECT: tcp/127.0.0.1:7447 # its healthcheck connects to itself
     ports:
-      - "7447:7447" # services on other hosts connect here: SONRT_ZENOH_CONNECT=tcp/<this host>:7447
+      # services on other hosts connect here: SONRT_ZENOH_CONNECT=tcp/<this host>:7447
+      - "${SONRT_ROUTER_PORT:-7447}:7447"
+    healthcheck:
+      <<: *liveliness-check
+      interval: 5s
+      start_period: 10s
+      test: ["CMD", "sonrt", "health", "--timeout", "3"]
 
   sim_arm:
     <<: *sonrt-service
@@ -102,7 +118,7 @@ services:
       SONRT_EXECUTIVE_DB: /data/executive/jobs.sqlite3
       SONRT_RECORDINGS_DIR: /data/recordings # GET /jobs/{id}/recording serves the recorder's files
     ports:
-      - "8080:8080"
+      - "${SONRT_API_PORT:-8080}:8080"
     volumes:
       - executive:/data/executive
       - recordings:/data/recordings:ro

@@ -43,7 +43,11 @@ class BusSettings(BaseSettings):
     zenoh_connect: Annotated[list[str], NoDecode] = Field(
         [DEFAULT_ENDPOINT], min_length=1, description="the router's endpoints, comma-separated"
     )
-    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config file the session starts from (endpoints and scouting are set on top)")
+    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config file the session starts from (endpoints, scouting and lease are set on top)")
+    zenoh_lease_ms: int = Field(
+        3000, ge=500, le=60000,
+        description="a link silent this long is dropped by both ends (Zenoh's default: 10 s); a cut-off service is seen gone within it [ms]",
+    )
 
     @field_validator("zenoh_connect", mode="before")
     @classmethod
@@ -200,9 +204,19 @@ class LauncherSettings(BaseSettings):
     restart_backoff_s: float = Field(0.5, ge=0, description="wait before a restart, doubled for each recent one (at most 8 s) [s]")
 
 
+class DeploySettings(BaseSettings):
+    """What docker-compose.yml reads from the host's environment (compose substitutes them; no Python
+    service reads them), listed here so that they are documented and not reported as misspelt."""
+
+    model_config = _settings("SONRT_")
+
+    base_image: str = Field("python:3.11-slim-bookworm", description="compose builds: the image's base (scripts/docker-build.sh builds sonrt-base:bookworm where no registry is)")
+    router_port: int = Field(7447, ge=0, le=65535, description="compose: the host port the router is published on")
+
+
 SETTINGS: tuple[type[BaseSettings], ...] = (
     BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings,
-    ClientSettings, LauncherSettings,
+    ClientSettings, LauncherSettings, DeploySettings,
 )
 def variables() -> dict[str, tuple[type[BaseSettings], str]]:
     """Every variable a settings class reads: name -> (class, field)."""

@@ -53,12 +53,20 @@ class RequestFailed(Exception):
 
 
 def session_config(
-    mode: str, connect: list[str] | None = None, listen: list[str] | None = None, base: Path | None = None
+    mode: str,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    base: Path | None = None,
+    lease_ms: int | None = None,
 ) -> zenoh.Config:
     """Explicit endpoints, multicast scouting off: tests, local processes and containers behave alike.
-    `base`: a Zenoh config file to start from (for what the cell does not set: TLS, authentication)."""
+    `base`: a Zenoh config file to start from (for what the cell does not set: TLS, authentication).
+    `lease_ms`: how soon a silent link (a cable pulled, a container cut off) is dropped, so that the
+    liveliness tokens behind it go and the arm's watchdog and the executive's pause act on it."""
     config = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
+    if lease_ms is not None:
+        config.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
     if connect:
         config.insert_json5("connect/endpoints", json.dumps(connect))
     if listen:
@@ -72,16 +80,18 @@ def open_session(
     connect: list[str] | None = None,
     listen: list[str] | None = None,
     timeout_s: float = CLIENT_OPEN_TIMEOUT_S,
+    config_file: Path | None = None,
 ) -> zenoh.Session:
-    """Open a session (endpoints and config file from `BusSettings`); a client retries while its router
-    is still starting."""
+    """Open a session (endpoints and config file from `BusSettings`, unless given); a client retries
+    while its router is still starting."""
     settings = BusSettings()
     if mode == "client" and connect is None:
         connect = settings.zenoh_connect
+    base = config_file if config_file is not None else settings.zenoh_config
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return zenoh.open(session_config(mode, connect, listen, settings.zenoh_config))
+            return zenoh.open(session_config(mode, connect, listen, base, settings.zenoh_lease_ms))
         except zenoh.ZError as exc:
             if mode != "client" or time.monotonic() > deadline:
                 raise ConnectionError(f"cannot open a zenoh {mode} session on {connect or listen}: {exc}") from exc
@@ -267,6 +277,7 @@ def request(
     kwargs: dict[str, Any] = {"timeout": timeout_s}
     if message is not None:
         kwargs["payload"], kwargs["encoding"] = encode(message)
+    started = time.monotonic()
     for reply in session.get(key, **kwargs):
         if reply.ok is not None:
             sample = reply.ok
@@ -279,6 +290,9 @@ def request(
         except ValueError:
             raise RequestFailed("error", reply.err.payload.to_bytes().decode(errors="replace")) from None
         raise RequestFailed(error.kind, error.error)
+    waited = time.monotonic() - started
+    if waited < 0.9 * timeout_s:  # the router ended the query: no queryable, or it went mid-request
+        raise RequestFailed("timeout", f"no reply on {key}: the query ended after {waited:.1f} s with no queryable answering")
     raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
 
 

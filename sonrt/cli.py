@@ -173,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sim)
 
     from sonrt.commands.calibrate import add_calibrate_command
+    from sonrt.commands.router import add_router_command
     from sonrt.commands.sort import add_sort_command
     from sonrt.commands.view import add_view_command
     from sonrt.evaluation.cli_eval import add_eval_command
@@ -180,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for module in service_command_modules():  # commands a service brings (the sorter's offline `plan`)
         module.add_commands(sub)
+    add_router_command(sub)
     add_sort_command(sub)
     add_calibrate_command(sub)
     add_view_command(sub)

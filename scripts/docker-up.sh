@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Start the whole cell on this machine's Docker engine and wait until every container is healthy:
+# builds the image first (scripts/docker-build.sh: no registry needed; cached layers make a rebuild
+# with unchanged sources take seconds), then `compose up -d`.
+#   scripts/docker-up.sh [--no-build] [--timeout S]
+# Compose v2 (`docker compose`) would do the waiting itself (`up -d --wait`); Debian bookworm's compose
+# is v1 (docker-compose 1.29), which has no --wait, so this script polls each container's health, for
+# either. COMPOSE_PROJECT_NAME, SONRT_API_PORT and SONRT_ROUTER_PORT choose the project and host ports.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+build=1
+timeout_s=240
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --no-build) build=0; shift ;;
+    --timeout) timeout_s="$2"; shift 2 ;;
+    *) echo "docker-up: unknown argument $1" >&2; exit 2 ;;
+  esac
+done
+
+if docker compose version >/dev/null 2>&1; then
+  compose=(docker compose)
+elif command -v docker-compose >/dev/null; then
+  compose=(docker-compose)
+else
+  echo "docker-up: no compose tool: install Docker Compose (Debian: apt-get install docker-compose)" >&2
+  exit 1
+fi
+
+[ "$build" -eq 0 ] || ./scripts/docker-build.sh
+start=$(date +%s)
+"${compose[@]}" up -d --no-build
+mapfile -t containers < <("${compose[@]}" ps -q)
+echo "docker-up: waiting for ${#containers[@]} containers to be healthy (at most ${timeout_s} s)"
+while true; do
+  waiting=()
+  for id in "${containers[@]}"; do
+    read -r name state health < <(docker inspect -f '{{.Name}} {{.State.Status}} {{if .State.Health}}{{.State.Health.Status}}{{else}}none{{end}}' "$id")
+    if [ "$state" = exited ] || [ "$state" = dead ] || [ "$health" = unhealthy ]; then
+      echo "docker-up: ${name#/} is $state/$health; its last lines:" >&2
+      docker logs --tail 20 "$id" >&2 || true
+      exit 1
+    fi
+    [ "$health" = healthy ] || { [ "$health" = none ] && [ "$state" = running ]; } || waiting+=("${name#/}")
+  done
+  [ ${#waiting[@]} -eq 0 ] && break
+  if [ $(( $(date +%s) - start )) -ge "$timeout_s" ]; then
+    echo "docker-up: not healthy after ${timeout_s} s: ${waiting[*]}" >&2
+    exit 1
+  fi
+  sleep 1  # poll: compose v1 has no event to wait on for health
+done
+echo "docker-up: the cell is up in $(( $(date +%s) - start )) s; its API: http://127.0.0.1:${SONRT_API_PORT:-8080} (\`sonrt sort\`, docs/deployment.md)"
