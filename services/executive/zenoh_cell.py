@@ -51,6 +51,10 @@ MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall cloc
 GRIPPER_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 2.0
 LIVELINESS_SETTLE_S = 2.0
+# What a request needs besides the service it goes to: motion executes on the arm, perception captures
+# with the arm's camera. The arm cut off mid-request pauses the job at once; the service asked would
+# otherwise wait on for the arm, or answer after it is back, as if nothing had happened.
+DOWNSTREAM = {"motion": frozenset({"sim_arm"}), "perception": frozenset({"sim_arm"})}
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
 
@@ -145,15 +149,17 @@ class ZenohCell:
         self._notify()
 
     def _call(self, service: str, key: str, message: pydantic.BaseModel | None, reply: type[M], timeout_s: float) -> M:
-        """A request that ends early with DependencyLost when `service` disappears while it waits."""
-        if service in self.missing_services():
-            raise DependencyLost({service}, f"before the request on {key}")
+        """A request that ends early with DependencyLost when `service`, or a service it needs for this
+        (DOWNSTREAM), disappears while it waits."""
+        needed = {service} | (DOWNSTREAM.get(service, frozenset()) & set(self.dependencies))
+        if lost := needed & self.missing_services():
+            raise DependencyLost(lost, f"before the request on {key}")
         future: Future = self._calls.submit(self.node.request, key, message, reply, timeout_s)
         future.add_done_callback(lambda _f: self._notify())
         with self._changed:
-            self._changed.wait_for(lambda: future.done() or service not in self._liveliness.names, timeout_s + 1.0)
+            self._changed.wait_for(lambda: future.done() or not needed <= self._liveliness.names, timeout_s + 1.0)
         if not future.done():
-            raise DependencyLost({service}, f"during the request on {key}")
+            raise DependencyLost(needed - self._liveliness.names, f"during the request on {key}")
         try:
             return future.result()
         except RequestFailed as exc:
@@ -162,8 +168,8 @@ class ZenohCell:
                 # the router reports its liveliness token gone: give that news a moment to arrive.
                 with self._changed:
                     self._changed.wait_for(lambda: service not in self._liveliness.names, LIVELINESS_SETTLE_S)
-            if service in self.missing_services():
-                raise DependencyLost({service}, exc.message) from exc
+            if lost := needed & self.missing_services():
+                raise DependencyLost(lost, exc.message) from exc
             raise StepFailed(f"{service}: {exc.kind}: {exc.message}", exc.kind) from exc
 
     # sorter

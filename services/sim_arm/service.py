@@ -97,9 +97,14 @@ def setup(node) -> Callable[[], None]:
 
     executing = threading.Lock()
     node.queryable(keys.arm_execute, JointTrajectory, execute_one_at_a_time, workers=2)  # the second answers "busy"
-    watchdog = Liveliness(
-        node.session, keys, on_gone=lambda name: name == COMMANDER and sim.request_stop(f"{COMMANDER} is gone (watchdog)")
-    )
+
+    def on_gone(name: str) -> None:
+        """The watchdog: no trajectory goes on without its commander (gone, or this arm cut off from it)."""
+        if name == COMMANDER:
+            stopped = sim.request_stop(f"{COMMANDER} is gone (watchdog)")
+            node.log.warning("watchdog: %s is gone: %s", COMMANDER, "stopping the trajectory in flight" if stopped else "no trajectory in flight; holding")
+
+    watchdog = Liveliness(node.session, keys, on_gone=on_gone)
     # Not through the physics thread: that one is busy running the trajectory to be stopped.
     node.queryable(keys.arm_stop, StopRequest, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
     node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))

@@ -84,26 +84,36 @@ def test_plans_with_the_real_sorter_and_notices_it_leaving(bus, cell):
         cell.plan(["G", "B", None, "R", None, None], ["R", "G", "B", None, None, None])
 
 
-def test_a_service_lost_during_a_request_ends_the_request_at_once(bus, cell):
+def _slow_perception(bus, release: threading.Event):
+    """Perception whose scan answers only on `release`, with its token, and the arm's token (a scan
+    needs the arm's camera)."""
     perception = bus("perception")
-    release = threading.Event()
 
     def slow_scan(request: ScanRequest) -> ShelfState:
         release.wait(WAIT_S)
         return ShelfState(slots=[None] * 6, rows_scanned=request.rows, ok=False)
 
     perception.queryable(perception.keys.perception_scan, ScanRequest, slow_scan)
-    token = perception.session.liveliness().declare_token(perception.keys.alive("perception"))
-    assert cell.wait_for_services({"perception"}, WAIT_S) == set()
+    liveliness = perception.session.liveliness()
+    return liveliness.declare_token(perception.keys.alive("perception")), liveliness.declare_token(perception.keys.alive("sim_arm"))
+
+
+@pytest.mark.parametrize("leaving", ["perception", "sim_arm"])
+def test_a_service_lost_during_a_request_ends_the_request_at_once(bus, cell, leaving):
+    """The service asked, or the arm it needs for the answer (cut off from the network, say): the
+    request ends as soon as the token goes, naming who is gone."""
+    release = threading.Event()
+    tokens = dict(zip(["perception", "sim_arm"], _slow_perception(bus, release)))
+    assert cell.wait_for_services({"perception", "sim_arm"}, WAIT_S) == set()
 
     outcome: list[object] = []
     scanning = threading.Thread(target=lambda: outcome.append(_try(lambda: cell.scan([0]))))
     scanning.start()
     started = time.monotonic()
-    token.undeclare()  # the process "dies": its token goes, its handler never answers
+    tokens[leaving].undeclare()  # the process "dies" or is cut off: its token goes, the scan never answers
     scanning.join(WAIT_S)
     release.set()
-    assert isinstance(outcome[0], DependencyLost) and "perception" in outcome[0].services
+    assert isinstance(outcome[0], DependencyLost) and outcome[0].services == {leaving}
     assert time.monotonic() - started < 5.0  # not the 20 s request timeout
 
 
