@@ -18,6 +18,12 @@ def recordings_dir() -> Path:
     return CellSettings().recordings_dir
 
 
+def in_progress(path: Path) -> Path:
+    """Where a recording is written until it is closed: renamed to `path` then, so that a file at `path`
+    is always a whole recording (a reader never sees one half written)."""
+    return path.with_name(path.name + ".part")
+
+
 def recording_path(job_id: str, directory: Path | None = None) -> Path:
     """The recording file of a job (it may not exist yet); ValueError for an id that is not a plain name."""
     if not isinstance(job_id, str) or not _JOB_ID.fullmatch(job_id):

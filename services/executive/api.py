@@ -20,7 +20,7 @@ from sse_starlette import EventSourceResponse, ServerSentEvent
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.executive import ApiError, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, NotResumable, Unavailable
-from sonrt.recordings import recording_path
+from sonrt.recordings import in_progress, recording_path
 
 # What the runner raises, as the status it answers with.
 _STATUS = {InvalidTarget: 422, Busy: 409, Unavailable: 503}
@@ -35,8 +35,9 @@ _ERRORS = {
 }
 
 
-def _error(status: int, message: str) -> JSONResponse:
-    return JSONResponse(status_code=status, content=ApiError(error=message).model_dump())
+def _error(status: int, message: str, retry_after_s: int | None = None) -> JSONResponse:
+    headers = {"Retry-After": str(retry_after_s)} if retry_after_s is not None else None
+    return JSONResponse(status_code=status, content=ApiError(error=message).model_dump(), headers=headers)
 
 
 def _describe(exc: RequestValidationError) -> tuple[int, str]:
@@ -155,7 +156,7 @@ def create_app(runner: JobRunner) -> FastAPI:
 
     @app.get(
         "/jobs/{job_id}/recording",
-        responses={404: _ERRORS[404], 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
+        responses={404: _ERRORS[404], 409: _ERRORS[409], 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
     )
     def recording(job_id: str):
         """The job's rerun recording (written by the recorder service); open it with `sonrt view`."""
@@ -165,6 +166,8 @@ def create_app(runner: JobRunner) -> FastAPI:
         except (NotFound, ValueError):
             return _error(404, f"no job {job_id!r}")
         if not path.is_file():
+            if in_progress(path).is_file():
+                return _error(409, f"job {job_id}'s recording is still being written (it closes 2 s after the job's last event)", retry_after_s=2)
             return _error(404, f"job {job_id} has no recording (is the recorder running?)")
         return FileResponse(path, media_type="application/octet-stream", filename=path.name)
 

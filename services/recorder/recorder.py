@@ -28,7 +28,7 @@ from schemas.settings import RecorderSettings
 from sonrt.camera import CameraPose
 from services.recorder import rerun_log
 from services.recorder.blueprint import cell_blueprint
-from sonrt.recordings import recording_path
+from sonrt.recordings import in_progress, recording_path
 from services.recorder.robot_meshes import RobotMeshes
 
 APPLICATION_ID = "sonrt"
@@ -58,7 +58,7 @@ class JobRecording:
         self._poses: list[list] = []
         path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=job_id)
-        sinks = [rr.FileSink(str(path))]
+        sinks = [rr.FileSink(str(in_progress(path)))]
         if settings.rerun_connect:
             sinks.append(rr.GrpcSink(settings.rerun_connect))
         self.rec.set_sinks(*sinks, default_blueprint=cell_blueprint())
@@ -122,6 +122,7 @@ class JobRecording:
             log.warning("job %s: streaming to the viewer failed: %s", self.job_id, exc)
         finally:
             self.rec.disconnect()  # finishes the file (footer) and drops the viewer connection
+            in_progress(self.path).replace(self.path)
 
 
 class CellRecorder:

@@ -299,7 +299,11 @@ def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(client, runner, t
     missing = client.get(f"/jobs/{job_id}/recording")
     assert missing.status_code == 404 and "no recording" in missing.json()["error"]
     (tmp_path / "recordings").mkdir()
-    (tmp_path / "recordings" / f"{job_id}.rrd").write_bytes(b"RRF2 recording")
+    (tmp_path / "recordings" / f"{job_id}.rrd.part").write_bytes(b"RRF2 recording")
+    writing = client.get(f"/jobs/{job_id}/recording")
+    assert writing.status_code == 409 and "still being written" in writing.json()["error"]
+    assert writing.headers["retry-after"] == "2"
+    (tmp_path / "recordings" / f"{job_id}.rrd.part").rename(tmp_path / "recordings" / f"{job_id}.rrd")
     answer = client.get(f"/jobs/{job_id}/recording")
     assert answer.status_code == 200 and answer.content == b"RRF2 recording"
     assert client.get("/jobs/nope/recording").status_code == 404

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from sonrt.camera import CameraPose
+from sonrt.recordings import in_progress
 from services.recorder import rerun_log as paths
 from schemas.settings import RecorderSettings
 from services.recorder.recorder import CellRecorder
@@ -59,8 +60,12 @@ def recorder(tmp_path, cell, robot, camera_pose, clock):
 
 
 def end_of_linger(recorder, clock) -> None:
+    """The linger time passes: the recording closes, and only then has its final name."""
+    path = recorder._job.path
+    assert not path.exists() and in_progress(path).is_file()  # a reader never gets half a recording
     clock.now += 2.0
-    assert recorder.expire() is not None
+    assert recorder.expire() == path
+    assert path.is_file() and not in_progress(path).exists()
 
 
 def replay(recorder: CellRecorder, scanned, events, clock) -> None:
@@ -153,7 +158,7 @@ def test_messages_between_jobs_are_not_recorded_and_each_job_gets_its_own_file(r
     recorder.on_event(third[0])  # the next job closes a lingering recording at once
     assert recorder.active_job == "third"
     directory = tmp_path / "recordings"
-    assert sorted(p.name for p in directory.iterdir()) == ["first.rrd", "second.rrd", "third.rrd"]
+    assert sorted(p.name for p in directory.iterdir()) == ["first.rrd", "second.rrd", "third.rrd.part"]  # third: open
     assert read_recording(directory / "first.rrd").rows(paths.RGB) == 1
     assert read_recording(directory / "second.rrd").rows(paths.RGB) == 1
 
