@@ -16,6 +16,8 @@ x-sonrt-service: &sonrt-service
     SONRT_ZENOH_CONNECT: tcp/router:7447
     SONRT_CELL: ${SONRT_CELL:-cell1}
     SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
+    # how soon a silent link is dropped (a container cut off): the arm's watchdog and the job's pause act on it
+    SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}
     # the camera calibration: written by the executive, read at start by perception, motion and the
     # recorder (which follow every new one on the bus)
     SONRT_CALIBRATION: /data/calibration/calibration.json
@@ -25,7 +27,7 @@ x-sonrt-service: &sonrt-service
 
 x-liveliness-check: &liveliness-check
   interval: 10s
-  timeout: 8s
+  timeout: 15s
   retries: 5
   start_period: 20s
 
@@ -38,6 +40,7 @@ services:
     command: ["router", "--listen", "tcp/[::]:7447"]
     environment:
       SONRT_ZENOH_CONNECT: tcp/127.0.0.1:7447 # its healthcheck connects to itself
+      SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}
     ports:
       # services on other hosts connect here: SONRT_ZENOH_CONNECT=tcp/<this host>:7447
       - "${SONRT_ROUTER_PORT:-7447}:7447"
@@ -45,7 +48,7 @@ services:
       <<: *liveliness-check
       interval: 5s
       start_period: 10s
-      test: ["CMD", "sonrt", "health", "--timeout", "3"]
+      test: ["CMD", "python", "-m", "sonrt.health", "--timeout", "3"]
 
   sim_arm:
     <<: *sonrt-service
@@ -55,14 +58,14 @@ services:
       SONRT_SIM_REALTIME: ${SONRT_SIM_REALTIME:-0}
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "sonrt", "health", "sim_arm"]
+      test: ["CMD", "python", "-m", "sonrt.health", "sim_arm"]
 
   sorter:
     <<: *sonrt-service
     command: ["run", "sorter"]
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "sonrt", "health", "sorter"]
+      test: ["CMD", "python", "-m", "sonrt.health", "sorter"]
 
   perception:
     <<: *sonrt-service
@@ -75,7 +78,7 @@ services:
         condition: service_healthy
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "sonrt", "health", "perception"]
+      test: ["CMD", "python", "-m", "sonrt.health", "perception"]
 
   motion:
     <<: *sonrt-service
@@ -88,7 +91,7 @@ services:
         condition: service_healthy
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "sonrt", "health", "motion"]
+      test: ["CMD", "python", "-m", "sonrt.health", "motion"]
 
   # Only listens: nothing depends on it. Start it with the cell so it sees every job from its first event.
   recorder:
@@ -106,7 +109,7 @@ services:
       - calibration:/data/calibration:ro
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "sonrt", "health", "recorder"]
+      test: ["CMD", "python", "-m", "sonrt.health", "recorder"]
 
   executive:
     <<: *sonrt-service

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from sonrt.health import add_arguments as add_health_arguments, run_health
+
 
 def _cmd_up(args: argparse.Namespace) -> int:
     from sonrt.launcher import up
@@ -51,26 +53,6 @@ def _cmd_settings(args: argparse.Namespace) -> int:
     if unknown:
         print(f"\nunknown SONRT_ variables in this environment (ignored): {', '.join(unknown)}", file=sys.stderr)
     return 0
-
-
-def _cmd_health(args: argparse.Namespace) -> int:
-    """Exit 0 when every named service's liveliness token is on the bus (compose healthchecks)."""
-    from sonrt.config import cell_keys
-    from sonrt.bus import alive_services, open_session
-
-    try:
-        session = open_session(timeout_s=args.timeout)
-    except ConnectionError as exc:
-        print(f"sonrt health: {exc}", file=sys.stderr)
-        return 1
-    try:
-        alive = alive_services(session, cell_keys(), timeout_s=args.timeout)
-    finally:
-        session.close()
-    wanted = args.services or sorted(alive)
-    for name in wanted:
-        print(f"{name:<11} {'alive' if name in alive else 'MISSING'}")
-    return 0 if all(name in alive for name in wanted) else 1
 
 
 def _floats(text: str, count: int) -> tuple[float, ...]:
@@ -145,10 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("service")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("health", help="which services are alive on the bus (exit 1 if a named one is not)")
-    p.add_argument("services", nargs="*")
-    p.add_argument("--timeout", type=float, default=3.0)
-    p.set_defaults(func=_cmd_health)
+    p = add_health_arguments(sub.add_parser("health", help="which services are alive on the bus (exit 1 if a named one is not)"))
+    p.set_defaults(func=run_health)
 
     p = sub.add_parser("sim", help="the simulator's own interface: reset, truth, disturb, fault (sim only)")
     sim_sub = p.add_subparsers(dest="action", required=True)
