@@ -3,8 +3,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# EGL/Mesa: headless MuJoCo rendering (MUJOCO_GL=egl). docker-compose: validates docker-compose.yml without an engine.
-debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri docker-compose)
+# EGL/Mesa: headless MuJoCo rendering (MUJOCO_GL=egl). With a Docker engine and no compose tool: Debian's
+# docker-compose, which the Docker tests and scripts/docker-up.sh start the stack with.
+debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+if command -v docker >/dev/null && ! docker compose version >/dev/null 2>&1; then
+  debian_packages+=(docker-compose)
+fi
 missing=()
 for pkg in "${debian_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")

@@ -124,3 +124,26 @@ def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0,
                 yield session
             finally:
                 session.close()
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The Docker tests run last, so that their image builds in the background meanwhile."""
+    docker = [item for item in items if item.get_closest_marker("docker")]
+    if docker:
+        items[:] = [item for item in items if not item.get_closest_marker("docker")] + docker
+
+
+def pytest_collection_finish(session):
+    if any(item.get_closest_marker("docker") for item in session.items):
+        from tests.docker_stack import start_image_build
+
+        start_image_build()
+
+
+def pytest_terminal_summary(terminalreporter):
+    from tests.docker_stack import FIGURES
+
+    if FIGURES:
+        terminalreporter.section("the cell on Docker: figures measured by this run")
+        for name, figure in FIGURES.items():
+            terminalreporter.write_line(f"{name}: {figure}")

@@ -1,154 +1,300 @@
-"""docker-compose.yml and the Dockerfile, checked with a real compose parser (Debian's docker-compose;
-no engine needed, so the stack itself is not started here)."""
+"""docker-compose.yml for real: the image built as a user builds it (scripts/docker-build.sh, no registry
+needed), the stack started as a user starts it (scripts/docker-up.sh) on a Docker engine, a sort over the
+published REST port, and faults across containers: a container killed mid-job, the arm cut off from the
+network mid-motion, the router restarted; 0 jobs lost in every one.
+
+Where no Docker engine is (a laptop), these are skipped with the reason; under CI=true a missing engine
+fails them instead. The simulator is paced in real time here, as a real arm is, so that a fault lands
+mid-motion. Figures (build time, recovery times) are printed at the end of the run."""
 
 from __future__ import annotations
 
-import re
-import shutil
-import subprocess
-from pathlib import Path
+import os
+import threading
+import time
 
+import httpx
+import numpy as np
 import pytest
-import yaml
 
-from services.executive.zenoh_cell import DEPENDENCIES
-from sonrt.cli import build_parser
+from schemas.arm import ArmState
+from schemas.executive import JobEvent, JobRecord
+from sonrt.bus import ServiceNode, alive_services, open_session
+from sonrt.client import job_events
+from sonrt.commands.view import summarize
+from sonrt.harness import free_port
 from sonrt.runner import available_services
+from tests.docker_stack import FIGURES, Stack, built_image, engine_problem
+from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell
 
-ROOT = Path(__file__).resolve().parents[1]
-COMPOSE = ROOT / "docker-compose.yml"
-DOCKERFILE = (ROOT / "Dockerfile").read_text()
+pytestmark = pytest.mark.docker
 
-
-def compose_config(path: Path) -> subprocess.CompletedProcess:
-    binary = shutil.which("docker-compose")
-    assert binary, "docker-compose is missing: scripts/setup.sh installs it"
-    return subprocess.run([binary, "-f", str(path), "config"], capture_output=True, text=True, timeout=60, cwd=ROOT)
-
-
-@pytest.fixture(scope="module")
-def resolved() -> dict:
-    result = compose_config(COMPOSE)
-    assert result.returncode == 0, result.stderr
-    return yaml.safe_load(result.stdout)
+CELL = "cell1"  # the compose file's default
+RECOVERY_S = 30.0  # the router restarted: every service back within this
+# The bus lease of this stack: 1 s, so that the arm's watchdog acts within a carry's trajectory (about 2 s
+# at real-time pace); at the default 3 s the trajectory in flight at the cut has mostly ended by then.
+LEASE_MS = 1000
+CUT_S = 5.0  # the arm's network cut: well over the lease, so both ends drop the link
+JOB_S = 300.0
+jobs_run: list[str] = []  # every job of this module: none may be lost by a fault, a restart or down/up
 
 
 @pytest.fixture(scope="module")
-def services(resolved) -> dict:
-    return resolved["services"]
-
-
-def sonrt_command_exists(argv: list[str]) -> bool:
-    """The sonrt CLI accepts these arguments (argparse exits on an unknown command)."""
+def stack(tmp_path_factory):
+    problem = engine_problem()
+    if problem is not None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI=true and the Docker tests cannot run: {problem}")
+        pytest.skip(f"the compose stack needs a Docker engine: {problem}")
+    built_image()
+    stack = Stack(f"sonrttest{os.getpid()}", free_port(), free_port(), env={"SONRT_SIM_REALTIME": "1", "SONRT_ZENOH_LEASE_MS": str(LEASE_MS)})
     try:
-        build_parser().parse_args(argv)
-    except SystemExit:
+        FIGURES["stack up"] = f"every container healthy {stack.up():.0f} s after `scripts/docker-up.sh --no-build`"
+        yield stack
+    finally:
+        stack.down(volumes=True)
+
+
+class DockerCell(Cell):
+    """REST on the published API port, the sim's keys through the published router port (the host is
+    one more client of the cell's router)."""
+
+    def __init__(self, stack: Stack):
+        self.stack = stack
+        self.client = httpx.Client(base_url=stack.api, timeout=30.0)
+        super().__init__(self.client, ServiceNode("dockertest", session=open_session(connect=[stack.endpoint]), cell=CELL))
+
+    def close(self) -> None:
+        self.node.close()
+        self.client.close()
+
+    def wait_healthy(self, timeout_s: float) -> float:
+        """Seconds until /health answers with every service alive (the executive's own view)."""
+        started = time.monotonic()
+        while time.monotonic() - started < timeout_s:
+            try:
+                if self.api.get("/health", timeout=2.0).json()["ok"]:
+                    return time.monotonic() - started
+            except (httpx.HTTPError, ValueError):
+                pass  # the executive is starting, or the router is back but its clients not yet
+            time.sleep(0.5)  # poll: the API has no push for health
+        raise AssertionError(f"the cell was not healthy within {timeout_s:g} s")
+
+    def job(self, job_id: str) -> JobRecord:
+        return JobRecord.model_validate(self.api.get(f"/jobs/{job_id}").json())
+
+    def follow_until_gone(self, job_id: str, on_event) -> None:
+        """Follow the job's events until the stream breaks (its executive killed)."""
+        try:
+            for event in job_events(self.api, job_id, read_timeout_s=JOB_S):
+                on_event(event)
+        except httpx.HTTPError:
+            return
+        raise AssertionError("the event stream ended without the executive going away")
+
+
+@pytest.fixture(scope="module")
+def cell(stack):
+    cell = DockerCell(stack)
+    try:
+        yield cell
+    finally:
+        cell.close()
+
+
+def in_thread(work) -> None:
+    threading.Thread(target=work, daemon=True).start()
+
+
+def arm_holds_still(node: ServiceNode, window_s: float, timeout_s: float) -> float:
+    """Seconds until the arm's published state shows it still for `window_s` of sim time."""
+    states: list[ArmState] = []
+    still = threading.Event()
+
+    def on_state(state: ArmState) -> None:
+        if still.is_set():
+            return
+        states.append(state)
+        if state.sim_time - states[0].sim_time >= window_s:
+            recent = [s for s in states if s.sim_time >= state.sim_time - window_s]
+            q, dq = np.array([s.q for s in recent]), np.array([s.dq for s in recent])
+            if np.abs(dq).max() < 1e-3 and np.ptp(q, axis=0).max() < 1e-3:
+                still.set()
+
+    started = time.monotonic()
+    node.subscribe(node.keys.arm_state, ArmState, on_state)
+    assert still.wait(timeout_s), f"the arm did not hold still within {timeout_s:g} s"
+    return time.monotonic() - started
+
+
+def all_services_back(endpoint: str, keys) -> bool:
+    """Every service's token on the router, seen by a session opened now (not one that may still hold
+    what it learnt before a restart)."""
+    try:
+        session = open_session(connect=[endpoint], timeout_s=2.0)
+    except ConnectionError:
         return False
-    return True
+    try:
+        return alive_services(session, keys, timeout_s=2.0) >= set(available_services())
+    finally:
+        session.close()
 
 
-def test_parser_rejects_an_unknown_option(tmp_path):
-    broken = tmp_path / "docker-compose.yml"
-    broken.write_text("services:\n  router:\n    image: eclipse/zenoh:1.10.2\n    no_such_option: 1\n")
-    assert compose_config(broken).returncode != 0
+def assert_sorted(cell: DockerCell, job: JobRecord) -> None:
+    """The job succeeded and the simulator's truth (not what the cell believes) is the target."""
+    assert job.state == "succeeded", job.error
+    assert cell.truth() == TARGET
 
 
-def test_router_is_pinned_and_listens_on_7447(services):
-    router = services["router"]
-    image, _, tag = router["image"].partition(":")
-    assert image == "eclipse/zenoh" and tag and tag != "latest"
-    assert "tcp/[::]:7447" in router["command"]
-    assert {"published": 7447, "target": 7447} in [{k: p[k] for k in ("published", "target")} for p in router["ports"]]
+def test_the_stack_sorts_a_seeded_layout_over_the_published_port_and_serves_its_recording(stack, cell, tmp_path):
+    session = cell.node.session
+    assert alive_services(session, cell.keys, timeout_s=5.0) >= set(available_services())
+    assert cell.api.get("/health").json()["ok"] is True
+    layout = cell.reset(seed=3)
+    job = cell.sort()
+    jobs_run.append(job.job_id)
+    assert_sorted(cell, job)
+    assert job.initial_shelf == layout and job.moves_done >= 1
+
+    answer = cell.api.get(f"/jobs/{job.job_id}/recording")
+    deadline = time.monotonic() + 20.0
+    while answer.status_code == 409 and time.monotonic() < deadline:  # still being written: as a client would
+        time.sleep(float(answer.headers["retry-after"]))
+        answer = cell.api.get(f"/jobs/{job.job_id}/recording")
+    assert answer.status_code == 200, answer.text
+    recording = tmp_path / f"{job.job_id}.rrd"
+    recording.write_bytes(answer.content)
+    summary = "\n".join(summarize(recording))  # read by rerun's own reader
+    assert "/world/camera/image/rgb" in summary and "/log/job" in summary
+    FIGURES["sort in containers"] = (
+        f"{job.moves_done} moves, {job.robot_motion_s:.1f} s robot motion, {job.finished_at - job.started_at:.1f} s wall; "
+        f"recording {len(answer.content) / 1e6:.1f} MB"
+    )
 
 
-def test_every_service_has_an_entry_that_runs_it_against_the_router(services):
-    for name in available_services():
-        assert name in services, f"{name} has a service module but no compose entry"
-        entry = services[name]
-        assert entry["command"] == ["run", name]
-        assert entry["environment"]["SONRT_ZENOH_CONNECT"] == "tcp/router:7447"
-        assert "router" in entry["depends_on"]
-        assert entry["image"] == services["sim_arm"]["image"] and entry["build"]["context"] == str(ROOT)
+def test_motion_killed_mid_job_pauses_it_and_it_resumes_when_motion_is_started_again(stack, cell):
+    cell.reset(layout=HARD_CASE)
+    times: dict[str, float] = {}
+
+    def on_event(event: JobEvent) -> None:
+        if event.kind == "move" and event.move.index == 0 and "killed" not in times:
+            times["killed"] = time.monotonic()
+            stack.compose("kill", "motion")
+        if event.to_phase == "paused" and "paused" not in times:
+            times["paused"], times["paused_reason"] = time.monotonic(), event.reason
+            in_thread(lambda: (times.setdefault("started", time.monotonic()), stack.compose("start", "motion")))
+        if event.from_phase == "paused" and "resumed" not in times:
+            times["resumed"] = time.monotonic()
+
+    job = cell.sort(on_event=on_event)
+    jobs_run.append(job.job_id)
+    assert "motion lost" in times["paused_reason"]
+    assert_sorted(cell, job)
+    FIGURES["motion killed"] = (
+        f"paused {times['paused'] - times['killed']:.1f} s after `compose kill motion`, "
+        f"resumed {times['resumed'] - times['started']:.1f} s after `compose start motion`; succeeded"
+    )
 
 
-def test_every_entry_runs_a_service_that_exists(services):
-    for name, entry in services.items():
-        if name == "router":
-            continue
-        assert sonrt_command_exists(entry["command"]), f"{name}: sonrt {' '.join(entry['command'])} is no command"
-        assert entry["command"][1] in available_services(), f"{name} runs a service that does not exist"
+def test_executive_killed_mid_job_leaves_it_interrupted_with_the_shelf_and_a_resume_finishes_it(stack, cell):
+    cell.reset(layout=HARD_CASE)
+    job_id = cell.start()
+    jobs_run.append(job_id)
+    killed = threading.Event()
+
+    def on_event(event: JobEvent) -> None:
+        if event.to_phase == "moving_to_place" and not killed.is_set():  # a book in the hand
+            killed.set()
+            stack.compose("kill", "executive")
+
+    cell.follow_until_gone(job_id, on_event)
+    assert killed.is_set()
+    still_s = arm_holds_still(cell.node, window_s=1.0, timeout_s=60.0)
+    stack.compose("start", "executive")
+    back_s = cell.wait_healthy(120.0)
+
+    record = cell.job(job_id)
+    assert record.state == "interrupted", record
+    assert record.final_shelf is not None  # the shelf as last seen
+    in_hand = record.move_in_progress
+    assert in_hand is not None and (in_hand.item, in_hand.src, in_hand.dst) == ("B", 1, 2)  # HARD_CASE's first move
+    assert cell.api.post(f"/jobs/{job_id}/resume").status_code == 202
+    job = cell.follow(job_id)
+    assert_sorted(cell, job)
+    assert job.resumed_runs == 1
+    FIGURES["executive killed"] = (
+        f"the arm held still {still_s:.1f} s after the kill (motion finished the carry); executive healthy "
+        f"{back_s:.1f} s after `compose start`; job interrupted, resumed by POST /jobs/{{id}}/resume, succeeded"
+    )
 
 
-def test_healthchecks_use_liveliness_or_the_executive_health_endpoint(services):
-    for name in available_services():
-        test = services[name]["healthcheck"]["test"]
-        if name == "executive":
-            assert test[:3] == ["CMD", "python", "-c"] and "http://127.0.0.1:8080/health" in test[3]
-            compile(test[3], "healthcheck", "exec")  # the check is valid Python
-        else:
-            assert test == ["CMD", "sonrt", "health", name]
-            assert sonrt_command_exists(test[1:][1:])
+def test_the_arm_cut_off_from_the_network_mid_motion_is_held_by_its_watchdog_and_the_job_resumes(stack, cell):
+    cell.reset(layout=HARD_CASE)
+    sim_arm = stack.container("sim_arm")
+    times: dict[str, float] = {}
+    carrying, moving = threading.Event(), threading.Event()
+
+    def on_state(state: ArmState) -> None:
+        if carrying.is_set() and max(abs(v) for v in state.dq) > 0.05:
+            moving.set()  # the carry's trajectory is running on the arm
+
+    cell.node.subscribe(cell.keys.arm_state, ArmState, on_state)
+
+    def cut() -> None:
+        assert moving.wait(30.0), "the arm did not start the carry"
+        stack.docker("network", "disconnect", stack.network, sim_arm)
+        times["cut"] = time.monotonic()
+        time.sleep(CUT_S)  # the fault's length, not a wait for a condition
+        stack.docker("network", "connect", stack.network, sim_arm)
+        times["reconnected"] = time.monotonic()
+
+    def on_event(event: JobEvent) -> None:
+        if event.to_phase == "moving_to_place" and not carrying.is_set():
+            carrying.set()
+            in_thread(cut)
+        if event.to_phase == "paused" and "paused" not in times:
+            times["paused"], times["paused_reason"] = time.monotonic(), event.reason
+        if event.from_phase == "paused" and "resumed" not in times:
+            times["resumed"] = time.monotonic()
+
+    job = cell.sort(on_event=on_event)
+    jobs_run.append(job.job_id)
+    assert "sim_arm lost" in times["paused_reason"]
+    assert times["paused"] - times["cut"] < CUT_S  # noticed while the link was still down
+    assert "watchdog: motion is gone: stopping the trajectory in flight" in stack.logs("sim_arm")
+    assert_sorted(cell, job)
+    FIGURES["arm cut off"] = (
+        f"{CUT_S:g} s `docker network disconnect` mid-carry, lease {LEASE_MS} ms: the watchdog stopped the trajectory, the job paused "
+        f"{times['paused'] - times['cut']:.1f} s after the cut and resumed {times['resumed'] - times['reconnected']:.1f} s "
+        f"after the link was back; succeeded"
+    )
 
 
-def test_depends_on_waits_for_healthy_services_without_cycles(services):
-    for name, entry in services.items():
-        for needed, condition in entry.get("depends_on", {}).items():
-            assert needed in services, f"{name} depends on {needed}, which has no entry"
-            if condition["condition"] == "service_healthy":
-                assert "healthcheck" in services[needed], f"{name} waits for {needed} to be healthy; it has no check"
-    executive = services["executive"]["depends_on"]
-    for dependency in DEPENDENCIES:
-        assert executive[dependency] == {"condition": "service_healthy"}
-    needing_recorder = [name for name, entry in services.items() if "recorder" in entry.get("depends_on", {})]
-    assert needing_recorder == [], "nothing may wait for the recorder"
-
-    def reaches(start: str, seen: tuple[str, ...] = ()) -> None:
-        assert start not in seen, f"depends_on cycle: {' -> '.join((*seen, start))}"
-        for needed in services[start].get("depends_on", {}):
-            reaches(needed, (*seen, start))
-
-    for name in services:
-        reaches(name)
+def test_after_the_router_restarts_every_service_is_back_within_30_s_and_the_cell_sorts(stack, cell):
+    started = time.monotonic()
+    stack.compose("restart", "router")
+    restarted_s = time.monotonic() - started
+    while not all_services_back(stack.endpoint, cell.keys) and time.monotonic() - started < RECOVERY_S + 30.0:
+        time.sleep(0.5)  # poll: a fresh session's view of the router is the condition
+    cell.wait_healthy(30.0)
+    back_s = time.monotonic() - started
+    assert back_s < RECOVERY_S
+    cell.reset(layout=["R", "G", None, None, None, "B"])
+    job = cell.sort()
+    jobs_run.append(job.job_id)
+    assert job.state == "succeeded", job.error
+    FIGURES["router restarted"] = (
+        f"`compose restart router` took {restarted_s:.1f} s; every service alive on it and /health ok "
+        f"{back_s:.1f} s after the restart began; then a sort succeeded"
+    )
 
 
-def test_the_executive_api_is_published_on_8080(services):
-    executive = services["executive"]
-    assert executive["environment"]["SONRT_API_HOST"] == "0.0.0.0"
-    assert executive["environment"]["SONRT_API_PORT"] == "8080"
-    assert any(p["published"] == 8080 and p["target"] == 8080 for p in executive["ports"])
-
-
-def test_recordings_are_a_volume_the_recorder_writes_and_the_executive_reads(resolved, services):
-    def mounts(entry) -> dict[str, tuple[str, str]]:
-        found = {}
-        for volume in entry.get("volumes", []):
-            source, target, *mode = volume.split(":")
-            found[target] = (source, mode[0] if mode else "rw")
-        return found
-
-    recorder, executive = services["recorder"], services["executive"]
-    directory = recorder["environment"]["SONRT_RECORDINGS_DIR"]
-    assert executive["environment"]["SONRT_RECORDINGS_DIR"] == directory
-    volume, mode = mounts(recorder)[directory]
-    assert mode == "rw" and volume in resolved["volumes"]
-    assert mounts(executive)[directory] == (volume, "ro")
-    assert "SONRT_RERUN_CONNECT" in recorder["environment"]
-
-
-def test_image_installs_the_egl_libraries_and_runs_the_sonrt_console_script():
-    assert 'ENTRYPOINT ["sonrt"]' in DOCKERFILE
-    assert "-c constraints.txt" in DOCKERFILE
-    assert re.search(r"^FROM python:3\.11-slim-\w+$", DOCKERFILE, re.M)
-    for package in ("libegl1", "libegl-mesa0", "libgl1-mesa-dri", "libopengl0"):
-        assert package in DOCKERFILE, package
-    assert "MUJOCO_GL=egl" in DOCKERFILE
-
-
-def test_image_copies_paths_that_exist_and_the_build_context_leaves_out_local_state():
-    for line in DOCKERFILE.splitlines():
-        if line.startswith("COPY "):
-            for source in line.split()[1:-1]:
-                assert (ROOT / source).exists(), f"Dockerfile copies {source}, which does not exist"
-    ignored = (ROOT / ".dockerignore").read_text().split()
-    for path in (".venv", ".git", "recordings", "*.rrd"):
-        assert path in ignored, path
+def test_down_then_up_keeps_every_job(stack, cell):
+    assert len(jobs_run) == 5
+    before = {job_id: cell.job(job_id).state for job_id in jobs_run}
+    stack.down()  # the volumes stay
+    up_s = stack.up()
+    after = {job["job_id"]: job["state"] for job in cell.api.get("/jobs").json()["jobs"]}
+    assert {job_id: after.get(job_id) for job_id in jobs_run} == before
+    assert set(before.values()) == {"succeeded"}
+    FIGURES["down and up"] = f"healthy again {up_s:.0f} s after up; {len(before)} of {len(before)} jobs kept"
