@@ -76,3 +76,16 @@ def job(client: httpx.Client, job_id: str) -> JobRecord:
     answer = client.get(f"/jobs/{job_id}")
     answer.raise_for_status()
     return JobRecord.model_validate(answer.json())
+
+
+def recording(client: httpx.Client, job_id: str, wait_s: float = 20.0) -> httpx.Response:
+    """GET a job's recording; while the recorder is still writing it (409, for 2 s after the job's last
+    event), ask again after the Retry-After the API gives, up to `wait_s`."""
+    import time
+
+    deadline = time.monotonic() + wait_s
+    answer = client.get(f"/jobs/{job_id}/recording")
+    while answer.status_code == 409 and "retry-after" in answer.headers and time.monotonic() < deadline:
+        time.sleep(float(answer.headers["retry-after"]))  # the server's own pacing, not a guess
+        answer = client.get(f"/jobs/{job_id}/recording")
+    return answer

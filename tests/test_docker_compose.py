@@ -20,7 +20,7 @@ import pytest
 from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
 from sonrt.bus import ServiceNode, alive_services, open_session
-from sonrt.client import job_events
+from sonrt.client import job_events, recording
 from sonrt.commands.view import summarize
 from sonrt.harness import free_port
 from sonrt.runner import available_services
@@ -156,15 +156,11 @@ def test_the_stack_sorts_a_seeded_layout_over_the_published_port_and_serves_its_
     assert_sorted(cell, job)
     assert job.initial_shelf == layout and job.moves_done >= 1
 
-    answer = cell.api.get(f"/jobs/{job.job_id}/recording")
-    deadline = time.monotonic() + 20.0
-    while answer.status_code == 409 and time.monotonic() < deadline:  # still being written: as a client would
-        time.sleep(float(answer.headers["retry-after"]))
-        answer = cell.api.get(f"/jobs/{job.job_id}/recording")
+    answer = recording(cell.api, job.job_id)  # waits while the recorder still writes it, as a client would
     assert answer.status_code == 200, answer.text
-    recording = tmp_path / f"{job.job_id}.rrd"
-    recording.write_bytes(answer.content)
-    summary = "\n".join(summarize(recording))  # read by rerun's own reader
+    path = tmp_path / f"{job.job_id}.rrd"
+    path.write_bytes(answer.content)
+    summary = "\n".join(summarize(path))  # read by rerun's own reader
     assert "/world/camera/image/rgb" in summary and "/log/job" in summary
     FIGURES["sort in containers"] = (
         f"{job.moves_done} moves, {job.robot_motion_s:.1f} s robot motion, {job.finished_at - job.started_at:.1f} s wall; "

@@ -16,6 +16,7 @@ import pytest
 
 from schemas.executive import JobEvent
 from schemas.sim import FaultReply, SimFault, SimTruth, SimTruthRequest
+from sonrt.client import recording
 from sonrt.transforms import from_pose, pose, rotation_angle
 from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell, cell_over_rest
 
@@ -79,8 +80,8 @@ def test_sonrt_calibrate_measures_a_bumped_mount_and_puts_it_in_force(cell):
     status = cell.api.get("/calibration").json()
     assert status["source"] == "calibration" and status["mount_xyz"] == result["mount_xyz"] and status["problem"] is None
     # the recorder kept the job with its board detections and each view's axes
-    recording = cell.api.get(f"/jobs/{result['job_id']}/recording")
-    assert recording.status_code == 200 and len(recording.content) > 0
+    answer = recording(cell.api, result["job_id"])  # waits while the recorder still writes it
+    assert answer.status_code == 200 and len(answer.content) > 0
 
 
 def test_a_mount_bumped_between_two_moves_is_noticed_recalibrated_and_the_sort_ends_right(cell):

@@ -9,6 +9,7 @@ import zenoh
 from schemas.keys import Keys
 from services.recorder import rerun_log as paths
 from sonrt.bus import alive_services, encode
+from sonrt.recordings import in_progress
 from tests.conftest import running_cell
 from tests.services.recorder.conftest import finished_recording, job_events, transition_lines, wait_until
 
@@ -35,7 +36,7 @@ def test_a_job_on_the_bus_becomes_its_recording(recordings, scanned):
     session, directory = recordings
     events = job_events("bus1", PHASES)
     put(session, KEYS.executive_events, events[0])
-    wait_until((directory / "bus1.rrd").is_file, "the recording of job bus1 was not opened")
+    wait_until(in_progress(directory / "bus1.rrd").is_file, "the recording of job bus1 was not opened")
     for trajectory, frame, detections, masks in zip(
         scanned.trajectories, scanned.frames, scanned.detections, scanned.masks
     ):
