@@ -7,6 +7,7 @@ the benchmarks and the tests): events are parsed by httpx-sse, bodies validated 
 from __future__ import annotations
 
 import json
+import time
 from typing import Any, Callable, Iterator, TextIO
 
 import httpx
@@ -81,8 +82,6 @@ def job(client: httpx.Client, job_id: str) -> JobRecord:
 def recording(client: httpx.Client, job_id: str, wait_s: float = 20.0) -> httpx.Response:
     """GET a job's recording; while the recorder is still writing it (409, for 2 s after the job's last
     event), ask again after the Retry-After the API gives, up to `wait_s`."""
-    import time
-
     deadline = time.monotonic() + wait_s
     answer = client.get(f"/jobs/{job_id}/recording")
     while answer.status_code == 409 and "retry-after" in answer.headers and time.monotonic() < deadline:
