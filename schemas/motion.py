@@ -2,9 +2,9 @@
 
 Served on `Keys.motion_plan` (plan only) and `Keys.motion_execute` (plan, then execute on the arm).
 Errors come back as `ErrorReply` with kind "invalid_request", "unreachable", "collision", "arm_error"
-(the arm refused or failed a step) or "arm_stopped" (its collision reflex, or a stop request on
-`Keys.motion_stop`, stopped it: it holds where it stopped, still holding whatever it held, and the
-plan's later steps were not run).
+(the arm refused or failed a step), "arm_unreachable" (the arm did not answer: gone or cut off) or
+"arm_stopped" (its collision reflex, or a stop request on `Keys.motion_stop`, stopped it: it holds where
+it stopped, still holding whatever it held, and the plan's later steps were not run).
 """
 
 from __future__ import annotations

@@ -184,6 +184,7 @@ def test_motion_killed_mid_job_pauses_it_and_it_resumes_when_motion_is_started_a
 
     job = cell.sort(on_event=on_event)
     jobs_run.append(job.job_id)
+    assert "paused_reason" in times, f"the job never paused: {job.state}: {job.error}"
     assert "motion lost" in times["paused_reason"]
     assert_sorted(cell, job)
     FIGURES["motion killed"] = (
@@ -255,6 +256,7 @@ def test_the_arm_cut_off_from_the_network_mid_motion_is_held_by_its_watchdog_and
 
     job = cell.sort(on_event=on_event)
     jobs_run.append(job.job_id)
+    assert "paused_reason" in times, f"the job never paused: {job.state}: {job.error}"
     assert "sim_arm lost" in times["paused_reason"]
     assert times["paused"] - times["cut"] < CUT_S  # noticed while the link was still down
     assert "watchdog: motion is gone: stopping the trajectory in flight" in stack.logs("sim_arm")

@@ -55,6 +55,9 @@ LIVELINESS_SETTLE_S = 2.0
 # with the arm's camera. The arm cut off mid-request pauses the job at once; the service asked would
 # otherwise wait on for the arm, or answer after it is back, as if nothing had happened.
 DOWNSTREAM = {"motion": frozenset({"sim_arm"}), "perception": frozenset({"sim_arm"})}
+# Failures that may be a lost service whose token has not gone yet: no answer from the service asked, or
+# its word that the arm did not answer it (motion's arm_unreachable, perception's unavailable camera).
+UNANSWERED_KINDS = frozenset({"timeout", "arm_unreachable", "unavailable"})
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
 
@@ -163,11 +166,12 @@ class ZenohCell:
         try:
             return future.result()
         except RequestFailed as exc:
-            if exc.kind == "timeout":
-                # A query ends without a reply as soon as its queryable's process dies, which can be before
-                # the router reports its liveliness token gone: give that news a moment to arrive.
+            if exc.kind in UNANSWERED_KINDS:
+                # A query ends without a reply as soon as its queryable's process dies or is cut off (here, or
+                # downstream: motion's request to the arm), which can be before the router reports the
+                # liveliness token gone: give that news a moment to arrive.
                 with self._changed:
-                    self._changed.wait_for(lambda: service not in self._liveliness.names, LIVELINESS_SETTLE_S)
+                    self._changed.wait_for(lambda: not needed <= self._liveliness.names, LIVELINESS_SETTLE_S)
             if lost := needed & self.missing_services():
                 raise DependencyLost(lost, exc.message) from exc
             raise StepFailed(f"{service}: {exc.kind}: {exc.message}", exc.kind) from exc

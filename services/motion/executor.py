@@ -23,13 +23,17 @@ class Arm(Protocol):
 
 class ExecutionError(Exception):
     """The arm failed a step (refused a trajectory, or the grasp closed on nothing); `stopped` when its
-    collision reflex stopped it mid-trajectory (it holds there, and the later steps were not run)."""
+    collision reflex stopped it mid-trajectory (it holds there, and the later steps were not run);
+    `unreachable` when the arm did not answer at all (gone, or cut off from the network)."""
 
-    def __init__(self, message: str, outcomes: list[StepOutcome], contacts: list[Contact], stopped: bool = False):
+    def __init__(
+        self, message: str, outcomes: list[StepOutcome], contacts: list[Contact], stopped: bool = False, unreachable: bool = False
+    ):
         super().__init__(message)
         self.outcomes = outcomes
         self.contacts = contacts
         self.stopped = stopped
+        self.unreachable = unreachable
 
 
 def plan_reply(primitive: Primitive, plan: MotionPlan) -> MotionPlanReply:

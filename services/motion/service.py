@@ -49,7 +49,8 @@ class ZenohArm:
         try:
             return self.node.request(key, message, reply_model, timeout_s)
         except RequestFailed as exc:
-            raise ExecutionError(f"arm: {exc.kind}: {exc.message}", [], []) from exc
+            unreachable = exc.kind == "timeout"  # no answer: the arm is gone or cut off, not failing a step
+            raise ExecutionError(f"arm: {exc.kind}: {exc.message}", [], [], unreachable=unreachable) from exc
 
     def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
         timeout = 2 * trajectory.samples[-1].t + EXECUTE_TIMEOUT_MARGIN_S
@@ -129,7 +130,8 @@ class MotionService:
                 reply = execute_plan(self.arm, planned, lambda: self._stop_reason)
             except ExecutionError as exc:
                 self._await_state_after(began + sum(o.duration_s for o in exc.outcomes))
-                raise ServiceError("arm_stopped" if exc.stopped else "arm_error", str(exc)) from exc
+                kind = "arm_stopped" if exc.stopped else "arm_unreachable" if exc.unreachable else "arm_error"
+                raise ServiceError(kind, str(exc)) from exc
             self._await_state_after(began + reply.executed_duration_s)
             return reply
 

@@ -117,6 +117,29 @@ def test_a_service_lost_during_a_request_ends_the_request_at_once(bus, cell, lea
     assert time.monotonic() - started < 5.0  # not the 20 s request timeout
 
 
+def test_motion_saying_the_arm_did_not_answer_before_its_token_goes_is_the_arm_lost(bus, cell):
+    """The arm cut off mid-carry: motion's request to it ends and motion answers arm_unreachable, which can
+    reach the executive before the router's news that the arm's token is gone. That is the arm lost (the
+    job pauses), not a failed step (the job fails)."""
+    from schemas.motion import MotionExecuteReply, MotionRequest
+    from sonrt.bus import ServiceError
+
+    motion = bus("motion")
+    arm_token = motion.session.liveliness().declare_token(motion.keys.alive("sim_arm"))
+    news_late = threading.Timer(0.5, arm_token.undeclare)  # the router's news of the arm, after motion's reply
+
+    def execute(request: MotionRequest) -> MotionExecuteReply:
+        news_late.start()
+        raise ServiceError("arm_unreachable", "arm: timeout: no reply on arm/execute: the query ended after 1.2 s")
+
+    motion.queryable(motion.keys.motion_execute, MotionRequest, execute)
+    motion.declare_alive()
+    assert cell.wait_for_services({"motion", "sim_arm"}, WAIT_S) == set()
+    outcome = _try(lambda: cell.view(0, []))
+    news_late.join(WAIT_S)
+    assert isinstance(outcome, DependencyLost) and outcome.services == {"sim_arm"}, outcome
+
+
 def test_stop_ends_an_interrupted_wait_for_services(cell):
     result: list[set[str]] = []
     cancelled = threading.Event()

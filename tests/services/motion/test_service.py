@@ -11,7 +11,9 @@ from schemas.keys import Keys
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from services.motion.grasps import BookBox, slot_center
-from sonrt.bus import RequestFailed, request
+from services.motion.executor import ExecutionError
+from services.motion.service import ZenohArm
+from sonrt.bus import RequestFailed, ServiceNode, open_session, request
 from sonrt.config import load_cell_config
 from tests.conftest import running_cell
 
@@ -75,6 +77,19 @@ def test_grasping_nothing_is_an_arm_error(session):
     with pytest.raises(RequestFailed) as error:
         request(session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(3)), MotionExecuteReply, timeout_s=120)
     assert error.value.kind == "arm_error" and "grasp" in error.value.message
+
+
+def test_an_arm_that_does_not_answer_is_unreachable_not_a_failed_step(router_endpoint):
+    """No arm on the bus (gone, or cut off): motion says so with its own kind, which the executive reads as
+    the arm lost (pause), where a step the arm failed is an arm_error (the job's to handle)."""
+    node = ServiceNode("motion", session=open_session(connect=[router_endpoint]), cell="noarm")
+    try:
+        trajectory = JointTrajectory.model_validate({"samples": [{"t": 0.0, "q": [0.0] * 7}, {"t": 0.5, "q": [0.0] * 7}]})
+        with pytest.raises(ExecutionError) as error:
+            ZenohArm(node).execute(trajectory)
+    finally:
+        node.close()
+    assert error.value.unreachable and not error.value.stopped and "timeout" in str(error.value)
 
 
 @pytest.mark.parametrize(
