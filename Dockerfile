@@ -46,8 +46,16 @@ CMD ["up"]
 
 # The locked dependencies first, in their own layer: it depends only on these two files, so a change
 # to the sources (or to pyproject.toml) rebuilds in a minute, not in five.
+# Then, in the same layer (so they never reach the image), what no service uses: the 38 robots of
+# example-robot-data other than the Panda, the C++ headers, static libraries and CMake files of
+# Pinocchio's stack, and the rerun viewer's binary (the viewer runs on the host: `sonrt view`). About
+# 0.9 GB of 2.5; each layer's commit walks every file on a fuse-overlayfs engine.
 COPY requirements.txt constraints.txt ./
-RUN pip install --no-cache-dir $PIP_OPTIONS -r requirements.txt -c constraints.txt
+RUN pip install --no-cache-dir $PIP_OPTIONS -r requirements.txt -c constraints.txt \
+    && site=$(python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])') \
+    && find "$site/cmeel.prefix/share/example-robot-data/robots" -mindepth 1 -maxdepth 1 ! -name panda_description -exec rm -rf {} + \
+    && rm -rf "$site/cmeel.prefix/include" "$site/cmeel.prefix/share/cmake" "$site/rerun_cli/rerun" \
+    && find "$site/cmeel.prefix" -name '*.a' -delete
 
 # The sources (.dockerignore keeps out what the services do not need: tests, docs, benchmarks).
 COPY . ./

@@ -5,6 +5,9 @@
 #   scripts/docker-build.sh --base python:3.11-slim-bookworm --pypi
 #                                           a machine with a registry, whose containers reach PyPI
 # --tag TAG (default sonrt:0.1.0, the compose file's image). Prints the image's size and the build time.
+# --low-priority: yield the CPU to everything else on the machine (the test suite builds the image beside
+#   the other tests): nice 19 for the host's steps, and the lowest CPU weight for the build's containers
+#   where the builder takes one (the legacy builder's --cpu-shares; BuildKit has no such option).
 #
 # Why the wheels come from the host: a container need not trust what the host trusts. Where outgoing
 # TLS passes a proxy whose CA only the host has (this project's machines), pip in a build container
@@ -16,19 +19,28 @@ cd "$(dirname "$0")/.."
 base=sonrt-base:bookworm
 tag=sonrt:0.1.0
 pypi=0
+low_priority=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --base) base="$2"; shift 2 ;;
     --tag) tag="$2"; shift 2 ;;
     --pypi) pypi=1; shift ;;
+    --low-priority) low_priority=1; shift ;;
     *) echo "docker-build: unknown argument $1" >&2; exit 2 ;;
   esac
 done
 
 start=$(date +%s)
+build_args=(--build-arg "BASE=$base" --tag "$tag")
+if [ "$low_priority" -eq 1 ]; then
+  renice -n 19 -p $$ >/dev/null  # this script and all it starts (debootstrap, pip download)
+  # The RUN steps run in containers, outside this process tree: they get the lowest weight (2 of 1024).
+  if docker build --help 2>/dev/null | grep -q -- '--cpu-shares'; then
+    build_args+=(--cpu-shares 2)
+  fi
+fi
 [ "$base" != sonrt-base:bookworm ] || ./scripts/docker-base.sh "$base"
 
-build_args=(--build-arg "BASE=$base" --tag "$tag")
 server_pid=""
 trap '[ -z "$server_pid" ] || kill "$server_pid" 2>/dev/null || true' EXIT
 if [ "$pypi" -eq 0 ]; then

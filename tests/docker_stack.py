@@ -41,14 +41,16 @@ def engine_problem() -> str | None:
 
 
 class ImageBuild:
-    """scripts/docker-build.sh as a background process, its output in a log file."""
+    """scripts/docker-build.sh as a low-priority background process, its output in a log file."""
 
     def __init__(self) -> None:
         self.log = Path(tempfile.mkdtemp(prefix="sonrt-docker-build-")) / "build.log"
         self.started = time.monotonic()
         with self.log.open("w") as out:
             self.process = subprocess.Popen(
-                [str(ROOT / "scripts" / "docker-build.sh")], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+                # low priority: beside the rest of the suite, it takes only the CPU the tests leave idle
+                # (at equal priority the two slowed each other into more than their sum)
+                [str(ROOT / "scripts" / "docker-build.sh"), "--low-priority"], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
             )
 
     def wait(self) -> None:
