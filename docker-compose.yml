@@ -120,6 +120,11 @@ services:
       SONRT_API_PORT: "8080"
       SONRT_EXECUTIVE_DB: /data/executive/jobs.sqlite3
       SONRT_RECORDINGS_DIR: /data/recordings # GET /jobs/{id}/recording serves the recorder's files
+      # The REST API's tokens (docs/security.md): scripts/docker-up.sh passes this host's operator token;
+      # with none given, the executive makes one in its volume, at SONRT_API_TOKEN_HOME.
+      SONRT_API_TOKEN:
+      SONRT_API_VIEWER_TOKEN:
+      SONRT_API_TOKEN_HOME: /data/executive/api-token
     ports:
       - "${SONRT_API_PORT:-8080}:8080"
     volumes:

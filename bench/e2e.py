@@ -68,7 +68,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory(prefix="sonrt-e2e-") as workdir, started_cell(Path(workdir)) as cell:
             session = cell.session()
             try:
-                with httpx.Client(base_url=cell.api, timeout=30.0) as api:
+                with cell.api_client() as api:
                     for seed in range(args.first_seed, args.first_seed + args.seeds):
                         rows.append(run_seed(session, cell.keys, api, seed, target))
                         moves.extend(rows[-1][2].moves)

@@ -36,7 +36,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pinocchio as pin
 from ruckig import InputParameter, Ruckig, Trajectory
@@ -100,7 +99,7 @@ def run_config(name: str, env: dict[str, str], seeds: range, target) -> Run:
     with tempfile.TemporaryDirectory(prefix="sonrt-throughput-") as workdir, started_cell(Path(workdir), env=env) as cell:
         session = cell.session()
         try:
-            with httpx.Client(base_url=cell.api, timeout=30.0) as api:
+            with cell.api_client() as api:
                 for seed in seeds:
                     layout = request(session, cell.keys.sim_reset, SimReset(seed=seed), LayoutReply, timeout_s=30).layout
                     started = time.monotonic()

@@ -9,7 +9,7 @@ every calibration view and result and every drift alarm is a `JobEvent`, publish
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -51,11 +51,17 @@ TargetToken = str | None  # an item class, None (must end empty) or "*" (don't c
 UNKNOWN_OBJECT = "?"
 
 
+# Bounds on what a client may send, whatever the cell (the API narrows the target to its own shelf).
+MAX_SLOTS = 64
+MAX_CLASS_LENGTH = 32
+BoundedToken = Annotated[str, Field(min_length=1, max_length=MAX_CLASS_LENGTH)] | None
+
+
 class SortRequest(Message):
     """Body of `POST /sort`; without a target the cell config's `default_target` is used."""
 
-    target: list[TargetToken] | None = Field(
-        None, description='one token per slot: an item class, null (empty) or "*" (don\'t care)'
+    target: list[BoundedToken] | None = Field(
+        None, max_length=MAX_SLOTS, description='one token per slot: an item class, null (empty) or "*" (don\'t care)'
     )
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from schemas.motion import DEFAULT_SPEED_FACTOR
@@ -194,6 +194,18 @@ class ClientSettings(BaseSettings):
         return self.api_url or f"http://127.0.0.1:{self.api_port}"
 
 
+class ApiTokenSettings(BaseSettings):
+    """The REST API's bearer tokens (sonrt.credentials), read by the executive and by every client."""
+
+    model_config = _settings("SONRT_")
+
+    api_token: SecretStr | None = Field(None, min_length=16, description="the operator token (everything); default: made on the executive's first start in api_token_home")
+    api_token_file: Path | None = Field(None, description="a file holding the operator token, instead of SONRT_API_TOKEN")
+    api_viewer_token: SecretStr | None = Field(None, min_length=16, description="the viewer token (GETs, events, recordings); default: no viewer")
+    api_viewer_token_file: Path | None = Field(None, description="a file holding the viewer token, instead of SONRT_API_VIEWER_TOKEN")
+    api_token_home: Path = Field(SONRT_HOME / "api-token", description="where the executive makes the operator token when none is set (mode 0600), and clients on this host read it")
+
+
 class LauncherSettings(BaseSettings):
     """How `sonrt up` supervises its services."""
 
@@ -216,7 +228,7 @@ class DeploySettings(BaseSettings):
 
 SETTINGS: tuple[type[BaseSettings], ...] = (
     BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings,
-    ClientSettings, LauncherSettings, DeploySettings,
+    ClientSettings, ApiTokenSettings, LauncherSettings, DeploySettings,
 )
 def variables() -> dict[str, tuple[type[BaseSettings], str]]:
     """Every variable a settings class reads: name -> (class, field)."""

@@ -30,6 +30,14 @@ fi
 
 [ "$build" -eq 0 ] || ./scripts/docker-build.sh
 start=$(date +%s)
+# The REST API's operator token is this host's (sonrt.credentials: SONRT_API_TOKEN, its file, or
+# ~/.sonrt/api-token, made now if missing), so that `sonrt sort` here is let in; compose passes it on.
+if [ -z "${SONRT_API_TOKEN:-}" ]; then
+  python=python3
+  [ -x .venv/bin/python ] && python=.venv/bin/python
+  SONRT_API_TOKEN="$("$python" -m sonrt.credentials --print-operator-token)"
+  export SONRT_API_TOKEN
+fi
 "${compose[@]}" up -d --no-build
 mapfile -t containers < <("${compose[@]}" ps -q)
 echo "docker-up: waiting for ${#containers[@]} containers to be healthy (at most ${timeout_s} s)"

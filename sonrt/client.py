@@ -15,11 +15,20 @@ from httpx_sse import connect_sse
 
 from schemas.executive import JobEvent, JobRecord
 from schemas.settings import ClientSettings
+from sonrt.credentials import client_token
 
 
 def default_url() -> str:
     """`SONRT_API_URL`, else the executive on this host at `SONRT_API_PORT`."""
     return ClientSettings().url
+
+
+def api_client(url: str | None = None, timeout_s: float = 30.0, token: str | None = None) -> httpx.Client:
+    """An HTTP client of the executive presenting a bearer token: `token`, else this host's
+    (sonrt.credentials.client_token: SONRT_API_TOKEN, its file, or the one the executive made here)."""
+    token = token if token is not None else client_token()
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    return httpx.Client(base_url=url or default_url(), timeout=timeout_s, headers=headers)
 
 
 class ApiRefused(RuntimeError):
@@ -63,7 +72,7 @@ def talk(command: str, url: str, timeout_s: float, err: TextIO, work: Callable[[
     """A command's conversation with the executive (`work`, given a client), its exit code; a refusal
     is exit code 2 (the request) or 1 (the cell), an executive that cannot be reached 1."""
     try:
-        with httpx.Client(base_url=url, timeout=timeout_s) as client:
+        with api_client(url, timeout_s) as client:
             return work(client)
     except ApiRefused as exc:
         print(f"sonrt {command}: {exc}", file=err)

@@ -37,7 +37,7 @@ def demo(seed: int | None, target: str | None, endpoint: str, out=sys.stdout) ->
             finally:
                 session.close()
             say(f"sonrt demo: books placed at random: {shelf_text(layout)}")
-            with httpx.Client(base_url=cell.api, timeout=30.0) as client:
+            with cell.api_client() as client:
                 job_id = start(client, "/sort", body)
                 follow(client, job_id, out)
                 record = job(client, job_id)

@@ -18,10 +18,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Sequence, TextIO
 
+import httpx
 import zenoh
 
 from schemas.keys import Keys
 from sonrt.bus import open_session, wait_for_services
+from sonrt.client import api_client
+from sonrt.credentials import operator_token, settings_in
 from schemas.settings import BusSettings, ClientSettings
 from sonrt.launcher import ROUTER_ENDPOINT, die_with_parent
 from sonrt.runner import available_services
@@ -64,6 +67,15 @@ class StartedCell:
         """A new client session on the cell's router (the caller closes it)."""
         return open_session(connect=[self.endpoint])
 
+    @property
+    def token(self) -> str | None:
+        """The operator token of the cell's REST API (its executive made it on start, or it was given)."""
+        return operator_token(settings_in(self.env))
+
+    def api_client(self, timeout_s: float = 30.0) -> httpx.Client:
+        """A REST client of the cell's executive with its operator token (the caller closes it)."""
+        return api_client(self.api, timeout_s, token=self.token)
+
     def service_pid(self, name: str) -> int | None:
         """The process id of the launcher's child running service `name` now (Linux /proc), or None."""
         launcher = str(self.process.pid)
@@ -95,18 +107,19 @@ def started_cell(
 ) -> Iterator[StartedCell]:
     """`sonrt up SERVICES` (all by default) with `env` on top of this process's environment.
 
-    `fresh` (tests, campaigns): its files under `workdir` (a job database, calibration and recordings of
-    its own, a rerun starting from nothing) and a cell id and ports nobody else uses; otherwise (the demo)
+    `fresh` (tests, campaigns): its files under `workdir` (a job database, calibration, recordings and an
+    API token of its own, a rerun starting from nothing) and a cell id and ports nobody else uses; otherwise (the demo)
     the user's files and settings, on `endpoint` and `api_port` if given. The launcher's status lines go
     to `echo` if given; its services' logs always to `workdir/cell.log`."""
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     child_env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     if fresh:
-        for leftover in ("jobs.sqlite3", "calibration.json"):
+        for leftover in ("jobs.sqlite3", "calibration.json", "api-token"):
             (workdir / leftover).unlink(missing_ok=True)
         child_env.update(
             SONRT_CELL=cell or f"cell{os.getpid()}x{free_port()}",
+            SONRT_API_TOKEN_HOME=str(workdir / "api-token"),
             SONRT_EXECUTIVE_DB=str(workdir / "jobs.sqlite3"),
             SONRT_CALIBRATION=str(workdir / "calibration.json"),
             SONRT_RECORDINGS_DIR=str(workdir / "recordings"),

@@ -20,7 +20,7 @@ import pytest
 from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
 from sonrt.bus import ServiceNode, alive_services, open_session
-from sonrt.client import job_events, recording
+from sonrt.client import api_client, job_events, recording
 from sonrt.commands.view import summarize
 from sonrt.harness import free_port
 from sonrt.runner import available_services
@@ -61,7 +61,7 @@ class DockerCell(Cell):
 
     def __init__(self, stack: Stack):
         self.stack = stack
-        self.client = httpx.Client(base_url=stack.api, timeout=30.0)
+        self.client = api_client(stack.api)  # this host's token, which scripts/docker-up.sh gave the executive
         super().__init__(self.client, ServiceNode("dockertest", session=open_session(connect=[stack.endpoint]), cell=CELL))
 
     def close(self) -> None:
@@ -150,6 +150,8 @@ def test_the_stack_sorts_a_seeded_layout_over_the_published_port_and_serves_its_
     session = cell.node.session
     assert alive_services(session, cell.keys, timeout_s=5.0) >= set(available_services())
     assert cell.api.get("/health").json()["ok"] is True
+    refused = httpx.post(f"{stack.api}/sort", json={})  # no token: the published port moves nothing
+    assert refused.status_code == 401 and refused.headers["www-authenticate"].startswith("Bearer")
     layout = cell.reset(seed=3)
     job = cell.sort()
     jobs_run.append(job.job_id)

@@ -1,33 +1,48 @@
 """The REST API (FastAPI): start a sort or a calibration, follow it, cancel it, read the shelf, the
 camera calibration in force and the cell's health.
 
-Every error answer is `{"error": "<what is wrong>"}`: 400 for a body that is not JSON, 422 for a
-target the cell cannot reach, 404 for an unknown job, 409 while another job is active, 503 when the
-sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording` serves the recorder's
-.rrd file of a job.
+Every request but `GET /health` needs a bearer token (sonrt.credentials): the operator's for what
+changes the cell (POST, DELETE), the operator's or the viewer's for reading. Every error answer is
+`{"error": "<what is wrong>"}`: 400 for a body that is not JSON, 401 without a valid token (with
+`WWW-Authenticate`), 403 for a viewer asking to change something, 413 for a body over
+MAX_BODY_BYTES, 422 for a target the cell cannot reach, 404 for an unknown job, 409 while another job
+is active, 503 when the sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording`
+serves the recorder's .rrd file of a job.
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
 from typing import Callable, Iterator
 
-from fastapi import FastAPI, Header, Query, Request
+from fastapi import Depends, FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sse_starlette import EventSourceResponse, ServerSentEvent
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
+from schemas.config import CellConfig
 from schemas.executive import ApiError, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, NotResumable, Unavailable
+from sonrt.credentials import ApiTokens, Role
 from sonrt.recordings import in_progress, recording_path
+
+log = logging.getLogger("sonrt.executive.api")
 
 # What the runner raises, as the status it answers with.
 _STATUS = {InvalidTarget: 422, Busy: 409, Unavailable: 503}
 KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it open
+MAX_BODY_BYTES = 16 * 1024  # the largest body any request needs is a target of MAX_SLOTS tokens
+CHALLENGE = 'Bearer realm="sonrt"'
 
 _ERRORS = {
     400: {"model": ApiError, "description": "the body is not valid JSON"},
+    401: {"model": ApiError, "description": "no bearer token, or not one of the cell's"},
+    403: {"model": ApiError, "description": "the viewer token: this needs the operator's"},
+    413: {"model": ApiError, "description": f"the body is over {MAX_BODY_BYTES} bytes"},
     404: {"model": ApiError, "description": "no job with this id"},
     409: {"model": ApiError, "description": "another job is active, or the job already ended"},
     422: {"model": ApiError, "description": "wrong length, unknown class, or a target the sorter calls infeasible"},
@@ -35,9 +50,65 @@ _ERRORS = {
 }
 
 
-def _error(status: int, message: str, retry_after_s: int | None = None) -> JSONResponse:
-    headers = {"Retry-After": str(retry_after_s)} if retry_after_s is not None else None
-    return JSONResponse(status_code=status, content=ApiError(error=message).model_dump(), headers=headers)
+def _responses(*statuses: int) -> dict:
+    return {status: _ERRORS[status] for status in statuses}
+
+
+def _error(status: int, message: str, retry_after_s: int | None = None, headers: dict[str, str] | None = None) -> JSONResponse:
+    headers = dict(headers or {})
+    if retry_after_s is not None:
+        headers["Retry-After"] = str(retry_after_s)
+    return JSONResponse(status_code=status, content=ApiError(error=message).model_dump(), headers=headers or None)
+
+
+class Refused(Exception):
+    """A request the API refuses before it reaches a route (its credentials)."""
+
+    def __init__(self, status: int, message: str, headers: dict[str, str]):
+        super().__init__(message)
+        self.status, self.message, self.headers = status, message, headers
+
+
+class BodyLimit:
+    """ASGI middleware: a body over `limit` bytes is answered 413 before any route sees it, whether it
+    says its length (Content-Length) or streams it. The body (small, by the limit) is read here and
+    handed on whole."""
+
+    def __init__(self, app, limit: int):
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        declared = dict(scope["headers"]).get(b"content-length", b"0")
+        if not declared.isdigit() or int(declared) > self.limit:
+            return await self._refuse(scope, send)
+        chunks, size = [], 0
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":
+                return  # the client went away before its body was in
+            chunks.append(message.get("body", b""))
+            size += len(chunks[-1])
+            if size > self.limit:
+                return await self._refuse(scope, send)
+            if not message.get("more_body", False):
+                break
+        handed_on = False
+
+        async def replay():
+            nonlocal handed_on
+            if handed_on:
+                return await receive()  # after the body: a disconnect, as the route may wait for one
+            handed_on = True
+            return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+
+        await self.app(scope, replay, send)
+
+    async def _refuse(self, scope, send) -> None:
+        log.warning("REST: %s %s refused: a body over %d bytes", scope["method"], scope["path"], self.limit)
+        response = _error(413, f"the body is over {self.limit} bytes")
+        await response(scope, None, send)
 
 
 def _describe(exc: RequestValidationError) -> tuple[int, str]:
@@ -54,16 +125,70 @@ def _sse(event: JobEvent) -> ServerSentEvent:
     return ServerSentEvent(data=event.model_dump_json(), event=event.kind, id=str(event.seq))
 
 
-def create_app(runner: JobRunner) -> FastAPI:
+def _narrow_to_the_cell(schema: dict, config: CellConfig) -> dict:
+    """The OpenAPI document's SortRequest as this cell takes it: exactly one token per slot, each a class
+    of the cell, "*" or null (the model's own bounds hold for any cell)."""
+    slots = config.shelf.num_slots
+    tokens = {"anyOf": [{"type": "string", "enum": [*sorted(config.classes), "*"]}, {"type": "null"}]}
+    target = schema["components"]["schemas"]["SortRequest"]["properties"]["target"]
+    for option in target["anyOf"]:
+        if option.get("type") == "array":
+            option.update(items=tokens, minItems=slots, maxItems=slots)
+    return schema
+
+
+def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_BODY_BYTES) -> FastAPI:
     app = FastAPI(
         title="sonrt executive",
         description="Sorts the shelf: scan, plan, pick and place with verification; jobs, events and the cell's health.",
         version="0.1.0",
     )
+    app.add_middleware(BodyLimit, limit=max_body_bytes)
+    bearer = HTTPBearer(auto_error=False, description="the operator token (everything) or the viewer token (reading)")
+
+    def role(request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Role:
+        granted = tokens.role(credentials.credentials if credentials is not None else None)
+        if granted is None:
+            why = "no bearer token" if credentials is None else "a bearer token that is not one of the cell's"
+            log.warning("REST: %s %s refused (401): %s", request.method, request.url.path, why)  # never the token itself
+            raise Refused(401, f"{why}: send Authorization: Bearer <token> (see docs/security.md)", {"WWW-Authenticate": CHALLENGE})
+        return granted
+
+    def operator(request: Request, granted: Role = Depends(role)) -> None:
+        if granted != "operator":
+            log.warning("REST: %s %s refused (403): the viewer token", request.method, request.url.path)
+            raise Refused(403, "the viewer token may only read: this needs the operator token", {"WWW-Authenticate": f'{CHALLENGE}, error="insufficient_scope"'})
+
+    reads, changes = [Depends(role)], [Depends(operator)]
+
+    @app.exception_handler(Refused)
+    def _refused(request: Request, exc: Refused) -> JSONResponse:
+        return _error(exc.status, exc.message, headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        return _error(*_describe(exc))
+        status, message = _describe(exc)
+        log.warning("REST: %s %s refused (%d): %s", request.method, request.url.path, status, message)
+        return _error(status, message)
+
+    @app.exception_handler(StarletteHTTPException)
+    def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # FastAPI's own refusals (a body it cannot parse, an unknown path, a method not allowed) in the
+        # API's one error shape
+        message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        if exc.status_code == 400:
+            log.warning("REST: %s %s refused (400): %s", request.method, request.url.path, message)
+        return _error(exc.status_code, message, headers=getattr(exc, "headers", None))
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            from fastapi.openapi.utils import get_openapi
+
+            schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+            app.openapi_schema = _narrow_to_the_cell(schema, runner.config)
+        return app.openapi_schema
+
+    app.openapi = openapi
 
     def accepted(submit: Callable[[], JobRecord]):
         try:
@@ -72,19 +197,19 @@ def create_app(runner: JobRunner) -> FastAPI:
             return _error(_STATUS[type(exc)], str(exc))
         return JobAccepted(job_id=record.job_id, state=record.state)
 
-    @app.post("/sort", status_code=202, response_model=JobAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
+    @app.post("/sort", status_code=202, response_model=JobAccepted, dependencies=changes, responses=_responses(400, 401, 403, 409, 413, 422, 503))
     def sort(body: SortRequest | None = None):
         """Start a sort job; without a target the cell config's default target is used."""
         return accepted(lambda: runner.submit(body.target if body is not None else None))
 
-    @app.post("/calibrate", status_code=202, response_model=JobAccepted, responses={k: _ERRORS[k] for k in (400, 409, 422, 503)})
+    @app.post("/calibrate", status_code=202, response_model=JobAccepted, dependencies=changes, responses=_responses(400, 401, 403, 409, 413, 422, 503))
     def calibrate(body: CalibrateRequest | None = None):
         """Start a calibration job: the arm looks at the calibration board from the planned views, the
         hand-eye calibration is solved and, unless `dry_run` or its views disagree, put in force."""
         body = body or CalibrateRequest()
         return accepted(lambda: runner.submit_calibration(body.views, body.dry_run))
 
-    @app.get("/calibration", response_model=CalibrationStatus, responses={503: _ERRORS[503]})
+    @app.get("/calibration", response_model=CalibrationStatus, dependencies=reads, responses=_responses(401, 503))
     def calibration():
         """The camera mount in force: the stored calibration's, or cell.yaml's (and why a file is not used)."""
         try:
@@ -92,7 +217,7 @@ def create_app(runner: JobRunner) -> FastAPI:
         except Unavailable as exc:
             return _error(503, str(exc))
 
-    @app.delete("/calibration", response_model=CalibrationStatus, responses={k: _ERRORS[k] for k in (409, 503)})
+    @app.delete("/calibration", response_model=CalibrationStatus, dependencies=changes, responses=_responses(401, 403, 409, 503))
     def remove_calibration():
         """Go back to cell.yaml's camera mount (the file is kept as `<name>.removed`); not while a job runs."""
         try:
@@ -102,24 +227,24 @@ def create_app(runner: JobRunner) -> FastAPI:
         except Unavailable as exc:
             return _error(503, str(exc))
 
-    @app.get("/jobs", response_model=JobList)
+    @app.get("/jobs", response_model=JobList, dependencies=reads, responses=_responses(401))
     def jobs(limit: int = Query(100, ge=1, le=1000, description="at most this many, newest first")):
         """Jobs, newest first."""
         return JobList(jobs=runner.jobs(limit))
 
-    @app.get("/jobs/{job_id}", response_model=JobRecord, responses={404: _ERRORS[404]})
+    @app.get("/jobs/{job_id}", response_model=JobRecord, dependencies=reads, responses=_responses(401, 404))
     def job(job_id: str):
         try:
             return runner.get(job_id)
         except NotFound:
             return _error(404, f"no job {job_id!r}")
 
-    @app.get("/jobs/{job_id}/events", responses={404: _ERRORS[404], 200: {"content": {"text/event-stream": {}}}})
-    def events(job_id: str, last_event_id: int | None = Header(None)):
+    @app.get("/jobs/{job_id}/events", dependencies=reads, responses={**_responses(401, 404), 200: {"content": {"text/event-stream": {}}}})
+    def events(job_id: str, last_event_id: str | None = Header(None, pattern=r"^[0-9]{1,18}$", description="the seq of the last event received")):
         """Server-sent events, one per transition (`event: transition`) and per finished move
         (`event: move`), until the job ends; `Last-Event-ID` resumes after that event."""
         try:
-            stream = runner.follow(job_id, after_seq=-1 if last_event_id is None else last_event_id)
+            stream = runner.follow(job_id, after_seq=-1 if last_event_id is None else int(last_event_id))
             first = next(stream, None)
         except NotFound:
             return _error(404, f"no job {job_id!r}")
@@ -132,7 +257,7 @@ def create_app(runner: JobRunner) -> FastAPI:
 
         return EventSourceResponse(body(), ping=KEEPALIVE_S, headers={"Cache-Control": "no-cache"})
 
-    @app.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobRecord, responses={k: _ERRORS[k] for k in (404, 409)})
+    @app.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobRecord, dependencies=changes, responses=_responses(401, 403, 404, 409))
     def cancel(job_id: str):
         """Ask the active job to stop: the arm finishes or aborts its motion and the job ends `cancelled`."""
         try:
@@ -142,7 +267,7 @@ def create_app(runner: JobRunner) -> FastAPI:
         except AlreadyFinished as exc:
             return _error(409, str(exc))
 
-    @app.post("/jobs/{job_id}/resume", status_code=202, response_model=JobRecord, responses={k: _ERRORS[k] for k in (404, 409)})
+    @app.post("/jobs/{job_id}/resume", status_code=202, response_model=JobRecord, dependencies=changes, responses=_responses(401, 403, 404, 409))
     def resume(job_id: str):
         """Go on with a job that needs help once a person has fixed the shelf (its `help_needed` says
         what), or run an interrupted job on (the executive stopped while it was active); either way the
@@ -156,7 +281,8 @@ def create_app(runner: JobRunner) -> FastAPI:
 
     @app.get(
         "/jobs/{job_id}/recording",
-        responses={404: _ERRORS[404], 409: _ERRORS[409], 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
+        dependencies=reads,
+        responses={**_responses(401, 404, 409), 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
     )
     def recording(job_id: str):
         """The job's rerun recording (written by the recorder service); open it with `sonrt view`."""
@@ -171,12 +297,12 @@ def create_app(runner: JobRunner) -> FastAPI:
             return _error(404, f"job {job_id} has no recording (is the recorder running?)")
         return FileResponse(path, media_type="application/octet-stream", filename=path.name)
 
-    @app.get("/shelf", response_model=ShelfView)
+    @app.get("/shelf", response_model=ShelfView, dependencies=reads, responses=_responses(401))
     def shelf():
         """The shelf as last perceived by a job's scan (never simulation truth)."""
         return runner.shelf()
 
-    @app.get("/health", response_model=Health)
+    @app.get("/health", response_model=Health)  # open: a liveness probe needs no credential
     def health():
         """Which services the executive depends on have their liveliness token on the bus."""
         return runner.health()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from schemas.settings import ExecutiveSettings
+from schemas.settings import ApiTokenSettings, ExecutiveSettings
 from services.executive.api import create_app
 from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.runner import JobRunner
@@ -17,6 +17,7 @@ from services.executive.server import ApiServer
 from services.executive.store import JobStore
 from services.executive.zenoh_cell import DEPENDENCIES, ZenohCell
 from sonrt.config import load_cell_config
+from sonrt.credentials import ApiTokens, token_source
 
 
 def setup(node) -> Callable[[], None]:
@@ -28,8 +29,14 @@ def setup(node) -> Callable[[], None]:
     changes = node.publisher(node.keys.calibration_changes, lossless=True)
     keeper = CalibrationKeeper(node.keys.cell, config.camera, changes.put)
     runner = JobRunner(cell, config, store, DEPENDENCIES, publish=events.put, policy=policy, keeper=keeper)
-    server = ApiServer(create_app(runner), settings.api_host, settings.api_port).start()
+    token_settings = ApiTokenSettings()
+    tokens = ApiTokens.for_server(token_settings)
+    server = ApiServer(create_app(runner, tokens), settings.api_host, settings.api_port).start()
     node.log.info("REST API on %s (docs at /docs), jobs in %s, calibration %s", server.url, store.path, keeper.path)
+    node.log.info(
+        "REST API tokens: operator from %s, %s", token_source(token_settings),
+        "a viewer token" if tokens.viewer is not None else "no viewer token",
+    )
 
     def cleanup() -> None:
         server.stop()

@@ -199,7 +199,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     folder = args.out / run
     target = args.target if args.target is not None else list(load_cell_config().default_target)
     with ExitStack() as stack:
-        api, endpoint, cell_name, recordings, kill = args.api, args.zenoh, None, args.recordings, None
+        api, endpoint, cell_name, recordings, kill, token = args.api, args.zenoh, None, args.recordings, None, None
         try:
             if args.start_cell:
                 from sonrt.runner import available_services
@@ -210,7 +210,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 api, endpoint, cell_name = started.api, started.endpoint, started.cell
                 recordings = None if args.no_recorder else started.recordings
                 kill = functools.partial(_kill_service, started)
-            client = stack.enter_context(connected(api, endpoint, cell_name, recordings, kill))
+                token = started.token
+            client = stack.enter_context(connected(api, endpoint, cell_name, recordings, kill, token))
         except (CellGone, CellNotReady, ConnectionError) as exc:
             print(f"sonrt eval: {exc}", file=sys.stderr)
             return 1

@@ -20,7 +20,7 @@ from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from schemas.sorter import PlanReply, PlanRequest
-from sonrt.client import job_events
+from sonrt.client import api_client, job_events
 from sonrt.recordings import recording_path
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_keys
@@ -42,9 +42,13 @@ class CellGone(RuntimeError):
 class CellClient:
     """The executive's REST API and the simulator's and sorter's Zenoh keys of one cell."""
 
-    def __init__(self, api: str, session, keys: Keys, recordings: Path | None = None, kill: Callable[[str], str | None] | None = None):
-        """`kill`: SIGKILLs a service of the cell by name and says what it did (a cell this campaign started)."""
-        self.http = httpx.Client(base_url=api, timeout=30.0)
+    def __init__(
+        self, api: str, session, keys: Keys, recordings: Path | None = None, kill: Callable[[str], str | None] | None = None,
+        token: str | None = None,
+    ):
+        """`kill`: SIGKILLs a service of the cell by name and says what it did (a cell this campaign started);
+        `token`: the API's operator token (default: this host's, sonrt.credentials)."""
+        self.http = api_client(api, 30.0, token=token)
         self.session, self.keys = session, keys
         self.recordings = recordings
         self.kill = kill
@@ -487,11 +491,12 @@ def _take_job(record: TrialRecord, job: JobRecord) -> None:
 
 @contextmanager
 def connected(
-    api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None, kill: Callable[[str], str | None] | None = None
+    api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None, kill: Callable[[str], str | None] | None = None,
+    token: str | None = None,
 ) -> Iterator[CellClient]:
     """A client of a running cell: its REST API and a Zenoh session on its router."""
     session = open_session(connect=[endpoint] if endpoint else None)
-    client = CellClient(api, session, cell_keys(cell_name), recordings, kill)
+    client = CellClient(api, session, cell_keys(cell_name), recordings, kill, token)
     try:
         yield client
     finally:

@@ -10,6 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from services.executive.api import create_app
+from sonrt.credentials import ApiTokens
 from services.executive.cell import DependencyLost
 from services.executive.runner import JobRunner
 from services.executive.store import JobStore
@@ -21,6 +22,13 @@ HARD_CASE = ["G", "B", None, "R", None, None]
 TARGET = ["R", "G", "B", None, None, None]
 DEPENDENCIES = ("sim_arm", "motion", "perception", "sorter")
 WAIT_S = 10.0
+TOKENS = ApiTokens(operator="operator-token-of-the-tests", viewer="viewer-token-of-the-tests")
+
+
+def api_client(runner: JobRunner, token: str | None = TOKENS.operator) -> TestClient:
+    """The API over `runner` in-process, presenting `token` (the operator's by default; None: no token)."""
+    headers = {"Authorization": f"Bearer {token}"} if token is not None else {}
+    return TestClient(create_app(runner, TOKENS), headers=headers)
 
 
 class Gate:
@@ -60,7 +68,7 @@ def runner(cell, tmp_path):
 
 @pytest.fixture
 def client(runner):
-    return TestClient(create_app(runner))
+    return api_client(runner)
 
 
 def finish(runner: JobRunner) -> None:
@@ -106,6 +114,10 @@ def test_default_target_comes_from_the_config(client, runner):
         (json.dumps({"target": "RGB"}).encode(), 422, "target"),
         (json.dumps({"target": TARGET, "speed": 2}).encode(), 422, "speed"),
         (json.dumps({"target": ["R", "R", "B", None, None, None]}).encode(), 422, "the sorter finds no way"),
+        (json.dumps({"target": ["R"] * 10_000}).encode(), 413, "over 16384 bytes"),
+        (json.dumps({"target": [None] * 2_000}).encode(), 422, "at most 64 items"),
+        (json.dumps({"target": ["R" * 33] + [None] * 5}).encode(), 422, "at most 32 characters"),
+        (b"\xc3\x28", 400, "parsing the body"),  # not even UTF-8: FastAPI's own refusal, in the API's shape
     ],
 )
 def test_bad_input_gets_a_clear_4xx(client, runner, body, status, message):
@@ -162,7 +174,7 @@ def test_history_survives_a_restart(tmp_path, cell):
     events = list(first.follow(job_id))
     first.store.close()
 
-    client = TestClient(create_app(JobRunner(FakeCell(list(TARGET)), load_cell_config(), JobStore(path), DEPENDENCIES)))
+    client = api_client(JobRunner(FakeCell(list(TARGET)), load_cell_config(), JobStore(path), DEPENDENCIES))
     job = client.get(f"/jobs/{job_id}").json()
     assert job["state"] == "succeeded" and job["moves_done"] == 3
     assert sse_events(client.get(f"/jobs/{job_id}/events").text) == [e.model_dump(mode="json") for e in events]
@@ -189,7 +201,7 @@ def test_a_job_a_stopped_executive_left_active_is_interrupted_and_resumes_with_t
     # a second executive opens the same database while the first one's job is still "running"
     world = world_after_the_crash()
     restarted = JobRunner(world, load_cell_config(), JobStore(path), DEPENDENCIES)
-    client = TestClient(create_app(restarted))
+    client = api_client(restarted)
     job = client.get(f"/jobs/{job_id}").json()
     assert (job["state"], job["phase"]) == ("interrupted", "interrupted") and "executive stopped" in job["error"]
     assert job["move_in_progress"] == {"item": "B", "src": 1, "dst": 2}
@@ -312,3 +324,73 @@ def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(client, runner, t
 def test_openapi_documents_the_endpoints(client):
     paths = client.get("/openapi.json").json()["paths"]
     assert {"/sort", "/jobs", "/jobs/{job_id}", "/jobs/{job_id}/events", "/jobs/{job_id}/cancel", "/jobs/{job_id}/recording", "/shelf", "/health"} <= set(paths)
+
+
+PROTECTED = [
+    ("post", "/sort"), ("post", "/calibrate"), ("get", "/calibration"), ("delete", "/calibration"), ("get", "/jobs"),
+    ("get", "/jobs/j1"), ("get", "/jobs/j1/events"), ("post", "/jobs/j1/cancel"), ("post", "/jobs/j1/resume"),
+    ("get", "/jobs/j1/recording"), ("get", "/shelf"),
+]
+CHANGES = [(method, path) for method, path in PROTECTED if method != "get"]
+
+
+@pytest.mark.parametrize("token", [None, "not-a-token-of-this-cell", TOKENS.operator[:-1]])
+@pytest.mark.parametrize(("method", "path"), PROTECTED)
+def test_without_a_valid_token_every_route_but_health_is_401_with_a_challenge(runner, method, path, token, caplog):
+    client = api_client(runner, token)
+    answer = client.request(method, path)
+    assert answer.status_code == 401, answer.text
+    assert answer.headers["www-authenticate"].startswith("Bearer")
+    assert "bearer token" in answer.json()["error"]
+    assert "refused (401)" in caplog.text and (token is None or token not in caplog.text)  # logged, never the token
+    assert runner.jobs(10) == []
+
+
+@pytest.mark.parametrize(("method", "path"), CHANGES)
+def test_the_viewer_may_read_but_what_changes_the_cell_is_403(runner, method, path):
+    viewer = api_client(runner, TOKENS.viewer)
+    answer = viewer.request(method, path)
+    assert answer.status_code == 403 and "operator" in answer.json()["error"]
+    assert runner.jobs(10) == []
+
+
+def test_the_viewer_reads_jobs_events_and_the_shelf_and_health_needs_no_token(client, runner):
+    job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    finish(runner)
+    viewer, anonymous = api_client(runner, TOKENS.viewer), api_client(runner, None)
+    assert viewer.get(f"/jobs/{job_id}").json()["state"] == "succeeded"
+    assert [e["to_phase"] for e in sse_events(viewer.get(f"/jobs/{job_id}/events").text)][-1] == "succeeded"
+    assert viewer.get("/shelf").status_code == 200 and viewer.get("/jobs").status_code == 200
+    assert anonymous.get("/health").status_code == 200
+
+
+def test_the_openapi_document_declares_the_bearer_scheme_and_the_cells_own_target(client):
+    document = client.get("/openapi.json").json()
+    assert document["components"]["securitySchemes"]["HTTPBearer"] == {
+        "type": "http", "scheme": "bearer", "description": "the operator token (everything) or the viewer token (reading)",
+    }
+    operations = [(path, method, op) for path, item in document["paths"].items() for method, op in item.items()]
+    assert all(op.get("security") == [{"HTTPBearer": []}] for path, _, op in operations if path != "/health")
+    assert "security" not in document["paths"]["/health"]["get"]
+    target = next(o for o in document["components"]["schemas"]["SortRequest"]["properties"]["target"]["anyOf"] if o.get("type") == "array")
+    assert (target["minItems"], target["maxItems"]) == (6, 6)
+    assert target["items"]["anyOf"][0]["enum"] == [*sorted(load_cell_config().classes), "*"]
+
+
+def test_a_body_streamed_past_the_limit_is_413_without_a_length(client, runner):
+    def chunks():
+        for _ in range(64):
+            yield b" " * 1024  # 64 KiB of whitespace: valid JSON padding, far over the limit
+
+    answer = client.post("/sort", content=chunks(), headers={"content-type": "application/json"})
+    assert answer.status_code == 413 and "over" in answer.json()["error"]
+    assert runner.jobs(10) == []
+
+
+def test_a_last_event_id_that_is_not_a_sequence_number_is_a_clear_422(client, runner):
+    job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
+    finish(runner)
+    answer = client.get(f"/jobs/{job_id}/events", headers={"Last-Event-ID": "null"})
+    assert answer.status_code == 422 and "last-event-id" in answer.json()["error"]
+    resumed = sse_events(client.get(f"/jobs/{job_id}/events", headers={"Last-Event-ID": "2"}).text)
+    assert resumed[0]["seq"] == 3

@@ -7,14 +7,12 @@ from __future__ import annotations
 import json
 
 import pytest
-from fastapi.testclient import TestClient
 
 from schemas.calibration import CalibrationChanged
-from services.executive.api import create_app
 from services.executive.calibration_keeper import CalibrationKeeper
 from sonrt.config import load_cell_config
 from tests.services.executive.fake_cell import FakeCell
-from tests.services.executive.test_api import HARD_CASE, TARGET, Gate, finish, job_runner, sse_events
+from tests.services.executive.test_api import HARD_CASE, TARGET, Gate, api_client, finish, job_runner, sse_events
 
 
 @pytest.fixture
@@ -41,7 +39,7 @@ def runner(cell, keeper, tmp_path):
 
 @pytest.fixture
 def client(runner):
-    return TestClient(create_app(runner))
+    return api_client(runner)
 
 
 def test_a_calibration_job_writes_the_file_announces_it_and_shows_in_get_calibration(client, runner, keeper, announced):

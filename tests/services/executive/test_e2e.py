@@ -66,7 +66,7 @@ def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_
     with started_cell(tmp_path_factory.mktemp(cell), services, cell=cell, env=settings) as started:
         node = ServiceNode("e2e", session=started.session(), cell=cell)
         try:
-            with httpx.Client(base_url=started.api, timeout=30.0) as api:
+            with started.api_client() as api:
                 yield make(api, node, started.endpoint, started.env)
         finally:
             node.close()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 
-import httpx
 import pytest
 
 from schemas.executive import JobRecord
@@ -15,12 +14,14 @@ from sonrt.commands.sort import follow
 from services.recorder import rerun_log as paths
 from sonrt.recordings import recording_path
 from sonrt.bus import request
+from sonrt.client import api_client
 from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines
 
 pytestmark = pytest.mark.e2e
 CELL = "recordere2e"
 LAYOUT = ["G", "B", None, "R", None, None]  # the paper's hard case: three moves
+TOKEN = "recorder-e2e-operator-token"  # given to the cell, as a deployment gives its own
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +29,10 @@ def sorted_job(tmp_path_factory):
     """(job record, its recording path) of one sort of LAYOUT into the default target."""
     directory = tmp_path_factory.mktemp("e2e")
     port = int(free_tcp_endpoint().rsplit(":", 1)[1])
-    env = {"SONRT_API_PORT": str(port), "SONRT_RECORDINGS_DIR": str(directory / "recordings")}
+    env = {"SONRT_API_PORT": str(port), "SONRT_RECORDINGS_DIR": str(directory / "recordings"), "SONRT_API_TOKEN": TOKEN}
     with running_cell(["sim_arm", "perception", "sorter", "motion", "executive", "recorder"], CELL, env=env) as session:
         assert request(session, Keys(CELL).sim_reset, SimReset(layout=LAYOUT), LayoutReply, 30).layout == LAYOUT
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0) as client:
+        with api_client(f"http://127.0.0.1:{port}", token=TOKEN) as client:
             answer = client.post("/sort", json={})
             assert answer.status_code == 202, answer.text
             job_id = answer.json()["job_id"]

@@ -14,17 +14,23 @@ from services.executive.runner import JobRunner
 from services.executive.server import ApiServer
 from services.executive.store import JobStore
 from sonrt.config import load_cell_config
+from sonrt.credentials import ApiTokens
 from tests.services.executive.fake_cell import FakeCell
 
 HARD_CASE = ["G", "B", None, "R", None, None]
 
 
 @pytest.fixture
-def api(tmp_path):
+def api(tmp_path, monkeypatch):
+    """The API with its operator token made as the executive makes it, in a token home the command reads
+    (as on one machine, with nothing configured)."""
+    monkeypatch.setenv("SONRT_API_TOKEN_HOME", str(tmp_path / "api-token"))
+    for variable in ("SONRT_API_TOKEN", "SONRT_API_TOKEN_FILE"):
+        monkeypatch.delenv(variable, raising=False)
     cell = FakeCell(list(HARD_CASE))
     store = JobStore(tmp_path / "jobs.sqlite3")
     runner = JobRunner(cell, load_cell_config(), store, ("sorter",))
-    server = ApiServer(create_app(runner), port=0).start()
+    server = ApiServer(create_app(runner, ApiTokens.for_server()), port=0).start()
     yield server, cell
     server.stop()
     runner.close()
@@ -69,3 +75,11 @@ def test_sort_without_an_executive_says_so():
     code, _, err = sort("--url", "http://127.0.0.1:9", "--timeout", "2")
     assert code == 1 and "cannot talk to the executive" in err
 
+
+
+def test_sort_with_a_wrong_token_is_refused_with_the_reason(api, monkeypatch):
+    server, cell = api
+    monkeypatch.setenv("SONRT_API_TOKEN", "a-token-of-another-cell")
+    code, out, err = sort("--url", server.url)
+    assert code == 2 and "401" in err and "not one of the cell's" in err and out == ""
+    assert cell.shelf == HARD_CASE
