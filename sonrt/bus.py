@@ -64,6 +64,8 @@ def session_config(
     `lease_ms`: how soon a silent link (a cable pulled, a container cut off) is dropped, so that the
     liveliness tokens behind it go and the arm's watchdog and the executive's pause act on it."""
     config = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
+    if base is not None:
+        _resolve_next_to(config, Path(base).parent, "transport/auth/usrpwd/dictionary_file")
     config.insert_json5("mode", json.dumps(mode))
     if lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
@@ -73,6 +75,14 @@ def session_config(
         config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("scouting/multicast/enabled", "false")
     return config
+
+
+def _resolve_next_to(config: zenoh.Config, folder: Path, key: str) -> None:
+    """A relative file path in a config file is relative to that file's folder (Zenoh would take it
+    relative to the working directory): the folder can then be mounted anywhere."""
+    value = json.loads(config.get_json(key))
+    if isinstance(value, str) and value and not Path(value).is_absolute():
+        config.insert_json5(key, json.dumps(str(folder / value)))
 
 
 def open_session(

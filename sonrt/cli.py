@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from sonrt.health import add_arguments as add_health_arguments, run_health
 
@@ -17,13 +18,37 @@ def _cmd_up(args: argparse.Namespace) -> int:
     if unknown:
         print(f"sonrt up: unknown service(s) {', '.join(unknown)}; available: {', '.join(known)}", file=sys.stderr)
         return 2
-    return up(args.services or known, endpoint=args.listen)
+    secure_dir = None
+    if args.secure:
+        from sonrt.config import cell_keys
+        from sonrt.secure import default_dir
+
+        secure_dir = args.secure_dir or default_dir(cell_keys().cell)
+    return up(args.services or known, endpoint=args.listen, secure_dir=secure_dir)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from sonrt.demo import demo
 
     return demo(args.seed, args.target, args.listen)
+
+
+def _cmd_secure_init(args: argparse.Namespace) -> int:
+    from sonrt.config import cell_keys
+    from sonrt.secure import OPERATOR, ROUTER_CONFIG, client_config, default_dir, init
+
+    cell = args.cell or cell_keys().cell
+    folder = args.dir or default_dir(cell)
+    try:
+        written = init(folder, cell, force=args.force)
+    except FileExistsError as exc:
+        print(f"sonrt secure init: {exc}", file=sys.stderr)
+        return 2
+    print(f"sonrt secure init: cell {cell}: {len(written)} files in {folder} (owner only)")
+    print(f"  router:   sonrt router --config {folder / ROUTER_CONFIG}   (or: sonrt up --secure --secure-dir {folder})")
+    print(f"  services: SONRT_ZENOH_CONFIG={client_config(folder, '<service>')}")
+    print(f"  you:      SONRT_ZENOH_CONFIG={client_config(folder, OPERATOR)}")
+    return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -114,7 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("up", help="start an embedded Zenoh router and the services (all by default)")
     p.add_argument("services", nargs="*", help="services to start")
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint (open: loopback only)")
+    p.add_argument("--secure", action="store_true", help="each service its own credentials, the router enforcing the cell's access control")
+    p.add_argument("--secure-dir", type=Path, help="the credentials (made there if missing; default ~/.sonrt/secure/<cell>)")
     p.set_defaults(func=_cmd_up)
 
     p = sub.add_parser("demo", help="the main job: start the cell, books at random, sort, print the result")
@@ -122,6 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", help="e.g. R,G,B,_,_,_ (default: the cell config's)")
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("secure", help="the bus's credentials and access control (docs/security.md)")
+    secure = p.add_subparsers(dest="secure_command", required=True)
+    p = secure.add_parser("init", help="write a user and password per service and an operator, the router's config with access control, a client config each")
+    p.add_argument("--dir", type=Path, help="where (default ~/.sonrt/secure/<cell>)")
+    p.add_argument("--cell", help="the cell id (default SONRT_CELL)")
+    p.add_argument("--force", action="store_true", help="make new credentials where some exist (restart every process with them)")
+    p.set_defaults(func=_cmd_secure_init)
 
     p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")
     p.add_argument("service")

@@ -25,6 +25,7 @@ from schemas.keys import Keys
 from sonrt.bus import open_session, wait_for_services
 from sonrt.client import api_client
 from sonrt.credentials import operator_token, settings_in
+from sonrt.secure import OPERATOR, client_config, init
 from schemas.settings import BusSettings, ClientSettings
 from sonrt.launcher import ROUTER_ENDPOINT, die_with_parent
 from sonrt.runner import available_services
@@ -54,6 +55,12 @@ class StartedCell:
     log: Path
     services: tuple[str, ...]
     status: list[str] = field(default_factory=list)  # the launcher's status lines so far
+    secure_dir: Path | None = None  # its bus credentials (sonrt.secure), if it runs secure
+
+    @property
+    def zenoh_config(self) -> Path | None:
+        """The operator's client config on a secure cell (this process is the cell's operator)."""
+        return client_config(self.secure_dir, OPERATOR) if self.secure_dir is not None else None
 
     @property
     def keys(self) -> Keys:
@@ -64,8 +71,8 @@ class StartedCell:
         return Path(self.env.get("SONRT_RECORDINGS_DIR", "recordings"))
 
     def session(self) -> zenoh.Session:
-        """A new client session on the cell's router (the caller closes it)."""
-        return open_session(connect=[self.endpoint])
+        """A new client session on the cell's router, as its operator (the caller closes it)."""
+        return open_session(connect=[self.endpoint], config_file=self.zenoh_config)
 
     @property
     def token(self) -> str | None:
@@ -104,13 +111,15 @@ def started_cell(
     endpoint: str | None = None,
     api_port: int | None = None,
     ready_timeout_s: float = READY_TIMEOUT_S,
+    secure: bool = False,
 ) -> Iterator[StartedCell]:
     """`sonrt up SERVICES` (all by default) with `env` on top of this process's environment.
 
     `fresh` (tests, campaigns): its files under `workdir` (a job database, calibration, recordings and an
     API token of its own, a rerun starting from nothing) and a cell id and ports nobody else uses; otherwise (the demo)
     the user's files and settings, on `endpoint` and `api_port` if given. The launcher's status lines go
-    to `echo` if given; its services' logs always to `workdir/cell.log`."""
+    to `echo` if given; its services' logs always to `workdir/cell.log`. `secure`: `sonrt up --secure` with
+    credentials of its own in `workdir/secure`, this process the cell's operator."""
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     child_env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
@@ -132,13 +141,16 @@ def started_cell(
     child_env.update(env or {})
     cell, port = child_env.get("SONRT_CELL") or BusSettings().cell, int(child_env["SONRT_API_PORT"])
     names = tuple(services) or tuple(available_services())
+    secure_dir = workdir / "secure" if secure else None
+    if secure_dir is not None:
+        init(secure_dir, cell, force=True)  # credentials of its own
     log = workdir / "cell.log"
     with open(log, "w") as log_file:
         process = subprocess.Popen(
-            [sys.executable, "-m", "sonrt.cli", "up", *services, "--listen", endpoint],
+            [sys.executable, "-m", "sonrt.cli", "up", *services, "--listen", endpoint, *(["--secure", "--secure-dir", str(secure_dir)] if secure else [])],
             env=child_env, stdout=subprocess.PIPE, stderr=log_file, text=True, preexec_fn=die_with_parent,
         )
-    started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names)
+    started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names, secure_dir=secure_dir)
 
     def relay() -> None:
         for line in process.stdout:
@@ -159,7 +171,7 @@ def _wait_ready(started: StartedCell, timeout_s: float) -> None:
     """Every service's token on the router; a launcher that exits first is not waited for."""
     deadline = time.monotonic() + timeout_s
     try:
-        session = open_session(connect=[started.endpoint], timeout_s=timeout_s)
+        session = open_session(connect=[started.endpoint], timeout_s=timeout_s, config_file=started.zenoh_config)
     except ConnectionError as exc:
         raise CellNotReady(f"{exc}; the launcher said: {started.status} (log: {started.log})") from exc
     try:

@@ -17,10 +17,12 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from schemas.settings import LauncherSettings
 from sonrt.bus import open_session, wait_for_services
 from sonrt.config import cell_keys
+from sonrt.secure import ROUTER_CONFIG, client_config, ensure
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 120.0
@@ -82,9 +84,12 @@ class Child:
 class Cell:
     """The router and the children, and their orderly end."""
 
-    def __init__(self, services: list[str], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout):
+    def __init__(self, services: list[str], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout, secure_dir: Path | None = None):
+        """`secure_dir`: the cell's credentials and access control (sonrt.secure), which the router
+        enforces and each service connects with; None: an open bus (loopback only)."""
         self.services = services
         self.endpoint = endpoint
+        self.secure_dir = secure_dir
         self.out = out
         self.keys = cell_keys()
         self.children: dict[str, Child] = {}
@@ -98,14 +103,15 @@ class Cell:
             print(line, file=self.out, flush=True)
 
     def start(self) -> None:
-        self.router = open_session("router", listen=[self.endpoint])
+        router_config = self.secure_dir / ROUTER_CONFIG if self.secure_dir is not None else None
+        self.router = open_session("router", listen=[self.endpoint], config_file=router_config)
         for name in self.services:
             self._spawn(name)
 
     def _spawn(self, name: str, restarts: int = 0) -> Child:
         process = subprocess.Popen(
             [sys.executable, "-m", "sonrt.cli", "run", name],
-            env=dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint),
+            env=self._child_env(name),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -116,6 +122,12 @@ class Cell:
         self.children[name] = child
         threading.Thread(target=self._relay, args=(child,), daemon=True).start()
         return child
+
+    def _child_env(self, name: str) -> dict[str, str]:
+        env = dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint)
+        if self.secure_dir is not None:
+            env["SONRT_ZENOH_CONFIG"] = str(client_config(self.secure_dir, name))  # its own user, nobody else's
+        return env
 
     def _relay(self, child: Child) -> None:
         """Pass a child's log through to stderr, prefixed (stdout keeps one status line per service),
@@ -190,11 +202,26 @@ class Cell:
         self.say("sonrt: stopped")
 
 
-def up(services: list[str], endpoint: str = ROUTER_ENDPOINT) -> int:
-    cell = Cell(services, endpoint)
+def is_loopback(endpoint: str) -> bool:
+    """tcp/127.0.0.1:7447, tcp/[::1]:7447, tcp/localhost:7447: reachable from this host only."""
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    return host == "localhost" or host.startswith("127.") or host == "::1"
+
+
+def up(services: list[str], endpoint: str = ROUTER_ENDPOINT, secure_dir: Path | None = None) -> int:
+    cell = Cell(services, endpoint, secure_dir=secure_dir)
+    if secure_dir is None and not is_loopback(endpoint):
+        cell.say(f"sonrt up: refusing an open bus on {endpoint}, which other hosts can reach: use --secure")
+        return 2
+    if secure_dir is not None and ensure(secure_dir, cell.keys.cell):
+        cell.say(f"sonrt: made the cell's bus credentials and access control in {secure_dir}")
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: cell.stopping.set())
-    cell.say(f"sonrt: router on {endpoint}, cell {cell.keys.cell}, starting {', '.join(services)}")
+    access = (
+        f"secure: each service its own credentials, the router's access control from {secure_dir}" if secure_dir is not None
+        else "OPEN: no credentials, anyone on this host may use the bus (loopback only; --secure for access control)"
+    )
+    cell.say(f"sonrt: router on {endpoint} ({access}), cell {cell.keys.cell}, starting {', '.join(services)}")
     try:
         cell.start()
         if not cell.wait_ready():

@@ -17,6 +17,7 @@ pytestmark = pytest.mark.e2e
 def test_up_starts_the_sorter_serves_plans_and_stops_on_sigint(launched):
     endpoint = free_tcp_endpoint()
     cell = launched(["up", "sorter", "--listen", endpoint], env={"SONRT_CELL": "launchtest"})
+    cell.expect(r"^sonrt: router on tcp/127\.0\.0\.1:\d+ \(OPEN: no credentials")  # the first line says the bus is open
     cell.expect(r"^sorter\s+up \(pid \d+")
     cell.expect(r"all services up")
 
@@ -99,6 +100,13 @@ def test_up_stops_the_cell_when_a_child_keeps_dying_and_says_why(launched):
 def test_up_refuses_an_unknown_service(launched):
     cell = launched(["up", "no_such_service", "--listen", free_tcp_endpoint()])
     assert cell.process.wait(timeout=30) == 2
+
+
+@pytest.mark.parametrize("listen", ["tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/192.168.1.20:7447"])
+def test_up_refuses_an_open_bus_other_hosts_can_reach(launched, listen):
+    cell = launched(["up", "sorter", "--listen", listen])
+    assert cell.process.wait(timeout=30) == 2
+    cell.expect(r"refusing an open bus on .* use --secure")
 
 
 def test_run_serves_against_an_external_router_and_exits_on_sigterm(router_endpoint, launched):

@@ -1,0 +1,117 @@
+"""Credentials and access control for one cell's Zenoh bus (`sonrt secure init`, `sonrt up --secure`).
+
+`init` writes, into one folder, readable by its owner only:
+- `credentials.txt`: the router's dictionary, a user and password per service and one `operator`;
+- `router.json5`: the router's config: user-password authentication against that dictionary, and the
+  access control of schemas/access.py (default deny), which the router enforces;
+- `<user>.json5`: each service's and the operator's client config (its user and password).
+A process uses one with `SONRT_ZENOH_CONFIG=<folder>/<user>.json5` (the router: `sonrt router --config
+<folder>/router.json5`). The dictionary path is relative to the router's config, so the folder can be
+mounted anywhere (a container).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from pathlib import Path
+
+from schemas.access import OPERATOR, RIGHTS, keys_of
+from schemas.keys import SERVICES, Keys
+from schemas.settings import SONRT_HOME
+
+USERS = (*SERVICES, OPERATOR)
+ROUTER_USER = "router"
+DICTIONARY = "credentials.txt"
+ROUTER_CONFIG = "router.json5"
+ALL_MESSAGES = [
+    "put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+    "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
+]
+
+
+def default_dir(cell: str) -> Path:
+    return SONRT_HOME / "secure" / cell
+
+
+def client_config(folder: Path, user: str) -> Path:
+    return folder / f"{user}.json5"
+
+
+def access_control(keys: Keys) -> dict:
+    """The router's ACL for the cell: each service may do only what RIGHTS lists, the operator anything
+    in the cell, nobody anything else. Each right is two flows at the router: what the service sends
+    (ingress) and what the router may hand it (egress: data for its subscribers, queries for its
+    queryables, replies to its queries, and the declarations that tell a publisher someone listens)."""
+    rules: list[dict] = []
+    subjects: list[dict] = []
+    policies: list[dict] = []
+
+    def allow(owner: list[str], rule_id: str, flow: str, messages: list[str], exprs: list[str]) -> None:
+        if exprs:
+            rules.append({"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": exprs})
+            owner.append(rule_id)
+
+    for name, rights in RIGHTS.items():
+        ids: list[str] = []
+        published, subscribed = keys_of(keys, rights.publishes), keys_of(keys, rights.subscribes)
+        served, asked = keys_of(keys, rights.serves), keys_of(keys, rights.asks)
+        allow(ids, f"{name} publishes", "ingress", ["put", "delete"], published)
+        allow(ids, f"{name} learns its subscribers", "egress", ["declare_subscriber"], published)
+        allow(ids, f"{name} subscribes", "ingress", ["declare_subscriber"], subscribed)
+        allow(ids, f"{name} receives", "egress", ["put", "delete"], subscribed)
+        allow(ids, f"{name} serves", "ingress", ["declare_queryable", "reply"], served)
+        allow(ids, f"{name} is asked", "egress", ["query"], served)
+        allow(ids, f"{name} asks", "ingress", ["query"], asked)
+        allow(ids, f"{name} is answered", "egress", ["reply", "declare_queryable"], asked)
+        allow(ids, f"{name} is alive", "ingress", ["liveliness_token"], [keys.alive(name)])
+        allow(ids, f"{name} watches", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], [keys.alive_any])
+        allow(ids, f"{name} sees who is alive", "egress", ["liveliness_token", "reply"], [keys.alive_any])
+        subjects.append({"id": name, "usernames": [name]})
+        policies.append({"rules": ids, "subjects": [name]})
+    operator_rules: list[str] = []
+    for flow in ("ingress", "egress"):
+        allow(operator_rules, f"operator {flow}", flow, ALL_MESSAGES, [f"sonrt/{keys.cell}/**"])
+    subjects.append({"id": OPERATOR, "usernames": [OPERATOR]})
+    policies.append({"rules": operator_rules, "subjects": [OPERATOR]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
+def _write_private(path: Path, text: str) -> None:
+    """Write `text` to `path`, readable and writable by its owner only, from its first byte."""
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as out:
+        out.write(text)
+
+
+def init(folder: Path, cell: str, force: bool = False) -> list[Path]:
+    """Write the cell's credentials and configs into `folder`; the files written. An existing set is kept
+    (FileExistsError) unless `force`, which makes new passwords (every process must restart with them)."""
+    folder = Path(folder)
+    if (folder / ROUTER_CONFIG).exists() and not force:
+        raise FileExistsError(f"{folder / ROUTER_CONFIG} exists: --force makes new credentials")
+    folder.mkdir(parents=True, exist_ok=True)
+    folder.chmod(0o700)
+    passwords = {user: secrets.token_urlsafe(24) for user in (*USERS, ROUTER_USER)}
+    written = [folder / DICTIONARY, folder / ROUTER_CONFIG]
+    _write_private(written[0], "".join(f"{user}:{passwords[user]}\n" for user in USERS))
+    router = {
+        "transport": {"auth": {"usrpwd": {"user": ROUTER_USER, "password": passwords[ROUTER_USER], "dictionary_file": DICTIONARY}}},
+        "access_control": access_control(Keys(cell)),
+    }
+    _write_private(written[1], json.dumps(router, indent=2) + "\n")
+    for user in USERS:
+        path = client_config(folder, user)
+        _write_private(path, json.dumps({"transport": {"auth": {"usrpwd": {"user": user, "password": passwords[user]}}}}, indent=2) + "\n")
+        written.append(path)
+    return written
+
+
+def ensure(folder: Path, cell: str) -> bool:
+    """The cell's credentials in `folder`, made if missing; True if they were made now."""
+    if (folder / ROUTER_CONFIG).exists():
+        return False
+    init(folder, cell)
+    return True
