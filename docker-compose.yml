@@ -32,15 +32,33 @@ x-liveliness-check: &liveliness-check
   start_period: 20s
 
 services:
+  # The bus's credentials (sonrt secure init, on the host: scripts/docker-up.sh) copied into the `secure`
+  # volume, owned by the services' user, owner-only. A setup step, not a service: docker-up.sh runs it
+  # (`compose run --rm secure-setup`) before `up`; SONRT_SECURE_DIR is the host's folder (default: cell1's).
+  secure-setup:
+    image: sonrt:0.1.0
+    profiles: ["setup"]
+    user: "0"
+    entrypoint: ["sh", "-c"]
+    command:
+      - install -d -o 1000 -g 1000 -m 700 /secure && install -o 1000 -g 1000 -m 600 /from/credentials.txt /from/*.json5 /secure/
+    volumes:
+      - ${SONRT_SECURE_DIR:-~/.sonrt/secure/cell1}:/from:ro
+      - secure:/secure
+
   # The cell's own router (`sonrt router`, the router `sonrt up` embeds), from the image the services
   # build (no build key of its own, so that the override file can swap the image).
   router:
     image: sonrt:0.1.0
     restart: unless-stopped
-    command: ["router", "--listen", "tcp/[::]:7447"]
+    # it enforces the cell's access control (docs/security.md); its config names the credentials dictionary
+    command: ["router", "--listen", "tcp/[::]:7447", "--config", "/secure/router.json5"]
     environment:
-      SONRT_ZENOH_CONNECT: tcp/127.0.0.1:7447 # its healthcheck connects to itself
+      SONRT_ZENOH_CONNECT: tcp/127.0.0.1:7447 # its healthcheck connects to itself,
+      SONRT_ZENOH_CONFIG: /secure/operator.json5 # as the operator (the router holds every password anyway)
       SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}
+    volumes:
+      - secure:/secure:ro
     ports:
       # services on other hosts connect here: SONRT_ZENOH_CONNECT=tcp/<this host>:7447
       - "${SONRT_ROUTER_PORT:-7447}:7447"
@@ -55,7 +73,10 @@ services:
     command: ["run", "sim_arm"]
     environment:
       <<: *sonrt-environment
+      SONRT_ZENOH_CONFIG: /secure/sim_arm.json5
       SONRT_SIM_REALTIME: ${SONRT_SIM_REALTIME:-0}
+    volumes:
+      - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "python", "-m", "sonrt.health", "sim_arm"]
@@ -63,6 +84,11 @@ services:
   sorter:
     <<: *sonrt-service
     command: ["run", "sorter"]
+    environment:
+      <<: *sonrt-environment
+      SONRT_ZENOH_CONFIG: /secure/sorter.json5
+    volumes:
+      - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "python", "-m", "sonrt.health", "sorter"]
@@ -70,8 +96,12 @@ services:
   perception:
     <<: *sonrt-service
     command: ["run", "perception"]
+    environment:
+      <<: *sonrt-environment
+      SONRT_ZENOH_CONFIG: /secure/perception.json5
     volumes:
       - calibration:/data/calibration:ro
+      - secure:/secure:ro
     depends_on:
       <<: *on-router
       sim_arm:
@@ -83,8 +113,12 @@ services:
   motion:
     <<: *sonrt-service
     command: ["run", "motion"]
+    environment:
+      <<: *sonrt-environment
+      SONRT_ZENOH_CONFIG: /secure/motion.json5
     volumes:
       - calibration:/data/calibration:ro
+      - secure:/secure:ro
     depends_on:
       <<: *on-router
       sim_arm:
@@ -99,6 +133,7 @@ services:
     command: ["run", "recorder"]
     environment:
       <<: *sonrt-environment
+      SONRT_ZENOH_CONFIG: /secure/recorder.json5
       SONRT_RECORDINGS_DIR: /data/recordings
       # a viewer to stream to as well, e.g. rerun+http://host.docker.internal:9876/proxy (empty: files only)
       SONRT_RERUN_CONNECT: ${SONRT_RERUN_CONNECT:-}
@@ -107,6 +142,7 @@ services:
     volumes:
       - recordings:/data/recordings
       - calibration:/data/calibration:ro
+      - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "python", "-m", "sonrt.health", "recorder"]
@@ -116,6 +152,7 @@ services:
     command: ["run", "executive"]
     environment:
       <<: *sonrt-environment
+      SONRT_ZENOH_CONFIG: /secure/executive.json5
       SONRT_API_HOST: 0.0.0.0
       SONRT_API_PORT: "8080"
       SONRT_EXECUTIVE_DB: /data/executive/jobs.sqlite3
@@ -131,6 +168,7 @@ services:
       - executive:/data/executive
       - recordings:/data/recordings:ro
       - calibration:/data/calibration
+      - secure:/secure:ro
     depends_on:
       <<: *on-router
       sim_arm:
@@ -154,3 +192,4 @@ volumes:
   recordings: # the recorder's <job_id>.rrd files; the executive reads them
   executive: # the executive's SQLite job history
   calibration: # the camera calibration in force (the executive writes it)
+  secure: # the bus's credentials and the router's access control (secure-setup writes them)

@@ -30,14 +30,20 @@ fi
 
 [ "$build" -eq 0 ] || ./scripts/docker-build.sh
 start=$(date +%s)
+python=python3
+[ -x .venv/bin/python ] && python=.venv/bin/python
 # The REST API's operator token is this host's (sonrt.credentials: SONRT_API_TOKEN, its file, or
 # ~/.sonrt/api-token, made now if missing), so that `sonrt sort` here is let in; compose passes it on.
 if [ -z "${SONRT_API_TOKEN:-}" ]; then
-  python=python3
-  [ -x .venv/bin/python ] && python=.venv/bin/python
   SONRT_API_TOKEN="$("$python" -m sonrt.credentials --print-operator-token)"
   export SONRT_API_TOKEN
 fi
+# The bus's credentials and access control (docs/security.md): this host's folder, made now if missing
+# (the operator's client config stays here), copied into the stack's `secure` volume for the services.
+cell="${SONRT_CELL:-cell1}"
+export SONRT_SECURE_DIR="${SONRT_SECURE_DIR:-$HOME/.sonrt/secure/$cell}"
+[ -f "$SONRT_SECURE_DIR/router.json5" ] || "$python" -m sonrt.cli secure init --dir "$SONRT_SECURE_DIR" --cell "$cell"
+"${compose[@]}" run --rm secure-setup >/dev/null
 "${compose[@]}" up -d --no-build
 mapfile -t containers < <("${compose[@]}" ps -q)
 echo "docker-up: waiting for ${#containers[@]} containers to be healthy (at most ${timeout_s} s)"

@@ -88,8 +88,11 @@ def built_image() -> None:
 class Stack:
     """One compose project of the cell on its own host ports, started and stopped as a user would."""
 
-    def __init__(self, project: str, api_port: int, router_port: int, env: dict[str, str] | None = None):
+    def __init__(self, project: str, api_port: int, router_port: int, secure_dir: Path, env: dict[str, str] | None = None):
+        """`secure_dir`: the bus's credentials (scripts/docker-up.sh makes them there); this process is
+        the cell's operator with them."""
         self.project = project
+        self.secure_dir = secure_dir
         self.api = f"http://127.0.0.1:{api_port}"
         self.endpoint = f"tcp/127.0.0.1:{router_port}"
         self.env = {
@@ -97,9 +100,14 @@ class Stack:
             "COMPOSE_PROJECT_NAME": project,
             "SONRT_API_PORT": str(api_port),
             "SONRT_ROUTER_PORT": str(router_port),
+            "SONRT_SECURE_DIR": str(secure_dir),
             **(env or {}),
         }
         self.network = f"{project}_default"
+
+    @property
+    def operator_config(self) -> Path:
+        return self.secure_dir / "operator.json5"
 
     def compose(self, *args: str, timeout_s: float = 180.0) -> subprocess.CompletedProcess:
         result = subprocess.run(

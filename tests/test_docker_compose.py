@@ -47,7 +47,8 @@ def stack(tmp_path_factory):
             pytest.fail(f"CI=true and the Docker tests cannot run: {problem}")
         pytest.skip(f"the compose stack needs a Docker engine: {problem}")
     built_image()
-    stack = Stack(f"sonrttest{os.getpid()}", free_port(), free_port(), env={"SONRT_SIM_REALTIME": "1", "SONRT_ZENOH_LEASE_MS": str(LEASE_MS)})
+    secure_dir = tmp_path_factory.mktemp("secure") / "cell"  # docker-up.sh makes the credentials there
+    stack = Stack(f"sonrttest{os.getpid()}", free_port(), free_port(), secure_dir, env={"SONRT_SIM_REALTIME": "1", "SONRT_ZENOH_LEASE_MS": str(LEASE_MS)})
     try:
         FIGURES["stack up"] = f"every container healthy {stack.up():.0f} s after `scripts/docker-up.sh --no-build`"
         yield stack
@@ -62,7 +63,8 @@ class DockerCell(Cell):
     def __init__(self, stack: Stack):
         self.stack = stack
         self.client = api_client(stack.api)  # this host's token, which scripts/docker-up.sh gave the executive
-        super().__init__(self.client, ServiceNode("dockertest", session=open_session(connect=[stack.endpoint]), cell=CELL))
+        session = open_session(connect=[stack.endpoint], config_file=stack.operator_config)  # the cell's operator
+        super().__init__(self.client, ServiceNode("dockertest", session=session, cell=CELL))
 
     def close(self) -> None:
         self.node.close()
@@ -127,11 +129,11 @@ def arm_holds_still(node: ServiceNode, window_s: float, timeout_s: float) -> flo
     return time.monotonic() - started
 
 
-def all_services_back(endpoint: str, keys) -> bool:
+def all_services_back(stack: Stack, keys) -> bool:
     """Every service's token on the router, seen by a session opened now (not one that may still hold
     what it learnt before a restart)."""
     try:
-        session = open_session(connect=[endpoint], timeout_s=2.0)
+        session = open_session(connect=[stack.endpoint], timeout_s=2.0, config_file=stack.operator_config)
     except ConnectionError:
         return False
     try:
@@ -150,7 +152,9 @@ def test_the_stack_sorts_a_seeded_layout_over_the_published_port_and_serves_its_
     session = cell.node.session
     assert alive_services(session, cell.keys, timeout_s=5.0) >= set(available_services())
     assert cell.api.get("/health").json()["ok"] is True
-    refused = httpx.post(f"{stack.api}/sort", json={})  # no token: the published port moves nothing
+    with pytest.raises(ConnectionError):  # no credentials: the published router port lets nobody in
+        open_session(connect=[stack.endpoint], timeout_s=2.0)
+    refused = httpx.post(f"{stack.api}/sort", json={})  # no token: the published API port moves nothing
     assert refused.status_code == 401 and refused.headers["www-authenticate"].startswith("Bearer")
     layout = cell.reset(seed=3)
     job = cell.sort()
@@ -274,7 +278,7 @@ def test_after_the_router_restarts_every_service_is_back_within_30_s_and_the_cel
     started = time.monotonic()
     stack.compose("restart", "router")
     restarted_s = time.monotonic() - started
-    while not all_services_back(stack.endpoint, cell.keys) and time.monotonic() - started < RECOVERY_S + 30.0:
+    while not all_services_back(stack, cell.keys) and time.monotonic() - started < RECOVERY_S + 30.0:
         time.sleep(0.5)  # poll: a fresh session's view of the router is the condition
     cell.wait_healthy(30.0)
     back_s = time.monotonic() - started
