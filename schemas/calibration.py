@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, StrictBool, model_validator
 
 from schemas.common import Finite, FiniteVec3, Message, Pose
 
@@ -152,7 +152,7 @@ class CalibrateRequest(Message):
     """Body of `POST /calibrate`."""
 
     views: int = Field(DEFAULT_VIEWS, ge=8, le=MAX_VIEWS, description="how many board views to take")
-    dry_run: bool = Field(False, description="measure and report, but keep the calibration in force as it is")
+    dry_run: StrictBool = Field(False, description="measure and report, but keep the calibration in force as it is")
 
 
 class CalibrationStatus(Message):

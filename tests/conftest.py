@@ -141,9 +141,9 @@ def pytest_collection_finish(session):
 
 
 def pytest_terminal_summary(terminalreporter):
-    from tests.docker_stack import FIGURES
+    from tests.figures import FIGURES
 
     if FIGURES:
-        terminalreporter.section("the cell on Docker: figures measured by this run")
+        terminalreporter.section("figures measured by this run")
         for name, figure in FIGURES.items():
             terminalreporter.write_line(f"{name}: {figure}")

@@ -14,9 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from tests.figures import FIGURES
+
 ROOT = Path(__file__).resolve().parents[1]
 BUILD_TIMEOUT_S = 1500.0  # from nothing: debootstrap, the wheels, the image (about 7 min here)
-FIGURES: dict[str, str] = {}
 
 
 def compose_command() -> list[str] | None:

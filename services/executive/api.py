@@ -125,6 +125,12 @@ def _sse(event: JobEvent) -> ServerSentEvent:
     return ServerSentEvent(data=event.model_dump_json(), event=event.kind, id=str(event.seq))
 
 
+def allowed_methods(app: FastAPI, scope) -> set[str]:
+    from starlette.routing import Match
+
+    return {m for route in app.routes if route.matches(scope)[0] != Match.NONE for m in (getattr(route, "methods", None) or ())}
+
+
 def _narrow_to_the_cell(schema: dict, config: CellConfig) -> dict:
     """The OpenAPI document's SortRequest as this cell takes it: exactly one token per slot, each a class
     of the cell, "*" or null (the model's own bounds hold for any cell)."""
@@ -176,9 +182,13 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         # FastAPI's own refusals (a body it cannot parse, an unknown path, a method not allowed) in the
         # API's one error shape
         message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            # every method the path has, not only the first route's (GET and DELETE /calibration are two)
+            headers["Allow"] = ", ".join(sorted(allowed_methods(app, request.scope)))
         if exc.status_code == 400:
             log.warning("REST: %s %s refused (400): %s", request.method, request.url.path, message)
-        return _error(exc.status_code, message, headers=getattr(exc, "headers", None))
+        return _error(exc.status_code, message, headers=headers)
 
     def openapi() -> dict:
         if app.openapi_schema is None:
@@ -240,11 +250,11 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
             return _error(404, f"no job {job_id!r}")
 
     @app.get("/jobs/{job_id}/events", dependencies=reads, responses={**_responses(401, 404), 200: {"content": {"text/event-stream": {}}}})
-    def events(job_id: str, last_event_id: str | None = Header(None, pattern=r"^[0-9]{1,18}$", description="the seq of the last event received")):
+    def events(job_id: str, last_event_id: str = Header("", pattern=r"^([0-9]{1,18})?$", description="the seq of the last event received (empty: from the first)")):
         """Server-sent events, one per transition (`event: transition`) and per finished move
         (`event: move`), until the job ends; `Last-Event-ID` resumes after that event."""
         try:
-            stream = runner.follow(job_id, after_seq=-1 if last_event_id is None else int(last_event_id))
+            stream = runner.follow(job_id, after_seq=int(last_event_id) if last_event_id else -1)
             first = next(stream, None)
         except NotFound:
             return _error(404, f"no job {job_id!r}")
