@@ -27,9 +27,11 @@ def shelf_text(slots: Sequence[Token] | None) -> str:
 
 
 class Message(BaseModel):
-    """Base of every wire message: unknown fields are an error, not silently dropped."""
+    """Base of every wire message: unknown fields are an error, not silently dropped, and so is a NaN or an
+    infinity in any number (JSON's NaN and Infinity tokens, msgpack's floats): no message of the cell
+    carries one, and one from outside must not reach a trajectory, a plan or a log of the job."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 Vec3 = tuple[float, float, float]  # a point or vector in the robot base frame [m], unless said otherwise

@@ -14,7 +14,7 @@ JointVector = tuple[float, float, float, float, float, float, float]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class ShelfConfig(Strict):

@@ -32,6 +32,10 @@ M = TypeVar("M", bound=pydantic.BaseModel)
 JSON = zenoh.Encoding.APPLICATION_JSON
 MSGPACK = zenoh.Encoding("application/msgpack")
 CLIENT_OPEN_TIMEOUT_S = 15.0
+# The most a message may weigh before it is parsed at all (a hostile 100 MB payload is refused unread):
+# JSON messages are requests, states and plans (tens of kB); the msgpack ones carry images.
+MAX_JSON_BYTES = 4 * 1024 * 1024
+MAX_MSGPACK_BYTES = 64 * 1024 * 1024
 
 
 class ServiceError(Exception):
@@ -116,11 +120,16 @@ def encode(message: pydantic.BaseModel) -> tuple[bytes, zenoh.Encoding]:
 
 def decode(payload: bytes, encoding: str, model: type[M]) -> M:
     """Parse and validate; raises ValueError with a readable reason."""
+    limit = MAX_MSGPACK_BYTES if getattr(model, "wire_format", "json") == "msgpack" else MAX_JSON_BYTES
+    if len(payload) > limit:
+        raise ValueError(f"payload of {len(payload) / 1e6:.1f} MB, over the {limit / 1e6:.1f} MB a {model.__name__} may have")
     try:
         if encoding.startswith("application/msgpack"):
             data: Any = msgpack.unpackb(payload, raw=False)
         else:
             data = json.loads(payload) if payload else {}
+    except RecursionError:  # nesting deeper than the interpreter's stack: no message of the cell is
+        raise ValueError(f"payload is not valid {encoding or 'JSON'}: nested too deeply") from None
     except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError) as exc:
         raise ValueError(f"payload is not valid {encoding or 'JSON'}: {exc}") from exc
     try:
