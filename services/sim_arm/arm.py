@@ -50,9 +50,10 @@ class ArmMotion:
 
     def _execute(self, traj: JointTrajectory) -> ExecuteReply:
         q_now = self._arm_q()
-        # A trajectory the arm cannot run (outside the limits, too fast, away from where it is) is a bad
-        # request (SimError: an error reply), refused before it moves; ok=False is for one that ran and failed.
-        times, q_samples, dq_samples = self._checked_samples(traj, q_now)
+        try:
+            times, q_samples, dq_samples = self._checked_samples(traj, q_now)
+        except SimError as exc:
+            return self._execute_reply(False, 0.0, 0.0, [], str(exc))
         held = self.held_book() if traj.grasped_book_allowed else None
         held_geom = self._book_geom[held] if held is not None else None
         contacts: dict[tuple[str, str], Contact] = {}

@@ -1,7 +1,8 @@
 """Every service's inputs on the bus fuzzed on a real cell while it sorts: random bytes, wrong types,
 missing and extra fields, NaN and infinities, huge and deeply nested arrays, 10 MB messages, msgpack
 junk and joint values outside the Panda's limits, to every queryable and every subscriber of every
-service. Each query gets an error reply naming the problem (never `internal`), the sort in progress
+service. Each query gets an error reply naming the problem (never `internal`; an in-schema trajectory
+outside the joint limits gets the arm's own refusal, docs/arm-contract.md), the sort in progress
 ends right, every service is alive and serves valid requests afterwards, its memory stays bounded, and
 no trajectory on its way to the arm holds a value outside the limits."""
 
@@ -19,7 +20,7 @@ import pytest
 import zenoh
 
 from schemas.access import RIGHTS
-from schemas.arm import ArmState, CameraFrame, CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
+from schemas.arm import ArmState, CameraFrame, CaptureRequest, ExecuteReply, GripperGrasp, GripperMove, JointTrajectory
 from schemas.calibration import BoardObservation, BoardRequest, CalibrationChanged, CalibrationSolveRequest, CalibrationViewsRequest
 from schemas.common import ErrorReply, StopRequest
 from schemas.executive import JobEvent
@@ -168,13 +169,18 @@ def cell(tmp_path_factory):
         yield started
 
 
-def _error_kind(reply: zenoh.Reply | None) -> str | None:
-    """The kind of an error reply; None for a normal reply, "no reply" for none."""
+def _error_kind(reply: zenoh.Reply | None, key: str, keys: Keys) -> str | None:
+    """The kind of an error reply; "no reply" for none; for the arm's execute, its documented refusal
+    (docs/arm-contract.md: `ok: false` with the reason, the arm unmoved); None for any other answer."""
     if reply is None:
         return "no reply"
-    if reply.err is None:
-        return None
-    return decode(reply.err.payload.to_bytes(), str(reply.err.encoding), ErrorReply).kind
+    if reply.err is not None:
+        return decode(reply.err.payload.to_bytes(), str(reply.err.encoding), ErrorReply).kind
+    if key == keys.arm_execute:
+        answer = decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), ExecuteReply)
+        if not answer.ok and answer.error and "outside its limits" in answer.error:
+            return "arm refused (ok: false)"
+    return None
 
 
 def fuzz_round(session: zenoh.Session, keys: Keys, rng: random.Random) -> tuple[list[tuple[str, str, str | None]], int]:
@@ -186,7 +192,7 @@ def fuzz_round(session: zenoh.Session, keys: Keys, rng: random.Random) -> tuple[
     def ask(key: str, label: str, data: bytes, encoding: str) -> None:
         replies = list(session.get(key, payload=data, encoding=zenoh.Encoding(encoding), timeout=REPLY_TIMEOUT_S))
         with lock:
-            answers.append((key, label, _error_kind(replies[0] if replies else None)))
+            answers.append((key, label, _error_kind(replies[0] if replies else None, key, keys)))
 
     published = 0
     with ThreadPoolExecutor(max_workers=len(QUERYABLES)) as pool:

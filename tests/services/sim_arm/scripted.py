@@ -11,7 +11,7 @@ import pinocchio as pin
 
 from schemas.arm import GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
 from services.motion.ik import solve_ik
-from services.sim_arm.simulator import SimError, Simulator
+from services.sim_arm.simulator import Simulator
 from sonrt.robot_model import V_MAX, load_arm_model
 
 # Tool frame for a grasp from the front: approach along +x, fingers closing along y, hand "up" = +z.
@@ -88,10 +88,7 @@ class ScriptedArm:
                 q = a + blend * (b - a)
                 samples.append(TrajectorySample(t=t + s * duration, q=q.tolist(), dq=velocity.tolist()))
             t += duration
-        try:
-            reply = self.sim.execute(JointTrajectory(samples=samples))
-        except SimError as exc:  # refused before it moved
-            raise PlanError(str(exc)) from exc
+        reply = self.sim.execute(JointTrajectory(samples=samples))
         self.contacts = getattr(self, "contacts", []) + reply.contacts
         if not reply.ok:
             raise PlanError(reply.error)

@@ -85,9 +85,8 @@ def test_state_is_published_at_50_hz_of_sim_time_while_executing(session) -> Non
         reply = request(session, KEYS.arm_execute, traj, ExecuteReply, timeout_s=30.0)
         assert reply.ok and reply.final_q[0] == pytest.approx(goal[0], abs=2e-3)
         bad = JointTrajectory(samples=[TrajectorySample(t=0.01, q=(goal + 1.0).tolist())])
-        with pytest.raises(RequestFailed) as rejected:  # a bad request, refused before the arm moves
-            request(session, KEYS.arm_execute, bad, ExecuteReply)
-        assert rejected.value.kind == "invalid_request" and "over its limit" in rejected.value.message
+        rejected = request(session, KEYS.arm_execute, bad, ExecuteReply)
+        assert not rejected.ok and "over its limit" in rejected.error
         ended = log.latest().sim_time
     finally:
         subscriber.undeclare()

@@ -255,9 +255,9 @@ def test_execute_rejects_position_limit_violations_at_once(sim: Simulator) -> No
     start = sim.arm_state()
     goal = np.array(start.q)
     goal[3] = Q_MAX[3] + 0.1
-    with pytest.raises(SimError, match="panda_joint4 = .* is outside its limits"):
-        sim.execute(_trajectory(start.q, goal, 2.0))
-    assert sim.sim_time == start.sim_time
+    reply = sim.execute(_trajectory(start.q, goal, 2.0))
+    assert not reply.ok and "panda_joint4" in reply.error and "outside its limits" in reply.error
+    assert reply.duration_s == 0.0 and sim.sim_time == start.sim_time
 
 
 def test_execute_rejects_velocity_limit_violations_at_once(sim: Simulator) -> None:
@@ -265,16 +265,16 @@ def test_execute_rejects_velocity_limit_violations_at_once(sim: Simulator) -> No
     start = sim.arm_state()
     goal = np.array(start.q)
     goal[0] += 0.5
-    with pytest.raises(SimError, match="panda_joint1 moves at .* over its limit"):
-        sim.execute(_trajectory(start.q, goal, 0.5 / (V_MAX[0] * 1.5)))
+    reply = sim.execute(_trajectory(start.q, goal, 0.5 / (V_MAX[0] * 1.5)))
+    assert not reply.ok and "panda_joint1" in reply.error and "over its limit" in reply.error
     assert sim.sim_time == start.sim_time
 
 
 def test_execute_rejects_a_trajectory_that_starts_away_from_the_arm(sim: Simulator) -> None:
     sim.reset(seed=0)
     start = np.array(sim.arm_state().q)
-    with pytest.raises(SimError, match="starts 0.300 rad from the arm's position"):
-        sim.execute(_trajectory((start + 0.3).tolist(), start + 0.3, 2.0))
+    reply = sim.execute(_trajectory((start + 0.3).tolist(), start + 0.3, 2.0))
+    assert not reply.ok and "starts 0.300 rad from the arm's position" in reply.error
 
 
 def test_execute_tracks_a_smooth_motion_and_reports_the_error(sim: Simulator) -> None:
