@@ -16,7 +16,7 @@ ARG PIP_OPTIONS=""
 
 ENV PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
     MUJOCO_GL=egl \
-    SONRT_ZENOH_CONNECT=tcp/router:7447 \
+    SONRT_ZENOH_CONNECT=tls/router:7447 \
     SONRT_RECORDINGS_DIR=/data/recordings \
     SONRT_EXECUTIVE_DB=/data/executive/jobs.sqlite3 \
     RERUN_ANALYTICS=0 \

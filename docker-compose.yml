@@ -2,7 +2,7 @@
 #   scripts/docker-up.sh     builds the image (without a registry too), starts the stack, waits for healthy
 #   docker compose up -d --wait     the same on a machine that has the image (or a registry) and compose v2
 # then `sonrt sort` or curl -X POST localhost:8080/sort ... (docs/deployment.md).
-# Services connect to tcp/router:7447. A service is healthy once its liveliness token is on the router
+# Services connect to tls/router:7447, each with its own credentials (docs/security.md). A service is healthy once its liveliness token is on the router
 # (`sonrt health <name>`); the executive once its REST API answers /health. depends_on waits for those.
 # docker-compose.eclipse-zenoh.yml swaps the router for eclipse/zenoh, where that image can be pulled.
 x-sonrt-service: &sonrt-service
@@ -13,7 +13,7 @@ x-sonrt-service: &sonrt-service
   image: sonrt:0.1.0
   restart: unless-stopped
   environment: &sonrt-environment
-    SONRT_ZENOH_CONNECT: tcp/router:7447
+    SONRT_ZENOH_CONNECT: tls/router:7447 # TLS: the router's certificate, signed by the cell's own CA (/secure)
     SONRT_CELL: ${SONRT_CELL:-cell1}
     SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
     # how soon a silent link is dropped (a container cut off): the arm's watchdog and the job's pause act on it
@@ -41,7 +41,7 @@ services:
     user: "0"
     entrypoint: ["sh", "-c"]
     command:
-      - install -d -o 1000 -g 1000 -m 700 /secure && install -o 1000 -g 1000 -m 600 /from/credentials.txt /from/*.json5 /secure/
+      - install -d -o 1000 -g 1000 -m 700 /secure && install -o 1000 -g 1000 -m 600 /from/credentials.txt /from/*.json5 /from/*.pem /from/router.key /secure/
     volumes:
       - ${SONRT_SECURE_DIR:-~/.sonrt/secure/cell1}:/from:ro
       - secure:/secure
@@ -52,15 +52,15 @@ services:
     image: sonrt:0.1.0
     restart: unless-stopped
     # it enforces the cell's access control (docs/security.md); its config names the credentials dictionary
-    command: ["router", "--listen", "tcp/[::]:7447", "--config", "/secure/router.json5"]
+    command: ["router", "--listen", "tls/[::]:7447", "--config", "/secure/router.json5"]
     environment:
-      SONRT_ZENOH_CONNECT: tcp/127.0.0.1:7447 # its healthcheck connects to itself,
+      SONRT_ZENOH_CONNECT: tls/localhost:7447 # its healthcheck connects to itself,
       SONRT_ZENOH_CONFIG: /secure/operator.json5 # as the operator (the router holds every password anyway)
       SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}
     volumes:
       - secure:/secure:ro
     ports:
-      # services on other hosts connect here: SONRT_ZENOH_CONNECT=tcp/<this host>:7447
+      # services on other hosts connect here: SONRT_ZENOH_CONNECT=tls/<this host>:7447 (docs/deployment.md)
       - "${SONRT_ROUTER_PORT:-7447}:7447"
     healthcheck:
       <<: *liveliness-check

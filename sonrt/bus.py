@@ -69,7 +69,8 @@ def session_config(
     liveliness tokens behind it go and the arm's watchdog and the executive's pause act on it."""
     config = zenoh.Config.from_file(str(base)) if base is not None else zenoh.Config()
     if base is not None:
-        _resolve_next_to(config, Path(base).parent, "transport/auth/usrpwd/dictionary_file")
+        for key in RELATIVE_PATHS:
+            _resolve_next_to(config, Path(base).parent, key)
     config.insert_json5("mode", json.dumps(mode))
     if lease_ms is not None:
         config.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
@@ -79,6 +80,15 @@ def session_config(
         config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("scouting/multicast/enabled", "false")
     return config
+
+
+# The file paths a config file may give relative to itself (sonrt.secure writes them so).
+RELATIVE_PATHS = (
+    "transport/auth/usrpwd/dictionary_file",
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/listen_private_key",
+)
 
 
 def _resolve_next_to(config: zenoh.Config, folder: Path, key: str) -> None:

@@ -40,7 +40,7 @@ def _cmd_secure_init(args: argparse.Namespace) -> int:
     cell = args.cell or cell_keys().cell
     folder = args.dir or default_dir(cell)
     try:
-        written = init(folder, cell, force=args.force)
+        written = init(folder, cell, force=args.force, hosts=args.host)
     except FileExistsError as exc:
         print(f"sonrt secure init: {exc}", file=sys.stderr)
         return 2
@@ -156,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dir", type=Path, help="where (default ~/.sonrt/secure/<cell>)")
     p.add_argument("--cell", help="the cell id (default SONRT_CELL)")
     p.add_argument("--force", action="store_true", help="make new credentials where some exist (restart every process with them)")
+    p.add_argument("--host", action="append", default=[], help="a name or address other hosts reach the router at, for its TLS certificate (repeatable)")
     p.set_defaults(func=_cmd_secure_init)
 
     p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")

@@ -60,7 +60,8 @@ def start(client: httpx.Client, path: str, body: dict | None = None) -> str:
 def job_events(client: httpx.Client, job_id: str, read_timeout_s: float | None = None, after_seq: int | None = None) -> Iterator[JobEvent]:
     """The job's events as they happen (those after `after_seq`, if given), until its stream ends (the job ended)."""
     timeout = httpx.Timeout(10.0, read=read_timeout_s)
-    headers = {} if after_seq is None else {"Last-Event-ID": str(after_seq)}
+    # Last-Event-ID is the seq of an event received: none yet (-1) is no header
+    headers = {} if after_seq is None or after_seq < 0 else {"Last-Event-ID": str(after_seq)}
     with connect_sse(client, "GET", f"/jobs/{job_id}/events", timeout=timeout, headers=headers) as source:
         source.response.raise_for_status()
         for event in source.iter_sse():

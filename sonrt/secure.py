@@ -4,7 +4,10 @@
 - `credentials.txt`: the router's dictionary, a user and password per service and one `operator`;
 - `router.json5`: the router's config: user-password authentication against that dictionary, and the
   access control of schemas/access.py (default deny), which the router enforces;
-- `<user>.json5`: each service's and the operator's client config (its user and password).
+- `<user>.json5`: each service's and the operator's client config (its user and password);
+- `ca.pem`, `router.pem`, `router.key`: a certificate authority of the cell's own and the router's TLS
+  certificate (for `router`, `localhost`, 127.0.0.1, ::1 and the hosts given), which every client config
+  trusts. A router listening on `tls/...` uses them; on `tcp/...` (loopback) they are unused.
 A process uses one with `SONRT_ZENOH_CONFIG=<folder>/<user>.json5` (the router: `sonrt router --config
 <folder>/router.json5`). The dictionary path is relative to the router's config, so the folder can be
 mounted anywhere (a container).
@@ -12,10 +15,13 @@ mounted anywhere (a container).
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import secrets
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
+from typing import Sequence
 
 from schemas.access import OPERATOR, RIGHTS, keys_of
 from schemas.keys import SERVICES, Keys
@@ -25,6 +31,9 @@ USERS = (*SERVICES, OPERATOR)
 ROUTER_USER = "router"
 DICTIONARY = "credentials.txt"
 ROUTER_CONFIG = "router.json5"
+CA_CERTIFICATE, ROUTER_CERTIFICATE, ROUTER_KEY = "ca.pem", "router.pem", "router.key"
+DEFAULT_HOSTS = ("router", "localhost", "127.0.0.1", "::1")  # compose's router, and this host
+CERTIFICATE_DAYS = 825
 ALL_MESSAGES = [
     "put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
     "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
@@ -78,6 +87,56 @@ def access_control(keys: Keys) -> dict:
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
+def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
+    """A CA of the cell's own and the router's certificate for `hosts` (names and IP addresses), signed by
+    it: {file name: PEM}. EC P-256 keys; the CA's key is not kept (a new router certificate is a new set)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    now = datetime.now(timezone.utc)
+    ca_key, router_key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
+    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, f"sonrt {cell} bus CA")])
+
+    def valid(builder: x509.CertificateBuilder) -> x509.CertificateBuilder:
+        return builder.serial_number(x509.random_serial_number()).not_valid_before(now - timedelta(minutes=5)).not_valid_after(
+            now + timedelta(days=CERTIFICATE_DAYS)
+        )
+
+    ca = (
+        valid(x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key()))
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
+                          key_encipherment=False, data_encipherment=False, key_agreement=False, encipher_only=False, decipher_only=False),
+            critical=True,
+        )
+        .sign(ca_key, hashes.SHA256())
+    )
+
+    def san(host: str) -> x509.GeneralName:
+        try:
+            return x509.IPAddress(ipaddress.ip_address(host))
+        except ValueError:
+            return x509.DNSName(host)
+
+    router = (
+        valid(x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "router")])).issuer_name(ca_name))
+        .public_key(router_key.public_key())
+        .add_extension(x509.SubjectAlternativeName([san(h) for h in dict.fromkeys(hosts)]), critical=False)
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
+        .sign(ca_key, hashes.SHA256())
+    )
+    pem = serialization.Encoding.PEM
+    return {
+        CA_CERTIFICATE: ca.public_bytes(pem).decode(),
+        ROUTER_CERTIFICATE: router.public_bytes(pem).decode(),
+        ROUTER_KEY: router_key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()).decode(),
+    }
+
+
 def _write_private(path: Path, text: str) -> None:
     """Write `text` to `path`, readable and writable by its owner only, from its first byte."""
     path.unlink(missing_ok=True)
@@ -86,9 +145,10 @@ def _write_private(path: Path, text: str) -> None:
         out.write(text)
 
 
-def init(folder: Path, cell: str, force: bool = False) -> list[Path]:
-    """Write the cell's credentials and configs into `folder`; the files written. An existing set is kept
-    (FileExistsError) unless `force`, which makes new passwords (every process must restart with them)."""
+def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = ()) -> list[Path]:
+    """Write the cell's credentials, certificates and configs into `folder`; the files written. An existing
+    set is kept (FileExistsError) unless `force`, which makes new ones (every process must restart with
+    them). `hosts`: names and addresses the router is reached at, besides DEFAULT_HOSTS."""
     folder = Path(folder)
     if (folder / ROUTER_CONFIG).exists() and not force:
         raise FileExistsError(f"{folder / ROUTER_CONFIG} exists: --force makes new credentials")
@@ -98,14 +158,21 @@ def init(folder: Path, cell: str, force: bool = False) -> list[Path]:
     written = [folder / DICTIONARY, folder / ROUTER_CONFIG]
     _write_private(written[0], "".join(f"{user}:{passwords[user]}\n" for user in USERS))
     router = {
-        "transport": {"auth": {"usrpwd": {"user": ROUTER_USER, "password": passwords[ROUTER_USER], "dictionary_file": DICTIONARY}}},
+        "transport": {
+            "auth": {"usrpwd": {"user": ROUTER_USER, "password": passwords[ROUTER_USER], "dictionary_file": DICTIONARY}},
+            "link": {"tls": {"listen_certificate": ROUTER_CERTIFICATE, "listen_private_key": ROUTER_KEY}},
+        },
         "access_control": access_control(Keys(cell)),
     }
     _write_private(written[1], json.dumps(router, indent=2) + "\n")
     for user in USERS:
         path = client_config(folder, user)
-        _write_private(path, json.dumps({"transport": {"auth": {"usrpwd": {"user": user, "password": passwords[user]}}}}, indent=2) + "\n")
+        client = {"transport": {"auth": {"usrpwd": {"user": user, "password": passwords[user]}}, "link": {"tls": {"root_ca_certificate": CA_CERTIFICATE}}}}
+        _write_private(path, json.dumps(client, indent=2) + "\n")
         written.append(path)
+    for name, pem in certificates(cell, (*DEFAULT_HOSTS, *hosts)).items():
+        _write_private(folder / name, pem)
+        written.append(folder / name)
     return written
 
 

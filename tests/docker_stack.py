@@ -95,7 +95,7 @@ class Stack:
         self.project = project
         self.secure_dir = secure_dir
         self.api = f"http://127.0.0.1:{api_port}"
-        self.endpoint = f"tcp/127.0.0.1:{router_port}"
+        self.endpoint = f"tls/127.0.0.1:{router_port}"  # the router's certificate names 127.0.0.1
         self.env = {
             **os.environ,
             "COMPOSE_PROJECT_NAME": project,

@@ -19,6 +19,7 @@ from sonrt.bus import RequestFailed, open_session, request
 from sonrt.client import job_events
 from sonrt.harness import started_cell
 from sonrt.secure import DICTIONARY, ROUTER_CONFIG, access_control, client_config, init
+from tests.conftest import free_tcp_endpoint
 
 CELL = "securetest"
 TARGET = ["R", "G", "B", None, None, None]
@@ -26,7 +27,9 @@ TARGET = ["R", "G", "B", None, None, None]
 
 def test_init_writes_owner_only_files_a_user_each_and_keeps_what_exists(tmp_path):
     written = init(tmp_path / "secure", CELL)
-    assert {p.name for p in written} == {DICTIONARY, ROUTER_CONFIG, *(f"{u}.json5" for u in (*SERVICES, OPERATOR))}
+    assert {p.name for p in written} == {
+        DICTIONARY, ROUTER_CONFIG, "ca.pem", "router.pem", "router.key", *(f"{u}.json5" for u in (*SERVICES, OPERATOR))
+    }
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in written)
     users = dict(line.split(":", 1) for line in (tmp_path / "secure" / DICTIONARY).read_text().splitlines())
     assert set(users) == {*SERVICES, OPERATOR} and len(set(users.values())) == len(users)  # a password each
@@ -62,6 +65,26 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
     for name, rights in RIGHTS.items():
         assert _allowed(acl, name, "ingress", "liveliness_token", keys.alive(name))
         assert not any(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(other)) for other in SERVICES if other != name)
+
+
+def test_over_tls_a_client_checks_the_routers_certificate_against_the_cells_ca(tmp_path):
+    cell_set, other_set = tmp_path / "cell", tmp_path / "other"
+    init(cell_set, CELL)
+    init(other_set, CELL)
+    operator = json.loads(client_config(cell_set, OPERATOR).read_text())
+    operator["transport"]["link"]["tls"]["root_ca_certificate"] = str(other_set / "ca.pem")  # right password, wrong CA
+    fooled = tmp_path / "fooled.json5"
+    fooled.write_text(json.dumps(operator))
+    endpoint = free_tcp_endpoint().replace("tcp/", "tls/")
+    router = open_session("router", listen=[endpoint], config_file=cell_set / ROUTER_CONFIG)
+    try:
+        open_session(connect=[endpoint.replace("127.0.0.1", "localhost")], config_file=client_config(cell_set, OPERATOR)).close()
+        with pytest.raises(ConnectionError):
+            open_session(connect=[endpoint], config_file=fooled, timeout_s=2.0)
+        with pytest.raises(ConnectionError):  # TLS only: a plain TCP client is not spoken to
+            open_session(connect=[endpoint.replace("tls/", "tcp/")], config_file=client_config(cell_set, OPERATOR), timeout_s=2.0)
+    finally:
+        router.close()
 
 
 @pytest.fixture(scope="module")

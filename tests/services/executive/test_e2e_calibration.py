@@ -68,7 +68,7 @@ def test_sonrt_calibrate_measures_a_bumped_mount_and_puts_it_in_force(cell):
     url = str(cell.api.base_url).rstrip("/")
     done = subprocess.run(
         [sys.executable, "-m", "sonrt.cli", "calibrate", "--views", "15", "--json", "--url", url],
-        capture_output=True, text=True, timeout=300,
+        capture_output=True, text=True, timeout=300, env=cell.env,  # as on the cell's host: its token is found there
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "view 15/15" in done.stdout and "solvers:" in done.stdout  # progress, then what every solver gave

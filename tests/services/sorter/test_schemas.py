@@ -44,7 +44,7 @@ def test_the_issue_request_and_reply_parse():
         ({"current": ["R"], "target": ["R"], "strategy": "fastest"}, "strategy"),
         ({"current": ["R"], "target": ["R"], "slot_positions": [[0, 0, 0], [1, 0, 0]]}, "2 points for 1 slots"),
         ({"current": ["R"], "target": ["R"], "slot_positions": [[0, 0]]}, "slot_positions"),
-        ({"current": ["R"], "target": ["R"], "slot_positions": [[0, float("nan"), 0]]}, "not finite"),
+        ({"current": ["R"], "target": ["R"], "slot_positions": [[0, float("nan"), 0]]}, "finite number"),
         ({"current": ["R"], "target": ["R"], "speed": 1}, "Extra inputs are not permitted"),
         ({"current": ["R"] * (MAX_SLOTS + 1), "target": ["R"] * (MAX_SLOTS + 1)}, f"at most {MAX_SLOTS}"),
     ],
