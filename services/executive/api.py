@@ -35,7 +35,9 @@ log = logging.getLogger("sonrt.executive.api")
 # What the runner raises, as the status it answers with.
 _STATUS = {InvalidTarget: 422, Busy: 409, Unavailable: 503}
 KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it open
-MAX_BODY_BYTES = 16 * 1024  # the largest body any request needs is a target of MAX_SLOTS tokens
+# The largest body a request needs is a target of MAX_SLOTS tokens (under 3 KB); this leaves room for a
+# far larger one to be read and refused with its reason (422), and refuses anything bigger unread (413).
+MAX_BODY_BYTES = 64 * 1024
 CHALLENGE = 'Bearer realm="sonrt"'
 
 _ERRORS = {

@@ -114,8 +114,8 @@ def test_default_target_comes_from_the_config(client, runner):
         (json.dumps({"target": "RGB"}).encode(), 422, "target"),
         (json.dumps({"target": TARGET, "speed": 2}).encode(), 422, "speed"),
         (json.dumps({"target": ["R", "R", "B", None, None, None]}).encode(), 422, "the sorter finds no way"),
-        (json.dumps({"target": ["R"] * 10_000}).encode(), 413, "over 16384 bytes"),
-        (json.dumps({"target": [None] * 2_000}).encode(), 422, "at most 64 items"),
+        (json.dumps({"target": [None] * 10_000}).encode(), 422, "at most 64 items"),  # a reason, not a slow plan
+        (json.dumps({"target": ["R"] * 20_000}).encode(), 413, "over 65536 bytes"),
         (json.dumps({"target": ["R" * 33] + [None] * 5}).encode(), 422, "at most 32 characters"),
         (b"\xc3\x28", 400, "parsing the body"),  # not even UTF-8: FastAPI's own refusal, in the API's shape
     ],
@@ -379,8 +379,8 @@ def test_the_openapi_document_declares_the_bearer_scheme_and_the_cells_own_targe
 
 def test_a_body_streamed_past_the_limit_is_413_without_a_length(client, runner):
     def chunks():
-        for _ in range(64):
-            yield b" " * 1024  # 64 KiB of whitespace: valid JSON padding, far over the limit
+        for _ in range(100):
+            yield b" " * 1024  # 100 KiB of whitespace: valid JSON padding, over the limit
 
     answer = client.post("/sort", content=chunks(), headers={"content-type": "application/json"})
     assert answer.status_code == 413 and "over" in answer.json()["error"]
