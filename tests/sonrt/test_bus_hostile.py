@@ -41,7 +41,7 @@ OUTSIDE = [4.0, 2.5, -4.0, 1.0, 4.0, -1.0, 4.0]  # every joint past its limit
 HARD_CASE = ["G", "B", None, "R", None, None]
 TARGET = ["R", "G", "B", None, None, None]
 REPLY_TIMEOUT_S = 120.0  # a query can wait behind the job's own (motion runs one primitive at a time)
-RSS_GROWTH_MB = 50.0  # a second round of the fuzz over the first: bounded, not leaking
+RSS_GROWTH_MB = 80.0  # a second round over the first (13-40 MB seen); sim_arm keeping its nine 10 MB payloads would exceed it
 JSON_ENCODING = "application/json"
 
 # What each queryable takes, with a valid example where its fields are worth spoiling one by one.
