@@ -22,6 +22,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sse_starlette import EventSourceResponse, ServerSentEvent
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.config import CellConfig
@@ -61,14 +62,6 @@ def _error(status: int, message: str, retry_after_s: int | None = None, headers:
     if retry_after_s is not None:
         headers["Retry-After"] = str(retry_after_s)
     return JSONResponse(status_code=status, content=ApiError(error=message).model_dump(), headers=headers or None)
-
-
-class Refused(Exception):
-    """A request the API refuses before it reaches a route (its credentials)."""
-
-    def __init__(self, status: int, message: str, headers: dict[str, str]):
-        super().__init__(message)
-        self.status, self.message, self.headers = status, message, headers
 
 
 class BodyLimit:
@@ -128,8 +121,6 @@ def _sse(event: JobEvent) -> ServerSentEvent:
 
 
 def allowed_methods(app: FastAPI, scope) -> set[str]:
-    from starlette.routing import Match
-
     return {m for route in app.routes if route.matches(scope)[0] != Match.NONE for m in (getattr(route, "methods", None) or ())}
 
 
@@ -159,19 +150,17 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         if granted is None:
             why = "no bearer token" if credentials is None else "a bearer token that is not one of the cell's"
             log.warning("REST: %s %s refused (401): %s", request.method, request.url.path, why)  # never the token itself
-            raise Refused(401, f"{why}: send Authorization: Bearer <token> (see docs/security.md)", {"WWW-Authenticate": CHALLENGE})
+            raise StarletteHTTPException(401, f"{why}: send Authorization: Bearer <token> (see docs/security.md)", {"WWW-Authenticate": CHALLENGE})
         return granted
 
     def operator(request: Request, granted: Role = Depends(role)) -> None:
         if granted != "operator":
             log.warning("REST: %s %s refused (403): the viewer token", request.method, request.url.path)
-            raise Refused(403, "the viewer token may only read: this needs the operator token", {"WWW-Authenticate": f'{CHALLENGE}, error="insufficient_scope"'})
+            raise StarletteHTTPException(
+                403, "the viewer token may only read: this needs the operator token", {"WWW-Authenticate": f'{CHALLENGE}, error="insufficient_scope"'}
+            )
 
     reads, changes = [Depends(role)], [Depends(operator)]
-
-    @app.exception_handler(Refused)
-    def _refused(request: Request, exc: Refused) -> JSONResponse:
-        return _error(exc.status, exc.message, headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -181,8 +170,8 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
 
     @app.exception_handler(StarletteHTTPException)
     def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        # FastAPI's own refusals (a body it cannot parse, an unknown path, a method not allowed) in the
-        # API's one error shape
+        # FastAPI's own refusals (a body it cannot parse, an unknown path, a method not allowed) and the
+        # credentials' (401, 403, raised above) in the API's one error shape
         message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         headers = dict(getattr(exc, "headers", None) or {})
         if exc.status_code == 405:
