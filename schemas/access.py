@@ -37,7 +37,7 @@ RIGHTS: dict[str, Rights] = {
     "perception": Rights(
         publishes=("perception_detections", "perception_masks", "perception_board_observations"),
         subscribes=("calibration_changes",),
-        serves=("perception_scan", "perception_shelf", "perception_board", "perception_calibration_solve"),
+        serves=("perception_scan", "perception_shelf", "perception_board", "perception_calibration_solve", "perception_frame"),
         asks=("camera_capture",),
     ),
     "sorter": Rights(serves=("sorter_plan",)),
@@ -55,6 +55,7 @@ RIGHTS: dict[str, Rights] = {
         asks=(
             "sorter_plan", "perception_scan", "perception_board", "perception_calibration_solve",
             "motion_execute", "motion_stop", "motion_calibration_views", "gripper_move",
+            "perception_frame",  # the operator console's camera images
         ),
     ),
     "recorder": Rights(

@@ -160,3 +160,14 @@ class ApiError(Message):
     """Body of every 4xx/5xx answer."""
 
     error: str
+
+
+class CellLayout(Message):
+    """`GET /cell`: what a client needs to draw the shelf and edit a target (the operator console)."""
+
+    rows: int = Field(ge=1)
+    slots_per_row: int = Field(ge=1)
+    classes: dict[str, str] = Field(description="item class -> its books' colour, CSS #rrggbb (cell.yaml's rgba)")
+    default_target: list[TargetToken]
+    can_calibrate: bool = Field(description="the cell has a calibration board: POST /calibrate can run")
+    unknown_object: str = Field(UNKNOWN_OBJECT, description="the token of a slot holding something of no known colour")

@@ -111,6 +111,11 @@ class Keys:
         """Segmentation masks per frame, for the recorder."""
         return self.key("perception", "masks")
 
+    @property
+    def perception_frame(self) -> str:
+        """The latest frame of one shelf row with its detections drawn on it (RowFrameRequest -> RowFrameReply)."""
+        return self.key("perception", "frame")
+
     # motion
     @property
     def motion_plan(self) -> str:

@@ -172,3 +172,33 @@ class ShelfState(Message):
     ok: bool = Field(description="every row was scanned and nothing anomalous was seen")
     books: list[PerceivedBook] = Field(default_factory=list, description="the book in each slot whose token is a class")
     mount_check: MountCheck | None = Field(None, description="the books seen against the shelf geometry (a camera mount check)")
+
+
+class RowFrameRequest(Message):
+    """Ask for the latest frame a scan captured of one shelf row, with its detections drawn on it."""
+
+    row: int = Field(ge=0, description="shelf row, 0 = top")
+
+
+class RowFrameReply(Message):
+    """The answer to `perception_frame`: `seen` false (and no image) until a scan has covered the row.
+    The image is the colour frame with each class's segmented outline, the detections' centres and their
+    class and confidence drawn on it, encoded as `media_type`."""
+
+    wire_format: ClassVar[str] = "msgpack"
+
+    row: int = Field(ge=0)
+    seen: bool
+    frame_id: int | None = None
+    sim_time: float | None = None
+    media_type: Literal["image/jpeg"] = "image/jpeg"
+    width: int = Field(0, ge=0)
+    height: int = Field(0, ge=0)
+    image: bytes = b""
+    detections: list[Detection] = Field(default_factory=list, description="what the frame's processing found, as drawn")
+
+    @model_validator(mode="after")
+    def _image_iff_seen(self) -> "RowFrameReply":
+        if self.seen != bool(self.image) or self.seen != (self.frame_id is not None):
+            raise ValueError("a seen row has a frame id and an image; an unseen one neither")
+        return self
