@@ -10,6 +10,8 @@
   in it; every observation is also published on `perception/board_observations` (for the recorder).
 - `perception/calibration/solve` (CalibrationSolveRequest -> CalibrationSolveReply): the hand-eye
   calibration of the camera mount from board observations.
+- `perception/frame` (RowFrameRequest -> RowFrameReply): the latest frame a scan captured of a row, with
+  its detections drawn on it (overlay.py), as JPEG: what the operator console shows.
 
 The camera mount is cell.yaml's or the calibration's in force (`sonrt.calibration.MountFollower`),
 replaced without a restart when the executive announces a new one.
@@ -20,14 +22,20 @@ Settings: `schemas.settings.PerceptionSettings` (the color dictionary, the slot 
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
+
+import numpy as np
 
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.calibration import BoardObservation, BoardRequest, CalibrationSolveReply, CalibrationSolveRequest
-from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.perception import (
+    Detection, Detections, RowFrameReply, RowFrameRequest, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState,
+)
 from schemas.settings import PerceptionSettings
 from services.perception.calibration import observe_board, solve_calibration
 from services.perception.handeye import CalibrationError
-from services.perception.pipeline import Perception
+from services.perception.overlay import draw_detections, encode_jpeg
+from services.perception.pipeline import Perception, frame_arrays
 from services.perception.segmentation import load_color_dictionary
 from services.perception.slots import ShelfTracker
 from sonrt.bus import RequestFailed, ServiceError
@@ -36,6 +44,18 @@ from sonrt.config import load_cell_config
 
 CAPTURE_TIMEOUT_S = 5.0
 CAPTURE_ATTEMPTS = 3
+
+
+@dataclass
+class RowFrame:
+    """A row's latest frame as a scan saw it; drawn and encoded when first asked for, then kept."""
+
+    frame_id: int
+    sim_time: float
+    rgb: np.ndarray
+    masks: dict[str, np.ndarray]
+    detections: list[Detection]
+    jpeg: bytes | None = None
 
 
 def setup(node) -> None:
@@ -48,6 +68,7 @@ def setup(node) -> None:
     board_observations = node.publisher(node.keys.perception_board_observations, lossless=True)
     mount = MountFollower(node, cell.camera, perception.set_camera)
     perception.set_camera(mount.camera)
+    frames: dict[int, RowFrame] = {}  # row -> its latest frame, under `lock`
 
     def capture(depth: bool) -> CameraFrame:
         """A frame from the wrist camera; a frame that does not arrive is asked for again (a driver drops one
@@ -78,9 +99,27 @@ def setup(node) -> None:
                 labels=result.segmentation.label_image().tobytes(),
             )
         )
+        rgb, _ = frame_arrays(frame)
+        seen = RowFrame(frame.frame_id, frame.sim_time, rgb, result.segmentation.masks, result.detections)
         with lock:
             tracker.update(row_scan, frame.frame_id)
+            frames.update({row: seen for row in request.rows})
             return tracker.state()
+
+    def row_frame(request: RowFrameRequest) -> RowFrameReply:
+        if not request.row < cell.shelf.rows:
+            raise ServiceError("invalid_request", f"row {request.row} outside 0..{cell.shelf.rows - 1}")
+        with lock:
+            seen = frames.get(request.row)
+        if seen is None:
+            return RowFrameReply(row=request.row, seen=False)
+        if seen.jpeg is None:  # drawn outside the lock: a scan need not wait for it (a race only draws twice)
+            seen.jpeg = encode_jpeg(draw_detections(seen.rgb, seen.masks, seen.detections, perception.colors))
+        height, width = seen.rgb.shape[:2]
+        return RowFrameReply(
+            row=request.row, seen=True, frame_id=seen.frame_id, sim_time=seen.sim_time, width=width, height=height,
+            image=seen.jpeg, detections=seen.detections,
+        )
 
     def shelf(_: ShelfQuery) -> ShelfState:
         with lock:
@@ -110,3 +149,4 @@ def setup(node) -> None:
     node.queryable(node.keys.perception_shelf, ShelfQuery, shelf)
     node.queryable(node.keys.perception_board, BoardRequest, board)
     node.queryable(node.keys.perception_calibration_solve, CalibrationSolveRequest, solve)
+    node.queryable(node.keys.perception_frame, RowFrameRequest, row_frame)

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import threading
 
+import cv2
 import numpy as np
 import pytest
 
 from schemas.arm import ArmState, ExecuteReply
 from schemas.keys import Keys
-from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.perception import Detections, RowFrameReply, RowFrameRequest, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
 from schemas.sim import LayoutReply, SimReset
 from services.motion.trajectory import Limits, joint_motion
 from sonrt.bus import RequestFailed, decode, request
@@ -93,3 +94,20 @@ def test_a_bad_scan_request_gets_an_error_and_the_service_lives_on(session):
     replies = list(session.get(KEYS.perception_scan, payload=b'{"rows": "top"}', timeout=5))
     assert len(replies) == 1 and replies[0].err is not None
     assert request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState).slots is not None
+
+
+def test_each_scanned_rows_latest_frame_is_served_drawn_as_jpeg(session):
+    """After the scans above: each row's frame is the one the shelf state says it was last seen in, with its
+    detections; a row the shelf lacks is refused with a reason."""
+    state = request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState)
+    for row in (0, 1):
+        reply = request(session, KEYS.perception_frame, RowFrameRequest(row=row), RowFrameReply, timeout_s=10)
+        assert reply.seen and reply.frame_id == state.frame_ids[row] and reply.media_type == "image/jpeg"
+        image = cv2.imdecode(np.frombuffer(reply.image, np.uint8), cv2.IMREAD_COLOR)
+        assert image.shape == (reply.height, reply.width, 3) == (480, 640, 3)
+        assert reply.detections, f"row {row}'s frame has no detections"
+    again = request(session, KEYS.perception_frame, RowFrameRequest(row=0), RowFrameReply, timeout_s=10)
+    assert again.image == request(session, KEYS.perception_frame, RowFrameRequest(row=0), RowFrameReply).image  # drawn once, kept
+    with pytest.raises(RequestFailed) as err:
+        request(session, KEYS.perception_frame, RowFrameRequest(row=2), RowFrameReply)
+    assert err.value.kind == "invalid_request" and "row 2 outside 0..1" in err.value.message
