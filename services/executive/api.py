@@ -8,26 +8,35 @@ changes the cell (POST, DELETE), the operator's or the viewer's for reading. Eve
 MAX_BODY_BYTES, 422 for a target the cell cannot reach, 404 for an unknown job, 409 while another job
 is active, 503 when the sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording`
 serves the recorder's .rrd file of a job.
+
+The operator console (console/: plain HTML, CSS and JavaScript) is served at `/` and `/console/`
+without a token, as a browser navigates; its script sends the token a person types in with every call.
+`GET /shelf/frames/{row}` is the latest camera image of a row with perception's detections drawn on it.
 """
 
 from __future__ import annotations
 
 import itertools
 import logging
+import time
+from pathlib import Path as FilePath
 from typing import Callable, Iterator
 
-from fastapi import Depends, FastAPI, Header, Query, Request
+from fastapi import Depends, FastAPI, Header, Path, Query, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.staticfiles import StaticFiles
 from sse_starlette import EventSourceResponse, ServerSentEvent
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.config import CellConfig
-from schemas.executive import ApiError, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
+from schemas.executive import ApiError, CellLayout, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
+from services.executive.cell import DependencyLost
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, NotResumable, Unavailable
+from sonrt.bus import RequestFailed
 from sonrt.credentials import ApiTokens, Role
 from sonrt.recordings import in_progress, recording_path
 
@@ -40,6 +49,7 @@ KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it o
 # far larger one to be read and refused with its reason (422), and refuses anything bigger unread (413).
 MAX_BODY_BYTES = 64 * 1024
 CHALLENGE = 'Bearer realm="sonrt"'
+CONSOLE = FilePath(__file__).with_name("console")  # the operator console's static files (package data)
 
 _ERRORS = {
     400: {"model": ApiError, "description": "the body is not valid JSON"},
@@ -122,6 +132,10 @@ def _sse(event: JobEvent) -> ServerSentEvent:
 
 def allowed_methods(app: FastAPI, scope) -> set[str]:
     return {m for route in app.routes if route.matches(scope)[0] != Match.NONE for m in (getattr(route, "methods", None) or ())}
+
+
+def _css_colour(rgba: tuple[float, float, float, float]) -> str:
+    return "#" + "".join(f"{round(255 * min(max(c, 0.0), 1.0)):02x}" for c in rgba[:3])
 
 
 def _narrow_to_the_cell(schema: dict, config: CellConfig) -> dict:
@@ -302,6 +316,55 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
     def shelf():
         """The shelf as last perceived by a job's scan (never simulation truth)."""
         return runner.shelf()
+
+    @app.get("/cell", response_model=CellLayout, dependencies=reads, responses=_responses(401))
+    def cell_layout():
+        """The shelf's rows and columns, the item classes and their colours, the default target and whether
+        the cell can calibrate: what the operator console draws its grid and target editor from."""
+        config = runner.config
+        return CellLayout(
+            rows=config.shelf.rows, slots_per_row=config.shelf.slots_per_row,
+            classes={name: _css_colour(c.rgba) for name, c in config.classes.items()},
+            default_target=list(config.default_target),
+            can_calibrate=config.calibration_board is not None and runner.keeper is not None,
+        )
+
+    @app.get(
+        "/shelf/frames/{row}",
+        dependencies=reads,
+        response_class=Response,
+        responses={
+            200: {"content": {"image/jpeg": {}}, "description": "the frame, detections drawn; X-Frame-Id and X-Sim-Time say which"},
+            401: _ERRORS[401],
+            404: {"model": ApiError, "description": "no such row, or no scan has seen it yet"},
+            503: {"model": ApiError, "description": "perception cannot be asked"},
+        },
+    )
+    def shelf_frame(row: int = Path(ge=0, description="shelf row, 0 = top")):
+        """The latest wrist-camera image a scan took of `row`, with each class's outline and every detection
+        (centre, class, confidence) drawn on it, as JPEG. No capture is taken: this never moves the arm."""
+        rows = runner.config.shelf.rows
+        if row >= rows:
+            log.info("REST: GET /shelf/frames/%d refused (404): the shelf has rows 0..%d", row, rows - 1)
+            return _error(404, f"no row {row}: the shelf has rows 0..{rows - 1}")
+        started = time.perf_counter()
+        try:
+            frame = runner.cell.row_frame(row)
+        except (DependencyLost, RequestFailed) as exc:
+            log.warning("REST: GET /shelf/frames/%d answered 503: perception: %s", row, exc)
+            return _error(503, f"perception cannot be asked for row {row}'s frame: {exc}", retry_after_s=2)
+        if not frame.seen:
+            log.info("REST: GET /shelf/frames/%d answered 404: no scan has seen that row yet", row)
+            return _error(404, f"no scan has seen row {row} yet")
+        log.debug("REST: row %d's frame %d (%d bytes) in %.1f ms", row, frame.frame_id, len(frame.image), 1e3 * (time.perf_counter() - started))
+        headers = {"X-Frame-Id": str(frame.frame_id), "X-Sim-Time": f"{frame.sim_time:.3f}", "Cache-Control": "no-store"}
+        return Response(frame.image, media_type=frame.media_type, headers=headers)
+
+    @app.get("/", include_in_schema=False)  # open: a browser's navigation sends no token; the page asks for one
+    def console():
+        return FileResponse(CONSOLE / "index.html", media_type="text/html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/console", StaticFiles(directory=CONSOLE), name="console")
 
     @app.get("/health", response_model=Health)  # open: a liveness probe needs no credential
     def health():

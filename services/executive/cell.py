@@ -10,7 +10,7 @@ from typing import Callable, Iterable, Protocol, Sequence
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
 from schemas.common import Pose, Token, Vec3
 from schemas.executive import TargetToken
-from schemas.perception import MountCheck
+from schemas.perception import MountCheck, RowFrameReply
 from schemas.sorter import Move
 
 
@@ -128,6 +128,11 @@ class Cell(Protocol):
 
     def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
         """The hand-eye calibration from the observations."""
+
+    # the operator console
+    def row_frame(self, row: int) -> RowFrameReply:
+        """The latest frame perception captured of `row`, its detections drawn on it; raises DependencyLost
+        or sonrt.bus.RequestFailed when perception cannot be asked."""
 
 
 class MountKeeper(Protocol):

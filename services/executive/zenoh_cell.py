@@ -30,7 +30,7 @@ from schemas.config import CellConfig
 from sonrt.config import load_cell_config
 from schemas.executive import UNKNOWN_OBJECT, TargetToken
 from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteReply, MotionRequest, Strategy
-from schemas.perception import ScanRequest, ShelfState
+from schemas.perception import RowFrameReply, RowFrameRequest, ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
 from services.executive.fingers import FingerWatch
 from services.executive.cell import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed
@@ -291,3 +291,11 @@ class ZenohCell:
     def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
         request = CalibrationSolveRequest(observations=list(observations))
         return self._call("perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S)
+
+    # the operator console
+    def row_frame(self, row: int) -> RowFrameReply:
+        """Perception's latest frame of `row` with its detections drawn (no capture: the console's looking
+        never moves or waits for the arm). Off the job's call pool, so it never queues behind a job's call."""
+        if "perception" in self.missing_services():  # at once, not after a timeout
+            raise DependencyLost({"perception"}, "before the request for a row's frame")
+        return self.node.request(self.keys.perception_frame, RowFrameRequest(row=row), RowFrameReply, 5.0)

@@ -12,7 +12,7 @@ from typing import Callable, Sequence
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, MethodReport, PlannedView
 from schemas.common import Pose
-from schemas.perception import MountCheck
+from schemas.perception import MountCheck, RowFrameReply
 from schemas.sorter import ANY, Move
 from services.executive.cell import DependencyLost, GraspResult, Plan, ShelfScan, StepFailed
 
@@ -101,6 +101,7 @@ class FakeCell:
     board_views_seen: int | None = None  # how many calibration views show the board (None: all)
     board_spread_mm: float = 0.06
     views_out_of_reach: set[int] = field(default_factory=set)  # 0-based calibration views motion cannot reach
+    frames: dict[int, RowFrameReply] = field(default_factory=dict)  # row -> perception's latest frame of it
 
     def _enter(self, name: str) -> None:
         self.calls.append(name)
@@ -254,6 +255,11 @@ class FakeCell:
             consistency_max_deg=0.08, board_in_base=Pose(xyz=(0.23, 0.49, 0.003), rpy=(3.14, 0.0, 0.0)),
             methods=[MethodReport(name="park", mount=Pose(xyz=(0.07, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708)), consistency_mm=0.1, consistency_deg=0.04)],
         )
+
+    def row_frame(self, row: int) -> RowFrameReply:
+        if "perception" in self.missing:
+            raise DependencyLost({"perception"}, "before the request for a row's frame")
+        return self.frames.get(row, RowFrameReply(row=row, seen=False))
 
     # helpers for tests
     def lose(self, service: str) -> None:
