@@ -6,6 +6,8 @@ cd "$(dirname "$0")/.."
 # EGL/Mesa: headless MuJoCo rendering (MUJOCO_GL=egl). With a Docker engine and no compose tool: Debian's
 # docker-compose, which the Docker tests and scripts/docker-up.sh start the stack with.
 debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+# Headless Chromium and its driver: the operator console's browser tests (tests/services/executive/test_console.py).
+debian_packages+=(chromium chromium-driver)
 if command -v docker >/dev/null && ! docker compose version >/dev/null 2>&1; then
   debian_packages+=(docker-compose)
 fi
