@@ -30,7 +30,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from sonrt.demo import demo
 
-    return demo(args.seed, args.target, args.listen)
+    return demo(args.seed, args.target, args.listen, verbose=args.verbose)
 
 
 def _cmd_secure_init(args: argparse.Namespace) -> int:
@@ -148,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="the random layout's seed (default: a new one, printed)")
     p.add_argument("--target", help="e.g. R,G,B,_,_,_ (default: the cell config's)")
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
+    p.add_argument("--verbose", action="store_true", help="every service's log and the launcher's lines here too (default: only warnings and errors; all in the log file)")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("secure", help="the bus's credentials and access control (docs/security.md)")
