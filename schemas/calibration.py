@@ -138,6 +138,10 @@ class CameraCalibration(Message):
     methods: list[MethodReport] = Field(default_factory=list)
 
 
+class CalibrationQuery(Message):
+    """Ask the executive for the camera mount in force (answered with a CalibrationChanged)."""
+
+
 class CalibrationChanged(Message):
     """A new mount is in force: `calibration`, or cell.yaml's when it is None (the calibration was removed)."""
 

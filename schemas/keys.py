@@ -8,6 +8,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 SERVICES = ("sim_arm", "perception", "sorter", "motion", "executive", "recorder")
+# A fleet runs these once per cell (the arm, its camera's perception, the executive) ...
+CELL_SERVICES = ("sim_arm", "perception", "executive")
+# ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
+SHARED_SERVICES = ("sorter", "motion", "recorder")
+
+
+ANY_CELL = "*"  # Keys(ANY_CELL): every cell's keys, for a shared service or the fleet API
+FLEET_API = "sonrt/@fleet/api/alive"  # the fleet API's liveliness token: '@fleet' matches no cell's wildcard
+FLEET_STATS_ANY = "sonrt/@fleet/*/*/stats"
+
+
+def fleet_stats(service: str, pool_index: int) -> str:
+    """A shared service's load figures (StatsQuery -> ServiceStats)."""
+    return f"sonrt/@fleet/{service}/{pool_index}/stats"
 
 
 @dataclass(frozen=True)
@@ -24,6 +38,11 @@ class Keys:
     @property
     def alive_any(self) -> str:
         return f"sonrt/{self.cell}/*/alive"
+
+    @staticmethod
+    def cell_of(key: str) -> str:
+        """The cell id in a key of the cell, `sonrt/<cell>/...`."""
+        return key.split("/", 2)[1]
 
     # sorter
     @property
@@ -148,3 +167,34 @@ class Keys:
     def calibration_changes(self) -> str:
         """A new camera mount in force (CalibrationChanged), announced by the executive."""
         return self.key("executive", "calibration")
+
+    @property
+    def calibration_in_force(self) -> str:
+        """The camera mount in force now (-> CalibrationChanged), for a service that starts after the announcement."""
+        return self.key("executive", "calibration_in_force")
+
+    @property
+    def executive_status(self) -> str:
+        """The cell's status as its executive sees it (StatusQuery -> CellStatus), for the fleet API."""
+        return self.key("executive", "status")
+
+    @property
+    def executive_sort(self) -> str:
+        """Start a sort job (SortRequest -> JobAccepted), as `POST /sort` of the cell's REST API does."""
+        return self.key("executive", "sort")
+
+    @property
+    def executive_jobs(self) -> str:
+        """The cell's jobs, newest first (JobsQuery -> JobList)."""
+        return self.key("executive", "jobs")
+
+    @property
+    def executive_cancel(self) -> str:
+        """Cancel a job of the cell (JobRef -> JobRecord)."""
+        return self.key("executive", "cancel")
+
+    # recorder
+    @property
+    def recorder_recording(self) -> str:
+        """A job's recording, in chunks (RecordingRequest -> RecordingChunk): no folder shared across hosts."""
+        return self.key("recorder", "recording")

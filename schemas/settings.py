@@ -216,6 +216,27 @@ class LauncherSettings(BaseSettings):
     restart_backoff_s: float = Field(0.5, ge=0, description="wait before a restart, doubled for each recent one (at most 8 s) [s]")
 
 
+class FleetSettings(BaseSettings):
+    """Which cells a shared service serves (the sorter, motion, the recorder) and where the fleet API listens."""
+
+    model_config = _settings("SONRT_FLEET_")
+
+    config: Path | None = Field(None, description="the fleet file (YAML: cells, each with its cell config); default: this process's one cell")
+    pool_size: int = Field(1, ge=1, le=64, description="instances of this shared service: each serves every pool_size-th cell of the fleet file")
+    pool_index: int = Field(0, ge=0, le=63, description="which of them this one is (0-based)")
+    api_host: str = Field("127.0.0.1", description="the fleet API's address")
+    api_port: int = Field(8070, ge=0, le=65535, description="the fleet API's port")
+    home: Path = Field(SONRT_HOME / "fleet", description="`sonrt up --cells`: each cell's job history and calibration under <home>/<cell>/")
+
+    @field_validator("pool_index")
+    @classmethod
+    def _in_pool(cls, value, info):
+        size = info.data.get("pool_size", 1)
+        if value >= size:
+            raise ValueError(f"pool_index {value} is not below pool_size {size}")
+        return value
+
+
 class DeploySettings(BaseSettings):
     """What docker-compose.yml reads from the host's environment (compose substitutes them; no Python
     service reads them), listed here so that they are documented and not reported as misspelt."""
@@ -228,7 +249,7 @@ class DeploySettings(BaseSettings):
 
 SETTINGS: tuple[type[BaseSettings], ...] = (
     BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings,
-    ClientSettings, ApiTokenSettings, LauncherSettings, DeploySettings,
+    ClientSettings, ApiTokenSettings, LauncherSettings, FleetSettings, DeploySettings,
 )
 def variables() -> dict[str, tuple[type[BaseSettings], str]]:
     """Every variable a settings class reads: name -> (class, field)."""

@@ -14,14 +14,14 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Collection, TypeVar
 
 import msgpack
 import pydantic
 import zenoh
 
 from schemas.common import ErrorReply
-from schemas.keys import Keys
+from schemas.keys import ANY_CELL, Keys
 from schemas.settings import BusSettings
 from sonrt.config import cell_keys
 
@@ -171,6 +171,8 @@ class ServiceNode:
     def __init__(self, name: str, session: zenoh.Session | None = None, cell: str | None = None):
         self.name = name
         self.keys = cell_keys(cell)
+        self.cells: tuple[str, ...] = (self.keys.cell,)  # whose liveliness token it declares (a shared service: several)
+        self.queueing = QueueStats()  # how long fleet requests waited for a worker
         self.log = logging.getLogger(f"sonrt.{name}")
         self.session = session or open_session()
         self._declared: list[Any] = []
@@ -191,12 +193,61 @@ class ServiceNode:
             if self._closed.is_set():
                 query.drop()
                 return
-            worker.submit(self._answer, query, request_model, handler)
+            worker.submit(self._answer, query, request_model, handler, None, key)
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
-    def _answer(self, query: zenoh.Query, request_model: type[M], handler: Callable[[M], pydantic.BaseModel]) -> None:
+    def fleet_queryable(
+        self,
+        name: Callable[[Keys], str],
+        request_model: type[M],
+        handlers: dict[str, Callable[[M], pydantic.BaseModel | None]],
+        fleet: Collection[str],
+        workers: int = 1,
+    ) -> None:
+        """Serve the key `name(keys)` of every cell in `handlers` (a shared service), in one declaration with
+        the cell a wildcard. Each cell's requests run on workers of its own, so one cell's long request (a
+        trajectory of seconds) never holds up another cell's. A cell of the `fleet` that another pool
+        member serves is left to it (no reply from here: each cell has one server); a cell outside the
+        fleet gets an `unknown_cell` error reply."""
+        pools = {
+            cell: ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{cell}:{name(Keys(cell)).rsplit('/', 1)[-1]}")
+            for cell in handlers
+        }
+        self._workers.extend(pools.values())
+        listed = ", ".join(list(fleet)[:20])
+        fleet = frozenset(fleet)
+
+        def on_query(query: zenoh.Query) -> None:
+            if self._closed.is_set():
+                query.drop()
+                return
+            cell = Keys.cell_of(str(query.key_expr))
+            if cell in pools:
+                arrived = time.monotonic()
+                pools[cell].submit(self._answer, query, request_model, handlers[cell], arrived)
+            elif cell in fleet:
+                query.drop()
+            else:
+                self.log.warning("%s: refused a request for cell %r, which this fleet does not have", query.key_expr, cell)
+                self._reply_error(query, "unknown_cell", f"no cell {cell!r} in this fleet (cells: {listed})")
+                query.drop()
+
+        self._declared.append(self.session.declare_queryable(name(Keys(ANY_CELL)), on_query))
+
+    def _answer(
+        self,
+        query: zenoh.Query,
+        request_model: type[M],
+        handler: Callable[[M], pydantic.BaseModel],
+        arrived: float | None = None,
+        served: str | None = None,
+    ) -> None:
+        """`served`: the key this queryable declared; a reply carries it, so that one who asked a
+        wildcard (every cell's status) learns which cell answered."""
         key = str(query.key_expr)
+        if arrived is not None:
+            self.queueing.add(key.split("/", 2)[2], time.monotonic() - arrived)
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             try:
@@ -207,7 +258,7 @@ class ServiceNode:
             if reply is None:  # the handler chose not to answer (a sim's lost frame): the asker sees no reply
                 return
             data, encoding = encode(reply)
-            query.reply(query.key_expr, data, encoding=encoding)
+            query.reply(served if served is not None else query.key_expr, data, encoding=encoding)
         except ServiceError as exc:
             self.log.warning("%s: %s error: %s", key, exc.kind, exc.message)
             self._reply_error(query, exc.kind, exc.message)
@@ -275,7 +326,8 @@ class ServiceNode:
                 self.log.exception("ordered work failed")
 
     def declare_alive(self) -> None:
-        self._declared.append(self.session.liveliness().declare_token(self.keys.alive(self.name)))
+        for cell in self.cells:
+            self._declared.append(self.session.liveliness().declare_token(Keys(cell).alive(self.name)))
 
     # calling
     def request(self, key: str, message: pydantic.BaseModel | None, reply_model: type[M], timeout_s: float = 5.0) -> M:
@@ -297,6 +349,26 @@ class ServiceNode:
             self._inbox.put(None)
             self._inbox_thread.join()
         self.session.close()
+
+
+class QueueStats:
+    """Per request key (without its cell): how many came and how long each waited for its worker."""
+
+    def __init__(self, kept: int = 10_000):
+        self._lock = threading.Lock()
+        self._waits: dict[str, list[float]] = {}
+        self._kept = kept
+
+    def add(self, name: str, waited_s: float) -> None:
+        with self._lock:
+            waits = self._waits.setdefault(name, [])
+            waits.append(waited_s)
+            if len(waits) > self._kept:
+                del waits[: len(waits) - self._kept]
+
+    def snapshot(self) -> dict[str, list[float]]:
+        with self._lock:
+            return {name: list(waits) for name, waits in self._waits.items()}
 
 
 def request(
