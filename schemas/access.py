@@ -38,7 +38,7 @@ RIGHTS: dict[str, Rights] = {
         publishes=("perception_detections", "perception_masks", "perception_board_observations"),
         subscribes=("calibration_changes",),
         serves=("perception_scan", "perception_shelf", "perception_board", "perception_calibration_solve", "perception_frame"),
-        asks=("camera_capture",),
+        asks=("camera_capture", "calibration_in_force"),
     ),
     "sorter": Rights(serves=("sorter_plan",)),
     "motion": Rights(
@@ -46,7 +46,7 @@ RIGHTS: dict[str, Rights] = {
         subscribes=("arm_state", "calibration_changes"),
         serves=("motion_plan", "motion_execute", "motion_stop", "motion_calibration_views"),
         # only motion may move the arm
-        asks=("arm_execute", "arm_stop", "gripper_move", "gripper_grasp"),
+        asks=("arm_execute", "arm_stop", "gripper_move", "gripper_grasp", "calibration_in_force"),
     ),
     "executive": Rights(
         publishes=("executive_events", "calibration_changes"),
@@ -56,14 +56,18 @@ RIGHTS: dict[str, Rights] = {
             "sorter_plan", "perception_scan", "perception_board", "perception_calibration_solve",
             "motion_execute", "motion_stop", "motion_calibration_views", "gripper_move",
             "perception_frame",  # the operator console's camera images
+            "recorder_recording",  # GET /jobs/{id}/recording
         ),
+        # what the fleet API asks; the mount in force, for the services that follow it
+        serves=("executive_status", "executive_sort", "executive_jobs", "executive_cancel", "calibration_in_force"),
     ),
     "recorder": Rights(
         subscribes=(
             "arm_state", "camera_frames", "perception_detections", "perception_masks", "perception_board_observations",
             "motion_trajectories", "executive_events", "calibration_changes",
         ),
-        asks=("perception_shelf",),
+        asks=("perception_shelf", "calibration_in_force"),
+        serves=("recorder_recording",),
     ),
 }
 assert set(RIGHTS) == set(SERVICES), "every service has its rights"

@@ -2,7 +2,9 @@
 
 The calibration file is `$SONRT_CALIBRATION`, else `~/.sonrt/calibration-<cell>.json`. Only the
 executive writes it (after a calibration job) and then announces it on `Keys.calibration_changes`;
-perception, motion and the recorder read it at start and apply every announcement without a restart.
+perception, motion and the recorder read it at start (and ask the executive for the mount in force on
+`Keys.calibration_in_force`: a service on another host has no copy of the file) and apply every
+announcement without a restart.
 A file that is corrupt, for another cell, names a frame the robot does not have or holds values that
 are not finite is refused with a log line saying why, and cell.yaml's mount is used instead.
 """
@@ -18,13 +20,16 @@ from typing import Callable
 
 import pydantic
 
-from schemas.calibration import CalibrationChanged, CameraCalibration
+from schemas.calibration import CalibrationChanged, CalibrationQuery, CameraCalibration
 from schemas.config import CameraConfig
+from schemas.keys import Keys
 from schemas.settings import SONRT_HOME, CellSettings
+from sonrt.bus import RequestFailed
 from sonrt.config import cell_id
 from sonrt.robot_model import robot_frames
 
 log = logging.getLogger("sonrt.calibration")
+IN_FORCE_TIMEOUT_S = 3.0
 
 def calibration_path(cell: str | None = None) -> Path:
     """SONRT_CALIBRATION, else the cell's file in the sonrt home."""
@@ -87,13 +92,17 @@ class MountFollower:
         camera: CameraConfig,
         on_change: Callable[[CameraConfig], None] | None = None,
         path: Path | None = None,
+        keys: Keys | None = None,
     ):
+        """`keys`: the cell followed (a shared service follows several), else the node's own."""
+        keys = keys or node.keys
         self._nominal = camera
         self._on_change = on_change
         self._lock = threading.Lock()
-        self.path = path or calibration_path(node.keys.cell)
-        self._cell = node.keys.cell
+        self.path = path or calibration_path(keys.cell)
+        self._cell = keys.cell
         self._log = node.log
+        self._announced = False  # an announcement since start supersedes what the executive answered before it
         try:
             self.calibration = read_calibration(self.path, self._cell)
         except CalibrationRefused as exc:
@@ -102,9 +111,30 @@ class MountFollower:
         if self.calibration is not None:
             self._log.info("camera mount from %s (%s, %d views)", self.path, self.calibration.method, self.calibration.views_used)
         self.camera = mounted_camera(camera, self.calibration)
-        node.subscribe(node.keys.calibration_changes, CalibrationChanged, self._on_announcement)
+        node.subscribe(keys.calibration_changes, CalibrationChanged, self._on_announcement)
+        # The executive keeps the file; a service on another host has no copy of it (or an old one): ask
+        # the executive for the mount in force, off the start-up path (it may not be up yet, and it
+        # announces its mount when it starts).
+        threading.Thread(target=self._ask, args=(node, keys), name=f"{node.name}:mount:{keys.cell}", daemon=True).start()
 
-    def _on_announcement(self, change: CalibrationChanged) -> None:
+    def _ask(self, node, keys: Keys) -> None:
+        try:
+            change = node.request(keys.calibration_in_force, CalibrationQuery(), CalibrationChanged, IN_FORCE_TIMEOUT_S)
+        except RequestFailed as exc:
+            self._log.info("%s: no answer from the executive on the mount in force (%s): it announces it when it starts", keys.cell, exc.kind)
+            return
+        except Exception as exc:  # the node closed meanwhile
+            self._log.debug("mount query ended: %s", exc)
+            return
+        self._on_announcement(change, asked=True)
+
+    def _on_announcement(self, change: CalibrationChanged, asked: bool = False) -> None:
+        with self._lock:
+            if asked and self._announced:
+                return
+            self._announced = self._announced or not asked
+            if asked and change.calibration == self.calibration:
+                return  # the file said the same
         if change.calibration is not None:
             try:
                 check_calibration(change.calibration, self._cell)

@@ -18,6 +18,12 @@ def recordings_dir() -> Path:
     return CellSettings().recordings_dir
 
 
+def cell_recordings(cell: str, directory: Path | None = None) -> Path:
+    """Where the recorder keeps one cell's recordings: `<recordings dir>/<cell>/` (a recorder shared by a
+    fleet keeps each cell's apart, and serves a cell only its own)."""
+    return (directory if directory is not None else recordings_dir()) / cell
+
+
 def in_progress(path: Path) -> Path:
     """Where a recording is written until it is closed: renamed to `path` then, so that a file at `path`
     is always a whole recording (a reader never sees one half written)."""

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Sequence
 
 from schemas.access import OPERATOR, RIGHTS, keys_of
-from schemas.keys import SERVICES, Keys
+from schemas.keys import ANY_CELL, SERVICES, SHARED_SERVICES, Keys, fleet_stats
 from schemas.settings import SONRT_HOME
 
 USERS = (*SERVICES, OPERATOR)
@@ -64,8 +64,13 @@ def access_control(keys: Keys) -> dict:
 
     for name, rights in RIGHTS.items():
         ids: list[str] = []
-        published, subscribed = keys_of(keys, rights.publishes), keys_of(keys, rights.subscribes)
-        served, asked = keys_of(keys, rights.serves), keys_of(keys, rights.asks)
+        # A shared service serves every cell (one declaration with the cell a wildcard): its rights span
+        # the cells; the others' stay within the cell.
+        scope = Keys(ANY_CELL) if name in SHARED_SERVICES else keys
+        published, subscribed = keys_of(scope, rights.publishes), keys_of(scope, rights.subscribes)
+        served, asked = keys_of(scope, rights.serves), keys_of(scope, rights.asks)
+        if name in SHARED_SERVICES:
+            served.append(fleet_stats(name, ANY_CELL))
         allow(ids, f"{name} publishes", "ingress", ["put", "delete"], published)
         allow(ids, f"{name} learns its subscribers", "egress", ["declare_subscriber"], published)
         allow(ids, f"{name} subscribes", "ingress", ["declare_subscriber"], subscribed)
@@ -74,14 +79,14 @@ def access_control(keys: Keys) -> dict:
         allow(ids, f"{name} is asked", "egress", ["query"], served)
         allow(ids, f"{name} asks", "ingress", ["query"], asked)
         allow(ids, f"{name} is answered", "egress", ["reply", "declare_queryable"], asked)
-        allow(ids, f"{name} is alive", "ingress", ["liveliness_token"], [keys.alive(name)])
+        allow(ids, f"{name} is alive", "ingress", ["liveliness_token"], [scope.alive(name)])
         allow(ids, f"{name} watches", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], [keys.alive_any])
         allow(ids, f"{name} sees who is alive", "egress", ["liveliness_token", "reply"], [keys.alive_any])
         subjects.append({"id": name, "usernames": [name]})
         policies.append({"rules": ids, "subjects": [name]})
     operator_rules: list[str] = []
     for flow in ("ingress", "egress"):
-        allow(operator_rules, f"operator {flow}", flow, ALL_MESSAGES, [f"sonrt/{keys.cell}/**"])
+        allow(operator_rules, f"operator {flow}", flow, ALL_MESSAGES, [f"sonrt/{keys.cell}/**", "sonrt/@fleet/**"])
     subjects.append({"id": OPERATOR, "usernames": [OPERATOR]})
     policies.append({"rules": operator_rules, "subjects": [OPERATOR]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -58,6 +58,15 @@ class CalibrationKeeper:
             problem=problem,
         )
 
+    def in_force(self, reason: str = "the mount in force") -> CalibrationChanged:
+        """The mount in force, as an announcement (None: cell.yaml's)."""
+        with self._lock:
+            return CalibrationChanged(calibration=self._calibration, reason=reason)
+
+    def announce(self, reason: str) -> None:
+        """Announce the mount in force (on start: services that came up before the executive learn it)."""
+        self._publish(self.in_force(reason))
+
     def apply(self, calibration: CameraCalibration, reason: str) -> None:
         """Store it (atomically) and announce it; from then on it is the mount in force."""
         check_calibration(calibration, self.cell_id)

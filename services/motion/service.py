@@ -24,8 +24,9 @@ from services.motion.calibration_views import ViewPlanningError, rotation_spans_
 from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
+from schemas.keys import Keys
 from sonrt.calibration import MountFollower
-from sonrt.config import load_cell_config
+from sonrt.fleet import load_fleet, serve_stats, served_configs
 from sonrt.transforms import as_pose, pose
 
 log = logging.getLogger("sonrt.motion")
@@ -38,12 +39,12 @@ EXECUTE_TIMEOUT_MARGIN_S = 20.0
 
 
 class ZenohArm:
-    """The arm's interface (schemas/arm.py) as requests to the arm service."""
+    """The arm's interface (schemas/arm.py) as requests to the arm service of the cell of `keys`."""
 
-    def __init__(self, node):
+    def __init__(self, node, keys: Keys):
         self.node = node
-        self.keys = node.keys
-        self.trajectories = node.publisher(node.keys.motion_trajectories, lossless=True)
+        self.keys = keys
+        self.trajectories = node.publisher(keys.motion_trajectories, lossless=True)
 
     def _request(self, key: str, message, reply_model, timeout_s: float):
         try:
@@ -159,12 +160,23 @@ class MotionService:
 
 
 def setup(node) -> Callable[[], None] | None:
-    planner = Planner(load_cell_config(), settings=MotionSettings())
-    mount = MountFollower(node, planner.cell.camera)
-    service = MotionService(planner, ZenohArm(node), mount)
-    node.subscribe(node.keys.arm_state, ArmState, service.on_arm_state)
-    node.queryable(node.keys.motion_plan, MotionRequest, service.plan)
-    node.queryable(node.keys.motion_execute, MotionRequest, service.execute)
-    node.queryable(node.keys.motion_stop, StopRequest, service.stop)
-    node.queryable(node.keys.motion_calibration_views, CalibrationViewsRequest, service.calibration_views)
+    """One MotionService per cell this process serves (each with that cell's config, arm and mount);
+    planning is stateless given them, so motion is shared across a fleet or pooled (SONRT_FLEET_*)."""
+    fleet, settings = load_fleet(), MotionSettings()
+    services: dict[str, MotionService] = {}
+    for cell, config in served_configs(fleet).items():
+        keys = Keys(cell)
+        planner = Planner(config, settings=settings)
+        service = MotionService(planner, ZenohArm(node, keys), MountFollower(node, planner.cell.camera, keys=keys))
+        node.subscribe(keys.arm_state, ArmState, service.on_arm_state)
+        services[cell] = service
+    for name, model, method in (
+        (lambda keys: keys.motion_plan, MotionRequest, "plan"),
+        (lambda keys: keys.motion_execute, MotionRequest, "execute"),
+        (lambda keys: keys.motion_stop, StopRequest, "stop"),
+        (lambda keys: keys.motion_calibration_views, CalibrationViewsRequest, "calibration_views"),
+    ):
+        node.fleet_queryable(name, model, {cell: getattr(service, method) for cell, service in services.items()}, fleet.ids)
+    node.cells = tuple(services)
+    serve_stats(node)
     return None

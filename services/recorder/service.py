@@ -2,8 +2,12 @@
 service depends on it or on rerun.
 
 Subscribes to the executive's job events, arm state, camera frames, perception's detections, masks and
-calibration board observations, and motion's trajectories (camera poses with the calibration in force); writes `$SONRT_RECORDINGS_DIR/<job_id>.rrd` per job and, with
+calibration board observations, and motion's trajectories (camera poses with the calibration in force); writes `$SONRT_RECORDINGS_DIR/<cell>/<job_id>.rrd` per job and, with
 `SONRT_RERUN_CONNECT=<viewer url>` (e.g. rerun+http://localhost:9876/proxy), streams to a viewer too.
+
+It serves each closed recording on `Keys.recorder_recording` in chunks, so the executive's REST API (on
+another host, perhaps) hands it out without a shared folder. Shared across a fleet: one recorder (or each
+member of a pool) records every cell of its share of the fleet file, each with its own cell config.
 """
 
 from __future__ import annotations
@@ -16,34 +20,50 @@ from schemas.arm import ArmState, CameraFrame, JointTrajectory
 from schemas.calibration import BoardObservation
 from schemas.executive import JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.config import CellConfig
+from schemas.fleet import RecordingChunk, RecordingRequest
+from schemas.keys import Keys
 from schemas.settings import RecorderSettings
-from sonrt.recordings import recordings_dir
 from services.recorder.recorder import CellRecorder
-from sonrt.bus import RequestFailed
+from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
-from sonrt.config import load_cell_config
+from sonrt.fleet import load_fleet, serve_stats, served_configs
+from sonrt.recordings import cell_recordings, in_progress, recording_path
 
 SHELF_QUERY_TIMEOUT_S = 2.0
 SCANNING_PHASES = frozenset({"scanning", "verifying_place"})  # the executive's phases that capture frames
 EXPIRE_PERIOD_S = 0.5  # how often an ended job's lingering recording is checked for closing
 
 
-def setup(node) -> Callable[[], None]:
-    cell = load_cell_config()
-    recorder = CellRecorder(cell, recordings_dir(), RecorderSettings())
-    mount = MountFollower(node, cell.camera, recorder.set_camera)  # camera poses with the mount in force
+def read_chunk(directory, request: RecordingRequest) -> RecordingChunk:
+    """Bytes of a closed recording in `directory`; `not_found` or `in_progress` otherwise."""
+    path = recording_path(request.job_id, directory)
+    if not path.is_file():
+        if in_progress(path).is_file():
+            raise ServiceError("in_progress", f"job {request.job_id}'s recording is still being written (it closes a linger time after the job's last event)")
+        raise ServiceError("not_found", f"no recording of job {request.job_id}")
+    with open(path, "rb") as file:
+        total = file.seek(0, 2)
+        file.seek(min(request.offset, total))
+        data = file.read(request.max_bytes)
+    return RecordingChunk(job_id=request.job_id, offset=min(request.offset, total), total_bytes=total, data=data)
+
+
+def record_cell(node, keys: Keys, cell: CellConfig, settings: RecorderSettings) -> tuple[CellRecorder, ThreadPoolExecutor]:
+    """Subscribe one cell's messages into its own CellRecorder; and the thread that asks its shelf."""
+    recorder = CellRecorder(cell, cell_recordings(keys.cell), settings)
+    mount = MountFollower(node, cell.camera, recorder.set_camera, keys=keys)  # camera poses with the mount in force
     recorder.set_camera(mount.camera)
-    keys = node.keys
     # The perceived shelf is a query, not a stream: ask when a phase that scans has ended (the scan
     # reply, and so perception's update, came before that event), off the recording thread.
-    shelf_queries = ThreadPoolExecutor(max_workers=1, thread_name_prefix="recorder:shelf")
+    shelf_queries = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"recorder:shelf:{keys.cell}")
     last_shelf: dict[str, ShelfState] = {}  # per job: log a shelf state only when it changed
 
     def query_shelf(job_id: str) -> None:
         try:
             shelf = node.request(keys.perception_shelf, ShelfQuery(), ShelfState, SHELF_QUERY_TIMEOUT_S)
         except RequestFailed as exc:
-            node.log.warning("no shelf state from perception: %s", exc)
+            node.log.warning("%s: no shelf state from perception: %s", keys.cell, exc)
             return
         if last_shelf.get(job_id) != shelf:
             last_shelf.clear()
@@ -67,19 +87,35 @@ def setup(node) -> Callable[[], None]:
         (keys.motion_trajectories, JointTrajectory, recorder.on_trajectory),
     ):
         node.subscribe(key, model, handler, ordered=True)
+    return recorder, shelf_queries
 
+
+def setup(node) -> Callable[[], None]:
+    fleet, settings = load_fleet(), RecorderSettings()
+    cells = {cell: record_cell(node, Keys(cell), config, settings) for cell, config in served_configs(fleet).items()}
+    recorders = {cell: recorder for cell, (recorder, _) in cells.items()}
+    node.fleet_queryable(
+        lambda keys: keys.recorder_recording, RecordingRequest,
+        {cell: (lambda request, directory=recorder.directory: read_chunk(directory, request)) for cell, recorder in recorders.items()},
+        fleet.ids,
+    )
+    node.cells = tuple(recorders)
+    serve_stats(node)
     stop = threading.Event()
 
     def close_lingering_recordings() -> None:
         while not stop.wait(EXPIRE_PERIOD_S):
-            recorder.expire()
+            for recorder in recorders.values():
+                recorder.expire()
 
     threading.Thread(target=close_lingering_recordings, name="recorder:expire", daemon=True).start()
-    node.log.info("recording jobs to %s", recorder.directory.resolve())
+    for cell, recorder in recorders.items():
+        node.log.info("recording cell %s's jobs to %s", cell, recorder.directory.resolve())
 
     def cleanup() -> None:
         stop.set()
-        shelf_queries.shutdown(wait=True, cancel_futures=True)
-        node.post(recorder.close)  # after what is queued; the node drains its ordered thread as it closes
+        for recorder, shelf_queries in cells.values():
+            shelf_queries.shutdown(wait=True, cancel_futures=True)
+            node.post(recorder.close)  # after what is queued; the node drains its ordered thread as it closes
 
     return cleanup

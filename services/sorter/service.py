@@ -1,4 +1,8 @@
-"""The sorter on the bus: minimal move plans on `sonrt/<cell>/sorter/plan` (a queryable, JSON)."""
+"""The sorter on the bus: minimal move plans on `sonrt/<cell>/sorter/plan` (a queryable, JSON).
+
+Stateless, so shared: one sorter (or each member of a pool, `SONRT_FLEET_POOL_*`) serves every cell of
+the fleet file its share gives it, each with the slot positions of that cell's own shelf.
+"""
 
 from __future__ import annotations
 
@@ -6,15 +10,23 @@ from schemas.sorter import PlanReply, PlanRequest
 from services.sorter.geometry import default_slot_positions
 from services.sorter.planner import plan
 from sonrt.bus import ServiceError
+from sonrt.fleet import load_fleet, serve_stats, served_configs
 
 
-def setup(node) -> None:
-    slot_positions = default_slot_positions()  # the cell config's shelf, read once at start
-
+def planner_for(slot_positions):
     def answer(request: PlanRequest) -> PlanReply:
         try:
             return plan(request, slot_positions)
         except ValueError as exc:  # e.g. a shelf of another size sent without slot_positions
             raise ServiceError("invalid_request", str(exc)) from exc
 
-    node.queryable(node.keys.sorter_plan, PlanRequest, answer)
+    return answer
+
+
+def setup(node) -> None:
+    fleet = load_fleet()
+    configs = served_configs(fleet)  # each cell's shelf, read once at start
+    handlers = {cell: planner_for(default_slot_positions(config)) for cell, config in configs.items()}
+    node.fleet_queryable(lambda keys: keys.sorter_plan, PlanRequest, handlers, fleet.ids)
+    node.cells = tuple(configs)
+    serve_stats(node)

@@ -10,6 +10,7 @@ import threading
 
 import numpy as np
 import pytest
+import zenoh
 
 from schemas.access import OPERATOR, RIGHTS
 from schemas.arm import ArmState, ExecuteReply, JointTrajectory
@@ -42,11 +43,12 @@ def test_init_writes_owner_only_files_a_user_each_and_keeps_what_exists(tmp_path
 
 
 def _allowed(acl: dict, user: str, flow: str, message: str, key: str) -> bool:
-    """Whether `acl` lets `user` do `message` on exactly `key` in `flow` (the rules are plain keys)."""
+    """Whether `acl` lets `user` do `message` on `key` in `flow` (a rule's key expression includes it, by
+    Zenoh's own matching: a shared service's rules name every cell)."""
     ids = {r for p in acl["policies"] if user in p["subjects"] for r in p["rules"]}
     return any(
         rule["id"] in ids and flow in rule["flows"] and message in rule["messages"]
-        and (key in rule["key_exprs"] or any(k.endswith("/**") and key.startswith(k[:-2]) for k in rule["key_exprs"]))
+        and any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(key)) for k in rule["key_exprs"])
         for rule in acl["rules"]
     )
 
@@ -65,6 +67,12 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
     for name, rights in RIGHTS.items():
         assert _allowed(acl, name, "ingress", "liveliness_token", keys.alive(name))
         assert not any(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(other)) for other in SERVICES if other != name)
+    # a shared service serves every cell; a cell's own services only their cell
+    other = Keys("othercell")
+    assert _allowed(acl, "sorter", "ingress", "declare_queryable", Keys("*").sorter_plan)
+    assert _allowed(acl, "motion", "ingress", "query", other.arm_execute)
+    assert not _allowed(acl, "executive", "ingress", "query", other.motion_execute)
+    assert not _allowed(acl, "sim_arm", "ingress", "put", other.arm_state)
 
 
 def test_over_tls_a_client_checks_the_routers_certificate_against_the_cells_ca(tmp_path):

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
-from schemas.keys import Keys
+from schemas.fleet import FleetCell, FleetConfig, ServiceStats, StatsQuery
+from schemas.keys import Keys, fleet_stats
 from schemas.sorter import PlanReply, PlanRequest
-from sonrt.bus import RequestFailed, request
+from sonrt.bus import RequestFailed, encode, request, wait_for_services
+from sonrt.fleet import write_fleet
 from tests.conftest import running_cell
 
 pytestmark = pytest.mark.e2e
@@ -58,3 +65,61 @@ def test_wrong_shelf_size_without_positions_is_invalid(sorter_session):
     with pytest.raises(RequestFailed) as info:
         request(sorter_session, KEY, PlanRequest(current=["R", None], target=[None, "R"]), PlanReply)
     assert info.value.kind == "invalid_request" and "slot_positions" in info.value.message
+
+
+THREE_ROWS = Path(__file__).resolve().parents[2] / "data" / "three_rows.yaml"
+SIX = PlanRequest(current=["G", "B", None, "R", None, None], target=["R", "G", "B", None, None, None])
+NINE = PlanRequest(current=["G", "B", None, "R", None, None, None, None, None], target=["R", "G", "B", None, None, None, None, None, None])
+
+
+def answers(session, key: str, message) -> list:
+    """Every reply to one query (ok or error), to see how many servers answered."""
+    payload, encoding = encode(message)
+    return list(session.get(key, payload=payload, encoding=encoding, timeout=5.0))
+
+
+@pytest.fixture(scope="module")
+def sorter_pool(tmp_path_factory):
+    """A fleet of two cells, `sixslots` (the packaged shelf) and `nineslots` (three rows), served by a pool of
+    two sorters: `sonrt up sorter` is member 0 (the first cell), a second `sonrt run sorter` member 1."""
+    from sonrt.harness import started_cell
+
+    folder = tmp_path_factory.mktemp("pool")
+    fleet = write_fleet(FleetConfig(cells=[FleetCell(id="sixslots"), FleetCell(id="nineslots", cell_config=THREE_ROWS)]), folder / "fleet.yaml")
+    env = {"SONRT_FLEET_CONFIG": str(fleet), "SONRT_FLEET_POOL_SIZE": "2", "SONRT_FLEET_POOL_INDEX": "0"}
+    with started_cell(folder, ["sorter"], cell="sixslots", env=env) as cell:
+        member = subprocess.Popen(
+            [sys.executable, "-m", "sonrt.cli", "run", "sorter"],
+            env={**cell.env, "SONRT_ZENOH_CONNECT": cell.endpoint, "SONRT_FLEET_POOL_INDEX": "1"},
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        session = cell.session()
+        try:
+            assert not wait_for_services(session, Keys("nineslots"), {"sorter"}, timeout_s=60), "pool member 1 did not come up"
+            yield session
+        finally:
+            session.close()
+            member.send_signal(signal.SIGTERM)
+            member.wait(15)
+
+
+def test_a_shared_sorter_pool_answers_each_cell_once_with_its_own_shelf(sorter_pool):
+    six, nine = Keys("sixslots").sorter_plan, Keys("nineslots").sorter_plan
+    (reply,) = answers(sorter_pool, six, SIX)  # one server per cell, not one per pool member
+    assert PlanReply.model_validate_json(reply.ok.payload.to_bytes()).num_moves == 3
+    (reply,) = answers(sorter_pool, nine, NINE)
+    assert PlanReply.model_validate_json(reply.ok.payload.to_bytes()).num_moves == 3
+    with pytest.raises(RequestFailed) as wrong:  # the nine-slot shelf is not sixslots' shelf
+        request(sorter_pool, six, NINE, PlanReply)
+    assert wrong.value.kind == "invalid_request" and "9 slots" in wrong.value.message
+    with pytest.raises(RequestFailed) as unknown:
+        request(sorter_pool, Keys("nocell").sorter_plan, SIX, PlanReply)
+    assert unknown.value.kind == "unknown_cell" and "sixslots, nineslots" in unknown.value.message
+
+
+def test_each_pool_member_reports_its_share_and_its_queue(sorter_pool):
+    first = request(sorter_pool, fleet_stats("sorter", 0), StatsQuery(), ServiceStats)
+    second = request(sorter_pool, fleet_stats("sorter", 1), StatsQuery(), ServiceStats)
+    assert (first.cells, second.cells) == (["sixslots"], ["nineslots"])
+    assert first.pool_size == second.pool_size == 2
+    assert first.queues["sorter/plan"].requests >= 2 and second.queues["sorter/plan"].requests >= 1
