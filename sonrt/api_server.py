@@ -1,4 +1,4 @@
-"""uvicorn in a background thread, stoppable: the executive's service and the tests run the API this way."""
+"""uvicorn in a background thread, stoppable: the executive, the fleet API and the tests run their REST APIs this way."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ changes the cell (POST, DELETE), the operator's or the viewer's for reading. Eve
 `WWW-Authenticate`), 403 for a viewer asking to change something, 413 for a body over
 MAX_BODY_BYTES, 422 for a target the cell cannot reach, 404 for an unknown job, 409 while another job
 is active, 503 when the sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording`
-serves the recorder's .rrd file of a job.
+serves a job's .rrd recording, which the recorder hands over the bus.
 
 The operator console (console/: plain HTML, CSS and JavaScript) is served at `/` and `/console/`
 without a token, as a browser navigates; its script sends the token a person types in with every call.
@@ -20,16 +20,12 @@ import itertools
 import logging
 import time
 from pathlib import Path as FilePath
-from typing import Callable, Iterator
+from typing import Callable, Iterator, Protocol
 
-from fastapi import Depends, FastAPI, Header, Path, Query, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi import FastAPI, Header, Path, Query
+from fastapi.responses import FileResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from sse_starlette import EventSourceResponse, ServerSentEvent
-from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.config import CellConfig
@@ -37,101 +33,30 @@ from schemas.executive import ApiError, CellLayout, Health, JobAccepted, JobEven
 from services.executive.cell import DependencyLost
 from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, NotResumable, Unavailable
 from sonrt.bus import RequestFailed
-from sonrt.credentials import ApiTokens, Role
-from sonrt.recordings import in_progress, recording_path
+from services.executive.bus_api import RecordingMissing
+from sonrt import rest
+from sonrt.credentials import ApiTokens
 
 log = logging.getLogger("sonrt.executive.api")
+
+
+class RecordingSource(Protocol):
+    def open(self, job_id: str) -> tuple[int, Iterator[bytes]]:
+        """(size, bytes in chunks) of a job's recording; raises RecordingMissing."""
+
 
 # What the runner raises, as the status it answers with.
 _STATUS = {InvalidTarget: 422, Busy: 409, Unavailable: 503}
 KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it open
-# The largest body a request needs is a target of MAX_SLOTS tokens (under 3 KB); this leaves room for a
-# far larger one to be read and refused with its reason (422), and refuses anything bigger unread (413).
-MAX_BODY_BYTES = 64 * 1024
-CHALLENGE = 'Bearer realm="sonrt"'
+MAX_BODY_BYTES = rest.MAX_BODY_BYTES
 CONSOLE = FilePath(__file__).with_name("console")  # the operator console's static files (package data)
 
-_ERRORS = {
-    400: {"model": ApiError, "description": "the body is not valid JSON"},
-    401: {"model": ApiError, "description": "no bearer token, or not one of the cell's"},
-    403: {"model": ApiError, "description": "the viewer token: this needs the operator's"},
-    413: {"model": ApiError, "description": f"the body is over {MAX_BODY_BYTES} bytes"},
-    404: {"model": ApiError, "description": "no job with this id"},
-    409: {"model": ApiError, "description": "another job is active, or the job already ended"},
-    422: {"model": ApiError, "description": "wrong length, unknown class, or a target the sorter calls infeasible"},
-    503: {"model": ApiError, "description": "the sorter cannot be reached to check the target"},
-}
-
-
-def _responses(*statuses: int) -> dict:
-    return {status: _ERRORS[status] for status in statuses}
-
-
-def _error(status: int, message: str, retry_after_s: int | None = None, headers: dict[str, str] | None = None) -> JSONResponse:
-    headers = dict(headers or {})
-    if retry_after_s is not None:
-        headers["Retry-After"] = str(retry_after_s)
-    return JSONResponse(status_code=status, content=ApiError(error=message).model_dump(), headers=headers or None)
-
-
-class BodyLimit:
-    """ASGI middleware: a body over `limit` bytes is answered 413 before any route sees it, whether it
-    says its length (Content-Length) or streams it. The body (small, by the limit) is read here and
-    handed on whole."""
-
-    def __init__(self, app, limit: int):
-        self.app, self.limit = app, limit
-
-    async def __call__(self, scope, receive, send):
-        if scope["type"] != "http":
-            return await self.app(scope, receive, send)
-        declared = dict(scope["headers"]).get(b"content-length", b"0")
-        if not declared.isdigit() or int(declared) > self.limit:
-            return await self._refuse(scope, send)
-        chunks, size = [], 0
-        while True:
-            message = await receive()
-            if message["type"] != "http.request":
-                return  # the client went away before its body was in
-            chunks.append(message.get("body", b""))
-            size += len(chunks[-1])
-            if size > self.limit:
-                return await self._refuse(scope, send)
-            if not message.get("more_body", False):
-                break
-        handed_on = False
-
-        async def replay():
-            nonlocal handed_on
-            if handed_on:
-                return await receive()  # after the body: a disconnect, as the route may wait for one
-            handed_on = True
-            return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
-
-        await self.app(scope, replay, send)
-
-    async def _refuse(self, scope, send) -> None:
-        log.warning("REST: %s %s refused: a body over %d bytes", scope["method"], scope["path"], self.limit)
-        response = _error(413, f"the body is over {self.limit} bytes")
-        await response(scope, None, send)
-
-
-def _describe(exc: RequestValidationError) -> tuple[int, str]:
-    problems, status = [], 422
-    for err in exc.errors():
-        if err.get("type") == "json_invalid":
-            status = 400
-        where = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
-        problems.append(f"{where}: {err.get('msg')}")
-    return status, "; ".join(problems)
+_responses = rest.responses
+_error = rest.error
 
 
 def _sse(event: JobEvent) -> ServerSentEvent:
     return ServerSentEvent(data=event.model_dump_json(), event=event.kind, id=str(event.seq))
-
-
-def allowed_methods(app: FastAPI, scope) -> set[str]:
-    return {m for route in app.routes if route.matches(scope)[0] != Match.NONE for m in (getattr(route, "methods", None) or ())}
 
 
 def _css_colour(rgba: tuple[float, float, float, float]) -> str:
@@ -150,50 +75,14 @@ def _narrow_to_the_cell(schema: dict, config: CellConfig) -> dict:
     return schema
 
 
-def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_BODY_BYTES) -> FastAPI:
+def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_BODY_BYTES, recordings: RecordingSource | None = None) -> FastAPI:
+    """`recordings`: where job recordings come from (`bus_api.BusRecordings`: the recorder over the bus)."""
     app = FastAPI(
         title="sonrt executive",
         description="Sorts the shelf: scan, plan, pick and place with verification; jobs, events and the cell's health.",
         version="0.1.0",
     )
-    app.add_middleware(BodyLimit, limit=max_body_bytes)
-    bearer = HTTPBearer(auto_error=False, description="the operator token (everything) or the viewer token (reading)")
-
-    def role(request: Request, credentials: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Role:
-        granted = tokens.role(credentials.credentials if credentials is not None else None)
-        if granted is None:
-            why = "no bearer token" if credentials is None else "a bearer token that is not one of the cell's"
-            log.warning("REST: %s %s refused (401): %s", request.method, request.url.path, why)  # never the token itself
-            raise StarletteHTTPException(401, f"{why}: send Authorization: Bearer <token> (see docs/security.md)", {"WWW-Authenticate": CHALLENGE})
-        return granted
-
-    def operator(request: Request, granted: Role = Depends(role)) -> None:
-        if granted != "operator":
-            log.warning("REST: %s %s refused (403): the viewer token", request.method, request.url.path)
-            raise StarletteHTTPException(
-                403, "the viewer token may only read: this needs the operator token", {"WWW-Authenticate": f'{CHALLENGE}, error="insufficient_scope"'}
-            )
-
-    reads, changes = [Depends(role)], [Depends(operator)]
-
-    @app.exception_handler(RequestValidationError)
-    def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        status, message = _describe(exc)
-        log.warning("REST: %s %s refused (%d): %s", request.method, request.url.path, status, message)
-        return _error(status, message)
-
-    @app.exception_handler(StarletteHTTPException)
-    def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        # FastAPI's own refusals (a body it cannot parse, an unknown path, a method not allowed) and the
-        # credentials' (401, 403, raised above) in the API's one error shape
-        message = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-        headers = dict(getattr(exc, "headers", None) or {})
-        if exc.status_code == 405:
-            # every method the path has, not only the first route's (GET and DELETE /calibration are two)
-            headers["Allow"] = ", ".join(sorted(allowed_methods(app, request.scope)))
-        if exc.status_code == 400:
-            log.warning("REST: %s %s refused (400): %s", request.method, request.url.path, message)
-        return _error(exc.status_code, message, headers=headers)
+    reads, changes = rest.guard(app, tokens, max_body_bytes)
 
     def openapi() -> dict:
         if app.openapi_schema is None:
@@ -297,20 +186,29 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
     @app.get(
         "/jobs/{job_id}/recording",
         dependencies=reads,
-        responses={**_responses(401, 404, 409), 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
+        responses={
+            **_responses(401, 404, 409, 503, s404="no such job, or it has no recording", s409="the recorder is still writing it (Retry-After)",
+                         s503="the recorder did not answer"),
+            200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"},
+        },
     )
     def recording(job_id: str):
-        """The job's rerun recording (written by the recorder service); open it with `sonrt view`."""
+        """The job's rerun recording, fetched from the recorder over the bus (it may run on another host);
+        open it with `sonrt view`."""
         try:
             runner.get(job_id)
-            path = recording_path(job_id)
-        except (NotFound, ValueError):
+        except NotFound:
             return _error(404, f"no job {job_id!r}")
-        if not path.is_file():
-            if in_progress(path).is_file():
-                return _error(409, f"job {job_id}'s recording is still being written (it closes 2 s after the job's last event)", retry_after_s=2)
-            return _error(404, f"job {job_id} has no recording (is the recorder running?)")
-        return FileResponse(path, media_type="application/octet-stream", filename=path.name)
+        if recordings is None:
+            return _error(503, "this executive has no way to the recorder")
+        try:
+            size, chunks = recordings.open(job_id)
+        except RecordingMissing as exc:
+            return _error(exc.status, str(exc), retry_after_s=2 if exc.status == 409 else None)
+        return StreamingResponse(
+            chunks, media_type="application/octet-stream",
+            headers={"Content-Length": str(size), "Content-Disposition": f'attachment; filename="{job_id}.rrd"'},
+        )
 
     @app.get("/shelf", response_model=ShelfView, dependencies=reads, responses=_responses(401))
     def shelf():
@@ -335,7 +233,7 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         response_class=Response,
         responses={
             200: {"content": {"image/jpeg": {}}, "description": "the frame, detections drawn; X-Frame-Id and X-Sim-Time say which"},
-            401: _ERRORS[401],
+            401: rest.ERRORS[401],
             404: {"model": ApiError, "description": "no such row, or no scan has seen it yet"},
             503: {"model": ApiError, "description": "perception cannot be asked"},
         },

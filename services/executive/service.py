@@ -2,7 +2,7 @@
 
 Settings: `schemas.settings.ExecutiveSettings` (the API's address, the job history, the job policy);
 the calibration file is `CellSettings.calibration`. Job events go out on `Keys.executive_events` as well
-as on the API's SSE stream.
+as on the API's SSE stream; the fleet API reaches the same jobs on the bus (services.executive.bus_api).
 """
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ from typing import Callable
 
 from schemas.settings import ApiTokenSettings, ExecutiveSettings
 from services.executive.api import create_app
+from services.executive.bus_api import BusRecordings, serve
 from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.runner import JobRunner
-from services.executive.server import ApiServer
+from sonrt.api_server import ApiServer
 from services.executive.store import JobStore
 from services.executive.zenoh_cell import DEPENDENCIES, ZenohCell
 from sonrt.config import load_cell_config
@@ -31,7 +32,9 @@ def setup(node) -> Callable[[], None]:
     runner = JobRunner(cell, config, store, DEPENDENCIES, publish=events.put, policy=policy, keeper=keeper)
     token_settings = ApiTokenSettings()
     tokens = ApiTokens.for_server(token_settings)
-    server = ApiServer(create_app(runner, tokens), settings.api_host, settings.api_port).start()
+    serve(node, runner, keeper)  # the same jobs on the bus, for the fleet API
+    keeper.announce("the executive started")  # services up before it learn the mount in force
+    server = ApiServer(create_app(runner, tokens, recordings=BusRecordings(node)), settings.api_host, settings.api_port).start()
     node.log.info("REST API on %s (docs at /docs), jobs in %s, calibration %s", server.url, store.path, keeper.path)
     node.log.info(
         "REST API tokens: operator from %s, %s", token_source(token_settings),

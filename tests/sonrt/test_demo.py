@@ -41,6 +41,6 @@ def test_demo_sorts_a_seeded_random_layout_and_prints_the_result(tmp_path):
     # quiet: the moves and the result, not the launcher's status lines nor the services' INFO lines
     assert "move 1/" in out and " up (pid " not in out and " INFO " not in out and "sonrt: stopped" not in out
     assert out.count("logs are in") == 1
-    assert list((tmp_path / "recordings").glob("*.rrd")), "the recorder wrote no recording of the job"
+    assert list((tmp_path / "recordings").glob("*/*.rrd")), "the recorder wrote no recording of the job"
     log = (tmp_path / ".sonrt" / "demo" / "cell.log").read_text()
     assert " INFO " in log and "sonrt.executive" in log and f"logs are in {tmp_path / '.sonrt' / 'demo' / 'cell.log'}" in out

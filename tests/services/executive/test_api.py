@@ -10,6 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from services.executive.api import create_app
+from services.executive.bus_api import RecordingMissing
 from sonrt.credentials import ApiTokens
 from services.executive.cell import DependencyLost
 from services.executive.runner import JobRunner
@@ -304,21 +305,43 @@ def test_feasibility_is_checked_on_the_book_set_not_on_a_stale_scan(client, runn
     assert cell.plans[0][0] == ("R", "G", "B", None, None, None)  # the book set, asked at the first POST
 
 
-def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(client, runner, tmp_path, monkeypatch):
-    monkeypatch.setenv("SONRT_RECORDINGS_DIR", str(tmp_path / "recordings"))
+class Recordings:
+    """The recorder as the API reaches it (services.executive.bus_api.BusRecordings over the bus): the
+    recordings written so far, and those still being written."""
+
+    def __init__(self):
+        self.written: dict[str, bytes] = {}
+        self.writing: set[str] = set()
+        self.chunk_bytes = 4
+
+    def open(self, job_id: str):
+        if job_id in self.writing:
+            raise RecordingMissing(409, f"job {job_id}'s recording is still being written")
+        if job_id not in self.written:
+            raise RecordingMissing(404, f"job {job_id} has no recording")
+        data = self.written[job_id]
+        return len(data), iter([data[k:k + self.chunk_bytes] for k in range(0, len(data), self.chunk_bytes)])
+
+
+def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(runner):
+    recordings = Recordings()
+    client = TestClient(create_app(runner, TOKENS, recordings=recordings), headers={"Authorization": f"Bearer {TOKENS.operator}"})
     job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
     finish(runner)
     missing = client.get(f"/jobs/{job_id}/recording")
     assert missing.status_code == 404 and "no recording" in missing.json()["error"]
-    (tmp_path / "recordings").mkdir()
-    (tmp_path / "recordings" / f"{job_id}.rrd.part").write_bytes(b"RRF2 recording")
+    recordings.writing.add(job_id)
     writing = client.get(f"/jobs/{job_id}/recording")
     assert writing.status_code == 409 and "still being written" in writing.json()["error"]
     assert writing.headers["retry-after"] == "2"
-    (tmp_path / "recordings" / f"{job_id}.rrd.part").rename(tmp_path / "recordings" / f"{job_id}.rrd")
+    recordings.writing.clear()
+    recordings.written[job_id] = b"RRF2 recording"
     answer = client.get(f"/jobs/{job_id}/recording")
-    assert answer.status_code == 200 and answer.content == b"RRF2 recording"
+    assert answer.status_code == 200 and answer.content == b"RRF2 recording"  # in chunks, whole
+    assert answer.headers["content-length"] == "14" and f"{job_id}.rrd" in answer.headers["content-disposition"]
     assert client.get("/jobs/nope/recording").status_code == 404
+    unreachable = api_client(runner).get(f"/jobs/{job_id}/recording")  # an executive with no way to a recorder
+    assert unreachable.status_code == 503
 
 
 def test_openapi_documents_the_endpoints(client):

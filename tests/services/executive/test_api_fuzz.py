@@ -1,5 +1,5 @@
 """The REST API fuzzed as a new user would: schemathesis, every check, against the live OpenAPI document of
-a running executive (real processes, `sonrt up sorter executive perception`, with a token). Over a thousand
+a running executive (real processes, `sonrt up sorter executive perception recorder`, with a token). Over a thousand
 generated requests, valid and invalid, across every operation: no 5xx, no answer outside the declared
 schema, no valid request refused nor invalid one accepted."""
 
@@ -22,8 +22,9 @@ SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
 
 
 def test_schemathesis_finds_no_5xx_and_no_contract_defect_in_over_a_thousand_cases(tmp_path):
-    # perception too: without it GET /shelf/frames/{row} rightly answers 503, which the fuzzer counts a failure
-    with started_cell(tmp_path / "cell", ["sorter", "executive", "perception"], env={"SONRT_API_TOKEN": TOKEN}) as cell:
+    # perception and the recorder too: without them GET /shelf/frames/{row} and GET /jobs/{id}/recording rightly
+    # answer 503, which the fuzzer counts a failure
+    with started_cell(tmp_path / "cell", ["sorter", "executive", "perception", "recorder"], env={"SONRT_API_TOKEN": TOKEN}) as cell:
         run = subprocess.run(
             [
                 str(SCHEMATHESIS), "run", f"{cell.api}/openapi.json", "--header", f"Authorization: Bearer {TOKEN}",

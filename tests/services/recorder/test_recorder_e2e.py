@@ -12,9 +12,9 @@ from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset
 from sonrt.commands.sort import follow
 from services.recorder import rerun_log as paths
-from sonrt.recordings import recording_path
+from sonrt.recordings import cell_recordings, recording_path
 from sonrt.bus import request
-from sonrt.client import api_client
+from sonrt.client import api_client, recording as recorded
 from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines
 
@@ -38,8 +38,11 @@ def sorted_job(tmp_path_factory):
             job_id = answer.json()["job_id"]
             follow(client, job_id, io.StringIO())  # returns when the job's event stream ends
             job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
-        # the recorder closes the file a linger time after the last event, with the cell still up
-        recording = finished_recording(recording_path(job_id, directory / "recordings"))
+            # the recorder closes the file a linger time after the last event, with the cell still up
+            path = recording_path(job_id, cell_recordings(CELL, directory / "recordings"))
+            recording = finished_recording(path)
+            downloaded = recorded(client, job_id)  # through the executive's REST API, which asks the recorder over the bus
+    assert downloaded.status_code == 200 and downloaded.content == path.read_bytes()
     return job, recording
 
 

@@ -11,7 +11,7 @@ from schemas.executive import JobEvent
 from services.executive.api import create_app
 from sonrt.commands.sort import add_sort_command, progress_bar
 from services.executive.runner import JobRunner
-from services.executive.server import ApiServer
+from sonrt.api_server import ApiServer
 from services.executive.store import JobStore
 from sonrt.config import load_cell_config
 from sonrt.credentials import ApiTokens

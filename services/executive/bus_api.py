@@ -1,0 +1,112 @@
+"""The executive's jobs on the bus, beside its REST API: what the fleet API (another process, perhaps
+another host) asks each cell, and the recordings the executive fetches from the recorder.
+
+- `executive/status` (StatusQuery -> CellStatus): idle or busy, the active and the newest job, the last
+  perceived shelf, the health of what the cell needs.
+- `executive/sort` (SortRequest -> JobAccepted), `executive/jobs` (JobsQuery -> JobList),
+  `executive/cancel` (JobRef -> JobRecord): as the REST routes, with the runner's refusals as error
+  replies of kind `invalid_target` (422 on REST), `busy` (409), `unavailable` (503), `not_found` (404)
+  and `already_finished` (409).
+- `executive/calibration_in_force` (-> CalibrationChanged): the camera mount in force, for a service
+  that starts after the announcement (a shared motion or recorder on another host has no calibration file).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Iterator
+
+from schemas.calibration import CalibrationQuery
+from schemas.executive import JobAccepted, JobList, JobRecord, SortRequest
+from schemas.fleet import MAX_CHUNK_BYTES, CellStatus, JobRef, JobsQuery, RecordingChunk, RecordingRequest, StatusQuery
+from services.executive.calibration_keeper import CalibrationKeeper
+from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
+from sonrt.bus import RequestFailed, ServiceError
+
+# The runner's refusals, as error kinds on the bus (the fleet API maps them back to the REST statuses).
+REFUSALS = {InvalidTarget: "invalid_target", Busy: "busy", Unavailable: "unavailable", NotFound: "not_found", AlreadyFinished: "already_finished"}
+CHUNK_BYTES = MAX_CHUNK_BYTES
+RECORDING_TIMEOUT_S = 10.0
+
+
+def cell_status(cell: str, runner: JobRunner) -> CellStatus:
+    health = runner.health()
+    newest = runner.jobs(1)
+    active = None
+    if health.active_job is not None:
+        try:
+            active = runner.get(health.active_job)
+        except NotFound:  # ended and dropped between the two reads
+            active = None
+    state = "idle" if active is None else "needs_help" if active.state == "needs_help" else "busy"
+    return CellStatus(cell=cell, at=time.time(), state=state, active_job=active, latest_job=newest[0] if newest else None, shelf=runner.shelf(), health=health)
+
+
+def _refusing(call):
+    """The runner's refusals as error replies that say which."""
+    try:
+        return call()
+    except tuple(REFUSALS) as exc:
+        message = str(exc) if not isinstance(exc, NotFound) else f"no job {exc.args[0]!r}"
+        raise ServiceError(REFUSALS[type(exc)], message) from exc
+
+
+def serve(node, runner: JobRunner, keeper: CalibrationKeeper | None) -> None:
+    keys = node.keys
+
+    def sort(request: SortRequest) -> JobAccepted:
+        record = _refusing(lambda: runner.submit(request.target))
+        return JobAccepted(job_id=record.job_id, state=record.state)
+
+    def cancel(request: JobRef) -> JobRecord:
+        return _refusing(lambda: runner.cancel(request.job_id))
+
+    node.queryable(keys.executive_status, StatusQuery, lambda _: cell_status(keys.cell, runner))
+    node.queryable(keys.executive_sort, SortRequest, sort)
+    node.queryable(keys.executive_jobs, JobsQuery, lambda query: JobList(jobs=runner.jobs(query.limit)))
+    node.queryable(keys.executive_cancel, JobRef, cancel)
+    if keeper is not None:
+        node.queryable(keys.calibration_in_force, CalibrationQuery, lambda _: keeper.in_force())
+
+
+class RecordingMissing(Exception):
+    """The recording cannot be served: `status` is what the REST API answers (404, 409 while it is being
+    written, 503 without a recorder)."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+
+
+class BusRecordings:
+    """A job's recording, fetched from the recorder in chunks (no folder shared with it)."""
+
+    def __init__(self, node):
+        self.node = node
+
+    def _chunk(self, job_id: str, offset: int) -> RecordingChunk:
+        request = RecordingRequest(job_id=job_id, offset=offset, max_bytes=CHUNK_BYTES)
+        try:
+            return self.node.request(self.node.keys.recorder_recording, request, RecordingChunk, RECORDING_TIMEOUT_S)
+        except RequestFailed as exc:
+            if exc.kind == "not_found":
+                raise RecordingMissing(404, f"job {job_id} has no recording") from exc
+            if exc.kind == "in_progress":
+                raise RecordingMissing(409, exc.message) from exc
+            raise RecordingMissing(503, f"the recorder did not answer ({exc.kind}: {exc.message}): is it running?") from exc
+
+    def open(self, job_id: str) -> tuple[int, Iterator[bytes]]:
+        """(its size, its bytes in chunks); the first chunk is fetched here, so that a missing recording
+        is refused before a response starts."""
+        first = self._chunk(job_id, 0)
+
+        def chunks() -> Iterator[bytes]:
+            chunk = first
+            while True:
+                yield chunk.data
+                offset = chunk.offset + len(chunk.data)
+                if offset >= chunk.total_bytes or not chunk.data:
+                    return
+                chunk = self._chunk(job_id, offset)
+
+        return first.total_bytes, chunks()
