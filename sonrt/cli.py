@@ -24,7 +24,19 @@ def _cmd_up(args: argparse.Namespace) -> int:
         from sonrt.secure import default_dir
 
         secure_dir = args.secure_dir or default_dir(cell_keys().cell)
-    return up(args.services or known, endpoint=args.listen, secure_dir=secure_dir)
+    fleet = None
+    if args.cells is not None or args.fleet is not None:
+        if args.services:
+            print("sonrt up: a fleet runs every service: name no services with --cells or --fleet", file=sys.stderr)
+            return 2
+        from sonrt.fleet import load_fleet, numbered_fleet
+
+        try:
+            fleet = load_fleet(args.fleet) if args.fleet is not None else numbered_fleet(args.cells)
+        except ValueError as exc:
+            print(f"sonrt up: {exc}", file=sys.stderr)
+            return 2
+    return up(args.services or known, endpoint=args.listen, secure_dir=secure_dir, fleet=fleet, motion_pool=args.motion_pool)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -78,6 +90,13 @@ def _cmd_settings(args: argparse.Namespace) -> int:
     if unknown:
         print(f"\nunknown SONRT_ variables in this environment (ignored): {', '.join(unknown)}", file=sys.stderr)
     return 0
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return value
 
 
 def _floats(text: str, count: int) -> tuple[float, ...]:
@@ -142,6 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint (open: loopback only)")
     p.add_argument("--secure", action="store_true", help="each service its own credentials, the router enforcing the cell's access control")
     p.add_argument("--secure-dir", type=Path, help="the credentials (made there if missing; default ~/.sonrt/secure/<cell>)")
+    fleet = p.add_mutually_exclusive_group()
+    fleet.add_argument("--cells", type=_positive, help="a fleet of N simulated cells cell1..cellN on the one router, sharing the sorter, motion and the recorder")
+    fleet.add_argument("--fleet", type=Path, help="a fleet file (YAML: cells, each with its cell config and REST port; docs/fleet.md)")
+    p.add_argument("--motion-pool", type=_positive, default=1, help="a fleet's motion services: each plans and drives every N-th cell (default 1)")
     p.set_defaults(func=_cmd_up)
 
     p = sub.add_parser("demo", help="the main job: start the cell, books at random, sort, print the result")
@@ -190,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sim)
 
     from sonrt.commands.calibrate import add_calibrate_command
+    from sonrt.commands.fleet import add_fleet_command
     from sonrt.commands.router import add_router_command
     from sonrt.commands.sort import add_sort_command
     from sonrt.commands.view import add_view_command
@@ -202,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sort_command(sub)
     add_calibrate_command(sub)
     add_view_command(sub)
+    add_fleet_command(sub)
     add_eval_command(sub)
 
     p = sub.add_parser("settings", help="every setting (environment variable), its default and what it does")

@@ -21,13 +21,15 @@ from typing import Iterator, Sequence, TextIO
 import httpx
 import zenoh
 
-from schemas.keys import Keys
-from sonrt.bus import open_session, wait_for_services
+from schemas.fleet import FleetCell, FleetConfig
+from schemas.keys import FLEET_API, Keys
+from sonrt.bus import open_session
 from sonrt.client import api_client
 from sonrt.credentials import operator_token, settings_in
+from sonrt.fleet import write_fleet
 from sonrt.secure import OPERATOR, client_config, init
 from schemas.settings import BusSettings, ClientSettings
-from sonrt.launcher import ROUTER_ENDPOINT, die_with_parent
+from sonrt.launcher import EVERY_TOKEN, ROUTER_ENDPOINT, Tokens, die_with_parent
 from sonrt.runner import available_services
 
 READY_TIMEOUT_S = 300.0
@@ -85,18 +87,24 @@ class StartedCell:
 
     def service_pid(self, name: str) -> int | None:
         """The process id of the launcher's child running service `name` now (Linux /proc), or None."""
-        launcher = str(self.process.pid)
-        for entry in Path("/proc").iterdir():
-            if not entry.name.isdigit():
-                continue
-            try:
-                ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[1]
-                argv = (entry / "cmdline").read_bytes().split(b"\0")
-            except OSError:  # it ended while we looked
-                continue
-            if ppid == launcher and argv[-3:-1] == [b"run", name.encode()]:
+        return child_pid(self.process.pid, name)
+
+
+def child_pid(launcher: int, service: str, cell: str | None = None) -> int | None:
+    """The process id of the launcher's child running `service` now (of `cell`, in a fleet), or None."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[1]
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            environ = (entry / "environ").read_bytes().split(b"\0") if cell is not None else []
+        except OSError:  # it ended while we looked
+            continue
+        if ppid == str(launcher) and argv[-3:-1] == [b"run", service.encode()]:
+            if cell is None or f"SONRT_CELL={cell}".encode() in environ:
                 return int(entry.name)
-        return None
+    return None
 
 
 @contextmanager
@@ -144,22 +152,10 @@ def started_cell(
     secure_dir = workdir / "secure" if secure else None
     if secure_dir is not None:
         init(secure_dir, cell, force=True)  # credentials of its own
-    log = workdir / "cell.log"
-    with open(log, "w") as log_file:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "sonrt.cli", "up", *services, "--listen", endpoint, *(["--secure", "--secure-dir", str(secure_dir)] if secure else [])],
-            env=child_env, stdout=subprocess.PIPE, stderr=log_file, text=True, preexec_fn=die_with_parent,
-        )
+    argv = ["up", *services, "--listen", endpoint, *(["--secure", "--secure-dir", str(secure_dir)] if secure else [])]
+    process, status, log = _launch(argv, child_env, workdir, echo)
     started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names, secure_dir=secure_dir)
-
-    def relay() -> None:
-        for line in process.stdout:
-            started.status.append(line.rstrip())
-            if echo is not None:
-                echo.write(line)
-                echo.flush()
-
-    threading.Thread(target=relay, daemon=True).start()
+    started.status = status
     try:
         _wait_ready(started, ready_timeout_s)
         yield started
@@ -167,23 +163,60 @@ def started_cell(
         _stop(process)
 
 
+def _launch(argv: list[str], env: dict[str, str], workdir: Path, echo: TextIO | None) -> tuple[subprocess.Popen, list[str], Path]:
+    """`sonrt <argv>` as a child; its status lines are collected (and echoed), its services' logs go to
+    `workdir/cell.log`."""
+    log = workdir / "cell.log"
+    with open(log, "w") as log_file:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "sonrt.cli", *argv], env=env, stdout=subprocess.PIPE, stderr=log_file, text=True, preexec_fn=die_with_parent,
+        )
+    status: list[str] = []
+
+    def relay() -> None:
+        for line in process.stdout:
+            status.append(line.rstrip())
+            if echo is not None:
+                echo.write(line)
+                echo.flush()
+
+    threading.Thread(target=relay, daemon=True).start()
+    return process, status, log
+
+
 def _wait_ready(started: StartedCell, timeout_s: float) -> None:
-    """Every service's token on the router; a launcher that exits first is not waited for."""
+    tokens = {started.keys.alive(name) for name in started.services}
+    _wait_for_tokens(
+        started.endpoint, started.zenoh_config, tokens, started.process, started.status, started.log, timeout_s, (started.keys.alive_any,)
+    )
+
+
+def _wait_for_tokens(
+    endpoint: str,
+    config: Path | None,
+    tokens: set[str],
+    process: subprocess.Popen,
+    status: list[str],
+    log: Path,
+    timeout_s: float,
+    watched: tuple[str, ...] = EVERY_TOKEN,
+) -> None:
+    """Every one of `tokens` on the router; a launcher that exits first is not waited for."""
     deadline = time.monotonic() + timeout_s
     try:
-        session = open_session(connect=[started.endpoint], timeout_s=timeout_s, config_file=started.zenoh_config)
+        session = open_session(connect=[endpoint], timeout_s=timeout_s, config_file=config)
     except ConnectionError as exc:
-        raise CellNotReady(f"{exc}; the launcher said: {started.status} (log: {started.log})") from exc
+        raise CellNotReady(f"{exc}; the launcher said: {status} (log: {log})") from exc
+    present = Tokens(session, watched)
     try:
-        missing = set(started.services)
+        missing = set(tokens)
         while missing:
-            if started.process.poll() is not None or time.monotonic() > deadline:
-                raise CellNotReady(
-                    f"{', '.join(sorted(missing))} did not come up; the launcher said: "
-                    + " | ".join(started.status) + f" (log: {started.log})"
-                )
-            missing = wait_for_services(session, started.keys, missing, timeout_s=1.0)  # wakes to see the launcher
+            if process.poll() is not None or time.monotonic() > deadline:
+                shown = ", ".join(sorted(missing)[:12])
+                raise CellNotReady(f"{shown} did not come up; the launcher said: " + " | ".join(status) + f" (log: {log})")
+            missing = present.wait(missing, timeout_s=1.0)  # wakes to see the launcher
     finally:
+        present.close()
         session.close()
 
 
@@ -195,3 +228,72 @@ def _stop(process: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+@dataclass
+class StartedFleet:
+    endpoint: str  # the one router
+    api: str  # the fleet API
+    fleet: FleetConfig  # with each cell's REST port
+    workdir: Path
+    env: dict[str, str]
+    process: subprocess.Popen
+    log: Path
+    status: list[str] = field(default_factory=list)
+
+    @property
+    def token(self) -> str | None:
+        """The operator token of every REST API of the fleet (the cells' and the fleet's)."""
+        return operator_token(settings_in(self.env))
+
+    def api_client(self, timeout_s: float = 30.0) -> httpx.Client:
+        """A client of the fleet API with the operator token (the caller closes it)."""
+        return api_client(self.api, timeout_s, token=self.token)
+
+    def cell_api(self, cell: str) -> str:
+        return f"http://127.0.0.1:{self.fleet.cell(cell).api_port}"
+
+    def session(self) -> zenoh.Session:
+        return open_session(connect=[self.endpoint])
+
+    def service_pid(self, service: str, cell: str | None = None) -> int | None:
+        return child_pid(self.process.pid, service, cell)
+
+
+@contextmanager
+def started_fleet(
+    workdir: Path,
+    cells: Sequence[FleetCell],
+    *,
+    motion_pool: int = 1,
+    env: dict[str, str] | None = None,
+    echo: TextIO | None = None,
+    ready_timeout_s: float = READY_TIMEOUT_S,
+) -> Iterator[StartedFleet]:
+    """`sonrt up --fleet` of `cells` (each given a free REST port unless it has one) on a free router
+    port, its files under `workdir`; ready when every cell's services and the fleet API have their
+    tokens on the router."""
+    workdir = Path(workdir).resolve()
+    workdir.mkdir(parents=True, exist_ok=True)
+    fleet = FleetConfig(cells=[c.model_copy(update={"api_port": c.api_port or free_port()}) for c in cells])
+    fleet_file = write_fleet(fleet, workdir / "fleet-given.yaml")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    fleet_port = free_port()
+    child_env = dict(
+        os.environ,
+        MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"),
+        SONRT_FLEET_HOME=str(workdir),
+        SONRT_FLEET_API_PORT=str(fleet_port),
+        SONRT_API_TOKEN_HOME=str(workdir / "api-token"),
+        SONRT_RECORDINGS_DIR=str(workdir / "recordings"),
+    )
+    child_env.update(env or {})
+    argv = ["up", "--fleet", str(fleet_file), "--motion-pool", str(motion_pool), "--listen", endpoint]
+    process, status, log = _launch(argv, child_env, workdir, echo)
+    started = StartedFleet(endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status)
+    tokens = {Keys(cell).alive(service) for cell in fleet.ids for service in available_services()} | {FLEET_API}
+    try:
+        _wait_for_tokens(endpoint, None, tokens, process, status, log, ready_timeout_s)
+        yield started
+    finally:
+        _stop(process)

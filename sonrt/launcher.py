@@ -1,9 +1,15 @@
-"""`sonrt up [SERVICE ...]`: an embedded Zenoh router and the services as child processes.
+"""`sonrt up [SERVICE ...]`: an embedded Zenoh router and the services as child processes;
+`sonrt up --cells N` (or `--fleet FILE`): a fleet of cells on the one router.
 
 The router is a Python session in router mode on tcp/127.0.0.1:7447. Each child runs
-`sonrt run <name>` against it; a service counts as up when its liveliness token appears. A service
-that dies is restarted, after a back-off, like a process manager would (the executive pauses a job
-while a dependency is gone); one that keeps dying stops the cell, saying which and why.
+`sonrt run <name>` against it; a service counts as up when its liveliness token appears (a shared
+service: its token for every cell it serves). A service that dies is restarted, after a back-off, like
+a process manager would (the executive pauses a job while a dependency is gone); one that keeps dying
+stops the cell, saying which and why.
+
+A fleet: per cell the arm (sim_arm), perception and the executive (`<service>@<cell>`, each cell with
+its cell config, REST port and files under SONRT_FLEET_HOME/<cell>/); once for all cells the sorter,
+motion (or a pool of them, `motion#<k>`) and the recorder, and the fleet API (`fleet`).
 """
 
 from __future__ import annotations
@@ -19,9 +25,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from schemas.settings import LauncherSettings
-from sonrt.bus import open_session, wait_for_services
+import zenoh
+
+from schemas.fleet import FleetConfig
+from schemas.keys import ANY_CELL, CELL_SERVICES, FLEET_API, SHARED_SERVICES, Keys
+from schemas.settings import ClientSettings, FleetSettings, LauncherSettings
+from sonrt.bus import open_session
 from sonrt.config import cell_keys
+from sonrt.fleet import share, write_fleet
 from sonrt.secure import ROUTER_CONFIG, client_config, ensure
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -43,7 +54,7 @@ class RestartPolicy:
 
     def after_death(self, name: str, now: float) -> tuple[float | None, str]:
         """The wait before `name` is started again, or None to stop the cell; and why, in words."""
-        if name in NOT_RESTARTED:
+        if name.split("@")[0] in NOT_RESTARTED:
             return None, f"{name} is not restarted (a new simulator would be a new world): stopping the cell"
         window, recent = self.settings.restart_window_s, self.deaths[name]
         while recent and now - recent[0] > window:
@@ -65,14 +76,90 @@ def die_with_parent() -> None:
         pass
 
 
+@dataclass(frozen=True)
+class Spec:
+    """One child to run: `service` under the display `name`, with `env` on top of the launcher's, up
+    when every one of `tokens` (liveliness keys) is on the bus."""
+
+    name: str
+    service: str
+    tokens: tuple[str, ...]
+    env: tuple[tuple[str, str], ...] = ()
+
+
+def cell_specs(services: list[str], cell: str) -> list[Spec]:
+    """One cell, every service of its own: what `sonrt up` runs."""
+    return [Spec(name, name, (Keys(cell).alive(name),)) for name in services]
+
+
+def fleet_specs(fleet: FleetConfig, fleet_file: Path, home: Path, api_port: int, motion_pool: int = 1) -> list[Spec]:
+    """A fleet on one router: each cell's own services, the shared ones once (motion as a pool), the fleet API."""
+    specs: list[Spec] = []
+    shared_env = (("SONRT_FLEET_CONFIG", str(fleet_file)),)
+    for service in SHARED_SERVICES:
+        size = motion_pool if service == "motion" else 1
+        for index in range(size):
+            cells = share(fleet.ids, index, size)
+            if not cells:
+                continue
+            name = f"{service}#{index}" if size > 1 else service
+            env = (*shared_env, ("SONRT_FLEET_POOL_SIZE", str(size)), ("SONRT_FLEET_POOL_INDEX", str(index)))
+            specs.append(Spec(name, service, tuple(Keys(cell).alive(service) for cell in cells), env))
+    for index, cell in enumerate(fleet.cells):
+        env = [
+            ("SONRT_CELL", cell.id),
+            ("SONRT_API_PORT", str(cell.api_port or api_port + index)),
+            ("SONRT_EXECUTIVE_DB", str(home / cell.id / "executive.sqlite3")),
+            ("SONRT_CALIBRATION", str(home / cell.id / "calibration.json")),
+        ]
+        if cell.cell_config is not None:
+            env.append(("SONRT_CELL_CONFIG", str(cell.cell_config)))
+        for service in CELL_SERVICES:
+            specs.append(Spec(f"{service}@{cell.id}", service, (Keys(cell.id).alive(service),), tuple(env)))
+    specs.append(Spec("fleet", "fleet", (FLEET_API,), shared_env))
+    return specs
+
+
+EVERY_TOKEN = (Keys(ANY_CELL).alive_any, FLEET_API)
+
+
+class Tokens:
+    """The liveliness tokens on the bus under `exprs` (default: every cell's and the fleet API's), kept by
+    subscribers with history. A client on a secure cell may watch its own cell's only."""
+
+    def __init__(self, session: zenoh.Session, exprs: tuple[str, ...] = EVERY_TOKEN):
+        self._changed = threading.Condition()
+        self._present: set[str] = set()
+        self._subscribers = [session.liveliness().declare_subscriber(expr, self._on_token, history=True) for expr in exprs]
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        with self._changed:
+            (self._present.add if sample.kind == zenoh.SampleKind.PUT else self._present.discard)(str(sample.key_expr))
+            self._changed.notify_all()
+
+    def wait(self, tokens: set[str], timeout_s: float) -> set[str]:
+        """Block until all of `tokens` are present or `timeout_s` passes; those still missing."""
+        with self._changed:
+            self._changed.wait_for(lambda: tokens <= self._present, timeout_s)
+            return tokens - self._present
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+
+
 @dataclass
 class Child:
-    name: str
+    spec: Spec
     process: subprocess.Popen
     started: float
-    up: bool = False  # its liveliness token has been seen since this process started
+    up: bool = False  # its liveliness tokens have been seen since this process started
     restarts: int = 0
     last_lines: collections.deque = field(default_factory=lambda: collections.deque(maxlen=20))
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
 
     def why(self) -> str:
         code = self.process.returncode
@@ -84,49 +171,54 @@ class Child:
 class Cell:
     """The router and the children, and their orderly end."""
 
-    def __init__(self, services: list[str], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout, secure_dir: Path | None = None):
+    def __init__(self, specs: list[Spec], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout, secure_dir: Path | None = None):
         """`secure_dir`: the cell's credentials and access control (sonrt.secure), which the router
         enforces and each service connects with; None: an open bus (loopback only)."""
-        self.services = services
+        self.specs = specs
         self.endpoint = endpoint
         self.secure_dir = secure_dir
         self.out = out
-        self.keys = cell_keys()
         self.children: dict[str, Child] = {}
         self.router = None
+        self.tokens: Tokens | None = None
         self.stopping = threading.Event()
         self.policy = RestartPolicy(LauncherSettings())
         self._print_lock = threading.Lock()
+        self._width = max([11, *(len(spec.name) for spec in specs)])
 
     def say(self, line: str) -> None:
         with self._print_lock:
             print(line, file=self.out, flush=True)
 
+    def tell(self, name: str, what: str) -> None:
+        self.say(f"{name:<{self._width}} {what}")
+
     def start(self) -> None:
         router_config = self.secure_dir / ROUTER_CONFIG if self.secure_dir is not None else None
         self.router = open_session("router", listen=[self.endpoint], config_file=router_config)
-        for name in self.services:
-            self._spawn(name)
+        self.tokens = Tokens(self.router)
+        for spec in self.specs:
+            self._spawn(spec)
 
-    def _spawn(self, name: str, restarts: int = 0) -> Child:
+    def _spawn(self, spec: Spec, restarts: int = 0) -> Child:
         process = subprocess.Popen(
-            [sys.executable, "-m", "sonrt.cli", "run", name],
-            env=self._child_env(name),
+            [sys.executable, "-m", "sonrt.cli", "run", spec.service],
+            env=self._child_env(spec),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             bufsize=1,
             preexec_fn=die_with_parent,
         )
-        child = Child(name, process, time.monotonic(), restarts=restarts)
-        self.children[name] = child
+        child = Child(spec, process, time.monotonic(), restarts=restarts)
+        self.children[spec.name] = child
         threading.Thread(target=self._relay, args=(child,), daemon=True).start()
         return child
 
-    def _child_env(self, name: str) -> dict[str, str]:
-        env = dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint)
+    def _child_env(self, spec: Spec) -> dict[str, str]:
+        env = dict(os.environ, SONRT_ZENOH_CONNECT=self.endpoint, **dict(spec.env))
         if self.secure_dir is not None:
-            env["SONRT_ZENOH_CONFIG"] = str(client_config(self.secure_dir, name))  # its own user, nobody else's
+            env["SONRT_ZENOH_CONFIG"] = str(client_config(self.secure_dir, spec.service))  # its own user, nobody else's
         return env
 
     def _relay(self, child: Child) -> None:
@@ -135,6 +227,12 @@ class Cell:
         for line in child.process.stdout:
             child.last_lines.append(line.rstrip())
             print(f"[{child.name}] {line.rstrip()}", file=sys.stderr, flush=True)
+
+    def _newly_up(self, pending: set[str], timeout_s: float) -> list[str]:
+        """Those of the `pending` children whose tokens are all present (waiting up to `timeout_s` for one)."""
+        wanted = {token for name in pending for token in self.children[name].spec.tokens}
+        missing = self.tokens.wait(wanted, timeout_s)
+        return sorted(name for name in pending if not missing & set(self.children[name].spec.tokens))
 
     def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
         pending = set(self.children)
@@ -145,17 +243,16 @@ class Cell:
             for name in sorted(pending):
                 child = self.children[name]
                 if child.process.poll() is not None:
-                    self.say(f"{name:<11} FAILED to start: {child.why()}")
+                    self.tell(name, f"FAILED to start: {child.why()}")
                     return False
             # block on token arrivals; wake every half second to notice a child that died
-            missing = wait_for_services(self.router, self.keys, pending, timeout_s=0.5)
-            for name in sorted(pending - missing):
+            for name in self._newly_up(pending, timeout_s=0.5):
                 child = self.children[name]
                 child.up = True
-                self.say(f"{name:<11} up (pid {child.process.pid}, {time.monotonic() - child.started:.1f} s)")
-            pending = missing
+                self.tell(name, f"up (pid {child.process.pid}, {time.monotonic() - child.started:.1f} s)")
+                pending.discard(name)
         for name in sorted(pending):
-            self.say(f"{name:<11} FAILED: no liveliness token within {timeout_s:.0f} s")
+            self.tell(name, f"FAILED: no liveliness token within {timeout_s:.0f} s")
         return not pending
 
     def watch(self) -> str | None:
@@ -165,22 +262,22 @@ class Cell:
             for name, child in list(self.children.items()):
                 if child.process.poll() is None:
                     continue
-                self.say(f"{name:<11} DIED: {child.why()}")
+                self.tell(name, f"DIED: {child.why()}")
                 delay, why = self.policy.after_death(name, time.monotonic())
-                self.say(f"{name:<11} {why}")
+                self.tell(name, why)
                 if delay is None:
                     return name
                 if self.stopping.wait(delay):
                     return None
-                self._spawn(name, child.restarts + 1)
+                self._spawn(child.spec, child.restarts + 1)
             starting = {name for name, child in self.children.items() if not child.up}
             if not starting:
                 self.stopping.wait(0.2)
                 continue
-            for name in sorted(starting - wait_for_services(self.router, self.keys, starting, timeout_s=0.2)):
+            for name in self._newly_up(starting, timeout_s=0.2):
                 child = self.children[name]
                 child.up = True
-                self.say(f"{name:<11} up again (pid {child.process.pid}, restart {child.restarts}, {time.monotonic() - child.started:.1f} s)")
+                self.tell(name, f"up again (pid {child.process.pid}, restart {child.restarts}, {time.monotonic() - child.started:.1f} s)")
         return None
 
     def stop(self) -> None:
@@ -193,9 +290,12 @@ class Cell:
             try:
                 child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                self.say(f"{child.name:<11} did not stop in {STOP_TIMEOUT_S:.0f} s: killed")
+                self.tell(child.name, f"did not stop in {STOP_TIMEOUT_S:.0f} s: killed")
                 child.process.kill()
                 child.process.wait()
+        if self.tokens is not None:
+            self.tokens.close()
+            self.tokens = None
         if self.router is not None:
             self.router.close()
             self.router = None
@@ -208,12 +308,36 @@ def is_loopback(endpoint: str) -> bool:
     return host == "localhost" or host.startswith("127.") or host == "::1"
 
 
-def up(services: list[str], endpoint: str = ROUTER_ENDPOINT, secure_dir: Path | None = None) -> int:
-    cell = Cell(services, endpoint, secure_dir=secure_dir)
+def up(
+    services: list[str],
+    endpoint: str = ROUTER_ENDPOINT,
+    secure_dir: Path | None = None,
+    fleet: FleetConfig | None = None,
+    motion_pool: int = 1,
+) -> int:
+    """One cell of `services`, or with `fleet` its cells and the shared services."""
+    out = sys.stdout
+    if fleet is None:
+        cell_id = cell_keys().cell
+        specs, what = cell_specs(services, cell_id), f"cell {cell_id}, starting {', '.join(services)}"
+    else:
+        settings = FleetSettings()
+        settings.home.mkdir(parents=True, exist_ok=True)
+        fleet_file = write_fleet(fleet, settings.home / "fleet.yaml")
+        specs = fleet_specs(fleet, fleet_file, settings.home, ClientSettings().api_port, motion_pool)
+        cell_id = fleet.ids[0]
+        what = (
+            f"a fleet of {len(fleet.ids)} cell(s) ({', '.join(fleet.ids[:10])}{', ...' if len(fleet.ids) > 10 else ''}; {fleet_file}); "
+            f"shared: sorter, motion x {motion_pool}, recorder; fleet API on http://{settings.api_host}:{settings.api_port}"
+        )
+    cell = Cell(specs, endpoint, out=out, secure_dir=secure_dir)
     if secure_dir is None and not is_loopback(endpoint):
         cell.say(f"sonrt up: refusing an open bus on {endpoint}, which other hosts can reach: use --secure")
         return 2
-    if secure_dir is not None and ensure(secure_dir, cell.keys.cell):
+    if secure_dir is not None and fleet is not None:
+        cell.say("sonrt up: --secure with a fleet is not there yet (docs/fleet.md): a fleet runs open, on loopback")
+        return 2
+    if secure_dir is not None and ensure(secure_dir, cell_id):
         cell.say(f"sonrt: made the cell's bus credentials and access control in {secure_dir}")
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: cell.stopping.set())
@@ -221,12 +345,12 @@ def up(services: list[str], endpoint: str = ROUTER_ENDPOINT, secure_dir: Path | 
         f"secure: each service its own credentials, the router's access control from {secure_dir}" if secure_dir is not None
         else "OPEN: no credentials, anyone on this host may use the bus (loopback only; --secure for access control)"
     )
-    cell.say(f"sonrt: router on {endpoint} ({access}), cell {cell.keys.cell}, starting {', '.join(services)}")
+    cell.say(f"sonrt: router on {endpoint} ({access}), {what}")
     try:
         cell.start()
         if not cell.wait_ready():
             return 1
-        cell.say("sonrt: all services up; Ctrl-C stops the cell")
+        cell.say(f"sonrt: all services up; Ctrl-C stops the {'cell' if fleet is None else 'fleet'}")
         died = cell.watch()
         return 1 if died else 0
     finally:

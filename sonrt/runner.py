@@ -33,9 +33,17 @@ def setup_logging(name: str) -> None:
 SHUTDOWN_GRACE_S = 8.0  # within the launcher's 10 s for the whole cell
 
 
+FLEET_API = "fleet"  # not a service of a cell: `sonrt up --cells` starts it beside them
+
+
 def available_services() -> list[str]:
     """The services that have a service module, in start order."""
     return [name for name in SERVICES if importlib.util.find_spec(f"services.{name}.service") is not None]
+
+
+def runnable() -> list[str]:
+    """What `sonrt run` starts: the cell's services and the fleet API."""
+    return [*available_services(), FLEET_API]
 
 
 def service_command_modules() -> list:
@@ -65,8 +73,8 @@ def _exit_if_stuck(log: logging.Logger, grace_s: float) -> None:
 def run_service(name: str) -> int:
     setup_logging(name)
     log = logging.getLogger(f"sonrt.{name}")
-    if name not in available_services():
-        log.error("unknown service %r (available: %s)", name, ", ".join(available_services()))
+    if name not in runnable():
+        log.error("unknown service %r (available: %s)", name, ", ".join(runnable()))
         return 2
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -77,7 +85,7 @@ def run_service(name: str) -> int:
     try:
         cleanup = module.setup(node)
         node.declare_alive()
-        log.info("ready on %s", node.keys.alive(name))
+        log.info("ready%s", f" for cell(s) {', '.join(node.cells[:20])}" if node.cells else "")
         while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
             pass
         log.info("stopping")

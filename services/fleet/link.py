@@ -1,0 +1,208 @@
+"""The fleet API's side of the bus: every cell's liveliness tokens and job events (one subscriber each,
+the cell a wildcard), each executive's status (one query to all, twice a second), and the requests the
+API passes on to one cell's executive (services.executive.bus_api)."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Iterator
+
+import zenoh
+
+from schemas.executive import JobAccepted, JobEvent, JobList, JobRecord, SortRequest
+from schemas.fleet import CellJob, CellStatus, CellView, FleetEvent, JobRef, JobsQuery, StatusQuery
+from schemas.keys import ANY_CELL, Keys
+from services.fleet.state import FleetState
+from sonrt.bus import RequestFailed, decode, encode
+
+log = logging.getLogger("sonrt.fleet")
+
+POLL_PERIOD_S = 0.5
+STATUS_TIMEOUT_S = 1.0
+REQUEST_TIMEOUT_S = 15.0  # a sort request checks the target with the sorter first
+JOBS_TIMEOUT_S = 3.0
+SUBSCRIBER_BACKLOG = 1000  # events a slow SSE client may fall behind by before it is dropped
+
+# An executive's refusal (its error kind) as the status its own REST API answers with.
+STATUS_OF_KIND = {"invalid_target": 422, "invalid_request": 422, "busy": 409, "already_finished": 409, "not_found": 404, "unavailable": 503}
+
+
+class CellRefused(Exception):
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+
+
+class EventHub:
+    """Fan-out of the fleet's events to every SSE client, each with a queue of its own; a client that
+    falls SUBSCRIBER_BACKLOG behind is dropped (its stream ends) rather than holding the others up."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._queues: list[queue.Queue] = []
+
+    def publish(self, event: FleetEvent) -> None:
+        with self._lock:
+            for q in list(self._queues):
+                try:
+                    q.put_nowait(event)
+                except queue.Full:
+                    self._queues.remove(q)
+                    q.queue.clear()
+                    q.put_nowait(None)  # tells the stream it was dropped
+
+    def follow(self, keepalive_s: float) -> Iterator[FleetEvent | None]:
+        """Events from now on (the client is registered before this returns); None every `keepalive_s`
+        without one. Ends when the client is dropped."""
+        q: queue.Queue = queue.Queue(SUBSCRIBER_BACKLOG)
+        with self._lock:
+            self._queues.append(q)
+
+        def events() -> Iterator[FleetEvent | None]:
+            try:
+                while True:
+                    try:
+                        event = q.get(timeout=keepalive_s)
+                    except queue.Empty:
+                        yield None
+                        continue
+                    if event is None:
+                        log.warning("an event stream fell %d events behind: dropped", SUBSCRIBER_BACKLOG)
+                        return
+                    yield event
+            finally:
+                with self._lock:
+                    if q in self._queues:
+                        self._queues.remove(q)
+
+        return events()
+
+
+class FleetLink:
+    def __init__(self, node, state: FleetState, hub: EventHub):
+        """The subscribers are raw (not ServiceNode's): their callbacks need each sample's key, the cell in it."""
+        self.node = node
+        self.session: zenoh.Session = node.session
+        self.state = state
+        self.hub = hub
+        self.any = Keys(ANY_CELL)
+        self._stop = threading.Event()
+        self._fanout = ThreadPoolExecutor(max_workers=8, thread_name_prefix="fleet:ask")
+        self._tokens = self.session.liveliness().declare_subscriber(self.any.alive_any, self._on_token, history=True)
+        self._events = self.session.declare_subscriber(self.any.executive_events, self._on_event)
+        self._poller = threading.Thread(target=self._poll, name="fleet:poll", daemon=True)
+        self._poller.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._poller.join(2 * POLL_PERIOD_S + STATUS_TIMEOUT_S)
+        for entity in (self._events, self._tokens):
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        self._fanout.shutdown(wait=False, cancel_futures=True)
+
+    # what the bus tells us
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        _, cell, service, _ = str(sample.key_expr).split("/", 3)
+        if self.state.token(cell, service, sample.kind == zenoh.SampleKind.PUT):
+            log.warning("cell %s is %s", cell, "lost" if self.state.lost(cell) else "back")
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        cell = Keys.cell_of(str(sample.key_expr))
+        if not self.state.knows(cell):
+            return
+        try:
+            event = decode(sample.payload.to_bytes(), str(sample.encoding), JobEvent)
+        except ValueError as exc:
+            log.warning("%s: dropped an event: %s", sample.key_expr, exc)
+            return
+        self.hub.publish(FleetEvent(cell=cell, event=event))
+        self._fanout.submit(self.refresh_cell, cell)  # the view follows the job at once, not at the next poll
+
+    def refresh_cell(self, cell: str) -> None:
+        try:
+            self.state.status(self.node.request(Keys(cell).executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S))
+        except RequestFailed as exc:
+            log.info("cell %s: no status (%s)", cell, exc)
+
+    def _poll(self) -> None:
+        while not self._stop.wait(POLL_PERIOD_S):
+            self.refresh()
+
+    def refresh(self) -> None:
+        """Every executive's status, with one query to all of them."""
+        try:
+            payload, encoding = encode(StatusQuery())
+            replies = self.session.get(self.any.executive_status, payload=payload, encoding=encoding, timeout=STATUS_TIMEOUT_S)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    self.state.status(decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), CellStatus))
+                except ValueError as exc:
+                    log.warning("a status that does not fit its schema: %s", exc)
+        except zenoh.ZError as exc:  # the session closing under us
+            if not self._stop.is_set():
+                log.warning("status poll failed: %s", exc)
+
+    # what the API asks
+    def cells(self) -> list[CellView]:
+        return self.state.views()
+
+    def _ask(self, cell: str, key: str, message, reply_model, timeout_s: float = REQUEST_TIMEOUT_S):
+        if not self.state.knows(cell):
+            raise CellRefused(404, f"no cell {cell!r} in this fleet (cells: {', '.join(self.state.cells[:20])})")
+        if self.state.lost(cell):
+            missing = [name for name, up in self.state.view(cell).alive.items() if not up]
+            raise CellRefused(503, f"cell {cell} is lost ({', '.join(missing)} not alive)")
+        try:
+            return self.node.request(key, message, reply_model, timeout_s)
+        except RequestFailed as exc:
+            raise CellRefused(STATUS_OF_KIND.get(exc.kind, 503), f"cell {cell}: {exc.message}") from exc
+
+    def sort(self, cell: str, request: SortRequest) -> JobAccepted:
+        accepted = self._ask(cell, Keys(cell).executive_sort, request, JobAccepted)
+        log.info("cell %s: sort job %s accepted", cell, accepted.job_id)
+        return accepted
+
+    def sort_many(self, requests: dict[str, SortRequest]) -> dict[str, JobAccepted | CellRefused]:
+        """Every cell's sort at once (each waits for its sorter's feasibility check)."""
+
+        def one(cell: str, request: SortRequest):
+            try:
+                return self.sort(cell, request)
+            except CellRefused as exc:
+                return exc
+
+        futures = {cell: self._fanout.submit(one, cell, request) for cell, request in requests.items()}
+        return {cell: future.result() for cell, future in futures.items()}
+
+    def cancel(self, cell: str, job_id: str) -> JobRecord:
+        return self._ask(cell, Keys(cell).executive_cancel, JobRef(job_id=job_id), JobRecord)
+
+    def jobs(self, limit: int) -> tuple[list[CellJob], list[str]]:
+        """Every cell's newest `limit` jobs, merged newest first; and the cells that did not answer."""
+        found: list[CellJob] = []
+        answered: set[str] = set()
+        payload, encoding = encode(JobsQuery(limit=limit))
+        replies = self.session.get(self.any.executive_jobs, payload=payload, encoding=encoding, timeout=JOBS_TIMEOUT_S)
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            cell = Keys.cell_of(str(reply.ok.key_expr))
+            if not self.state.knows(cell):
+                continue
+            try:
+                listed = decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), JobList)
+            except ValueError as exc:
+                log.warning("cell %s: a job list that does not fit its schema: %s", cell, exc)
+                continue
+            answered.add(cell)
+            found.extend(CellJob(cell=cell, job=job) for job in listed.jobs)
+        found.sort(key=lambda c: c.job.created_at, reverse=True)
+        return found[:limit], [cell for cell in self.state.cells if cell not in answered]
