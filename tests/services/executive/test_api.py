@@ -44,11 +44,6 @@ class Gate:
             assert self.opened.wait(WAIT_S), "the test never opened the gate"
 
 
-@pytest.fixture
-def cell():
-    return FakeCell(list(HARD_CASE))
-
-
 @contextlib.contextmanager
 def job_runner(cell, tmp_path, keeper=None):
     """The runner over `cell` with a real job store in `tmp_path` (and a calibration keeper, if given)."""
@@ -59,17 +54,6 @@ def job_runner(cell, tmp_path, keeper=None):
     finally:
         runner.close()
         store.close()
-
-
-@pytest.fixture
-def runner(cell, tmp_path):
-    with job_runner(cell, tmp_path) as runner:
-        yield runner
-
-
-@pytest.fixture
-def client(runner):
-    return api_client(runner)
 
 
 def finish(runner: JobRunner) -> None:

@@ -18,27 +18,10 @@ from services.executive.api import CONSOLE
 from services.executive.zenoh_cell import scan_from_state
 from services.perception.overlay import encode_jpeg
 from sonrt.config import load_cell_config
-from tests.services.executive.fake_cell import FakeCell
-from tests.services.executive.test_api import HARD_CASE, TOKENS, api_client, job_runner
+from tests.services.executive.test_api import TOKENS, api_client
 
 ROOT = Path(__file__).resolve().parents[3]
 CONSOLE_FILES = ("index.html", "console.css", "console.js")
-
-
-@pytest.fixture
-def cell():
-    return FakeCell(list(HARD_CASE))
-
-
-@pytest.fixture
-def runner(cell, tmp_path):
-    with job_runner(cell, tmp_path) as runner:
-        yield runner
-
-
-@pytest.fixture
-def client(runner):
-    return api_client(runner)
 
 
 def jpeg_frame(row: int, frame_id: int) -> RowFrameReply:
