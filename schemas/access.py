@@ -72,6 +72,10 @@ RIGHTS: dict[str, Rights] = {
 }
 assert set(RIGHTS) == set(SERVICES), "every service has its rights"
 
+# The fleet API (services/fleet): it asks every cell's executive and follows every cell's events.
+FLEET_USER = "fleet"
+FLEET_RIGHTS = Rights(subscribes=("executive_events",), asks=("executive_status", "executive_sort", "executive_jobs", "executive_cancel"))
+
 
 def keys_of(keys: Keys, names: tuple[str, ...]) -> list[str]:
     return [getattr(keys, name) for name in names]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -18,12 +19,6 @@ def _cmd_up(args: argparse.Namespace) -> int:
     if unknown:
         print(f"sonrt up: unknown service(s) {', '.join(unknown)}; available: {', '.join(known)}", file=sys.stderr)
         return 2
-    secure_dir = None
-    if args.secure:
-        from sonrt.config import cell_keys
-        from sonrt.secure import default_dir
-
-        secure_dir = args.secure_dir or default_dir(cell_keys().cell)
     fleet = None
     if args.cells is not None or args.fleet is not None:
         if args.services:
@@ -36,7 +31,14 @@ def _cmd_up(args: argparse.Namespace) -> int:
         except ValueError as exc:
             print(f"sonrt up: {exc}", file=sys.stderr)
             return 2
-    return up(args.services or known, endpoint=args.listen, secure_dir=secure_dir, fleet=fleet, motion_pool=args.motion_pool)
+    secure_dir = None
+    if args.secure:
+        from sonrt.config import cell_keys
+        from sonrt.secure import default_dir
+
+        secure_dir = args.secure_dir or default_dir("fleet" if fleet is not None else cell_keys().cell)
+    motion_pool = args.motion_pool or (min(len(fleet.ids), os.cpu_count() or 1) if fleet is not None else 1)
+    return up(args.services or known, endpoint=args.listen, secure_dir=secure_dir, fleet=fleet, motion_pool=motion_pool)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -49,14 +51,24 @@ def _cmd_secure_init(args: argparse.Namespace) -> int:
     from sonrt.config import cell_keys
     from sonrt.secure import OPERATOR, ROUTER_CONFIG, client_config, default_dir, init
 
-    cell = args.cell or cell_keys().cell
-    folder = args.dir or default_dir(cell)
+    others: list[str] = []
+    if args.fleet is not None:
+        from sonrt.fleet import load_fleet
+
+        try:
+            cell, *others = load_fleet(args.fleet).ids
+        except ValueError as exc:
+            print(f"sonrt secure init: {exc}", file=sys.stderr)
+            return 2
+    else:
+        cell = args.cell or cell_keys().cell
+    folder = args.dir or default_dir("fleet" if args.fleet is not None else cell)
     try:
-        written = init(folder, cell, force=args.force, hosts=args.host)
+        written = init(folder, cell, force=args.force, hosts=args.host, others=others)
     except FileExistsError as exc:
         print(f"sonrt secure init: {exc}", file=sys.stderr)
         return 2
-    print(f"sonrt secure init: cell {cell}: {len(written)} files in {folder} (owner only)")
+    print(f"sonrt secure init: cell(s) {', '.join([cell, *others][:10])}: {len(written)} files in {folder} (owner only)")
     print(f"  router:   sonrt router --config {folder / ROUTER_CONFIG}   (or: sonrt up --secure --secure-dir {folder})")
     print(f"  services: SONRT_ZENOH_CONFIG={client_config(folder, '<service>')}")
     print(f"  you:      SONRT_ZENOH_CONFIG={client_config(folder, OPERATOR)}")
@@ -164,7 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
     fleet = p.add_mutually_exclusive_group()
     fleet.add_argument("--cells", type=_positive, help="a fleet of N simulated cells cell1..cellN on the one router, sharing the sorter, motion and the recorder")
     fleet.add_argument("--fleet", type=Path, help="a fleet file (YAML: cells, each with its cell config and REST port; docs/fleet.md)")
-    p.add_argument("--motion-pool", type=_positive, default=1, help="a fleet's motion services: each plans and drives every N-th cell (default 1)")
+    p.add_argument(
+        "--motion-pool", type=_positive,
+        help="a fleet's motion services, each planning for every N-th cell (default: one per cell, at most one per core: planning is CPU-bound)",
+    )
     p.set_defaults(func=_cmd_up)
 
     p = sub.add_parser("demo", help="the main job: start the cell, books at random, sort, print the result")
@@ -178,7 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     secure = p.add_subparsers(dest="secure_command", required=True)
     p = secure.add_parser("init", help="write a user and password per service and an operator, the router's config with access control, a client config each")
     p.add_argument("--dir", type=Path, help="where (default ~/.sonrt/secure/<cell>)")
-    p.add_argument("--cell", help="the cell id (default SONRT_CELL)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--cell", help="the cell id (default SONRT_CELL)")
+    which.add_argument("--fleet", type=Path, help="a fleet file: the access control covers each of its cells (default dir ~/.sonrt/secure/fleet)")
     p.add_argument("--force", action="store_true", help="make new credentials where some exist (restart every process with them)")
     p.add_argument("--host", action="append", default=[], help="a name or address other hosts reach the router at, for its TLS certificate (repeatable)")
     p.set_defaults(func=_cmd_secure_init)

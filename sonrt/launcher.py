@@ -33,7 +33,7 @@ from schemas.settings import ClientSettings, FleetSettings, LauncherSettings
 from sonrt.bus import open_session
 from sonrt.config import cell_keys
 from sonrt.fleet import share, write_fleet
-from sonrt.secure import ROUTER_CONFIG, client_config, ensure
+from sonrt.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 120.0
@@ -334,11 +334,15 @@ def up(
     if secure_dir is None and not is_loopback(endpoint):
         cell.say(f"sonrt up: refusing an open bus on {endpoint}, which other hosts can reach: use --secure")
         return 2
-    if secure_dir is not None and fleet is not None:
-        cell.say("sonrt up: --secure with a fleet is not there yet (docs/fleet.md): a fleet runs open, on loopback")
+    others = fleet.ids[1:] if fleet is not None else []
+    if secure_dir is not None and ensure(secure_dir, cell_id, others):
+        cell.say(f"sonrt: made the bus credentials and access control in {secure_dir}")
+    if secure_dir is not None and (uncovered := missing_cells(secure_dir, [cell_id, *others])):
+        cell.say(
+            f"sonrt up: the access control in {secure_dir} does not cover cell(s) {', '.join(uncovered[:10])}: "
+            f"make it anew with `sonrt secure init --dir {secure_dir} --fleet <fleet file> --force`"
+        )
         return 2
-    if secure_dir is not None and ensure(secure_dir, cell_id):
-        cell.say(f"sonrt: made the cell's bus credentials and access control in {secure_dir}")
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: cell.stopping.set())
     access = (

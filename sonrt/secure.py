@@ -23,11 +23,11 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Sequence
 
-from schemas.access import OPERATOR, RIGHTS, keys_of
-from schemas.keys import ANY_CELL, SERVICES, SHARED_SERVICES, Keys, fleet_stats
+from schemas.access import FLEET_RIGHTS, FLEET_USER, OPERATOR, RIGHTS, keys_of
+from schemas.keys import ANY_CELL, FLEET_API, SERVICES, SHARED_SERVICES, Keys, fleet_stats
 from schemas.settings import SONRT_HOME
 
-USERS = (*SERVICES, OPERATOR)
+USERS = (*SERVICES, FLEET_USER, OPERATOR)
 ROUTER_USER = "router"
 DICTIONARY = "credentials.txt"
 ROUTER_CONFIG = "router.json5"
@@ -48,9 +48,9 @@ def client_config(folder: Path, user: str) -> Path:
     return folder / f"{user}.json5"
 
 
-def access_control(keys: Keys) -> dict:
-    """The router's ACL for the cell: each service may do only what RIGHTS lists, the operator anything
-    in the cell, nobody anything else. Each right is two flows at the router: what the service sends
+def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
+    """The router's ACL for the cell (and the `others` of its fleet): each service may do only what RIGHTS
+    lists, the fleet API what FLEET_RIGHTS does, the operator anything in the cells, nobody anything else. Each right is two flows at the router: what the service sends
     (ingress) and what the router may hand it (egress: data for its subscribers, queries for its
     queryables, replies to its queries, and the declarations that tell a publisher someone listens)."""
     rules: list[dict] = []
@@ -62,15 +62,23 @@ def access_control(keys: Keys) -> dict:
             rules.append({"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": exprs})
             owner.append(rule_id)
 
-    for name, rights in RIGHTS.items():
+    cells = [keys, *(Keys(cell) for cell in others)]
+    for name, rights in (*RIGHTS.items(), (FLEET_USER, FLEET_RIGHTS)):
         ids: list[str] = []
-        # A shared service serves every cell (one declaration with the cell a wildcard): its rights span
-        # the cells; the others' stay within the cell.
-        scope = Keys(ANY_CELL) if name in SHARED_SERVICES else keys
-        published, subscribed = keys_of(scope, rights.publishes), keys_of(scope, rights.subscribes)
-        served, asked = keys_of(scope, rights.serves), keys_of(scope, rights.asks)
+        # A shared service (and the fleet API) serves every cell, in one declaration with the cell a
+        # wildcard: its rights span the cells. A cell's own services' stay within the cells listed (one
+        # user per service: in a fleet, one cell's arm could speak for another's; docs/security.md).
+        shared = name in SHARED_SERVICES or name == FLEET_USER
+        scopes = [Keys(ANY_CELL)] if shared else cells
+
+        def over(names: tuple[str, ...]) -> list[str]:
+            return [key for scope in scopes for key in keys_of(scope, names)]
+
+        published, subscribed, served, asked = over(rights.publishes), over(rights.subscribes), over(rights.serves), over(rights.asks)
         if name in SHARED_SERVICES:
             served.append(fleet_stats(name, ANY_CELL))
+        tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(name) for scope in scopes]
+        watched = [scope.alive_any for scope in scopes]
         allow(ids, f"{name} publishes", "ingress", ["put", "delete"], published)
         allow(ids, f"{name} learns its subscribers", "egress", ["declare_subscriber"], published)
         allow(ids, f"{name} subscribes", "ingress", ["declare_subscriber"], subscribed)
@@ -79,14 +87,14 @@ def access_control(keys: Keys) -> dict:
         allow(ids, f"{name} is asked", "egress", ["query"], served)
         allow(ids, f"{name} asks", "ingress", ["query"], asked)
         allow(ids, f"{name} is answered", "egress", ["reply", "declare_queryable"], asked)
-        allow(ids, f"{name} is alive", "ingress", ["liveliness_token"], [scope.alive(name)])
-        allow(ids, f"{name} watches", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], [keys.alive_any])
-        allow(ids, f"{name} sees who is alive", "egress", ["liveliness_token", "reply"], [keys.alive_any])
+        allow(ids, f"{name} is alive", "ingress", ["liveliness_token"], tokens)
+        allow(ids, f"{name} watches", "ingress", ["declare_liveliness_subscriber", "liveliness_query"], watched)
+        allow(ids, f"{name} sees who is alive", "egress", ["liveliness_token", "reply"], watched)
         subjects.append({"id": name, "usernames": [name]})
         policies.append({"rules": ids, "subjects": [name]})
     operator_rules: list[str] = []
     for flow in ("ingress", "egress"):
-        allow(operator_rules, f"operator {flow}", flow, ALL_MESSAGES, [f"sonrt/{keys.cell}/**", "sonrt/@fleet/**"])
+        allow(operator_rules, f"operator {flow}", flow, ALL_MESSAGES, [*(f"sonrt/{k.cell}/**" for k in cells), "sonrt/@fleet/**"])
     subjects.append({"id": OPERATOR, "usernames": [OPERATOR]})
     policies.append({"rules": operator_rules, "subjects": [OPERATOR]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
@@ -150,10 +158,11 @@ def _write_private(path: Path, text: str) -> None:
         out.write(text)
 
 
-def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = ()) -> list[Path]:
+def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = (), others: Sequence[str] = ()) -> list[Path]:
     """Write the cell's credentials, certificates and configs into `folder`; the files written. An existing
     set is kept (FileExistsError) unless `force`, which makes new ones (every process must restart with
-    them). `hosts`: names and addresses the router is reached at, besides DEFAULT_HOSTS."""
+    them). `hosts`: names and addresses the router is reached at, besides DEFAULT_HOSTS. `others`: the
+    other cells of a fleet on the same router."""
     folder = Path(folder)
     if (folder / ROUTER_CONFIG).exists() and not force:
         raise FileExistsError(f"{folder / ROUTER_CONFIG} exists: --force makes new credentials")
@@ -167,7 +176,7 @@ def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = ()
             "auth": {"usrpwd": {"user": ROUTER_USER, "password": passwords[ROUTER_USER], "dictionary_file": DICTIONARY}},
             "link": {"tls": {"listen_certificate": ROUTER_CERTIFICATE, "listen_private_key": ROUTER_KEY}},
         },
-        "access_control": access_control(Keys(cell)),
+        "access_control": access_control(Keys(cell), others),
     }
     _write_private(written[1], json.dumps(router, indent=2) + "\n")
     for user in USERS:
@@ -181,9 +190,19 @@ def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = ()
     return written
 
 
-def ensure(folder: Path, cell: str) -> bool:
-    """The cell's credentials in `folder`, made if missing; True if they were made now."""
+def ensure(folder: Path, cell: str, others: Sequence[str] = ()) -> bool:
+    """The cell's (or the fleet's) credentials in `folder`, made if missing; True if they were made now."""
     if (folder / ROUTER_CONFIG).exists():
         return False
-    init(folder, cell)
+    init(folder, cell, others=others)
     return True
+
+
+def missing_cells(folder: Path, cells: Sequence[str]) -> list[str]:
+    """Those of `cells` the access control in `folder` does not cover (made for fewer cells)."""
+    try:
+        acl = json.loads((folder / ROUTER_CONFIG).read_text())["access_control"]
+    except (OSError, ValueError, KeyError):
+        return list(cells)
+    covered = {expr for rule in acl["rules"] if rule["id"].startswith("operator") for expr in rule["key_exprs"]}
+    return [cell for cell in cells if f"sonrt/{cell}/**" not in covered]

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 import zenoh
 
-from schemas.access import OPERATOR, RIGHTS
+from schemas.access import FLEET_USER, OPERATOR, RIGHTS
 from schemas.arm import ArmState, ExecuteReply, JointTrajectory
 from schemas.keys import SERVICES, Keys
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.client import job_events
 from sonrt.harness import started_cell
-from sonrt.secure import DICTIONARY, ROUTER_CONFIG, access_control, client_config, init
+from sonrt.secure import DICTIONARY, ROUTER_CONFIG, access_control, client_config, init, missing_cells
 from tests.conftest import free_tcp_endpoint
 
 CELL = "securetest"
@@ -29,11 +29,11 @@ TARGET = ["R", "G", "B", None, None, None]
 def test_init_writes_owner_only_files_a_user_each_and_keeps_what_exists(tmp_path):
     written = init(tmp_path / "secure", CELL)
     assert {p.name for p in written} == {
-        DICTIONARY, ROUTER_CONFIG, "ca.pem", "router.pem", "router.key", *(f"{u}.json5" for u in (*SERVICES, OPERATOR))
+        DICTIONARY, ROUTER_CONFIG, "ca.pem", "router.pem", "router.key", *(f"{u}.json5" for u in (*SERVICES, FLEET_USER, OPERATOR))
     }
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in written)
     users = dict(line.split(":", 1) for line in (tmp_path / "secure" / DICTIONARY).read_text().splitlines())
-    assert set(users) == {*SERVICES, OPERATOR} and len(set(users.values())) == len(users)  # a password each
+    assert set(users) == {*SERVICES, FLEET_USER, OPERATOR} and len(set(users.values())) == len(users)  # a password each
     motion = json.loads(client_config(tmp_path / "secure", "motion").read_text())
     assert motion["transport"]["auth"]["usrpwd"] == {"user": "motion", "password": users["motion"]}
     with pytest.raises(FileExistsError, match="--force"):
@@ -73,6 +73,16 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
     assert _allowed(acl, "motion", "ingress", "query", other.arm_execute)
     assert not _allowed(acl, "executive", "ingress", "query", other.motion_execute)
     assert not _allowed(acl, "sim_arm", "ingress", "put", other.arm_state)
+    assert not _allowed(acl, FLEET_USER, "ingress", "query", keys.motion_execute)  # the fleet API drives the executives only
+    assert _allowed(acl, FLEET_USER, "ingress", "query", other.executive_sort)
+
+
+def test_a_fleets_access_control_covers_each_of_its_cells(tmp_path):
+    init(tmp_path / "fleet", "c1", others=["c2"])
+    acl = json.loads((tmp_path / "fleet" / ROUTER_CONFIG).read_text())["access_control"]
+    assert _allowed(acl, "sim_arm", "ingress", "put", Keys("c2").arm_state) and _allowed(acl, "executive", "ingress", "query", Keys("c2").motion_execute)
+    assert not _allowed(acl, "sim_arm", "ingress", "put", Keys("c3").arm_state)
+    assert missing_cells(tmp_path / "fleet", ["c1", "c2", "c3"]) == ["c3"]
 
 
 def test_over_tls_a_client_checks_the_routers_certificate_against_the_cells_ca(tmp_path):
