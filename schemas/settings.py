@@ -62,8 +62,13 @@ class CellSettings(BaseSettings):
 
     cell_config: Path | None = Field(None, description="the cell config (shelf, books, camera, poses); default: the packaged cell.yaml")
     calibration: Path | None = Field(None, description="the camera calibration file; default: ~/.sonrt/calibration-<cell>.json")
-    recordings_dir: Path = Field(Path("recordings"), description="where the recorder writes <job_id>.rrd and the executive serves them from")
+    recordings_dir: Path = Field(Path("recordings"), description="where the recorder writes <cell>/<job_id>.rrd (it serves them over the bus)")
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="service log level")
+
+    @field_validator("cell_config", "calibration", mode="before")
+    @classmethod
+    def _empty_is_none(cls, value):
+        return None if value == "" else value  # compose passes an unset variable as ""
 
     @field_validator("log_level", mode="before")
     @classmethod
@@ -228,6 +233,11 @@ class FleetSettings(BaseSettings):
     api_port: int = Field(8070, ge=0, le=65535, description="the fleet API's port")
     home: Path = Field(SONRT_HOME / "fleet", description="`sonrt up --cells`: each cell's job history and calibration under <home>/<cell>/")
 
+    @field_validator("config", mode="before")
+    @classmethod
+    def _empty_is_none(cls, value):
+        return None if value == "" else value
+
     @field_validator("pool_index")
     @classmethod
     def _in_pool(cls, value, info):
@@ -245,6 +255,9 @@ class DeploySettings(BaseSettings):
 
     base_image: str = Field("python:3.11-slim-bookworm", description="compose builds: the image's base (scripts/docker-build.sh builds sonrt-base:bookworm where no registry is)")
     router_port: int = Field(7447, ge=0, le=65535, description="compose: the host port the router is published on")
+    fleet_file: Path | None = Field(None, description="docker-compose.fleet.yml: the fleet file on the host, mounted into the shared services and the fleet API")
+    fleet_project: str = Field("sonrt", description="docker-compose.cell.yml: the compose project of the fleet's main stack (its network and bus credentials)")
+    cell_config_in_image: str | None = Field(None, description="docker-compose.cell.yml: the cell's config, a path inside the image (default: the packaged cell.yaml)")
 
 
 SETTINGS: tuple[type[BaseSettings], ...] = (

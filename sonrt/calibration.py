@@ -93,8 +93,11 @@ class MountFollower:
         on_change: Callable[[CameraConfig], None] | None = None,
         path: Path | None = None,
         keys: Keys | None = None,
+        from_file: bool = True,
     ):
-        """`keys`: the cell followed (a shared service follows several), else the node's own."""
+        """`keys`: the cell followed (a shared service follows several), else the node's own. `from_file`:
+        start from the calibration file (a shared service of a fleet has none of its cells': it starts
+        from cell.yaml's mount and takes the executive's answer)."""
         keys = keys or node.keys
         self._nominal = camera
         self._on_change = on_change
@@ -104,7 +107,7 @@ class MountFollower:
         self._log = node.log
         self._announced = False  # an announcement since start supersedes what the executive answered before it
         try:
-            self.calibration = read_calibration(self.path, self._cell)
+            self.calibration = read_calibration(self.path, self._cell) if from_file else None
         except CalibrationRefused as exc:
             self._log.error("calibration refused, using cell.yaml's camera mount: %s", exc)
             self.calibration = None

@@ -47,6 +47,11 @@ def write_fleet(fleet: FleetConfig, path: Path) -> Path:
     return path
 
 
+def in_a_fleet(settings: FleetSettings | None = None) -> bool:
+    """Whether this process serves a fleet file's cells (not just its own one)."""
+    return (settings or FleetSettings()).config is not None
+
+
 def share(cells: list[str], pool_index: int, pool_size: int) -> list[str]:
     """The cells pool member `pool_index` of `pool_size` serves: every pool_size-th, so that each cell
     has exactly one server (a query for it is answered once; two motion services must never both

@@ -26,7 +26,7 @@ from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
 from schemas.keys import Keys
 from sonrt.calibration import MountFollower
-from sonrt.fleet import load_fleet, serve_stats, served_configs
+from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
 from sonrt.transforms import as_pose, pose
 
 log = logging.getLogger("sonrt.motion")
@@ -167,7 +167,8 @@ def setup(node) -> Callable[[], None] | None:
     for cell, config in served_configs(fleet).items():
         keys = Keys(cell)
         planner = Planner(config, settings=settings)
-        service = MotionService(planner, ZenohArm(node, keys), MountFollower(node, planner.cell.camera, keys=keys))
+        mount = MountFollower(node, planner.cell.camera, keys=keys, from_file=not in_a_fleet())
+        service = MotionService(planner, ZenohArm(node, keys), mount)
         node.subscribe(keys.arm_state, ArmState, service.on_arm_state)
         services[cell] = service
     for name, model, method in (

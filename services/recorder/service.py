@@ -27,7 +27,7 @@ from schemas.settings import RecorderSettings
 from services.recorder.recorder import CellRecorder
 from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
-from sonrt.fleet import load_fleet, serve_stats, served_configs
+from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
 from sonrt.recordings import cell_recordings, in_progress, recording_path
 
 SHELF_QUERY_TIMEOUT_S = 2.0
@@ -52,7 +52,7 @@ def read_chunk(directory, request: RecordingRequest) -> RecordingChunk:
 def record_cell(node, keys: Keys, cell: CellConfig, settings: RecorderSettings) -> tuple[CellRecorder, ThreadPoolExecutor]:
     """Subscribe one cell's messages into its own CellRecorder; and the thread that asks its shelf."""
     recorder = CellRecorder(cell, cell_recordings(keys.cell), settings)
-    mount = MountFollower(node, cell.camera, recorder.set_camera, keys=keys)  # camera poses with the mount in force
+    mount = MountFollower(node, cell.camera, recorder.set_camera, keys=keys, from_file=not in_a_fleet())  # camera poses with the mount in force
     recorder.set_camera(mount.camera)
     # The perceived shelf is a query, not a stream: ask when a phase that scans has ended (the scan
     # reply, and so perception's update, came before that event), off the recording thread.

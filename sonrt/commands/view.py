@@ -13,7 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from sonrt.recordings import recording_path, recordings_dir
+from sonrt.config import cell_id
+from sonrt.recordings import cell_recordings, recording_path
 
 VIEWER_HINT = (
     "install rerun-sdk==0.41.0 (it provides the `rerun` viewer command), or copy the file to a machine that has it"
@@ -48,7 +49,7 @@ def summarize(path: Path) -> list[str]:
 
 def _cmd_view(args: argparse.Namespace) -> int:
     try:
-        path = recording_path(args.job_id, Path(args.dir) if args.dir else None)
+        path = recording_path(args.job_id, Path(args.dir) if args.dir else cell_recordings(cell_id()))
     except ValueError as exc:
         print(f"sonrt view: {exc}", file=sys.stderr)
         return 2
@@ -69,6 +70,6 @@ def _cmd_view(args: argparse.Namespace) -> int:
 def add_view_command(subparsers) -> None:
     p = subparsers.add_parser("view", help="open a job's rerun recording in the viewer (or --summary)")
     p.add_argument("job_id")
-    p.add_argument("--dir", help=f"where recordings are (default: $SONRT_RECORDINGS_DIR or {recordings_dir()})")
+    p.add_argument("--dir", help=f"the folder of the cell's recordings (default: $SONRT_RECORDINGS_DIR/$SONRT_CELL, here {cell_recordings(cell_id())})")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead")
     p.set_defaults(func=_cmd_view)
