@@ -5,6 +5,9 @@
 # Services connect to tls/router:7447, each with its own credentials (docs/security.md). A service is healthy once its liveliness token is on the router
 # (`sonrt health <name>`); the executive once its REST API answers /health. depends_on waits for those.
 # docker-compose.eclipse-zenoh.yml swaps the router for eclipse/zenoh, where that image can be pulled.
+# A fleet (docs/fleet.md): docker-compose.fleet.yml on top of this file makes the sorter, motion and the
+# recorder serve every cell of a fleet file and adds the fleet API; docker-compose.cell.yml is one more
+# cell's own services (arm, perception, executive), a compose project of its own on this router.
 x-sonrt-service: &sonrt-service
   build:
     context: .
@@ -156,7 +159,6 @@ services:
       SONRT_API_HOST: 0.0.0.0
       SONRT_API_PORT: "8080"
       SONRT_EXECUTIVE_DB: /data/executive/jobs.sqlite3
-      SONRT_RECORDINGS_DIR: /data/recordings # GET /jobs/{id}/recording serves the recorder's files
       # The REST API's tokens (docs/security.md): scripts/docker-up.sh passes this host's operator token;
       # with none given, the executive makes one in its volume, at SONRT_API_TOKEN_HOME.
       SONRT_API_TOKEN:
@@ -166,7 +168,6 @@ services:
       - "${SONRT_API_PORT:-8080}:8080"
     volumes:
       - executive:/data/executive
-      - recordings:/data/recordings:ro
       - calibration:/data/calibration
       - secure:/secure:ro
     depends_on:
@@ -189,7 +190,7 @@ services:
         - "import json, sys, urllib.request; sys.exit(0 if json.load(urllib.request.urlopen('http://127.0.0.1:8080/health', timeout=5))['ok'] else 1)"
 
 volumes:
-  recordings: # the recorder's <job_id>.rrd files; the executive reads them
+  recordings: # the recorder's <cell>/<job_id>.rrd files (the executive fetches them over the bus)
   executive: # the executive's SQLite job history
   calibration: # the camera calibration in force (the executive writes it)
   secure: # the bus's credentials and the router's access control (secure-setup writes them)
