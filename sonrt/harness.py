@@ -240,6 +240,11 @@ class StartedFleet:
     process: subprocess.Popen
     log: Path
     status: list[str] = field(default_factory=list)
+    secure_dir: Path | None = None  # its bus credentials (sonrt.secure), if it runs secure
+
+    @property
+    def zenoh_config(self) -> Path | None:
+        return client_config(self.secure_dir, OPERATOR) if self.secure_dir is not None else None
 
     @property
     def token(self) -> str | None:
@@ -254,7 +259,8 @@ class StartedFleet:
         return f"http://127.0.0.1:{self.fleet.cell(cell).api_port}"
 
     def session(self) -> zenoh.Session:
-        return open_session(connect=[self.endpoint])
+        """A new client session on the fleet's router, as its operator (the caller closes it)."""
+        return open_session(connect=[self.endpoint], config_file=self.zenoh_config)
 
     def service_pid(self, service: str, cell: str | None = None) -> int | None:
         return child_pid(self.process.pid, service, cell)
@@ -269,10 +275,11 @@ def started_fleet(
     env: dict[str, str] | None = None,
     echo: TextIO | None = None,
     ready_timeout_s: float = READY_TIMEOUT_S,
+    secure: bool = False,
 ) -> Iterator[StartedFleet]:
     """`sonrt up --fleet` of `cells` (each given a free REST port unless it has one) on a free router
     port, its files under `workdir`; ready when every cell's services and the fleet API have their
-    tokens on the router."""
+    tokens on the router. `secure`: `--secure` with the fleet's credentials in `workdir/secure`."""
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     fleet = FleetConfig(cells=[c.model_copy(update={"api_port": c.api_port or free_port()}) for c in cells])
@@ -288,12 +295,17 @@ def started_fleet(
         SONRT_RECORDINGS_DIR=str(workdir / "recordings"),
     )
     child_env.update(env or {})
+    secure_dir = workdir / "secure" if secure else None
+    if secure_dir is not None:
+        init(secure_dir, fleet.ids[0], force=True, others=fleet.ids[1:])
     argv = ["up", "--fleet", str(fleet_file), "--motion-pool", str(motion_pool), "--listen", endpoint]
+    argv += ["--secure", "--secure-dir", str(secure_dir)] if secure_dir is not None else []
     process, status, log = _launch(argv, child_env, workdir, echo)
-    started = StartedFleet(endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status)
+    started = StartedFleet(endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status, secure_dir)
     tokens = {Keys(cell).alive(service) for cell in fleet.ids for service in available_services()} | {FLEET_API}
+    watched = (*(Keys(cell).alive_any for cell in fleet.ids), FLEET_API)  # what the operator may watch
     try:
-        _wait_for_tokens(endpoint, None, tokens, process, status, log, ready_timeout_s)
+        _wait_for_tokens(endpoint, started.zenoh_config, tokens, process, status, log, ready_timeout_s, watched)
         yield started
     finally:
         _stop(process)

@@ -1,5 +1,5 @@
 """The fleet API's side of the bus: every cell's liveliness tokens and job events (one subscriber each,
-the cell a wildcard), each executive's status (one query to all, twice a second), and the requests the
+the cell a wildcard), each executive's status (a query to each, twice a second), and the requests the
 API passes on to one cell's executive (services.executive.bus_api)."""
 
 from __future__ import annotations
@@ -134,21 +134,33 @@ class FleetLink:
         while not self._stop.wait(POLL_PERIOD_S):
             self.refresh()
 
-    def refresh(self) -> None:
-        """Every executive's status, with one query to all of them."""
-        try:
-            payload, encoding = encode(StatusQuery())
-            replies = self.session.get(self.any.executive_status, payload=payload, encoding=encoding, timeout=STATUS_TIMEOUT_S)
+    def ask_every_cell(self, key_of, message, reply_model, timeout_s: float) -> dict[str, object]:
+        """One query per cell of the fleet, all sent before any answer is awaited; each cell's valid
+        answer. Per cell, not one wildcard query: a secure router hands a service only the queries of
+        the keys it serves (sonrt/<cell>/executive/..., not sonrt/*/...)."""
+        payload, encoding = encode(message)
+        pending = []
+        for cell in self.state.cells:
+            try:
+                pending.append((cell, self.session.get(key_of(Keys(cell)), payload=payload, encoding=encoding, timeout=timeout_s)))
+            except zenoh.ZError as exc:  # the session closing under us
+                if not self._stop.is_set():
+                    log.warning("cell %s: query failed: %s", cell, exc)
+        answers: dict[str, object] = {}
+        for cell, replies in pending:
             for reply in replies:
-                if reply.ok is None:
+                if reply.ok is None or cell in answers:
                     continue
                 try:
-                    self.state.status(decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), CellStatus))
+                    answers[cell] = decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), reply_model)
                 except ValueError as exc:
-                    log.warning("a status that does not fit its schema: %s", exc)
-        except zenoh.ZError as exc:  # the session closing under us
-            if not self._stop.is_set():
-                log.warning("status poll failed: %s", exc)
+                    log.warning("cell %s: an answer that does not fit its schema: %s", cell, exc)
+        return answers
+
+    def refresh(self) -> None:
+        """Every executive's status."""
+        for status in self.ask_every_cell(lambda keys: keys.executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S).values():
+            self.state.status(status)
 
     # what the API asks
     def cells(self) -> list[CellView]:
@@ -187,22 +199,7 @@ class FleetLink:
 
     def jobs(self, limit: int) -> tuple[list[CellJob], list[str]]:
         """Every cell's newest `limit` jobs, merged newest first; and the cells that did not answer."""
-        found: list[CellJob] = []
-        answered: set[str] = set()
-        payload, encoding = encode(JobsQuery(limit=limit))
-        replies = self.session.get(self.any.executive_jobs, payload=payload, encoding=encoding, timeout=JOBS_TIMEOUT_S)
-        for reply in replies:
-            if reply.ok is None:
-                continue
-            cell = Keys.cell_of(str(reply.ok.key_expr))
-            if not self.state.knows(cell):
-                continue
-            try:
-                listed = decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), JobList)
-            except ValueError as exc:
-                log.warning("cell %s: a job list that does not fit its schema: %s", cell, exc)
-                continue
-            answered.add(cell)
-            found.extend(CellJob(cell=cell, job=job) for job in listed.jobs)
+        answers = self.ask_every_cell(lambda keys: keys.executive_jobs, JobsQuery(limit=limit), JobList, JOBS_TIMEOUT_S)
+        found = [CellJob(cell=cell, job=job) for cell, listed in answers.items() for job in listed.jobs]
         found.sort(key=lambda c: c.job.created_at, reverse=True)
-        return found[:limit], [cell for cell in self.state.cells if cell not in answered]
+        return found[:limit], [cell for cell in self.state.cells if cell not in answers]

@@ -1,5 +1,6 @@
-"""A fleet as a user starts it (`sonrt up --fleet`): two cells on one router, one shared sorter, motion and
-recorder, and the fleet API; real processes, real physics, driven through the fleet's REST API."""
+"""A fleet as a user starts it (`sonrt up --fleet --secure`): two cells on one router enforcing the fleet's
+access control, one shared sorter, motion and recorder, and the fleet API; real processes, real physics,
+driven through the fleet's REST API."""
 
 from __future__ import annotations
 
@@ -67,7 +68,7 @@ def ended(job_ids: dict[str, str]):
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
-    with started_fleet(tmp_path_factory.mktemp("fleet"), [FleetCell(id=A), FleetCell(id=B)]) as started:
+    with started_fleet(tmp_path_factory.mktemp("fleet"), [FleetCell(id=A), FleetCell(id=B)], secure=True) as started:
         session = started.session()
         try:
             yield started, session
