@@ -9,7 +9,7 @@ x-cell-service: &cell-service
   restart: unless-stopped
   environment: &cell-environment
     SONRT_ZENOH_CONNECT: tls/router:7447
-    SONRT_CELL: ${SONRT_CELL:?SONRT_CELL: this cell's id, as in the fleet file}
+    SONRT_CELL: "${SONRT_CELL:?set SONRT_CELL to this cell's id in the fleet file}"
     SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
     SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}
     SONRT_CALIBRATION: /data/calibration/calibration.json
@@ -64,7 +64,7 @@ services:
       SONRT_API_VIEWER_TOKEN:
       SONRT_API_TOKEN_HOME: /data/executive/api-token
     ports:
-      - "${SONRT_API_PORT:?SONRT_API_PORT: this cell's REST port on this host}:8080"
+      - "${SONRT_API_PORT:?set SONRT_API_PORT to this cell's REST port on this host}:8080"
     volumes:
       - executive:/data/executive
       - calibration:/data/calibration

@@ -15,19 +15,19 @@ services:
     environment:
       <<: *fleet
     volumes:
-      - ${SONRT_FLEET_FILE:?SONRT_FLEET_FILE: the fleet file on this host}:/fleet/fleet.yaml:ro
+      - ${SONRT_FLEET_FILE:?set SONRT_FLEET_FILE to the fleet file on this host}:/fleet/fleet.yaml:ro
 
   motion:
     environment:
       <<: *fleet
     volumes:
-      - ${SONRT_FLEET_FILE:?SONRT_FLEET_FILE: the fleet file on this host}:/fleet/fleet.yaml:ro
+      - ${SONRT_FLEET_FILE:?set SONRT_FLEET_FILE to the fleet file on this host}:/fleet/fleet.yaml:ro
 
   recorder:
     environment:
       <<: *fleet
     volumes:
-      - ${SONRT_FLEET_FILE:?SONRT_FLEET_FILE: the fleet file on this host}:/fleet/fleet.yaml:ro
+      - ${SONRT_FLEET_FILE:?set SONRT_FLEET_FILE to the fleet file on this host}:/fleet/fleet.yaml:ro
 
   fleet:
     image: sonrt:0.1.0
@@ -46,7 +46,7 @@ services:
     ports:
       - "${SONRT_FLEET_API_PORT:-8070}:8070"
     volumes:
-      - ${SONRT_FLEET_FILE:?SONRT_FLEET_FILE: the fleet file on this host}:/fleet/fleet.yaml:ro
+      - ${SONRT_FLEET_FILE:?set SONRT_FLEET_FILE to the fleet file on this host}:/fleet/fleet.yaml:ro
       - secure:/secure:ro
     depends_on:
       router:

@@ -11,7 +11,7 @@ import time
 import httpx
 from rich.console import Console
 from rich.live import Live
-from rich.table import Table
+from rich.table import Table  # rich: a requirement of sonrt (requirements.txt)
 
 from schemas.common import shelf_text
 from schemas.fleet import CellList, CellView
