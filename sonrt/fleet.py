@@ -19,12 +19,12 @@ from schemas.settings import CellSettings, FleetSettings
 from sonrt.config import cell_id, load_cell_config
 
 
-def load_fleet(path: str | Path | None = None) -> FleetConfig:
-    """The fleet file at `path`, else SONRT_FLEET_CONFIG, else this process's one cell.
-    A cell config given relative to the fleet file is relative to its folder."""
+def load_fleet(path: str | Path | None = None, cell: str | None = None) -> FleetConfig:
+    """The fleet file at `path`, else SONRT_FLEET_CONFIG, else one cell: `cell` (a service's own), else
+    this process's (SONRT_CELL). A cell config given relative to the fleet file is relative to its folder."""
     path = path or FleetSettings().config
     if path is None:
-        return FleetConfig(cells=[FleetCell(id=cell_id(), cell_config=CellSettings().cell_config)])
+        return FleetConfig(cells=[FleetCell(id=cell or cell_id(), cell_config=CellSettings().cell_config)])
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())

@@ -27,6 +27,7 @@ from sonrt.bus import open_session
 from sonrt.client import api_client
 from sonrt.credentials import operator_token, settings_in
 from sonrt.fleet import write_fleet
+from sonrt.recordings import cell_recordings
 from sonrt.secure import OPERATOR, client_config, init
 from schemas.settings import BusSettings, ClientSettings
 from sonrt.launcher import EVERY_TOKEN, ROUTER_ENDPOINT, Tokens, die_with_parent
@@ -70,7 +71,8 @@ class StartedCell:
 
     @property
     def recordings(self) -> Path:
-        return Path(self.env.get("SONRT_RECORDINGS_DIR", "recordings"))
+        """The folder of this cell's recordings (the recorder's `<recordings dir>/<cell>/`)."""
+        return cell_recordings(self.cell, Path(self.env.get("SONRT_RECORDINGS_DIR", "recordings")))
 
     def session(self) -> zenoh.Session:
         """A new client session on the cell's router, as its operator (the caller closes it)."""

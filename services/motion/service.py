@@ -162,7 +162,7 @@ class MotionService:
 def setup(node) -> Callable[[], None] | None:
     """One MotionService per cell this process serves (each with that cell's config, arm and mount);
     planning is stateless given them, so motion is shared across a fleet or pooled (SONRT_FLEET_*)."""
-    fleet, settings = load_fleet(), MotionSettings()
+    fleet, settings = load_fleet(cell=node.keys.cell), MotionSettings()
     services: dict[str, MotionService] = {}
     for cell, config in served_configs(fleet).items():
         keys = Keys(cell)

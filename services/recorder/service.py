@@ -91,7 +91,7 @@ def record_cell(node, keys: Keys, cell: CellConfig, settings: RecorderSettings) 
 
 
 def setup(node) -> Callable[[], None]:
-    fleet, settings = load_fleet(), RecorderSettings()
+    fleet, settings = load_fleet(cell=node.keys.cell), RecorderSettings()
     cells = {cell: record_cell(node, Keys(cell), config, settings) for cell, config in served_configs(fleet).items()}
     recorders = {cell: recorder for cell, (recorder, _) in cells.items()}
     node.fleet_queryable(

@@ -24,7 +24,7 @@ def planner_for(slot_positions):
 
 
 def setup(node) -> None:
-    fleet = load_fleet()
+    fleet = load_fleet(cell=node.keys.cell)
     configs = served_configs(fleet)  # each cell's shelf, read once at start
     handlers = {cell: planner_for(default_slot_positions(config)) for cell, config in configs.items()}
     node.fleet_queryable(lambda keys: keys.sorter_plan, PlanRequest, handlers, fleet.ids)

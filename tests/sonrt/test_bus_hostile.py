@@ -21,12 +21,15 @@ import zenoh
 
 from schemas.access import RIGHTS
 from schemas.arm import ArmState, CameraFrame, CaptureRequest, ExecuteReply, GripperGrasp, GripperMove, JointTrajectory
-from schemas.calibration import BoardObservation, BoardRequest, CalibrationChanged, CalibrationSolveRequest, CalibrationViewsRequest
+from schemas.calibration import (
+    BoardObservation, BoardRequest, CalibrationChanged, CalibrationQuery, CalibrationSolveRequest, CalibrationViewsRequest,
+)
 from schemas.common import ErrorReply, StopRequest
-from schemas.executive import JobEvent
+from schemas.executive import JobEvent, SortRequest
+from schemas.fleet import JobRef, JobsQuery, RecordingRequest, StatusQuery
 from schemas.keys import Keys
 from schemas.motion import MotionPlanReply, MotionRequest
-from schemas.perception import Detections, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.perception import Detections, RowFrameRequest, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
 from schemas.sim import LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import decode, request
@@ -64,6 +67,13 @@ QUERYABLES = {
     "motion_execute": (MotionRequest, {"primitive": "joints", "q_goal": HOME}),
     "motion_stop": (StopRequest, {"reason": "fuzz"}),
     "motion_calibration_views": (CalibrationViewsRequest, {"count": 8}),
+    "perception_frame": (RowFrameRequest, {"row": 0}),
+    "executive_status": (StatusQuery, None),
+    "executive_sort": (SortRequest, {"target": TARGET}),
+    "executive_jobs": (JobsQuery, {"limit": 10}),
+    "executive_cancel": (JobRef, {"job_id": "nosuchjob"}),
+    "calibration_in_force": (CalibrationQuery, None),
+    "recorder_recording": (RecordingRequest, {"job_id": "nosuchjob", "offset": 0, "max_bytes": 100}),
 }
 SUBSCRIPTIONS = {
     "arm_state": (ArmState, {"q": HOME, "dq": [0.0] * 7, "gripper_width": 0.08, "sim_time": 1.0}),

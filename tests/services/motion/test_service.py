@@ -86,7 +86,7 @@ def test_an_arm_that_does_not_answer_is_unreachable_not_a_failed_step(router_end
     try:
         trajectory = JointTrajectory.model_validate({"samples": [{"t": 0.0, "q": [0.0] * 7}, {"t": 0.5, "q": [0.0] * 7}]})
         with pytest.raises(ExecutionError) as error:
-            ZenohArm(node).execute(trajectory)
+            ZenohArm(node, node.keys).execute(trajectory)
     finally:
         node.close()
     assert error.value.unreachable and not error.value.stopped and "timeout" in str(error.value)
