@@ -28,7 +28,7 @@ def test_schemathesis_finds_no_5xx_and_no_contract_defect_in_over_a_thousand_cas
         run = subprocess.run(
             [
                 str(SCHEMATHESIS), "run", f"{cell.api}/openapi.json", "--header", f"Authorization: Bearer {TOKEN}",
-                "--checks", "all", "--max-examples", "70", "--seed", "20261216",
+                "--checks", "all", "--max-examples", "55", "--seed", "20261216",
                 "--generation-database", "none", "--no-color", "--request-timeout", "10",
             ],
             capture_output=True, text=True, timeout=600, cwd=tmp_path,

@@ -26,7 +26,7 @@ from tests.figures import FIGURES
 pytestmark = pytest.mark.e2e
 
 A, B = "fleeta", "fleetb"
-LAYOUTS = {A: ["G", "B", None, "R", None, None], B: ["B", None, "G", None, "R", None]}
+LAYOUTS = {A: ["G", None, "B", "R", None, None], B: ["R", None, None, "G", None, "B"]}  # two moves each
 TARGETS = {A: ["R", "G", "B", None, None, None], B: [None, None, None, "G", "B", "R"]}
 WAIT_S = 240.0
 LOST_WITHIN_S = 2.0

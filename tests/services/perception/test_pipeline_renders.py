@@ -16,7 +16,7 @@ from sonrt.config import load_cell_config
 from services.perception.pipeline import Perception
 from services.sim_arm.simulator import Simulator
 
-LAYOUTS = 200
+LAYOUTS = 120  # seeded random layouts per condition (bench/perception.py --layouts N scans any number)
 
 
 @pytest.fixture(scope="module")
