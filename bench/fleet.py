@@ -37,7 +37,7 @@ from schemas.keys import SHARED_SERVICES, fleet_stats
 from schemas.sim import LayoutReply, SimReset
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.client import api_client, job, job_events
-from sonrt.harness import StartedFleet, started_fleet
+from sonrt.harness import StartedFleet, launcher_children, started_fleet
 
 TARGET = ["R", "G", "B", None, None, None]
 JOB_TIMEOUT_S = 900.0
@@ -75,23 +75,14 @@ def machine_cpu_seconds() -> float:
 
 
 def children(launcher: int) -> dict[int, str]:
-    """The launcher's children: pid -> what it runs (`motion`, or `executive@cell3` for a cell's own)."""
-    found = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if (entry / "stat").read_text().rsplit(")", 1)[1].split()[1] != str(launcher):
-                continue
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-            environ = dict(e.split(b"=", 1) for e in (entry / "environ").read_bytes().split(b"\0") if b"=" in e)
-        except OSError:
-            continue
-        service = argv[-2].decode()
-        cell = environ.get(b"SONRT_CELL", b"").decode() if service not in SHARED_SERVICES and service != "fleet" else ""
-        index = environ.get(b"SONRT_FLEET_POOL_INDEX", b"0").decode()
-        found[int(entry.name)] = f"{service}@{cell}" if cell else f"{service}#{index}"
-    return found
+    """The launcher's children: pid -> what it runs (`motion#0`, or `executive@cell3` for a cell's own)."""
+    named = {}
+    for child in launcher_children(launcher):
+        if child.service in SHARED_SERVICES or child.service == "fleet":
+            named[child.pid] = f"{child.service}#{child.env.get('SONRT_FLEET_POOL_INDEX', '0')}"
+        else:
+            named[child.pid] = f"{child.service}@{child.env.get('SONRT_CELL', '')}"
+    return named
 
 
 class Probe:

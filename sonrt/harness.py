@@ -92,20 +92,37 @@ class StartedCell:
         return child_pid(self.process.pid, name)
 
 
-def child_pid(launcher: int, service: str, cell: str | None = None) -> int | None:
-    """The process id of the launcher's child running `service` now (of `cell`, in a fleet), or None."""
+@dataclass(frozen=True)
+class RunningService:
+    pid: int
+    service: str
+    env: dict[str, str]  # its SONRT_ settings (its cell, its pool share)
+
+
+def launcher_children(launcher: int) -> list[RunningService]:
+    """The services the launcher `launcher` runs now (Linux /proc)."""
+    found = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
-            ppid = (entry / "stat").read_text().rsplit(")", 1)[1].split()[1]
+            if (entry / "stat").read_text().rsplit(")", 1)[1].split()[1] != str(launcher):
+                continue
             argv = (entry / "cmdline").read_bytes().split(b"\0")
-            environ = (entry / "environ").read_bytes().split(b"\0") if cell is not None else []
+            environ = (entry / "environ").read_bytes().split(b"\0")
         except OSError:  # it ended while we looked
             continue
-        if ppid == str(launcher) and argv[-3:-1] == [b"run", service.encode()]:
-            if cell is None or f"SONRT_CELL={cell}".encode() in environ:
-                return int(entry.name)
+        if argv[-3:-2] == [b"run"]:
+            settings = dict(e.decode().split("=", 1) for e in environ if e.startswith(b"SONRT_") and b"=" in e)
+            found.append(RunningService(int(entry.name), argv[-2].decode(), settings))
+    return found
+
+
+def child_pid(launcher: int, service: str, cell: str | None = None) -> int | None:
+    """The process id of the launcher's child running `service` now (of `cell`, in a fleet), or None."""
+    for child in launcher_children(launcher):
+        if child.service == service and (cell is None or child.env.get("SONRT_CELL") == cell):
+            return child.pid
     return None
 
 
