@@ -7,6 +7,7 @@ against its model; a bad one gets an error reply that says what is wrong, and th
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import queue
@@ -21,7 +22,7 @@ import pydantic
 import zenoh
 
 from schemas.common import ErrorReply
-from schemas.keys import ANY_CELL, Keys
+from schemas.keys import ANY_CELL, FLEET_API, Keys
 from schemas.settings import BusSettings
 from sonrt.config import cell_keys
 
@@ -356,15 +357,11 @@ class QueueStats:
 
     def __init__(self, kept: int = 10_000):
         self._lock = threading.Lock()
-        self._waits: dict[str, list[float]] = {}
-        self._kept = kept
+        self._waits: dict[str, collections.deque[float]] = collections.defaultdict(lambda: collections.deque(maxlen=kept))
 
     def add(self, name: str, waited_s: float) -> None:
         with self._lock:
-            waits = self._waits.setdefault(name, [])
-            waits.append(waited_s)
-            if len(waits) > self._kept:
-                del waits[: len(waits) - self._kept]
+            self._waits[name].append(waited_s)
 
     def snapshot(self) -> dict[str, list[float]]:
         with self._lock:
@@ -395,6 +392,25 @@ def request(
     if waited < 0.9 * timeout_s:  # the router ended the query: no queryable, or it went mid-request
         raise RequestFailed("timeout", f"no reply on {key}: the query ended after {waited:.1f} s with no queryable answering")
     raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
+
+
+def request_all(
+    session: zenoh.Session, keys: dict[str, str], message: pydantic.BaseModel, reply_model: type[M], timeout_s: float
+) -> dict[str, M]:
+    """One query to each of `keys` (name -> key), all sent before any answer is awaited; each name's
+    first valid reply. A name with no reply, an error reply or one that does not fit is left out."""
+    payload, encoding = encode(message)
+    pending = [(name, session.get(key, payload=payload, encoding=encoding, timeout=timeout_s)) for name, key in keys.items()]
+    answers: dict[str, M] = {}
+    for name, replies in pending:
+        for reply in replies:
+            if reply.ok is None or name in answers:
+                continue
+            try:
+                answers[name] = decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), reply_model)
+            except ValueError as exc:
+                log.warning("%s: a reply that does not fit %s: %s", keys[name], reply_model.__name__, exc)
+    return answers
 
 
 class Liveliness:
@@ -445,6 +461,34 @@ class Liveliness:
 
     def close(self) -> None:
         self._subscriber.undeclare()
+
+
+EVERY_TOKEN = (Keys(ANY_CELL).alive_any, FLEET_API)
+
+
+class Tokens:
+    """The liveliness tokens on the bus under `exprs` (default: every cell's and the fleet API's), kept by
+    subscribers with history. A client on a secure cell may watch its own cell's only."""
+
+    def __init__(self, session: zenoh.Session, exprs: tuple[str, ...] = EVERY_TOKEN):
+        self._changed = threading.Condition()
+        self._present: set[str] = set()
+        self._subscribers = [session.liveliness().declare_subscriber(expr, self._on_token, history=True) for expr in exprs]
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        with self._changed:
+            (self._present.add if sample.kind == zenoh.SampleKind.PUT else self._present.discard)(str(sample.key_expr))
+            self._changed.notify_all()
+
+    def wait(self, tokens: set[str], timeout_s: float) -> set[str]:
+        """Block until all of `tokens` are present or `timeout_s` passes; those still missing."""
+        with self._changed:
+            self._changed.wait_for(lambda: tokens <= self._present, timeout_s)
+            return tokens - self._present
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
 
 
 def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0, settle_s: float = 0.2) -> set[str]:

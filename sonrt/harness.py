@@ -23,14 +23,14 @@ import zenoh
 
 from schemas.fleet import FleetCell, FleetConfig
 from schemas.keys import FLEET_API, Keys
-from sonrt.bus import open_session
+from sonrt.bus import EVERY_TOKEN, Tokens, open_session
 from sonrt.client import api_client
 from sonrt.credentials import operator_token, settings_in
 from sonrt.fleet import write_fleet
 from sonrt.recordings import cell_recordings
 from sonrt.secure import OPERATOR, client_config, init
 from schemas.settings import BusSettings, ClientSettings
-from sonrt.launcher import EVERY_TOKEN, ROUTER_ENDPOINT, Tokens, die_with_parent
+from sonrt.launcher import ROUTER_ENDPOINT, die_with_parent
 from sonrt.runner import available_services
 
 READY_TIMEOUT_S = 300.0
@@ -173,8 +173,7 @@ def started_cell(
         init(secure_dir, cell, force=True)  # credentials of its own
     argv = ["up", *services, "--listen", endpoint, *(["--secure", "--secure-dir", str(secure_dir)] if secure else [])]
     process, status, log = _launch(argv, child_env, workdir, echo)
-    started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names, secure_dir=secure_dir)
-    started.status = status
+    started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names, status, secure_dir)
     try:
         _wait_ready(started, ready_timeout_s)
         yield started

@@ -25,12 +25,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import zenoh
-
 from schemas.fleet import FleetConfig
-from schemas.keys import ANY_CELL, CELL_SERVICES, FLEET_API, SHARED_SERVICES, Keys
+from schemas.keys import CELL_SERVICES, FLEET_API, SHARED_SERVICES, Keys
 from schemas.settings import ClientSettings, FleetSettings, LauncherSettings
-from sonrt.bus import open_session
+from sonrt.bus import Tokens, open_session
 from sonrt.config import cell_keys
 from sonrt.fleet import share, write_fleet
 from sonrt.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
@@ -118,34 +116,6 @@ def fleet_specs(fleet: FleetConfig, fleet_file: Path, home: Path, api_port: int,
             specs.append(Spec(f"{service}@{cell.id}", service, (Keys(cell.id).alive(service),), tuple(env)))
     specs.append(Spec("fleet", "fleet", (FLEET_API,), shared_env))
     return specs
-
-
-EVERY_TOKEN = (Keys(ANY_CELL).alive_any, FLEET_API)
-
-
-class Tokens:
-    """The liveliness tokens on the bus under `exprs` (default: every cell's and the fleet API's), kept by
-    subscribers with history. A client on a secure cell may watch its own cell's only."""
-
-    def __init__(self, session: zenoh.Session, exprs: tuple[str, ...] = EVERY_TOKEN):
-        self._changed = threading.Condition()
-        self._present: set[str] = set()
-        self._subscribers = [session.liveliness().declare_subscriber(expr, self._on_token, history=True) for expr in exprs]
-
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        with self._changed:
-            (self._present.add if sample.kind == zenoh.SampleKind.PUT else self._present.discard)(str(sample.key_expr))
-            self._changed.notify_all()
-
-    def wait(self, tokens: set[str], timeout_s: float) -> set[str]:
-        """Block until all of `tokens` are present or `timeout_s` passes; those still missing."""
-        with self._changed:
-            self._changed.wait_for(lambda: tokens <= self._present, timeout_s)
-            return tokens - self._present
-
-    def close(self) -> None:
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
 
 
 @dataclass

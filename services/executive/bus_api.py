@@ -25,7 +25,6 @@ from sonrt.bus import RequestFailed, ServiceError
 
 # The runner's refusals, as error kinds on the bus (the fleet API maps them back to the REST statuses).
 REFUSALS = {InvalidTarget: "invalid_target", Busy: "busy", Unavailable: "unavailable", NotFound: "not_found", AlreadyFinished: "already_finished"}
-CHUNK_BYTES = MAX_CHUNK_BYTES
 RECORDING_TIMEOUT_S = 10.0
 
 
@@ -85,7 +84,7 @@ class BusRecordings:
         self.node = node
 
     def _chunk(self, job_id: str, offset: int) -> RecordingChunk:
-        request = RecordingRequest(job_id=job_id, offset=offset, max_bytes=CHUNK_BYTES)
+        request = RecordingRequest(job_id=job_id, offset=offset, max_bytes=MAX_CHUNK_BYTES)
         try:
             return self.node.request(self.node.keys.recorder_recording, request, RecordingChunk, RECORDING_TIMEOUT_S)
         except RequestFailed as exc:

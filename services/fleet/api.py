@@ -13,7 +13,6 @@ Tokens and error shape as the executive's API (sonrt.rest); a cell's refusal kee
 
 from __future__ import annotations
 
-import itertools
 from typing import Iterator
 
 from fastapi import FastAPI, Path, Query
@@ -94,12 +93,9 @@ def create_app(link: FleetLink, tokens: ApiTokens) -> FastAPI:
         stream = link.hub.follow(KEEPALIVE_S)
 
         def body() -> Iterator[ServerSentEvent]:
-            for counter in itertools.count():
-                event = next(stream, StopIteration)
-                if event is StopIteration:
-                    return
+            for event in stream:  # None: nothing new within the keep-alive period (sse-starlette pings)
                 if event is not None:
-                    yield ServerSentEvent(data=event.model_dump_json(), event=event.event.kind, id=str(counter))
+                    yield ServerSentEvent(data=event.model_dump_json(), event=event.event.kind)
 
         return EventSourceResponse(body(), ping=KEEPALIVE_S, headers={"Cache-Control": "no-cache"})
 

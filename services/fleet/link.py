@@ -16,7 +16,7 @@ from schemas.executive import JobAccepted, JobEvent, JobList, JobRecord, SortReq
 from schemas.fleet import CellJob, CellStatus, CellView, FleetEvent, JobRef, JobsQuery, StatusQuery
 from schemas.keys import ANY_CELL, Keys
 from services.fleet.state import FleetState
-from sonrt.bus import RequestFailed, decode, encode
+from sonrt.bus import RequestFailed, decode, request_all
 
 log = logging.getLogger("sonrt.fleet")
 
@@ -134,28 +134,15 @@ class FleetLink:
         while not self._stop.wait(POLL_PERIOD_S):
             self.refresh()
 
-    def ask_every_cell(self, key_of, message, reply_model, timeout_s: float) -> dict[str, object]:
-        """One query per cell of the fleet, all sent before any answer is awaited; each cell's valid
-        answer. Per cell, not one wildcard query: a secure router hands a service only the queries of
-        the keys it serves (sonrt/<cell>/executive/..., not sonrt/*/...)."""
-        payload, encoding = encode(message)
-        pending = []
-        for cell in self.state.cells:
-            try:
-                pending.append((cell, self.session.get(key_of(Keys(cell)), payload=payload, encoding=encoding, timeout=timeout_s)))
-            except zenoh.ZError as exc:  # the session closing under us
-                if not self._stop.is_set():
-                    log.warning("cell %s: query failed: %s", cell, exc)
-        answers: dict[str, object] = {}
-        for cell, replies in pending:
-            for reply in replies:
-                if reply.ok is None or cell in answers:
-                    continue
-                try:
-                    answers[cell] = decode(reply.ok.payload.to_bytes(), str(reply.ok.encoding), reply_model)
-                except ValueError as exc:
-                    log.warning("cell %s: an answer that does not fit its schema: %s", cell, exc)
-        return answers
+    def ask_every_cell(self, key_of, message, reply_model, timeout_s: float) -> dict:
+        """Each cell's answer, one query per cell (sent at once). Not one wildcard query: a secure
+        router hands a service only the queries of the keys it serves (sonrt/<cell>/executive/...)."""
+        try:
+            return request_all(self.session, {cell: key_of(Keys(cell)) for cell in self.state.cells}, message, reply_model, timeout_s)
+        except zenoh.ZError as exc:  # the session closing under us
+            if not self._stop.is_set():
+                log.warning("a query to every cell failed: %s", exc)
+            return {}
 
     def refresh(self) -> None:
         """Every executive's status."""

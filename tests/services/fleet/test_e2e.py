@@ -19,7 +19,7 @@ from schemas.executive import TERMINAL_STATES, JobRecord
 from schemas.fleet import CellList, FleetCell, FleetEvent
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import request
-from sonrt.client import api_client
+from sonrt.client import api_client, recording
 from sonrt.harness import started_fleet
 from tests.figures import FIGURES
 
@@ -125,11 +125,7 @@ def test_two_cells_sort_at_once_each_to_its_own_target_and_nothing_crosses(fleet
     # the recording of each job comes from the shared recorder over the bus, through its own cell's API only
     for cell, other in ((A, B), (B, A)):
         with api_client(started.cell_api(cell), token=started.token) as own, api_client(started.cell_api(other), token=started.token) as foreign:
-            deadline = time.monotonic() + 20
-            answer = own.get(f"/jobs/{jobs[cell]}/recording")
-            while answer.status_code == 409 and time.monotonic() < deadline:
-                time.sleep(float(answer.headers["retry-after"]))  # the server's own pacing
-                answer = own.get(f"/jobs/{jobs[cell]}/recording")
+            answer = recording(own, jobs[cell])  # waits out the recorder's linger as the API paces it
             assert answer.status_code == 200 and answer.content[:4] == b"RRF2"
             assert foreign.get(f"/jobs/{jobs[cell]}/recording").status_code == 404
     status = subprocess.run(

@@ -48,19 +48,23 @@ def test_a_cell_is_lost_until_its_own_services_are_up_and_again_when_one_goes():
     assert state.view("a").state == "ready"
 
 
-def test_a_shared_service_going_does_not_lose_the_cell_the_executive_pauses_its_job_itself():
+def busy_cell() -> FleetState:
+    """Cell `a` with every service up and a job moving."""
     state = FleetState(["a"], Clock())
     all_up(state, "a")
     state.status(status("a", 1.0, job()))
+    return state
+
+
+def test_a_shared_service_going_does_not_lose_the_cell_the_executive_pauses_its_job_itself():
+    state = busy_cell()
     state.token("a", "motion", False)
     view = state.view("a")
     assert view.state == "busy" and not view.alive["motion"] and view.job.phase == "moving_to_pick"
 
 
 def test_a_lost_cells_running_job_is_shown_paused_never_ended():
-    state = FleetState(["a"], Clock())
-    all_up(state, "a")
-    state.status(status("a", 1.0, job()))
+    state = busy_cell()
     state.token("a", "executive", False)
     view = state.view("a")
     assert view.state == "lost" and view.job.phase == "paused" and view.job.state == "running"
