@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 
 from services.recorder import rerun_log as paths
 
@@ -35,3 +40,23 @@ def cell_blueprint() -> rrb.Blueprint:
         ),
         collapse_panels=False,
     )
+
+
+@contextmanager
+def default_blueprint(application_id: str) -> Iterator[rerun_bindings.PyMemorySinkStorage]:
+    """The cell's blueprint as `set_sinks` takes it, from a blueprint stream that is released afterwards.
+
+    `RecordingStream.set_sinks(default_blueprint=...)` builds the same, but its blueprint stream refers to
+    itself through its memory sink and is never dropped: two threads and their buffers for every
+    recording. Disconnecting the stream once its storage is taken breaks that cycle."""
+    stream = rr.RecordingStream._from_native(
+        rerun_bindings.new_blueprint(
+            application_id=application_id, make_default=False, make_thread_default=False, default_enabled=True
+        )
+    )
+    try:
+        stream.set_time("blueprint", sequence=0)
+        cell_blueprint()._log_to_stream(stream)
+        yield stream.memory_recording().storage
+    finally:
+        stream.disconnect()

@@ -11,13 +11,16 @@ sim-time timeline at the last arm state's time.
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from pathlib import Path
 from typing import Callable
+from urllib.parse import urlsplit
 
 import numpy as np
 import rerun as rr
+import rerun_bindings
 
 from schemas.arm import ArmState, CameraFrame, JointTrajectory
 from schemas.calibration import BoardObservation
@@ -27,7 +30,7 @@ from schemas.perception import Detections, SegmentationMasks, ShelfState
 from schemas.settings import RecorderSettings
 from sonrt.camera import CameraPose
 from services.recorder import rerun_log
-from services.recorder.blueprint import cell_blueprint
+from services.recorder.blueprint import default_blueprint
 from sonrt.recordings import in_progress, recording_path
 from services.recorder.robot_meshes import RobotMeshes
 
@@ -36,6 +39,9 @@ PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has move
 MAX_PATH_POINTS = 5000
 FLUSH_TIMEOUT_S = 10.0
 STATES_PER_BATCH = 50  # half a second of sim time: what a live viewer lags behind at most
+VIEWER_PORT = 9876  # rerun's default, where a viewer URL names none
+VIEWER_CONNECT_TIMEOUT_S = 0.5
+FINISHED_JOBS_KEPT = 1000  # ended jobs whose late events are ignored (late by a linger time, not by 1000 jobs)
 
 log = logging.getLogger("sonrt.recorder")
 
@@ -57,11 +63,7 @@ class JobRecording:
         self._pose_times: list[float] = []
         self._poses: list[list] = []
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=job_id)
-        sinks = [rr.FileSink(str(in_progress(path)))]
-        if settings.rerun_connect:
-            sinks.append(rr.GrpcSink(settings.rerun_connect))
-        self.rec.set_sinks(*sinks, default_blueprint=cell_blueprint())
+        self.rec = open_stream(job_id, in_progress(path), settings.rerun_connect)
         self.rec.send_recording_name(f"job {job_id}")
         rerun_log.log_scene(self.rec, cell, robot)
 
@@ -123,6 +125,43 @@ class JobRecording:
         finally:
             self.rec.disconnect()  # finishes the file (footer) and drops the viewer connection
             in_progress(self.path).replace(self.path)
+            release_stream(self)
+
+
+def open_stream(job_id: str, path: Path, viewer_url: str | None) -> rr.RecordingStream:
+    """A job's stream to its file, and to the viewer when one is configured and listening."""
+    stream = rr.RecordingStream(APPLICATION_ID, recording_id=job_id)
+    sinks: list = [rr.FileSink(str(path))]
+    if viewer_url and viewer_listening(viewer_url):
+        sinks.append(rr.GrpcSink(viewer_url))
+    elif viewer_url:
+        # A stream to a viewer that is gone costs its flush timeout at the close, and while it is open
+        # no closed stream can be released (release_stream sweeps after flushing every stream).
+        log.warning("job %s: the viewer at %s does not answer; recording to the file only", job_id, viewer_url)
+    with default_blueprint(APPLICATION_ID) as blueprint:
+        rerun_bindings.set_sinks(sinks, default_blueprint=blueprint, recording=stream.to_native())
+    return stream
+
+
+def viewer_listening(url: str) -> bool:
+    address = urlsplit(url)
+    try:
+        socket.create_connection((address.hostname, address.port or VIEWER_PORT), VIEWER_CONNECT_TIMEOUT_S).close()
+    except OSError:
+        return False
+    return True
+
+
+def release_stream(job: JobRecording) -> None:
+    """Drop a closed job's stream for good. The SDK keeps every stream, with its batcher and sender
+    threads, until a sweep drops the ones nothing refers to: a RecordingStream's `__del__` only disconnects
+    (rerun#2116; `rr.init()` sweeps, a process that makes its own streams must). Without this the recorder
+    kept two of its four leaked threads per job and 2 to 5 MB (the blueprint stream held the other two)."""
+    del job.rec
+    try:  # the sweep flushes every stream first, other cells' open ones too
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    except RuntimeError as exc:  # an open stream's viewer went away: released at a later close
+        log.warning("closed recordings are kept until an open recording's viewer answers again: %s", exc)
 
 
 class CellRecorder:
@@ -149,7 +188,7 @@ class CellRecorder:
         self._lock = threading.Lock()
         self._job: JobRecording | None = None
         self._ended_at: float | None = None  # when the open recording's job ended (it lingers)
-        self._finished: set[str] = set()
+        self._finished: dict[str, None] = {}  # the last FINISHED_JOBS_KEPT ended jobs, oldest first
         self.sim_time = 0.0
 
     @property
@@ -174,7 +213,7 @@ class CellRecorder:
                 log.info("recording job %s to %s", event.job_id, path)
             self._job.event(event, self.sim_time)
             if event.state in TERMINAL_STATES:
-                self._finished.add(event.job_id)
+                self._finish(event.job_id)
                 self._ended_at = self._clock()
 
     def expire(self) -> Path | None:
@@ -225,10 +264,15 @@ class CellRecorder:
         job = self._job
         assert job is not None
         self._job, self._ended_at = None, None
-        self._finished.add(job.job_id)
+        self._finish(job.job_id)
         job.close()
         log.info("job %s: recording closed, %d camera frames, %s", job.job_id, job.frames, job.path)
         return job.path
+
+    def _finish(self, job_id: str) -> None:
+        self._finished[job_id] = None
+        if len(self._finished) > FINISHED_JOBS_KEPT:
+            del self._finished[next(iter(self._finished))]
 
     def close(self) -> Path | None:
         """Finish the open recording, if any (the service stops)."""

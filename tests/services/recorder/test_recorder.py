@@ -12,6 +12,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from sonrt.camera import CameraPose
@@ -21,7 +22,7 @@ from schemas.settings import RecorderSettings
 from services.recorder.recorder import CellRecorder
 from services.recorder.robot_meshes import RobotMeshes
 from tests.conftest import free_tcp_endpoint
-from tests.services.recorder.conftest import job_events, read_recording
+from tests.services.recorder.conftest import job_events, read_recording, wait_until
 
 PHASES = ["queued", "scanning", "planning", "final_verification", "succeeded"]
 
@@ -232,3 +233,31 @@ def test_a_viewer_url_gets_the_same_recording_streamed(tmp_path, cell, robot, ca
     streamed = read_recording(receiver.stop())
     assert streamed.recording_id == "live"
     assert streamed.rows(paths.RGB) == len(scanned.frames)
+
+
+def record_jobs(recorder: CellRecorder, frame, count: int, prefix: str = "job") -> None:
+    """`count` jobs of one frame each, each recording closed at once (linger 0)."""
+    for i in range(count):
+        events = job_events(f"{prefix}{i}", ["queued", "scanning", "succeeded"])
+        recorder.on_event(events[0])
+        recorder.on_camera_frame(frame)
+        recorder.on_event(events[1])
+        assert recorder.expire() is not None
+
+
+def test_streaming_to_a_viewer_leaves_no_thread_behind(tmp_path, cell, robot, camera_pose, scanned, receiver):
+    recorder = CellRecorder(cell, tmp_path, RecorderSettings(rerun_connect=receiver.url, linger_s=0.0), robot, camera_pose)
+    record_jobs(recorder, scanned.frames[0], 1, prefix="first")
+    threads = psutil.Process().num_threads()
+    record_jobs(recorder, scanned.frames[0], 10)
+    wait_until(lambda: psutil.Process().num_threads() <= threads, f"{threads} threads after ten streamed jobs", 10.0)
+
+
+def test_a_viewer_that_does_not_answer_costs_a_warning_not_the_recording(tmp_path, cell, robot, camera_pose, scanned, caplog):
+    gone = f"rerun+http://{free_tcp_endpoint().removeprefix('tcp/')}/proxy"  # a free port: nothing listens
+    recorder = CellRecorder(cell, tmp_path, RecorderSettings(rerun_connect=gone, linger_s=0.0), robot, camera_pose)
+    threads = psutil.Process().num_threads()
+    record_jobs(recorder, scanned.frames[0], 3)
+    assert read_recording(tmp_path / "job2.rrd").rows(paths.RGB) == 1
+    assert sum("does not answer; recording to the file only" in r.message for r in caplog.records) == 3
+    wait_until(lambda: psutil.Process().num_threads() <= threads, f"{threads} threads after three jobs", 10.0)
