@@ -47,7 +47,9 @@ def jitter_books(sim: Simulator, rng: np.random.Generator, jitter_m: float) -> N
         if book.slot is None:
             continue
         x, y, z = book.position
-        sim._set_book_pose(book.id, (x + rng.uniform(-jitter_m, jitter_m), y + rng.uniform(-jitter_m, jitter_m), z + 5e-4))
+        sim._set_book_pose(
+            book.id, (x + rng.uniform(-jitter_m, jitter_m), y + rng.uniform(-jitter_m, jitter_m), z + 5e-4)
+        )
     sim.idle(0.3)
 
 
@@ -60,8 +62,12 @@ def main() -> None:
     perception = Perception(cell, load_color_dictionary())
     settings = SimSettings(noise_seed=7)  # the realistic camera: noise, holes, varying light
     sim = Simulator(cell, settings)
-    print(f"threshold {SHIFT_THRESHOLD_M * 1e3:.0f} mm; {args.layouts} layouts per error, books within {args.jitter_mm:g} mm of slot centers")
-    print(f"{'mount error':28s} {'shift p50':>9s} {'p5':>6s} {'p95':>6s} {'max':>6s}  {'alarms':>8s} {'shifted':>8s} {'unreadable':>10s}")
+    print(
+        f"threshold {SHIFT_THRESHOLD_M * 1e3:.0f} mm; {args.layouts} layouts per error, books within {args.jitter_mm:g} mm of slot centers"
+    )
+    print(
+        f"{'mount error':28s} {'shift p50':>9s} {'p5':>6s} {'p95':>6s} {'max':>6s}  {'alarms':>8s} {'shifted':>8s} {'unreadable':>10s}"
+    )
     try:
         for name, (xyz, rpy) in ERRORS.items():
             rng = np.random.default_rng(1)

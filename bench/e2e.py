@@ -79,15 +79,21 @@ def main() -> int:
         return 1
 
     succeeded = [r for r in rows if r[2].state == "succeeded"]
-    print(f"\njobs: {len(rows)}, succeeded {len(succeeded)}, job state agrees with sim truth in {sum(r[5] for r in rows)}")
+    print(
+        f"\njobs: {len(rows)}, succeeded {len(succeeded)}, job state agrees with sim truth in {sum(r[5] for r in rows)}"
+    )
     if rows:
-        print(f"per job:  wall median {statistics.median(r[3] for r in rows):.1f} s, "
-              f"robot motion median {statistics.median(r[2].robot_motion_s for r in rows):.1f} s, "
-              f"captures mean {statistics.mean(r[2].scans for r in rows):.1f}, "
-              f"replans total {sum(r[2].replans for r in rows)}")
+        print(
+            f"per job:  wall median {statistics.median(r[3] for r in rows):.1f} s, "
+            f"robot motion median {statistics.median(r[2].robot_motion_s for r in rows):.1f} s, "
+            f"captures mean {statistics.mean(r[2].scans for r in rows):.1f}, "
+            f"replans total {sum(r[2].replans for r in rows)}"
+        )
     if moves:
-        print(f"per move: wall median {statistics.median(m.wall_s for m in moves):.1f} s, "
-              f"robot motion median {statistics.median(m.robot_motion_s for m in moves):.1f} s over {len(moves)} moves")
+        print(
+            f"per move: wall median {statistics.median(m.wall_s for m in moves):.1f} s, "
+            f"robot motion median {statistics.median(m.robot_motion_s for m in moves):.1f} s over {len(moves)} moves"
+        )
     return 0 if rows and all(r[5] for r in rows) else 1
 
 

@@ -113,10 +113,15 @@ class Probe:
         return self.round_trips
 
 
-def sort_cell(fleet: StartedFleet, session, cell: str, seeds: list[int], run: CellRun, start: threading.Barrier) -> None:
+def sort_cell(
+    fleet: StartedFleet, session, cell: str, seeds: list[int], run: CellRun, start: threading.Barrier
+) -> None:
     start.wait()
     began = time.monotonic()
-    with fleet.api_client(timeout_s=60) as api, api_client(fleet.cell_api(cell), timeout_s=60, token=fleet.token) as own:
+    with (
+        fleet.api_client(timeout_s=60) as api,
+        api_client(fleet.cell_api(cell), timeout_s=60, token=fleet.token) as own,
+    ):
         for seed in seeds:
             layout = request(session, f"sonrt/{cell}/sim/reset", SimReset(seed=seed), LayoutReply, timeout_s=30).layout
             answer = api.post(f"/cells/{cell}/sort", json={"target": TARGET})
@@ -152,7 +157,10 @@ def run_fleet(count: int, jobs: int, first_seed: int, motion_pool: int) -> dict:
             runs = {c.id: CellRun(c.id) for c in cells}
             start = threading.Barrier(count + 1)
             threads = [
-                threading.Thread(target=sort_cell, args=(fleet, session, c.id, [first_seed + j for j in range(jobs)], runs[c.id], start))
+                threading.Thread(
+                    target=sort_cell,
+                    args=(fleet, session, c.id, [first_seed + j for j in range(jobs)], runs[c.id], start),
+                )
                 for c in cells
             ]
             for thread in threads:
@@ -185,15 +193,26 @@ def run_fleet(count: int, jobs: int, first_seed: int, motion_pool: int) -> dict:
         else:
             shared_cpu[name] = cpu.get(pid, 0.0)
     return {
-        "cells": count, "up_s": up_s, "runs": list(runs.values()), "round_trips": round_trips, "stats": stats,
-        "router": cpu[fleet.process.pid], "shared": shared_cpu, "per_cell": per_cell_cpu, "own": {k: v / count for k, v in own_cpu.items()}, "machine": machine, "wall": wall,
+        "cells": count,
+        "up_s": up_s,
+        "runs": list(runs.values()),
+        "round_trips": round_trips,
+        "stats": stats,
+        "router": cpu[fleet.process.pid],
+        "shared": shared_cpu,
+        "per_cell": per_cell_cpu,
+        "own": {k: v / count for k, v in own_cpu.items()},
+        "machine": machine,
+        "wall": wall,
     }
 
 
 def report(results: list[dict]) -> None:
     base = statistics.mean(r.moves_per_min for r in results[0]["runs"]) if results else 0.0
-    print(f"\n{'cells':>5} {'up s':>5} {'moves/min per cell':>24} {'vs 1 cell':>10} {'job wall s p50':>14} {'RTT ms p50/p99':>15} "
-          f"{'router':>7} {'shared':>7} {'per cell':>8} {'machine':>8}")
+    print(
+        f"\n{'cells':>5} {'up s':>5} {'moves/min per cell':>24} {'vs 1 cell':>10} {'job wall s p50':>14} {'RTT ms p50/p99':>15} "
+        f"{'router':>7} {'shared':>7} {'per cell':>8} {'machine':>8}"
+    )
     for r in results:
         rates = [run.moves_per_min for run in r["runs"]]
         walls = [w for run in r["runs"] for w in run.job_wall_s]
@@ -207,7 +226,10 @@ def report(results: list[dict]) -> None:
     print("\nshared services: CPU (cores) over the run; queue wait per request key, p50/p99/max ms (requests)")
     for r in results:
         for s in r["stats"]:
-            queues = "; ".join(f"{k} {q.wait_p50_ms:.2f}/{q.wait_p99_ms:.2f}/{q.wait_max_ms:.2f} ({q.requests})" for k, q in sorted(s.queues.items()))
+            queues = "; ".join(
+                f"{k} {q.wait_p50_ms:.2f}/{q.wait_p99_ms:.2f}/{q.wait_max_ms:.2f} ({q.requests})"
+                for k, q in sorted(s.queues.items())
+            )
             name = f"{s.service}#{s.pool_index}"
             print(f"  {r['cells']} cells: {name:<10} {r['shared'].get(name, 0.0):.2f}c  {queues}")
     print("\na cell's own services, CPU per cell (cores):")

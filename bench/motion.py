@@ -58,7 +58,10 @@ def bench_collision(arm, cell, count: int = 1000) -> None:
     rng = np.random.default_rng(2)
     for label, scene in (
         ("empty hand", CollisionScene(arm, shelf_boxes(cell.shelf) + book_boxes(books))),
-        ("holding a book", CollisionScene(load_arm_model(book.thickness), shelf_boxes(cell.shelf) + book_boxes(books), book)),
+        (
+            "holding a book",
+            CollisionScene(load_arm_model(book.thickness), shelf_boxes(cell.shelf) + book_boxes(books), book),
+        ),
     ):
         configurations = rng.uniform(Q_MIN, Q_MAX, (count, 7))
         times = []
@@ -66,7 +69,9 @@ def bench_collision(arm, cell, count: int = 1000) -> None:
             start = time.perf_counter()
             scene.in_collision(q)
             times.append(time.perf_counter() - start)
-        print(f"collision check per configuration ({label}, {scene.num_pairs} pairs, FK included): {percentiles(times)}")
+        print(
+            f"collision check per configuration ({label}, {scene.num_pairs} pairs, FK included): {percentiles(times)}"
+        )
 
 
 def slot_pairs(cell) -> list[tuple[int, int]]:
@@ -93,7 +98,9 @@ def pick_and_place(sim, planner, cell, source, target, others, strategy) -> tupl
     book = BookBox.of(cell.books[0])
     planning = []
     start = time.perf_counter()
-    pick = planner.pick(np.array(sim.arm_state().q), slot_center(cell.shelf, source, book), book, others, strategy=strategy)
+    pick = planner.pick(
+        np.array(sim.arm_state().q), slot_center(cell.shelf, source, book), book, others, strategy=strategy
+    )
     planning.append(time.perf_counter() - start)
     picked = execute_plan(sim, plan_reply("pick", pick))
     start = time.perf_counter()
@@ -102,17 +109,23 @@ def pick_and_place(sim, planner, cell, source, target, others, strategy) -> tupl
     placed = execute_plan(sim, plan_reply("place", place))
     ok = sim.book_slot(cell.books[0].id) == target and not picked.contacts and not placed.contacts
     if not ok:
-        print(f"  {strategy} {source}->{target}: slot {sim.book_slot(cell.books[0].id)}, contacts {picked.contacts + placed.contacts}")
+        print(
+            f"  {strategy} {source}->{target}: slot {sim.book_slot(cell.books[0].id)}, contacts {picked.contacts + placed.contacts}"
+        )
     return picked.executed_duration_s + placed.executed_duration_s, planning, ok
 
 
-def report(title: str, motion: dict[str, list[float]], planning: dict[str, list[float]], failures: dict[str, int]) -> None:
+def report(
+    title: str, motion: dict[str, list[float]], planning: dict[str, list[float]], failures: dict[str, int]
+) -> None:
     for strategy, values in motion.items():
         print(
             f"{title}, {strategy}: mean robot motion {np.mean(values):.2f} s (sim) per pick-and-place over {len(values)} moves, "
             f"{failures[strategy]} failed; planning p50 {np.median(planning[strategy]):.2f} s per primitive"
         )
-    print(f"{title}: direct is {1 - np.mean(motion['direct']) / np.mean(motion['via_home']):.1%} faster than via_home per move")
+    print(
+        f"{title}: direct is {1 - np.mean(motion['direct']) / np.mean(motion['via_home']):.1%} faster than via_home per move"
+    )
 
 
 def bench_sim(cell, pairs: int) -> None:

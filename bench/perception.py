@@ -37,8 +37,9 @@ def paper_errors(perception: Perception, frame, result, truth, row: int) -> list
         book = next((b for b in truth.books if b.color == blob.cls), None)
         if book is None or book.slot is None or cell.shelf.slot_row_col(book.slot)[0] != row:
             continue
-        point = centroid_point(blob, depth, frame.intrinsics, result.base_from_camera, cell.camera.depth_min,
-                               cell.camera.depth_max)
+        point = centroid_point(
+            blob, depth, frame.intrinsics, result.base_from_camera, cell.camera.depth_min, cell.camera.depth_max
+        )
         if point is not None:
             errors.append(point + SHELF_INWARD * cell.book_size(blob.cls)[1] / 2 - np.array(book.position))
     return errors
@@ -78,9 +79,15 @@ def run(settings: SimSettings, layouts: int, fault: SimFault | None = None, time
             errors.extend(e for _, _, e in localization_errors(perception, views, truth))
     finally:
         sim.close()
-    return {"total": np.array(total), "cpu": np.array(cpu), "segment": np.array(seg_only),
-            "errors": np.linalg.norm(errors, axis=1),
-            "paper": np.linalg.norm(paper, axis=1), "correct": correct, "layouts": layouts}
+    return {
+        "total": np.array(total),
+        "cpu": np.array(cpu),
+        "segment": np.array(seg_only),
+        "errors": np.linalg.norm(errors, axis=1),
+        "paper": np.linalg.norm(paper, axis=1),
+        "correct": correct,
+        "layouts": layouts,
+    }
 
 
 def ms(values: np.ndarray) -> str:
@@ -88,8 +95,10 @@ def ms(values: np.ndarray) -> str:
 
 
 def mm(values: np.ndarray) -> str:
-    return (f"median {np.median(values) * 1e3:5.2f} mm   p95 {np.percentile(values, 95) * 1e3:5.2f} mm   "
-            f"max {np.max(values) * 1e3:5.2f} mm   (n={len(values)})")
+    return (
+        f"median {np.median(values) * 1e3:5.2f} mm   p95 {np.percentile(values, 95) * 1e3:5.2f} mm   "
+        f"max {np.max(values) * 1e3:5.2f} mm   (n={len(values)})"
+    )
 
 
 def main() -> None:
@@ -106,7 +115,9 @@ def main() -> None:
     print("localization error of book centers vs sim truth, base frame")
     print(f"  nominal hand-eye                 {mm(nominal['errors'])}   scans right: {nominal['correct']}/{n}")
     print(f"  paper's centroid+median depth    {mm(nominal['paper'])}")
-    noisy = run(SimSettings.ideal(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11), n)
+    noisy = run(
+        SimSettings.ideal(depth_noise=0.002, depth_hole_fraction=0.05, lighting_variation=0.2, noise_seed=11), n
+    )
     print("  depth noise 2 mm@1 m, 5% holes, lighting +-20%")
     print(f"                                   {mm(noisy['errors'])}   scans right: {noisy['correct']}/{n}")
     for label, fault in (

@@ -93,8 +93,7 @@ def main() -> None:
 
     mean_state = statistics.fmean(state_s)
     print(
-        f"arm state:   {mean_state * 1e6:7.0f} us mean, {max(state_s) * 1e3:5.1f} ms max"
-        f" ({len(states)} states, 100 Hz)"
+        f"arm state:   {mean_state * 1e6:7.0f} us mean, {max(state_s) * 1e3:5.1f} ms max ({len(states)} states, 100 Hz)"
     )
     print(f"             keeps up with {0.01 / mean_state:5.1f}x real time of arm state on one core")
     print(f"camera frame: {statistics.fmean(frame_s) * 1e3:6.1f} ms mean (640x480 RGB + depth, FK pose)")

@@ -83,7 +83,9 @@ def capture_latency(n: int = 20) -> dict[str, list[float]]:
 
 
 def main() -> None:
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall-clock figures suffer from a busy machine)")
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall-clock figures suffer from a busy machine)"
+    )
     rtf, rtf_cpu, _, simulated = real_time_factor(None)
     print(
         f"real-time factor, no rendering:       wall {rtf:6.1f}x  CPU {rtf_cpu:6.1f}x"

@@ -162,8 +162,10 @@ def zenoh_round_trip_report(queries: int = 2000) -> list[str]:
         cell.wait(timeout=10)
     times_ms = sorted(t * 1e3 for t in times)
     p50, p99 = times_ms[len(times_ms) // 2], times_ms[int(len(times_ms) * 0.99)]
-    return [f"Zenoh query round trip (N=6 plan, sorter process, loopback router, {queries} queries): "
-            f"p50 {p50:.3f} ms  p99 {p99:.3f} ms  (target p50 < 1 ms)"]
+    return [
+        f"Zenoh query round trip (N=6 plan, sorter process, loopback router, {queries} queries): "
+        f"p50 {p50:.3f} ms  p99 {p99:.3f} ms  (target p50 < 1 ms)"
+    ]
 
 
 def main() -> int:

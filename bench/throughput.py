@@ -74,7 +74,10 @@ CONFIGS = {
     # the new defaults with one lever taken back (--configs new,no-flying,...): what each one pays
     "half-speed": {"SONRT_SPEED_FACTOR": "0.5"},
     "share-0.8": {"SONRT_MOTION_LIMIT_SHARE": "0.8"},
-    "old-lines": {k: OLD_MOTION[k] for k in ("SONRT_MOTION_LINE_SPEED", "SONRT_MOTION_LINE_ACCELERATION", "SONRT_MOTION_LINE_JERK")},
+    "old-lines": {
+        k: OLD_MOTION[k]
+        for k in ("SONRT_MOTION_LINE_SPEED", "SONRT_MOTION_LINE_ACCELERATION", "SONRT_MOTION_LINE_JERK")
+    },
     "no-flying": {"SONRT_MOTION_FLYING_SHARE": "0"},
     "full-open": {"SONRT_MOTION_FINGER_CLEARANCE_M": "0.04"},
     "all-rows": {"SONRT_POST_PLACE_LOOK": "all_rows"},
@@ -96,12 +99,17 @@ class Run:
 
 def run_config(name: str, env: dict[str, str], seeds: range, target) -> Run:
     run = Run(name)
-    with tempfile.TemporaryDirectory(prefix="sonrt-throughput-") as workdir, started_cell(Path(workdir), env=env) as cell:
+    with (
+        tempfile.TemporaryDirectory(prefix="sonrt-throughput-") as workdir,
+        started_cell(Path(workdir), env=env) as cell,
+    ):
         session = cell.session()
         try:
             with cell.api_client() as api:
                 for seed in seeds:
-                    layout = request(session, cell.keys.sim_reset, SimReset(seed=seed), LayoutReply, timeout_s=30).layout
+                    layout = request(
+                        session, cell.keys.sim_reset, SimReset(seed=seed), LayoutReply, timeout_s=30
+                    ).layout
                     started = time.monotonic()
                     answer = api.post("/sort", json={"target": target})
                     answer.raise_for_status()
@@ -146,12 +154,16 @@ def move_floor(planner: Planner, src: int, dst: int, book: BookBox) -> float:
     q_placed, q_after = place.steps[0].trajectory.end, place.steps[2].trajectory.end
     picked = pick_poses(shelf, centroid, book, _rotation(arm, q_grasp))
     placed = place_poses(shelf, dst, book, _rotation(arm, q_placed))
-    line_time = sum(_line_floor(float(np.linalg.norm(b.translation - a.translation))) for _, a, b in picked.lines() + placed.lines())
+    line_time = sum(
+        _line_floor(float(np.linalg.norm(b.translation - a.translation))) for _, a, b in picked.lines() + placed.lines()
+    )
     q_pre_grasp = solve_ik(arm, picked.pre_grasp, q_grasp).q
     q_pre_place = solve_ik(arm, placed.pre_place, q_placed).q
     transfers = [(view_before, q_pre_grasp), (q_retreat, q_pre_place), (q_after, view_after)]
     transfer_time = sum(plan_segment(np.asarray(a), np.asarray(b), Limits.official()).duration for a, b in transfers)
-    return line_time + transfer_time + 2 * (planner.opening(book) - book.thickness) / FINGER_TOP_SPEED  # close on the book, open off it
+    return (
+        line_time + transfer_time + 2 * (planner.opening(book) - book.thickness) / FINGER_TOP_SPEED
+    )  # close on the book, open off it
 
 
 def _rotation(arm, q) -> str:
@@ -186,7 +198,11 @@ def main() -> int:
 
     reference = statistics.median(runs[names[0]].per_move()) if runs[names[0]].per_move() else float("nan")
     print(f"\n{len(seeds)} layouts (seeds {seeds.start}..{seeds.stop - 1}), target R,G,B,_,_,_; robot time in sim s")
-    print("| config | robot s/move median | p90 | moves per robot hour | vs " + names[0] + " | wall s/job median | sorted | arm contacts | worst tracking error |")
+    print(
+        "| config | robot s/move median | p90 | moves per robot hour | vs "
+        + names[0]
+        + " | wall s/job median | sorted | arm contacts | worst tracking error |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for name, run in runs.items():
         per_move = run.per_move()

@@ -50,7 +50,9 @@ def calibrate(sim: Simulator, planner: Planner, views: int, go_home: bool = True
     cell = sim.cell
     timers = dict(views=0.0, motion=0.0, detect=0.0, solve=0.0)
     start = time.perf_counter()
-    planned = planner.calibration_views(views, mount_transform(cell.camera), cell.camera.mount_frame, np.array(sim.arm_state().q))
+    planned = planner.calibration_views(
+        views, mount_transform(cell.camera), cell.camera.mount_frame, np.array(sim.arm_state().q)
+    )
     timers["views"] = time.perf_counter() - start
     observations, robot = [], 0.0
     for goal in [v.q for v in planned] + ([np.array(cell.poses.home)] if go_home else []):
@@ -66,8 +68,11 @@ def calibrate(sim: Simulator, planner: Planner, views: int, go_home: bool = True
         timers["detect"] += time.perf_counter() - start
     start = time.perf_counter()
     reply = solve_calibration(
-        CalibrationSolveRequest(observations=observations), CameraPose(cell.camera), cell.camera.mount_frame,
-        cell.calibration_board, cell.camera,
+        CalibrationSolveRequest(observations=observations),
+        CameraPose(cell.camera),
+        cell.camera.mount_frame,
+        cell.calibration_board,
+        cell.camera,
     )
     timers["solve"] = time.perf_counter() - start
     return SimCalibration(observations, reply, robot, timers)

@@ -68,7 +68,8 @@ def localization_errors(
             if book.slot is None or shelf.slot_row_col(book.slot)[0] != view.row:
                 continue
             near = [
-                d for d in view.detections
+                d
+                for d in view.detections
                 if d.cls == book.color and np.linalg.norm(np.subtract(d.position_base, book.position)) < MATCH_RADIUS
             ]
             if len(near) != 1:

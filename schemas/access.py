@@ -30,14 +30,27 @@ RIGHTS: dict[str, Rights] = {
     "sim_arm": Rights(
         publishes=("arm_state", "camera_frames"),
         serves=(
-            "arm_execute", "arm_stop", "gripper_move", "gripper_grasp", "camera_capture",
-            "sim_reset", "sim_truth", "sim_disturb", "sim_fault",
+            "arm_execute",
+            "arm_stop",
+            "gripper_move",
+            "gripper_grasp",
+            "camera_capture",
+            "sim_reset",
+            "sim_truth",
+            "sim_disturb",
+            "sim_fault",
         ),
     ),
     "perception": Rights(
         publishes=("perception_detections", "perception_masks", "perception_board_observations"),
         subscribes=("calibration_changes",),
-        serves=("perception_scan", "perception_shelf", "perception_board", "perception_calibration_solve", "perception_frame"),
+        serves=(
+            "perception_scan",
+            "perception_shelf",
+            "perception_board",
+            "perception_calibration_solve",
+            "perception_frame",
+        ),
         asks=("camera_capture", "calibration_in_force"),
     ),
     "sorter": Rights(serves=("sorter_plan",)),
@@ -53,8 +66,14 @@ RIGHTS: dict[str, Rights] = {
         subscribes=("arm_state",),
         # only the executive may ask motion to execute; it opens the hand itself after a failed place
         asks=(
-            "sorter_plan", "perception_scan", "perception_board", "perception_calibration_solve",
-            "motion_execute", "motion_stop", "motion_calibration_views", "gripper_move",
+            "sorter_plan",
+            "perception_scan",
+            "perception_board",
+            "perception_calibration_solve",
+            "motion_execute",
+            "motion_stop",
+            "motion_calibration_views",
+            "gripper_move",
             "perception_frame",  # the operator console's camera images
             "recorder_recording",  # GET /jobs/{id}/recording
         ),
@@ -63,8 +82,14 @@ RIGHTS: dict[str, Rights] = {
     ),
     "recorder": Rights(
         subscribes=(
-            "arm_state", "camera_frames", "perception_detections", "perception_masks", "perception_board_observations",
-            "motion_trajectories", "executive_events", "calibration_changes",
+            "arm_state",
+            "camera_frames",
+            "perception_detections",
+            "perception_masks",
+            "perception_board_observations",
+            "motion_trajectories",
+            "executive_events",
+            "calibration_changes",
         ),
         asks=("perception_shelf", "calibration_in_force"),
         serves=("recorder_recording",),
@@ -74,7 +99,9 @@ assert set(RIGHTS) == set(SERVICES), "every service has its rights"
 
 # The fleet API (services/fleet): it asks every cell's executive and follows every cell's events.
 FLEET_USER = "fleet"
-FLEET_RIGHTS = Rights(subscribes=("executive_events",), asks=("executive_status", "executive_sort", "executive_jobs", "executive_cancel"))
+FLEET_RIGHTS = Rights(
+    subscribes=("executive_events",), asks=("executive_status", "executive_sort", "executive_jobs", "executive_cancel")
+)
 
 
 def keys_of(keys: Keys, names: tuple[str, ...]) -> list[str]:

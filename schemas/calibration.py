@@ -47,7 +47,9 @@ class PlannedView(Message):
 
 class CalibrationViewsReply(Message):
     views: list[PlannedView]
-    rotation_span_deg: FiniteVec3 = Field(description="range of the cameras' orientations about each axis of their mean orientation")
+    rotation_span_deg: FiniteVec3 = Field(
+        description="range of the cameras' orientations about each axis of their mean orientation"
+    )
     mount: Pose = Field(description="the camera mount the views were aimed with")
 
 
@@ -66,7 +68,9 @@ class BoardObservation(Message):
     sim_time: float
     q: Joints = Field(description="joint positions the frame was captured at")
     corner_ids: list[int] = Field(default_factory=list)
-    corners_px: list[tuple[Finite, Finite]] = Field(default_factory=list, description="subpixel corner positions (u, v)")
+    corners_px: list[tuple[Finite, Finite]] = Field(
+        default_factory=list, description="subpixel corner positions (u, v)"
+    )
     markers: int = Field(0, ge=0, description="ArUco markers found")
     camera_from_board: Pose | None = None
     reprojection_px: float | None = Field(None, ge=0)

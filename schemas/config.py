@@ -173,7 +173,9 @@ class CellConfig(Strict):
     camera: CameraConfig
     poses: PosesConfig
     default_target: list[str | None]
-    calibration_board: CalibrationBoardConfig | None = Field(None, description="a cell without one cannot calibrate its camera")
+    calibration_board: CalibrationBoardConfig | None = Field(
+        None, description="a cell without one cannot calibrate its camera"
+    )
 
     def book_size(self, cls: str | None = None) -> Vec3:
         """Thickness, depth and height of a book of class `cls`: the largest of that class (the cautious

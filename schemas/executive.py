@@ -101,17 +101,25 @@ class JobRecord(Message):
     robot_motion_s: float = Field(0.0, ge=0, description="total arm motion time, sim seconds")
     recalibrations: int = Field(0, ge=0, description="calibrations a drift alarm started during this job")
     drift_alarms: list[MountCheck] = Field(default_factory=list, description="the mount checks that raised an alarm")
-    max_mount_shift_mm: float = Field(0.0, ge=0, description="the largest median book shift any scan of this job measured")
+    max_mount_shift_mm: float = Field(
+        0.0, ge=0, description="the largest median book shift any scan of this job measured"
+    )
     calibration: CameraCalibration | None = Field(None, description="the last calibration this job measured")
-    calibration_applied: bool | None = Field(None, description="whether it was put in force (not on a dry run, or a result too inconsistent)")
+    calibration_applied: bool | None = Field(
+        None, description="whether it was put in force (not on a dry run, or a result too inconsistent)"
+    )
     created_at: float = Field(description="unix time the job was accepted")
     started_at: float | None = None
     finished_at: float | None = None
     error: str | None = None
-    help_needed: str | None = Field(None, description="while needs_help: what a person must do before `POST /jobs/{id}/resume`")
+    help_needed: str | None = Field(
+        None, description="while needs_help: what a person must do before `POST /jobs/{id}/resume`"
+    )
     helped: int = Field(0, ge=0, description="times the job needed a person and was resumed")
     resumed_runs: int = Field(0, ge=0, description="times an interrupted run of this job was resumed")
-    move_in_progress: Move | None = Field(None, description="the move being executed (picked, not yet placed), for a resume")
+    move_in_progress: Move | None = Field(
+        None, description="the move being executed (picked, not yet placed), for a resume"
+    )
     moves: list[MoveRecord] = Field(default_factory=list)
 
 

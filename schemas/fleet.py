@@ -25,8 +25,12 @@ class FleetCell(Message):
     """One cell of the fleet."""
 
     id: str = Field(pattern=CELL_ID_PATTERN, description="the cell id: its keys are sonrt/<id>/...")
-    cell_config: Path | None = Field(None, description="its cell config (shelf, books, camera, poses); default: the packaged cell.yaml")
-    api_port: int | None = Field(None, ge=1, le=65535, description="its executive's REST port; default: SONRT_API_PORT + its index in the file")
+    cell_config: Path | None = Field(
+        None, description="its cell config (shelf, books, camera, poses); default: the packaged cell.yaml"
+    )
+    api_port: int | None = Field(
+        None, ge=1, le=65535, description="its executive's REST port; default: SONRT_API_PORT + its index in the file"
+    )
 
 
 class FleetConfig(Message):
@@ -140,9 +144,15 @@ class CellView(Message):
     """`GET /cells`: one cell as the fleet sees it."""
 
     cell: str
-    state: CellState = Field(description="lost: one of its own services (arm, perception, executive) has no liveliness token")
-    alive: dict[str, bool] = Field(description="each service the cell needs, per its liveliness token (shared ones included)")
-    job: JobRecord | None = Field(None, description="the current job; for a lost cell, its last known running job shown as paused")
+    state: CellState = Field(
+        description="lost: one of its own services (arm, perception, executive) has no liveliness token"
+    )
+    alive: dict[str, bool] = Field(
+        description="each service the cell needs, per its liveliness token (shared ones included)"
+    )
+    job: JobRecord | None = Field(
+        None, description="the current job; for a lost cell, its last known running job shown as paused"
+    )
     latest_job: JobRecord | None = None
     shelf: ShelfView | None = Field(None, description="the last shelf the cell perceived")
     seen_at: float | None = Field(None, description="unix time of the cell's latest status")
@@ -156,7 +166,9 @@ class CellList(Message):
 class FleetSortRequest(Message):
     """`POST /sort`: several cells at once, each with its target (null: that cell's default)."""
 
-    targets: dict[str, SortRequest | None] = Field(min_length=1, max_length=MAX_CELLS, description="cell id -> its sort request")
+    targets: dict[str, SortRequest | None] = Field(
+        min_length=1, max_length=MAX_CELLS, description="cell id -> its sort request"
+    )
 
 
 class CellJobAccepted(Message):

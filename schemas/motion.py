@@ -28,7 +28,12 @@ class BookObstacle(Message):
     """A standing book the arm must avoid, where perception saw it."""
 
     centroid: Vec3 = Field(description="center of the book in the robot base frame [m]")
-    size: Size3 | None = Field(None, min_length=3, max_length=3, description="thickness (along the row), depth, height [m]; default: the cell's book size")
+    size: Size3 | None = Field(
+        None,
+        min_length=3,
+        max_length=3,
+        description="thickness (along the row), depth, height [m]; default: the cell's book size",
+    )
 
 
 class MotionRequest(Message):
@@ -36,14 +41,26 @@ class MotionRequest(Message):
     centroid: Vec3 | None = Field(None, description="pick: perceived center of the book to pick [m]")
     slot: int | None = Field(None, ge=0, description="place: the slot to put the held book in")
     row: int | None = Field(
-        None, ge=0, description="view: the shelf row to look at (0 = top); place: the row to look at next (the motion ends at its view pose)"
+        None,
+        ge=0,
+        description="view: the shelf row to look at (0 = top); place: the row to look at next (the motion ends at its view pose)",
     )
-    q_goal: list[Finite] | None = Field(None, description="joints: the configuration to move to (collision-checked, as every motion)")
-    book_size: Size3 | None = Field(None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size")
-    holding: bool = Field(False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too")
+    q_goal: list[Finite] | None = Field(
+        None, description="joints: the configuration to move to (collision-checked, as every motion)"
+    )
+    book_size: Size3 | None = Field(
+        None, min_length=3, max_length=3, description="size of the book picked or held; default: the cell's book size"
+    )
+    holding: bool = Field(
+        False, description="home and view: the hand holds a book of book_size, which the motion must keep clear too"
+    )
     obstacles: list[BookObstacle] = Field(default_factory=list, description="every other book on the shelf")
-    strategy: Strategy = Field("direct", description="direct: straight to the next pre-pose; via_home: the paper's home visits")
-    speed_factor: float = Field(DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of the motion's limits (0.5: half the speed)")
+    strategy: Strategy = Field(
+        "direct", description="direct: straight to the next pre-pose; via_home: the paper's home visits"
+    )
+    speed_factor: float = Field(
+        DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of the motion's limits (0.5: half the speed)"
+    )
     q_start: list[Finite] | None = Field(None, description="start configuration; default: the arm's present one")
 
     @model_validator(mode="after")
@@ -67,7 +84,9 @@ class PlannedStep(Message):
     kind: Literal["trajectory", "gripper_move", "gripper_grasp"]
     label: str
     trajectory: JointTrajectory | None = None
-    duration_s: float = Field(0.0, description="trajectory duration [s]; 0 for gripper actions (the arm reports their time)")
+    duration_s: float = Field(
+        0.0, description="trajectory duration [s]; 0 for gripper actions (the arm reports their time)"
+    )
     width: float | None = Field(None, description="gripper target (move) or expected object width (grasp) [m]")
     speed: float | None = Field(None, gt=0, le=0.2, description="gripper steps: finger speed [m/s]")
 

@@ -62,7 +62,8 @@ class Detection(Message):
     area: int = Field(gt=0, description="blob area [px]")
     confidence: float = Field(ge=0.0, le=1.0, description="blob rectangularity times the share of valid depth")
     pose: BookPose = Field(
-        "upright", description="upright, or lying on its side (knocked over: its cloud as long as a book is tall along the row, and low)"
+        "upright",
+        description="upright, or lying on its side (knocked over: its cloud as long as a book is tall along the row, and low)",
     )
 
 
@@ -171,7 +172,9 @@ class ShelfState(Message):
     frame_ids: dict[int, int] = Field(default_factory=dict, description="row -> id of the frame it was last seen in")
     ok: bool = Field(description="every row was scanned and nothing anomalous was seen")
     books: list[PerceivedBook] = Field(default_factory=list, description="the book in each slot whose token is a class")
-    mount_check: MountCheck | None = Field(None, description="the books seen against the shelf geometry (a camera mount check)")
+    mount_check: MountCheck | None = Field(
+        None, description="the books seen against the shelf geometry (a camera mount check)"
+    )
 
 
 class RowFrameRequest(Message):

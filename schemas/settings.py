@@ -39,13 +39,20 @@ class BusSettings(BaseSettings):
 
     model_config = _settings("SONRT_")
 
-    cell: str = Field("cell1", min_length=1, pattern=r"^[A-Za-z0-9_-]+$", description="the cell id: keys are sonrt/<cell>/...")
+    cell: str = Field(
+        "cell1", min_length=1, pattern=r"^[A-Za-z0-9_-]+$", description="the cell id: keys are sonrt/<cell>/..."
+    )
     zenoh_connect: Annotated[list[str], NoDecode] = Field(
         [DEFAULT_ENDPOINT], min_length=1, description="the router's endpoints, comma-separated"
     )
-    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config file the session starts from (endpoints, scouting and lease are set on top)")
+    zenoh_config: Path | None = Field(
+        None,
+        description="a Zenoh JSON5 config file the session starts from (endpoints, scouting and lease are set on top)",
+    )
     zenoh_lease_ms: int = Field(
-        3000, ge=500, le=60000,
+        3000,
+        ge=500,
+        le=60000,
         description="a link silent this long is dropped by both ends (Zenoh's default: 10 s); a cut-off service is seen gone within it [ms]",
     )
 
@@ -60,9 +67,15 @@ class CellSettings(BaseSettings):
 
     model_config = _settings("SONRT_")
 
-    cell_config: Path | None = Field(None, description="the cell config (shelf, books, camera, poses); default: the packaged cell.yaml")
-    calibration: Path | None = Field(None, description="the camera calibration file; default: ~/.sonrt/calibration-<cell>.json")
-    recordings_dir: Path = Field(Path("recordings"), description="where the recorder writes <cell>/<job_id>.rrd (it serves them over the bus)")
+    cell_config: Path | None = Field(
+        None, description="the cell config (shelf, books, camera, poses); default: the packaged cell.yaml"
+    )
+    calibration: Path | None = Field(
+        None, description="the camera calibration file; default: ~/.sonrt/calibration-<cell>.json"
+    )
+    recordings_dir: Path = Field(
+        Path("recordings"), description="where the recorder writes <cell>/<job_id>.rrd (it serves them over the bus)"
+    )
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field("INFO", description="service log level")
 
     @field_validator("cell_config", "calibration", mode="before")
@@ -93,7 +106,9 @@ class SimSettings(BaseSettings):
     @classmethod
     def ideal(cls, **changes) -> "SimSettings":
         """A camera without noise, holes or varying light: images exactly as the geometry says (tests)."""
-        return cls(**({"depth_noise": 0.0, "depth_hole_fraction": 0.0, "lighting_variation": 0.0, "rgb_noise": 0.0} | changes))
+        return cls(
+            **({"depth_noise": 0.0, "depth_hole_fraction": 0.0, "lighting_variation": 0.0, "rgb_noise": 0.0} | changes)
+        )
 
 
 class PerceptionSettings(BaseSettings):
@@ -102,30 +117,49 @@ class PerceptionSettings(BaseSettings):
     colors: Path | None = Field(None, description="the color dictionary; default: services/perception/colors.yaml")
     slot_tolerance_m: float = Field(0.04, gt=0, description="a book this close to a slot's center is in the slot [m]")
     drift_threshold_mm: float = Field(
-        8.0, gt=0, description="median book shift that shows a moved camera mount (clean shelves: <= 4.1 mm, bench/drift.py)"
+        8.0,
+        gt=0,
+        description="median book shift that shows a moved camera mount (clean shelves: <= 4.1 mm, bench/drift.py)",
     )
 
 
 class MotionSettings(BaseSettings):
     model_config = _settings("SONRT_MOTION_")
 
-    detour_candidates: int = Field(40, ge=0, description="random intermediate configurations tried when a transfer collides")
+    detour_candidates: int = Field(
+        40, ge=0, description="random intermediate configurations tried when a transfer collides"
+    )
     detour_spread_rad: float = Field(0.6, gt=0, description="how far they stray from the midpoint [rad]")
-    ik_candidates: int = Field(6, ge=1, description="IK solutions of a grasp or place pose tried, most comfortable first")
+    ik_candidates: int = Field(
+        6, ge=1, description="IK solutions of a grasp or place pose tried, most comfortable first"
+    )
     limit_share: float = Field(
-        0.95, gt=0, le=1, description="share of Franka's joint and Cartesian velocity, acceleration and jerk limits motions are planned to"
+        0.95,
+        gt=0,
+        le=1,
+        description="share of Franka's joint and Cartesian velocity, acceleration and jerk limits motions are planned to",
     )
     # Franka's Cartesian limits (sonrt.robot_model.TOOL_LIMITS), before the share
-    line_speed: float = Field(1.7, gt=0, le=1.7, description="the hand's top speed on straight lines in and out of the shelf [m/s]")
+    line_speed: float = Field(
+        1.7, gt=0, le=1.7, description="the hand's top speed on straight lines in and out of the shelf [m/s]"
+    )
     line_acceleration: float = Field(13.0, gt=0, le=13.0, description="its acceleration there [m/s^2]")
     line_jerk: float = Field(6500.0, gt=0, le=6500.0, description="its jerk there [m/s^3]")
     finger_clearance_m: float = Field(
-        0.012, gt=0, le=0.04, description="free space on each side of a book when the hand opens to grasp or release it [m]; 0.04: the full stroke"
+        0.012,
+        gt=0,
+        le=0.04,
+        description="free space on each side of a book when the hand opens to grasp or release it [m]; 0.04: the full stroke",
     )
     flying_share: float = Field(
-        0.7, ge=0, lt=1, description="transfers fly into the approach and insertion lines at this share of the speed the line could reach (0: stop first)"
+        0.7,
+        ge=0,
+        lt=1,
+        description="transfers fly into the approach and insertion lines at this share of the speed the line could reach (0: stop first)",
     )
-    gripper_speed: float = Field(0.1, gt=0, le=0.2, description="finger speed of opening and grasping [m/s] (the Franka hand's top speed: 0.1)")
+    gripper_speed: float = Field(
+        0.1, gt=0, le=0.2, description="finger speed of opening and grasping [m/s] (the Franka hand's top speed: 0.1)"
+    )
 
 
 class Policy(BaseModel):
@@ -136,26 +170,45 @@ class Policy(BaseModel):
     max_grasp_attempts: int = Field(3, ge=1, description="grasps of one book before the job fails")
     max_place_attempts: int = Field(3, ge=1, description="carries of one book the collision reflex may stop")
     max_replans: int = Field(3, ge=0, description="re-plans from a perceived shelf that differs from the expected one")
-    width_tolerance_m: float = Field(0.006, gt=0, description="gripper width off a book's thickness that still holds it [m]")
+    width_tolerance_m: float = Field(
+        0.006, gt=0, description="gripper width off a book's thickness that still holds it [m]"
+    )
     dependency_timeout_s: float = Field(30.0, gt=0, description="how long a job waits, paused, for a lost service [s]")
-    on_drift: DriftPolicy = Field("recalibrate", description="a drift alarm: recalibrate against the board and go on, or fail the job")
-    max_recalibrations: int = Field(2, ge=0, description="recalibrations per job (a mount that keeps drifting needs a person)")
+    on_drift: DriftPolicy = Field(
+        "recalibrate", description="a drift alarm: recalibrate against the board and go on, or fail the job"
+    )
+    max_recalibrations: int = Field(
+        2, ge=0, description="recalibrations per job (a mount that keeps drifting needs a person)"
+    )
     calibration_views: int = Field(18, ge=8, le=54, description="board views of a recalibration")
     min_board_views: int = Field(8, ge=6, description="views that must show the board's pose for a calibration")
     # Measured spreads of good calibrations: 0.04-0.07 mm and 0.03-0.05 degrees (bench/calibration.py).
-    max_board_spread_mm: float = Field(1.0, gt=0, description="a calibration whose board positions spread more (RMS) is not applied [mm]")
+    max_board_spread_mm: float = Field(
+        1.0, gt=0, description="a calibration whose board positions spread more (RMS) is not applied [mm]"
+    )
     max_board_spread_deg: float = Field(0.15, gt=0, description="the same for the board orientations [deg]")
     post_place_look: PostPlaceLook = Field(
-        "changed_rows", description="after a place: the rows the move changed (every row after a plan's last move), or all_rows"
+        "changed_rows",
+        description="after a place: the rows the move changed (every row after a plan's last move), or all_rows",
     )
-    transfer_strategy: TransferStrategy = Field("direct", description="direct to the next pre-pose, or via home as the paper")
-    help_timeout_s: float = Field(1800.0, gt=0, description="how long a job waits in needs_help for a person's resume before it fails [s]")
+    transfer_strategy: TransferStrategy = Field(
+        "direct", description="direct to the next pre-pose, or via home as the paper"
+    )
+    help_timeout_s: float = Field(
+        1800.0, gt=0, description="how long a job waits in needs_help for a person's resume before it fails [s]"
+    )
     # A robot that starts moving by itself when a process comes back surprises whoever stands at the
     # shelf meanwhile (restarting after a stop is a deliberate act in ISO 10218): interrupt by default.
     on_restart: InterruptedJobPolicy = Field(
-        "interrupt", description="a job a stopped executive left active: marked interrupted (resume by request), or resumed at once"
+        "interrupt",
+        description="a job a stopped executive left active: marked interrupted (resume by request), or resumed at once",
     )
-    speed_factor: float = Field(DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of every motion (1: at the limits motion plans to, 0.5: half as fast)")
+    speed_factor: float = Field(
+        DEFAULT_SPEED_FACTOR,
+        gt=0,
+        le=1,
+        description="time scaling of every motion (1: at the limits motion plans to, 0.5: half as fast)",
+    )
 
 
 class ExecutiveSettings(BaseSettings, Policy):
@@ -180,7 +233,9 @@ class RecorderSettings(BaseSettings):
     model_config = _settings("SONRT_RECORDER_")
 
     rerun_connect: str | None = Field(
-        None, validation_alias="SONRT_RERUN_CONNECT", description="a rerun viewer to stream to as well, e.g. rerun+http://host:9876/proxy"
+        None,
+        validation_alias="SONRT_RERUN_CONNECT",
+        description="a rerun viewer to stream to as well, e.g. rerun+http://host:9876/proxy",
     )
     pose_period_s: float = Field(0.05, gt=0, description="sim time between robot poses in 3D [s]")
     linger_s: float = Field(2.0, ge=0, description="wall time a recording stays open after its job's end [s]")
@@ -204,11 +259,24 @@ class ApiTokenSettings(BaseSettings):
 
     model_config = _settings("SONRT_")
 
-    api_token: SecretStr | None = Field(None, min_length=16, description="the operator token (everything); default: made on the executive's first start in api_token_home")
-    api_token_file: Path | None = Field(None, description="a file holding the operator token, instead of SONRT_API_TOKEN")
-    api_viewer_token: SecretStr | None = Field(None, min_length=16, description="the viewer token (GETs, events, recordings); default: no viewer")
-    api_viewer_token_file: Path | None = Field(None, description="a file holding the viewer token, instead of SONRT_API_VIEWER_TOKEN")
-    api_token_home: Path = Field(SONRT_HOME / "api-token", description="where the executive makes the operator token when none is set (mode 0600), and clients on this host read it")
+    api_token: SecretStr | None = Field(
+        None,
+        min_length=16,
+        description="the operator token (everything); default: made on the executive's first start in api_token_home",
+    )
+    api_token_file: Path | None = Field(
+        None, description="a file holding the operator token, instead of SONRT_API_TOKEN"
+    )
+    api_viewer_token: SecretStr | None = Field(
+        None, min_length=16, description="the viewer token (GETs, events, recordings); default: no viewer"
+    )
+    api_viewer_token_file: Path | None = Field(
+        None, description="a file holding the viewer token, instead of SONRT_API_VIEWER_TOKEN"
+    )
+    api_token_home: Path = Field(
+        SONRT_HOME / "api-token",
+        description="where the executive makes the operator token when none is set (mode 0600), and clients on this host read it",
+    )
 
 
 class LauncherSettings(BaseSettings):
@@ -216,9 +284,13 @@ class LauncherSettings(BaseSettings):
 
     model_config = _settings("SONRT_UP_")
 
-    max_restarts: int = Field(5, ge=0, description="restarts of one service within restart_window_s; one more death stops the cell")
+    max_restarts: int = Field(
+        5, ge=0, description="restarts of one service within restart_window_s; one more death stops the cell"
+    )
     restart_window_s: float = Field(60.0, gt=0, description="the window those restarts are counted in [s]")
-    restart_backoff_s: float = Field(0.5, ge=0, description="wait before a restart, doubled for each recent one (at most 8 s) [s]")
+    restart_backoff_s: float = Field(
+        0.5, ge=0, description="wait before a restart, doubled for each recent one (at most 8 s) [s]"
+    )
 
 
 class FleetSettings(BaseSettings):
@@ -226,12 +298,22 @@ class FleetSettings(BaseSettings):
 
     model_config = _settings("SONRT_FLEET_")
 
-    config: Path | None = Field(None, description="the fleet file (YAML: cells, each with its cell config); default: this process's one cell")
-    pool_size: int = Field(1, ge=1, le=64, description="instances of this shared service: each serves every pool_size-th cell of the fleet file")
+    config: Path | None = Field(
+        None, description="the fleet file (YAML: cells, each with its cell config); default: this process's one cell"
+    )
+    pool_size: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="instances of this shared service: each serves every pool_size-th cell of the fleet file",
+    )
     pool_index: int = Field(0, ge=0, le=63, description="which of them this one is (0-based)")
     api_host: str = Field("127.0.0.1", description="the fleet API's address")
     api_port: int = Field(8070, ge=0, le=65535, description="the fleet API's port")
-    home: Path = Field(SONRT_HOME / "fleet", description="`sonrt up --cells`: each cell's job history and calibration under <home>/<cell>/")
+    home: Path = Field(
+        SONRT_HOME / "fleet",
+        description="`sonrt up --cells`: each cell's job history and calibration under <home>/<cell>/",
+    )
 
     @field_validator("config", mode="before")
     @classmethod
@@ -253,21 +335,49 @@ class DeploySettings(BaseSettings):
 
     model_config = _settings("SONRT_")
 
-    base_image: str = Field("python:3.11-slim-bookworm", description="compose builds: the image's base (scripts/docker-build.sh builds sonrt-base:bookworm where no registry is)")
+    base_image: str = Field(
+        "python:3.11-slim-bookworm",
+        description="compose builds: the image's base (scripts/docker-build.sh builds sonrt-base:bookworm where no registry is)",
+    )
     router_port: int = Field(7447, ge=0, le=65535, description="compose: the host port the router is published on")
-    fleet_file: Path | None = Field(None, description="docker-compose.fleet.yml: the fleet file on the host, mounted into the shared services and the fleet API")
-    fleet_project: str = Field("sonrt", description="docker-compose.cell.yml: the compose project of the fleet's main stack (its network and bus credentials)")
-    cell_config_in_image: str | None = Field(None, description="docker-compose.cell.yml: the cell's config, a path inside the image (default: the packaged cell.yaml)")
+    fleet_file: Path | None = Field(
+        None,
+        description="docker-compose.fleet.yml: the fleet file on the host, mounted into the shared services and the fleet API",
+    )
+    fleet_project: str = Field(
+        "sonrt",
+        description="docker-compose.cell.yml: the compose project of the fleet's main stack (its network and bus credentials)",
+    )
+    cell_config_in_image: str | None = Field(
+        None,
+        description="docker-compose.cell.yml: the cell's config, a path inside the image (default: the packaged cell.yaml)",
+    )
 
 
 SETTINGS: tuple[type[BaseSettings], ...] = (
-    BusSettings, CellSettings, SimSettings, PerceptionSettings, MotionSettings, ExecutiveSettings, RecorderSettings,
-    ClientSettings, ApiTokenSettings, LauncherSettings, FleetSettings, DeploySettings,
+    BusSettings,
+    CellSettings,
+    SimSettings,
+    PerceptionSettings,
+    MotionSettings,
+    ExecutiveSettings,
+    RecorderSettings,
+    ClientSettings,
+    ApiTokenSettings,
+    LauncherSettings,
+    FleetSettings,
+    DeploySettings,
 )
+
+
 def variables() -> dict[str, tuple[type[BaseSettings], str]]:
     """Every variable a settings class reads: name -> (class, field)."""
     return {
-        (info.validation_alias if isinstance(info.validation_alias, str) else f"{cls.model_config['env_prefix']}{name}").upper(): (cls, name)
+        (
+            info.validation_alias
+            if isinstance(info.validation_alias, str)
+            else f"{cls.model_config['env_prefix']}{name}"
+        ).upper(): (cls, name)
         for cls in SETTINGS
         for name, info in cls.model_fields.items()
     }
@@ -278,7 +388,9 @@ def unknown_variables(environ: dict[str, str] | None = None) -> list[str]:
     import os
 
     known = variables()
-    return sorted(k for k in (environ if environ is not None else os.environ) if k.startswith("SONRT_") and k not in known)
+    return sorted(
+        k for k in (environ if environ is not None else os.environ) if k.startswith("SONRT_") and k not in known
+    )
 
 
 def settings_table() -> str:

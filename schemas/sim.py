@@ -51,11 +51,16 @@ class SimTruth(Message):
     camera_mount: Pose = Field(
         description="the real optical frame in the mount frame, injected faults included, in cell.yaml's camera.mount_* convention"
     )
-    calibration_board: Pose | None = Field(None, description="the board frame (OpenCV's, at its first corner) in the base frame")
-    arm_contacts: list[str] = Field(
-        default_factory=list, description="since the last reset: each arm part-thing pair that touched (the held book aside)"
+    calibration_board: Pose | None = Field(
+        None, description="the board frame (OpenCV's, at its first corner) in the base frame"
     )
-    max_tracking_error: float = Field(0.0, ge=0, description="since the last reset: the servos' worst joint tracking error [rad]")
+    arm_contacts: list[str] = Field(
+        default_factory=list,
+        description="since the last reset: each arm part-thing pair that touched (the held book aside)",
+    )
+    max_tracking_error: float = Field(
+        0.0, ge=0, description="since the last reset: the servos' worst joint tracking error [rad]"
+    )
 
 
 PersonAction = Literal["move", "take", "return", "knock", "add"]
@@ -72,11 +77,19 @@ class SimDisturb(Message):
     action: PersonAction = "move"
     src: int | None = Field(None, ge=0)
     dst: int | None = Field(None, ge=0)
-    cls: str | None = Field(None, description="return: the class of the book to put back (default: any book in no slot)")
+    cls: str | None = Field(
+        None, description="return: the class of the book to put back (default: any book in no slot)"
+    )
 
     @model_validator(mode="after")
     def _slots_of_the_action(self) -> "SimDisturb":
-        needs = {"move": ("src", "dst"), "take": ("src",), "return": ("dst",), "knock": ("src",), "add": ("dst", "cls")}[self.action]
+        needs = {
+            "move": ("src", "dst"),
+            "take": ("src",),
+            "return": ("dst",),
+            "knock": ("src",),
+            "add": ("dst", "cls"),
+        }[self.action]
         missing = [name for name in needs if getattr(self, name) is None]
         if missing:
             raise ValueError(f"{self.action} needs {' and '.join(missing)}")
@@ -97,11 +110,17 @@ class SimFault(Message):
     camera_principal_offset_px: tuple[float, float] | None = Field(
         None, description="the real principal point minus the configured (cx, cy) [px]: intrinsics nobody calibrated"
     )
-    camera_focal_scale: float | None = Field(None, gt=0.9, lt=1.1, description="the real focal length over the configured one")
+    camera_focal_scale: float | None = Field(
+        None, gt=0.9, lt=1.1, description="the real focal length over the configured one"
+    )
     depth_noise: float | None = Field(None, ge=0, description="extra depth noise std at 1 m [m]")
     lose_frames: int | None = Field(None, ge=0, le=10, description="the next N capture requests are never answered")
-    noise_burst_frames: int | None = Field(None, ge=0, le=10, description="the next N frames carry `noise_burst_depth` on top")
-    noise_burst_depth: float | None = Field(None, ge=0, le=0.5, description="a burst's extra depth noise std at 1 m [m]")
+    noise_burst_frames: int | None = Field(
+        None, ge=0, le=10, description="the next N frames carry `noise_burst_depth` on top"
+    )
+    noise_burst_depth: float | None = Field(
+        None, ge=0, le=0.5, description="a burst's extra depth noise std at 1 m [m]"
+    )
 
 
 class FaultReply(Message):

@@ -133,7 +133,9 @@ def decode(payload: bytes, encoding: str, model: type[M]) -> M:
     """Parse and validate; raises ValueError with a readable reason."""
     limit = MAX_MSGPACK_BYTES if getattr(model, "wire_format", "json") == "msgpack" else MAX_JSON_BYTES
     if len(payload) > limit:
-        raise ValueError(f"payload of {len(payload) / 1e6:.1f} MB, over the {limit / 1e6:.1f} MB a {model.__name__} may have")
+        raise ValueError(
+            f"payload of {len(payload) / 1e6:.1f} MB, over the {limit / 1e6:.1f} MB a {model.__name__} may have"
+        )
     try:
         if encoding.startswith("application/msgpack"):
             data: Any = msgpack.unpackb(payload, raw=False)
@@ -172,7 +174,9 @@ class ServiceNode:
     def __init__(self, name: str, session: zenoh.Session | None = None, cell: str | None = None):
         self.name = name
         self.keys = cell_keys(cell)
-        self.cells: tuple[str, ...] = (self.keys.cell,)  # whose liveliness token it declares (a shared service: several)
+        self.cells: tuple[str, ...] = (
+            self.keys.cell,
+        )  # whose liveliness token it declares (a shared service: several)
         self.queueing = QueueStats()  # how long fleet requests waited for a worker
         self.log = logging.getLogger(f"sonrt.{name}")
         self.session = session or open_session()
@@ -184,7 +188,9 @@ class ServiceNode:
         self._inbox_lock = threading.Lock()
 
     # serving
-    def queryable(self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel | None], workers: int = 1) -> None:
+    def queryable(
+        self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel | None], workers: int = 1
+    ) -> None:
         """Serve `key`; requests are handled one at a time in arrival order (`workers` at a time: a handler
         that refuses work while it is busy needs a second worker to answer the refusal at once)."""
         worker = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{key.rsplit('/', 1)[-1]}")
@@ -212,7 +218,9 @@ class ServiceNode:
         member serves is left to it (no reply from here: each cell has one server); a cell outside the
         fleet gets an `unknown_cell` error reply."""
         pools = {
-            cell: ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{cell}:{name(Keys(cell)).rsplit('/', 1)[-1]}")
+            cell: ThreadPoolExecutor(
+                max_workers=workers, thread_name_prefix=f"{self.name}:{cell}:{name(Keys(cell)).rsplit('/', 1)[-1]}"
+            )
             for cell in handlers
         }
         self._workers.extend(pools.values())
@@ -230,7 +238,9 @@ class ServiceNode:
             elif cell in fleet:
                 query.drop()
             else:
-                self.log.warning("%s: refused a request for cell %r, which this fleet does not have", query.key_expr, cell)
+                self.log.warning(
+                    "%s: refused a request for cell %r, which this fleet does not have", query.key_expr, cell
+                )
                 self._reply_error(query, "unknown_cell", f"no cell {cell!r} in this fleet (cells: {listed})")
                 query.drop()
 
@@ -357,7 +367,9 @@ class QueueStats:
 
     def __init__(self, kept: int = 10_000):
         self._lock = threading.Lock()
-        self._waits: dict[str, collections.deque[float]] = collections.defaultdict(lambda: collections.deque(maxlen=kept))
+        self._waits: dict[str, collections.deque[float]] = collections.defaultdict(
+            lambda: collections.deque(maxlen=kept)
+        )
 
     def add(self, name: str, waited_s: float) -> None:
         with self._lock:
@@ -390,7 +402,9 @@ def request(
         raise RequestFailed(error.kind, error.error)
     waited = time.monotonic() - started
     if waited < 0.9 * timeout_s:  # the router ended the query: no queryable, or it went mid-request
-        raise RequestFailed("timeout", f"no reply on {key}: the query ended after {waited:.1f} s with no queryable answering")
+        raise RequestFailed(
+            "timeout", f"no reply on {key}: the query ended after {waited:.1f} s with no queryable answering"
+        )
     raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s")
 
 
@@ -400,7 +414,9 @@ def request_all(
     """One query to each of `keys` (name -> key), all sent before any answer is awaited; each name's
     first valid reply. A name with no reply, an error reply or one that does not fit is left out."""
     payload, encoding = encode(message)
-    pending = [(name, session.get(key, payload=payload, encoding=encoding, timeout=timeout_s)) for name, key in keys.items()]
+    pending = [
+        (name, session.get(key, payload=payload, encoding=encoding, timeout=timeout_s)) for name, key in keys.items()
+    ]
     answers: dict[str, M] = {}
     for name, replies in pending:
         for reply in replies:
@@ -473,7 +489,9 @@ class Tokens:
     def __init__(self, session: zenoh.Session, exprs: tuple[str, ...] = EVERY_TOKEN):
         self._changed = threading.Condition()
         self._present: set[str] = set()
-        self._subscribers = [session.liveliness().declare_subscriber(expr, self._on_token, history=True) for expr in exprs]
+        self._subscribers = [
+            session.liveliness().declare_subscriber(expr, self._on_token, history=True) for expr in exprs
+        ]
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         with self._changed:
@@ -502,7 +520,9 @@ def alive_services(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0, s
             liveliness.changed.wait_for(lambda: found, timeout=timeout_s)
             while found and time.monotonic() < deadline:  # more tokens of the same burst
                 count = len(found)
-                if not liveliness.changed.wait_for(lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())):
+                if not liveliness.changed.wait_for(
+                    lambda: len(found) > count, timeout=min(settle_s, deadline - time.monotonic())
+                ):
                     break
             return set(found)
     finally:

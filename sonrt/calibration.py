@@ -31,6 +31,7 @@ from sonrt.robot_model import robot_frames
 log = logging.getLogger("sonrt.calibration")
 IN_FORCE_TIMEOUT_S = 3.0
 
+
 def calibration_path(cell: str | None = None) -> Path:
     """SONRT_CALIBRATION, else the cell's file in the sonrt home."""
     return CellSettings().calibration or SONRT_HOME / f"calibration-{cell or cell_id()}.json"
@@ -76,7 +77,11 @@ def mounted_camera(camera: CameraConfig, calibration: CameraCalibration | None) 
     if calibration is None:
         return camera
     return camera.model_copy(
-        update={"mount_frame": calibration.mount_frame, "mount_xyz": calibration.mount_xyz, "mount_rpy": calibration.mount_rpy}
+        update={
+            "mount_frame": calibration.mount_frame,
+            "mount_xyz": calibration.mount_xyz,
+            "mount_rpy": calibration.mount_rpy,
+        }
     )
 
 
@@ -112,19 +117,27 @@ class MountFollower:
             self._log.error("calibration refused, using cell.yaml's camera mount: %s", exc)
             self.calibration = None
         if self.calibration is not None:
-            self._log.info("camera mount from %s (%s, %d views)", self.path, self.calibration.method, self.calibration.views_used)
+            self._log.info(
+                "camera mount from %s (%s, %d views)", self.path, self.calibration.method, self.calibration.views_used
+            )
         self.camera = mounted_camera(camera, self.calibration)
         node.subscribe(keys.calibration_changes, CalibrationChanged, self._on_announcement)
         # The executive keeps the file; a service on another host has no copy of it (or an old one): ask
         # the executive for the mount in force, off the start-up path (it may not be up yet, and it
         # announces its mount when it starts).
-        threading.Thread(target=self._ask, args=(node, keys), name=f"{node.name}:mount:{keys.cell}", daemon=True).start()
+        threading.Thread(
+            target=self._ask, args=(node, keys), name=f"{node.name}:mount:{keys.cell}", daemon=True
+        ).start()
 
     def _ask(self, node, keys: Keys) -> None:
         try:
             change = node.request(keys.calibration_in_force, CalibrationQuery(), CalibrationChanged, IN_FORCE_TIMEOUT_S)
         except RequestFailed as exc:
-            self._log.info("%s: no answer from the executive on the mount in force (%s): it announces it when it starts", keys.cell, exc.kind)
+            self._log.info(
+                "%s: no answer from the executive on the mount in force (%s): it announces it when it starts",
+                keys.cell,
+                exc.kind,
+            )
             return
         except Exception as exc:  # the node closed meanwhile
             self._log.debug("mount query ended: %s", exc)
@@ -149,6 +162,8 @@ class MountFollower:
             self.camera = mounted_camera(self._nominal, change.calibration)
             camera = self.camera
         where = "cell.yaml's" if change.calibration is None else f"calibrated ({change.calibration.method})"
-        self._log.info("camera mount now %s: xyz %s rpy %s (%s)", where, camera.mount_xyz, camera.mount_rpy, change.reason)
+        self._log.info(
+            "camera mount now %s: xyz %s rpy %s (%s)", where, camera.mount_xyz, camera.mount_rpy, change.reason
+        )
         if self._on_change is not None:
             self._on_change(camera)

@@ -46,7 +46,9 @@ def board_image(config: CalibrationBoardConfig, px_per_square: int = TEXTURE_PX_
     return board.generateImage(size, marginSize=margin, borderBits=1)
 
 
-def plate_half_size(config: CalibrationBoardConfig, px_per_square: int = TEXTURE_PX_PER_SQUARE) -> tuple[float, float, float]:
+def plate_half_size(
+    config: CalibrationBoardConfig, px_per_square: int = TEXTURE_PX_PER_SQUARE
+) -> tuple[float, float, float]:
     """Half extents of the plate the board is printed on, along the board's x, y and z. The margin is
     the printed one (whole pixels of `board_image`): the image stretched over the plate then prints the
     squares at their exact size (a margin rounded otherwise scaled them by 0.1%, and PnP put the board

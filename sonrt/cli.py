@@ -68,7 +68,9 @@ def _cmd_secure_init(args: argparse.Namespace) -> int:
     except FileExistsError as exc:
         print(f"sonrt secure init: {exc}", file=sys.stderr)
         return 2
-    print(f"sonrt secure init: cell(s) {', '.join([cell, *others][:10])}: {len(written)} files in {folder} (owner only)")
+    print(
+        f"sonrt secure init: cell(s) {', '.join([cell, *others][:10])}: {len(written)} files in {folder} (owner only)"
+    )
     print(f"  router:   sonrt router --config {folder / ROUTER_CONFIG}   (or: sonrt up --secure --secure-dir {folder})")
     print(f"  services: SONRT_ZENOH_CONFIG={client_config(folder, '<service>')}")
     print(f"  you:      SONRT_ZENOH_CONFIG={client_config(folder, OPERATOR)}")
@@ -170,14 +172,29 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("up", help="start an embedded Zenoh router and the services (all by default)")
     p.add_argument("services", nargs="*", help="services to start")
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint (open: loopback only)")
-    p.add_argument("--secure", action="store_true", help="each service its own credentials, the router enforcing the cell's access control")
-    p.add_argument("--secure-dir", type=Path, help="the credentials (made there if missing; default ~/.sonrt/secure/<cell>)")
-    fleet = p.add_mutually_exclusive_group()
-    fleet.add_argument("--cells", type=_positive, help="a fleet of N simulated cells cell1..cellN on the one router, sharing the sorter, motion and the recorder")
-    fleet.add_argument("--fleet", type=Path, help="a fleet file (YAML: cells, each with its cell config and REST port; docs/fleet.md)")
     p.add_argument(
-        "--motion-pool", type=_positive,
+        "--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint (open: loopback only)"
+    )
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="each service its own credentials, the router enforcing the cell's access control",
+    )
+    p.add_argument(
+        "--secure-dir", type=Path, help="the credentials (made there if missing; default ~/.sonrt/secure/<cell>)"
+    )
+    fleet = p.add_mutually_exclusive_group()
+    fleet.add_argument(
+        "--cells",
+        type=_positive,
+        help="a fleet of N simulated cells cell1..cellN on the one router, sharing the sorter, motion and the recorder",
+    )
+    fleet.add_argument(
+        "--fleet", type=Path, help="a fleet file (YAML: cells, each with its cell config and REST port; docs/fleet.md)"
+    )
+    p.add_argument(
+        "--motion-pool",
+        type=_positive,
         help="a fleet's motion services, each planning for every N-th cell (default: one per cell, at most one per core: planning is CPU-bound)",
     )
     p.set_defaults(func=_cmd_up)
@@ -186,25 +203,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="the random layout's seed (default: a new one, printed)")
     p.add_argument("--target", help="e.g. R,G,B,_,_,_ (default: the cell config's)")
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
-    p.add_argument("--verbose", action="store_true", help="every service's log and the launcher's lines here too (default: only warnings and errors; all in the log file)")
+    p.add_argument(
+        "--verbose",
+        action="store_true",
+        help="every service's log and the launcher's lines here too (default: only warnings and errors; all in the log file)",
+    )
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("secure", help="the bus's credentials and access control (docs/security.md)")
     secure = p.add_subparsers(dest="secure_command", required=True)
-    p = secure.add_parser("init", help="write a user and password per service and an operator, the router's config with access control, a client config each")
+    p = secure.add_parser(
+        "init",
+        help="write a user and password per service and an operator, the router's config with access control, a client config each",
+    )
     p.add_argument("--dir", type=Path, help="where (default ~/.sonrt/secure/<cell>)")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--cell", help="the cell id (default SONRT_CELL)")
-    which.add_argument("--fleet", type=Path, help="a fleet file: the access control covers each of its cells (default dir ~/.sonrt/secure/fleet)")
-    p.add_argument("--force", action="store_true", help="make new credentials where some exist (restart every process with them)")
-    p.add_argument("--host", action="append", default=[], help="a name or address other hosts reach the router at, for its TLS certificate (repeatable)")
+    which.add_argument(
+        "--fleet",
+        type=Path,
+        help="a fleet file: the access control covers each of its cells (default dir ~/.sonrt/secure/fleet)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="make new credentials where some exist (restart every process with them)"
+    )
+    p.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        help="a name or address other hosts reach the router at, for its TLS certificate (repeatable)",
+    )
     p.set_defaults(func=_cmd_secure_init)
 
     p = sub.add_parser("run", help="run one service in the foreground against SONRT_ZENOH_CONNECT")
     p.add_argument("service")
     p.set_defaults(func=_cmd_run)
 
-    p = add_health_arguments(sub.add_parser("health", help="which services are alive on the bus (exit 1 if a named one is not)"))
+    p = add_health_arguments(
+        sub.add_parser("health", help="which services are alive on the bus (exit 1 if a named one is not)")
+    )
     p.set_defaults(func=run_health)
 
     p = sub.add_parser("sim", help="the simulator's own interface: reset, truth, disturb, fault (sim only)")
@@ -214,8 +251,15 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--layout", help="e.g. G,B,_,R,_,_")
     group.add_argument("--seed", type=int, help="a reproducible random layout")
     sim_sub.add_parser("truth", help="where every book really is")
-    q = sim_sub.add_parser("disturb", help="act at the shelf as a person would: move, take, return or knock over a book")
-    q.add_argument("--person", choices=["move", "take", "return", "knock"], default="move", help="what the person does (default move)")
+    q = sim_sub.add_parser(
+        "disturb", help="act at the shelf as a person would: move, take, return or knock over a book"
+    )
+    q.add_argument(
+        "--person",
+        choices=["move", "take", "return", "knock"],
+        default="move",
+        help="what the person does (default move)",
+    )
     q.add_argument("--src", type=int, help="the slot of the book moved, taken or knocked over")
     q.add_argument("--dst", type=int, help="the slot a book is moved or returned to")
     q.add_argument("--cls", help="return: the class of the book put back (default: any book in no slot)")
@@ -224,7 +268,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--slip-when", choices=["transfer", "lift"], help="drop in transfer, or slip out at the lift")
     q.add_argument("--camera-offset", type=lambda t: _floats(t, 3), help="x,y,z of the real mount minus nominal [m]")
     q.add_argument("--camera-rpy", type=lambda t: _floats(t, 3), help="roll,pitch,yaw of the real mount [rad]")
-    q.add_argument("--principal-offset", type=lambda t: _floats(t, 2), help="du,dv of the real principal point from the configured [px]")
+    q.add_argument(
+        "--principal-offset",
+        type=lambda t: _floats(t, 2),
+        help="du,dv of the real principal point from the configured [px]",
+    )
     q.add_argument("--focal-scale", type=float, help="the real focal length over the configured one, e.g. 1.005")
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
     p.set_defaults(func=_cmd_sim)

@@ -57,7 +57,9 @@ def start(client: httpx.Client, path: str, body: dict | None = None) -> str:
     return answer.json()["job_id"]
 
 
-def job_events(client: httpx.Client, job_id: str, read_timeout_s: float | None = None, after_seq: int | None = None) -> Iterator[JobEvent]:
+def job_events(
+    client: httpx.Client, job_id: str, read_timeout_s: float | None = None, after_seq: int | None = None
+) -> Iterator[JobEvent]:
     """The job's events as they happen (those after `after_seq`, if given), until its stream ends (the job ended)."""
     timeout = httpx.Timeout(10.0, read=read_timeout_s)
     # Last-Event-ID is the seq of an event received: none yet (-1) is no header

@@ -65,7 +65,11 @@ def operator_token(settings: ApiTokenSettings | None = None, create: bool = Fals
 
 def settings_in(environ: Mapping[str, str]) -> ApiTokenSettings:
     """The token settings a process started with `environ` reads (a cell this process started)."""
-    given = {field: environ[name] for name, (cls, field) in variables().items() if cls is ApiTokenSettings and name in environ}
+    given = {
+        field: environ[name]
+        for name, (cls, field) in variables().items()
+        if cls is ApiTokenSettings and name in environ
+    }
     return ApiTokenSettings(**given)
 
 

@@ -112,7 +112,10 @@ def demo(seed: int | None, target: str | None, endpoint: str, out=sys.stdout, ve
     try:
         with started_cell(SONRT_HOME / "demo", fresh=False, endpoint=endpoint, echo=LauncherEcho(out, verbose)) as cell:
             follower = LogFollower(cell.log, out, verbose).start()
-            say(f"sonrt demo: the services' logs are in {cell.log}" + ("" if verbose else " (warnings and errors shown here; --verbose: all)"))
+            say(
+                f"sonrt demo: the services' logs are in {cell.log}"
+                + ("" if verbose else " (warnings and errors shown here; --verbose: all)")
+            )
             session = cell.session()
             try:
                 layout = request(session, cell.keys.sim_reset, SimReset(seed=seed), LayoutReply, timeout_s=30).layout

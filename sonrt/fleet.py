@@ -39,7 +39,9 @@ def load_fleet(path: str | Path | None = None, cell: str | None = None) -> Fleet
 
 def numbered_fleet(count: int) -> FleetConfig:
     """cell1..cellN, each with this process's cell config (SONRT_CELL_CONFIG, else the packaged one)."""
-    return FleetConfig(cells=[FleetCell(id=f"cell{k}", cell_config=CellSettings().cell_config) for k in range(1, count + 1)])
+    return FleetConfig(
+        cells=[FleetCell(id=f"cell{k}", cell_config=CellSettings().cell_config) for k in range(1, count + 1)]
+    )
 
 
 def write_fleet(fleet: FleetConfig, path: Path) -> Path:
@@ -70,7 +72,10 @@ def served_configs(fleet: FleetConfig | None = None, settings: FleetSettings | N
 def queue_figures(waits_s: list[float]) -> QueueFigures:
     ms = np.array(waits_s) * 1e3 if waits_s else np.zeros(1)
     return QueueFigures(
-        requests=len(waits_s), wait_p50_ms=float(np.percentile(ms, 50)), wait_p99_ms=float(np.percentile(ms, 99)), wait_max_ms=float(ms.max())
+        requests=len(waits_s),
+        wait_p50_ms=float(np.percentile(ms, 50)),
+        wait_p99_ms=float(np.percentile(ms, 99)),
+        wait_max_ms=float(ms.max()),
     )
 
 
@@ -81,7 +86,10 @@ def serve_stats(node, settings: FleetSettings | None = None) -> None:
     def stats(_: StatsQuery) -> ServiceStats:
         usage = resource.getrusage(resource.RUSAGE_SELF)
         return ServiceStats(
-            service=node.name, pool_index=settings.pool_index, pool_size=settings.pool_size, cells=list(node.cells),
+            service=node.name,
+            pool_index=settings.pool_index,
+            pool_size=settings.pool_size,
+            cells=list(node.cells),
             cpu_s=usage.ru_utime + usage.ru_stime,
             queues={name: queue_figures(waits) for name, waits in node.queueing.snapshot().items()},
         )

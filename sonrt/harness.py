@@ -173,7 +173,9 @@ def started_cell(
         init(secure_dir, cell, force=True)  # credentials of its own
     argv = ["up", *services, "--listen", endpoint, *(["--secure", "--secure-dir", str(secure_dir)] if secure else [])]
     process, status, log = _launch(argv, child_env, workdir, echo)
-    started = StartedCell(cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names, status, secure_dir)
+    started = StartedCell(
+        cell, endpoint, f"http://127.0.0.1:{port}", workdir, child_env, process, log, names, status, secure_dir
+    )
     try:
         _wait_ready(started, ready_timeout_s)
         yield started
@@ -181,13 +183,20 @@ def started_cell(
         _stop(process)
 
 
-def _launch(argv: list[str], env: dict[str, str], workdir: Path, echo: TextIO | None) -> tuple[subprocess.Popen, list[str], Path]:
+def _launch(
+    argv: list[str], env: dict[str, str], workdir: Path, echo: TextIO | None
+) -> tuple[subprocess.Popen, list[str], Path]:
     """`sonrt <argv>` as a child; its status lines are collected (and echoed), its services' logs go to
     `workdir/cell.log`."""
     log = workdir / "cell.log"
     with open(log, "w") as log_file:
         process = subprocess.Popen(
-            [sys.executable, "-m", "sonrt.cli", *argv], env=env, stdout=subprocess.PIPE, stderr=log_file, text=True, preexec_fn=die_with_parent,
+            [sys.executable, "-m", "sonrt.cli", *argv],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=log_file,
+            text=True,
+            preexec_fn=die_with_parent,
         )
     status: list[str] = []
 
@@ -205,7 +214,14 @@ def _launch(argv: list[str], env: dict[str, str], workdir: Path, echo: TextIO | 
 def _wait_ready(started: StartedCell, timeout_s: float) -> None:
     tokens = {started.keys.alive(name) for name in started.services}
     _wait_for_tokens(
-        started.endpoint, started.zenoh_config, tokens, started.process, started.status, started.log, timeout_s, (started.keys.alive_any,)
+        started.endpoint,
+        started.zenoh_config,
+        tokens,
+        started.process,
+        started.status,
+        started.log,
+        timeout_s,
+        (started.keys.alive_any,),
     )
 
 
@@ -231,7 +247,9 @@ def _wait_for_tokens(
         while missing:
             if process.poll() is not None or time.monotonic() > deadline:
                 shown = ", ".join(sorted(missing)[:12])
-                raise CellNotReady(f"{shown} did not come up; the launcher said: " + " | ".join(status) + f" (log: {log})")
+                raise CellNotReady(
+                    f"{shown} did not come up; the launcher said: " + " | ".join(status) + f" (log: {log})"
+                )
             missing = present.wait(missing, timeout_s=1.0)  # wakes to see the launcher
     finally:
         present.close()
@@ -319,7 +337,9 @@ def started_fleet(
     argv = ["up", "--fleet", str(fleet_file), "--motion-pool", str(motion_pool), "--listen", endpoint]
     argv += ["--secure", "--secure-dir", str(secure_dir)] if secure_dir is not None else []
     process, status, log = _launch(argv, child_env, workdir, echo)
-    started = StartedFleet(endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status, secure_dir)
+    started = StartedFleet(
+        endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status, secure_dir
+    )
     tokens = {Keys(cell).alive(service) for cell in fleet.ids for service in available_services()} | {FLEET_API}
     watched = (*(Keys(cell).alive_any for cell in fleet.ids), FLEET_API)  # what the operator may watch
     try:

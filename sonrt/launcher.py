@@ -61,7 +61,10 @@ class RestartPolicy:
             return None, f"{name} died {len(recent) + 1} times within {window:.0f} s: stopping the cell"
         delay = min(self.settings.restart_backoff_s * 2 ** len(recent), MAX_BACKOFF_S)
         recent.append(now)
-        return delay, f"restarting {name} in {delay:.1f} s (restart {len(recent)} of at most {self.settings.max_restarts} within {window:.0f} s)"
+        return (
+            delay,
+            f"restarting {name} in {delay:.1f} s (restart {len(recent)} of at most {self.settings.max_restarts} within {window:.0f} s)",
+        )
 
 
 def die_with_parent() -> None:
@@ -141,7 +144,9 @@ class Child:
 class Cell:
     """The router and the children, and their orderly end."""
 
-    def __init__(self, specs: list[Spec], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout, secure_dir: Path | None = None):
+    def __init__(
+        self, specs: list[Spec], endpoint: str = ROUTER_ENDPOINT, out=sys.stdout, secure_dir: Path | None = None
+    ):
         """`secure_dir`: the cell's credentials and access control (sonrt.secure), which the router
         enforces and each service connects with; None: an open bus (loopback only)."""
         self.specs = specs
@@ -247,7 +252,10 @@ class Cell:
             for name in self._newly_up(starting, timeout_s=0.2):
                 child = self.children[name]
                 child.up = True
-                self.tell(name, f"up again (pid {child.process.pid}, restart {child.restarts}, {time.monotonic() - child.started:.1f} s)")
+                self.tell(
+                    name,
+                    f"up again (pid {child.process.pid}, restart {child.restarts}, {time.monotonic() - child.started:.1f} s)",
+                )
         return None
 
     def stop(self) -> None:
@@ -316,7 +324,8 @@ def up(
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: cell.stopping.set())
     access = (
-        f"secure: each service its own credentials, the router's access control from {secure_dir}" if secure_dir is not None
+        f"secure: each service its own credentials, the router's access control from {secure_dir}"
+        if secure_dir is not None
         else "OPEN: no credentials, anyone on this host may use the bus (loopback only; --secure for access control)"
     )
     cell.say(f"sonrt: router on {endpoint} ({access}), {what}")

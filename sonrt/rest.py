@@ -47,7 +47,9 @@ def responses(*statuses: int, **described: str) -> dict:
     return chosen
 
 
-def error(status: int, message: str, retry_after_s: int | None = None, headers: dict[str, str] | None = None) -> JSONResponse:
+def error(
+    status: int, message: str, retry_after_s: int | None = None, headers: dict[str, str] | None = None
+) -> JSONResponse:
     headers = dict(headers or {})
     if retry_after_s is not None:
         headers["Retry-After"] = str(retry_after_s)
@@ -107,7 +109,12 @@ def describe(exc: RequestValidationError) -> tuple[int, str]:
 
 
 def allowed_methods(app: FastAPI, scope) -> set[str]:
-    return {m for route in app.routes if route.matches(scope)[0] != Match.NONE for m in (getattr(route, "methods", None) or ())}
+    return {
+        m
+        for route in app.routes
+        if route.matches(scope)[0] != Match.NONE
+        for m in (getattr(route, "methods", None) or ())
+    }
 
 
 def guard(app: FastAPI, tokens: ApiTokens, max_body_bytes: int = MAX_BODY_BYTES) -> tuple[list, list]:
@@ -120,15 +127,23 @@ def guard(app: FastAPI, tokens: ApiTokens, max_body_bytes: int = MAX_BODY_BYTES)
         granted = tokens.role(credentials.credentials if credentials is not None else None)
         if granted is None:
             why = "no bearer token" if credentials is None else "a bearer token that is not one of the cell's"
-            log.warning("REST: %s %s refused (401): %s", request.method, request.url.path, why)  # never the token itself
-            raise StarletteHTTPException(401, f"{why}: send Authorization: Bearer <token> (see docs/security.md)", {"WWW-Authenticate": CHALLENGE})
+            log.warning(
+                "REST: %s %s refused (401): %s", request.method, request.url.path, why
+            )  # never the token itself
+            raise StarletteHTTPException(
+                401,
+                f"{why}: send Authorization: Bearer <token> (see docs/security.md)",
+                {"WWW-Authenticate": CHALLENGE},
+            )
         return granted
 
     def operator(request: Request, granted: Role = Depends(role)) -> None:
         if granted != "operator":
             log.warning("REST: %s %s refused (403): the viewer token", request.method, request.url.path)
             raise StarletteHTTPException(
-                403, "the viewer token may only read: this needs the operator token", {"WWW-Authenticate": f'{CHALLENGE}, error="insufficient_scope"'}
+                403,
+                "the viewer token may only read: this needs the operator token",
+                {"WWW-Authenticate": f'{CHALLENGE}, error="insufficient_scope"'},
             )
 
     @app.exception_handler(RequestValidationError)

@@ -27,7 +27,9 @@ def setup_logging(name: str) -> None:
     )
     unknown = unknown_variables()
     if unknown:  # a misspelt setting would otherwise be silently ignored
-        logging.getLogger(f"sonrt.{name}").warning("unknown setting(s), ignored: %s (see `sonrt settings`)", ", ".join(unknown))
+        logging.getLogger(f"sonrt.{name}").warning(
+            "unknown setting(s), ignored: %s (see `sonrt settings`)", ", ".join(unknown)
+        )
 
 
 SHUTDOWN_GRACE_S = 8.0  # within the launcher's 10 s for the whole cell

@@ -35,8 +35,15 @@ CA_CERTIFICATE, ROUTER_CERTIFICATE, ROUTER_KEY = "ca.pem", "router.pem", "router
 DEFAULT_HOSTS = ("router", "localhost", "127.0.0.1", "::1")  # compose's router, and this host
 CERTIFICATE_DAYS = 825
 ALL_MESSAGES = [
-    "put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
-    "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
 ]
 
 
@@ -59,7 +66,9 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
 
     def allow(owner: list[str], rule_id: str, flow: str, messages: list[str], exprs: list[str]) -> None:
         if exprs:
-            rules.append({"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": exprs})
+            rules.append(
+                {"id": rule_id, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": exprs}
+            )
             owner.append(rule_id)
 
     cells = [keys, *(Keys(cell) for cell in others)]
@@ -74,7 +83,12 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
         def over(names: tuple[str, ...]) -> list[str]:
             return [key for scope in scopes for key in keys_of(scope, names)]
 
-        published, subscribed, served, asked = over(rights.publishes), over(rights.subscribes), over(rights.serves), over(rights.asks)
+        published, subscribed, served, asked = (
+            over(rights.publishes),
+            over(rights.subscribes),
+            over(rights.serves),
+            over(rights.asks),
+        )
         if name in SHARED_SERVICES:
             served.append(fleet_stats(name, ANY_CELL))
         tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(name) for scope in scopes]
@@ -94,7 +108,13 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
         policies.append({"rules": ids, "subjects": [name]})
     operator_rules: list[str] = []
     for flow in ("ingress", "egress"):
-        allow(operator_rules, f"operator {flow}", flow, ALL_MESSAGES, [*(f"sonrt/{k.cell}/**" for k in cells), "sonrt/@fleet/**"])
+        allow(
+            operator_rules,
+            f"operator {flow}",
+            flow,
+            ALL_MESSAGES,
+            [*(f"sonrt/{k.cell}/**" for k in cells), "sonrt/@fleet/**"],
+        )
     subjects.append({"id": OPERATOR, "usernames": [OPERATOR]})
     policies.append({"rules": operator_rules, "subjects": [OPERATOR]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
@@ -113,16 +133,27 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
     ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, f"sonrt {cell} bus CA")])
 
     def valid(builder: x509.CertificateBuilder) -> x509.CertificateBuilder:
-        return builder.serial_number(x509.random_serial_number()).not_valid_before(now - timedelta(minutes=5)).not_valid_after(
-            now + timedelta(days=CERTIFICATE_DAYS)
+        return (
+            builder.serial_number(x509.random_serial_number())
+            .not_valid_before(now - timedelta(minutes=5))
+            .not_valid_after(now + timedelta(days=CERTIFICATE_DAYS))
         )
 
     ca = (
         valid(x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key()))
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
         .add_extension(
-            x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
-                          key_encipherment=False, data_encipherment=False, key_agreement=False, encipher_only=False, decipher_only=False),
+            x509.KeyUsage(
+                digital_signature=True,
+                key_cert_sign=True,
+                crl_sign=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
             critical=True,
         )
         .sign(ca_key, hashes.SHA256())
@@ -135,7 +166,11 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
             return x509.DNSName(host)
 
     router = (
-        valid(x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "router")])).issuer_name(ca_name))
+        valid(
+            x509.CertificateBuilder()
+            .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "router")]))
+            .issuer_name(ca_name)
+        )
         .public_key(router_key.public_key())
         .add_extension(x509.SubjectAlternativeName([san(h) for h in dict.fromkeys(hosts)]), critical=False)
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
@@ -146,7 +181,9 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
     return {
         CA_CERTIFICATE: ca.public_bytes(pem).decode(),
         ROUTER_CERTIFICATE: router.public_bytes(pem).decode(),
-        ROUTER_KEY: router_key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()).decode(),
+        ROUTER_KEY: router_key.private_bytes(
+            pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+        ).decode(),
     }
 
 
@@ -158,7 +195,9 @@ def _write_private(path: Path, text: str) -> None:
         out.write(text)
 
 
-def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = (), others: Sequence[str] = ()) -> list[Path]:
+def init(
+    folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = (), others: Sequence[str] = ()
+) -> list[Path]:
     """Write the cell's credentials, certificates and configs into `folder`; the files written. An existing
     set is kept (FileExistsError) unless `force`, which makes new ones (every process must restart with
     them). `hosts`: names and addresses the router is reached at, besides DEFAULT_HOSTS. `others`: the
@@ -173,7 +212,9 @@ def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = ()
     _write_private(written[0], "".join(f"{user}:{passwords[user]}\n" for user in USERS))
     router = {
         "transport": {
-            "auth": {"usrpwd": {"user": ROUTER_USER, "password": passwords[ROUTER_USER], "dictionary_file": DICTIONARY}},
+            "auth": {
+                "usrpwd": {"user": ROUTER_USER, "password": passwords[ROUTER_USER], "dictionary_file": DICTIONARY}
+            },
             "link": {"tls": {"listen_certificate": ROUTER_CERTIFICATE, "listen_private_key": ROUTER_KEY}},
         },
         "access_control": access_control(Keys(cell), others),
@@ -181,7 +222,12 @@ def init(folder: Path, cell: str, force: bool = False, hosts: Sequence[str] = ()
     _write_private(written[1], json.dumps(router, indent=2) + "\n")
     for user in USERS:
         path = client_config(folder, user)
-        client = {"transport": {"auth": {"usrpwd": {"user": user, "password": passwords[user]}}, "link": {"tls": {"root_ca_certificate": CA_CERTIFICATE}}}}
+        client = {
+            "transport": {
+                "auth": {"usrpwd": {"user": user, "password": passwords[user]}},
+                "link": {"tls": {"root_ca_certificate": CA_CERTIFICATE}},
+            }
+        }
         _write_private(path, json.dumps(client, indent=2) + "\n")
         written.append(path)
     for name, pem in certificates(cell, (*DEFAULT_HOSTS, *hosts)).items():

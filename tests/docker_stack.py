@@ -33,7 +33,9 @@ def engine_problem() -> str | None:
     """Why the Docker tests cannot run here, or None."""
     if not shutil.which("docker"):
         return "no docker command on this machine"
-    info = subprocess.run(["docker", "info", "--format", "{{.ServerVersion}}"], capture_output=True, text=True, timeout=60)
+    info = subprocess.run(
+        ["docker", "info", "--format", "{{.ServerVersion}}"], capture_output=True, text=True, timeout=60
+    )
     if info.returncode != 0:
         return f"no Docker engine answers: {(info.stderr or info.stdout).strip()[:300]}"
     if compose_command() is None:
@@ -51,7 +53,11 @@ class ImageBuild:
             self.process = subprocess.Popen(
                 # low priority: beside the rest of the suite, it takes only the CPU the tests leave idle
                 # (at equal priority the two slowed each other into more than their sum)
-                [str(ROOT / "scripts" / "docker-build.sh"), "--low-priority"], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+                [str(ROOT / "scripts" / "docker-build.sh"), "--low-priority"],
+                cwd=ROOT,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
             )
 
     def wait(self) -> None:
@@ -89,7 +95,9 @@ def built_image() -> None:
 class Stack:
     """One compose project of the cell on its own host ports, started and stopped as a user would."""
 
-    def __init__(self, project: str, api_port: int, router_port: int, secure_dir: Path, env: dict[str, str] | None = None):
+    def __init__(
+        self, project: str, api_port: int, router_port: int, secure_dir: Path, env: dict[str, str] | None = None
+    ):
         """`secure_dir`: the bus's credentials (scripts/docker-up.sh makes them there); this process is
         the cell's operator with them."""
         self.project = project
@@ -122,10 +130,17 @@ class Stack:
         """scripts/docker-up.sh (the image is built already): every container healthy. Returns seconds."""
         started = time.monotonic()
         result = subprocess.run(
-            [str(ROOT / "scripts" / "docker-up.sh"), "--no-build"], cwd=ROOT, env=self.env, capture_output=True, text=True, timeout=400
+            [str(ROOT / "scripts" / "docker-up.sh"), "--no-build"],
+            cwd=ROOT,
+            env=self.env,
+            capture_output=True,
+            text=True,
+            timeout=400,
         )
         if result.returncode != 0:
-            raise RuntimeError(f"scripts/docker-up.sh exited {result.returncode}:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+            raise RuntimeError(
+                f"scripts/docker-up.sh exited {result.returncode}:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
+            )
         return time.monotonic() - started
 
     def down(self, volumes: bool = False) -> None:

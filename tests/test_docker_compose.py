@@ -48,7 +48,13 @@ def stack(tmp_path_factory):
         pytest.skip(f"the compose stack needs a Docker engine: {problem}")
     built_image()
     secure_dir = tmp_path_factory.mktemp("secure") / "cell"  # docker-up.sh makes the credentials there
-    stack = Stack(f"sonrttest{os.getpid()}", free_port(), free_port(), secure_dir, env={"SONRT_SIM_REALTIME": "1", "SONRT_ZENOH_LEASE_MS": str(LEASE_MS)})
+    stack = Stack(
+        f"sonrttest{os.getpid()}",
+        free_port(),
+        free_port(),
+        secure_dir,
+        env={"SONRT_SIM_REALTIME": "1", "SONRT_ZENOH_LEASE_MS": str(LEASE_MS)},
+    )
     try:
         FIGURES["stack up"] = f"every container healthy {stack.up():.0f} s after `scripts/docker-up.sh --no-build`"
         yield stack

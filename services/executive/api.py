@@ -29,9 +29,27 @@ from sse_starlette import EventSourceResponse, ServerSentEvent
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.config import CellConfig
-from schemas.executive import ApiError, CellLayout, Health, JobAccepted, JobEvent, JobList, JobRecord, ShelfView, SortRequest
+from schemas.executive import (
+    ApiError,
+    CellLayout,
+    Health,
+    JobAccepted,
+    JobEvent,
+    JobList,
+    JobRecord,
+    ShelfView,
+    SortRequest,
+)
 from services.executive.cell import DependencyLost
-from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, NotResumable, Unavailable
+from services.executive.runner import (
+    AlreadyFinished,
+    Busy,
+    InvalidTarget,
+    JobRunner,
+    NotFound,
+    NotResumable,
+    Unavailable,
+)
 from sonrt.bus import RequestFailed
 from services.executive.bus_api import RecordingMissing
 from sonrt import rest
@@ -75,7 +93,12 @@ def _narrow_to_the_cell(schema: dict, config: CellConfig) -> dict:
     return schema
 
 
-def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_BODY_BYTES, recordings: RecordingSource | None = None) -> FastAPI:
+def create_app(
+    runner: JobRunner,
+    tokens: ApiTokens,
+    max_body_bytes: int = MAX_BODY_BYTES,
+    recordings: RecordingSource | None = None,
+) -> FastAPI:
     """`recordings`: where job recordings come from (`bus_api.BusRecordings`: the recorder over the bus)."""
     app = FastAPI(
         title="sonrt executive",
@@ -101,12 +124,24 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
             return _error(_STATUS[type(exc)], str(exc))
         return JobAccepted(job_id=record.job_id, state=record.state)
 
-    @app.post("/sort", status_code=202, response_model=JobAccepted, dependencies=changes, responses=_responses(400, 401, 403, 409, 413, 422, 503))
+    @app.post(
+        "/sort",
+        status_code=202,
+        response_model=JobAccepted,
+        dependencies=changes,
+        responses=_responses(400, 401, 403, 409, 413, 422, 503),
+    )
     def sort(body: SortRequest | None = None):
         """Start a sort job; without a target the cell config's default target is used."""
         return accepted(lambda: runner.submit(body.target if body is not None else None))
 
-    @app.post("/calibrate", status_code=202, response_model=JobAccepted, dependencies=changes, responses=_responses(400, 401, 403, 409, 413, 422, 503))
+    @app.post(
+        "/calibrate",
+        status_code=202,
+        response_model=JobAccepted,
+        dependencies=changes,
+        responses=_responses(400, 401, 403, 409, 413, 422, 503),
+    )
     def calibrate(body: CalibrateRequest | None = None):
         """Start a calibration job: the arm looks at the calibration board from the planned views, the
         hand-eye calibration is solved and, unless `dry_run` or its views disagree, put in force."""
@@ -121,7 +156,9 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         except Unavailable as exc:
             return _error(503, str(exc))
 
-    @app.delete("/calibration", response_model=CalibrationStatus, dependencies=changes, responses=_responses(401, 403, 409, 503))
+    @app.delete(
+        "/calibration", response_model=CalibrationStatus, dependencies=changes, responses=_responses(401, 403, 409, 503)
+    )
     def remove_calibration():
         """Go back to cell.yaml's camera mount (the file is kept as `<name>.removed`); not while a job runs."""
         try:
@@ -143,8 +180,17 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         except NotFound:
             return _error(404, f"no job {job_id!r}")
 
-    @app.get("/jobs/{job_id}/events", dependencies=reads, responses={**_responses(401, 404), 200: {"content": {"text/event-stream": {}}}})
-    def events(job_id: str, last_event_id: str = Header("", pattern=r"^([0-9]{1,18})?$", description="the seq of the last event received (empty: from the first)")):
+    @app.get(
+        "/jobs/{job_id}/events",
+        dependencies=reads,
+        responses={**_responses(401, 404), 200: {"content": {"text/event-stream": {}}}},
+    )
+    def events(
+        job_id: str,
+        last_event_id: str = Header(
+            "", pattern=r"^([0-9]{1,18})?$", description="the seq of the last event received (empty: from the first)"
+        ),
+    ):
         """Server-sent events, one per transition (`event: transition`) and per finished move
         (`event: move`), until the job ends; `Last-Event-ID` resumes after that event."""
         try:
@@ -161,7 +207,13 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
 
         return EventSourceResponse(body(), ping=KEEPALIVE_S, headers={"Cache-Control": "no-cache"})
 
-    @app.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobRecord, dependencies=changes, responses=_responses(401, 403, 404, 409))
+    @app.post(
+        "/jobs/{job_id}/cancel",
+        status_code=202,
+        response_model=JobRecord,
+        dependencies=changes,
+        responses=_responses(401, 403, 404, 409),
+    )
     def cancel(job_id: str):
         """Ask the active job to stop: the arm finishes or aborts its motion and the job ends `cancelled`."""
         try:
@@ -171,7 +223,13 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         except AlreadyFinished as exc:
             return _error(409, str(exc))
 
-    @app.post("/jobs/{job_id}/resume", status_code=202, response_model=JobRecord, dependencies=changes, responses=_responses(401, 403, 404, 409))
+    @app.post(
+        "/jobs/{job_id}/resume",
+        status_code=202,
+        response_model=JobRecord,
+        dependencies=changes,
+        responses=_responses(401, 403, 404, 409),
+    )
     def resume(job_id: str):
         """Go on with a job that needs help once a person has fixed the shelf (its `help_needed` says
         what), or run an interrupted job on (the executive stopped while it was active); either way the
@@ -187,8 +245,15 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         "/jobs/{job_id}/recording",
         dependencies=reads,
         responses={
-            **_responses(401, 404, 409, 503, s404="no such job, or it has no recording", s409="the recorder is still writing it (Retry-After)",
-                         s503="the recorder did not answer"),
+            **_responses(
+                401,
+                404,
+                409,
+                503,
+                s404="no such job, or it has no recording",
+                s409="the recorder is still writing it (Retry-After)",
+                s503="the recorder did not answer",
+            ),
             200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"},
         },
     )
@@ -206,7 +271,8 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         except RecordingMissing as exc:
             return _error(exc.status, str(exc), retry_after_s=2 if exc.status == 409 else None)
         return StreamingResponse(
-            chunks, media_type="application/octet-stream",
+            chunks,
+            media_type="application/octet-stream",
             headers={"Content-Length": str(size), "Content-Disposition": f'attachment; filename="{job_id}.rrd"'},
         )
 
@@ -221,7 +287,8 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         the cell can calibrate: what the operator console draws its grid and target editor from."""
         config = runner.config
         return CellLayout(
-            rows=config.shelf.rows, slots_per_row=config.shelf.slots_per_row,
+            rows=config.shelf.rows,
+            slots_per_row=config.shelf.slots_per_row,
             classes={name: _css_colour(c.rgba) for name, c in config.classes.items()},
             default_target=list(config.default_target),
             can_calibrate=config.calibration_board is not None and runner.keeper is not None,
@@ -232,7 +299,10 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         dependencies=reads,
         response_class=Response,
         responses={
-            200: {"content": {"image/jpeg": {}}, "description": "the frame, detections drawn; X-Frame-Id and X-Sim-Time say which"},
+            200: {
+                "content": {"image/jpeg": {}},
+                "description": "the frame, detections drawn; X-Frame-Id and X-Sim-Time say which",
+            },
             401: rest.ERRORS[401],
             404: {"model": ApiError, "description": "no such row, or no scan has seen it yet"},
             503: {"model": ApiError, "description": "perception cannot be asked"},
@@ -254,8 +324,18 @@ def create_app(runner: JobRunner, tokens: ApiTokens, max_body_bytes: int = MAX_B
         if not frame.seen:
             log.info("REST: GET /shelf/frames/%d answered 404: no scan has seen that row yet", row)
             return _error(404, f"no scan has seen row {row} yet")
-        log.debug("REST: row %d's frame %d (%d bytes) in %.1f ms", row, frame.frame_id, len(frame.image), 1e3 * (time.perf_counter() - started))
-        headers = {"X-Frame-Id": str(frame.frame_id), "X-Sim-Time": f"{frame.sim_time:.3f}", "Cache-Control": "no-store"}
+        log.debug(
+            "REST: row %d's frame %d (%d bytes) in %.1f ms",
+            row,
+            frame.frame_id,
+            len(frame.image),
+            1e3 * (time.perf_counter() - started),
+        )
+        headers = {
+            "X-Frame-Id": str(frame.frame_id),
+            "X-Sim-Time": f"{frame.sim_time:.3f}",
+            "Cache-Control": "no-store",
+        }
         return Response(frame.image, media_type=frame.media_type, headers=headers)
 
     @app.get("/", include_in_schema=False)  # open: a browser's navigation sends no token; the page asks for one

@@ -24,7 +24,13 @@ from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobR
 from sonrt.bus import RequestFailed, ServiceError
 
 # The runner's refusals, as error kinds on the bus (the fleet API maps them back to the REST statuses).
-REFUSALS = {InvalidTarget: "invalid_target", Busy: "busy", Unavailable: "unavailable", NotFound: "not_found", AlreadyFinished: "already_finished"}
+REFUSALS = {
+    InvalidTarget: "invalid_target",
+    Busy: "busy",
+    Unavailable: "unavailable",
+    NotFound: "not_found",
+    AlreadyFinished: "already_finished",
+}
 RECORDING_TIMEOUT_S = 10.0
 
 
@@ -38,7 +44,15 @@ def cell_status(cell: str, runner: JobRunner) -> CellStatus:
         except NotFound:  # ended and dropped between the two reads
             active = None
     state = "idle" if active is None else "needs_help" if active.state == "needs_help" else "busy"
-    return CellStatus(cell=cell, at=time.time(), state=state, active_job=active, latest_job=newest[0] if newest else None, shelf=runner.shelf(), health=health)
+    return CellStatus(
+        cell=cell,
+        at=time.time(),
+        state=state,
+        active_job=active,
+        latest_job=newest[0] if newest else None,
+        shelf=runner.shelf(),
+        health=health,
+    )
 
 
 def _refusing(call):
@@ -92,7 +106,9 @@ class BusRecordings:
                 raise RecordingMissing(404, f"job {job_id} has no recording") from exc
             if exc.kind == "in_progress":
                 raise RecordingMissing(409, exc.message) from exc
-            raise RecordingMissing(503, f"the recorder did not answer ({exc.kind}: {exc.message}): is it running?") from exc
+            raise RecordingMissing(
+                503, f"the recorder did not answer ({exc.kind}: {exc.message}): is it running?"
+            ) from exc
 
     def open(self, job_id: str) -> tuple[int, Iterator[bytes]]:
         """(its size, its bytes in chunks); the first chunk is fetched here, so that a missing recording

@@ -24,7 +24,12 @@ class Calibrating:
             raise JobFailed("this executive cannot store a calibration")
         phase = "calibrating"
         self.machine.go(phase, reason)
-        if width_problem(self._attempt(phase, self.cell.gripper_width), self.all_thicknesses, self.policy.width_tolerance_m) is None:
+        if (
+            width_problem(
+                self._attempt(phase, self.cell.gripper_width), self.all_thicknesses, self.policy.width_tolerance_m
+            )
+            is None
+        ):
             raise JobFailed("the gripper holds a book: the calibration views need an empty hand")
         planned = self._attempt(phase, lambda: self.cell.calibration_views(views))
         observations: list[BoardObservation] = []
@@ -37,7 +42,11 @@ class Calibrating:
             seen = self._attempt(phase, self.cell.observe_board)
             self.record.scans += 1
             observations.append(seen)
-            what = f"{len(seen.corner_ids)} corners, {seen.reprojection_px:.2f} px" if seen.camera_from_board else seen.problem
+            what = (
+                f"{len(seen.corner_ids)} corners, {seen.reprojection_px:.2f} px"
+                if seen.camera_from_board
+                else seen.problem
+            )
             self.machine.note(f"view {i}/{len(planned)} ({view.label}): {what}")
         usable = sum(o.camera_from_board is not None for o in observations)
         if usable < self.policy.min_board_views:
@@ -69,7 +78,10 @@ class Calibrating:
             f"board positions agree to {solved.consistency_mm:.2f} mm / {solved.consistency_deg:.3f} deg RMS, "
             f"reprojection {solved.reprojection_px:.2f} px"
         )
-        too_loose = solved.consistency_mm > self.policy.max_board_spread_mm or solved.consistency_deg > self.policy.max_board_spread_deg
+        too_loose = (
+            solved.consistency_mm > self.policy.max_board_spread_mm
+            or solved.consistency_deg > self.policy.max_board_spread_deg
+        )
         self.record.calibration_applied = not (too_loose or dry_run)
         if too_loose:
             self.machine.note(f"calibration not applied: {figures}", "calibration", calibration=calibration)
@@ -79,7 +91,11 @@ class Calibrating:
             )
         if not dry_run:
             self.keeper.apply(calibration, f"job {self.record.job_id}: {reason}")
-        self.machine.note(f"calibration {'measured (dry run, not applied)' if dry_run else 'in force'}: {figures}", "calibration", calibration=calibration)
+        self.machine.note(
+            f"calibration {'measured (dry run, not applied)' if dry_run else 'in force'}: {figures}",
+            "calibration",
+            calibration=calibration,
+        )
         return calibration
 
 
@@ -88,12 +104,16 @@ class CalibrationJob(Calibrating, Job):
 
     kind: JobKind = "calibrate"
 
-    def __init__(self, job_id: str, cell: Cell, books: Sequence[BookConfig], views: int, dry_run: bool = False, **options):
+    def __init__(
+        self, job_id: str, cell: Cell, books: Sequence[BookConfig], views: int, dry_run: bool = False, **options
+    ):
         super().__init__(job_id, cell, books, **options)
         self.views, self.dry_run = views, dry_run
 
     def _procedure(self) -> str:
-        calibration = self._calibrate(self.views, self.dry_run, f"calibrating the camera mount from {self.views} board views")
+        calibration = self._calibrate(
+            self.views, self.dry_run, f"calibrating the camera mount from {self.views} board views"
+        )
         self._motion("calibrating", "", lambda: self.cell.home(self._obstacles()))
         verb = "measured (dry run)" if self.dry_run else "in force"
         return f"calibration {verb}: {calibration.method}, {calibration.consistency_mm:.2f} mm / {calibration.consistency_deg:.3f} deg RMS"

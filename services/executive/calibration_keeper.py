@@ -15,14 +15,25 @@ from typing import Callable
 from schemas.calibration import CalibrationChanged, CalibrationStatus, CameraCalibration
 from schemas.common import Pose
 from schemas.config import CameraConfig
-from sonrt.calibration import CalibrationRefused, calibration_path, check_calibration, mounted_camera, read_calibration, write_calibration
+from sonrt.calibration import (
+    CalibrationRefused,
+    calibration_path,
+    check_calibration,
+    mounted_camera,
+    read_calibration,
+    write_calibration,
+)
 
 log = logging.getLogger("sonrt.executive")
 
 
 class CalibrationKeeper:
     def __init__(
-        self, cell_id: str, camera: CameraConfig, publish: Callable[[CalibrationChanged], None], path: Path | None = None
+        self,
+        cell_id: str,
+        camera: CameraConfig,
+        publish: Callable[[CalibrationChanged], None],
+        path: Path | None = None,
     ):
         self.cell_id = cell_id
         self.path = path or calibration_path(cell_id)

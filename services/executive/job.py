@@ -71,7 +71,9 @@ class Job:
         self.continuing = False
         self._resumed = threading.Event()  # a person's resume of a job in needs_help
         self._wake = threading.Condition()
-        self.record = JobRecord(job_id=job_id, kind=self.kind, state="queued", phase="queued", target=list(target), created_at=clock())
+        self.record = JobRecord(
+            job_id=job_id, kind=self.kind, state="queued", phase="queued", target=list(target), created_at=clock()
+        )
         self.machine = JobMachine(job_id, self._on_event, clock, TRANSITIONS_OF_KIND[self.kind])
 
     def continue_run(self, earlier: JobRecord, events: int) -> None:
@@ -192,7 +194,9 @@ class Job:
         self._resumed.clear()
         self.record.help_needed = reason
         timeout = self.policy.help_timeout_s
-        self.machine.go("needs_help", f"{reason}; waiting up to {timeout:g} s for POST /jobs/{self.record.job_id}/resume")
+        self.machine.go(
+            "needs_help", f"{reason}; waiting up to {timeout:g} s for POST /jobs/{self.record.job_id}/resume"
+        )
         deadline = time.monotonic() + timeout
         with self._wake:
             while not self._resumed.is_set() and not self.cancel_requested and time.monotonic() < deadline:
@@ -212,5 +216,7 @@ class Job:
         missing = self.cell.wait_for_services(names, timeout, lambda: self.cancel_requested)
         self._checkpoint()
         if missing:
-            raise JobFailed(f"{', '.join(sorted(missing))} did not come back within {timeout:g} s (lost during {phase})")
+            raise JobFailed(
+                f"{', '.join(sorted(missing))} did not come back within {timeout:g} s (lost during {phase})"
+            )
         self.machine.go(phase, f"{', '.join(sorted(names))} back; resuming {phase}")

@@ -40,7 +40,9 @@ _SORT: dict[str, frozenset[str]] = {
     "moving_to_place": frozenset({"placing", "moving_to_place", "scanning"}),
     "placing": frozenset({"verifying_place"}),
     # verifying_place -> verifying_place: a look at the rows a move changed that turns into one at the rest
-    "verifying_place": frozenset({"verifying_place", "moving_to_pick", "planning", "final_verification", "calibrating"}),
+    "verifying_place": frozenset(
+        {"verifying_place", "moving_to_pick", "planning", "final_verification", "calibrating"}
+    ),
     "final_verification": frozenset({"succeeded", "planning"}),
     # a recalibration goes back to a fresh scan of the shelf
     "calibrating": frozenset({"scanning", "verifying_place"}),

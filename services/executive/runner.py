@@ -35,7 +35,9 @@ class InvalidTarget(ValueError):
 class Busy(RuntimeError):
     def __init__(self, job_id: str, help_needed: str | None = None):
         if help_needed:
-            super().__init__(f"job {job_id} needs help ({help_needed}); resume it (POST /jobs/{job_id}/resume) or cancel it")
+            super().__init__(
+                f"job {job_id} needs help ({help_needed}); resume it (POST /jobs/{job_id}/resume) or cancel it"
+            )
         else:
             super().__init__(f"job {job_id} is still active; cancel it or wait until it ends")
         self.job_id = job_id
@@ -66,7 +68,9 @@ def target_problem(target: Sequence[TargetToken], config: CellConfig) -> str | N
         return f"target has {len(target)} slots, the shelf has {n}"
     for k, token in enumerate(target):
         if token is not None and token != ANY and token not in config.classes:
-            return f"target[{k}] = {token!r} is not a known class (known: {', '.join(sorted(config.classes))}, null, \"*\")"
+            return (
+                f'target[{k}] = {token!r} is not a known class (known: {", ".join(sorted(config.classes))}, null, "*")'
+            )
     return None
 
 
@@ -129,7 +133,14 @@ class JobRunner:
         self._check_idle()
         return self._start(
             lambda job_id: CalibrationJob(
-                job_id, self.cell, self.config.books, views, dry_run, policy=self.policy, listener=self._on_event, keeper=self.keeper
+                job_id,
+                self.cell,
+                self.config.books,
+                views,
+                dry_run,
+                policy=self.policy,
+                listener=self._on_event,
+                keeper=self.keeper,
             )
         )
 
@@ -152,7 +163,9 @@ class JobRunner:
             return live.record.model_copy(deep=True)
         record = self.get(job_id)  # raises NotFound
         if record.state != "interrupted":
-            raise NotResumable(f"job {job_id} is {record.state} ({record.phase}): only a job that needs help or was interrupted resumes")
+            raise NotResumable(
+                f"job {job_id} is {record.state} ({record.phase}): only a job that needs help or was interrupted resumes"
+            )
         if record.kind != "sort":
             raise NotResumable(f"job {job_id} is a {record.kind} job: start a new one instead")
         events = self.store.next_seq(job_id)
@@ -210,7 +223,9 @@ class JobRunner:
         except (DependencyLost, StepFailed) as exc:
             raise Unavailable(f"cannot check the target with the sorter: {exc}") from exc
         if not plan.feasible:
-            raise InvalidTarget(f"the sorter finds no way from {shelf_text(current)} to {shelf_text(target)}: {plan.reason}")
+            raise InvalidTarget(
+                f"the sorter finds no way from {shelf_text(current)} to {shelf_text(target)}: {plan.reason}"
+            )
 
     def get(self, job_id: str) -> JobRecord:
         with self._lock:

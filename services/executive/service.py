@@ -34,10 +34,13 @@ def setup(node) -> Callable[[], None]:
     tokens = ApiTokens.for_server(token_settings)
     serve(node, runner, keeper)  # the same jobs on the bus, for the fleet API
     keeper.announce("the executive started")  # services up before it learn the mount in force
-    server = ApiServer(create_app(runner, tokens, recordings=BusRecordings(node)), settings.api_host, settings.api_port).start()
+    server = ApiServer(
+        create_app(runner, tokens, recordings=BusRecordings(node)), settings.api_host, settings.api_port
+    ).start()
     node.log.info("REST API on %s (docs at /docs), jobs in %s, calibration %s", server.url, store.path, keeper.path)
     node.log.info(
-        "REST API tokens: operator from %s, %s", token_source(token_settings),
+        "REST API tokens: operator from %s, %s",
+        token_source(token_settings),
         "a viewer token" if tokens.viewer is not None else "no viewer token",
     )
 

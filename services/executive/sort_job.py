@@ -142,7 +142,9 @@ class SortJob(Calibrating, Job):
             if wanted_there is None:
                 notes.append(f"slot {k} holds an object of no known color (left in place): take it away and resume")
             elif wanted_there != ANY:
-                notes.append(f"slot {k} holds an object of no known color where the target wants {wanted_there}: take it away and resume")
+                notes.append(
+                    f"slot {k} holds an object of no known color where the target wants {wanted_there}: take it away and resume"
+                )
         present = Counter(s for s in slots if s is not None and s != UNKNOWN_OBJECT)
         wanted = Counter(t for t in target if t is not None and t != ANY)
         for cls, count in (wanted - present).items():
@@ -150,7 +152,9 @@ class SortJob(Calibrating, Job):
             for k in open_slots:
                 target[k] = None
             where = ", ".join(map(str, open_slots))
-            notes.append(f"{count} {cls} book{'s' if count > 1 else ''} not on the shelf: put {'them' if count > 1 else 'it'} in slot {where} (or anywhere on the shelf) and resume")
+            notes.append(
+                f"{count} {cls} book{'s' if count > 1 else ''} not on the shelf: put {'them' if count > 1 else 'it'} in slot {where} (or anywhere on the shelf) and resume"
+            )
         surplus = present - wanted
         room = sum(1 for t in target if t == ANY)
         if sum(surplus.values()) > room:
@@ -189,7 +193,9 @@ class SortJob(Calibrating, Job):
         """`scan`, or a look at the rows it did not see since the last place: a re-plan needs all of them."""
         if not self._stale_rows:
             return scan
-        return self._scan("verifying_place", "a re-plan: looking at the rest of the shelf first", sorted(self._stale_rows))
+        return self._scan(
+            "verifying_place", "a re-plan: looking at the rest of the shelf first", sorted(self._stale_rows)
+        )
 
     def _record_move(self, move: Move, attempts: int, motion_s: float, wall_s: float) -> None:
         done = MoveRecord(
@@ -220,12 +226,18 @@ class SortJob(Calibrating, Job):
         self.record.move_in_progress = None
         if isinstance(placed, Rescanned):
             return placed.scan, placed.mismatch, attempts
-        self.books.placed(placed, Obstacle(self.shelf.book_center(placed, book.size[2]), book.size))  # until a scan shows it
+        self.books.placed(
+            placed, Obstacle(self.shelf.book_center(placed, book.size[2]), book.size)
+        )  # until a scan shows it
         changed = [placed // self.slots_per_row, move.src // self.slots_per_row]  # the arm is at the destination
         whole = last or self.policy.post_place_look == "all_rows"
         rows = list(dict.fromkeys([*changed, *self.rows] if whole else changed))
         where = "the shelf" if whole else f"row{'s' if len(rows) > 1 else ''} {', '.join(map(str, rows))}"
-        return self._scan("verifying_place", f"looking at {where} after placing {move.item} in slot {placed}", rows), None, attempts
+        return (
+            self._scan("verifying_place", f"looking at {where} after placing {move.item} in slot {placed}", rows),
+            None,
+            attempts,
+        )
 
     def _verified_pick(
         self, move: Move, scan: ShelfScan, n: str, thicknesses: Sequence[float]
@@ -246,7 +258,9 @@ class SortJob(Calibrating, Job):
             )
             closing()  # when the hand's report of the closing was not seen during the motion
             self.record.robot_motion_s += grasp.motion_s
-            self.machine.go("verifying_grasp", f"gripper at {grasp.width * 1000:.1f} mm after the lift, holding={grasp.holding}")
+            self.machine.go(
+                "verifying_grasp", f"gripper at {grasp.width * 1000:.1f} mm after the lift, holding={grasp.holding}"
+            )
             problem = grasp_problem(grasp, thicknesses, self.policy.width_tolerance_m)
             if problem is None:
                 self.books.picked(move.src)  # in the hand now: not an obstacle where it stood
@@ -258,7 +272,9 @@ class SortJob(Calibrating, Job):
             look = self._look_at(move.src, f"grasp {attempts} failed ({problem}); looking at slot {move.src} again")
             if look.slots[move.src] != move.item or move.src not in look.centroids:
                 full = self._scan("scanning", f"slot {move.src} no longer shows {move.item}; scanning the shelf")
-                return Rescanned(full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts)
+                return Rescanned(
+                    full, f"slot {move.src} showed {look.slots[move.src] or 'nothing'} after a failed grasp", attempts
+                )
             book = Obstacle(look.centroids[move.src], look.sizes[move.src])
 
     def _rerouted_place(
@@ -280,7 +296,9 @@ class SortJob(Calibrating, Job):
                 self._motion(
                     "moving_to_place",
                     "",
-                    lambda: self.cell.place(dst, move.item, book.size, self._obstacles(leave_out=dst), opening, then_view),
+                    lambda: self.cell.place(
+                        dst, move.item, book.size, self._obstacles(leave_out=dst), opening, then_view
+                    ),
                     on_resume=lambda: self._place_left(thicknesses),
                 )
                 opening()  # when the hand's report of the opening was not seen during the motion
@@ -294,7 +312,9 @@ class SortJob(Calibrating, Job):
                     # The hand let go and then the arm was stopped (something in the way of the retreat):
                     # where the books are is for the camera to say, and the re-plan.
                     self._stale_rows = set(self.rows)
-                    scan = self._scan("verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf")
+                    scan = self._scan(
+                        "verifying_place", f"the place in slot {dst} was stopped ({step}); looking at the shelf"
+                    )
                     return Rescanned(scan, f"the place of {move.item} in slot {dst} was stopped: {step}")
                 if step.kind != "arm_stopped":
                     raise
@@ -304,11 +324,15 @@ class SortJob(Calibrating, Job):
             # then shows the shelf and the job re-plans from it.
             lost = width_problem(self.cell.gripper_width(), thicknesses, self.policy.width_tolerance_m)
             if lost is not None:
-                scan = self._scan("scanning", f"the carry to slot {dst} was stopped ({step}) and {lost}; looking at the shelf")
+                scan = self._scan(
+                    "scanning", f"the carry to slot {dst} was stopped ({step}) and {lost}; looking at the shelf"
+                )
                 return Rescanned(scan, f"{move.item} was lost when the carry to slot {dst} was stopped: {step}")
             blocked.append(dst)
             if len(blocked) >= self.policy.max_place_attempts:
-                raise JobFailed(f"could not place {move.item}: stopped at slots {', '.join(map(str, blocked))}; last: {step}")
+                raise JobFailed(
+                    f"could not place {move.item}: stopped at slots {', '.join(map(str, blocked))}; last: {step}"
+                )
             self.record.place_retries += 1
             stopped_at, dst = dst, self._another_destination(move, believed, blocked)
             self.machine.go(
@@ -321,7 +345,9 @@ class SortJob(Calibrating, Job):
         the book's own), the one from which the sorter needs the fewest moves."""
         candidates = [k for k, token in enumerate(believed) if token is None and k not in blocked]
         if not candidates:
-            raise JobFailed(f"slot(s) {', '.join(map(str, blocked))} are blocked and no other slot is free for {move.item}")
+            raise JobFailed(
+                f"slot(s) {', '.join(map(str, blocked))} are blocked and no other slot is free for {move.item}"
+            )
 
         def moves_left(slot: int) -> int:
             after = list(believed)
@@ -371,7 +397,9 @@ class SortJob(Calibrating, Job):
             return None  # the hand is empty: the scan says where everything is
         move = self.record.move_in_progress
         if move is None:
-            raise JobFailed("the gripper holds a book and the interrupted run recorded no move in progress: take it out of the hand")
+            raise JobFailed(
+                "the gripper holds a book and the interrupted run recorded no move in progress: take it out of the hand"
+            )
         believed = list(self.record.final_shelf or [None] * self.shelf.num_slots)
         believed[move.src] = None
         for k, token in enumerate(believed):
@@ -395,13 +423,17 @@ class SortJob(Calibrating, Job):
         self.machine.go(phase, reason)
         scan = self._scan_rows(phase, rows)
         if self._drifted(scan.mount_check):  # one noisy frame (a reflection) is not a moved mount: look again
-            self.machine.go(phase, f"the books seem shifted ({scan.mount_check.detail}): looking again before recalibrating")
+            self.machine.go(
+                phase, f"the books seem shifted ({scan.mount_check.detail}): looking again before recalibrating"
+            )
             scan = self._scan_rows(phase)
         while self._drifted(scan.mount_check):
             self._on_drift(scan.mount_check)
             self.machine.go(phase, "recalibrated: scanning the shelf again")
             scan = self._scan_rows(phase)
-        if self._stale_rows and (scan.off_shelf or scan.problems or (self._inventory and lost_books(self._inventory, scan))):
+        if self._stale_rows and (
+            scan.off_shelf or scan.problems or (self._inventory and lost_books(self._inventory, scan))
+        ):
             self.machine.go(phase, "something is amiss in the rows looked at: looking at the rest of the shelf")
             scan = self._scan_rows(phase, sorted(self._stale_rows))
         if scan.problems and not scan.lying:  # a look again first: a noisy frame, a reflection
@@ -434,7 +466,9 @@ class SortJob(Calibrating, Job):
         if self.policy.on_drift == "fail":
             raise JobFailed(f"the camera mount seems to have moved ({check.detail}; {shift}); the drift policy is fail")
         if self.record.recalibrations >= self.policy.max_recalibrations:
-            raise JobFailed(f"the camera mount still seems off after {self.record.recalibrations} recalibration(s): {check.detail}; {shift}")
+            raise JobFailed(
+                f"the camera mount still seems off after {self.record.recalibrations} recalibration(s): {check.detail}; {shift}"
+            )
         self.record.recalibrations += 1
         n = f"{self.record.recalibrations}/{self.policy.max_recalibrations}"
         self._calibrate(self.policy.calibration_views, False, f"calibration_drift: {check.detail}; recalibrating ({n})")

@@ -137,14 +137,18 @@ class ZenohCell:
     def missing_services(self) -> set[str]:
         return set(self.dependencies) - self._liveliness.names
 
-    def wait_for_services(self, names: set[str], timeout_s: float, interrupted: Callable[[], bool] = lambda: False) -> set[str]:
+    def wait_for_services(
+        self, names: set[str], timeout_s: float, interrupted: Callable[[], bool] = lambda: False
+    ) -> set[str]:
         return self._liveliness.wait_for(names, timeout_s, interrupted)
 
     def stop(self) -> None:
         """Stop the primitive in flight (motion starts no further step and the arm stops its trajectory where
         it is), and wake the waits in progress so they look at their interruption again."""
         try:
-            answer = self.node.request(self.keys.motion_stop, StopRequest(reason="the executive stopped the job"), StopReply, STOP_TIMEOUT_S)
+            answer = self.node.request(
+                self.keys.motion_stop, StopRequest(reason="the executive stopped the job"), StopReply, STOP_TIMEOUT_S
+            )
             if answer.stopping:
                 log.info("motion is stopping the primitive in flight")
         except RequestFailed as exc:  # motion gone: nothing of it is moving the arm
@@ -192,7 +196,9 @@ class ZenohCell:
 
     # perception
     def scan(self, rows: Sequence[int]) -> ShelfScan:
-        state = self._call("perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S)
+        state = self._call(
+            "perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S
+        )
         return scan_from_state(state, self.config)
 
     # the hand
@@ -220,7 +226,9 @@ class ZenohCell:
         return state
 
     def release(self) -> float:
-        reply = self._call("sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S)
+        reply = self._call(
+            "sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S
+        )
         return reply.duration_s
 
     # motion
@@ -233,9 +241,15 @@ class ZenohCell:
             with self._changed:
                 self._finger_watch = None
 
-    def _motion(self, primitive: str, obstacles: Sequence[Obstacle], watch: FingerWatch | None = None, **fields) -> MotionExecuteReply:
+    def _motion(
+        self, primitive: str, obstacles: Sequence[Obstacle], watch: FingerWatch | None = None, **fields
+    ) -> MotionExecuteReply:
         request = MotionRequest(
-            primitive=primitive, obstacles=obstacle_messages(obstacles), strategy=self.strategy, speed_factor=self.speed_factor, **fields
+            primitive=primitive,
+            obstacles=obstacle_messages(obstacles),
+            strategy=self.strategy,
+            speed_factor=self.speed_factor,
+            **fields,
         )
         return self._execute(request, watch)
 
@@ -243,7 +257,9 @@ class ZenohCell:
         # The job never looks with a book in the hand (it would fill the camera's view): views go empty-handed.
         return self._motion("view", obstacles, row=row).executed_duration_s
 
-    def pick(self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]) -> GraspResult:
+    def pick(
+        self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]
+    ) -> GraspResult:
         watch = FingerWatch(closing=True, callback=on_grasp)
         try:
             reply = self._motion("pick", obstacles, watch, centroid=book.center, book_size=book.size)
@@ -283,14 +299,18 @@ class ZenohCell:
     # calibration
     def calibration_views(self, count: int) -> list[PlannedView]:
         request = CalibrationViewsRequest(count=count)
-        return self._call("motion", self.keys.motion_calibration_views, request, CalibrationViewsReply, VIEWS_TIMEOUT_S).views
+        return self._call(
+            "motion", self.keys.motion_calibration_views, request, CalibrationViewsReply, VIEWS_TIMEOUT_S
+        ).views
 
     def observe_board(self) -> BoardObservation:
         return self._call("perception", self.keys.perception_board, BoardRequest(), BoardObservation, BOARD_TIMEOUT_S)
 
     def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
         request = CalibrationSolveRequest(observations=list(observations))
-        return self._call("perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S)
+        return self._call(
+            "perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S
+        )
 
     # the operator console
     def row_frame(self, row: int) -> RowFrameReply:

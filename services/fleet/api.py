@@ -20,7 +20,15 @@ from fastapi.responses import JSONResponse
 from sse_starlette import EventSourceResponse, ServerSentEvent
 
 from schemas.executive import JobAccepted, JobRecord, SortRequest
-from schemas.fleet import CELL_ID_PATTERN, CellJobAccepted, CellList, CellView, FleetJobList, FleetSortReply, FleetSortRequest
+from schemas.fleet import (
+    CELL_ID_PATTERN,
+    CellJobAccepted,
+    CellList,
+    CellView,
+    FleetJobList,
+    FleetSortReply,
+    FleetSortRequest,
+)
 from services.fleet.link import CellRefused, FleetLink
 from sonrt.credentials import ApiTokens
 from sonrt.rest import error, guard, responses
@@ -28,11 +36,18 @@ from sonrt.rest import error, guard, responses
 KEEPALIVE_S = 15
 CellId = Path(pattern=CELL_ID_PATTERN, description="a cell id of the fleet file")
 JobId = Path(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
-_CELL = {"s404": "no such cell in the fleet, or no such job", "s503": "the cell is lost, or its executive did not answer"}
+_CELL = {
+    "s404": "no such cell in the fleet, or no such job",
+    "s503": "the cell is lost, or its executive did not answer",
+}
 
 
 def create_app(link: FleetLink, tokens: ApiTokens) -> FastAPI:
-    app = FastAPI(title="sonrt fleet", description="Every cell of the fleet: state, jobs, events; sort one cell or several.", version="0.1.0")
+    app = FastAPI(
+        title="sonrt fleet",
+        description="Every cell of the fleet: state, jobs, events; sort one cell or several.",
+        version="0.1.0",
+    )
     reads, changes = guard(app, tokens)
 
     def refused(exc: CellRefused) -> JSONResponse:
@@ -49,8 +64,13 @@ def create_app(link: FleetLink, tokens: ApiTokens) -> FastAPI:
             return error(404, f"no cell {cell!r} in this fleet")
         return link.state.view(cell)
 
-    @app.post("/cells/{cell}/sort", status_code=202, response_model=JobAccepted, dependencies=changes,
-              responses=responses(400, 401, 403, 404, 409, 413, 422, 503, **_CELL))
+    @app.post(
+        "/cells/{cell}/sort",
+        status_code=202,
+        response_model=JobAccepted,
+        dependencies=changes,
+        responses=responses(400, 401, 403, 404, 409, 413, 422, 503, **_CELL),
+    )
     def sort_cell(body: SortRequest | None = None, cell: str = CellId):
         """Start a sort job on one cell; without a target, that cell's default target."""
         try:
@@ -58,14 +78,23 @@ def create_app(link: FleetLink, tokens: ApiTokens) -> FastAPI:
         except CellRefused as exc:
             return refused(exc)
 
-    @app.post("/sort", status_code=202, response_model=FleetSortReply, dependencies=changes,
-              responses={**responses(400, 401, 403, 413, 422), 207: {"model": FleetSortReply, "description": "some cells refused: each says why"}})
+    @app.post(
+        "/sort",
+        status_code=202,
+        response_model=FleetSortReply,
+        dependencies=changes,
+        responses={
+            **responses(400, 401, 403, 413, 422),
+            207: {"model": FleetSortReply, "description": "some cells refused: each says why"},
+        },
+    )
     def sort(body: FleetSortRequest):
         """Start a sort job on each cell named (all at once); 202 when every cell took its job, 207 with
         each cell's answer otherwise."""
         answers = link.sort_many({cell: request or SortRequest() for cell, request in body.targets.items()})
         accepted = [
-            CellJobAccepted(cell=cell, job_id=a.job_id, state=a.state, status=202) if isinstance(a, JobAccepted)
+            CellJobAccepted(cell=cell, job_id=a.job_id, state=a.state, status=202)
+            if isinstance(a, JobAccepted)
             else CellJobAccepted(cell=cell, error=str(a), status=a.status)
             for cell, a in answers.items()
         ]
@@ -74,8 +103,13 @@ def create_app(link: FleetLink, tokens: ApiTokens) -> FastAPI:
             return reply
         return JSONResponse(status_code=207, content=reply.model_dump(mode="json"))
 
-    @app.post("/cells/{cell}/jobs/{job_id}/cancel", status_code=202, response_model=JobRecord, dependencies=changes,
-              responses=responses(401, 403, 404, 409, 503, **_CELL))
+    @app.post(
+        "/cells/{cell}/jobs/{job_id}/cancel",
+        status_code=202,
+        response_model=JobRecord,
+        dependencies=changes,
+        responses=responses(401, 403, 404, 409, 503, **_CELL),
+    )
     def cancel(cell: str = CellId, job_id: str = JobId):
         try:
             return link.cancel(cell, job_id)

@@ -27,7 +27,14 @@ JOBS_TIMEOUT_S = 3.0
 SUBSCRIBER_BACKLOG = 1000  # events a slow SSE client may fall behind by before it is dropped
 
 # An executive's refusal (its error kind) as the status its own REST API answers with.
-STATUS_OF_KIND = {"invalid_target": 422, "invalid_request": 422, "busy": 409, "already_finished": 409, "not_found": 404, "unavailable": 503}
+STATUS_OF_KIND = {
+    "invalid_target": 422,
+    "invalid_request": 422,
+    "busy": 409,
+    "already_finished": 409,
+    "not_found": 404,
+    "unavailable": 503,
+}
 
 
 class CellRefused(Exception):
@@ -126,7 +133,9 @@ class FleetLink:
 
     def refresh_cell(self, cell: str) -> None:
         try:
-            self.state.status(self.node.request(Keys(cell).executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S))
+            self.state.status(
+                self.node.request(Keys(cell).executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S)
+            )
         except RequestFailed as exc:
             log.info("cell %s: no status (%s)", cell, exc)
 
@@ -138,7 +147,9 @@ class FleetLink:
         """Each cell's answer, one query per cell (sent at once). Not one wildcard query: a secure
         router hands a service only the queries of the keys it serves (sonrt/<cell>/executive/...)."""
         try:
-            return request_all(self.session, {cell: key_of(Keys(cell)) for cell in self.state.cells}, message, reply_model, timeout_s)
+            return request_all(
+                self.session, {cell: key_of(Keys(cell)) for cell in self.state.cells}, message, reply_model, timeout_s
+            )
         except zenoh.ZError as exc:  # the session closing under us
             if not self._stop.is_set():
                 log.warning("a query to every cell failed: %s", exc)
@@ -146,7 +157,9 @@ class FleetLink:
 
     def refresh(self) -> None:
         """Every executive's status."""
-        for status in self.ask_every_cell(lambda keys: keys.executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S).values():
+        for status in self.ask_every_cell(
+            lambda keys: keys.executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S
+        ).values():
             self.state.status(status)
 
     # what the API asks

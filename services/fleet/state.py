@@ -82,10 +82,14 @@ class FleetState:
         else:
             state = _STATE[status.state] if status is not None else "ready"
         return CellView(
-            cell=cell, state=state, alive=alive, job=job,
+            cell=cell,
+            state=state,
+            alive=alive,
+            job=job,
             latest_job=status.latest_job if status is not None else None,
             shelf=status.shelf if status is not None else None,
-            seen_at=seen_at, lost_at=lost_at if lost else None,
+            seen_at=seen_at,
+            lost_at=lost_at if lost else None,
         )
 
     def views(self) -> list[CellView]:

@@ -29,7 +29,9 @@ from sonrt.robot_model import Q_MAX, Q_MIN, ArmModel
 TILTS_DEG = (-20.0, 0.0, 20.0)  # of the line of sight from the board's normal, about its x and its y
 ROLLS_DEG = (-25.0, 25.0, 0.0)  # of the camera about its line of sight
 DISTANCES_M = (0.40, 0.46)  # from the camera to the board's center
-IMAGE_MARGIN_PX = 45  # the board's outer corners stay this far inside the image (a mount off by 2 cm and 3 degrees moves it ~60 px)
+IMAGE_MARGIN_PX = (
+    45  # the board's outer corners stay this far inside the image (a mount off by 2 cm and 3 degrees moves it ~60 px)
+)
 MIN_SPAN_DEG = 30.0  # about each of at least two axes
 # Views keep this far from the joint limits: a servo settling at a view may overshoot it by a little,
 # and the next motion must start inside the limits.
@@ -138,7 +140,9 @@ def plan_calibration_views(
         raise ViewPlanningError(f"only {len(feasible)} of {count} calibration views are feasible ({reasons})")
     spans = sorted(rotation_spans_deg([v.base_from_camera for v in feasible]), reverse=True)
     if spans[1] < MIN_SPAN_DEG:
-        raise ViewPlanningError(f"the views span {spans[0]:.0f} and {spans[1]:.0f} degrees; {MIN_SPAN_DEG:.0f} about two axes are needed")
+        raise ViewPlanningError(
+            f"the views span {spans[0]:.0f} and {spans[1]:.0f} degrees; {MIN_SPAN_DEG:.0f} about two axes are needed"
+        )
     return nearest_neighbour_order(feasible, np.asarray(q_seed, float))
 
 

@@ -126,7 +126,9 @@ def _follow(
         if not result.success:
             raise CartesianError(f"no IK solution {fraction:.0%} along the line (error {result.pos_err * 1e3:.2f} mm)")
         if np.max(np.abs(result.q - q)) > MAX_JOINT_STEP:
-            raise CartesianError(f"the joints jump {np.max(np.abs(result.q - q)):.3f} rad {fraction:.0%} along the line")
+            raise CartesianError(
+                f"the joints jump {np.max(np.abs(result.q - q)):.3f} rad {fraction:.0%} along the line"
+            )
         q = result.q
         qs[i] = q
         # Joint velocity from the tool velocity: dq = J^+ v, with the line's direction and speed.
@@ -137,7 +139,9 @@ def _follow(
 def _joint_velocity(
     arm: ArmModel, data: pin.Data, q: np.ndarray, start: pin.SE3, goal: pin.SE3, fraction_rate: float
 ) -> np.ndarray:
-    twist = np.concatenate([goal.translation - start.translation, start.rotation @ pin.log3(start.rotation.T @ goal.rotation)])
+    twist = np.concatenate(
+        [goal.translation - start.translation, start.rotation @ pin.log3(start.rotation.T @ goal.rotation)]
+    )
     jac = pin.computeFrameJacobian(arm.model, data, q, arm.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
     return np.linalg.lstsq(jac, twist * fraction_rate, rcond=None)[0]
 

@@ -45,7 +45,9 @@ class Box:
 
     @property
     def placement(self) -> pin.SE3:
-        return pin.SE3(np.eye(3) if self.rotation is None else np.asarray(self.rotation, float), np.array(self.center, float))
+        return pin.SE3(
+            np.eye(3) if self.rotation is None else np.asarray(self.rotation, float), np.array(self.center, float)
+        )
 
 
 def shelf_boxes(shelf: ShelfConfig) -> list[Box]:
@@ -88,7 +90,11 @@ class CollisionScene:
     """The arm (at the finger width of `arm`) among `obstacles`, holding `held_book` if given."""
 
     def __init__(
-        self, arm: ArmModel, obstacles: list[Box], held_book: BookBox | None = None, held_margin: float = HELD_BOOK_MARGIN
+        self,
+        arm: ArmModel,
+        obstacles: list[Box],
+        held_book: BookBox | None = None,
+        held_margin: float = HELD_BOOK_MARGIN,
     ):
         self.arm = arm
         # the held book's far end, in the tool frame: it sweeps further than the hand when the hand turns
@@ -102,7 +108,9 @@ class CollisionScene:
         obstacle_ids = []
         for box in [floor_box(), *obstacles]:
             shape = coal.Box(*(2 * np.array(box.half_size, dtype=float)))
-            obstacle_ids.append(self.geometry.addGeometryObject(pin.GeometryObject(box.name, 0, 0, box.placement, shape)))
+            obstacle_ids.append(
+                self.geometry.addGeometryObject(pin.GeometryObject(box.name, 0, 0, box.placement, shape))
+            )
         for o in obstacle_ids:
             is_floor = self.geometry.geometryObjects[o].name == FLOOR
             for r in robot_ids:
@@ -114,7 +122,9 @@ class CollisionScene:
             tool = model.frames[arm.tool_frame_id]
             shape = coal.Box(*held_book.size_in_tool)
             held = self.geometry.addGeometryObject(
-                pin.GeometryObject(HELD_BOOK, tool.parentJoint, arm.tool_frame_id, tool.placement * book_in_tool(held_book), shape)
+                pin.GeometryObject(
+                    HELD_BOOK, tool.parentJoint, arm.tool_frame_id, tool.placement * book_in_tool(held_book), shape
+                )
             )
             for o in obstacle_ids:
                 margins[(held, o)] = held_margin
@@ -162,7 +172,9 @@ class CollisionScene:
         spacing = float(np.max(np.linalg.norm(np.diff(points, axis=0), axis=2))) if len(points) > 1 else 0.0
         for i, q in enumerate(configurations):
             if self.in_collision(q):
-                return PathCheck(False, i + 1, spacing, i / max(1, len(configurations) - 1), tuple(self.colliding_pairs(q)))
+                return PathCheck(
+                    False, i + 1, spacing, i / max(1, len(configurations) - 1), tuple(self.colliding_pairs(q))
+                )
         return PathCheck(True, len(configurations), spacing)
 
 

@@ -27,7 +27,12 @@ class ExecutionError(Exception):
     `unreachable` when the arm did not answer at all (gone, or cut off from the network)."""
 
     def __init__(
-        self, message: str, outcomes: list[StepOutcome], contacts: list[Contact], stopped: bool = False, unreachable: bool = False
+        self,
+        message: str,
+        outcomes: list[StepOutcome],
+        contacts: list[Contact],
+        stopped: bool = False,
+        unreachable: bool = False,
     ):
         super().__init__(message)
         self.outcomes = outcomes
@@ -51,7 +56,9 @@ def plan_reply(primitive: Primitive, plan: MotionPlan) -> MotionPlanReply:
     return MotionPlanReply(primitive=primitive, steps=steps, duration_s=plan.duration, checks=plan.checks)
 
 
-def execute_plan(arm: Arm, reply: MotionPlanReply, stop_requested: Callable[[], str | None] = lambda: None) -> MotionExecuteReply:
+def execute_plan(
+    arm: Arm, reply: MotionPlanReply, stop_requested: Callable[[], str | None] = lambda: None
+) -> MotionExecuteReply:
     """Run every step in order; stop at the first that fails (raising ExecutionError), or before the next
     step once `stop_requested()` gives a reason."""
     outcomes: list[StepOutcome] = []
@@ -73,7 +80,11 @@ def execute_plan(arm: Arm, reply: MotionPlanReply, stop_requested: Callable[[], 
             gripper = arm.gripper_grasp(GripperGrasp(width=step.width, **_speed(step)))
             error = None if gripper.holding else f"the grasp closed to {gripper.width * 1e3:.1f} mm and holds nothing"
             outcome = StepOutcome(
-                label=step.label, ok=gripper.holding, duration_s=gripper.duration_s, holding=gripper.holding, error=error
+                label=step.label,
+                ok=gripper.holding,
+                duration_s=gripper.duration_s,
+                holding=gripper.holding,
+                error=error,
             )
         outcomes.append(outcome)
         if not outcome.ok:

@@ -78,7 +78,11 @@ class PickPoses:
     retreat: pin.SE3  # straight back until the held book is clear of the shelf
 
     def lines(self) -> list[tuple[str, pin.SE3, pin.SE3]]:
-        return [("approach", self.pre_grasp, self.grasp), ("lift", self.grasp, self.lift), ("retreat", self.lift, self.retreat)]
+        return [
+            ("approach", self.pre_grasp, self.grasp),
+            ("lift", self.grasp, self.lift),
+            ("retreat", self.lift, self.retreat),
+        ]
 
 
 @dataclass(frozen=True)
@@ -89,7 +93,11 @@ class PlacePoses:
     retreat: pin.SE3  # straight back, open fingers clear of the shelf
 
     def lines(self) -> list[tuple[str, pin.SE3, pin.SE3]]:
-        return [("insert", self.pre_place, self.inserted), ("lower", self.inserted, self.place), ("retreat", self.place, self.retreat)]
+        return [
+            ("insert", self.pre_place, self.inserted),
+            ("lower", self.inserted, self.place),
+            ("retreat", self.place, self.retreat),
+        ]
 
 
 def _clear_of_shelf_x(shelf: ShelfConfig, book: BookBox) -> float:
@@ -137,7 +145,8 @@ def way_out(shelf: ShelfConfig, tool: pin.SE3, held: BookBox | None = None) -> p
     clear_x = _fingers_clear_x(shelf) if held is None else _clear_of_shelf_x(shelf, held)
     x, y, z = tool.translation
     in_front_of_opening = (
-        abs(y - shelf.center_y) < shelf.width / 2 and min(shelf.row_board_z) < z < shelf.row_board_z[0] + shelf.inner_height
+        abs(y - shelf.center_y) < shelf.width / 2
+        and min(shelf.row_board_z) < z < shelf.row_board_z[0] + shelf.inner_height
     )
     if x <= clear_x + 1e-3 or not in_front_of_opening:
         return None

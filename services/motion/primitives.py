@@ -23,13 +23,27 @@ from schemas.motion import DEFAULT_SPEED_FACTOR, MotionRequest, Strategy
 from schemas.settings import MotionSettings
 from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
 from services.motion.cartesian import straight_line
-from services.motion.collision import HELD_BOOK_CARRY_MARGIN, HELD_BOOK_MARGIN, Box, CollisionScene, book_boxes, fixture_boxes
+from services.motion.collision import (
+    HELD_BOOK_CARRY_MARGIN,
+    HELD_BOOK_MARGIN,
+    Box,
+    CollisionScene,
+    book_boxes,
+    fixture_boxes,
+)
 from services.motion.grasps import LIFT, TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
 from services.motion.views import derive_view_poses
-from services.motion.trajectory import Limits, Samples, TrajectoryError, concatenate, joint_motion, limit_violations, stationary
+from services.motion.trajectory import (
+    Limits,
+    Samples,
+    TrajectoryError,
+    concatenate,
+    joint_motion,
+    limit_violations,
+    stationary,
+)
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
-
 
 
 class PlanningError(Exception):
@@ -96,7 +110,11 @@ class Planner:
         self.open_arm = arm_with_fingers(GRIPPER_MAX_WIDTH)
         listed = cell.poses.views
         # One view pose per row: the config's, else derived from the shelf
-        self.view_poses = [np.array(q) for q in listed] if listed is not None else derive_view_poses(cell, self.open_arm, self._scene({}))
+        self.view_poses = (
+            [np.array(q) for q in listed]
+            if listed is not None
+            else derive_view_poses(cell, self.open_arm, self._scene({}))
+        )
         self.seed = seed
 
     # building blocks
@@ -114,7 +132,10 @@ class Planner:
         return np.random.default_rng(self.seed)
 
     def _scene(
-        self, books: dict[str, tuple[np.ndarray, BookBox]], held: BookBox | None = None, held_margin: float = HELD_BOOK_CARRY_MARGIN
+        self,
+        books: dict[str, tuple[np.ndarray, BookBox]],
+        held: BookBox | None = None,
+        held_margin: float = HELD_BOOK_CARRY_MARGIN,
     ) -> CollisionScene:
         """The scene with the arm open, or holding `held` with `held_margin` around it (less only where it is set down)."""
         obstacles: list[Box] = fixture_boxes(self.cell) + book_boxes(books)
@@ -129,7 +150,9 @@ class Planner:
         if broken:
             raise TrajectoryError(f"{label}: breaks the {', '.join(broken)} limits where its pieces join")
 
-    def _checked(self, samples: Samples, scene: CollisionScene, limits: Limits, label: str, checks: list[str]) -> Samples:
+    def _checked(
+        self, samples: Samples, scene: CollisionScene, limits: Limits, label: str, checks: list[str]
+    ) -> Samples:
         """`samples` once verified within `limits` and collision-free; what was verified goes into `checks`."""
         broken = limit_violations(samples, limits)
         if broken:
@@ -137,7 +160,9 @@ class Planner:
         result = scene.check_path(samples.q)
         if not result.ok:
             raise PlanningError("collision", f"{label}: {', '.join(f'{a}-{b}' for a, b in result.pairs)}")
-        checks.append(f"{label}: limits ok, {result.checked} configurations collision-free (spacing <= {result.max_spacing * 1e3:.1f} mm)")
+        checks.append(
+            f"{label}: limits ok, {result.checked} configurations collision-free (spacing <= {result.max_spacing * 1e3:.1f} mm)"
+        )
         return samples
 
     def connect(
@@ -210,9 +235,13 @@ class Planner:
         book = self.book_of(request.book_size)
         options = {"speed_factor": request.speed_factor}
         if request.primitive == "pick":
-            return self.pick(q_start, np.array(request.centroid), book, books, strategy=request.strategy, fingers=fingers, **options)
+            return self.pick(
+                q_start, np.array(request.centroid), book, books, strategy=request.strategy, fingers=fingers, **options
+            )
         if request.primitive == "place":
-            return self.place(q_start, request.slot, book, books, strategy=request.strategy, then_view=request.row, **options)
+            return self.place(
+                q_start, request.slot, book, books, strategy=request.strategy, then_view=request.row, **options
+            )
         held = book if request.holding else None
         if request.primitive == "home":
             return self.move_to(q_start, self.home, books, held=held, label="home", **options)
@@ -272,7 +301,13 @@ class Planner:
         # the book between the fingers touches its board at the start), then back out.
         tool = data.oMf[self.open_arm.tool_frame_id]
         lifted = pin.SE3(tool.rotation.copy(), tool.translation + np.array([0.0, 0.0, LIFT]))
-        up = self._checked(straight_line(self.open_arm, q_start, lifted, limits), self._scene({}), limits, "lift the held book off its board", checks)
+        up = self._checked(
+            straight_line(self.open_arm, q_start, lifted, limits),
+            self._scene({}),
+            limits,
+            "lift the held book off its board",
+            checks,
+        )
         out = straight_line(self.open_arm, up.end, way_out(self.shelf, lifted, held) or lifted, limits)
         return up.then(self._checked(out, scene, limits, "back out of the shelf", checks))
 
@@ -287,7 +322,9 @@ class Planner:
     ) -> MotionPlan:
         if not 0 <= row < len(self.view_poses):
             raise ValueError(f"row {row} outside 0..{len(self.view_poses) - 1}")
-        return self.move_to(q_start, self.view_poses[row], books, held=held, speed_factor=speed_factor, label=f"view row {row}")
+        return self.move_to(
+            q_start, self.view_poses[row], books, held=held, speed_factor=speed_factor, label=f"view row {row}"
+        )
 
     def pick(
         self,
@@ -369,7 +406,16 @@ class Planner:
             retreat = straight_line(self.open_arm, candidate.q, poses.retreat, limits, flying=fly if flying_on else 0.0)
             self._checked(retreat, placed_scene, limits, "retreat", checks)
             to_pre_place = self._transfer(
-                q_start, insert.start, carry_scene, limits, strategy, "to pre-place", checks, book, set_down_scene, v_to=insert.dq[0]
+                q_start,
+                insert.start,
+                carry_scene,
+                limits,
+                strategy,
+                "to pre-place",
+                checks,
+                book,
+                set_down_scene,
+                v_to=insert.dq[0],
             )
             self._within(concatenate([to_pre_place, insert, lower]), limits, "pre-place, insert and lower")
             after = [retreat]
@@ -377,10 +423,17 @@ class Planner:
                 after.append(self.connect(retreat.end, self.home, placed_scene, limits, "retreat to home", checks))
             if then_view is not None:
                 view, label = self.view_poses[then_view], f"on to view row {then_view}"
-                after.append(self.connect(after[-1].end, view, placed_scene, limits, label, checks, v_from=after[-1].dq[-1]))
+                after.append(
+                    self.connect(after[-1].end, view, placed_scene, limits, label, checks, v_from=after[-1].dq[-1])
+                )
                 self._within(concatenate(after), limits, f"retreat, {label}")
             return [
-                Step("trajectory", "pre-place, insert and lower", concatenate([to_pre_place, insert, lower]), holding=True),
+                Step(
+                    "trajectory",
+                    "pre-place, insert and lower",
+                    concatenate([to_pre_place, insert, lower]),
+                    holding=True,
+                ),
                 Step("gripper_move", "release", width=self.opening(book), speed=self.settings.gripper_speed),
                 Step("trajectory", "retreat", concatenate(after)),
             ]
@@ -425,7 +478,7 @@ def _first_feasible(
 
 
 def _failure(what: str, errors: list[Exception]) -> PlanningError:
-    """"collision" when the arm could get there but the scene was in the way, else "unreachable"."""
+    """ "collision" when the arm could get there but the scene was in the way, else "unreachable"."""
     blocked = any(isinstance(e, PlanningError) and e.kind == "collision" for e in errors)
     reasons = "; ".join(dict.fromkeys(str(e) for e in errors[:3]))
     return PlanningError("collision" if blocked else "unreachable", f"{what} ({reasons})")

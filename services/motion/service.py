@@ -177,7 +177,9 @@ def setup(node) -> Callable[[], None] | None:
         (lambda keys: keys.motion_stop, StopRequest, "stop"),
         (lambda keys: keys.motion_calibration_views, CalibrationViewsRequest, "calibration_views"),
     ):
-        node.fleet_queryable(name, model, {cell: getattr(service, method) for cell, service in services.items()}, fleet.ids)
+        node.fleet_queryable(
+            name, model, {cell: getattr(service, method) for cell, service in services.items()}, fleet.ids
+        )
     node.cells = tuple(services)
     serve_stats(node)
     return None

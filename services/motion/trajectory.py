@@ -55,7 +55,10 @@ class Limits:
         """The same motions run `factor` times as fast (time scaling)."""
         v, a, j = self.tool
         return Limits(
-            self.velocity * factor, self.acceleration * factor**2, self.jerk * factor**3, (v * factor, a * factor**2, j * factor**3)
+            self.velocity * factor,
+            self.acceleration * factor**2,
+            self.jerk * factor**3,
+            (v * factor, a * factor**2, j * factor**3),
         )
 
 

@@ -35,8 +35,16 @@ def view_camera(cell: CellConfig, row: int) -> pin.SE3:
     shelf = cell.shelf
     middle = row * shelf.slots_per_row + shelf.slots_per_row // 2
     _, y, _ = shelf.slot_floor(middle)
-    target = np.array([shelf.front_x, shelf.center_y if shelf.slots_per_row % 2 == 0 else y, shelf.row_board_z[row] + cell.book_size()[2] / 2])
-    rise = min(max(CAMERA_HEIGHT_M - target[2], VIEW_DISTANCE_M * math.sin(math.radians(MIN_TILT_DEG))), 0.95 * VIEW_DISTANCE_M)
+    target = np.array(
+        [
+            shelf.front_x,
+            shelf.center_y if shelf.slots_per_row % 2 == 0 else y,
+            shelf.row_board_z[row] + cell.book_size()[2] / 2,
+        ]
+    )
+    rise = min(
+        max(CAMERA_HEIGHT_M - target[2], VIEW_DISTANCE_M * math.sin(math.radians(MIN_TILT_DEG))), 0.95 * VIEW_DISTANCE_M
+    )
     tilt = math.asin(rise / VIEW_DISTANCE_M)
     eye = target + np.array([-VIEW_DISTANCE_M * math.cos(tilt), 0.0, rise])
     return look_at(eye, target, np.array([0.0, -1.0, 0.0]))  # image right is the robot's right (-y): upright
@@ -51,10 +59,15 @@ def derive_view_poses(cell: CellConfig, arm: ArmModel, scene: CollisionScene) ->
     for row in range(cell.shelf.rows):
         target = view_camera(cell, row) * mount.inverse()
         solutions = [
-            q for q in ik_solutions(arm, target, home, frame_id=frame_id, rng=np.random.default_rng(row))
-            if np.all(q > Q_MIN + LIMIT_MARGIN_RAD) and np.all(q < Q_MAX - LIMIT_MARGIN_RAD) and not scene.in_collision(q)
+            q
+            for q in ik_solutions(arm, target, home, frame_id=frame_id, rng=np.random.default_rng(row))
+            if np.all(q > Q_MIN + LIMIT_MARGIN_RAD)
+            and np.all(q < Q_MAX - LIMIT_MARGIN_RAD)
+            and not scene.in_collision(q)
         ]
         if not solutions:
-            raise ViewPoseError(f"no collision-free arm configuration looks at row {row}: list poses.views in the cell config")
+            raise ViewPoseError(
+                f"no collision-free arm configuration looks at row {row}: list poses.views in the cell config"
+            )
         poses.append(min(solutions, key=lambda q: posture_cost(q, home)))
     return poses

@@ -63,10 +63,19 @@ def detect_board(rgb: np.ndarray, config: CalibrationBoardConfig, intrinsics: Ca
     if ids is None or len(ids) == 0:
         empty = np.zeros((0,), int), np.zeros((0, 2))
         return BoardDetection(*empty, markers, None, None, f"no ChArUco corner found ({markers} markers)")
-    corners = cv2.cornerSubPix(gray, corners.astype(np.float32), (SUBPIX_WINDOW, SUBPIX_WINDOW), (-1, -1), SUBPIX_CRITERIA)
+    corners = cv2.cornerSubPix(
+        gray, corners.astype(np.float32), (SUBPIX_WINDOW, SUBPIX_WINDOW), (-1, -1), SUBPIX_CRITERIA
+    )
     ids, corners = ids.ravel().astype(int), corners.reshape(-1, 2).astype(float)
     if len(ids) < MIN_CORNERS or not _spans_a_plane(config, ids):
-        return BoardDetection(ids, corners, markers, None, None, f"{len(ids)} corners do not fix the board's pose (at least {MIN_CORNERS}, not on one line)")
+        return BoardDetection(
+            ids,
+            corners,
+            markers,
+            None,
+            None,
+            f"{len(ids)} corners do not fix the board's pose (at least {MIN_CORNERS}, not on one line)",
+        )
     pose, error = solve_board_pose(config, ids, corners, intrinsics)
     return BoardDetection(ids, corners, markers, pose, error)
 

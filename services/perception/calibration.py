@@ -42,7 +42,11 @@ def _report(result: MethodResult) -> MethodReport:
 
 
 def solve_calibration(
-    request: CalibrationSolveRequest, camera_pose: CameraPose, mount_frame: str, board: CalibrationBoardConfig, intrinsics
+    request: CalibrationSolveRequest,
+    camera_pose: CameraPose,
+    mount_frame: str,
+    board: CalibrationBoardConfig,
+    intrinsics,
 ) -> CalibrationSolveReply:
     """The mount from the observations that saw the board; CalibrationError when they cannot give one."""
     seen = [o for o in request.observations if o.camera_from_board is not None]

@@ -37,11 +37,17 @@ def unreadable(anomalies: list[Anomaly]) -> bool:
     return any(a.kind in UNREADABLE_KINDS for a in anomalies)
 
 
-def mount_check(offsets: list[BookOffset], unreadable_rows: list[int], rows: int, threshold_m: float = SHIFT_THRESHOLD_M) -> MountCheck:
+def mount_check(
+    offsets: list[BookOffset], unreadable_rows: list[int], rows: int, threshold_m: float = SHIFT_THRESHOLD_M
+) -> MountCheck:
     """The verdict on the books of the latest scan of every row (`unreadable_rows` among the `rows`)."""
     vectors = np.array([o.offset for o in offsets]).reshape(-1, 3)
     shift = np.median(vectors, axis=0) if len(vectors) else np.zeros(3)
-    agreeing = int(np.sum(np.linalg.norm(vectors - shift, axis=1) <= max(AGREEMENT_M, 0.3 * np.linalg.norm(shift)))) if len(vectors) else 0
+    agreeing = (
+        int(np.sum(np.linalg.norm(vectors - shift, axis=1) <= max(AGREEMENT_M, 0.3 * np.linalg.norm(shift))))
+        if len(vectors)
+        else 0
+    )
     norm = float(np.linalg.norm(shift))
     shifted = norm > threshold_m and agreeing >= MIN_AGREEING
     no_row_readable = len(unreadable_rows) == rows
@@ -53,6 +59,12 @@ def mount_check(offsets: list[BookOffset], unreadable_rows: list[int], rows: int
     else:
         detail = f"median book offset {norm * 1e3:.1f} mm over {len(vectors)} books ({agreeing} agreeing)"
     return MountCheck(
-        books=len(vectors), shift_mm=shift_mm, shift_norm_mm=norm * 1e3, agreeing=agreeing,
-        unreadable_rows=sorted(unreadable_rows), shifted=shifted, unreadable=no_row_readable, detail=detail,
+        books=len(vectors),
+        shift_mm=shift_mm,
+        shift_norm_mm=norm * 1e3,
+        agreeing=agreeing,
+        unreadable_rows=sorted(unreadable_rows),
+        shifted=shifted,
+        unreadable=no_row_readable,
+        detail=detail,
     )

@@ -105,8 +105,12 @@ def spread(poses: list[pin.SE3], point: np.ndarray) -> Spread:
     mm = np.array([np.linalg.norm(p.act(point) - center) for p in poses]) * 1e3
     deg = np.degrees([rotation_angle(mean.rotation, p.rotation) for p in poses])
     return Spread(
-        float(np.sqrt(np.mean(mm**2))), float(mm.max()), float(np.sqrt(np.mean(deg**2))), float(deg.max()),
-        tuple(mm.tolist()), tuple(deg.tolist()),
+        float(np.sqrt(np.mean(mm**2))),
+        float(mm.max()),
+        float(np.sqrt(np.mean(deg**2))),
+        float(deg.max()),
+        tuple(mm.tolist()),
+        tuple(deg.tolist()),
     )
 
 
@@ -191,7 +195,9 @@ def rms(residuals: np.ndarray) -> float:
     return float(np.sqrt(np.mean(residuals.reshape(-1, 2) ** 2) * 2))
 
 
-def solve_hand_eye(views: list[View], k: np.ndarray, board_point: np.ndarray, refine_jointly: bool = True) -> HandEyeResult:
+def solve_hand_eye(
+    views: list[View], k: np.ndarray, board_point: np.ndarray, refine_jointly: bool = True
+) -> HandEyeResult:
     """The camera in the mount frame from `views`; `board_point` (the board's center, in its frame)
     is where the spread of the predicted board poses is measured."""
     if len(views) < MIN_VIEWS:

@@ -129,7 +129,10 @@ class FrameResult:
 
 class Perception:
     def __init__(
-        self, cell: CellConfig, colors: ColorDictionary, arm: ArmModel | None = None,
+        self,
+        cell: CellConfig,
+        colors: ColorDictionary,
+        arm: ArmModel | None = None,
         tolerance: float = DEFAULT_TOLERANCE,
     ):
         self.cell = cell
@@ -172,8 +175,12 @@ class Perception:
         if lying is not None:
             return [
                 Detection(
-                    cls=blob.cls, position_base=tuple(float(c) for c in lying), pixel=blob.centroid, area=blob.area,
-                    confidence=confidence, pose="lying",
+                    cls=blob.cls,
+                    position_base=tuple(float(c) for c in lying),
+                    pixel=blob.centroid,
+                    area=blob.area,
+                    confidence=confidence,
+                    pose="lying",
                 )
             ]
         centers = book_centers(interior, points, size, cut)
@@ -207,7 +214,12 @@ class Perception:
         if not empty:
             return by_color
         unknown = occupied_without_color(
-            depth, intrinsics, result.base_from_camera, result.segmentation.union_mask(), self.cell, empty,
+            depth,
+            intrinsics,
+            result.base_from_camera,
+            result.segmentation.union_mask(),
+            self.cell,
+            empty,
             min_area=self.colors.min_blob_area,
         )
         if not unknown:

@@ -99,8 +99,14 @@ def blobs_of_mask(mask: np.ndarray, cls: str, colors: ColorDictionary) -> list[B
             interior = own
         u, v = centroids[label]
         blobs.append(
-            Blob(cls=cls, centroid=(float(u) + x0, float(v) + y0), area=area, bbox=(x + x0, y + y0, w, h), mask=own,
-                 interior=interior)
+            Blob(
+                cls=cls,
+                centroid=(float(u) + x0, float(v) + y0),
+                area=area,
+                bbox=(x + x0, y + y0, w, h),
+                mask=own,
+                interior=interior,
+            )
         )
     return blobs
 

@@ -29,7 +29,14 @@ import numpy as np
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.calibration import BoardObservation, BoardRequest, CalibrationSolveReply, CalibrationSolveRequest
 from schemas.perception import (
-    Detection, Detections, RowFrameReply, RowFrameRequest, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState,
+    Detection,
+    Detections,
+    RowFrameReply,
+    RowFrameRequest,
+    ScanRequest,
+    SegmentationMasks,
+    ShelfQuery,
+    ShelfState,
 )
 from schemas.settings import PerceptionSettings
 from services.perception.calibration import observe_board, solve_calibration
@@ -75,7 +82,9 @@ def setup(node) -> None:
         now and then), up to CAPTURE_ATTEMPTS times."""
         for attempt in range(1, CAPTURE_ATTEMPTS + 1):
             try:
-                return node.request(node.keys.camera_capture, CaptureRequest(depth=depth), CameraFrame, CAPTURE_TIMEOUT_S)
+                return node.request(
+                    node.keys.camera_capture, CaptureRequest(depth=depth), CameraFrame, CAPTURE_TIMEOUT_S
+                )
             except RequestFailed as exc:
                 if attempt == CAPTURE_ATTEMPTS or exc.kind not in ("timeout", "unavailable"):
                     raise ServiceError("unavailable", f"camera capture failed ({attempt} attempt(s)): {exc}") from exc
@@ -94,8 +103,11 @@ def setup(node) -> None:
         detections.put(Detections(frame_id=frame.frame_id, sim_time=frame.sim_time, detections=result.detections))
         masks.put(
             SegmentationMasks(
-                frame_id=frame.frame_id, sim_time=frame.sim_time, width=frame.intrinsics.width,
-                height=frame.intrinsics.height, classes=list(perception.colors.classes),
+                frame_id=frame.frame_id,
+                sim_time=frame.sim_time,
+                width=frame.intrinsics.width,
+                height=frame.intrinsics.height,
+                classes=list(perception.colors.classes),
                 labels=result.segmentation.label_image().tobytes(),
             )
         )
@@ -117,8 +129,14 @@ def setup(node) -> None:
             seen.jpeg = encode_jpeg(draw_detections(seen.rgb, seen.masks, seen.detections, perception.colors))
         height, width = seen.rgb.shape[:2]
         return RowFrameReply(
-            row=request.row, seen=True, frame_id=seen.frame_id, sim_time=seen.sim_time, width=width, height=height,
-            image=seen.jpeg, detections=seen.detections,
+            row=request.row,
+            seen=True,
+            frame_id=seen.frame_id,
+            sim_time=seen.sim_time,
+            width=width,
+            height=height,
+            image=seen.jpeg,
+            detections=seen.detections,
         )
 
     def shelf(_: ShelfQuery) -> ShelfState:
@@ -141,7 +159,9 @@ def setup(node) -> None:
             raise ServiceError("invalid_request", "the cell config has no calibration_board")
         camera = mount.camera
         try:
-            return solve_calibration(request, perception.camera_pose, camera.mount_frame, cell.calibration_board, camera)
+            return solve_calibration(
+                request, perception.camera_pose, camera.mount_frame, cell.calibration_board, camera
+            )
         except CalibrationError as exc:
             raise ServiceError("calibration_failed", str(exc)) from exc
 

@@ -81,7 +81,10 @@ def assign_slots(
             if nearest in per_slot and gaps[nearest] <= OFFSET_RADIUS:
                 anomalies.append(
                     Anomaly(
-                        kind="lying", slot=nearest, classes=[det.cls], positions=[det.position_base],
+                        kind="lying",
+                        slot=nearest,
+                        classes=[det.cls],
+                        positions=[det.position_base],
                         detail=f"a {det.cls} book lies on its side in slot {nearest}",
                     )
                 )
@@ -98,14 +101,20 @@ def assign_slots(
         elif inside_shelf(shelf, p):
             anomalies.append(
                 Anomaly(
-                    kind="between_slots", slot=nearest, classes=[det.cls], positions=[det.position_base],
+                    kind="between_slots",
+                    slot=nearest,
+                    classes=[det.cls],
+                    positions=[det.position_base],
                     detail=f"{det.cls} is {distances[nearest] * 1000:.0f} mm from the center of slot {nearest}",
                 )
             )
         else:
             anomalies.append(
                 Anomaly(
-                    kind="outside_shelf", slot=nearest, classes=[det.cls], positions=[det.position_base],
+                    kind="outside_shelf",
+                    slot=nearest,
+                    classes=[det.cls],
+                    positions=[det.position_base],
                     detail=f"{det.cls} at {np.round(p, 3).tolist()} is not inside the shelf",
                 )
             )
@@ -114,11 +123,15 @@ def assign_slots(
     for k, dets in per_slot.items():
         tokens[k] = dets[0].cls if len(dets) == 1 else None
         if len(dets) == 1:
-            books[k] = PerceivedBook(slot=k, cls=dets[0].cls, center=dets[0].position_base, size=cell.book_size(dets[0].cls))
+            books[k] = PerceivedBook(
+                slot=k, cls=dets[0].cls, center=dets[0].position_base, size=cell.book_size(dets[0].cls)
+            )
         if len(dets) > 1:
             anomalies.append(
                 Anomaly(
-                    kind="two_in_slot", slot=k, classes=[d.cls for d in dets],
+                    kind="two_in_slot",
+                    slot=k,
+                    classes=[d.cls for d in dets],
                     positions=[d.position_base for d in dets],
                     detail=f"{len(dets)} books ({', '.join(d.cls for d in dets)}) in slot {k}",
                 )
@@ -156,8 +169,13 @@ def occupied_without_color(
     for k in slots:
         _, fy, fz = shelf.slot_floor(k)
         lo = np.array([shelf.front_x, fy - shelf.slot_pitch / 2 + margin, fz + margin])
-        hi = np.array([shelf.front_x + shelf.inner_depth - margin, fy + shelf.slot_pitch / 2 - margin,
-                       fz + shelf.inner_height - margin])
+        hi = np.array(
+            [
+                shelf.front_x + shelf.inner_depth - margin,
+                fy + shelf.slot_pitch / 2 - margin,
+                fz + shelf.inner_height - margin,
+            ]
+        )
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         corners_cam = transform_points(camera_from_base, corners)
         if np.any(corners_cam[:, 2] <= 0.01):

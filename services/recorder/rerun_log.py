@@ -105,8 +105,12 @@ def log_scene(rec: rr.RecordingStream, cell: CellConfig, robot: RobotMeshes) -> 
         rec.log(
             CALIBRATION,
             rr.Boxes3D(
-                centers=[plate.translation], half_sizes=[charuco.plate_half_size(board)], quaternions=[rr.Quaternion(xyzw=_quaternion(plate))],
-                colors=[(235, 235, 235)], fill_mode="solid", labels=["calibration board"],
+                centers=[plate.translation],
+                half_sizes=[charuco.plate_half_size(board)],
+                quaternions=[rr.Quaternion(xyzw=_quaternion(plate))],
+                colors=[(235, 235, 235)],
+                fill_mode="solid",
+                labels=["calibration board"],
             ),
             static=True,
         )
@@ -232,7 +236,9 @@ def log_board_observation(rec: rr.RecordingStream, observation: BoardObservation
     at(rec, observation.sim_time)
     rec.log(
         BOARD_CORNERS,
-        rr.Points2D(observation.corners_px, radii=2.5, colors=[(255, 0, 255)], labels=[str(i) for i in observation.corner_ids]),
+        rr.Points2D(
+            observation.corners_px, radii=2.5, colors=[(255, 0, 255)], labels=[str(i) for i in observation.corner_ids]
+        ),
     )
     view = f"{CALIBRATION_VIEWS}/{observation.frame_id}"
     rec.log(view, _transform(base_from_camera), rr.TransformAxes3D(0.05), static=True)
@@ -241,7 +247,11 @@ def log_board_observation(rec: rr.RecordingStream, observation: BoardObservation
         rec.log(CALIBRATION_BOARD, _transform(board), rr.TransformAxes3D(0.08))
     level = rr.TextLogLevel.INFO if observation.camera_from_board is not None else rr.TextLogLevel.WARN
     text = f"board view (frame {observation.frame_id}): {len(observation.corner_ids)} corners"
-    text += f", {observation.reprojection_px:.2f} px" if observation.camera_from_board is not None else f": {observation.problem}"
+    text += (
+        f", {observation.reprojection_px:.2f} px"
+        if observation.camera_from_board is not None
+        else f": {observation.problem}"
+    )
     rec.log(JOB_LOG, rr.TextLog(text, level=level))
 
 

@@ -40,7 +40,10 @@ def read_chunk(directory, request: RecordingRequest) -> RecordingChunk:
     path = recording_path(request.job_id, directory)
     if not path.is_file():
         if in_progress(path).is_file():
-            raise ServiceError("in_progress", f"job {request.job_id}'s recording is still being written (it closes a linger time after the job's last event)")
+            raise ServiceError(
+                "in_progress",
+                f"job {request.job_id}'s recording is still being written (it closes a linger time after the job's last event)",
+            )
         raise ServiceError("not_found", f"no recording of job {request.job_id}")
     with open(path, "rb") as file:
         total = file.seek(0, 2)
@@ -49,10 +52,14 @@ def read_chunk(directory, request: RecordingRequest) -> RecordingChunk:
     return RecordingChunk(job_id=request.job_id, offset=min(request.offset, total), total_bytes=total, data=data)
 
 
-def record_cell(node, keys: Keys, cell: CellConfig, settings: RecorderSettings) -> tuple[CellRecorder, ThreadPoolExecutor]:
+def record_cell(
+    node, keys: Keys, cell: CellConfig, settings: RecorderSettings
+) -> tuple[CellRecorder, ThreadPoolExecutor]:
     """Subscribe one cell's messages into its own CellRecorder; and the thread that asks its shelf."""
     recorder = CellRecorder(cell, cell_recordings(keys.cell), settings)
-    mount = MountFollower(node, cell.camera, recorder.set_camera, keys=keys, from_file=not in_a_fleet())  # camera poses with the mount in force
+    mount = MountFollower(
+        node, cell.camera, recorder.set_camera, keys=keys, from_file=not in_a_fleet()
+    )  # camera poses with the mount in force
     recorder.set_camera(mount.camera)
     # The perceived shelf is a query, not a stream: ask when a phase that scans has ended (the scan
     # reply, and so perception's update, came before that event), off the recording thread.
@@ -95,8 +102,12 @@ def setup(node) -> Callable[[], None]:
     cells = {cell: record_cell(node, Keys(cell), config, settings) for cell, config in served_configs(fleet).items()}
     recorders = {cell: recorder for cell, (recorder, _) in cells.items()}
     node.fleet_queryable(
-        lambda keys: keys.recorder_recording, RecordingRequest,
-        {cell: (lambda request, directory=recorder.directory: read_chunk(directory, request)) for cell, recorder in recorders.items()},
+        lambda keys: keys.recorder_recording,
+        RecordingRequest,
+        {
+            cell: (lambda request, directory=recorder.directory: read_chunk(directory, request))
+            for cell, recorder in recorders.items()
+        },
         fleet.ids,
     )
     node.cells = tuple(recorders)

@@ -122,11 +122,15 @@ class ArmMotion:
         touched = [f"{c.robot_part}-{c.other}" for c in contacts.values()]
         if held is not None:
             touched += [
-                f"{held} (held)-{self._geom_label(g)}" for g in self._touching(self._book_geom[held]) if not self._robot_geom[g]
+                f"{held} (held)-{self._geom_label(g)}"
+                for g in self._touching(self._book_geom[held])
+                if not self._robot_geom[g]
             ]
         touched = ", ".join(dict.fromkeys(touched))
         message = f"{cause}{'; touching: ' + touched if touched else ''}"
-        return self._execute_reply(False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message, stopped=True)
+        return self._execute_reply(
+            False, self.sim_time - start, float(np.max(lag)), list(contacts.values()), message, stopped=True
+        )
 
     def _touching(self, geom: int) -> list[int]:
         """The geoms `geom` is in contact with now."""
@@ -141,7 +145,13 @@ class ArmMotion:
         return self._geom_names[geom] or f"geom{geom}"
 
     def _execute_reply(
-        self, ok: bool, duration: float, error: float, contacts: list[Contact], message: str | None, stopped: bool = False
+        self,
+        ok: bool,
+        duration: float,
+        error: float,
+        contacts: list[Contact],
+        message: str | None,
+        stopped: bool = False,
     ) -> ExecuteReply:
         self._motions.add(error, contacts)
         return ExecuteReply(
@@ -236,5 +246,7 @@ def _interpolate(
         return q0 + s * (q1 - q0), (q1 - q0) / h
     v0, v1 = dq[i] * h, dq[i + 1] * h
     pos = (2 * s**3 - 3 * s**2 + 1) * q0 + (s**3 - 2 * s**2 + s) * v0 + (-2 * s**3 + 3 * s**2) * q1 + (s**3 - s**2) * v1
-    vel = ((6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * v0 + (-6 * s**2 + 6 * s) * q1 + (3 * s**2 - 2 * s) * v1) / h
+    vel = (
+        (6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * v0 + (-6 * s**2 + 6 * s) * q1 + (3 * s**2 - 2 * s) * v1
+    ) / h
     return pos, vel

@@ -90,4 +90,6 @@ class Camera:
         self.model.cam_pos[self._camera] = mount.translation
         self.model.cam_quat[self._camera] = scene.camera_quat(mount.rotation)
         focal, principal = self._nominal_intrinsic[:2], self._nominal_intrinsic[2:]
-        self.model.cam_intrinsic[self._camera] = np.concatenate([focal * f.camera_focal_scale, principal - np.array(f.camera_principal_offset_px) * 1e-6])
+        self.model.cam_intrinsic[self._camera] = np.concatenate(
+            [focal * f.camera_focal_scale, principal - np.array(f.camera_principal_offset_px) * 1e-6]
+        )

@@ -80,7 +80,10 @@ class Gripper:
         self._slip_book = None
         self._drive_gripper(req.width / 2, req.speed, GRIPPER_MAX_FORCE, squeeze=False)
         return GripperReply(
-            width=self.gripper_width(), holding=self.held_book() is not None, sim_time=self.sim_time, duration_s=self.sim_time - started
+            width=self.gripper_width(),
+            holding=self.held_book() is not None,
+            sim_time=self.sim_time,
+            duration_s=self.sim_time - started,
         )
 
     def gripper_grasp(self, req: GripperGrasp) -> GripperReply:

@@ -108,7 +108,10 @@ def world_books(cell: CellConfig) -> list[tuple[BookConfig, tuple[float, float, 
     first = next(iter(cell.classes))
     strangers = [
         (BookConfig(id=f"stranger_{first.lower()}", cls=first, size=STRANGER_SIZE), cell.classes[first].rgba),
-        (BookConfig(id=f"stranger_{UNKNOWN_COLOR_CLASS}", cls=UNKNOWN_COLOR_CLASS, size=STRANGER_SIZE), UNKNOWN_COLOR_RGBA),
+        (
+            BookConfig(id=f"stranger_{UNKNOWN_COLOR_CLASS}", cls=UNKNOWN_COLOR_CLASS, size=STRANGER_SIZE),
+            UNKNOWN_COLOR_RGBA,
+        ),
     ]
     return own + strangers
 
@@ -221,7 +224,11 @@ def _add_calibration_board(spec: mujoco.MjSpec, board: CalibrationBoardConfig) -
     """A plate with the ChArUco board printed on its face, as a texture the camera sees like paper."""
     image = charuco.board_image(board)
     texture = spec.add_texture(
-        name=CALIBRATION_BOARD, type=mujoco.mjtTexture.mjTEXTURE_2D, width=image.shape[1], height=image.shape[0], nchannel=3
+        name=CALIBRATION_BOARD,
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        width=image.shape[1],
+        height=image.shape[0],
+        nchannel=3,
     )
     texture.data = np.repeat(image[:, :, None], 3, axis=2).tobytes()
     material = spec.add_material(name=CALIBRATION_BOARD, specular=0.0, shininess=0.0, reflectance=0.0)

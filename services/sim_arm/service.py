@@ -102,7 +102,11 @@ def setup(node) -> Callable[[], None]:
         """The watchdog: no trajectory goes on without its commander (gone, or this arm cut off from it)."""
         if name == COMMANDER:
             stopped = sim.request_stop(f"{COMMANDER} is gone (watchdog)")
-            node.log.warning("watchdog: %s is gone: %s", COMMANDER, "stopping the trajectory in flight" if stopped else "no trajectory in flight; holding")
+            node.log.warning(
+                "watchdog: %s is gone: %s",
+                COMMANDER,
+                "stopping the trajectory in flight" if stopped else "no trajectory in flight; holding",
+            )
 
     watchdog = Liveliness(node.session, keys, on_gone=on_gone)
     # Not through the physics thread: that one is busy running the trajectory to be stopped.
@@ -124,7 +128,11 @@ def setup(node) -> Callable[[], None]:
         keys.sim_reset, SimReset, on_physics(lambda r: LayoutReply(layout=sim.reset(layout=r.layout, seed=r.seed)))
     )
     node.queryable(keys.sim_truth, SimTruthRequest, on_physics(lambda _r: sim.truth()))
-    node.queryable(keys.sim_disturb, SimDisturb, on_physics(lambda r: LayoutReply(layout=sim.disturb(r.src, r.dst, r.action, r.cls))))
+    node.queryable(
+        keys.sim_disturb,
+        SimDisturb,
+        on_physics(lambda r: LayoutReply(layout=sim.disturb(r.src, r.dst, r.action, r.cls))),
+    )
 
     def inject(fault: SimFault) -> FaultReply:
         sim.inject_fault(fault)

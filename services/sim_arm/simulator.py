@@ -37,7 +37,9 @@ PARK_X = -0.8  # m: books not in the layout wait on the floor behind the robot, 
 class Simulator(ArmMotion, Gripper, Camera, Truth):
     def __init__(self, cell: CellConfig | None = None, settings: SimSettings | None = None):
         self.cell = cell or load_cell_config()
-        self.settings = settings or SimSettings()  # the realistic camera; tests that need exact images ask for SimSettings.ideal()
+        self.settings = (
+            settings or SimSettings()
+        )  # the realistic camera; tests that need exact images ask for SimSettings.ideal()
         self.model = scene.build_scene(self.cell, self.settings.timestep).compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -63,7 +65,9 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         self._robot_geom = np.array([m.geom_bodyid[g] in robot_bodies for g in range(m.ngeom)])
         shelf_body = m.body(scene.SHELF_BODY).id
         shelf_geom = m.geom_bodyid == shelf_body
-        world = [book for book, _ in scene.world_books(self.cell)]  # the cell's books and the strangers a person may bring
+        world = [
+            book for book, _ in scene.world_books(self.cell)
+        ]  # the cell's books and the strangers a person may bring
         book_geom = np.isin(m.geom_bodyid, [m.body(scene.book_body(b.id)).id for b in world])
         self._board_body = m.body(scene.CALIBRATION_BOARD).id if self.cell.calibration_board is not None else None
         board_geom = m.geom_bodyid == self._board_body
@@ -223,7 +227,9 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         x, y, z = self.slot_pose(slot, book_id)
         self._set_book_pose(book_id, (x, y, z + 5e-4))
 
-    def _set_book_pose(self, book_id: str, position: tuple[float, float, float], orientation: tuple[float, ...] = UPRIGHT) -> None:
+    def _set_book_pose(
+        self, book_id: str, position: tuple[float, float, float], orientation: tuple[float, ...] = UPRIGHT
+    ) -> None:
         adr, vadr = self._book_qpos[book_id], self._book_qvel[book_id]
         self.data.qpos[adr : adr + 3] = position
         self.data.qpos[adr + 3 : adr + 7] = orientation

@@ -127,7 +127,10 @@ class Truth:
         if self._board_body is None:
             return None
         board = self.cell.calibration_board
-        plate = pin.SE3(self.data.xmat[self._board_body].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0]), self.data.xpos[self._board_body].copy())
+        plate = pin.SE3(
+            self.data.xmat[self._board_body].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0]),
+            self.data.xpos[self._board_body].copy(),
+        )
         return as_pose(plate * charuco.plate_center(board).actInv(charuco.board_origin(board)))
 
     def disturb(self, src: int | None, dst: int | None, action: str = "move", cls: str | None = None) -> list[Token]:
@@ -141,7 +144,14 @@ class Truth:
         if action == "return":
             book = self._book_in_no_slot(cls)
         elif action == "add":
-            book = next((b for b in self._books if b not in self._in_play and b not in own_books(self) and self._books[b].cls == cls), None)
+            book = next(
+                (
+                    b
+                    for b in self._books
+                    if b not in self._in_play and b not in own_books(self) and self._books[b].cls == cls
+                ),
+                None,
+            )
             if book is None:
                 raise SimError(f"no book of class {cls!r} the cell does not own is left to bring")
         else:
@@ -189,7 +199,9 @@ class Truth:
         mujoco.mj_forward(self.model, self.data)
         # robot parts and other books where the book now is (a board or a wall does not count)
         in_the_way = [
-            self._geom_label(g) for g in self._touching(self._book_geom[book]) if self._robot_geom[g] or g in self._geom_book
+            self._geom_label(g)
+            for g in self._touching(self._book_geom[book])
+            if self._robot_geom[g] or g in self._geom_book
         ]
         if in_the_way:
             self.data.qpos[adr : adr + 7] = before

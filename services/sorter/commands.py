@@ -12,7 +12,9 @@ from services.sorter.planner import plan
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     try:
-        request = PlanRequest(current=parse_shelf(args.current), target=parse_shelf(args.target), strategy=args.strategy)
+        request = PlanRequest(
+            current=parse_shelf(args.current), target=parse_shelf(args.target), strategy=args.strategy
+        )
     except ValueError as exc:
         print(f"sonrt plan: {exc}", file=sys.stderr)
         return 2

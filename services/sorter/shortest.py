@@ -1,5 +1,4 @@
-"""The moves that lie on some shortest plan: those that lower M + C by one (bounds.py proves it).
-"""
+"""The moves that lie on some shortest plan: those that lower M + C by one (bounds.py proves it)."""
 
 from __future__ import annotations
 

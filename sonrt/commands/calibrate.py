@@ -78,12 +78,22 @@ def run_calibrate(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextI
 
 
 def add_calibrate_command(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("calibrate", help="calibrate the camera mount against the calibration board (a running cell)")
-    p.add_argument("--views", type=int, default=DEFAULT_VIEWS, choices=range(8, MAX_VIEWS + 1), metavar=f"8..{MAX_VIEWS}",
-                   help=f"board views to take (default {DEFAULT_VIEWS})")
+    p = subparsers.add_parser(
+        "calibrate", help="calibrate the camera mount against the calibration board (a running cell)"
+    )
+    p.add_argument(
+        "--views",
+        type=int,
+        default=DEFAULT_VIEWS,
+        choices=range(8, MAX_VIEWS + 1),
+        metavar=f"8..{MAX_VIEWS}",
+        help=f"board views to take (default {DEFAULT_VIEWS})",
+    )
     p.add_argument("--dry-run", action="store_true", help="measure and report, keep the calibration in force as it is")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object on the last line")
-    p.add_argument("--url", default=default_url(), help="the executive's API (default: SONRT_API_URL or port SONRT_API_PORT)")
+    p.add_argument(
+        "--url", default=default_url(), help="the executive's API (default: SONRT_API_URL or port SONRT_API_PORT)"
+    )
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for each HTTP answer")
     p.set_defaults(func=run_calibrate)
     return p

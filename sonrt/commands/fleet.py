@@ -32,7 +32,9 @@ def row(view: CellView, now: float) -> list[str]:
     job = view.job
     progress = f"{job.moves_done}/{job.moves_planned} {job.phase}" if job is not None else ""
     latest = view.latest_job
-    result = f"{latest.job_id} {latest.state}" if latest is not None and (job is None or latest.job_id != job.job_id) else ""
+    result = (
+        f"{latest.job_id} {latest.state}" if latest is not None and (job is None or latest.job_id != job.job_id) else ""
+    )
     return [
         view.cell,
         view.state + lost_for,
@@ -45,7 +47,10 @@ def row(view: CellView, now: float) -> list[str]:
 
 
 def table(cells: CellList, now: float) -> Table:
-    out = Table(title=f"sonrt fleet: {len(cells.cells)} cell(s), {sum(c.state == 'lost' for c in cells.cells)} lost", expand=False)
+    out = Table(
+        title=f"sonrt fleet: {len(cells.cells)} cell(s), {sum(c.state == 'lost' for c in cells.cells)} lost",
+        expand=False,
+    )
     for heading in ("cell", "state", "down", "job", "progress", "shelf", "newest job"):
         out.add_column(heading)
     for view in cells.cells:
@@ -87,8 +92,12 @@ def run_status(args: argparse.Namespace, out=None) -> int:
 def add_fleet_command(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("fleet", help="the fleet of cells on one bus (docs/fleet.md)")
     sub = p.add_subparsers(dest="fleet_command", required=True)
-    q = sub.add_parser("status", help="every cell: state, services down, job, progress, shelf (a live table; Ctrl-C ends it)")
-    q.add_argument("--url", default=default_fleet_url(), help="the fleet API (default: this host at SONRT_FLEET_API_PORT)")
+    q = sub.add_parser(
+        "status", help="every cell: state, services down, job, progress, shelf (a live table; Ctrl-C ends it)"
+    )
+    q.add_argument(
+        "--url", default=default_fleet_url(), help="the fleet API (default: this host at SONRT_FLEET_API_PORT)"
+    )
     q.add_argument("--once", action="store_true", help="print the table once and exit (1 if a cell is lost)")
     q.add_argument("--interval", type=float, default=1.0, help="seconds between refreshes of the live table")
     q.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for each HTTP answer")

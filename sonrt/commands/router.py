@@ -28,7 +28,10 @@ def run_router(args: argparse.Namespace) -> int:
         print(f"sonrt router: {exc}", file=sys.stderr)
         return 1
     try:
-        print(f"sonrt router: listening on {', '.join(listen)} (zid {session.zid()}); Ctrl-C or SIGTERM stops it", flush=True)
+        print(
+            f"sonrt router: listening on {', '.join(listen)} (zid {session.zid()}); Ctrl-C or SIGTERM stops it",
+            flush=True,
+        )
         while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
             pass
         return 0
@@ -37,8 +40,15 @@ def run_router(args: argparse.Namespace) -> int:
 
 
 def add_router_command(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("router", help="the cell's Zenoh router (the one `sonrt up` embeds), until Ctrl-C or SIGTERM")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"an endpoint to listen on, repeatable (default {DEFAULT_LISTEN})")
+    p = subparsers.add_parser(
+        "router", help="the cell's Zenoh router (the one `sonrt up` embeds), until Ctrl-C or SIGTERM"
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help=f"an endpoint to listen on, repeatable (default {DEFAULT_LISTEN})",
+    )
     p.add_argument(
         "--config",
         type=Path,

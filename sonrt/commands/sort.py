@@ -44,8 +44,13 @@ def result_text(job: JobRecord) -> str:
         f"  final shelf    {shelf_text(job.final_shelf or [])}",
         f"  moves          {job.moves_done} done ({', '.join(f'{m.item} {m.src}->{m.dst}' for m in job.moves) or 'none'})",
         f"  re-plans {job.replans}, grasp retries {job.grasp_retries}, place retries {job.place_retries}, captures {job.scans}",
-        *([f"  camera mount   {len(job.drift_alarms)} drift alarm(s), {job.recalibrations} recalibration(s)"] if job.drift_alarms else []),
-        f"  time           {job.robot_motion_s:.1f} s robot motion" + (f", {wall:.1f} s wall" if wall is not None else ""),
+        *(
+            [f"  camera mount   {len(job.drift_alarms)} drift alarm(s), {job.recalibrations} recalibration(s)"]
+            if job.drift_alarms
+            else []
+        ),
+        f"  time           {job.robot_motion_s:.1f} s robot motion"
+        + (f", {wall:.1f} s wall" if wall is not None else ""),
     ]
     return "\n".join(lines)
 
@@ -90,7 +95,9 @@ def run_sort(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = s
 def add_sort_command(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("sort", help="sort the shelf: post a job to the executive and follow it live")
     p.add_argument("--target", help="e.g. R,G,B,_,_,_ (_ empty, * don't care); default: the cell config's")
-    p.add_argument("--url", default=default_url(), help="the executive's API (default: SONRT_API_URL or port SONRT_API_PORT)")
+    p.add_argument(
+        "--url", default=default_url(), help="the executive's API (default: SONRT_API_URL or port SONRT_API_PORT)"
+    )
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for each HTTP answer")
     p.set_defaults(func=run_sort)
     return p

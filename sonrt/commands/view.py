@@ -70,6 +70,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
 def add_view_command(subparsers) -> None:
     p = subparsers.add_parser("view", help="open a job's rerun recording in the viewer (or --summary)")
     p.add_argument("job_id")
-    p.add_argument("--dir", help=f"the folder of the cell's recordings (default: $SONRT_RECORDINGS_DIR/$SONRT_CELL, here {cell_recordings(cell_id())})")
+    p.add_argument(
+        "--dir",
+        help=f"the folder of the cell's recordings (default: $SONRT_RECORDINGS_DIR/$SONRT_CELL, here {cell_recordings(cell_id())})",
+    )
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead")
     p.set_defaults(func=_cmd_view)

@@ -34,7 +34,19 @@ from schemas.sorter import matches_target
 
 Fault = Literal["none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise", "add"]
 Outcome = Literal["success", "failure", "silent_failure"]
-FAULTS: tuple[Fault, ...] = ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise", "add")
+FAULTS: tuple[Fault, ...] = (
+    "none",
+    "disturb",
+    "slip",
+    "anytime",
+    "take",
+    "knock",
+    "drop",
+    "kill",
+    "frames",
+    "noise",
+    "add",
+)
 # the services a `kill` trial may kill (sim_arm stands in for the robot: it is never restarted)
 KILLABLE = ("perception", "sorter", "motion", "recorder", "executive")
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
@@ -63,7 +75,9 @@ class TrialRecord(_Record):
     target: list[TargetToken]
     initial_truth: list[Token] | None = None
     final_truth: list[Token] | None = None
-    books_off_slots: list[str] = Field(default_factory=list, description="truth: books in no slot at the end, and where")
+    books_off_slots: list[str] = Field(
+        default_factory=list, description="truth: books in no slot at the end, and where"
+    )
     job_id: str | None = None
     job_state: JobState | None = None
     job_error: str | None = None
@@ -81,14 +95,22 @@ class TrialRecord(_Record):
     recalibrations: int = Field(0, description="calibrations a drift alarm started during the job")
     drift_alarms: int = 0
     max_mount_shift_mm: float = Field(0.0, description="the largest median book shift the job's scans measured")
-    calibration_error_mm: float | None = Field(None, description="truth: the mount in force after the trial against the real one [mm]")
+    calibration_error_mm: float | None = Field(
+        None, description="truth: the mount in force after the trial against the real one [mm]"
+    )
     calibration_error_deg: float | None = None
     robot_motion_s: float = 0.0
     move_motion_s: list[float] = Field(default_factory=list, description="robot motion time of each move [sim s]")
-    arm_contacts: list[str] = Field(default_factory=list, description="truth: arm part-thing pairs that touched in the trial")
-    max_tracking_error: float = Field(0.0, description="truth: the servos' worst joint tracking error in the trial [rad]")
+    arm_contacts: list[str] = Field(
+        default_factory=list, description="truth: arm part-thing pairs that touched in the trial"
+    )
+    max_tracking_error: float = Field(
+        0.0, description="truth: the servos' worst joint tracking error in the trial [rad]"
+    )
     wall_s: float = 0.0
-    recovery_s: float | None = Field(None, description="wall time from the fault to the job's end, person's help included")
+    recovery_s: float | None = Field(
+        None, description="wall time from the fault to the job's end, person's help included"
+    )
     helped: int = Field(0, description="times the simulated person helped (a needs_help or an interrupted job resumed)")
     help_reasons: list[str] = Field(default_factory=list, description="what the job said it needed a person for")
     recording: str | None = Field(None, description="the job's recording file, if the recorder wrote one")
@@ -131,7 +153,9 @@ def failure_reason(record: TrialRecord) -> str | None:
     return f"job {state}: {record.job_error or 'no error given'} ({truth})"
 
 
-def plan_trials(trials: int, seed: int, disturb_rate: float = 0.0, slip_rate: float = 0.0, **rates: float) -> list[TrialSpec]:
+def plan_trials(
+    trials: int, seed: int, disturb_rate: float = 0.0, slip_rate: float = 0.0, **rates: float
+) -> list[TrialSpec]:
     """N trial specs from one seed: random layouts, and each fault (`rates`: the other kinds by name) in
     exactly round(rate * N) trials (disjoint, at seeded random positions)."""
     if trials < 0:
@@ -160,9 +184,7 @@ def plan_trials(trials: int, seed: int, disturb_rate: float = 0.0, slip_rate: fl
     ]
 
 
-def choose_disturbance(
-    layout: Sequence[Token], seed: int, keep: Sequence[int] = ()
-) -> tuple[int, int] | None:
+def choose_disturbance(layout: Sequence[Token], seed: int, keep: Sequence[int] = ()) -> tuple[int, int] | None:
     """A person's move (src, dst): a seeded random book, not in a slot of `keep` (e.g. the one the robot
     just placed), to a seeded random empty slot; None when there is no such book or no empty slot."""
     sources = [k for k, s in enumerate(layout) if s is not None and k not in keep]
@@ -264,16 +286,24 @@ class Summary(_Record):
     wall_s: Spread
     robot_motion_s: Spread
     move_motion_s: Spread
-    robot_s_per_move: Spread = Field(description="per trial with moves: its robot motion time (views, checks, fingers) / moves done")
+    robot_s_per_move: Spread = Field(
+        description="per trial with moves: its robot motion time (views, checks, fingers) / moves done"
+    )
     trials_with_contacts: int = Field(0, description="trials in which the arm touched anything but the book it held")
     max_tracking_error: float = Field(0.0, description="the servos' worst joint tracking error over the campaign [rad]")
-    recovery_s: dict[str, Spread] = Field(default_factory=dict, description="per fault kind: wall time from the fault to the job's end")
-    robot_motion_by_fault: dict[str, Spread] = Field(default_factory=dict, description="per fault kind: robot motion time per trial")
+    recovery_s: dict[str, Spread] = Field(
+        default_factory=dict, description="per fault kind: wall time from the fault to the job's end"
+    )
+    robot_motion_by_fault: dict[str, Spread] = Field(
+        default_factory=dict, description="per fault kind: robot motion time per trial"
+    )
     robot_s_lost: dict[str, Spread] = Field(
         default_factory=dict,
         description="per fault kind (trials it struck): robot motion time minus the clean trials' median for the same minimum moves",
     )
-    needed_a_person: int = Field(0, description="trials where the job asked for a person (needs_help) or was interrupted and resumed")
+    needed_a_person: int = Field(
+        0, description="trials where the job asked for a person (needs_help) or was interrupted and resumed"
+    )
     jobs_left_unfinished: int = Field(0, description="trials whose job was lost or still running/needs_help at the end")
     replans: Spread
     grasp_retries: Spread
@@ -321,7 +351,9 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
             for f in FAULTS[1:]
             if any(r.spec.fault == f for r in records)
         },
-        robot_motion_by_fault={f: Spread.of([r.robot_motion_s for r in records if r.spec.fault == f]) for f in by_fault},
+        robot_motion_by_fault={
+            f: Spread.of([r.robot_motion_s for r in records if r.spec.fault == f]) for f in by_fault
+        },
         robot_s_lost=robot_time_lost(records),
         needed_a_person=sum(r.helped > 0 for r in records),
         jobs_left_unfinished=sum(r.job_state not in ("succeeded", "failed", "cancelled") for r in records),
@@ -332,7 +364,9 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         drift_alarms=Spread.of([r.drift_alarms for r in records]),
         max_mount_shift_mm=Spread.of([r.max_mount_shift_mm for r in records]),
         calibration_error_mm=Spread.of([r.calibration_error_mm for r in records if r.calibration_error_mm is not None]),
-        calibration_error_deg=Spread.of([r.calibration_error_deg for r in records if r.calibration_error_deg is not None]),
+        calibration_error_deg=Spread.of(
+            [r.calibration_error_deg for r in records if r.calibration_error_deg is not None]
+        ),
         failures=[
             Failure(
                 index=r.spec.index,
@@ -376,7 +410,9 @@ class CampaignSettings(_Record):
     depth_noise: float | None = None
     camera_offset_xyz: tuple[float, float, float] | None = None
     camera_offset_rpy: tuple[float, float, float] | None = None
-    forget_calibration: bool = Field(False, description="every trial started from cell.yaml's camera mount (the calibration removed)")
+    forget_calibration: bool = Field(
+        False, description="every trial started from cell.yaml's camera mount (the calibration removed)"
+    )
     api: str
     started_cell: bool
 

@@ -54,7 +54,9 @@ def run_campaign(
     say: Callable[[str], None] = print,
 ) -> CampaignResults:
     """Every trial in order, the files rewritten after each; a cell that stops answering ends the campaign."""
-    results = CampaignResults(run=run, settings=settings, started_at=time.time(), complete=False, trials=[], summary=summarize([]))
+    results = CampaignResults(
+        run=run, settings=settings, started_at=time.time(), complete=False, trials=[], summary=summarize([])
+    )
     records = results.trials  # the model's own list (pydantic copies the one it is given)
     sensor = {
         k: v
@@ -147,7 +149,9 @@ def _target(text: str):
 def configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--trials", type=int, required=True, help="how many trials")
     parser.add_argument("--seed", type=int, default=0, help="seeds the layouts and which trials get which fault")
-    parser.add_argument("--disturb-rate", type=_rate, default=0.0, help="share of trials where a person moves a book mid-job")
+    parser.add_argument(
+        "--disturb-rate", type=_rate, default=0.0, help="share of trials where a person moves a book mid-job"
+    )
     parser.add_argument("--slip-rate", type=_rate, default=0.0, help="share of trials whose first grasp slips")
     parser.add_argument(
         "--slip-when",
@@ -158,9 +162,15 @@ def configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     for name, what in MOMENT_FAULTS.items():
         parser.add_argument(f"--{name}-rate", type=_rate, default=0.0, help=f"share of trials where {what}")
-    parser.add_argument("--noise", type=float, default=None, metavar="M", help="extra depth noise std at 1 m [m], whole campaign")
-    parser.add_argument("--camera-offset", type=_triple, default=None, metavar="X,Y,Z", help="camera mount miscalibration [m]")
-    parser.add_argument("--camera-rpy", type=_triple, default=None, metavar="R,P,Y", help="camera mount miscalibration [rad]")
+    parser.add_argument(
+        "--noise", type=float, default=None, metavar="M", help="extra depth noise std at 1 m [m], whole campaign"
+    )
+    parser.add_argument(
+        "--camera-offset", type=_triple, default=None, metavar="X,Y,Z", help="camera mount miscalibration [m]"
+    )
+    parser.add_argument(
+        "--camera-rpy", type=_triple, default=None, metavar="R,P,Y", help="camera mount miscalibration [rad]"
+    )
     parser.add_argument(
         "--forget-calibration",
         action="store_true",
@@ -169,9 +179,15 @@ def configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     )
     parser.add_argument("--target", type=_target, default=None, help="e.g. R,G,B,_,_,_ (default: the cell config's)")
     parser.add_argument("--api", default=DEFAULT_API, help="the executive's REST API of a running cell")
-    parser.add_argument("--zenoh", default=None, metavar="ENDPOINT", help="the cell's router (default SONRT_ZENOH_CONNECT)")
-    parser.add_argument("--recordings", type=Path, default=None, help="the running cell's recordings folder, to name each job's file")
-    parser.add_argument("--start-cell", action="store_true", help="start `sonrt up` on free ports for this campaign, stop it after")
+    parser.add_argument(
+        "--zenoh", default=None, metavar="ENDPOINT", help="the cell's router (default SONRT_ZENOH_CONNECT)"
+    )
+    parser.add_argument(
+        "--recordings", type=Path, default=None, help="the running cell's recordings folder, to name each job's file"
+    )
+    parser.add_argument(
+        "--start-cell", action="store_true", help="start `sonrt up` on free ports for this campaign, stop it after"
+    )
     parser.add_argument("--no-recorder", action="store_true", help="with --start-cell: every service but the recorder")
     parser.add_argument("--run", default=None, help="the run's name (default: a timestamp)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="runs go in OUT/<run>/")
@@ -233,7 +249,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(f"sonrt eval: {args.trials} trials against {api}; writing {folder}/", flush=True)
         results = run_campaign(client, specs, settings, folder, run, say=lambda line: print(line, flush=True))
     s = results.summary
-    print(f"\n{s.overall.text()}; silent failures {s.silent_failures}; first plan at the minimum {s.at_minimum}/{s.with_minimum}")
+    print(
+        f"\n{s.overall.text()}; silent failures {s.silent_failures}; first plan at the minimum {s.at_minimum}/{s.with_minimum}"
+    )
     print(f"report: {folder / 'report.md'}")
     return 0 if results.complete and s.overall.successes == s.trials else 1
 

@@ -32,9 +32,7 @@ from schemas.common import shelf_text  # noqa: E402
 PAPER_TRIALS = 10
 PAPER_FAILURES = 1
 PAPER_CLAIMED_RATE = 0.96
-PAPER_FAILURE = (
-    "one book dropped mid-transfer: a miscalibrated camera-to-base transform offset the grasp laterally"
-)
+PAPER_FAILURE = "one book dropped mid-transfer: a miscalibrated camera-to-base transform offset the grasp laterally"
 PAPER_NOTES = (
     "no grasp verification (a dropped book goes unnoticed until the final check)",
     "a greedy, non-minimal move planner",
@@ -110,7 +108,11 @@ def report_markdown(results: CampaignResults) -> str:
         f"target `{shelf_text(settings.target)}`",
         f"- sensor faults for the whole campaign: depth noise {settings.depth_noise or 0:g} m at 1 m, "
         f"camera mount offset {settings.camera_offset_xyz or (0, 0, 0)} m, rpy {settings.camera_offset_rpy or (0, 0, 0)} rad"
-        + ("; the calibration removed before every trial (each starts from cell.yaml's mount)" if settings.forget_calibration else ""),
+        + (
+            "; the calibration removed before every trial (each starts from cell.yaml's mount)"
+            if settings.forget_calibration
+            else ""
+        ),
         f"- cell: {settings.api}" + (" (started for this campaign)" if settings.started_cell else ""),
         "",
     ]
@@ -211,7 +213,9 @@ def report_markdown(results: CampaignResults) -> str:
             lines += [f"  {k + 1}. {event}" for k, event in enumerate(f.timeline)]
             lines.append("  </details>")
     lines += [
-        "", "## Trials", "",
+        "",
+        "## Trials",
+        "",
         "| # | fault | initial | job | truth | moves (min, first plan) | replans | retries | recalibrations | max shift mm | wall s | fault detail |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -315,7 +319,9 @@ def _plot_recovery(records: Sequence[TrialRecord], path: Path) -> None:
         totals = [sum(getattr(r, value) for r in records if r.spec.fault == f) for f in kinds]
         bars = ax.bar([k + offset for k in range(len(kinds))], totals, width=0.4, label=label)
         ax.bar_label(bars, fontsize=8)
-    ax.set_xticks(range(len(kinds)), [f"{FAULT_LABELS[f]}\n{sum(r.spec.fault == f for r in records)} trials" for f in kinds])
+    ax.set_xticks(
+        range(len(kinds)), [f"{FAULT_LABELS[f]}\n{sum(r.spec.fault == f for r in records)} trials" for f in kinds]
+    )
     ax.set_ylabel("total over the trials")
     ax.legend()
     _save(fig, path)
@@ -325,4 +331,3 @@ def _save(fig, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-

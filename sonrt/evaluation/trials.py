@@ -43,7 +43,12 @@ class CellClient:
     """The executive's REST API and the simulator's and sorter's Zenoh keys of one cell."""
 
     def __init__(
-        self, api: str, session, keys: Keys, recordings: Path | None = None, kill: Callable[[str], str | None] | None = None,
+        self,
+        api: str,
+        session,
+        keys: Keys,
+        recordings: Path | None = None,
+        kill: Callable[[str], str | None] | None = None,
         token: str | None = None,
     ):
         """`kill`: SIGKILLs a service of the cell by name and says what it did (a cell this campaign started);
@@ -70,7 +75,9 @@ class CellClient:
         return self._ask(self.keys.sim_truth, SimTruthRequest(), SimTruth)
 
     def disturb(self, src: int | None, dst: int | None, action: str = "move", cls: str | None = None) -> list:
-        return self._ask(self.keys.sim_disturb, SimDisturb(action=action, src=src, dst=dst, cls=cls), LayoutReply).layout
+        return self._ask(
+            self.keys.sim_disturb, SimDisturb(action=action, src=src, dst=dst, cls=cls), LayoutReply
+        ).layout
 
     def fault(self, **fields) -> FaultReply:
         return self._ask(self.keys.sim_fault, SimFault(**fields), FaultReply)
@@ -157,7 +164,9 @@ class CellClient:
 
 # A person waiting for the robot's hand to leave a slot tries again at the job's next step, but only
 # at steps the job's camera will still look after (not from the final verification on).
-_PERSON_RETRY_PHASES = frozenset({"moving_to_pick", "grasping", "verifying_grasp", "scanning", "moving_to_place", "placing"})
+_PERSON_RETRY_PHASES = frozenset(
+    {"moving_to_pick", "grasping", "verifying_grasp", "scanning", "moving_to_place", "placing"}
+)
 
 
 class _Person:
@@ -299,7 +308,9 @@ class _AtAMoment:
         if dst == src:
             return None
         self.cell.disturb(src, dst)
-        return f"a person moved {layout[src]} {src}->{dst}" + (" (the slot the arm was heading for)" if heading and dst == int(heading.group(1)) else "")
+        return f"a person moved {layout[src]} {src}->{dst}" + (
+            " (the slot the arm was heading for)" if heading and dst == int(heading.group(1)) else ""
+        )
 
     def finish(self) -> str:
         if self.detail is None:
@@ -317,7 +328,10 @@ def person_fixes(truth: SimTruth, target: Sequence[TargetToken], shelf: ShelfCon
     for book in sorted(stray, key=lambda b: b.upright):  # lying ones first: their own slot
         if not book.upright:
             floors = [shelf.slot_floor(k) for k in range(shelf.num_slots)]
-            near = min(range(shelf.num_slots), key=lambda k: abs(floors[k][1] - book.position[1]) + abs(floors[k][2] - book.position[2]))
+            near = min(
+                range(shelf.num_slots),
+                key=lambda k: abs(floors[k][1] - book.position[1]) + abs(floors[k][2] - book.position[2]),
+            )
             if near not in taken:
                 fixes.append(SimDisturb(action="return", dst=near, cls=book.color))
                 taken.add(near)
@@ -340,7 +354,14 @@ class _Helper:
     """The simulated person (or operator) a job asks for: after a seeded delay, puts the shelf right
     (`person_fixes`) and lets the trial resume the job."""
 
-    def __init__(self, cell: CellClient, target: Sequence[TargetToken], shelf: ShelfConfig, seed: int, delay_s: tuple[float, float]):
+    def __init__(
+        self,
+        cell: CellClient,
+        target: Sequence[TargetToken],
+        shelf: ShelfConfig,
+        seed: int,
+        delay_s: tuple[float, float],
+    ):
         self.cell, self.target, self.shelf = cell, target, shelf
         self.rng = np.random.default_rng(seed + 17)
         self.delay_s = delay_s
@@ -385,7 +406,11 @@ def run_trial(
         paper = cell.plan(record.initial_truth, target, strategy="paper")
         record.paper_greedy_moves = paper.num_moves if paper.feasible else None
         person = _Person(cell, spec.fault_seed) if spec.fault == "disturb" else None
-        moment = _AtAMoment(cell, spec.fault, spec.fault_seed) if spec.fault in ("anytime", "take", "knock", "kill", "frames", "noise", "add") else None
+        moment = (
+            _AtAMoment(cell, spec.fault, spec.fault_seed)
+            if spec.fault in ("anytime", "take", "knock", "kill", "frames", "noise", "add")
+            else None
+        )
         slip = {"slip": slip_when, "drop": "transfer"}.get(spec.fault)
         if slip is not None:
             record.fault_applied = cell.fault(slip_next_grasp=True, slip_when=slip).slip_next_grasp
@@ -491,7 +516,11 @@ def _take_job(record: TrialRecord, job: JobRecord) -> None:
 
 @contextmanager
 def connected(
-    api: str, endpoint: str | None, cell_name: str | None, recordings: Path | None, kill: Callable[[str], str | None] | None = None,
+    api: str,
+    endpoint: str | None,
+    cell_name: str | None,
+    recordings: Path | None,
+    kill: Callable[[str], str | None] | None = None,
     token: str | None = None,
 ) -> Iterator[CellClient]:
     """A client of a running cell: its REST API and a Zenoh session on its router."""

@@ -14,7 +14,9 @@ CELL = "contract"
 
 
 def pytest_addoption(parser):
-    parser.addoption("--arm-cell", default=None, help="the cell id of a running arm driver to check (default: start sim_arm)")
+    parser.addoption(
+        "--arm-cell", default=None, help="the cell id of a running arm driver to check (default: start sim_arm)"
+    )
     parser.addoption("--arm-connect", default=None, help="the Zenoh router it is on, e.g. tcp/10.0.0.5:7447")
 
 

@@ -116,8 +116,17 @@ def test_a_small_trajectory_runs_and_the_reply_says_where_the_arm_ended(arm):
     "make, words",
     [
         (lambda q: [TrajectorySample(t=0.0, q=(q + 0.2).tolist())], "starts .* from the arm's position"),
-        (lambda q: [TrajectorySample(t=0.5, q=np.where(np.arange(7) == 3, Q_MAX[3] + 0.1, q).tolist())], "outside its limits"),
-        (lambda q: [TrajectorySample(t=0.0, q=q.tolist()), TrajectorySample(t=0.01, q=(q + np.where(np.arange(7) == 0, 0.1, 0)).tolist())], "over its limit"),
+        (
+            lambda q: [TrajectorySample(t=0.5, q=np.where(np.arange(7) == 3, Q_MAX[3] + 0.1, q).tolist())],
+            "outside its limits",
+        ),
+        (
+            lambda q: [
+                TrajectorySample(t=0.0, q=q.tolist()),
+                TrajectorySample(t=0.01, q=(q + np.where(np.arange(7) == 0, 0.1, 0)).tolist()),
+            ],
+            "over its limit",
+        ),
         (lambda q: [TrajectorySample(t=0.5, q=q.tolist(), dq=(V_MAX * 2).tolist())], "exceeds its limit"),
     ],
     ids=["far-from-the-arm", "outside-the-limits", "too-fast-between-samples", "too-fast-sample-velocity"],
@@ -172,7 +181,9 @@ def test_stop_ends_the_trajectory_where_the_arm_is_and_is_answered_at_once(arm):
     later = arm.q()
     assert np.max(np.abs(later - held)) < 0.005  # it holds where it stopped
     assert np.max(np.abs(held - start)) > 0.005  # part-way, not at either end
-    back = JointTrajectory(samples=[TrajectorySample(t=0.0, q=later.tolist()), TrajectorySample(t=2.0, q=start.tolist())])
+    back = JointTrajectory(
+        samples=[TrajectorySample(t=0.0, q=later.tolist()), TrajectorySample(t=2.0, q=start.tolist())]
+    )
     assert arm.execute(back).ok
 
 
@@ -186,7 +197,9 @@ def test_the_watchdog_stops_the_arm_when_its_commander_goes(arm):
     reply = running.result(WAIT_S)
     assert reply.stopped and "watchdog" in reply.error
     now = arm.q()
-    assert arm.execute(JointTrajectory(samples=[TrajectorySample(t=0.0, q=now.tolist()), TrajectorySample(t=2.0, q=start.tolist())])).ok
+    assert arm.execute(
+        JointTrajectory(samples=[TrajectorySample(t=0.0, q=now.tolist()), TrajectorySample(t=2.0, q=start.tolist())])
+    ).ok
 
 
 def test_the_gripper_moves_to_a_width_and_a_grasp_on_nothing_holds_nothing(arm):

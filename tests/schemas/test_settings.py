@@ -27,7 +27,10 @@ def test_settings_come_from_the_environment_over_the_defaults(monkeypatch):
     assert ExecutiveSettings().policy == Policy(on_drift="fail")
 
 
-@pytest.mark.parametrize("name, value", [("SONRT_SIM_RGB_NOISE", "loud"), ("SONRT_ON_DRIFT", "shrug"), ("SONRT_API_PORT", "70000"), ("SONRT_CELL", "a/b")])
+@pytest.mark.parametrize(
+    "name, value",
+    [("SONRT_SIM_RGB_NOISE", "loud"), ("SONRT_ON_DRIFT", "shrug"), ("SONRT_API_PORT", "70000"), ("SONRT_CELL", "a/b")],
+)
 def test_a_malformed_setting_is_refused_with_its_name(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
     with pytest.raises(ValidationError):

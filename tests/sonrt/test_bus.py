@@ -9,7 +9,16 @@ import pytest
 import zenoh
 
 from schemas.common import ErrorReply, Message
-from sonrt.bus import RequestFailed, ServiceError, ServiceNode, alive_services, encode, open_session, request, wait_for_services
+from sonrt.bus import (
+    RequestFailed,
+    ServiceError,
+    ServiceNode,
+    alive_services,
+    encode,
+    open_session,
+    request,
+    wait_for_services,
+)
 
 
 class Echo(Message):
@@ -186,7 +195,11 @@ def test_ordered_subscriptions_are_handled_in_arrival_order_off_zenohs_threads(r
         with arrived:
             assert arrived.wait_for(lambda: sum(not r.startswith("probe") for r, _ in seen) == 6, 10)
         handled = [r for r, _ in seen if not r.startswith("probe")]
-        assert [r for r in handled if int(r) % 2 == 0] == ["0", "2", "4"] and [r for r in handled if int(r) % 2] == ["1", "3", "5"]
+        assert [r for r in handled if int(r) % 2 == 0] == ["0", "2", "4"] and [r for r in handled if int(r) % 2] == [
+            "1",
+            "3",
+            "5",
+        ]
         assert {name for _, name in seen} == {"recorder:ordered"}
     finally:
         talker.close()

@@ -22,7 +22,12 @@ import zenoh
 from schemas.access import RIGHTS
 from schemas.arm import ArmState, CameraFrame, CaptureRequest, ExecuteReply, GripperGrasp, GripperMove, JointTrajectory
 from schemas.calibration import (
-    BoardObservation, BoardRequest, CalibrationChanged, CalibrationQuery, CalibrationSolveRequest, CalibrationViewsRequest,
+    BoardObservation,
+    BoardRequest,
+    CalibrationChanged,
+    CalibrationQuery,
+    CalibrationSolveRequest,
+    CalibrationViewsRequest,
 )
 from schemas.common import ErrorReply, StopRequest
 from schemas.executive import JobEvent, SortRequest
@@ -44,7 +49,9 @@ OUTSIDE = [4.0, 2.5, -4.0, 1.0, 4.0, -1.0, 4.0]  # every joint past its limit
 HARD_CASE = ["G", "B", None, "R", None, None]
 TARGET = ["R", "G", "B", None, None, None]
 REPLY_TIMEOUT_S = 120.0  # a query can wait behind the job's own (motion runs one primitive at a time)
-RSS_GROWTH_MB = 80.0  # a second round over the first (13-40 MB seen); sim_arm keeping its nine 10 MB payloads would exceed it
+RSS_GROWTH_MB = (
+    80.0  # a second round over the first (13-40 MB seen); sim_arm keeping its nine 10 MB payloads would exceed it
+)
 JSON_ENCODING = "application/json"
 
 # What each queryable takes, with a valid example where its fields are worth spoiling one by one.
@@ -116,7 +123,12 @@ def _spoiled(example: dict) -> list[tuple[str, bytes]]:
         return json.dumps(copy).encode()  # allow_nan: the NaN and Infinity tokens a hostile sender writes
 
     for path in leaves(example):
-        for label, new in (("NaN", float("nan")), ("Infinity", float("inf")), ("-Infinity", float("-inf")), ("1e308", 1e308)):
+        for label, new in (
+            ("NaN", float("nan")),
+            ("Infinity", float("inf")),
+            ("-Infinity", float("-inf")),
+            ("1e308", 1e308),
+        ):
             out.append((f"{'.'.join(map(str, path))} = {label}", replaced(path, new)))
     for field in example:
         out.append((f"{field} missing", json.dumps({k: v for k, v in example.items() if k != field}).encode()))
@@ -128,7 +140,11 @@ def hostile_payloads(rng: random.Random, example: dict | None) -> list[tuple[str
     generic = [
         ("random bytes", rng.randbytes(1024)),
         ("not UTF-8", b"\xc3\x28\xff\xfe"),
-        ("a number", b"5"), ("a string", b'"text"'), ("a list", b"[1, 2, 3]"), ("null", b"null"), ("true", b"true"),
+        ("a number", b"5"),
+        ("a string", b'"text"'),
+        ("a list", b"[1, 2, 3]"),
+        ("null", b"null"),
+        ("true", b"true"),
         ("unexpected field only", b'{"unexpected": 1}'),
         ("a million-element array", ("[" + "0," * 999_999 + "0]").encode()),
         ("nested 100000 deep", b"[" * 100_000 + b"]" * 100_000),
@@ -207,7 +223,9 @@ def fuzz_round(session: zenoh.Session, keys: Keys, rng: random.Random) -> tuple[
     published = 0
     with ThreadPoolExecutor(max_workers=len(QUERYABLES)) as pool:
         for name, (model, example) in QUERYABLES.items():
-            payloads = [p for p in hostile_payloads(rng, example) if _invalid(model, p[1], p[2])]  # a valid one is a real request
+            payloads = [
+                p for p in hostile_payloads(rng, example) if _invalid(model, p[1], p[2])
+            ]  # a valid one is a real request
             for label, data, encoding in payloads + _outside_the_limits(name, example):
                 pool.submit(ask, getattr(keys, name), label, data, encoding)
         for name, (model, example) in SUBSCRIPTIONS.items():
@@ -265,7 +283,9 @@ def test_hostile_payloads_on_every_key_while_a_sort_runs(cell):
         with cell.api_client() as api:
             health = api.get("/health").json()
         assert health["ok"] is True, health
-        assert request(session, keys.sorter_plan, PlanRequest(current=HARD_CASE, target=TARGET), PlanReply).num_moves == 3
+        assert (
+            request(session, keys.sorter_plan, PlanRequest(current=HARD_CASE, target=TARGET), PlanReply).num_moves == 3
+        )
         assert request(session, keys.motion_plan, MotionRequest(primitive="home"), MotionPlanReply, 60).steps
         assert request(session, keys.perception_shelf, ShelfQuery(), ShelfState, 30).slots == TARGET
         # memory bounded: what the first round took is not taken again by the second

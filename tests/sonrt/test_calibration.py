@@ -12,8 +12,17 @@ from sonrt.config import load_cell_config
 
 def calibration(**changes) -> CameraCalibration:
     fields = dict(
-        cell="cell1", created_at=1.0, mount_frame="panda_hand", mount_xyz=(0.07, 0.0, 0.04), mount_rpy=(0.0, 0.0, 1.6),
-        method="park+refined", views_used=18, views_total=18, reprojection_px=0.05, consistency_mm=0.06, consistency_deg=0.04,
+        cell="cell1",
+        created_at=1.0,
+        mount_frame="panda_hand",
+        mount_xyz=(0.07, 0.0, 0.04),
+        mount_rpy=(0.0, 0.0, 1.6),
+        method="park+refined",
+        views_used=18,
+        views_total=18,
+        reprojection_px=0.05,
+        consistency_mm=0.06,
+        consistency_deg=0.04,
     )
     return CameraCalibration(**(fields | changes))
 
@@ -56,6 +65,8 @@ def test_the_mount_in_force_replaces_only_the_mount():
 
 def test_the_default_path_is_per_cell_under_the_sonrt_home_unless_set(monkeypatch, tmp_path):
     monkeypatch.delenv("SONRT_CALIBRATION", raising=False)
-    assert calibration_path("cellA").name == "calibration-cellA.json" and calibration_path("cellA").parent.name == ".sonrt"
+    assert (
+        calibration_path("cellA").name == "calibration-cellA.json" and calibration_path("cellA").parent.name == ".sonrt"
+    )
     monkeypatch.setenv("SONRT_CALIBRATION", str(tmp_path / "c.json"))
     assert calibration_path("cellA") == tmp_path / "c.json"

@@ -8,8 +8,16 @@ from schemas.executive import JobEvent
 from sonrt.client import ApiRefused, job_events, start
 
 EVENT = JobEvent(
-    job_id="j1", seq=0, kind="transition", from_phase="queued", to_phase="scanning", state="running",
-    reason="job started", time=1.0, moves_done=0, moves_planned=0,
+    job_id="j1",
+    seq=0,
+    kind="transition",
+    from_phase="queued",
+    to_phase="scanning",
+    state="running",
+    reason="job started",
+    time=1.0,
+    moves_done=0,
+    moves_planned=0,
 )
 
 

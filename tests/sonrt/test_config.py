@@ -38,6 +38,7 @@ def test_the_cell_id_comes_from_the_environment(monkeypatch):
     monkeypatch.setenv("SONRT_CELL", "cell7")
     assert cell_id() == "cell7" and cell_keys().arm_state == "sonrt/cell7/sim_arm/state"
 
+
 def test_view_poses_are_one_per_row_or_none(tmp_path):
     data = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text())
     data["poses"]["views"] = data["poses"]["views"][:1]

@@ -8,7 +8,15 @@ import threading
 import pytest
 
 from schemas.settings import ApiTokenSettings
-from sonrt.credentials import ApiTokens, CredentialError, client_token, operator_token, settings_in, token_source, viewer_token
+from sonrt.credentials import (
+    ApiTokens,
+    CredentialError,
+    client_token,
+    operator_token,
+    settings_in,
+    token_source,
+    viewer_token,
+)
 
 
 def settings(tmp_path, **fields) -> ApiTokenSettings:
@@ -39,7 +47,10 @@ def test_a_variable_comes_before_a_file_and_a_file_before_the_home(tmp_path):
     token_file = tmp_path / "operator"
     token_file.write_text("token-from-a-file-0123\n")
     assert operator_token(settings(tmp_path, api_token_file=token_file), create=True) == "token-from-a-file-0123"
-    assert operator_token(settings(tmp_path, api_token="token-from-the-variable", api_token_file=token_file)) == "token-from-the-variable"
+    assert (
+        operator_token(settings(tmp_path, api_token="token-from-the-variable", api_token_file=token_file))
+        == "token-from-the-variable"
+    )
     assert not (tmp_path / "home" / "api-token").exists()  # none made where one was given
     environ = {"SONRT_API_TOKEN_FILE": str(token_file), "SONRT_API_VIEWER_TOKEN": "viewer-token-0123456"}
     assert operator_token(settings_in(environ)) == "token-from-a-file-0123"

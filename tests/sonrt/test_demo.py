@@ -31,7 +31,10 @@ def test_demo_sorts_a_seeded_random_layout_and_prints_the_result(tmp_path):
     )
     result = subprocess.run(
         [sys.executable, "-m", "sonrt.cli", "demo", "--seed", "11", "--listen", free_tcp_endpoint()],
-        capture_output=True, text=True, timeout=400, env=env,
+        capture_output=True,
+        text=True,
+        timeout=400,
+        env=env,
     )
     out = result.stdout
     assert result.returncode == 0, out + result.stderr[-3000:]
@@ -43,4 +46,8 @@ def test_demo_sorts_a_seeded_random_layout_and_prints_the_result(tmp_path):
     assert out.count("logs are in") == 1
     assert list((tmp_path / "recordings").glob("*/*.rrd")), "the recorder wrote no recording of the job"
     log = (tmp_path / ".sonrt" / "demo" / "cell.log").read_text()
-    assert " INFO " in log and "sonrt.executive" in log and f"logs are in {tmp_path / '.sonrt' / 'demo' / 'cell.log'}" in out
+    assert (
+        " INFO " in log
+        and "sonrt.executive" in log
+        and f"logs are in {tmp_path / '.sonrt' / 'demo' / 'cell.log'}" in out
+    )

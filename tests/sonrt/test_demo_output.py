@@ -25,7 +25,11 @@ LAUNCHER_LINES = {
 INFO = "[executive] 2026-12-17 00:24:11,684 executive INFO sonrt.executive: REST API on http://127.0.0.1:8080"
 WARNING = "[executive] 2026-12-17 00:24:25,664 executive WARNING sonrt.bus: sorter's liveliness token is gone"
 ERROR = "[motion] 2026-12-17 00:24:26,001 motion ERROR sonrt.bus: sonrt/cell1/motion/execute: handler failed"
-TRACEBACK = ["[motion] Traceback (most recent call last):", '[motion]   File "x.py", line 1, in f', "[motion] ValueError: no"]
+TRACEBACK = [
+    "[motion] Traceback (most recent call last):",
+    '[motion]   File "x.py", line 1, in f',
+    "[motion] ValueError: no",
+]
 LOG = [INFO, WARNING, ERROR, *TRACEBACK, INFO, "[sim_arm] an INFO record's continuation", WARNING]
 SHOWN = [WARNING, ERROR, *TRACEBACK, WARNING]
 

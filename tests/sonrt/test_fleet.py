@@ -23,7 +23,10 @@ def test_a_fleet_file_round_trips_and_its_relative_cell_configs_are_next_to_it(t
     path.write_text("cells:\n  - id: left\n    cell_config: shelves/left.yaml\n    api_port: 8101\n  - id: right\n")
     fleet = load_fleet(path)
     assert fleet.ids == ["left", "right"]
-    assert fleet.cell("left").cell_config == tmp_path / "sub" / "shelves" / "left.yaml" and fleet.cell("right").cell_config is None
+    assert (
+        fleet.cell("left").cell_config == tmp_path / "sub" / "shelves" / "left.yaml"
+        and fleet.cell("right").cell_config is None
+    )
     assert load_fleet(write_fleet(fleet, tmp_path / "again.yaml")) == fleet
 
 

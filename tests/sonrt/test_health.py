@@ -17,7 +17,11 @@ CELL = "healthtest"
 def health(endpoint: str, *services: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, SONRT_ZENOH_CONNECT=endpoint, SONRT_CELL=CELL)
     return subprocess.run(
-        [sys.executable, "-m", "sonrt.health", "--timeout", "3", *services], capture_output=True, text=True, timeout=60, env=env
+        [sys.executable, "-m", "sonrt.health", "--timeout", "3", *services],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
     )
 
 

@@ -14,6 +14,8 @@ from sonrt.bus import RequestFailed, open_session, request, wait_for_services
 from tests.conftest import free_tcp_endpoint
 
 pytestmark = pytest.mark.e2e
+
+
 def test_up_starts_the_sorter_serves_plans_and_stops_on_sigint(launched):
     endpoint = free_tcp_endpoint()
     cell = launched(["up", "sorter", "--listen", endpoint], env={"SONRT_CELL": "launchtest"})
@@ -74,7 +76,9 @@ def test_up_restarts_a_child_killed_twice_and_it_serves_again(launched):
     for restart in (1, 2):
         os.kill(pid, signal.SIGKILL)
         cell.expect(r"^sorter\s+DIED: killed by signal 9", timeout_s=10)
-        cell.expect(rf"^sorter\s+restarting sorter in {0.2 * 2 ** (restart - 1):.1f} s \(restart {restart} of at most 5 within 60 s\)")
+        cell.expect(
+            rf"^sorter\s+restarting sorter in {0.2 * 2 ** (restart - 1):.1f} s \(restart {restart} of at most 5 within 60 s\)"
+        )
         again = cell.expect(rf"^sorter\s+up again \(pid (\d+), restart {restart}", timeout_s=60)
         assert int(again.group(1)) != pid
         pid = int(again.group(1))

@@ -29,7 +29,12 @@ TARGET = ["R", "G", "B", None, None, None]
 def test_init_writes_owner_only_files_a_user_each_and_keeps_what_exists(tmp_path):
     written = init(tmp_path / "secure", CELL)
     assert {p.name for p in written} == {
-        DICTIONARY, ROUTER_CONFIG, "ca.pem", "router.pem", "router.key", *(f"{u}.json5" for u in (*SERVICES, FLEET_USER, OPERATOR))
+        DICTIONARY,
+        ROUTER_CONFIG,
+        "ca.pem",
+        "router.pem",
+        "router.key",
+        *(f"{u}.json5" for u in (*SERVICES, FLEET_USER, OPERATOR)),
     }
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in written)
     users = dict(line.split(":", 1) for line in (tmp_path / "secure" / DICTIONARY).read_text().splitlines())
@@ -47,7 +52,9 @@ def _allowed(acl: dict, user: str, flow: str, message: str, key: str) -> bool:
     Zenoh's own matching: a shared service's rules name every cell)."""
     ids = {r for p in acl["policies"] if user in p["subjects"] for r in p["rules"]}
     return any(
-        rule["id"] in ids and flow in rule["flows"] and message in rule["messages"]
+        rule["id"] in ids
+        and flow in rule["flows"]
+        and message in rule["messages"]
         and any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(key)) for k in rule["key_exprs"])
         for rule in acl["rules"]
     )
@@ -66,21 +73,27 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
     assert _allowed(acl, "sim_arm", "ingress", "put", keys.arm_state)
     for name, rights in RIGHTS.items():
         assert _allowed(acl, name, "ingress", "liveliness_token", keys.alive(name))
-        assert not any(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(other)) for other in SERVICES if other != name)
+        assert not any(
+            _allowed(acl, name, "ingress", "liveliness_token", keys.alive(other)) for other in SERVICES if other != name
+        )
     # a shared service serves every cell; a cell's own services only their cell
     other = Keys("othercell")
     assert _allowed(acl, "sorter", "ingress", "declare_queryable", Keys("*").sorter_plan)
     assert _allowed(acl, "motion", "ingress", "query", other.arm_execute)
     assert not _allowed(acl, "executive", "ingress", "query", other.motion_execute)
     assert not _allowed(acl, "sim_arm", "ingress", "put", other.arm_state)
-    assert not _allowed(acl, FLEET_USER, "ingress", "query", keys.motion_execute)  # the fleet API drives the executives only
+    assert not _allowed(
+        acl, FLEET_USER, "ingress", "query", keys.motion_execute
+    )  # the fleet API drives the executives only
     assert _allowed(acl, FLEET_USER, "ingress", "query", other.executive_sort)
 
 
 def test_a_fleets_access_control_covers_each_of_its_cells(tmp_path):
     init(tmp_path / "fleet", "c1", others=["c2"])
     acl = json.loads((tmp_path / "fleet" / ROUTER_CONFIG).read_text())["access_control"]
-    assert _allowed(acl, "sim_arm", "ingress", "put", Keys("c2").arm_state) and _allowed(acl, "executive", "ingress", "query", Keys("c2").motion_execute)
+    assert _allowed(acl, "sim_arm", "ingress", "put", Keys("c2").arm_state) and _allowed(
+        acl, "executive", "ingress", "query", Keys("c2").motion_execute
+    )
     assert not _allowed(acl, "sim_arm", "ingress", "put", Keys("c3").arm_state)
     assert missing_cells(tmp_path / "fleet", ["c1", "c2", "c3"]) == ["c3"]
 
@@ -96,11 +109,15 @@ def test_over_tls_a_client_checks_the_routers_certificate_against_the_cells_ca(t
     endpoint = free_tcp_endpoint().replace("tcp/", "tls/")
     router = open_session("router", listen=[endpoint], config_file=cell_set / ROUTER_CONFIG)
     try:
-        open_session(connect=[endpoint.replace("127.0.0.1", "localhost")], config_file=client_config(cell_set, OPERATOR)).close()
+        open_session(
+            connect=[endpoint.replace("127.0.0.1", "localhost")], config_file=client_config(cell_set, OPERATOR)
+        ).close()
         with pytest.raises(ConnectionError):
             open_session(connect=[endpoint], config_file=fooled, timeout_s=2.0)
         with pytest.raises(ConnectionError):  # TLS only: a plain TCP client is not spoken to
-            open_session(connect=[endpoint.replace("tls/", "tcp/")], config_file=client_config(cell_set, OPERATOR), timeout_s=2.0)
+            open_session(
+                connect=[endpoint.replace("tls/", "tcp/")], config_file=client_config(cell_set, OPERATOR), timeout_s=2.0
+            )
     finally:
         router.close()
 
@@ -123,7 +140,9 @@ def test_without_credentials_nothing_connects(secure_cell):
 def test_perceptions_credentials_cannot_move_the_arm_or_read_truth(secure_cell):
     keys = secure_cell.keys
     operator = secure_cell.session()
-    perception = open_session(connect=[secure_cell.endpoint], config_file=client_config(secure_cell.secure_dir, "perception"))
+    perception = open_session(
+        connect=[secure_cell.endpoint], config_file=client_config(secure_cell.secure_dir, "perception")
+    )
     states: list[ArmState] = []
     arrived = threading.Condition()
 
@@ -137,8 +156,13 @@ def test_perceptions_credentials_cannot_move_the_arm_or_read_truth(secure_cell):
         with arrived:
             assert arrived.wait_for(lambda: states, 10.0), "the operator sees the arm's state"
         q0 = np.array(states[-1].q)
-        away = JointTrajectory.model_validate({"samples": [{"t": 0.0, "q": q0.tolist()}, {"t": 1.0, "q": (q0 + 0.3).tolist()}]})
-        for key, message, reply in ((keys.arm_execute, away, ExecuteReply), (keys.sim_truth, SimTruthRequest(), SimTruth)):
+        away = JointTrajectory.model_validate(
+            {"samples": [{"t": 0.0, "q": q0.tolist()}, {"t": 1.0, "q": (q0 + 0.3).tolist()}]}
+        )
+        for key, message, reply in (
+            (keys.arm_execute, away, ExecuteReply),
+            (keys.sim_truth, SimTruthRequest(), SimTruth),
+        ):
             with pytest.raises(RequestFailed) as refused:
                 request(perception, key, message, reply, timeout_s=5.0)
             assert refused.value.kind == "timeout"  # the router drops the query: no arm ever sees it
@@ -155,7 +179,9 @@ def test_perceptions_credentials_cannot_move_the_arm_or_read_truth(secure_cell):
 def test_the_whole_cell_sorts_under_the_acl(secure_cell):
     operator = secure_cell.session()
     try:
-        layout = request(operator, secure_cell.keys.sim_reset, SimReset(layout=["G", "B", None, "R", None, None]), LayoutReply, 30).layout
+        layout = request(
+            operator, secure_cell.keys.sim_reset, SimReset(layout=["G", "B", None, "R", None, None]), LayoutReply, 30
+        ).layout
         with secure_cell.api_client() as api:
             answer = api.post("/sort", json={"target": TARGET})
             assert answer.status_code == 202, answer.text

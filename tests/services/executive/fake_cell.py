@@ -18,14 +18,31 @@ from services.executive.cell import DependencyLost, GraspResult, Plan, ShelfScan
 
 NOMINAL_MOUNT = Pose(xyz=(0.05, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708))
 GOOD_CHECK = MountCheck(
-    books=3, shift_mm=(0.5, -1.0, 0.8), shift_norm_mm=1.4, agreeing=3, shifted=False, unreadable=False, detail="median book offset 1.4 mm"
+    books=3,
+    shift_mm=(0.5, -1.0, 0.8),
+    shift_norm_mm=1.4,
+    agreeing=3,
+    shifted=False,
+    unreadable=False,
+    detail="median book offset 1.4 mm",
 )
 SHIFTED_CHECK = MountCheck(
-    books=3, shift_mm=(1.0, 19.0, -6.0), shift_norm_mm=20.0, agreeing=3, shifted=True, unreadable=False,
+    books=3,
+    shift_mm=(1.0, 19.0, -6.0),
+    shift_norm_mm=20.0,
+    agreeing=3,
+    shifted=True,
+    unreadable=False,
     detail="3 of 3 books are shifted alike by 20.0 mm (threshold 8 mm)",
 )
 UNREADABLE_CHECK = MountCheck(
-    books=1, shift_mm=(0.0, 45.0, 0.0), shift_norm_mm=45.0, agreeing=1, unreadable_rows=[0, 1], shifted=False, unreadable=True,
+    books=1,
+    shift_mm=(0.0, 45.0, 0.0),
+    shift_norm_mm=45.0,
+    agreeing=1,
+    unreadable_rows=[0, 1],
+    shifted=False,
+    unreadable=True,
     detail="no row of the shelf could be read",
 )
 
@@ -48,7 +65,13 @@ def greedy_plan(current: Sequence[str | None], target: Sequence[str | None]) -> 
             shelf[k] == t for k, t in enumerate(target) if t is not None and t != ANY
         ):
             return Plan(True, tuple(moves))
-        direct = [(j, k) for k, t in enumerate(target) if shelf[k] is None for j in range(len(shelf)) if misplaced(j) and shelf[j] == t]
+        direct = [
+            (j, k)
+            for k, t in enumerate(target)
+            if shelf[k] is None
+            for j in range(len(shelf))
+            if misplaced(j) and shelf[j] == t
+        ]
         parking = [k for k, s in enumerate(shelf) if s is None and target[k] in (None, ANY)]
         if direct:
             src, dst = direct[0]
@@ -71,7 +94,9 @@ class FakeCell:
     shelf: list[str | None]
     failing_grasps: dict[int, int] = field(default_factory=dict)  # slot -> grasps there that close on nothing
     slip_after_lift: dict[int, int] = field(default_factory=dict)  # slot -> grasps whose book slips during the lift
-    drops: dict[int, int | None] = field(default_factory=dict)  # place number -> slot the book falls into (None: off the shelf)
+    drops: dict[int, int | None] = field(
+        default_factory=dict
+    )  # place number -> slot the book falls into (None: off the shelf)
     lose_after_grasp: str | None = None  # this service disappears once the book is in the hand
     on_place: Callable[["FakeCell", int], None] | None = None  # called after the n-th place (0-based)
     # place number -> "before" the release (the collision reflex stops the carry), "refused" (the arm refuses
@@ -84,7 +109,9 @@ class FakeCell:
     anomalies: tuple[str, ...] = ()
     lying: dict[int, str] = field(default_factory=dict)  # slot -> class of a book knocked over there
     calls: list[str] = field(default_factory=list)
-    obstacles_seen: list[tuple[str, list]] = field(default_factory=list)  # (motion, centers of the books it was told of)
+    obstacles_seen: list[tuple[str, list]] = field(
+        default_factory=list
+    )  # (motion, centers of the books it was told of)
     plans: list[tuple[tuple, tuple]] = field(default_factory=list)
     stops: int = 0
     held: str | None = None
@@ -174,7 +201,9 @@ class FakeCell:
         if self.stopped_places.get(self.places) == "before" or self.shelf[slot] is not None:
             # the held book meets a book in the way (or whatever): the reflex stops the arm, the book still held
             self.places += 1
-            raise StepFailed("motion: arm_stopped: stopped by the collision reflex: the held book was pushed", kind="arm_stopped")
+            raise StepFailed(
+                "motion: arm_stopped: stopped by the collision reflex: the held book was pushed", kind="arm_stopped"
+            )
         if self.places in self.drops:  # the book slips out on the way
             fell_into = self.drops[self.places]
             if fell_into is None:
@@ -237,8 +266,11 @@ class FakeCell:
         seen = len([c for c in self.calls if c == "observe_board"])
         visible = self.board_views_seen is None or seen <= self.board_views_seen
         return BoardObservation(
-            frame_id=seen, sim_time=float(seen), q=[0.0] * 7,
-            corner_ids=list(range(24)) if visible else [], corners_px=[(100.0 + i, 200.0) for i in range(24)] if visible else [],
+            frame_id=seen,
+            sim_time=float(seen),
+            q=[0.0] * 7,
+            corner_ids=list(range(24)) if visible else [],
+            corners_px=[(100.0 + i, 200.0) for i in range(24)] if visible else [],
             markers=17 if visible else 0,
             camera_from_board=Pose(xyz=(0.0, 0.0, 0.4), rpy=(0.0, 0.0, 0.0)) if visible else None,
             reprojection_px=0.05 if visible else None,
@@ -249,11 +281,26 @@ class FakeCell:
         self._enter("solve_calibration")
         used = sum(o.camera_from_board is not None for o in observations)
         return CalibrationSolveReply(
-            mount_frame="panda_hand", mount_xyz=(0.07, 0.0, 0.04), mount_rpy=(0.0, 0.0, 1.5708), method="park+refined",
-            views_used=used, views_total=len(observations), reprojection_px=0.05,
-            consistency_mm=self.board_spread_mm, consistency_deg=0.04, consistency_max_mm=self.board_spread_mm * 2,
-            consistency_max_deg=0.08, board_in_base=Pose(xyz=(0.23, 0.49, 0.003), rpy=(3.14, 0.0, 0.0)),
-            methods=[MethodReport(name="park", mount=Pose(xyz=(0.07, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708)), consistency_mm=0.1, consistency_deg=0.04)],
+            mount_frame="panda_hand",
+            mount_xyz=(0.07, 0.0, 0.04),
+            mount_rpy=(0.0, 0.0, 1.5708),
+            method="park+refined",
+            views_used=used,
+            views_total=len(observations),
+            reprojection_px=0.05,
+            consistency_mm=self.board_spread_mm,
+            consistency_deg=0.04,
+            consistency_max_mm=self.board_spread_mm * 2,
+            consistency_max_deg=0.08,
+            board_in_base=Pose(xyz=(0.23, 0.49, 0.003), rpy=(3.14, 0.0, 0.0)),
+            methods=[
+                MethodReport(
+                    name="park",
+                    mount=Pose(xyz=(0.07, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708)),
+                    consistency_mm=0.1,
+                    consistency_deg=0.04,
+                )
+            ],
         )
 
     def row_frame(self, row: int) -> RowFrameReply:
@@ -279,7 +326,11 @@ class FakeKeeper:
     applied: list[tuple[CameraCalibration, str]] = field(default_factory=list)
 
     def mount(self) -> Pose:
-        return NOMINAL_MOUNT if not self.applied else Pose(xyz=self.applied[-1][0].mount_xyz, rpy=self.applied[-1][0].mount_rpy)
+        return (
+            NOMINAL_MOUNT
+            if not self.applied
+            else Pose(xyz=self.applied[-1][0].mount_xyz, rpy=self.applied[-1][0].mount_rpy)
+        )
 
     def apply(self, calibration: CameraCalibration, reason: str) -> None:
         self.applied.append((calibration, reason))

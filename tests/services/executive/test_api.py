@@ -95,7 +95,11 @@ def test_default_target_comes_from_the_config(client, runner):
     [
         (b'{"target": [', 400, "JSON"),
         (json.dumps({"target": ["R", "G", "B", None, None]}).encode(), 422, "target has 5 slots, the shelf has 6"),
-        (json.dumps({"target": ["R", "G", "Y", None, None, None]}).encode(), 422, "target[2] = 'Y' is not a known class"),
+        (
+            json.dumps({"target": ["R", "G", "Y", None, None, None]}).encode(),
+            422,
+            "target[2] = 'Y' is not a known class",
+        ),
         (json.dumps({"target": "RGB"}).encode(), 422, "target"),
         (json.dumps({"target": TARGET, "speed": 2}).encode(), 422, "speed"),
         (json.dumps({"target": ["R", "R", "B", None, None, None]}).encode(), 422, "the sorter finds no way"),
@@ -221,7 +225,11 @@ def test_a_job_that_needs_help_holds_the_cell_until_a_person_resumes_it(client, 
     job = wait_for(client, runner, job_id, "needs_help")
     assert "G book not on the shelf: put it in slot 1" in job["help_needed"]
     busy = client.post("/sort", json={"target": TARGET})
-    assert busy.status_code == 409 and "needs help" in busy.json()["error"] and f"/jobs/{job_id}/resume" in busy.json()["error"]
+    assert (
+        busy.status_code == 409
+        and "needs help" in busy.json()["error"]
+        and f"/jobs/{job_id}/resume" in busy.json()["error"]
+    )
     cell.off_shelf.remove("G")
     cell.shelf[1] = "G"  # a person puts it back
     assert client.post(f"/jobs/{job_id}/resume").status_code == 202
@@ -304,12 +312,14 @@ class Recordings:
         if job_id not in self.written:
             raise RecordingMissing(404, f"job {job_id} has no recording")
         data = self.written[job_id]
-        return len(data), iter([data[k:k + self.chunk_bytes] for k in range(0, len(data), self.chunk_bytes)])
+        return len(data), iter([data[k : k + self.chunk_bytes] for k in range(0, len(data), self.chunk_bytes)])
 
 
 def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(runner):
     recordings = Recordings()
-    client = TestClient(create_app(runner, TOKENS, recordings=recordings), headers={"Authorization": f"Bearer {TOKENS.operator}"})
+    client = TestClient(
+        create_app(runner, TOKENS, recordings=recordings), headers={"Authorization": f"Bearer {TOKENS.operator}"}
+    )
     job_id = client.post("/sort", json={"target": TARGET}).json()["job_id"]
     finish(runner)
     missing = client.get(f"/jobs/{job_id}/recording")
@@ -330,13 +340,30 @@ def test_a_jobs_recording_is_served_once_the_recorder_wrote_it(runner):
 
 def test_openapi_documents_the_endpoints(client):
     paths = client.get("/openapi.json").json()["paths"]
-    assert {"/sort", "/jobs", "/jobs/{job_id}", "/jobs/{job_id}/events", "/jobs/{job_id}/cancel", "/jobs/{job_id}/recording", "/shelf", "/health"} <= set(paths)
+    assert {
+        "/sort",
+        "/jobs",
+        "/jobs/{job_id}",
+        "/jobs/{job_id}/events",
+        "/jobs/{job_id}/cancel",
+        "/jobs/{job_id}/recording",
+        "/shelf",
+        "/health",
+    } <= set(paths)
 
 
 PROTECTED = [
-    ("post", "/sort"), ("post", "/calibrate"), ("get", "/calibration"), ("delete", "/calibration"), ("get", "/jobs"),
-    ("get", "/jobs/j1"), ("get", "/jobs/j1/events"), ("post", "/jobs/j1/cancel"), ("post", "/jobs/j1/resume"),
-    ("get", "/jobs/j1/recording"), ("get", "/shelf"),
+    ("post", "/sort"),
+    ("post", "/calibrate"),
+    ("get", "/calibration"),
+    ("delete", "/calibration"),
+    ("get", "/jobs"),
+    ("get", "/jobs/j1"),
+    ("get", "/jobs/j1/events"),
+    ("post", "/jobs/j1/cancel"),
+    ("post", "/jobs/j1/resume"),
+    ("get", "/jobs/j1/recording"),
+    ("get", "/shelf"),
 ]
 CHANGES = [(method, path) for method, path in PROTECTED if method != "get"]
 
@@ -374,12 +401,18 @@ def test_the_viewer_reads_jobs_events_and_the_shelf_and_health_needs_no_token(cl
 def test_the_openapi_document_declares_the_bearer_scheme_and_the_cells_own_target(client):
     document = client.get("/openapi.json").json()
     assert document["components"]["securitySchemes"]["HTTPBearer"] == {
-        "type": "http", "scheme": "bearer", "description": "the operator token (everything) or the viewer token (reading)",
+        "type": "http",
+        "scheme": "bearer",
+        "description": "the operator token (everything) or the viewer token (reading)",
     }
     operations = [(path, method, op) for path, item in document["paths"].items() for method, op in item.items()]
     assert all(op.get("security") == [{"HTTPBearer": []}] for path, _, op in operations if path != "/health")
     assert "security" not in document["paths"]["/health"]["get"]
-    target = next(o for o in document["components"]["schemas"]["SortRequest"]["properties"]["target"]["anyOf"] if o.get("type") == "array")
+    target = next(
+        o
+        for o in document["components"]["schemas"]["SortRequest"]["properties"]["target"]["anyOf"]
+        if o.get("type") == "array"
+    )
     assert (target["minItems"], target["maxItems"]) == (6, 6)
     assert target["items"]["anyOf"][0]["enum"] == [*sorted(load_cell_config().classes), "*"]
 

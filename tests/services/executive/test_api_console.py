@@ -28,10 +28,22 @@ def jpeg_frame(row: int, frame_id: int) -> RowFrameReply:
     image = np.zeros((48, 64, 3), np.uint8)
     image[:, : 32 + row] = (40, 40, 220)
     detection = Detection(cls="R", position_base=(0.6, 0.15, 0.9), pixel=(16.0, 24.0), area=900, confidence=0.9)
-    return RowFrameReply(row=row, seen=True, frame_id=frame_id, sim_time=1.5, width=64, height=48, image=encode_jpeg(image), detections=[detection])
+    return RowFrameReply(
+        row=row,
+        seen=True,
+        frame_id=frame_id,
+        sim_time=1.5,
+        width=64,
+        height=48,
+        image=encode_jpeg(image),
+        detections=[detection],
+    )
 
 
-@pytest.mark.parametrize(("path", "media_type"), [("/", "text/html"), ("/console/console.js", "javascript"), ("/console/console.css", "text/css")])
+@pytest.mark.parametrize(
+    ("path", "media_type"),
+    [("/", "text/html"), ("/console/console.js", "javascript"), ("/console/console.css", "text/css")],
+)
 def test_the_console_and_its_files_load_without_a_token(runner, path, media_type):
     answer = api_client(runner, token=None).get(path)
     assert answer.status_code == 200, answer.text
@@ -56,7 +68,10 @@ def test_the_console_files_are_package_data(runner):
     patterns = package_data["services.executive"]
     for name in CONSOLE_FILES:
         assert any(fnmatch.fnmatch(f"console/{name}", p) for p in patterns), (name, patterns)
-    assert not any(line.strip().rstrip("/") in ("services", "services/executive/console") for line in (ROOT / ".dockerignore").read_text().splitlines())
+    assert not any(
+        line.strip().rstrip("/") in ("services", "services/executive/console")
+        for line in (ROOT / ".dockerignore").read_text().splitlines()
+    )
 
 
 def test_the_cell_layout_needs_a_token_and_gives_what_the_grid_is_drawn_from(runner):
@@ -96,7 +111,10 @@ def test_a_frame_needs_a_token(runner, cell):
     assert api_client(runner, token="not-the-cells").get("/shelf/frames/0").status_code == 401
 
 
-@pytest.mark.parametrize(("row", "status", "message"), [(2, 404, "no row 2: the shelf has rows 0..1"), (10**30, 404, "no row"), (-1, 422, "row"), ("top", 422, "row")])
+@pytest.mark.parametrize(
+    ("row", "status", "message"),
+    [(2, 404, "no row 2: the shelf has rows 0..1"), (10**30, 404, "no row"), (-1, 422, "row"), ("top", 422, "row")],
+)
 def test_a_row_the_shelf_lacks_is_refused_with_its_reason(client, row, status, message):
     answer = client.get(f"/shelf/frames/{row}")
     assert answer.status_code == status

@@ -19,7 +19,9 @@ def ticking():
     return lambda: float(next(ticks))
 
 
-def calibration_job(cell: FakeCell, keeper: FakeKeeper, views: int = 18, dry_run: bool = False, policy: Policy = Policy()):
+def calibration_job(
+    cell: FakeCell, keeper: FakeKeeper, views: int = 18, dry_run: bool = False, policy: Policy = Policy()
+):
     return CalibrationJob("cal-1", cell, BOOKS, views, dry_run, policy=policy, clock=ticking(), keeper=keeper)
 
 
@@ -139,7 +141,9 @@ def test_a_mount_that_stays_off_after_recalibrating_fails_in_bounded_time():
 
 
 def test_an_unreadable_shelf_raises_the_alarm_once_then_the_usual_checks_say_what_is_wrong():
-    cell = FakeCell(list(HARD_CASE), mount_off=True, drift_check=UNREADABLE_CHECK, anomalies=("unknown_occupied at slot 2: ...",))
+    cell = FakeCell(
+        list(HARD_CASE), mount_off=True, drift_check=UNREADABLE_CHECK, anomalies=("unknown_occupied at slot 2: ...",)
+    )
     keeper = FakeKeeper()  # the calibration finds the mount was right: the shelf is unreadable for another reason
     record = sort_job(cell, keeper, Policy(help_timeout_s=0.05)).run()  # nobody helps: it fails in bounded time
     assert record.recalibrations == 1

@@ -39,7 +39,14 @@ class Console:
     """The page, and the cell behind it (REST as its operator, the simulator's keys for truth)."""
 
     def __init__(self, driver: webdriver.Chrome, started, session, api, shots: Path, downloads: Path):
-        self.driver, self.started, self.session, self.api, self.shots, self.downloads = driver, started, session, api, shots, downloads
+        self.driver, self.started, self.session, self.api, self.shots, self.downloads = (
+            driver,
+            started,
+            session,
+            api,
+            shots,
+            downloads,
+        )
         self.console_errors: list[dict] = []
 
     def find(self, css: str):
@@ -47,13 +54,18 @@ class Console:
 
     def text(self, css: str) -> str:
         """The element's shown text, read in one step (the page replaces elements as it redraws)."""
-        return self.driver.execute_script("const e = document.querySelector(arguments[0]); return e ? e.innerText : ''", css).strip()
+        return self.driver.execute_script(
+            "const e = document.querySelector(arguments[0]); return e ? e.innerText : ''", css
+        ).strip()
 
     def wait(self, condition, timeout_s: float = UI_TIMEOUT_S, what: str = ""):
         return WebDriverWait(self.driver, timeout_s, poll_frequency=0.05).until(lambda _d: condition(), message=what)
 
     def perceived(self) -> list:
-        tokens = [box.get_attribute("data-token") for box in self.driver.find_elements(By.CSS_SELECTOR, "#perceived-grid .slot")]
+        tokens = [
+            box.get_attribute("data-token")
+            for box in self.driver.find_elements(By.CSS_SELECTOR, "#perceived-grid .slot")
+        ]
         return [None if t == "empty" else t for t in tokens]
 
     def choose_target(self, target: list) -> None:
@@ -61,7 +73,9 @@ class Console:
             Select(self.find(f'#target-grid select[data-slot="{k}"]')).select_by_value("" if token is None else token)
 
     def sim_reset(self, layout: list) -> list:
-        return request(self.session, self.started.keys.sim_reset, SimReset(layout=layout), LayoutReply, timeout_s=30).layout
+        return request(
+            self.session, self.started.keys.sim_reset, SimReset(layout=layout), LayoutReply, timeout_s=30
+        ).layout
 
     def truth(self) -> list:
         return request(self.session, self.started.keys.sim_truth, SimTruthRequest(), SimTruth, timeout_s=30).layout
@@ -84,8 +98,12 @@ def unexpected(errors: list[dict]) -> list[str]:
     a frame of a row no scan has seen yet (404) and a refused sort (422)."""
     expected = (("/shelf/frames/", "status of 404"), ("/sort", "status of 422"))
     return [
-        e["message"] for e in errors
-        if not (e.get("source") == "network" and any(path in e["message"] and status in e["message"] for path, status in expected))
+        e["message"]
+        for e in errors
+        if not (
+            e.get("source") == "network"
+            and any(path in e["message"] and status in e["message"] for path, status in expected)
+        )
     ]
 
 
@@ -96,10 +114,18 @@ def console(tmp_path_factory):
     shots.mkdir()
     downloads.mkdir()
     options = webdriver.ChromeOptions()
-    for argument in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu", "--window-size=1400,1050"):
+    for argument in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-dev-shm-usage",
+        "--disable-gpu",
+        "--window-size=1400,1050",
+    ):
         options.add_argument(argument)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    options.add_experimental_option("prefs", {"download.default_directory": str(downloads), "download.prompt_for_download": False})
+    options.add_experimental_option(
+        "prefs", {"download.default_directory": str(downloads), "download.prompt_for_download": False}
+    )
     with started_cell(workdir / "cell", cell=CELL) as started:
         session = open_session(connect=[started.endpoint], config_file=started.zenoh_config)
         driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
@@ -121,7 +147,12 @@ def test_the_page_loads_without_errors_and_asks_for_the_token(console):
     console.wait(lambda: console.text("#perceived-at") == "(no scan yet)")
     assert console.driver.execute_script("return localStorage.getItem('sonrt.apiToken')") == console.started.token
     assert console.find("#calibrate").is_displayed()  # the cell has a calibration board
-    assert [c.text for c in console.driver.find_elements(By.CSS_SELECTOR, "#health .alive")] == ["sim_arm", "perception", "sorter", "motion"]
+    assert [c.text for c in console.driver.find_elements(By.CSS_SELECTOR, "#health .alive")] == [
+        "sim_arm",
+        "perception",
+        "sorter",
+        "motion",
+    ]
     console.collect_log()
     assert unexpected(console.console_errors) == []
 
@@ -135,30 +166,47 @@ def test_a_sort_with_a_chosen_target_runs_live_and_ends_as_the_api_and_the_simul
     job_id = console.text("#job-id")
     console.wait(lambda: console.text("#job-state") == "running", what="the job runs")
     console.wait(lambda: console.text("#job-moves") == "0 of 2 done", JOB_TIMEOUT_S, "the plan's two moves appear")
-    console.wait(lambda: console.text("#job-move").startswith("B: slot 0 to 2"), JOB_TIMEOUT_S, "the first move in progress")
+    console.wait(
+        lambda: console.text("#job-move").startswith("B: slot 0 to 2"), JOB_TIMEOUT_S, "the first move in progress"
+    )
     console.shot("1-first-move")
     console.wait(lambda: console.text("#job-moves") == "1 of 2 done", JOB_TIMEOUT_S, "the first move done, live")
     live_log = len(console.driver.find_elements(By.CSS_SELECTOR, "#event-log li"))
-    console.wait(lambda: console.perceived()[:3] == [None, "G", "B"], JOB_TIMEOUT_S, "the grid shows the top row rescanned")
+    console.wait(
+        lambda: console.perceived()[:3] == [None, "G", "B"], JOB_TIMEOUT_S, "the grid shows the top row rescanned"
+    )
     console.shot("2-one-move-done")
     console.wait(lambda: console.text("#job-state") == "succeeded", JOB_TIMEOUT_S, "the job succeeds")
-    console.wait(lambda: all(f.get_attribute("data-frame-id") for f in console.driver.find_elements(By.CSS_SELECTOR, "#frames figure")))
+    console.wait(
+        lambda: all(
+            f.get_attribute("data-frame-id") for f in console.driver.find_elements(By.CSS_SELECTOR, "#frames figure")
+        )
+    )
     final = console.shot("3-sorted")
     record = console.api.get(f"/jobs/{job_id}").json()
     shelf = console.api.get("/shelf").json()
     truth = console.truth()
-    print(f"sort through the console: {time.monotonic() - started:.1f} s, {record['moves_done']} moves; final screenshot {final}")
+    print(
+        f"sort through the console: {time.monotonic() - started:.1f} s, {record['moves_done']} moves; final screenshot {final}"
+    )
     assert record["state"] == "succeeded" and record["target"] == SORT_TARGET and record["moves_done"] == 2
     assert console.perceived() == shelf["slots"] == record["final_shelf"] == truth == [None, "G", "B", "R", None, None]
-    assert 0 < live_log < len(console.driver.find_elements(By.CSS_SELECTOR, "#event-log li")), "the log grew while the job ran"
+    assert 0 < live_log < len(console.driver.find_elements(By.CSS_SELECTOR, "#event-log li")), (
+        "the log grew while the job ran"
+    )
     assert console.text("#job-moves") == "2 of 2 done" and console.find("#cancel").get_attribute("disabled") == "true"
-    console.wait(lambda: "succeeded" in console.text(f'#history tr[data-job-id="{job_id}"]'), what="the history shows the result")
+    console.wait(
+        lambda: "succeeded" in console.text(f'#history tr[data-job-id="{job_id}"]'), what="the history shows the result"
+    )
     assert "2/2" in console.text(f'#history tr[data-job-id="{job_id}"]')
     for row in (0, 1):  # each row's image is the frame perception last drew, loaded in the page
         figure = console.find(f"#frame-{row}")
         answer = console.api.get(f"/shelf/frames/{row}")
         assert answer.status_code == 200 and figure.get_attribute("data-frame-id") == answer.headers["x-frame-id"]
-        assert console.driver.execute_script("return arguments[0].naturalWidth", figure.find_element(By.TAG_NAME, "img")) == 640
+        assert (
+            console.driver.execute_script("return arguments[0].naturalWidth", figure.find_element(By.TAG_NAME, "img"))
+            == 640
+        )
     console.collect_log()
     assert unexpected(console.console_errors) == []
 
@@ -168,17 +216,28 @@ def test_the_grid_marks_anomalies_a_scan_reported(console):
     between slots, two in one slot, something of no known colour) drawn by the page's own code."""
     seen = {
         "slots": ["R", None, None, "?", None, "B"],
-        "problems": ["between_slots at slot 1: G is 71 mm from the center of slot 1", "two_in_slot at slot 2: 2 books (G, B) in slot 2"],
-        "perceived_at": time.time(), "job_id": None,
+        "problems": [
+            "between_slots at slot 1: G is 71 mm from the center of slot 1",
+            "two_in_slot at slot 2: 2 books (G, B) in slot 2",
+        ],
+        "perceived_at": time.time(),
+        "job_id": None,
     }
     console.driver.execute_script("showShelf(arguments[0])", seen)
-    marks = {int(box.get_attribute("data-slot")): box.get_attribute("data-anomaly")
-             for box in console.driver.find_elements(By.CSS_SELECTOR, "#perceived-grid .slot.anomaly")}
+    marks = {
+        int(box.get_attribute("data-slot")): box.get_attribute("data-anomaly")
+        for box in console.driver.find_elements(By.CSS_SELECTOR, "#perceived-grid .slot.anomaly")
+    }
     assert marks == {1: "between_slots", 2: "two_in_slot", 3: "unknown_colour"}
     assert "71 mm" in console.find('#perceived-grid .slot[data-slot="1"]').get_attribute("title")
     assert [li.text for li in console.driver.find_elements(By.CSS_SELECTOR, "#problems li")] == seen["problems"]
     console.driver.execute_script("refreshShelf()")  # back to the cell's own view
-    console.wait(lambda: console.perceived() == console.api.get("/shelf").json()["slots"] and not console.driver.find_elements(By.CSS_SELECTOR, ".slot.anomaly"))
+    console.wait(
+        lambda: (
+            console.perceived() == console.api.get("/shelf").json()["slots"]
+            and not console.driver.find_elements(By.CSS_SELECTOR, ".slot.anomaly")
+        )
+    )
 
 
 def median_ms(api, path: str, times: int = 20) -> tuple[float, bytes]:
@@ -195,7 +254,9 @@ def test_the_frame_endpoint_answers_about_as_fast_as_any_route(console):
     frame_ms, answer = median_ms(console.api, "/shelf/frames/0")
     health_ms, _ = median_ms(console.api, "/health")
     assert answer.headers["content-type"] == "image/jpeg"
-    print(f"GET /shelf/frames/0: median {frame_ms:.1f} ms ({len(answer.content) / 1024:.0f} KiB JPEG); GET /health: {health_ms:.1f} ms")
+    print(
+        f"GET /shelf/frames/0: median {frame_ms:.1f} ms ({len(answer.content) / 1024:.0f} KiB JPEG); GET /health: {health_ms:.1f} ms"
+    )
     assert frame_ms < health_ms + 30 and frame_ms < 150
 
 
@@ -204,7 +265,9 @@ def test_an_infeasible_target_shows_the_sorters_reason_beside_the_button(console
     assert refused.status_code == 422
     console.choose_target(INFEASIBLE)
     console.find("#sort").click()
-    console.wait(lambda: console.find("#action-message").get_attribute("data-status") == "422", what="the refusal is shown")
+    console.wait(
+        lambda: console.find("#action-message").get_attribute("data-status") == "422", what="the refusal is shown"
+    )
     message = console.text("#action-message")
     assert message.startswith("sort refused: not possible") and refused.json()["error"] in message
     assert len(console.api.get("/jobs").json()["jobs"]) == 1  # no job was made
@@ -218,13 +281,18 @@ def test_a_second_job_is_cancelled_from_the_page(console):
     console.find("#sort").click()
     console.wait(lambda: "sort started" in console.text("#action-message"))
     job_id = console.text("#job-id")
-    console.wait(lambda: console.find("#cancel").get_attribute("disabled") is None, what="cancel is offered while the job is active")
+    console.wait(
+        lambda: console.find("#cancel").get_attribute("disabled") is None,
+        what="cancel is offered while the job is active",
+    )
     console.find("#cancel").click()
     console.wait(lambda: console.text("#job-state") == "cancelled", JOB_TIMEOUT_S, "the job ends cancelled")
     record = console.api.get(f"/jobs/{job_id}").json()
     assert record["state"] == "cancelled" and record["moves_done"] < 3
     assert console.find("#cancel").get_attribute("disabled") == "true"
-    console.wait(lambda: "cancelled" in console.text(f'#history tr[data-job-id="{job_id}"]'), what="the history shows it")
+    console.wait(
+        lambda: "cancelled" in console.text(f'#history tr[data-job-id="{job_id}"]'), what="the history shows it"
+    )
     console.collect_log()
     assert unexpected(console.console_errors) == []
 
@@ -235,7 +303,9 @@ def test_a_jobs_recording_downloads_with_the_token(console):
     assert answer.status_code == 200, answer.text
     console.find(f'#history tr[data-job-id="{first}"] button').click()
     saved = console.downloads / f"{first}.rrd"
-    console.wait(lambda: saved.is_file() and saved.stat().st_size == len(answer.content), 20, "the download is complete")
+    console.wait(
+        lambda: saved.is_file() and saved.stat().st_size == len(answer.content), 20, "the download is complete"
+    )
     assert saved.read_bytes() == answer.content
     console.collect_log()
     assert unexpected(console.console_errors) == []

@@ -58,7 +58,9 @@ class Cell:
 
 
 @contextlib.contextmanager
-def cell_over_rest(tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell, env: dict | None = None):
+def cell_over_rest(
+    tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell, env: dict | None = None
+):
     """`sonrt up SERVICES` through the one harness (free ports, throw-away files, ready on liveliness),
     `env` on top; yields `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys
     for truth)."""

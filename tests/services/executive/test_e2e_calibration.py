@@ -41,7 +41,9 @@ class CalibratingCell(Cell):
     def mount_error(self, xyz, rpy) -> tuple[float, float]:
         """A mount against the real one (truth): millimetres and degrees apart."""
         real, estimate = from_pose(self.full_truth().camera_mount), pose(xyz, rpy)
-        return np.linalg.norm(estimate.translation - real.translation) * 1e3, np.degrees(rotation_angle(estimate.rotation, real.rotation))
+        return np.linalg.norm(estimate.translation - real.translation) * 1e3, np.degrees(
+            rotation_angle(estimate.rotation, real.rotation)
+        )
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +52,9 @@ def cell(tmp_path_factory):
     path = folder / "calibration.json"
     path.write_text('{"format": "sonrt.camera_calibration", "version": 1, "cell": "' + CELL + '", "mount_xyz": [NaN')
     env = {"SONRT_CALIBRATION": str(path), "SONRT_RECORDINGS_DIR": str(folder / "recordings")}
-    with cell_over_rest(tmp_path_factory, CELL, [], 20, make=lambda api, node, _e, env: CalibratingCell(api, node, env), env=env) as c:
+    with cell_over_rest(
+        tmp_path_factory, CELL, [], 20, make=lambda api, node, _e, env: CalibratingCell(api, node, env), env=env
+    ) as c:
         yield c
 
 
@@ -68,7 +72,10 @@ def test_sonrt_calibrate_measures_a_bumped_mount_and_puts_it_in_force(cell):
     url = str(cell.api.base_url).rstrip("/")
     done = subprocess.run(
         [sys.executable, "-m", "sonrt.cli", "calibrate", "--views", "15", "--json", "--url", url],
-        capture_output=True, text=True, timeout=300, env=cell.env,  # as on the cell's host: its token is found there
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=cell.env,  # as on the cell's host: its token is found there
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert "view 15/15" in done.stdout and "solvers:" in done.stdout  # progress, then what every solver gave
@@ -78,7 +85,9 @@ def test_sonrt_calibrate_measures_a_bumped_mount_and_puts_it_in_force(cell):
     mm, deg = cell.mount_error(result["mount_xyz"], result["mount_rpy"])
     assert mm < 1.0 and deg < 0.1, (mm, deg)
     status = cell.api.get("/calibration").json()
-    assert status["source"] == "calibration" and status["mount_xyz"] == result["mount_xyz"] and status["problem"] is None
+    assert (
+        status["source"] == "calibration" and status["mount_xyz"] == result["mount_xyz"] and status["problem"] is None
+    )
     # the recorder kept the job with its board detections and each view's axes
     answer = recording(cell.api, result["job_id"])  # waits while the recorder still writes it
     assert answer.status_code == 200 and len(answer.content) > 0

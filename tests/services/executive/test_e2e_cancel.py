@@ -28,7 +28,9 @@ CELL = "e2ecancel"
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
     env = {"SONRT_SIM_REALTIME": "true"}
-    with cell_over_rest(tmp_path_factory, CELL, [], 20, make=lambda api, node, _endpoint, _env: Cell(api, node), env=env) as c:
+    with cell_over_rest(
+        tmp_path_factory, CELL, [], 20, make=lambda api, node, _endpoint, _env: Cell(api, node), env=env
+    ) as c:
         yield c
 
 

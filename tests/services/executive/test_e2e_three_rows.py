@@ -23,7 +23,9 @@ def cell(tmp_path_factory):
         yield c
 
 
-@pytest.mark.parametrize("layout", [[None, None, None, None, "B", None, "G", None, "R"], ["B", None, None, None, None, "R", None, "G", None]])
+@pytest.mark.parametrize(
+    "layout", [[None, None, None, None, "B", None, "G", None, "R"], ["B", None, None, None, None, "R", None, "G", None]]
+)
 def test_a_three_row_shelf_sorts(cell, layout):
     assert cell.reset(layout=layout) == layout
     job = cell.sort(target=TARGET)

@@ -56,7 +56,9 @@ def test_success_only_through_final_verification():
 
 
 def test_a_calibration_job_only_calibrates_and_succeeds_from_there():
-    reachable = {p for p, steps in CALIBRATION_TRANSITIONS.items() if steps} | {s for steps in CALIBRATION_TRANSITIONS.values() for s in steps}
+    reachable = {p for p, steps in CALIBRATION_TRANSITIONS.items() if steps} | {
+        s for steps in CALIBRATION_TRANSITIONS.values() for s in steps
+    }
     assert reachable == {"queued", "calibrating", "paused", "succeeded", "failed", "cancelled"}
     assert [p for p in PHASES if "succeeded" in CALIBRATION_TRANSITIONS[p]] == ["calibrating"]
     assert CALIBRATION_TRANSITIONS["paused"] == {"calibrating", "failed", "cancelled"}

@@ -286,6 +286,7 @@ def test_a_lying_book_stops_the_job_before_any_motion_until_a_person_sets_it_upr
 
 def test_an_unreadable_shelf_is_looked_at_again_then_waits_for_help_and_can_be_cancelled():
     cell = FakeCell(list(HARD_CASE), anomalies=("two_in_slot: slot 2 holds R and G",))
+
     def cancel_when_waiting(event) -> None:
         if event.to_phase == "needs_help":
             job.cancel("the operator gave up")
@@ -407,7 +408,10 @@ def test_lost_during_a_pick_with_the_book_in_hand_resumes_without_picking_again(
     assert record.state == "succeeded", record.error
     assert cell.motions()[:2] == ["pick 1", "place 2"]
     resumed = transitions(job).index(("paused", "moving_to_pick"))
-    assert transitions(job)[resumed + 1 : resumed + 3] == [("moving_to_pick", "grasping"), ("grasping", "verifying_grasp")]
+    assert transitions(job)[resumed + 1 : resumed + 3] == [
+        ("moving_to_pick", "grasping"),
+        ("grasping", "verifying_grasp"),
+    ]
 
 
 def test_dependency_that_stays_away_fails_the_job_with_a_clear_reason():
@@ -433,7 +437,9 @@ def test_every_motion_is_told_of_the_books_the_job_believes_stand_on_the_shelf()
     cell = FakeCell(list(HARD_CASE))  # G, B, _, R: first move B 1 -> 2
     job = make_job(cell)
     assert job.run().state == "succeeded"
-    told = dict(cell.obstacles_seen[: next(i for i, (m, _) in enumerate(cell.obstacles_seen) if m.startswith("place")) + 1])
+    told = dict(
+        cell.obstacles_seen[: next(i for i, (m, _) in enumerate(cell.obstacles_seen) if m.startswith("place")) + 1]
+    )
     first_view = cell.obstacles_seen[0]
     assert first_view == ("view 0", [])  # nothing seen yet
     assert told["pick 1"] == [slot_center(0), slot_center(3)]  # not the book it picks
@@ -455,7 +461,9 @@ def test_an_object_of_no_known_color_is_sorted_around_and_reported():
 def test_an_object_of_no_known_color_where_the_target_wants_a_book_stops_the_job_before_any_motion():
     cell = FakeCell(["?", "G", "B", "R", None, None])
     moved_before_help = []
-    job, person = helped_job(cell, lambda cell: (moved_before_help.extend(cell.motions()), cell.shelf.__setitem__(0, None)))
+    job, person = helped_job(
+        cell, lambda cell: (moved_before_help.extend(cell.motions()), cell.shelf.__setitem__(0, None))
+    )
     record = job.run()
     assert "slot 0 holds an object of no known color where the target wants R" in person.reasons[0]
     assert moved_before_help == [] and record.state == "succeeded", record.error

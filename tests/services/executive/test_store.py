@@ -13,8 +13,16 @@ def record(job_id: str, created_at: float, state: str = "succeeded") -> JobRecor
 
 def event(job_id: str, seq: int) -> JobEvent:
     return JobEvent(
-        job_id=job_id, seq=seq, kind="transition", from_phase="queued", to_phase="scanning",
-        state="running", reason=f"step {seq}", time=float(seq), moves_done=0, moves_planned=0,
+        job_id=job_id,
+        seq=seq,
+        kind="transition",
+        from_phase="queued",
+        to_phase="scanning",
+        state="running",
+        reason=f"step {seq}",
+        time=float(seq),
+        moves_done=0,
+        moves_planned=0,
     )
 
 
@@ -47,6 +55,10 @@ def test_history_is_on_disk_and_unfinished_jobs_are_interrupted_on_reopen(tmp_pa
     second = JobStore(path)
     assert second.interrupt_unfinished("the executive stopped") == ["running"]
     job = second.get("running")
-    assert (job.state, job.phase, job.error) == ("interrupted", "interrupted", "the executive stopped") and job.finished_at
+    assert (job.state, job.phase, job.error) == (
+        "interrupted",
+        "interrupted",
+        "the executive stopped",
+    ) and job.finished_at
     assert second.interrupt_unfinished("again") == []  # interrupted is where a run ended: not marked twice
     assert second.get("done").state == "succeeded"

@@ -95,7 +95,9 @@ def _slow_perception(bus, release: threading.Event):
 
     perception.queryable(perception.keys.perception_scan, ScanRequest, slow_scan)
     liveliness = perception.session.liveliness()
-    return liveliness.declare_token(perception.keys.alive("perception")), liveliness.declare_token(perception.keys.alive("sim_arm"))
+    return liveliness.declare_token(perception.keys.alive("perception")), liveliness.declare_token(
+        perception.keys.alive("sim_arm")
+    )
 
 
 @pytest.mark.parametrize("leaving", ["perception", "sim_arm"])

@@ -59,11 +59,16 @@ class Events:
 
     def wait_for(self, condition, what: str, timeout_s: float = WAIT_S) -> None:
         with self.changed:
-            assert self.changed.wait_for(lambda: condition(self.received), timeout_s), f"{what}; events: {[(e.cell, e.event.to_phase) for e in self.received][-30:]}"
+            assert self.changed.wait_for(lambda: condition(self.received), timeout_s), (
+                f"{what}; events: {[(e.cell, e.event.to_phase) for e in self.received][-30:]}"
+            )
 
 
 def ended(job_ids: dict[str, str]):
-    return lambda events: all(any(e.cell == c and e.event.job_id == j and e.event.state in TERMINAL_STATES for e in events) for c, j in job_ids.items())
+    return lambda events: all(
+        any(e.cell == c and e.event.job_id == j and e.event.state in TERMINAL_STATES for e in events)
+        for c, j in job_ids.items()
+    )
 
 
 @pytest.fixture(scope="module")
@@ -121,16 +126,25 @@ def test_two_cells_sort_at_once_each_to_its_own_target_and_nothing_crosses(fleet
         # every event the fleet saw of this cell is of this cell's job
         assert {e.event.job_id for e in events.received if e.cell == cell} == {job_id}
     assert {(j["cell"], j["job"]["job_id"]) for j in listed} == set(jobs.items())
-    assert [(v.cell, v.state, v.shelf.slots) for v in cells.cells] == [(A, "ready", TARGETS[A]), (B, "ready", TARGETS[B])]
+    assert [(v.cell, v.state, v.shelf.slots) for v in cells.cells] == [
+        (A, "ready", TARGETS[A]),
+        (B, "ready", TARGETS[B]),
+    ]
     # the recording of each job comes from the shared recorder over the bus, through its own cell's API only
     for cell, other in ((A, B), (B, A)):
-        with api_client(started.cell_api(cell), token=started.token) as own, api_client(started.cell_api(other), token=started.token) as foreign:
+        with (
+            api_client(started.cell_api(cell), token=started.token) as own,
+            api_client(started.cell_api(other), token=started.token) as foreign,
+        ):
             answer = recording(own, jobs[cell])  # waits out the recorder's linger as the API paces it
             assert answer.status_code == 200 and answer.content[:4] == b"RRF2"
             assert foreign.get(f"/jobs/{jobs[cell]}/recording").status_code == 404
     status = subprocess.run(
         [sys.executable, "-m", "sonrt.cli", "fleet", "status", "--once", "--url", started.api],
-        env={**os.environ, "SONRT_API_TOKEN": started.token, "COLUMNS": "200"}, capture_output=True, text=True, timeout=60,
+        env={**os.environ, "SONRT_API_TOKEN": started.token, "COLUMNS": "200"},
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert status.returncode == 0, status.stdout + status.stderr
     assert "2 cell(s), 0 lost" in status.stdout and A in status.stdout and "R,G,B,_,_,_" in status.stdout
@@ -166,7 +180,10 @@ def test_a_cell_that_goes_away_shows_lost_within_2_s_with_its_job_paused(fleet):
         answer = client.post(f"/cells/{B}/sort", json={"target": TARGETS[B]})
         assert answer.status_code == 202, answer.text
         job_id = answer.json()["job_id"]
-        events.wait_for(lambda evs: any(e.cell == B and e.event.to_phase in MOTION_PHASES for e in evs), "cell B did not start moving")
+        events.wait_for(
+            lambda evs: any(e.cell == B and e.event.to_phase in MOTION_PHASES for e in evs),
+            "cell B did not start moving",
+        )
         os.kill(started.service_pid("executive", cell=B), signal.SIGKILL)
         gone_at = time.monotonic()
         while True:

@@ -22,8 +22,13 @@ def job(state: str = "running", phase: str = "moving_to_pick") -> JobRecord:
 
 def status(cell: str, at: float, active: JobRecord | None = None) -> CellStatus:
     return CellStatus(
-        cell=cell, at=at, state="busy" if active is not None else "idle", active_job=active, latest_job=active,
-        shelf=ShelfView(slots=["R", None]), health=Health(ok=True, alive={}),
+        cell=cell,
+        at=at,
+        state="busy" if active is not None else "idle",
+        active_job=active,
+        latest_job=active,
+        shelf=ShelfView(slots=["R", None]),
+        health=Health(ok=True, alive={}),
     )
 
 

@@ -27,7 +27,9 @@ def planner(cell):
 
 @pytest.fixture(scope="module")
 def planned(planner, cell):
-    return planner.calibration_views(18, mount_transform(cell.camera), cell.camera.mount_frame, np.array(cell.poses.home))
+    return planner.calibration_views(
+        18, mount_transform(cell.camera), cell.camera.mount_frame, np.array(cell.poses.home)
+    )
 
 
 def test_eighteen_views_each_collision_free_inside_the_limits_with_the_whole_board_in_the_image(planned, cell, arm):

@@ -76,7 +76,9 @@ def test_a_flying_line_ends_moving_along_the_line_and_a_joint_motion_takes_over(
     end = tool_positions(arm, line.q[-2:])
     speed = np.linalg.norm(end[1] - end[0]) / FINE
     assert 0.1 < speed <= LIMITS.tool[0]
-    direction = (poses.pre_grasp.translation - poses.grasp.translation) / np.linalg.norm(poses.pre_grasp.translation - poses.grasp.translation)
+    direction = (poses.pre_grasp.translation - poses.grasp.translation) / np.linalg.norm(
+        poses.pre_grasp.translation - poses.grasp.translation
+    )
     assert np.dot(end[1] - end[0], direction) > 0.99 * np.linalg.norm(end[1] - end[0])  # still along the line
     on = joint_motion([line.end, np.array(cell.poses.home)], LIMITS, period=FINE, v_start=line.dq[-1])
     assert limit_violations(line.then(on), LIMITS) == []  # no jump in velocity where they join

@@ -47,7 +47,9 @@ def test_held_book_is_checked_against_the_shelf(cell, book):
     empty_hand = CollisionScene(closed, shelf_boxes(cell.shelf))
     holding = CollisionScene(closed, shelf_boxes(cell.shelf), held_book=book)
     assert not empty_hand.in_collision(q)
-    assert ("held_book", "board1") in holding.colliding_pairs(q) or ("board1", "held_book") in holding.colliding_pairs(q)
+    assert ("held_book", "board1") in holding.colliding_pairs(q) or ("board1", "held_book") in holding.colliding_pairs(
+        q
+    )
 
 
 def test_path_check_spacing_at_the_hand_is_at_most_one_centimeter(arm, cell):

@@ -67,7 +67,9 @@ def test_the_hand_opens_only_as_far_as_the_book_needs_and_never_closes_before_a_
     assert wide_open.steps[0].width == GRIPPER_MAX_WIDTH  # opening to less would be a closing
     thick = BookBox(0.07, BOOK.depth, BOOK.height)
     assert planner.opening(thick) == GRIPPER_MAX_WIDTH  # capped at the stroke
-    assert all(step.speed == planner.settings.gripper_speed for step in after_a_place.steps if step.kind != "trajectory")
+    assert all(
+        step.speed == planner.settings.gripper_speed for step in after_a_place.steps if step.kind != "trajectory"
+    )
 
 
 def test_a_place_can_go_on_to_a_view_without_stopping_after_the_retreat(planner):

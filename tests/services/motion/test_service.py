@@ -53,8 +53,11 @@ def test_pick_and_place_over_the_bus_moves_the_book(session):
     subscriber = session.declare_subscriber(KEYS.motion_trajectories, on_trajectory)
     try:
         picked = request(
-            session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour),
-            MotionExecuteReply, timeout_s=120,
+            session,
+            KEYS.motion_execute,
+            MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour),
+            MotionExecuteReply,
+            timeout_s=120,
         )
         sent = [step.trajectory for step in picked.plan.steps if step.kind == "trajectory"]
         with arrived:
@@ -64,8 +67,11 @@ def test_pick_and_place_over_the_bus_moves_the_book(session):
     assert [s.ok for s in picked.steps] == [True] * 4 and picked.contacts == []
     assert [JointTrajectory.model_validate_json(raw) for raw in streamed] == sent  # every one, for the recorder
     placed = request(
-        session, KEYS.motion_execute, MotionRequest(primitive="place", slot=4, obstacles=neighbour),
-        MotionExecuteReply, timeout_s=120,
+        session,
+        KEYS.motion_execute,
+        MotionRequest(primitive="place", slot=4, obstacles=neighbour),
+        MotionExecuteReply,
+        timeout_s=120,
     )
     assert placed.executed_duration_s > 0 and placed.contacts == []
     truth = request(session, KEYS.sim_truth, SimTruthRequest(), SimTruth)
@@ -75,7 +81,13 @@ def test_pick_and_place_over_the_bus_moves_the_book(session):
 def test_grasping_nothing_is_an_arm_error(session):
     request(session, KEYS.sim_reset, SimReset(layout=[None, "G", None, None, None, None]), LayoutReply)
     with pytest.raises(RequestFailed) as error:
-        request(session, KEYS.motion_execute, MotionRequest(primitive="pick", centroid=center(3)), MotionExecuteReply, timeout_s=120)
+        request(
+            session,
+            KEYS.motion_execute,
+            MotionRequest(primitive="pick", centroid=center(3)),
+            MotionExecuteReply,
+            timeout_s=120,
+        )
     assert error.value.kind == "arm_error" and "grasp" in error.value.message
 
 
@@ -84,7 +96,9 @@ def test_an_arm_that_does_not_answer_is_unreachable_not_a_failed_step(router_end
     the arm lost (pause), where a step the arm failed is an arm_error (the job's to handle)."""
     node = ServiceNode("motion", session=open_session(connect=[router_endpoint]), cell="noarm")
     try:
-        trajectory = JointTrajectory.model_validate({"samples": [{"t": 0.0, "q": [0.0] * 7}, {"t": 0.5, "q": [0.0] * 7}]})
+        trajectory = JointTrajectory.model_validate(
+            {"samples": [{"t": 0.0, "q": [0.0] * 7}, {"t": 0.5, "q": [0.0] * 7}]}
+        )
         with pytest.raises(ExecutionError) as error:
             ZenohArm(node, node.keys).execute(trajectory)
     finally:

@@ -58,7 +58,9 @@ def render_front(cell, intrinsics):
     A key past the last slot is an extra book, placed at extra_at[key] = (slot, dy)."""
 
     def render(
-        books: dict[int, str], row: int = 0, offsets: dict[int, float] | None = None,
+        books: dict[int, str],
+        row: int = 0,
+        offsets: dict[int, float] | None = None,
         extra_at: dict[int, tuple[int, float]] | None = None,
     ) -> SyntheticView:
         shelf = cell.shelf

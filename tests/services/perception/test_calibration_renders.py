@@ -45,7 +45,9 @@ def test_the_board_is_found_where_truth_says_in_every_planned_view(sim, planner,
     sim.reset(seed=1)
     board = cell.calibration_board
     board_truth = from_pose(sim.truth().calibration_board)
-    planned = planner.calibration_views(8, mount_transform(cell.camera), cell.camera.mount_frame, np.array(sim.arm_state().q))
+    planned = planner.calibration_views(
+        8, mount_transform(cell.camera), cell.camera.mount_frame, np.array(sim.arm_state().q)
+    )
     for view in planned:
         move(sim, planner, view.q)
         frame = sim.capture(CaptureRequest(depth=False))

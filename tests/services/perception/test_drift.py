@@ -16,7 +16,10 @@ from services.sim_arm.simulator import Simulator
 
 
 def offsets(*vectors_mm) -> list[BookOffset]:
-    return [BookOffset(slot=k, cls="RGB"[k % 3], offset=tuple(v / 1e3 for v in vector)) for k, vector in enumerate(vectors_mm)]
+    return [
+        BookOffset(slot=k, cls="RGB"[k % 3], offset=tuple(v / 1e3 for v in vector))
+        for k, vector in enumerate(vectors_mm)
+    ]
 
 
 def test_books_shifted_alike_beyond_the_threshold_are_a_drift():

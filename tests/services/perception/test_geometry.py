@@ -16,7 +16,9 @@ def arm():
 
 @settings(max_examples=200, deadline=None)
 @given(
-    u=st.floats(0, 639), v=st.floats(0, 479), z=st.floats(0.1, 3.0),
+    u=st.floats(0, 639),
+    v=st.floats(0, 479),
+    z=st.floats(0.1, 3.0),
 )
 def test_back_projection_and_projection_are_inverse(intrinsics, u, v, z):
     point = back_project(u, v, z, intrinsics)

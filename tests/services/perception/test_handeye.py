@@ -47,7 +47,9 @@ def synthetic_views(count: int, rng: np.random.Generator, pixel_noise: float = 0
 
 
 def errors(mount: pin.SE3) -> tuple[float, float]:
-    return float(np.linalg.norm(mount.translation - TRUE_MOUNT.translation) * 1e3), float(np.degrees(rotation_angle(mount.rotation, TRUE_MOUNT.rotation)))
+    return float(np.linalg.norm(mount.translation - TRUE_MOUNT.translation) * 1e3), float(
+        np.degrees(rotation_angle(mount.rotation, TRUE_MOUNT.rotation))
+    )
 
 
 def test_every_solver_runs_those_that_solve_are_close_and_so_is_the_refined_result():
@@ -79,7 +81,12 @@ def test_the_method_chosen_is_the_one_whose_board_predictions_agree_best():
 def test_a_view_whose_joint_state_is_off_is_rejected_as_an_outlier():
     views = synthetic_views(14, np.random.default_rng(5))
     bad = views[6]
-    views[6] = View(bad.base_from_mount * pose((0.0, 0.012, 0.0), (0.0, 0.02, 0.0)), bad.camera_from_board, bad.object_points, bad.image_points)
+    views[6] = View(
+        bad.base_from_mount * pose((0.0, 0.012, 0.0), (0.0, 0.02, 0.0)),
+        bad.camera_from_board,
+        bad.object_points,
+        bad.image_points,
+    )
     result = solve_hand_eye(views, K, CENTER)
     assert result.views_rejected == (6,)
     mm, deg = errors(result.mount_from_camera)

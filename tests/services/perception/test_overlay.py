@@ -79,7 +79,9 @@ def test_nothing_but_the_outlines_and_marks_is_changed(top_row, colors):
         allowed[max(v - CROSS_PX - 20, 0) : v + CROSS_PX + 3, max(u - CROSS_PX - 3, 0) : u + CROSS_PX + 110] = 1
     changed = np.any(drawn != original, axis=-1)
     assert changed.sum() > 500  # something was drawn
-    assert not (changed & (allowed == 0)).any(), f"{int((changed & (allowed == 0)).sum())} pixels changed away from any mark"
+    assert not (changed & (allowed == 0)).any(), (
+        f"{int((changed & (allowed == 0)).sum())} pixels changed away from any mark"
+    )
     assert np.array_equal(rgb, before), "the input frame was drawn on"
 
 

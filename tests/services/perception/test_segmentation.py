@@ -46,8 +46,9 @@ def test_centroid_and_area_of_a_rectangle(colors):
 
 def test_blobs_below_the_minimum_area_are_dropped(colors):
     side = int(np.sqrt(colors.min_blob_area)) - 2  # just too small, and survives the opening
-    seg = segment(hsv_image([((63, 220, 200), (slice(50, 50 + side), slice(50, 50 + side))), ((63, 220, 200), SPINE)]),
-                  colors)
+    seg = segment(
+        hsv_image([((63, 220, 200), (slice(50, 50 + side), slice(50, 50 + side))), ((63, 220, 200), SPINE)]), colors
+    )
     assert len(seg.blobs) == 1 and seg.blobs[0].area > colors.min_blob_area
 
 

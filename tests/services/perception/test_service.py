@@ -10,7 +10,15 @@ import pytest
 
 from schemas.arm import ArmState, ExecuteReply
 from schemas.keys import Keys
-from schemas.perception import Detections, RowFrameReply, RowFrameRequest, ScanRequest, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.perception import (
+    Detections,
+    RowFrameReply,
+    RowFrameRequest,
+    ScanRequest,
+    SegmentationMasks,
+    ShelfQuery,
+    ShelfState,
+)
 from schemas.sim import LayoutReply, SimReset
 from services.motion.trajectory import Limits, joint_motion
 from sonrt.bus import RequestFailed, decode, request
@@ -107,7 +115,9 @@ def test_each_scanned_rows_latest_frame_is_served_drawn_as_jpeg(session):
         assert image.shape == (reply.height, reply.width, 3) == (480, 640, 3)
         assert reply.detections, f"row {row}'s frame has no detections"
     again = request(session, KEYS.perception_frame, RowFrameRequest(row=0), RowFrameReply, timeout_s=10)
-    assert again.image == request(session, KEYS.perception_frame, RowFrameRequest(row=0), RowFrameReply).image  # drawn once, kept
+    assert (
+        again.image == request(session, KEYS.perception_frame, RowFrameRequest(row=0), RowFrameReply).image
+    )  # drawn once, kept
     with pytest.raises(RequestFailed) as err:
         request(session, KEYS.perception_frame, RowFrameRequest(row=2), RowFrameReply)
     assert err.value.kind == "invalid_request" and "row 2 outside 0..1" in err.value.message

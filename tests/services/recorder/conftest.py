@@ -75,8 +75,11 @@ def scanned(cell) -> ScannedJob:
             )
             job.masks.append(
                 SegmentationMasks(
-                    frame_id=frame.frame_id, sim_time=frame.sim_time, width=frame.intrinsics.width,
-                    height=frame.intrinsics.height, classes=list(colors.classes),
+                    frame_id=frame.frame_id,
+                    sim_time=frame.sim_time,
+                    width=frame.intrinsics.width,
+                    height=frame.intrinsics.height,
+                    classes=list(colors.classes),
                     labels=result.segmentation.label_image().tobytes(),
                 )
             )
@@ -93,8 +96,16 @@ def job_events(job_id: str, phases: list[str]) -> list[JobEvent]:
         state = b if b in ("succeeded", "failed", "cancelled") else "running"
         events.append(
             JobEvent(
-                job_id=job_id, seq=seq, kind="transition", from_phase=a, to_phase=b, state=state,
-                reason=f"{a} done", time=1.0e9 + seq, moves_done=0, moves_planned=0,
+                job_id=job_id,
+                seq=seq,
+                kind="transition",
+                from_phase=a,
+                to_phase=b,
+                state=state,
+                reason=f"{a} done",
+                time=1.0e9 + seq,
+                moves_done=0,
+                moves_planned=0,
             )
         )
     return events

@@ -189,7 +189,10 @@ class Receiver:
         rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
         self.process = subprocess.Popen(
             [rerun, "--port", str(port), "--save", str(saved)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, "RERUN_ANALYTICS": "0"},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "RERUN_ANALYTICS": "0"},
             start_new_session=True,  # its own process group: the `rerun` script and the viewer binary it runs
             # Ctrl-C must reach it even when the tests themselves run as a background job (a shell starts
             # those with SIGINT ignored, and an ignored signal stays ignored across exec)
@@ -246,14 +249,18 @@ def record_jobs(recorder: CellRecorder, frame, count: int, prefix: str = "job") 
 
 
 def test_streaming_to_a_viewer_leaves_no_thread_behind(tmp_path, cell, robot, camera_pose, scanned, receiver):
-    recorder = CellRecorder(cell, tmp_path, RecorderSettings(rerun_connect=receiver.url, linger_s=0.0), robot, camera_pose)
+    recorder = CellRecorder(
+        cell, tmp_path, RecorderSettings(rerun_connect=receiver.url, linger_s=0.0), robot, camera_pose
+    )
     record_jobs(recorder, scanned.frames[0], 1, prefix="first")
     threads = psutil.Process().num_threads()
     record_jobs(recorder, scanned.frames[0], 10)
     wait_until(lambda: psutil.Process().num_threads() <= threads, f"{threads} threads after ten streamed jobs", 10.0)
 
 
-def test_a_viewer_that_does_not_answer_costs_a_warning_not_the_recording(tmp_path, cell, robot, camera_pose, scanned, caplog):
+def test_a_viewer_that_does_not_answer_costs_a_warning_not_the_recording(
+    tmp_path, cell, robot, camera_pose, scanned, caplog
+):
     gone = f"rerun+http://{free_tcp_endpoint().removeprefix('tcp/')}/proxy"  # a free port: nothing listens
     recorder = CellRecorder(cell, tmp_path, RecorderSettings(rerun_connect=gone, linger_s=0.0), robot, camera_pose)
     threads = psutil.Process().num_threads()

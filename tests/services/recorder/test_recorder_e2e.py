@@ -41,7 +41,9 @@ def sorted_job(tmp_path_factory):
             # the recorder closes the file a linger time after the last event, with the cell still up
             path = recording_path(job_id, cell_recordings(CELL, directory / "recordings"))
             recording = finished_recording(path)
-            downloaded = recorded(client, job_id)  # through the executive's REST API, which asks the recorder over the bus
+            downloaded = recorded(
+                client, job_id
+            )  # through the executive's REST API, which asks the recorder over the bus
     assert downloaded.status_code == 200 and downloaded.content == path.read_bytes()
     return job, recording
 

@@ -109,7 +109,8 @@ def test_masks_become_a_segmentation_layer_with_a_box_per_segment(write, cell, s
     ):
         for d in detections.detections:  # every detection's centroid lies in a box of its class
             inside = [
-                cls for cls, (cx, cy), (hw, hh) in zip(labels, centers, half_sizes)
+                cls
+                for cls, (cx, cy), (hw, hh) in zip(labels, centers, half_sizes)
                 if abs(d.pixel[0] - cx) <= hw and abs(d.pixel[1] - cy) <= hh
             ]
             assert inside == [d.cls]
@@ -193,18 +194,38 @@ def test_a_board_view_logs_its_corners_the_cameras_axes_and_where_it_puts_the_bo
     from sonrt.transforms import pose
 
     seen = BoardObservation(
-        frame_id=7, sim_time=2.5, q=[0.0] * 7, corner_ids=[0, 1, 6], corners_px=[(100.0, 120.0), (140.0, 121.0), (101.0, 160.0)],
-        markers=3, camera_from_board=Pose(xyz=(0.0, 0.0, 0.4), rpy=(0.0, 0.0, 0.0)), reprojection_px=0.05,
+        frame_id=7,
+        sim_time=2.5,
+        q=[0.0] * 7,
+        corner_ids=[0, 1, 6],
+        corners_px=[(100.0, 120.0), (140.0, 121.0), (101.0, 160.0)],
+        markers=3,
+        camera_from_board=Pose(xyz=(0.0, 0.0, 0.4), rpy=(0.0, 0.0, 0.0)),
+        reprojection_px=0.05,
     )
-    unseen = seen.model_copy(update={"frame_id": 8, "corner_ids": [], "corners_px": [], "camera_from_board": None, "reprojection_px": None, "problem": "no corner"})
+    unseen = seen.model_copy(
+        update={
+            "frame_id": 8,
+            "corner_ids": [],
+            "corners_px": [],
+            "camera_from_board": None,
+            "reprojection_px": None,
+            "problem": "no corner",
+        }
+    )
     camera = pose((0.3, 0.4, 0.45), (np.pi, 0.0, 0.0))
-    recording = write(lambda rec: (log_board_observation(rec, seen, camera), log_board_observation(rec, unseen, camera)))
+    recording = write(
+        lambda rec: (log_board_observation(rec, seen, camera), log_board_observation(rec, unseen, camera))
+    )
     assert recording.entities[paths.BOARD_CORNERS].columns["Points2D:labels"][0] == ["0", "1", "6"]
     assert recording.rows(paths.BOARD_CORNERS) == 2
     assert recording.rows(paths.CALIBRATION_BOARD) == 1  # only the view that fixed the board's pose
     board = recording.entities[paths.CALIBRATION_BOARD].columns["Transform3D:translation"][0]
     assert np.allclose(board, camera.act(np.array([0.0, 0.0, 0.4])), atol=1e-6)
-    assert recording.entities[f"{paths.CALIBRATION_VIEWS}/7"].static and recording.entities[f"{paths.CALIBRATION_VIEWS}/8"].static
+    assert (
+        recording.entities[f"{paths.CALIBRATION_VIEWS}/7"].static
+        and recording.entities[f"{paths.CALIBRATION_VIEWS}/8"].static
+    )
     texts = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
     assert "board view (frame 7): 3 corners, 0.05 px" in texts and "board view (frame 8): 0 corners: no corner" in texts
 

@@ -106,7 +106,12 @@ def test_a_closed_recording_is_served_over_the_bus_in_chunks(recordings):
     whole = (directory / CELL / "bus3.rrd").read_bytes()
     served, offset = b"", 0
     while offset < len(whole):
-        chunk = request(session, KEYS.recorder_recording, RecordingRequest(job_id="bus3", offset=offset, max_bytes=1000), RecordingChunk)
+        chunk = request(
+            session,
+            KEYS.recorder_recording,
+            RecordingRequest(job_id="bus3", offset=offset, max_bytes=1000),
+            RecordingChunk,
+        )
         assert chunk.total_bytes == len(whole) and len(chunk.data) <= 1000
         served, offset = served + chunk.data, offset + len(chunk.data)
     assert served == whole

@@ -56,6 +56,7 @@ def _spine_center(sim: Simulator, slot: int) -> np.ndarray:
 
 def _nearest_class(sim: Simulator, color: np.ndarray) -> str:
     """The class whose color has the same dominant channel pattern (shading scales colors, not hues)."""
+
     def direction(rgb) -> np.ndarray:
         rgb = np.asarray(rgb[:3], dtype=float)
         return rgb / (np.linalg.norm(rgb) + 1e-9)
@@ -90,7 +91,10 @@ def test_capture_carries_intrinsics_joint_state_and_sim_time(sim: Simulator) -> 
     frame = _capture_row(sim, 0)
     cam = sim.cell.camera
     assert (frame.intrinsics.width, frame.intrinsics.height, frame.intrinsics.fx, frame.intrinsics.cx) == (
-        cam.width, cam.height, cam.fx, cam.cx
+        cam.width,
+        cam.height,
+        cam.fx,
+        cam.cx,
     )
     assert frame.q == pytest.approx(sim.arm_state().q)
     assert frame.sim_time == sim.sim_time
@@ -151,7 +155,9 @@ def test_truth_reports_the_real_camera_mount_with_its_fault_and_where_the_board_
     assert rpy_matrix(truth.camera_mount.rpy) == pytest.approx(rpy_matrix((0.0, 0.03, 0.0)) @ rpy_matrix(cam.mount_rpy))
     assert model_camera == pytest.approx(truth.camera_mount.xyz)  # the rendered camera is the real one
     board = sim.cell.calibration_board
-    assert truth.calibration_board.xyz == pytest.approx(np.subtract(board.xyz, (board.size[0] / 2, -board.size[1] / 2, 0.0)))
+    assert truth.calibration_board.xyz == pytest.approx(
+        np.subtract(board.xyz, (board.size[0] / 2, -board.size[1] / 2, 0.0))
+    )
 
 
 def test_an_intrinsics_fault_shifts_and_scales_the_image_as_a_miscalibrated_camera_would(sim: Simulator) -> None:

@@ -221,7 +221,9 @@ def test_a_stop_request_stops_the_trajectory_in_flight_where_the_arm_is(sim: Sim
     assert not sim.request_stop("nothing is moving")  # no trajectory in flight: nothing to stop
     begun = sim.sim_time
     # as the stop request's thread would, half a second into the motion
-    remove = sim.add_step_listener(lambda: sim.sim_time - begun > 0.5 and sim.request_stop("cancelled by request"), 0.01)
+    remove = sim.add_step_listener(
+        lambda: sim.sim_time - begun > 0.5 and sim.request_stop("cancelled by request"), 0.01
+    )
     try:
         reply = sim.execute(_trajectory(start.tolist(), goal, 3.0))
     finally:
@@ -348,7 +350,10 @@ def test_books_of_a_class_outside_the_target_can_be_added() -> None:
     cell = load_cell_config()
     extra = BookConfig(id="book_y", cls="Y", size=(0.03, 0.12, 0.18), mass=0.25)
     cell = cell.model_copy(
-        update={"classes": {**cell.classes, "Y": BookClassConfig(rgba=(0.9, 0.8, 0.1, 1.0))}, "books": [*cell.books, extra]}
+        update={
+            "classes": {**cell.classes, "Y": BookClassConfig(rgba=(0.9, 0.8, 0.1, 1.0))},
+            "books": [*cell.books, extra],
+        }
     )
     sim = Simulator(cell)
     assert sim.reset(layout=["R", "Y", None, None, None, "B"]) == ["R", "Y", None, None, None, "B"]
@@ -375,4 +380,11 @@ def test_a_person_brings_books_the_cell_does_not_own(sim: Simulator) -> None:
     with pytest.raises(SimError, match="no book of class 'R' the cell does not own is left"):
         sim.disturb(None, 5, "add", "R")
     assert sim.disturb(3, None, "take") == ["R", "G", "R", None, "B", None]
-    assert sim.reset(layout=["R", "G", None, None, "B", None]) == ["R", "G", None, None, "B", None]  # strangers gone again
+    assert sim.reset(layout=["R", "G", None, None, "B", None]) == [
+        "R",
+        "G",
+        None,
+        None,
+        "B",
+        None,
+    ]  # strangers gone again

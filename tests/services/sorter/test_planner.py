@@ -365,5 +365,3 @@ def test_positions_come_from_the_request_else_the_given_default_else_the_cell_co
 def test_plans_are_deterministic():
     req = PlanRequest(current=parse_shelf("B,_,R,G,_,R"), target=parse_shelf("R,R,G,B,_,_"))
     assert plan(req) == plan(req)
-
-

@@ -25,7 +25,13 @@ def test_the_issue_request_and_reply_parse():
     )
     assert reply.moves[0] == Move(item="B", src=1, dst=2)
     assert set(json.loads(reply.model_dump_json())) == {
-        "feasible", "moves", "num_moves", "lower_bound", "travel_m", "strategy", "reason"
+        "feasible",
+        "moves",
+        "num_moves",
+        "lower_bound",
+        "travel_m",
+        "strategy",
+        "reason",
     }
 
 
@@ -34,7 +40,7 @@ def test_the_issue_request_and_reply_parse():
     [
         ({"current": ["R", None], "target": ["R"]}, "current has 2 slots, target 1"),
         ({"current": [], "target": []}, "at least 1"),
-        ({"current": ["*", None], "target": ["R", None]}, "current[0]: \"*\" (don't care) is allowed in target only"),
+        ({"current": ["*", None], "target": ["R", None]}, 'current[0]: "*" (don\'t care) is allowed in target only'),
         ({"current": ["R", ""], "target": ["R", None]}, "current[1]: '' is not an item class"),
         ({"current": ["R", None], "target": ["_", None]}, "target[0]: '_' is not an item class"),
         ({"current": ["R B", None], "target": ["R", None]}, "comma or white space"),
@@ -58,7 +64,11 @@ def test_malformed_requests_say_what_is_wrong(payload, words):
 def test_reply_checks_its_own_count():
     with pytest.raises(ValidationError, match="num_moves 2 but 1 moves"):
         PlanReply(
-            feasible=True, moves=[Move(item="R", src=0, dst=1)], num_moves=2, lower_bound=1, travel_m=0.1,
+            feasible=True,
+            moves=[Move(item="R", src=0, dst=1)],
+            num_moves=2,
+            lower_bound=1,
+            travel_m=0.1,
             strategy="optimal",
         )
     with pytest.raises(ValidationError):

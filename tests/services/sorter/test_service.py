@@ -69,7 +69,10 @@ def test_wrong_shelf_size_without_positions_is_invalid(sorter_session):
 
 THREE_ROWS = Path(__file__).resolve().parents[2] / "data" / "three_rows.yaml"
 SIX = PlanRequest(current=["G", "B", None, "R", None, None], target=["R", "G", "B", None, None, None])
-NINE = PlanRequest(current=["G", "B", None, "R", None, None, None, None, None], target=["R", "G", "B", None, None, None, None, None, None])
+NINE = PlanRequest(
+    current=["G", "B", None, "R", None, None, None, None, None],
+    target=["R", "G", "B", None, None, None, None, None, None],
+)
 
 
 def answers(session, key: str, message) -> list:
@@ -85,17 +88,23 @@ def sorter_pool(tmp_path_factory):
     from sonrt.harness import started_cell
 
     folder = tmp_path_factory.mktemp("pool")
-    fleet = write_fleet(FleetConfig(cells=[FleetCell(id="sixslots"), FleetCell(id="nineslots", cell_config=THREE_ROWS)]), folder / "fleet.yaml")
+    fleet = write_fleet(
+        FleetConfig(cells=[FleetCell(id="sixslots"), FleetCell(id="nineslots", cell_config=THREE_ROWS)]),
+        folder / "fleet.yaml",
+    )
     env = {"SONRT_FLEET_CONFIG": str(fleet), "SONRT_FLEET_POOL_SIZE": "2", "SONRT_FLEET_POOL_INDEX": "0"}
     with started_cell(folder, ["sorter"], cell="sixslots", env=env) as cell:
         member = subprocess.Popen(
             [sys.executable, "-m", "sonrt.cli", "run", "sorter"],
             env={**cell.env, "SONRT_ZENOH_CONNECT": cell.endpoint, "SONRT_FLEET_POOL_INDEX": "1"},
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
         )
         session = cell.session()
         try:
-            assert not wait_for_services(session, Keys("nineslots"), {"sorter"}, timeout_s=60), "pool member 1 did not come up"
+            assert not wait_for_services(session, Keys("nineslots"), {"sorter"}, timeout_s=60), (
+                "pool member 1 did not come up"
+            )
             yield session
         finally:
             session.close()

@@ -12,10 +12,17 @@ from schemas.keys import SERVICES
 from sonrt.commands.fleet import row, table
 
 
-def view(cell: str, state: str, down: tuple[str, ...] = (), job: JobRecord | None = None, lost_at: float | None = None) -> CellView:
+def view(
+    cell: str, state: str, down: tuple[str, ...] = (), job: JobRecord | None = None, lost_at: float | None = None
+) -> CellView:
     return CellView(
-        cell=cell, state=state, alive={name: name not in down for name in SERVICES}, job=job, latest_job=job,
-        shelf=ShelfView(slots=["R", None, "G"]), lost_at=lost_at,
+        cell=cell,
+        state=state,
+        alive={name: name not in down for name in SERVICES},
+        job=job,
+        latest_job=job,
+        shelf=ShelfView(slots=["R", None, "G"]),
+        lost_at=lost_at,
     )
 
 
@@ -27,6 +34,8 @@ def test_a_lost_cell_says_for_how_long_what_is_down_and_its_paused_job():
 
 def test_the_table_counts_the_lost_cells():
     out = io.StringIO()
-    Console(file=out, width=160).print(table(CellList(cells=[view("a", "ready"), view("b", "lost", ("sim_arm",), lost_at=1.0)]), now=2.0))
+    Console(file=out, width=160).print(
+        table(CellList(cells=[view("a", "ready"), view("b", "lost", ("sim_arm",), lost_at=1.0)]), now=2.0)
+    )
     text = out.getvalue()
     assert "2 cell(s), 1 lost" in text and "sim_arm" in text and "ready" in text

@@ -37,7 +37,10 @@ def test_a_config_file_it_cannot_read_ends_it_with_the_reason(tmp_path):
     broken = tmp_path / "zenoh.json5"
     broken.write_text("{ mode: ")
     result = subprocess.run(
-        SONRT + ["router", "--listen", free_tcp_endpoint(), "--config", str(broken)], capture_output=True, text=True, timeout=60
+        SONRT + ["router", "--listen", free_tcp_endpoint(), "--config", str(broken)],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 1
     assert result.stderr.startswith("sonrt router: cannot open a zenoh router session")

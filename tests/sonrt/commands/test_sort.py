@@ -47,8 +47,16 @@ def sort(*argv: str) -> tuple[int, str, str]:
 
 def test_progress_bar():
     event = JobEvent(
-        job_id="j", seq=3, kind="transition", from_phase="placing", to_phase="verifying_place",
-        state="running", reason="", time=0.0, moves_done=1, moves_planned=4,
+        job_id="j",
+        seq=3,
+        kind="transition",
+        from_phase="placing",
+        to_phase="verifying_place",
+        state="running",
+        reason="",
+        time=0.0,
+        moves_done=1,
+        moves_planned=4,
     )
     assert progress_bar(event, width=8) == "[##......] 1/4 moves  verifying_place"
 
@@ -74,7 +82,6 @@ def test_sort_reports_a_refused_target(api):
 def test_sort_without_an_executive_says_so():
     code, _, err = sort("--url", "http://127.0.0.1:9", "--timeout", "2")
     assert code == 1 and "cannot talk to the executive" in err
-
 
 
 def test_sort_with_a_wrong_token_is_refused_with_the_reason(api, monkeypatch):

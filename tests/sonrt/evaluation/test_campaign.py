@@ -52,7 +52,9 @@ def test_wilson_interval_matches_published_values():
     lo, hi = wilson_interval(81, 263)
     assert (round(lo, 4), round(hi, 4)) == (0.2553, 0.3662)
     assert wilson_interval(0, 10)[0] == 0.0 and math.isclose(wilson_interval(0, 10)[1], 0.2775, abs_tol=1e-4)
-    assert math.isclose(wilson_interval(10, 10)[0], 0.7225, abs_tol=1e-4) and math.isclose(wilson_interval(10, 10)[1], 1.0)
+    assert math.isclose(wilson_interval(10, 10)[0], 0.7225, abs_tol=1e-4) and math.isclose(
+        wilson_interval(10, 10)[1], 1.0
+    )
 
 
 def test_the_papers_one_failure_in_ten_is_90_percent_with_a_wide_interval():
@@ -126,9 +128,22 @@ def test_summary_counts_outcomes_faults_and_minimum_moves():
     records = [
         record(0),
         record(1, fault="disturb", replans=1, fault_applied=True, moves_done=4, first_plan_moves=3),
-        record(2, fault="slip", state="failed", truth=["R", None, "B", None, None, None], fault_applied=True,
-               job_error="book(s) G left the shelf", grasp_retries=1, recording="recordings/job2.rrd"),
-        record(3, truth=["G", "R", "B", None, None, None], arm_contacts=["panda_hand-shelf_board0"], max_tracking_error=0.01),  # silent
+        record(
+            2,
+            fault="slip",
+            state="failed",
+            truth=["R", None, "B", None, None, None],
+            fault_applied=True,
+            job_error="book(s) G left the shelf",
+            grasp_retries=1,
+            recording="recordings/job2.rrd",
+        ),
+        record(
+            3,
+            truth=["G", "R", "B", None, None, None],
+            arm_contacts=["panda_hand-shelf_board0"],
+            max_tracking_error=0.01,
+        ),  # silent
         record(4, lower_bound=2, first_plan_moves=3, moves_done=3, paper_greedy_moves=4),
     ]
     s = summarize(records)
@@ -145,7 +160,11 @@ def test_summary_counts_outcomes_faults_and_minimum_moves():
     assert s.replans.total == 1 and s.grasp_retries.total == 1
     assert s.move_motion_s.count == 15 and s.move_motion_s.median == 11.0
     # 33 s over 3 moves in four trials, over 4 moves in trial 1
-    assert s.robot_s_per_move.count == 5 and s.robot_s_per_move.median == 11.0 and s.robot_s_per_move.mean == (4 * 11.0 + 8.25) / 5
+    assert (
+        s.robot_s_per_move.count == 5
+        and s.robot_s_per_move.median == 11.0
+        and s.robot_s_per_move.mean == (4 * 11.0 + 8.25) / 5
+    )
     assert [(f.index, f.outcome) for f in s.failures] == [(2, "failure"), (3, "silent_failure")]
     assert "left the shelf" in s.failures[0].reason and s.failures[0].recording == "recordings/job2.rrd"
     assert s.failures[1].reason.startswith("SILENT")
@@ -165,10 +184,26 @@ def test_an_empty_campaign_summarizes_to_no_rate():
 
 
 def test_every_fault_kind_gets_its_exact_share_and_unknown_kinds_are_refused():
-    specs = plan_trials(200, seed=3, disturb_rate=0.1, slip_rate=0.1, anytime=0.1, take=0.1, knock=0.1, drop=0.05, kill=0.05)
-    counts = {f: sum(s.fault == f for s in specs) for f in ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill")}
-    assert counts == {"none": 80, "disturb": 20, "slip": 20, "anytime": 20, "take": 20, "knock": 20, "drop": 10, "kill": 10}
-    assert specs == plan_trials(200, seed=3, kill=0.05, drop=0.05, knock=0.1, take=0.1, anytime=0.1, slip_rate=0.1, disturb_rate=0.1)
+    specs = plan_trials(
+        200, seed=3, disturb_rate=0.1, slip_rate=0.1, anytime=0.1, take=0.1, knock=0.1, drop=0.05, kill=0.05
+    )
+    counts = {
+        f: sum(s.fault == f for s in specs)
+        for f in ("none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill")
+    }
+    assert counts == {
+        "none": 80,
+        "disturb": 20,
+        "slip": 20,
+        "anytime": 20,
+        "take": 20,
+        "knock": 20,
+        "drop": 10,
+        "kill": 10,
+    }
+    assert specs == plan_trials(
+        200, seed=3, kill=0.05, drop=0.05, knock=0.1, take=0.1, anytime=0.1, slip_rate=0.1, disturb_rate=0.1
+    )
     with pytest.raises(ValueError, match="no fault 'flood'"):
         plan_trials(10, 0, flood=0.1)
     with pytest.raises(ValueError, match="add up to 1.2"):

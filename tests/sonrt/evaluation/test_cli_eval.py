@@ -32,9 +32,27 @@ def test_bad_arguments_are_refused_before_any_cell_is_touched(capsys, tmp_path):
 @pytest.mark.e2e
 def test_a_short_campaign_with_each_fault_writes_a_report_that_agrees_with_its_trials(tmp_path: Path):
     run = subprocess.run(
-        [sys.executable, "-m", "sonrt.evaluation.cli_eval", "--trials", "3", "--seed", "1",
-         "--disturb-rate", "0.34", "--slip-rate", "0.34", "--start-cell", "--out", str(tmp_path), "--run", "short"],
-        capture_output=True, text=True, timeout=CAMPAIGN_TIMEOUT_S,
+        [
+            sys.executable,
+            "-m",
+            "sonrt.evaluation.cli_eval",
+            "--trials",
+            "3",
+            "--seed",
+            "1",
+            "--disturb-rate",
+            "0.34",
+            "--slip-rate",
+            "0.34",
+            "--start-cell",
+            "--out",
+            str(tmp_path),
+            "--run",
+            "short",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=CAMPAIGN_TIMEOUT_S,
     )
     folder = tmp_path / "short"
     results = load_results(folder)
@@ -69,9 +87,27 @@ def test_a_short_campaign_with_each_fault_writes_a_report_that_agrees_with_its_t
 @pytest.mark.e2e
 def test_a_campaign_on_a_moved_camera_that_forgets_its_calibration_recalibrates_in_every_trial(tmp_path: Path):
     run = subprocess.run(
-        [sys.executable, "-m", "sonrt.evaluation.cli_eval", "--trials", "2", "--seed", "3", "--camera-offset", "0.02,0,0",
-         "--forget-calibration", "--start-cell", "--no-recorder", "--out", str(tmp_path), "--run", "moved"],
-        capture_output=True, text=True, timeout=CAMPAIGN_TIMEOUT_S,
+        [
+            sys.executable,
+            "-m",
+            "sonrt.evaluation.cli_eval",
+            "--trials",
+            "2",
+            "--seed",
+            "3",
+            "--camera-offset",
+            "0.02,0,0",
+            "--forget-calibration",
+            "--start-cell",
+            "--no-recorder",
+            "--out",
+            str(tmp_path),
+            "--run",
+            "moved",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=CAMPAIGN_TIMEOUT_S,
     )
     results = load_results(tmp_path / "moved")
     assert results.complete and run.returncode == 0, run.stdout + run.stderr

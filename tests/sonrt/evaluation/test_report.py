@@ -11,22 +11,42 @@ from tests.sonrt.evaluation.test_campaign import TARGET, record
 
 def results(records, complete=True) -> CampaignResults:
     settings = CampaignSettings(
-        trials=len(records), seed=1, disturb_rate=0.25, slip_rate=0.25, target=TARGET, api="http://cell", started_cell=False
+        trials=len(records),
+        seed=1,
+        disturb_rate=0.25,
+        slip_rate=0.25,
+        target=TARGET,
+        api="http://cell",
+        started_cell=False,
     )
     return CampaignResults(
-        run="unit", settings=settings, started_at=0.0, finished_at=1.0, complete=complete, trials=records,
+        run="unit",
+        settings=settings,
+        started_at=0.0,
+        finished_at=1.0,
+        complete=complete,
+        trials=records,
         summary=summarize(records),
     )
 
 
 def campaign():
-    return results([
-        record(0),
-        record(1, fault="disturb", replans=1, fault_applied=True, fault_detail="a person moved R 5->0"),
-        record(2, fault="slip", state="failed", truth=["R", None, "B", None, None, None], fault_applied=True,
-               job_error="book(s) G left the shelf", recording="/nowhere/job2.rrd",
-               timeline=["grasping: closing", "failed: book(s) G left the shelf"]),
-    ])
+    return results(
+        [
+            record(0),
+            record(1, fault="disturb", replans=1, fault_applied=True, fault_detail="a person moved R 5->0"),
+            record(
+                2,
+                fault="slip",
+                state="failed",
+                truth=["R", None, "B", None, None, None],
+                fault_applied=True,
+                job_error="book(s) G left the shelf",
+                recording="/nowhere/job2.rrd",
+                timeline=["grasping: closing", "failed: book(s) G left the shelf"],
+            ),
+        ]
+    )
 
 
 def test_files_are_written_and_results_round_trip(tmp_path):

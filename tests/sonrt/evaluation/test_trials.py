@@ -30,10 +30,23 @@ class ScriptedSim:
 
 
 def _event(seq: int, to_phase: str, kind: str = "transition", moves_done: int = 1) -> JobEvent:
-    move = MoveRecord(index=0, item="B", src=3, dst=2, grasp_attempts=1, robot_motion_s=10.0, wall_s=5.0) if kind == "move" else None
+    move = (
+        MoveRecord(index=0, item="B", src=3, dst=2, grasp_attempts=1, robot_motion_s=10.0, wall_s=5.0)
+        if kind == "move"
+        else None
+    )
     return JobEvent(
-        job_id="job", seq=seq, kind=kind, from_phase="verifying_place", to_phase=to_phase, state="running",
-        reason="", time=0.0, moves_done=moves_done, moves_planned=2, move=move,
+        job_id="job",
+        seq=seq,
+        kind=kind,
+        from_phase="verifying_place",
+        to_phase=to_phase,
+        state="running",
+        reason="",
+        time=0.0,
+        moves_done=moves_done,
+        moves_planned=2,
+        move=move,
     )
 
 
