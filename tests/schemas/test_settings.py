@@ -1,5 +1,5 @@
-"""The settings: one default each, read from the environment, refused when malformed, and the README's
-table is the one the classes give."""
+"""The settings: one default each, read from the environment, refused when malformed, and the table in
+docs/settings.md is the one the classes give."""
 
 from pathlib import Path
 
@@ -8,14 +8,14 @@ from pydantic import ValidationError
 
 from schemas.settings import BusSettings, ExecutiveSettings, Policy, SimSettings, settings_table, unknown_variables
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+SETTINGS_DOC = Path(__file__).resolve().parents[2] / "docs" / "settings.md"
 
 
-def test_the_readme_table_is_current():
-    text = README.read_text()
+def test_the_settings_table_in_the_docs_is_current():
+    text = SETTINGS_DOC.read_text()
     start = text.index("-->\n", text.index("<!-- settings:")) + 4
     end = text.index("<!-- /settings -->")
-    assert text[start:end].strip() == settings_table(), "run `sonrt settings` and paste its table into the README"
+    assert text[start:end].strip() == settings_table(), "run `sonrt settings` and paste its table into docs/settings.md"
 
 
 def test_settings_come_from_the_environment_over_the_defaults(monkeypatch):
