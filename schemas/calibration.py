@@ -7,15 +7,15 @@ The camera mount is the optical frame (x right, y down, z forward) in the hand f
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Final, Literal
 
 from pydantic import Field, StrictBool, model_validator
 
 from schemas.common import Finite, FiniteVec3, Message, Pose
 
 Joints = list[Finite]
-CALIBRATION_FORMAT = "sonrt.camera_calibration"
-CALIBRATION_VERSION = 1
+CALIBRATION_FORMAT: Final = "sonrt.camera_calibration"
+CALIBRATION_VERSION: Final = 1
 MAX_VIEWS = 54  # the view planner's grid: 9 tilts x 3 rolls x 2 distances
 DEFAULT_VIEWS = 18
 

@@ -250,7 +250,7 @@ class ServiceNode:
         self,
         query: zenoh.Query,
         request_model: type[M],
-        handler: Callable[[M], pydantic.BaseModel],
+        handler: Callable[[M], pydantic.BaseModel | None],
         arrived: float | None = None,
         served: str | None = None,
     ) -> None:
@@ -325,12 +325,14 @@ class ServiceNode:
         with self._inbox_lock:
             if self._inbox is None:
                 self._inbox = queue.Queue()
-                self._inbox_thread = threading.Thread(target=self._drain, name=f"{self.name}:ordered", daemon=True)
+                self._inbox_thread = threading.Thread(
+                    target=self._drain, args=(self._inbox,), name=f"{self.name}:ordered", daemon=True
+                )
                 self._inbox_thread.start()
         self._inbox.put(work)
 
-    def _drain(self) -> None:
-        while (work := self._inbox.get()) is not None:
+    def _drain(self, inbox: queue.Queue[Callable[[], None] | None]) -> None:
+        while (work := inbox.get()) is not None:
             try:
                 work()
             except Exception:  # one message that cannot be handled must not end the others
@@ -358,7 +360,8 @@ class ServiceNode:
             worker.shutdown(wait=True, cancel_futures=True)
         if self._inbox is not None:  # what was queued before the subscribers went is still handled
             self._inbox.put(None)
-            self._inbox_thread.join()
+            if self._inbox_thread is not None:  # started with the inbox (post)
+                self._inbox_thread.join()
         self.session.close()
 
 

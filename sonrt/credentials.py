@@ -14,7 +14,7 @@ import os
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Mapping
+from typing import Any, Literal, Mapping
 
 from schemas.settings import ApiTokenSettings, variables
 
@@ -65,7 +65,7 @@ def operator_token(settings: ApiTokenSettings | None = None, create: bool = Fals
 
 def settings_in(environ: Mapping[str, str]) -> ApiTokenSettings:
     """The token settings a process started with `environ` reads (a cell this process started)."""
-    given = {
+    given: dict[str, Any] = {  # the settings class parses each field's text, as it does its variable's
         field: environ[name]
         for name, (cls, field) in variables().items()
         if cls is ApiTokenSettings and name in environ

@@ -31,9 +31,9 @@ def load_fleet(path: str | Path | None = None, cell: str | None = None) -> Fleet
     except (OSError, yaml.YAMLError) as exc:
         raise ValueError(f"cannot read the fleet file {path}: {exc}") from exc
     fleet = FleetConfig.model_validate(data)
-    for cell in fleet.cells:
-        if cell.cell_config is not None and not cell.cell_config.is_absolute():
-            cell.cell_config = (path.parent / cell.cell_config).resolve()
+    for member in fleet.cells:
+        if member.cell_config is not None and not member.cell_config.is_absolute():
+            member.cell_config = (path.parent / member.cell_config).resolve()
     return fleet
 
 

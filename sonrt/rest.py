@@ -69,7 +69,7 @@ class BodyLimit:
             return await self.app(scope, receive, send)
         declared = dict(scope["headers"]).get(b"content-length", b"0")
         if not declared.isdigit() or int(declared) > self.limit:
-            return await self._refuse(scope, send)
+            return await self._refuse(scope, receive, send)
         chunks, size = [], 0
         while True:
             message = await receive()
@@ -78,7 +78,7 @@ class BodyLimit:
             chunks.append(message.get("body", b""))
             size += len(chunks[-1])
             if size > self.limit:
-                return await self._refuse(scope, send)
+                return await self._refuse(scope, receive, send)
             if not message.get("more_body", False):
                 break
         handed_on = False
@@ -92,10 +92,10 @@ class BodyLimit:
 
         await self.app(scope, replay, send)
 
-    async def _refuse(self, scope, send) -> None:
+    async def _refuse(self, scope, receive, send) -> None:
         log.warning("REST: %s %s refused: a body over %d bytes", scope["method"], scope["path"], self.limit)
         response = error(413, f"the body is over {self.limit} bytes")
-        await response(scope, None, send)
+        await response(scope, receive, send)  # a JSONResponse never calls receive
 
 
 def describe(exc: RequestValidationError) -> tuple[int, str]:

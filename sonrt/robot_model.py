@@ -70,7 +70,7 @@ def robot_frames() -> frozenset[str]:
     import xml.etree.ElementTree as ElementTree
 
     root = ElementTree.parse(panda_files().urdf).getroot()
-    return frozenset(e.get("name") for e in root if e.tag in ("link", "joint"))
+    return frozenset(e.attrib["name"] for e in root if e.tag in ("link", "joint"))
 
 
 @dataclass(frozen=True)

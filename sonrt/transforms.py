@@ -16,7 +16,8 @@ def rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
 
 
 def matrix_rpy(rotation: np.ndarray) -> tuple[float, float, float]:
-    return tuple(float(a) for a in pin.rpy.matrixToRpy(np.asarray(rotation, float)))
+    roll, pitch, yaw = pin.rpy.matrixToRpy(np.asarray(rotation, float))
+    return float(roll), float(pitch), float(yaw)
 
 
 def pose(xyz: Sequence[float], rpy: Sequence[float]) -> pin.SE3:
@@ -24,7 +25,8 @@ def pose(xyz: Sequence[float], rpy: Sequence[float]) -> pin.SE3:
 
 
 def pose_xyz_rpy(transform: pin.SE3) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    return tuple(float(v) for v in transform.translation), matrix_rpy(transform.rotation)
+    x, y, z = transform.translation
+    return (float(x), float(y), float(z)), matrix_rpy(transform.rotation)
 
 
 def as_pose(transform: pin.SE3) -> Pose:
