@@ -17,10 +17,10 @@ import argparse
 
 import numpy as np
 
+from lab.scanning import scan_shelf
 from schemas.settings import SimSettings
 from schemas.sim import SimFault
 from services.perception.drift import SHIFT_THRESHOLD_M
-from lab.scanning import scan_shelf
 from services.perception.pipeline import Perception
 from services.perception.segmentation import load_color_dictionary
 from services.sim_arm.simulator import Simulator

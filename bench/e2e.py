@@ -19,11 +19,11 @@ from pathlib import Path
 
 import httpx
 
+from schemas.common import parse_shelf, shelf_text
 from schemas.executive import JobRecord
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
-from schemas.common import parse_shelf, shelf_text
-from sonrt.client import job, job_events
 from sonrt.bus import request
+from sonrt.client import job, job_events
 from sonrt.harness import CellNotReady, started_cell
 
 JOB_TIMEOUT_S = 900.0

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
+from lab.scanning import View, localization_errors, move_to
 from schemas.arm import CaptureRequest
 from schemas.settings import SimSettings
 from schemas.sim import SimFault
-from lab.scanning import View, localization_errors, move_to
 from services.perception.pipeline import SHELF_INWARD, Perception, centroid_point, frame_arrays
 from services.perception.segmentation import load_color_dictionary, segment
 from services.perception.slots import ShelfTracker

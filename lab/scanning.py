@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas.arm import CaptureRequest
+from schemas.config import CellConfig
 from schemas.perception import Detection, ShelfState
 from schemas.sim import BookTruth, SimTruth
-from schemas.config import CellConfig
 from services.motion.primitives import Planner
 from services.motion.trajectory import Limits, joint_motion
 from services.perception.pipeline import Perception

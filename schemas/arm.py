@@ -29,7 +29,7 @@ class ArmState(Message):
     sim_time: float
 
     @model_validator(mode="after")
-    def _check(self) -> "ArmState":
+    def _check(self) -> ArmState:
         _seven("q", self.q)
         _seven("dq", self.dq)
         return self
@@ -41,7 +41,7 @@ class TrajectorySample(Message):
     dq: Joints | None = None
 
     @model_validator(mode="after")
-    def _check(self) -> "TrajectorySample":
+    def _check(self) -> TrajectorySample:
         _seven("q", self.q)
         if self.dq is not None:
             _seven("dq", self.dq)
@@ -57,7 +57,7 @@ class JointTrajectory(Message):
     )
 
     @model_validator(mode="after")
-    def _monotonic(self) -> "JointTrajectory":
+    def _monotonic(self) -> JointTrajectory:
         times = [s.t for s in self.samples]
         if any(b <= a for a, b in zip(times, times[1:])):
             raise ValueError("sample times must increase strictly")
@@ -132,7 +132,7 @@ class CameraFrame(Message):
     frame_id: int = 0
 
     @model_validator(mode="after")
-    def _sizes(self) -> "CameraFrame":
+    def _sizes(self) -> CameraFrame:
         n = self.intrinsics.width * self.intrinsics.height
         if len(self.rgb) != 3 * n:
             raise ValueError(f"rgb has {len(self.rgb)} bytes, expected {3 * n}")

@@ -40,7 +40,7 @@ class PlannedView(Message):
     camera: Pose = Field(description="where the camera will be at q, with the mount motion knows now (base frame)")
 
     @model_validator(mode="after")
-    def _q(self) -> "PlannedView":
+    def _q(self) -> PlannedView:
         _seven(self.q)
         return self
 
@@ -77,7 +77,7 @@ class BoardObservation(Message):
     problem: str | None = None
 
     @model_validator(mode="after")
-    def _matched(self) -> "BoardObservation":
+    def _matched(self) -> BoardObservation:
         _seven(self.q)
         if len(self.corner_ids) != len(self.corners_px):
             raise ValueError(f"{len(self.corner_ids)} corner ids for {len(self.corners_px)} corners")

@@ -40,7 +40,7 @@ class ShelfConfig(Strict):
     )
 
     @model_validator(mode="after")
-    def _rows_match(self) -> "ShelfConfig":
+    def _rows_match(self) -> ShelfConfig:
         if len(self.row_board_z) != self.rows:
             raise ValueError(f"row_board_z has {len(self.row_board_z)} entries for {self.rows} rows")
         return self
@@ -144,7 +144,7 @@ class CalibrationBoardConfig(Strict):
     rpy: Vec3 = Field(description="the board frame's orientation in the base frame, roll-pitch-yaw [rad]")
 
     @model_validator(mode="after")
-    def _fits(self) -> "CalibrationBoardConfig":
+    def _fits(self) -> CalibrationBoardConfig:
         if min(self.squares) < 3:
             raise ValueError(f"a ChArUco board needs at least 3 x 3 squares, got {self.squares}")
         if self.marker_length >= self.square_length:
@@ -188,7 +188,7 @@ class CellConfig(Strict):
         return self.shelf.book_center(slot, self.book_size(cls)[2])
 
     @model_validator(mode="after")
-    def _consistent(self) -> "CellConfig":
+    def _consistent(self) -> CellConfig:
         for book in self.books:
             if book.cls not in self.classes:
                 raise ValueError(f"book {book.id} has class {book.cls!r}, not one of {sorted(self.classes)}")

@@ -39,7 +39,7 @@ class FleetConfig(Message):
     cells: list[FleetCell] = Field(min_length=1, max_length=MAX_CELLS)
 
     @model_validator(mode="after")
-    def _unique(self) -> "FleetConfig":
+    def _unique(self) -> FleetConfig:
         ids = [cell.id for cell in self.cells]
         repeated = sorted({i for i in ids if ids.count(i) > 1})
         if repeated:

@@ -64,7 +64,7 @@ class MotionRequest(Message):
     q_start: list[Finite] | None = Field(None, description="start configuration; default: the arm's present one")
 
     @model_validator(mode="after")
-    def _needs(self) -> "MotionRequest":
+    def _needs(self) -> MotionRequest:
         if self.primitive == "pick" and self.centroid is None:
             raise ValueError("a pick needs the perceived 'centroid' of the book")
         if self.primitive == "place" and self.slot is None:

@@ -24,7 +24,7 @@ class HsvRange(Message):
     upper: Hsv
 
     @model_validator(mode="after")
-    def _ordered(self) -> "HsvRange":
+    def _ordered(self) -> HsvRange:
         for name, value in (("lower", self.lower), ("upper", self.upper)):
             h, s, v = value
             if not (0 <= h <= HUE_MAX and 0 <= s <= 255 and 0 <= v <= 255):
@@ -90,7 +90,7 @@ class SegmentationMasks(Message):
     labels: bytes
 
     @model_validator(mode="after")
-    def _size(self) -> "SegmentationMasks":
+    def _size(self) -> SegmentationMasks:
         if len(self.labels) != self.width * self.height:
             raise ValueError(f"labels has {len(self.labels)} bytes, expected {self.width * self.height}")
         return self
@@ -201,7 +201,7 @@ class RowFrameReply(Message):
     detections: list[Detection] = Field(default_factory=list, description="what the frame's processing found, as drawn")
 
     @model_validator(mode="after")
-    def _image_iff_seen(self) -> "RowFrameReply":
+    def _image_iff_seen(self) -> RowFrameReply:
         if self.seen != bool(self.image) or self.seen != (self.frame_id is not None):
             raise ValueError("a seen row has a frame id and an image; an unseen one neither")
         return self

@@ -104,7 +104,7 @@ class SimSettings(BaseSettings):
     noise_seed: int = Field(0, ge=0, description="seeds the camera's noise")
 
     @classmethod
-    def ideal(cls, **changes) -> "SimSettings":
+    def ideal(cls, **changes) -> SimSettings:
         """A camera without noise, holes or varying light: images exactly as the geometry says (tests)."""
         return cls(
             **({"depth_noise": 0.0, "depth_hole_fraction": 0.0, "lighting_variation": 0.0, "rgb_noise": 0.0} | changes)

@@ -21,7 +21,7 @@ class SimReset(Message):
     seed: int | None = Field(None, ge=0)
 
     @model_validator(mode="after")
-    def _one_of(self) -> "SimReset":
+    def _one_of(self) -> SimReset:
         if (self.layout is None) == (self.seed is None):
             raise ValueError("give exactly one of 'layout' or 'seed'")
         return self
@@ -82,7 +82,7 @@ class SimDisturb(Message):
     )
 
     @model_validator(mode="after")
-    def _slots_of_the_action(self) -> "SimDisturb":
+    def _slots_of_the_action(self) -> SimDisturb:
         needs = {
             "move": ("src", "dst"),
             "take": ("src",),

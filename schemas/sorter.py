@@ -8,7 +8,8 @@ One move takes the item in slot `src` to the empty slot `dst`; slots are numbere
 from __future__ import annotations
 
 import math
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 from pydantic import Field, model_validator
 
@@ -52,7 +53,7 @@ class PlanRequest(Message):
     )
 
     @model_validator(mode="after")
-    def _check(self) -> "PlanRequest":
+    def _check(self) -> PlanRequest:
         n = len(self.current)
         if len(self.target) != n:
             raise ValueError(f"current has {n} slots, target {len(self.target)}")
@@ -113,7 +114,7 @@ class PlanReply(Message):
     )
 
     @model_validator(mode="after")
-    def _check(self) -> "PlanReply":
+    def _check(self) -> PlanReply:
         if self.num_moves != len(self.moves):
             raise ValueError(f"num_moves {self.num_moves} but {len(self.moves)} moves")
         return self

@@ -8,14 +8,16 @@ against its model; a bad one gets an error reply that says what is wrong, and th
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import logging
 import queue
 import threading
 import time
+from collections.abc import Callable, Collection
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Callable, Collection, TypeVar
+from typing import Any, TypeVar
 
 import msgpack
 import pydantic
@@ -352,10 +354,8 @@ class ServiceNode:
             return
         self._closed.set()
         for entity in reversed(self._declared):
-            try:
+            with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
-            except zenoh.ZError:
-                pass
         for worker in self._workers:
             worker.shutdown(wait=True, cancel_futures=True)
         if self._inbox is not None:  # what was queued before the subscribers went is still handled

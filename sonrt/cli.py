@@ -7,7 +7,8 @@ import os
 import sys
 from pathlib import Path
 
-from sonrt.health import add_arguments as add_health_arguments, run_health
+from sonrt.health import add_arguments as add_health_arguments
+from sonrt.health import run_health
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
@@ -123,9 +124,9 @@ def _floats(text: str, count: int) -> tuple[float, ...]:
 def _cmd_sim(args: argparse.Namespace) -> int:
     """The simulator's own interface (sim only): reset, truth, disturb, fault."""
     from schemas import sim
-    from sonrt.config import cell_keys
     from schemas.common import parse_shelf
     from sonrt.bus import RequestFailed, open_session, request
+    from sonrt.config import cell_keys
 
     keys = cell_keys()
     try:

@@ -12,9 +12,10 @@ from __future__ import annotations
 import hmac
 import os
 import secrets
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 from schemas.settings import ApiTokenSettings, variables
 
@@ -114,7 +115,7 @@ class ApiTokens:
         return None
 
     @classmethod
-    def for_server(cls, settings: ApiTokenSettings | None = None) -> "ApiTokens":
+    def for_server(cls, settings: ApiTokenSettings | None = None) -> ApiTokens:
         settings = settings or ApiTokenSettings()
         operator = operator_token(settings, create=True)
         assert operator is not None  # created when missing

@@ -74,7 +74,7 @@ class LogFollower:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="demo:log", daemon=True)
 
-    def start(self) -> "LogFollower":
+    def start(self) -> LogFollower:
         self._thread.start()
         return self
 

@@ -13,25 +13,26 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence, TextIO
+from typing import TextIO
 
 import httpx
 import zenoh
 
 from schemas.fleet import FleetCell, FleetConfig
 from schemas.keys import FLEET_API, Keys
+from schemas.settings import BusSettings, ClientSettings
 from sonrt.bus import EVERY_TOKEN, Tokens, open_session
 from sonrt.client import api_client
 from sonrt.credentials import operator_token, settings_in
 from sonrt.fleet import write_fleet
-from sonrt.recordings import cell_recordings
-from sonrt.secure import OPERATOR, client_config, init
-from schemas.settings import BusSettings, ClientSettings
 from sonrt.launcher import ROUTER_ENDPOINT, die_with_parent
+from sonrt.recordings import cell_recordings
 from sonrt.runner import available_services
+from sonrt.secure import OPERATOR, client_config, init
 
 READY_TIMEOUT_S = 300.0
 STOP_TIMEOUT_S = 30.0

@@ -9,8 +9,13 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # imported where used: each service loads only the one it needs
+    import mujoco
+    import pinocchio as pin
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
@@ -77,8 +82,8 @@ def robot_frames() -> frozenset[str]:
 class ArmModel:
     """Pinocchio model of the 7-joint arm (fingers locked), with its collision geometry."""
 
-    model: "pin.Model"
-    collision: "pin.GeometryModel"
+    model: pin.Model
+    collision: pin.GeometryModel
     tool_frame_id: int
     hand_frame_id: int
 
@@ -106,7 +111,7 @@ def load_arm_model(finger_width: float = GRIPPER_MAX_WIDTH) -> ArmModel:
     )
 
 
-def panda_mjspec() -> "mujoco.MjSpec":
+def panda_mjspec() -> mujoco.MjSpec:
     """The Panda (arm + hand) as a MuJoCo spec, read from the same URDF pinocchio loads.
 
     MuJoCo cannot resolve `package://`, so a `<mujoco><compiler/></mujoco>` block points it at the

@@ -19,9 +19,9 @@ import ipaddress
 import json
 import os
 import secrets
-from datetime import datetime, timedelta, timezone
+from collections.abc import Sequence
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
-from typing import Sequence
 
 from schemas.access import FLEET_RIGHTS, FLEET_USER, OPERATOR, RIGHTS, keys_of
 from schemas.keys import ANY_CELL, FLEET_API, SERVICES, SHARED_SERVICES, Keys, fleet_stats
@@ -128,7 +128,7 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-    now = datetime.now(timezone.utc)
+    now = datetime.now(UTC)
     ca_key, router_key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
     ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, f"sonrt {cell} bus CA")])
 

@@ -3,7 +3,7 @@ roll-pitch-yaw the way URDF and `cell.yaml` write them (R = Rz(yaw) Ry(pitch) Rx
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin

@@ -117,13 +117,15 @@ def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0,
     files, ready on liveliness), and a client session on its router, which it yields."""
     from sonrt.harness import started_cell
 
-    with tempfile.TemporaryDirectory(prefix="sonrt-cell-") as workdir:
-        with started_cell(Path(workdir), services, cell=cell, env=env, ready_timeout_s=ready_timeout_s) as started:
-            session = started.session()
-            try:
-                yield session
-            finally:
-                session.close()
+    with (
+        tempfile.TemporaryDirectory(prefix="sonrt-cell-") as workdir,
+        started_cell(Path(workdir), services, cell=cell, env=env, ready_timeout_s=ready_timeout_s) as started,
+    ):
+        session = started.session()
+        try:
+            yield session
+        finally:
+            session.close()
 
 
 def pytest_collection_modifyitems(session, config, items):

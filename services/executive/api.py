@@ -19,8 +19,9 @@ from __future__ import annotations
 import itertools
 import logging
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path as FilePath
-from typing import Callable, Iterator, Protocol
+from typing import Protocol
 
 from fastapi import FastAPI, Header, Path, Query
 from fastapi.responses import FileResponse, Response, StreamingResponse
@@ -40,6 +41,7 @@ from schemas.executive import (
     ShelfView,
     SortRequest,
 )
+from services.executive.bus_api import RecordingMissing
 from services.executive.cell import DependencyLost
 from services.executive.runner import (
     AlreadyFinished,
@@ -50,9 +52,8 @@ from services.executive.runner import (
     NotResumable,
     Unavailable,
 )
-from sonrt.bus import RequestFailed
-from services.executive.bus_api import RecordingMissing
 from sonrt import rest
+from sonrt.bus import RequestFailed
 from sonrt.credentials import ApiTokens
 
 log = logging.getLogger("sonrt.executive.api")

@@ -14,7 +14,7 @@ another host) asks each cell, and the recordings the executive fetches from the 
 from __future__ import annotations
 
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 from schemas.calibration import CalibrationQuery
 from schemas.executive import JobAccepted, JobList, JobRecord, SortRequest

@@ -4,7 +4,7 @@ calibration, and, unless a dry run or the views disagree too much, the keeper pu
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from schemas.calibration import BoardObservation, CameraCalibration
 from schemas.config import BookConfig

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from schemas.calibration import CalibrationChanged, CalibrationStatus, CameraCalibration
 from schemas.common import Pose

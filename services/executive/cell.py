@@ -4,8 +4,9 @@ tests use fakes). No Zenoh here."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Protocol, Sequence
+from typing import Protocol
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
 from schemas.common import Pose, Token, Vec3

@@ -4,7 +4,7 @@ differ from what was expected, and where the books stand for the motions' collis
 from __future__ import annotations
 
 from collections import Counter
-from typing import Sequence
+from collections.abc import Sequence
 
 from schemas.common import Token
 from schemas.config import BookConfig

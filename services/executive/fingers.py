@@ -3,7 +3,7 @@ can say `grasping` or `placing` at the moment the hand does (pure: widths in, on
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 FINGER_MOTION_M = 0.004  # a width change this large means the fingers are closing or opening
 

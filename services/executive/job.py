@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence, TypeVar
+from typing import TypeVar
 
 from schemas.config import BookConfig
 from schemas.executive import TERMINAL_STATES, JobKind, JobRecord, TargetToken

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, get_args
+from collections.abc import Callable
+from typing import get_args
 
 from schemas.calibration import CameraCalibration
 from schemas.executive import TERMINAL_STATES, EventKind, JobEvent, JobState, MoveRecord, Phase

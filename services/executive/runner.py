@@ -11,16 +11,16 @@ import logging
 import threading
 import time
 import uuid
-from typing import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
+from schemas.calibration import CalibrationStatus
+from schemas.common import shelf_text
 from schemas.config import CellConfig
 from schemas.executive import Health, JobEvent, JobRecord, ShelfView, TargetToken
-from schemas.sorter import ANY
-from schemas.common import shelf_text
-from schemas.calibration import CalibrationStatus
-from services.executive.calibration_keeper import CalibrationKeeper
 from schemas.settings import Policy
+from schemas.sorter import ANY
 from services.executive.calibration_job import CalibrationJob
+from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.cell import Cell, DependencyLost, ShelfScan, StepFailed
 from services.executive.job import Job
 from services.executive.sort_job import SortJob

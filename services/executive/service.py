@@ -7,16 +7,16 @@ as on the API's SSE stream; the fleet API reaches the same jobs on the bus (serv
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from schemas.settings import ApiTokenSettings, ExecutiveSettings
 from services.executive.api import create_app
 from services.executive.bus_api import BusRecordings, serve
 from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.runner import JobRunner
-from sonrt.api_server import ApiServer
 from services.executive.store import JobStore
 from services.executive.zenoh_cell import DEPENDENCIES, ZenohCell
+from sonrt.api_server import ApiServer
 from sonrt.config import load_cell_config
 from sonrt.credentials import ApiTokens, token_source
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from schemas.common import Token, shelf_text
 from schemas.config import BookConfig, ShelfConfig

@@ -15,7 +15,6 @@ from pathlib import Path
 from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord
 from schemas.settings import ExecutiveSettings
 
-
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
     job_id TEXT PRIMARY KEY,
@@ -81,7 +80,7 @@ class JobStore:
         (it cannot know what the arm did since); a resume runs them on from a fresh scan."""
         with self._lock:
             rows = self._db.execute(
-                "SELECT record FROM jobs WHERE state NOT IN (%s)" % ",".join("?" * len(TERMINAL_STATES)),
+                f"SELECT record FROM jobs WHERE state NOT IN ({','.join('?' * len(TERMINAL_STATES))})",
                 tuple(TERMINAL_STATES),
             ).fetchall()
         interrupted = []

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Callable, Sequence, TypeVar
+from typing import TypeVar
 
 import numpy as np
 import pydantic
@@ -27,14 +28,14 @@ from schemas.calibration import (
 )
 from schemas.common import StopReply, StopRequest, Token, Vec3
 from schemas.config import CellConfig
-from sonrt.config import load_cell_config
 from schemas.executive import UNKNOWN_OBJECT, TargetToken
 from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import RowFrameReply, RowFrameRequest, ScanRequest, ShelfState
 from schemas.sorter import PlanReply, PlanRequest
-from services.executive.fingers import FingerWatch
 from services.executive.cell import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed
+from services.executive.fingers import FingerWatch
 from sonrt.bus import Liveliness, RequestFailed, ServiceNode
+from sonrt.config import load_cell_config
 from sonrt.robot_model import GRIPPER_MAX_WIDTH
 
 log = logging.getLogger("sonrt.executive")

@@ -13,7 +13,7 @@ Tokens and error shape as the executive's API (sonrt.rest); a cell's refusal kee
 
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 from fastapi import FastAPI, Path, Query
 from fastapi.responses import JSONResponse

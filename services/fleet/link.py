@@ -4,11 +4,12 @@ API passes on to one cell's executive (services.executive.bus_api)."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from typing import Iterator
 
 import zenoh
 
@@ -107,10 +108,8 @@ class FleetLink:
         self._stop.set()
         self._poller.join(2 * POLL_PERIOD_S + STATUS_TIMEOUT_S)
         for entity in (self._events, self._tokens):
-            try:
+            with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
-            except zenoh.ZError:
-                pass
         self._fanout.shutdown(wait=False, cancel_futures=True)
 
     # what the bus tells us

@@ -4,7 +4,7 @@ state from the bus, the REST API on SONRT_FLEET_API_HOST:SONRT_FLEET_API_PORT. I
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from schemas.keys import FLEET_API
 from schemas.settings import FleetSettings

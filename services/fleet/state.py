@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from schemas.executive import TERMINAL_STATES, JobRecord
 from schemas.fleet import CellStatus, CellView

@@ -6,7 +6,8 @@ tests drive the real simulator directly and the service drives it through reques
 
 from __future__ import annotations
 
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 from schemas.arm import Contact, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
 from schemas.motion import MotionExecuteReply, MotionPlanReply, PlannedStep, Primitive, StepOutcome

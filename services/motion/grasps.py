@@ -41,7 +41,7 @@ class BookBox:
     height: float  # along z [m]
 
     @classmethod
-    def of(cls, book: BookConfig) -> "BookBox":
+    def of(cls, book: BookConfig) -> BookBox:
         thickness, depth, height = book.size
         return cls(thickness=thickness, depth=depth, height=height)
 

@@ -12,8 +12,9 @@ joint limits and densely collision-checked before it is returned.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin
@@ -33,7 +34,6 @@ from services.motion.collision import (
 )
 from services.motion.grasps import LIFT, TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
-from services.motion.views import derive_view_poses
 from services.motion.trajectory import (
     Limits,
     Samples,
@@ -43,6 +43,7 @@ from services.motion.trajectory import (
     limit_violations,
     stationary,
 )
+from services.motion.views import derive_view_poses
 from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
 
 

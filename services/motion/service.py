@@ -11,20 +11,20 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
 from schemas.calibration import CalibrationViewsReply, CalibrationViewsRequest, PlannedView
 from schemas.common import Pose, StopReply, StopRequest
+from schemas.keys import Keys
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.settings import MotionSettings
 from services.motion.calibration_views import ViewPlanningError, rotation_spans_deg
 from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
-from schemas.keys import Keys
 from sonrt.calibration import MountFollower
 from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
 from sonrt.transforms import as_pose, pose

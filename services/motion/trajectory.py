@@ -39,7 +39,7 @@ class Limits:
     @classmethod
     def official(
         cls, speed_factor: float = 1.0, share: float = 1.0, tool: tuple[float, float, float] = TOOL_LIMITS
-    ) -> "Limits":
+    ) -> Limits:
         """`share` of Franka's joint limits and of the `tool` limits (each bound; the rest is margin for the
         servos), time-scaled by `speed_factor` (velocity x f, acceleration x f^2, jerk x f^3), so that a
         factor of 0.5 runs the same motion at half the speed."""
@@ -51,7 +51,7 @@ class Limits:
             raise ValueError(f"tool limits {tool} must be positive and within Franka's {TOOL_LIMITS}")
         return cls(V_MAX * share, A_MAX * share, J_MAX * share, tuple(v * share for v in tool)).slowed(speed_factor)
 
-    def slowed(self, factor: float) -> "Limits":
+    def slowed(self, factor: float) -> Limits:
         """The same motions run `factor` times as fast (time scaling)."""
         v, a, j = self.tool
         return Limits(
@@ -82,11 +82,11 @@ class Samples:
     def end(self) -> np.ndarray:
         return self.q[-1]
 
-    def reversed(self) -> "Samples":
+    def reversed(self) -> Samples:
         """The same path run backwards (the limits are symmetric; a velocity at one end is at the other)."""
         return Samples(self.duration - self.t[::-1], self.q[::-1].copy(), -self.dq[::-1])
 
-    def then(self, other: "Samples") -> "Samples":
+    def then(self, other: Samples) -> Samples:
         """This trajectory followed by `other`, which starts where this one ends."""
         if not np.allclose(self.end, other.start, atol=1e-6):
             raise ValueError("trajectories do not join")

@@ -8,9 +8,9 @@ from schemas.arm import CameraFrame
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CalibrationSolveRequest, MethodReport
 from schemas.config import CalibrationBoardConfig
 from services.perception.board import camera_matrix, detect_board, object_points
-from sonrt.camera import CameraPose
 from services.perception.handeye import CalibrationError, MethodResult, View, solve_hand_eye
 from services.perception.pipeline import frame_arrays
+from sonrt.camera import CameraPose
 from sonrt.transforms import as_pose, from_pose, pose_xyz_rpy
 
 

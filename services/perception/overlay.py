@@ -7,7 +7,7 @@ display colour, marks each detection's centre with a cross and writes its class 
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import cv2
 import numpy as np

@@ -32,9 +32,9 @@ from schemas.arm import CameraFrame, CameraIntrinsics
 from schemas.config import CameraConfig, CellConfig
 from schemas.perception import ColorDictionary, Detection
 from services.perception.geometry import back_project, project, robust_depth
-from sonrt.camera import CameraPose
 from services.perception.segmentation import Blob, Segmentation, segment
 from services.perception.slots import DEFAULT_TOLERANCE, RowScan, assign_slots, occupied_without_color
+from sonrt.camera import CameraPose
 from sonrt.robot_model import ArmModel
 from sonrt.transforms import transform_points
 

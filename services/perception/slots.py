@@ -14,7 +14,7 @@ import numpy as np
 
 from schemas.arm import CameraIntrinsics
 from schemas.common import Token
-from schemas.config import CellConfig, ShelfConfig, Vec3
+from schemas.config import CellConfig, ShelfConfig
 from schemas.perception import Anomaly, BookOffset, Detection, PerceivedBook, ShelfState
 from schemas.settings import PerceptionSettings, default
 from services.perception.drift import SHIFT_THRESHOLD_M, mount_check, unreadable

@@ -14,8 +14,8 @@ import logging
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -28,11 +28,11 @@ from schemas.config import CameraConfig, CellConfig
 from schemas.executive import TERMINAL_STATES, JobEvent
 from schemas.perception import Detections, SegmentationMasks, ShelfState
 from schemas.settings import RecorderSettings
-from sonrt.camera import CameraPose
 from services.recorder import rerun_log
 from services.recorder.blueprint import default_blueprint
-from sonrt.recordings import in_progress, recording_path
 from services.recorder.robot_meshes import RobotMeshes
+from sonrt.camera import CameraPose
+from sonrt.recordings import in_progress, recording_path
 
 APPLICATION_ID = "sonrt"
 PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has moved this far

@@ -7,7 +7,7 @@ Entity paths are the constants below; the blueprint and the tests use the same n
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import cv2
 import numpy as np

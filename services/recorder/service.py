@@ -13,16 +13,16 @@ member of a pool) records every cell of its share of the fleet file, each with i
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable
 
 from schemas.arm import ArmState, CameraFrame, JointTrajectory
 from schemas.calibration import BoardObservation
-from schemas.executive import JobEvent
-from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
 from schemas.config import CellConfig
+from schemas.executive import JobEvent
 from schemas.fleet import RecordingChunk, RecordingRequest
 from schemas.keys import Keys
+from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
 from schemas.settings import RecorderSettings
 from services.recorder.recorder import CellRecorder
 from sonrt.bus import RequestFailed, ServiceError

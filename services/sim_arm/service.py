@@ -13,8 +13,9 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future
-from typing import Callable, TypeVar
+from typing import TypeVar
 
 from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
 from schemas.common import StopReply, StopRequest

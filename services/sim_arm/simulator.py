@@ -11,7 +11,7 @@ degradation (camera.py), truth, a person and faults (truth.py).
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -23,8 +23,8 @@ from schemas.settings import SimSettings
 from services.sim_arm import scene
 from services.sim_arm.arm import ArmMotion
 from services.sim_arm.camera import Camera
-from services.sim_arm.gripper import GRIPPER_MIN_WIDTH_HOLDING, SLIP_SUBSTEPS, Gripper
 from services.sim_arm.errors import SimError, SlotBlocked
+from services.sim_arm.gripper import GRIPPER_MIN_WIDTH_HOLDING, SLIP_SUBSTEPS, Gripper
 from services.sim_arm.truth import RESET_SETTLE_S, UPRIGHT, MotionRecord, Truth, _Faults
 from sonrt.config import load_cell_config
 from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS

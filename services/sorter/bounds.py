@@ -44,7 +44,6 @@ from collections.abc import Sequence
 
 from schemas.sorter import ANY
 
-
 EMPTY = None
 HUB = ("*",)  # the hub vertex of the "*" slots; a tuple, so no class string can equal it
 

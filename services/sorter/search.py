@@ -20,7 +20,6 @@ import numpy as np
 from services.sorter.bounds import EMPTY, Dist, Shelf
 from services.sorter.shortest import ArcGraph, after, arcs_of
 
-
 VECTORIZE_ABOVE = 400  # compare a group of candidate moves with numpy when it has more pairs than this
 
 
@@ -81,7 +80,7 @@ class Walk:
         self.cost = 0.0
         self.plan: list[tuple[int, int]] = []
 
-    def copy(self) -> "Walk":
+    def copy(self) -> Walk:
         other = object.__new__(Walk)
         other.target, other.dist, other.dist_np = self.target, self.dist, self.dist_np
         other.state = list(self.state)
@@ -163,7 +162,7 @@ class Walk:
         self.plan.append((src, dst))
         self.last = dst
 
-    def finish_greedy(self) -> "Walk":
+    def finish_greedy(self) -> Walk:
         while self.items:
             _, src, dst = self.candidates(1)[0]
             self.apply(src, dst)

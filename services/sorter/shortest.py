@@ -80,8 +80,7 @@ def arcs_of(state: Sequence[Token], target: Sequence[Token]):
     mismatched = []
     holes: dict[str, list[int]] = {}
     empties = []
-    i = 0
-    for c, t in zip(state, target):
+    for i, (c, t) in enumerate(zip(state, target)):
         if c is EMPTY:
             empties.append(i)
             if t is not EMPTY:
@@ -95,7 +94,6 @@ def arcs_of(state: Sequence[Token], target: Sequence[Token]):
             mismatched.append((i, c, t))
             key = (c, t)
             arcs[key] = arcs.get(key, 0) + 1
-        i += 1
     return arcs, mismatched, holes, empties
 
 

@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import math
 import statistics
-from typing import Literal, Sequence
+from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field
@@ -218,7 +219,7 @@ class Rate(_Record):
     ci95: tuple[float, float]
 
     @classmethod
-    def of(cls, successes: int, trials: int) -> "Rate":
+    def of(cls, successes: int, trials: int) -> Rate:
         return cls(
             successes=successes,
             trials=trials,
@@ -242,7 +243,7 @@ class Spread(_Record):
     total: float
 
     @classmethod
-    def of(cls, values: Sequence[float]) -> "Spread":
+    def of(cls, values: Sequence[float]) -> Spread:
         values = sorted(float(v) for v in values)
         if not values:
             return cls(count=0, mean=None, median=None, p90=None, max=None, total=0.0)

@@ -14,10 +14,11 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Callable
 
+from schemas.common import shelf_text
 from sonrt.evaluation.campaign import (
     CampaignResults,
     CampaignSettings,
@@ -26,7 +27,6 @@ from sonrt.evaluation.campaign import (
     plan_trials,
     summarize,
 )
-from schemas.common import shelf_text
 from sonrt.evaluation.report import write_results
 from sonrt.evaluation.trials import CellClient, CellGone, connected, run_trial
 from sonrt.harness import CellNotReady, started_cell

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import os
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # headless: files only, never a window
 
@@ -18,6 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from schemas.common import shelf_text  # noqa: E402
 from sonrt.evaluation.campaign import (  # noqa: E402
     FAULTS,
     CampaignResults,
@@ -26,7 +27,6 @@ from sonrt.evaluation.campaign import (  # noqa: E402
     Summary,
     TrialRecord,
 )
-from schemas.common import shelf_text  # noqa: E402
 
 # The paper (reference/sonrt-paper.txt, results): 10 runs, target [R, G, B, None, None, None].
 PAPER_TRIALS = 10

@@ -8,27 +8,26 @@ from __future__ import annotations
 import re
 import time
 from collections import Counter
-from contextlib import contextmanager
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import httpx
 import numpy as np
 
 from schemas.calibration import CalibrationStatus
+from schemas.common import shelf_text
+from schemas.config import ShelfConfig
 from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
-from schemas.sorter import PlanReply, PlanRequest
-from sonrt.client import api_client, job_events
-from sonrt.recordings import recording_path
+from schemas.sorter import ANY, PlanReply, PlanRequest
 from sonrt.bus import RequestFailed, open_session, request
+from sonrt.client import api_client, job_events
 from sonrt.config import cell_keys
-from sonrt.transforms import from_pose, pose, rotation_angle
-from schemas.common import shelf_text
-from schemas.config import ShelfConfig
-from schemas.sorter import ANY
 from sonrt.evaluation.campaign import KILLABLE, TrialRecord, TrialSpec, choose_disturbance
+from sonrt.recordings import recording_path
+from sonrt.transforms import from_pose, pose, rotation_angle
 
 SIM_TIMEOUT_S = 30.0
 JOB_TIMEOUT_S = 600.0
@@ -477,10 +476,8 @@ def run_trial(
     except (RuntimeError, TimeoutError, httpx.HTTPStatusError) as exc:
         record.wall_s = record.wall_s or time.monotonic() - started
         record.error = f"{type(exc).__name__}: {exc}"
-        try:
+        with suppress(RequestFailed):
             record.final_truth = cell.truth()
-        except RequestFailed:
-            pass
     return record
 
 

@@ -8,6 +8,7 @@ no trajectory on its way to the arm holds a value outside the limits."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import threading
@@ -229,7 +230,7 @@ def fuzz_round(session: zenoh.Session, keys: Keys, rng: random.Random) -> tuple[
             for label, data, encoding in payloads + _outside_the_limits(name, example):
                 pool.submit(ask, getattr(keys, name), label, data, encoding)
         for name, (model, example) in SUBSCRIPTIONS.items():
-            for label, data, encoding in hostile_payloads(rng, example):
+            for _label, data, encoding in hostile_payloads(rng, example):
                 if _invalid(model, data, encoding):
                     session.put(getattr(keys, name), data, encoding=zenoh.Encoding(encoding))
                     published += 1
@@ -253,10 +254,9 @@ def test_hostile_payloads_on_every_key_while_a_sort_runs(cell):
     trajectories: list[JointTrajectory] = []
 
     def on_trajectory(sample: zenoh.Sample) -> None:
-        try:  # what motion sent the arm (the fuzz's own puts on this key are invalid and dropped here)
+        # what motion sent the arm (the fuzz's own puts on this key are invalid and dropped here)
+        with contextlib.suppress(ValueError):
             trajectories.append(decode(sample.payload.to_bytes(), str(sample.encoding), JointTrajectory))
-        except ValueError:
-            pass
 
     pids = {name: cell.service_pid(name) for name in cell.services}
     watcher = session.declare_subscriber(keys.motion_trajectories, on_trajectory)

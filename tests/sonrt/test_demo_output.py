@@ -38,7 +38,7 @@ SHOWN = [WARNING, ERROR, *TRACEBACK, WARNING]
 def test_the_launchers_lines_reach_the_terminal_only_with_bad_news_unless_verbose(verbose):
     out = io.StringIO()
     echo = LauncherEcho(out, verbose)
-    for line, bad_news in LAUNCHER_LINES.items():
+    for line, _bad_news in LAUNCHER_LINES.items():
         echo.write(line + "\n")
     shown = [line for line, bad_news in LAUNCHER_LINES.items() if verbose or bad_news]
     assert out.getvalue().splitlines() == shown

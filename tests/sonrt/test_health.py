@@ -7,8 +7,8 @@ import os
 import subprocess
 import sys
 
-from sonrt.bus import open_session
 from schemas.keys import Keys
+from sonrt.bus import open_session
 from tests.conftest import free_tcp_endpoint
 
 CELL = "healthtest"

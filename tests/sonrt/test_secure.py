@@ -71,7 +71,7 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
         assert not any(ask(user, sim_key) for user in SERVICES) and ask(OPERATOR, sim_key)
     assert not _allowed(acl, "perception", "ingress", "put", keys.arm_state)  # nobody speaks for the arm
     assert _allowed(acl, "sim_arm", "ingress", "put", keys.arm_state)
-    for name, rights in RIGHTS.items():
+    for name, _rights in RIGHTS.items():
         assert _allowed(acl, name, "ingress", "liveliness_token", keys.alive(name))
         assert not any(
             _allowed(acl, name, "ingress", "liveliness_token", keys.alive(other)) for other in SERVICES if other != name

@@ -7,8 +7,8 @@ a cancel that arrives during a motion.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, MethodReport, PlannedView
 from schemas.common import Pose
@@ -98,11 +98,11 @@ class FakeCell:
         default_factory=dict
     )  # place number -> slot the book falls into (None: off the shelf)
     lose_after_grasp: str | None = None  # this service disappears once the book is in the hand
-    on_place: Callable[["FakeCell", int], None] | None = None  # called after the n-th place (0-based)
+    on_place: Callable[[FakeCell, int], None] | None = None  # called after the n-th place (0-based)
     # place number -> "before" the release (the collision reflex stops the carry), "refused" (the arm refuses
     # the trajectory, the book still held) or "after" the release (the retreat is blocked)
     stopped_places: dict[int, str] = field(default_factory=dict)
-    on_call: Callable[["FakeCell", str], None] | None = None  # called at the start of every primitive
+    on_call: Callable[[FakeCell, str], None] | None = None  # called at the start of every primitive
     missing: set[str] = field(default_factory=set)
     comes_back: bool = True
     plan_reply: Plan | None = None  # a fixed sorter answer instead of the greedy planner
@@ -121,7 +121,7 @@ class FakeCell:
     # the camera mount: scans report `drift_check` while `mount_off`; a calibration in force puts it right
     mount_off: bool = False
     drift_check: MountCheck = field(default_factory=lambda: SHIFTED_CHECK)
-    on_scan: Callable[["FakeCell", int], None] | None = None  # called before the n-th scan (0-based) answers
+    on_scan: Callable[[FakeCell, int], None] | None = None  # called before the n-th scan (0-based) answers
     scans: int = 0
     place_views: list[int | None] = field(default_factory=list)  # the row each place was to end at the view of
     perceived: list[str | None] | None = None  # what the camera last saw in each slot, row by row

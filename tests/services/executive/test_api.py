@@ -9,14 +9,14 @@ import threading
 import pytest
 from fastapi.testclient import TestClient
 
+from schemas.settings import Policy
 from services.executive.api import create_app
 from services.executive.bus_api import RecordingMissing
-from sonrt.credentials import ApiTokens
 from services.executive.cell import DependencyLost
 from services.executive.runner import JobRunner
 from services.executive.store import JobStore
 from sonrt.config import load_cell_config
-from schemas.settings import Policy
+from sonrt.credentials import ApiTokens
 from tests.services.executive.fake_cell import THICKNESS, FakeCell
 
 HARD_CASE = ["G", "B", None, "R", None, None]

@@ -8,8 +8,8 @@ import itertools
 
 from schemas.settings import Policy
 from services.executive.calibration_job import CalibrationJob
-from services.executive.sort_job import SortJob
 from services.executive.machine import TRANSITIONS
+from services.executive.sort_job import SortJob
 from tests.services.executive.fake_cell import THICKNESS, UNREADABLE_CHECK, FakeCell, FakeKeeper
 from tests.services.executive.test_sort_job import BOOKS, HARD_CASE, SHELF, TARGET, assert_valid_history
 

@@ -142,7 +142,10 @@ def test_a_move_between_rows_is_verified_at_the_destination_row_first_then_the_s
     assert record.state == "succeeded", record.error
     assert cell.motions() == ["pick 3", "place 0", "pick 5", "place 2"]
     assert cell.place_views == [0, 0]
-    views_after = lambda place: [c for c in cell.calls[cell.calls.index(place) :] if c.startswith("view")]
+
+    def views_after(place: str) -> list[str]:
+        return [c for c in cell.calls[cell.calls.index(place) :] if c.startswith("view")]
+
     assert views_after("place 0")[:2] == ["view 0", "view 1"]  # the arm is at the destination's row
     assert views_after("place 2") == ["view 0", "view 1"]  # after the plan's last move: the whole shelf
 

@@ -2,10 +2,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from schemas.settings import MotionSettings
 from services.motion.cartesian import MAX_DRIFT, CartesianError, line_drift, straight_line, tool_positions
 from services.motion.grasps import BookBox, pick_poses, place_poses, slot_center
 from services.motion.ik import ik_solutions
-from schemas.settings import MotionSettings
 from services.motion.trajectory import Limits, joint_motion, limit_ratios, limit_violations
 from tests.services.motion.conftest import tool_pose
 

@@ -1,5 +1,7 @@
 """Pick and place in the real simulator (MuJoCo contact physics), for every ordered pair of slots."""
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -83,10 +85,9 @@ def test_a_lift_slip_off_centre_leaves_the_book_standing_in_its_slot(sim, planne
     others = {c: (slot_center(CELL.shelf, s, book), book) for s, c in enumerate(layout) if c not in (None, "B")}
     centroid = slot_center(CELL.shelf, slot, book) + np.array(offset_mm) * 1e-3
     pick = planner.pick(np.array(sim.arm_state().q), centroid, book, others)
-    try:
+    # the reflex may stop the retreat once the book is loose: where the book stands is what counts
+    with contextlib.suppress(ExecutionError):
         execute_plan(sim, plan_reply("pick", pick))
-    except ExecutionError:
-        pass  # the reflex may stop the retreat once the book is loose: where the book stands is what counts
     sim.gripper_move(GripperMove(width=0.08))
     sim.idle(1.0)
     truth = sim.truth()

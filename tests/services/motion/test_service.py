@@ -10,8 +10,8 @@ from schemas.arm import JointTrajectory
 from schemas.keys import Keys
 from schemas.motion import BookObstacle, MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
-from services.motion.grasps import BookBox, slot_center
 from services.motion.executor import ExecutionError
+from services.motion.grasps import BookBox, slot_center
 from services.motion.service import ZenohArm
 from sonrt.bus import RequestFailed, ServiceNode, open_session, request
 from sonrt.config import load_cell_config

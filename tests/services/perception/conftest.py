@@ -14,10 +14,10 @@ import pinocchio as pin
 import pytest
 
 from schemas.arm import CameraIntrinsics
-from sonrt.config import load_cell_config
 from services.perception.geometry import project
-from sonrt.transforms import transform_points
 from services.perception.segmentation import load_color_dictionary
+from sonrt.config import load_cell_config
+from sonrt.transforms import transform_points
 
 GREY = (128, 128, 128)
 RGB = {"R": (216, 25, 25), "G": (25, 178, 38), "B": (25, 51, 216), "unknown": (200, 200, 60)}  # unknown: yellow

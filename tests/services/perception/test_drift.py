@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lab.scanning import scan_shelf
 from schemas.perception import Anomaly, BookOffset
 from schemas.settings import SimSettings
 from schemas.sim import SimFault
 from services.perception.drift import SHIFT_THRESHOLD_M, mount_check, unreadable
-from lab.scanning import scan_shelf
 from services.perception.pipeline import Perception
 from services.sim_arm.simulator import Simulator
 

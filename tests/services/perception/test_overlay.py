@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
+from lab.scanning import move_to, view_poses
 from schemas.arm import CaptureRequest
 from schemas.perception import Detection
 from schemas.settings import SimSettings
-from lab.scanning import move_to, view_poses
 from services.perception.overlay import CROSS_PX, UNKNOWN_BGR, draw_detections, encode_jpeg
 from services.perception.pipeline import Perception, frame_arrays
 from services.sim_arm.simulator import Simulator

@@ -7,14 +7,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from lab.scanning import localization_errors, scan_shelf
 from schemas.config import BookClassConfig, BookConfig, CellConfig
 from schemas.settings import SimSettings
 from schemas.sim import SimFault
-from lab.scanning import localization_errors, scan_shelf
-from sonrt.camera import CameraPose, mount_transform
-from sonrt.config import load_cell_config
 from services.perception.pipeline import Perception
 from services.sim_arm.simulator import Simulator
+from sonrt.camera import CameraPose, mount_transform
+from sonrt.config import load_cell_config
 
 LAYOUTS = 120  # seeded random layouts per condition (bench/perception.py --layouts N scans any number)
 

@@ -24,10 +24,10 @@ from schemas.executive import JobEvent  # noqa: E402
 from schemas.perception import Detections, SegmentationMasks, ShelfState  # noqa: E402
 from schemas.settings import SimSettings
 from services.motion.trajectory import Limits, joint_motion  # noqa: E402
-from services.recorder import rerun_log as paths  # noqa: E402
 from services.perception.pipeline import Perception  # noqa: E402
 from services.perception.segmentation import load_color_dictionary  # noqa: E402
 from services.perception.slots import ShelfTracker  # noqa: E402
+from services.recorder import rerun_log as paths  # noqa: E402
 from services.sim_arm.simulator import Simulator  # noqa: E402
 from sonrt.config import load_cell_config  # noqa: E402
 

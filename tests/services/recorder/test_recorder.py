@@ -15,12 +15,12 @@ import numpy as np
 import psutil
 import pytest
 
-from sonrt.camera import CameraPose
-from sonrt.recordings import in_progress
-from services.recorder import rerun_log as paths
 from schemas.settings import RecorderSettings
+from services.recorder import rerun_log as paths
 from services.recorder.recorder import CellRecorder
 from services.recorder.robot_meshes import RobotMeshes
+from sonrt.camera import CameraPose
+from sonrt.recordings import in_progress
 from tests.conftest import free_tcp_endpoint
 from tests.services.recorder.conftest import job_events, read_recording, wait_until
 

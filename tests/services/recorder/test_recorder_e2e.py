@@ -10,11 +10,12 @@ import pytest
 from schemas.executive import JobRecord
 from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset
-from sonrt.commands.sort import follow
 from services.recorder import rerun_log as paths
-from sonrt.recordings import cell_recordings, recording_path
 from sonrt.bus import request
-from sonrt.client import api_client, recording as recorded
+from sonrt.client import api_client
+from sonrt.client import recording as recorded
+from sonrt.commands.sort import follow
+from sonrt.recordings import cell_recordings, recording_path
 from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines
 

@@ -7,7 +7,6 @@ import pytest
 import rerun as rr
 
 from schemas.perception import ShelfState
-from sonrt.camera import CameraPose
 from services.recorder import rerun_log as paths
 from services.recorder.rerun_log import (
     describe_event,
@@ -23,6 +22,7 @@ from services.recorder.rerun_log import (
     log_shelf_state,
 )
 from services.recorder.robot_meshes import RobotMeshes
+from sonrt.camera import CameraPose
 from tests.services.recorder.conftest import job_events, read_recording
 
 

@@ -9,12 +9,12 @@ import psutil
 import pytest
 import zenoh
 
+from schemas.fleet import RecordingChunk, RecordingRequest
 from schemas.keys import Keys
 from services.recorder import rerun_log as paths
-from schemas.fleet import RecordingChunk, RecordingRequest
 from sonrt.bus import RequestFailed, alive_services, encode, request
-from sonrt.recordings import in_progress
 from sonrt.harness import started_cell
+from sonrt.recordings import in_progress
 from tests.services.recorder.conftest import finished_recording, job_events, transition_lines, wait_until
 
 pytestmark = pytest.mark.e2e
@@ -33,13 +33,15 @@ SHM_THREADS, SHM_FDS = 1, 2
 def recorder_cell(tmp_path_factory):
     directory = tmp_path_factory.mktemp("recordings")
     env = {"SONRT_RECORDINGS_DIR": str(directory), "SONRT_RECORDER_LINGER_S": str(LINGER_S)}
-    with tempfile.TemporaryDirectory(prefix="sonrt-cell-") as workdir:
-        with started_cell(Path(workdir), ["recorder"], cell=CELL, env=env) as started:
-            session = started.session()
-            try:
-                yield session, directory, psutil.Process(started.service_pid("recorder"))
-            finally:
-                session.close()
+    with (
+        tempfile.TemporaryDirectory(prefix="sonrt-cell-") as workdir,
+        started_cell(Path(workdir), ["recorder"], cell=CELL, env=env) as started,
+    ):
+        session = started.session()
+        try:
+            yield session, directory, psutil.Process(started.service_pid("recorder"))
+        finally:
+            session.close()
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ import pytest
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.settings import SimSettings
 from schemas.sim import SimFault
-from sonrt.transforms import rpy_matrix
 from services.sim_arm.simulator import Simulator
 from sonrt.config import load_cell_config
 from sonrt.robot_model import load_arm_model
+from sonrt.transforms import rpy_matrix
 from tests.services.sim_arm.scripted import ScriptedArm
 
 LAYOUT = ["R", None, "B", "G", None, None]

@@ -6,9 +6,9 @@ import itertools
 
 import pytest
 
+from schemas.common import parse_shelf
 from schemas.sorter import PlanRequest
 from services.sorter.paper import paper_sort
-from schemas.common import parse_shelf
 from services.sorter.planner import plan
 from tests.services.sorter.brute import ANY, distances_to_goal, is_goal, line_positions, orbit, replay
 

@@ -18,13 +18,13 @@ from schemas.common import parse_shelf, shelf_text
 from schemas.sorter import PlanRequest
 from services.sorter.bounds import Spec
 from services.sorter.geometry import default_slot_positions, distance_matrix, travel
-from services.sorter.shortest import moves_any_target, moves_fixed_target
 from services.sorter.planner import (
     infeasibility,
     lower_bound,
     optimal_moves,
     plan,
 )
+from services.sorter.shortest import moves_any_target, moves_fixed_target
 from sonrt.config import load_cell_config
 from tests.services.sorter.brute import (
     ANY,

@@ -9,10 +9,10 @@ import pytest
 
 from schemas.executive import JobEvent
 from services.executive.api import create_app
-from sonrt.commands.sort import add_sort_command, progress_bar
 from services.executive.runner import JobRunner
-from sonrt.api_server import ApiServer
 from services.executive.store import JobStore
+from sonrt.api_server import ApiServer
+from sonrt.commands.sort import add_sort_command, progress_bar
 from sonrt.config import load_cell_config
 from sonrt.credentials import ApiTokens
 from tests.services.executive.fake_cell import FakeCell
@@ -67,8 +67,9 @@ def test_sort_follows_the_job_and_prints_the_result(api):
     assert code == 0, err
     lines = out.splitlines()
     assert lines[0].startswith("job ") and lines[0].endswith(" queued")
-    assert [l for l in lines if l.startswith("move ")][0].startswith("move 1/3: B slot 1 -> 2 (")
-    assert len([l for l in lines if l.startswith("move ")]) == 3
+    moves = [line for line in lines if line.startswith("move ")]
+    assert moves[0].startswith("move 1/3: B slot 1 -> 2 (")
+    assert len(moves) == 3
     assert "SUCCEEDED" in out and "final shelf    R,G,B,_,_,_" in out and "initial shelf  G,B,_,R,_,_" in out
     assert cell.shelf == ["R", "G", "B", None, None, None]
 

@@ -7,8 +7,8 @@ import argparse
 import pytest
 
 from services.recorder import rerun_log as paths
-from sonrt.commands.view import add_view_command, viewer_command
 from services.recorder.recorder import CellRecorder
+from sonrt.commands.view import add_view_command, viewer_command
 from tests.services.recorder.conftest import cell, job_events, scanned  # noqa: F401 (fixtures: a real recording to view)
 
 
@@ -20,7 +20,7 @@ def run(argv: list[str]) -> int:
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory, cell, scanned):
+def recorded(tmp_path_factory, cell, scanned):  # noqa: F811 (the fixtures imported above)
     directory = tmp_path_factory.mktemp("recordings")
     recorder = CellRecorder(cell, directory)
     events = job_events("viewjob", ["queued", "scanning", "succeeded"])

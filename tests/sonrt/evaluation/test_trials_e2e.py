@@ -24,18 +24,20 @@ FAULT_SEEDS = {"take": 11, "knock": 11, "anytime": 11, "drop": 0, "kill": 14, "f
 
 @pytest.fixture(scope="module")
 def chaos_cell(tmp_path_factory):
-    with started_cell(
-        tmp_path_factory.mktemp("chaos"), ["sim_arm", "perception", "sorter", "motion", "executive"]
-    ) as started:
-        with connected(
+    with (
+        started_cell(
+            tmp_path_factory.mktemp("chaos"), ["sim_arm", "perception", "sorter", "motion", "executive"]
+        ) as started,
+        connected(
             started.api,
             started.endpoint,
             started.cell,
             None,
             kill=functools.partial(_kill_service, started),
             token=started.token,
-        ) as cell:
-            yield cell
+        ) as cell,
+    ):
+        yield cell
 
 
 @pytest.mark.parametrize("fault", list(FAULT_SEEDS))
