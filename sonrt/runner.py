@@ -8,6 +8,7 @@ it all on SIGINT/SIGTERM so the process never hangs at exit.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import logging
 import os
 import signal
