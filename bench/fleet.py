@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import psutil
 
 from schemas.common import shelf_text
 from schemas.fleet import FleetCell, ServiceStats, StatsQuery
@@ -43,7 +44,6 @@ TARGET = ["R", "G", "B", None, None, None]
 JOB_TIMEOUT_S = 900.0
 PROBE_PERIOD_S = 0.1
 PROBE_KEY = "bench/fleet/probe"
-TICKS = os.sysconf("SC_CLK_TCK")
 
 
 @dataclass
@@ -62,16 +62,16 @@ class CellRun:
 
 def cpu_seconds(pid: int) -> float:
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
+        times = psutil.Process(pid).cpu_times()
+    except psutil.NoSuchProcess:
         return 0.0
-    return (int(fields[11]) + int(fields[12])) / TICKS  # utime + stime
+    return times.user + times.system
 
 
 def machine_cpu_seconds() -> float:
-    values = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
-    idle = values[3] + values[4]
-    return (sum(values[:8]) - idle) / TICKS
+    """CPU seconds all cores have been busy (not idle nor waiting for I/O), since boot."""
+    times = psutil.cpu_times()
+    return sum(times) - times.idle - times.iowait - times.guest - times.guest_nice  # guest time is in user
 
 
 def children(launcher: int) -> dict[int, str]:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TextIO
 
 import httpx
+import psutil
 import zenoh
 
 from schemas.fleet import FleetCell, FleetConfig
@@ -89,7 +90,7 @@ class StartedCell:
         return api_client(self.api, timeout_s, token=self.token)
 
     def service_pid(self, name: str) -> int | None:
-        """The process id of the launcher's child running service `name` now (Linux /proc), or None."""
+        """The process id of the launcher's child running service `name` now, or None."""
         return child_pid(self.process.pid, name)
 
 
@@ -101,21 +102,20 @@ class RunningService:
 
 
 def launcher_children(launcher: int) -> list[RunningService]:
-    """The services the launcher `launcher` runs now (Linux /proc)."""
+    """The services the launcher `launcher` runs now (its children running `sonrt run SERVICE ...`)."""
     found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
+    try:
+        children = psutil.Process(launcher).children()
+    except psutil.NoSuchProcess:
+        return []
+    for child in children:
         try:
-            if (entry / "stat").read_text().rsplit(")", 1)[1].split()[1] != str(launcher):
-                continue
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-            environ = (entry / "environ").read_bytes().split(b"\0")
-        except OSError:  # it ended while we looked
+            argv, environ = child.cmdline(), child.environ()
+        except psutil.Error:  # it ended while we looked
             continue
-        if argv[-3:-2] == [b"run"]:
-            settings = dict(e.decode().split("=", 1) for e in environ if e.startswith(b"SONRT_") and b"=" in e)
-            found.append(RunningService(int(entry.name), argv[-2].decode(), settings))
+        if argv[-2:-1] == ["run"]:  # `... sonrt run SERVICE`
+            settings = {name: value for name, value in environ.items() if name.startswith("SONRT_")}
+            found.append(RunningService(child.pid, argv[-1], settings))
     return found
 
 

@@ -13,10 +13,10 @@ import json
 import random
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import msgpack
 import numpy as np
+import psutil
 import pytest
 import zenoh
 
@@ -184,10 +184,7 @@ def _outside_the_limits(name: str, example: dict | None) -> list[tuple[str, byte
 
 
 def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    raise AssertionError(f"no VmRSS for pid {pid}")
+    return psutil.Process(pid).memory_info().rss / 2**20
 
 
 @pytest.fixture(scope="module")
