@@ -21,13 +21,13 @@ that says `succeeded` while truth differs is a *silent* failure, the worst outco
 
 from __future__ import annotations
 
-import math
 import statistics
 from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, computed_field
+from scipy.stats import binomtest
 
 from schemas.common import Token, shelf_text
 from schemas.executive import JobState, TargetToken
@@ -50,7 +50,6 @@ FAULTS: tuple[Fault, ...] = (
 )
 # the services a `kill` trial may kill (sim_arm stands in for the robot: it is never restarted)
 KILLABLE = ("perception", "sorter", "motion", "recorder", "executive")
-Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
 class _Record(BaseModel):
@@ -199,17 +198,14 @@ def choose_disturbance(layout: Sequence[Token], seed: int, keep: Sequence[int] =
 # Statistics ----------------------------------------------------------------------------------------
 
 
-def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """The Wilson score interval of a binomial proportion (sound at 0% and 100%, unlike the normal one)."""
     if n <= 0:
         return (0.0, 1.0)
     if not 0 <= successes <= n:
         raise ValueError(f"successes {successes} outside 0..{n}")
-    p = successes / n
-    denominator = 1 + z * z / n
-    center = (p + z * z / (2 * n)) / denominator
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
-    return (max(0.0, center - half), min(1.0, center + half))
+    interval = binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(interval.low), float(interval.high))
 
 
 class Rate(_Record):
