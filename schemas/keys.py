@@ -16,7 +16,6 @@ SHARED_SERVICES = ("sorter", "motion", "recorder")
 
 ANY_CELL = "*"  # Keys(ANY_CELL): every cell's keys, for a shared service or the fleet API
 FLEET_API = "sonrt/@fleet/api/alive"  # the fleet API's liveliness token: '@fleet' matches no cell's wildcard
-FLEET_STATS_ANY = "sonrt/@fleet/*/*/stats"
 
 
 def fleet_stats(service: str, pool_index: int) -> str:

@@ -136,9 +136,6 @@ class JobMachine:
     def finished(self) -> bool:
         return self._phase in TERMINAL_STATES
 
-    def can_go(self, to: str) -> bool:
-        return to in self.transitions[self._phase]
-
     def go(self, to: str, reason: str) -> JobEvent:
         event = self._transition(to, reason)
         assert event is not None

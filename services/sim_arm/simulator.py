@@ -255,10 +255,6 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
             sim_time=self.sim_time,
         )
 
-    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        site = self.model.site(scene.TCP_SITE).id
-        return self.data.site_xpos[site].copy(), self.data.site_xmat[site].reshape(3, 3).copy()
-
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()

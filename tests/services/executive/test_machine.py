@@ -39,7 +39,7 @@ def test_an_interrupted_job_runs_on_from_the_hand_or_a_scan_numbering_its_events
     assert TRANSITIONS["interrupted"] == {"verifying_grasp", "scanning", "failed", "cancelled"}
     seen = []
     machine = JobMachine("j", seen.append, clock=lambda: 1.0, resumed_from=("interrupted", 17))
-    assert machine.first_seq == 17 and not machine.can_go("placing")
+    assert machine.first_seq == 17 and "placing" not in machine.transitions[machine.phase]
     machine.go("verifying_grasp", "does the hand hold a book?")
     assert [(e.seq, e.from_phase) for e in seen] == [(17, "interrupted")]
     assert machine.events_after(16) == seen and machine.events_after(17) == []
