@@ -2,7 +2,7 @@
 
 One pydantic-settings class per service, and two that every service reads (the bus, the cell's files).
 A variable is the class's prefix and the field's name in capitals: `SimSettings.rgb_noise` is
-`SONRT_SIM_RGB_NOISE`. The README's settings table is generated from these classes (`sonrt settings`).
+`SONRT_SIM_RGB_NOISE`. The settings table in docs/settings.md is generated from these classes (`sonrt settings`).
 """
 
 from __future__ import annotations
@@ -394,7 +394,7 @@ def unknown_variables(environ: dict[str, str] | None = None) -> list[str]:
 
 
 def settings_table() -> str:
-    """The README's settings table: every variable, its default and what it does."""
+    """The settings table (docs/settings.md): every variable, its default and what it does."""
     lines = ["| variable | default | what it sets |", "|---|---|---|"]
     for name, (cls, field) in variables().items():
         info = cls.model_fields[field]
