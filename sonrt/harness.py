@@ -26,7 +26,7 @@ import zenoh
 from schemas.fleet import FleetCell, FleetConfig
 from schemas.keys import FLEET_API, Keys
 from schemas.settings import BusSettings, ClientSettings
-from sonrt.bus import EVERY_TOKEN, Tokens, open_session
+from sonrt.bus import EVERY_TOKEN, Liveliness, open_session
 from sonrt.client import api_client
 from sonrt.credentials import operator_token, settings_in
 from sonrt.fleet import write_fleet
@@ -242,7 +242,7 @@ def _wait_for_tokens(
         session = open_session(connect=[endpoint], timeout_s=timeout_s, config_file=config)
     except ConnectionError as exc:
         raise CellNotReady(f"{exc}; the launcher said: {status} (log: {log})") from exc
-    present = Tokens(session, watched)
+    present = Liveliness(session, watched)
     try:
         missing = set(tokens)
         while missing:

@@ -28,7 +28,7 @@ from pathlib import Path
 from schemas.fleet import FleetConfig
 from schemas.keys import CELL_SERVICES, FLEET_API, SHARED_SERVICES, Keys
 from schemas.settings import ClientSettings, FleetSettings, LauncherSettings
-from sonrt.bus import Tokens, open_session
+from sonrt.bus import Liveliness, open_session
 from sonrt.config import cell_keys
 from sonrt.fleet import share, write_fleet
 from sonrt.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
@@ -155,7 +155,7 @@ class Cell:
         self.out = out
         self.children: dict[str, Child] = {}
         self.router = None
-        self.tokens: Tokens | None = None
+        self.tokens: Liveliness | None = None
         self.stopping = threading.Event()
         self.policy = RestartPolicy(LauncherSettings())
         self._print_lock = threading.Lock()
@@ -171,7 +171,7 @@ class Cell:
     def start(self) -> None:
         router_config = self.secure_dir / ROUTER_CONFIG if self.secure_dir is not None else None
         self.router = open_session("router", listen=[self.endpoint], config_file=router_config)
-        self.tokens = Tokens(self.router)
+        self.tokens = Liveliness(self.router)
         for spec in self.specs:
             self._spawn(spec)
 

@@ -112,7 +112,8 @@ class ZenohCell:
         self._arm_states = 0  # how many arrived: a state newer than a given moment is one counted after it
         self._finger_watch: FingerWatch | None = None
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
-        self._liveliness = Liveliness(node.session, self.keys, self._changed)  # wakes the waits below on a change
+        # wakes the waits below on a change
+        self._liveliness = Liveliness.of_cell(node.session, self.keys, self._changed)
         node.subscribe(self.keys.arm_state, ArmState, self._on_arm_state)
 
     def close(self) -> None:

@@ -109,7 +109,7 @@ def setup(node) -> Callable[[], None]:
                 "stopping the trajectory in flight" if stopped else "no trajectory in flight; holding",
             )
 
-    watchdog = Liveliness(node.session, keys, on_gone=on_gone)
+    watchdog = Liveliness.of_cell(node.session, keys, on_gone=on_gone)
     # Not through the physics thread: that one is busy running the trajectory to be stopped.
     node.queryable(keys.arm_stop, StopRequest, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
     node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
