@@ -1,21 +1,21 @@
 """What every job shares: its record and state machine, cancellation (checked before and after every
 step; the cell's `stop()` aborts a motion in flight where the robot allows it), and a dependency that
 disappears pausing the job until it is back (or failing it after a bounded time; on resuming a pick or
-a place the hand is asked what it holds first). The sort is `sort_job.py`, the calibration
-`calibration_job.py`. No Zenoh here: the cell is given (`cell.Cell`)."""
+a place the hand is asked what it holds first). The sort is `sort_job.py` (a person's help, the shelf's
+books per class: the sort's own), the calibration `calibration_job.py`. No Zenoh here: the cell is
+given (`cell.Cell`)."""
 
 from __future__ import annotations
 
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import TypeVar
 
 from schemas.config import BookConfig
-from schemas.executive import TERMINAL_STATES, JobKind, JobRecord, TargetToken
+from schemas.executive import TERMINAL_STATES, JobKind, JobRecord
 from schemas.settings import Policy
-from services.executive.cell import Cell, DependencyLost, MountKeeper, Obstacle, ShelfScan, StepFailed
+from services.executive.cell import Cell, DependencyLost, MountKeeper, Obstacle, StepFailed
 from services.executive.checks import book_thicknesses, width_problem
 from services.executive.machine import TRANSITIONS_OF_KIND, EventListener, JobMachine
 
@@ -26,28 +26,15 @@ class Cancelled(Exception):
     pass
 
 
-@dataclass(frozen=True)
-class Rescanned:
-    """A pick or place that did not end as planned: the shelf was scanned again, and what differed."""
-
-    scan: ShelfScan
-    mismatch: str
-    attempts: int = 0
-
-
 class JobFailed(Exception):
     pass
 
 
-class NeedsHelp(Exception):
-    """What only a person can fix (a book off the shelf, a lying book): the job waits in needs_help."""
-
-
 class Job:
     """What every job shares: the record and the state machine, cancellation, pausing for a lost
-    dependency, and the calibration procedure. Subclasses write `_procedure`."""
+    dependency. Subclasses say their `kind` and write `_procedure`."""
 
-    kind: JobKind = "sort"
+    kind: JobKind
 
     def __init__(
         self,
@@ -58,23 +45,18 @@ class Job:
         listener: EventListener | None = None,
         clock: Callable[[], float] = time.time,
         keeper: MountKeeper | None = None,
-        target: Sequence[TargetToken] = (),
     ):
         self.cell = cell
         self.policy = policy
         self.keeper = keeper
-        self.thicknesses = book_thicknesses(books)
-        self.all_thicknesses = tuple(sorted({t for ts in self.thicknesses.values() for t in ts}))
+        self.all_thicknesses = tuple(sorted({t for ts in book_thicknesses(books).values() for t in ts}))
         self._listener = listener
         self._clock = clock
         self._cancel = threading.Event()
         self._cancel_reason = "cancelled by request"
         self.continuing = False
-        self._resumed = threading.Event()  # a person's resume of a job in needs_help
-        self._wake = threading.Condition()
-        self.record = JobRecord(
-            job_id=job_id, kind=self.kind, state="queued", phase="queued", target=list(target), created_at=clock()
-        )
+        self._wake = threading.Condition()  # notified on a cancel (and a sort's resume)
+        self.record = JobRecord(job_id=job_id, kind=self.kind, state="queued", phase="queued", created_at=clock())
         self.machine = JobMachine(job_id, self._on_event, clock, TRANSITIONS_OF_KIND[self.kind])
 
     def continue_run(self, earlier: JobRecord, events: int) -> None:
@@ -96,12 +78,6 @@ class Job:
         with self._wake:
             self._wake.notify_all()
         self.cell.stop()
-
-    def resume(self) -> None:
-        """A person fixed what the job needed help with: it goes on from a fresh scan."""
-        self._resumed.set()
-        with self._wake:
-            self._wake.notify_all()
 
     @property
     def cancel_requested(self) -> bool:
@@ -188,26 +164,6 @@ class Job:
     def _checkpoint(self) -> None:
         if self.cancel_requested:
             raise Cancelled(f"{self._cancel_reason} during {self.machine.phase}")
-
-    def _await_help(self, reason: str) -> None:
-        """Wait in needs_help until a person resumes the job (then it is in scanning), or cancels it, or
-        the policy's help timeout passes (then it fails)."""
-        self._resumed.clear()
-        self.record.help_needed = reason
-        timeout = self.policy.help_timeout_s
-        self.machine.go(
-            "needs_help", f"{reason}; waiting up to {timeout:g} s for POST /jobs/{self.record.job_id}/resume"
-        )
-        deadline = time.monotonic() + timeout
-        with self._wake:
-            while not self._resumed.is_set() and not self.cancel_requested and time.monotonic() < deadline:
-                self._wake.wait(deadline - time.monotonic())
-        self._checkpoint()
-        if not self._resumed.is_set():
-            raise JobFailed(f"nobody resumed the job within {timeout:g} s: {reason}")
-        self.record.help_needed = None
-        self.record.helped += 1
-        self.machine.go("scanning", "resumed by a person: scanning the shelf")
 
     def _pause(self, phase: str, lost: DependencyLost) -> None:
         self.cell.stop()

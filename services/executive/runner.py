@@ -158,7 +158,7 @@ class JobRunner:
         starts from a fresh scan of the shelf."""
         with self._lock:
             live = self._job if self._job is not None and self._job.record.job_id == job_id else None
-        if live is not None and live.machine.phase == "needs_help":
+        if isinstance(live, SortJob) and live.machine.phase == "needs_help":  # only a sort asks for help
             live.resume()
             return live.record.model_copy(deep=True)
         record = self.get(job_id)  # raises NotFound
