@@ -4,18 +4,31 @@ calibration, and, unless a dry run or the views disagree too much, the keeper pu
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from schemas.calibration import BoardObservation, CameraCalibration
 from schemas.config import BookConfig
-from schemas.executive import JobKind
-from services.executive.cell import Cell
+from schemas.executive import JobKind, JobRecord
+from schemas.settings import Policy
+from services.executive.cell import Cell, MountKeeper, Obstacle
 from services.executive.checks import width_problem
 from services.executive.job import Job, JobFailed
+from services.executive.machine import JobMachine
 
 
 class Calibrating:
-    """The calibration procedure, for a job (a mixin of `Job`)."""
+    """The calibration procedure, for a job (a mixin of `Job`: what it uses of the job is declared here)."""
+
+    cell: Cell
+    policy: Policy
+    keeper: MountKeeper | None
+    machine: JobMachine
+    record: JobRecord
+    all_thicknesses: tuple[float, ...]
+    _clock: Callable[[], float]
+    _attempt: Callable[..., Any]  # Job._attempt(phase, action): the action, with pauses and cancellation
+    _obstacles: Callable[..., list[Obstacle]]  # Job._obstacles(): what the motions keep clear of
 
     def _calibrate(self, views: int, dry_run: bool, reason: str) -> CameraCalibration:
         """Look at the board from `views` planned views, solve the hand-eye calibration and, unless
@@ -31,29 +44,7 @@ class Calibrating:
             is None
         ):
             raise JobFailed("the gripper holds a book: the calibration views need an empty hand")
-        planned = self._attempt(phase, lambda: self.cell.calibration_views(views))
-        observations: list[BoardObservation] = []
-        for i, view in enumerate(planned, 1):
-            try:
-                self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.move_to(view.q, self._obstacles()))
-            except JobFailed as failed:  # one view out of reach leaves the others
-                self.machine.note(f"view {i}/{len(planned)} ({view.label}) skipped: {failed}")
-                continue
-            seen = self._attempt(phase, self.cell.observe_board)
-            self.record.scans += 1
-            observations.append(seen)
-            what = (
-                f"{len(seen.corner_ids)} corners, {seen.reprojection_px:.2f} px"
-                if seen.camera_from_board
-                else seen.problem
-            )
-            self.machine.note(f"view {i}/{len(planned)} ({view.label}): {what}")
-        usable = sum(o.camera_from_board is not None for o in observations)
-        if usable < self.policy.min_board_views:
-            raise JobFailed(
-                f"the board's pose was found in {usable} of {len(planned)} views (at least {self.policy.min_board_views} "
-                "needed); the calibration in force is kept"
-            )
+        observations = self._board_views(phase, views)
         solved = self._attempt(phase, lambda: self.cell.solve_calibration(observations))
         calibration = CameraCalibration(
             cell=self.keeper.cell_id,
@@ -97,6 +88,34 @@ class Calibrating:
             calibration=calibration,
         )
         return calibration
+
+    def _board_views(self, phase: str, views: int) -> list[BoardObservation]:
+        """Look at the board from `views` planned views (one out of reach is skipped); fails the job when
+        too few of them found the board's pose."""
+        planned = self._attempt(phase, lambda: self.cell.calibration_views(views))
+        observations: list[BoardObservation] = []
+        for i, view in enumerate(planned, 1):
+            try:
+                self.record.robot_motion_s += self._attempt(phase, lambda: self.cell.move_to(view.q, self._obstacles()))
+            except JobFailed as failed:  # one view out of reach leaves the others
+                self.machine.note(f"view {i}/{len(planned)} ({view.label}) skipped: {failed}")
+                continue
+            seen = self._attempt(phase, self.cell.observe_board)
+            self.record.scans += 1
+            observations.append(seen)
+            what = (
+                f"{len(seen.corner_ids)} corners, {seen.reprojection_px:.2f} px"
+                if seen.camera_from_board
+                else seen.problem
+            )
+            self.machine.note(f"view {i}/{len(planned)} ({view.label}): {what}")
+        usable = sum(o.camera_from_board is not None for o in observations)
+        if usable < self.policy.min_board_views:
+            raise JobFailed(
+                f"the board's pose was found in {usable} of {len(planned)} views (at least {self.policy.min_board_views} "
+                "needed); the calibration in force is kept"
+            )
+        return observations
 
 
 class CalibrationJob(Calibrating, Job):
