@@ -22,10 +22,14 @@ import secrets
 from collections.abc import Sequence
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from schemas.access import FLEET_RIGHTS, FLEET_USER, OPERATOR, RIGHTS, keys_of
+from schemas.access import FLEET_RIGHTS, FLEET_USER, OPERATOR, RIGHTS, Rights, keys_of
 from schemas.keys import ANY_CELL, FLEET_API, SERVICES, SHARED_SERVICES, Keys, fleet_stats
 from schemas.settings import SONRT_HOME
+
+if TYPE_CHECKING:
+    from cryptography import x509
 
 USERS = (*SERVICES, FLEET_USER, OPERATOR)
 ROUTER_USER = "router"
@@ -74,25 +78,7 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
     cells = [keys, *(Keys(cell) for cell in others)]
     for name, rights in (*RIGHTS.items(), (FLEET_USER, FLEET_RIGHTS)):
         ids: list[str] = []
-        # A shared service (and the fleet API) serves every cell, in one declaration with the cell a
-        # wildcard: its rights span the cells. A cell's own services' stay within the cells listed (one
-        # user per service: in a fleet, one cell's arm could speak for another's; docs/security.md).
-        shared = name in SHARED_SERVICES or name == FLEET_USER
-        scopes = [Keys(ANY_CELL)] if shared else cells
-
-        def over(names: tuple[str, ...]) -> list[str]:
-            return [key for scope in scopes for key in keys_of(scope, names)]
-
-        published, subscribed, served, asked = (
-            over(rights.publishes),
-            over(rights.subscribes),
-            over(rights.serves),
-            over(rights.asks),
-        )
-        if name in SHARED_SERVICES:
-            served.append(fleet_stats(name, ANY_CELL))
-        tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(name) for scope in scopes]
-        watched = [scope.alive_any for scope in scopes]
+        published, subscribed, served, asked, tokens, watched = _key_exprs(name, rights, cells)
         allow(ids, f"{name} publishes", "ingress", ["put", "delete"], published)
         allow(ids, f"{name} learns its subscribers", "egress", ["declare_subscriber"], published)
         allow(ids, f"{name} subscribes", "ingress", ["declare_subscriber"], subscribed)
@@ -120,6 +106,31 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
+def _key_exprs(name: str, rights: Rights, cells: list[Keys]) -> tuple[list[str], ...]:
+    """The key expressions of `name`'s rights over `cells`: what it publishes, subscribes to, serves and
+    asks, its liveliness tokens and those it watches."""
+    # A shared service (and the fleet API) serves every cell, in one declaration with the cell a
+    # wildcard: its rights span the cells. A cell's own services' stay within the cells listed (one
+    # user per service: in a fleet, one cell's arm could speak for another's; docs/security.md).
+    shared = name in SHARED_SERVICES or name == FLEET_USER
+    scopes = [Keys(ANY_CELL)] if shared else cells
+
+    def over(names: tuple[str, ...]) -> list[str]:
+        return [key for scope in scopes for key in keys_of(scope, names)]
+
+    published, subscribed, served, asked = (
+        over(rights.publishes),
+        over(rights.subscribes),
+        over(rights.serves),
+        over(rights.asks),
+    )
+    if name in SHARED_SERVICES:
+        served.append(fleet_stats(name, ANY_CELL))
+    tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(name) for scope in scopes]
+    watched = [scope.alive_any for scope in scopes]
+    return published, subscribed, served, asked, tokens, watched
+
+
 def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
     """A CA of the cell's own and the router's certificate for `hosts` (names and IP addresses), signed by
     it: {file name: PEM}. EC P-256 keys; the CA's key is not kept (a new router certificate is a new set)."""
@@ -142,28 +153,9 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
     ca = (
         valid(x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key()))
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .add_extension(
-            x509.KeyUsage(
-                digital_signature=True,
-                key_cert_sign=True,
-                crl_sign=True,
-                content_commitment=False,
-                key_encipherment=False,
-                data_encipherment=False,
-                key_agreement=False,
-                encipher_only=False,
-                decipher_only=False,
-            ),
-            critical=True,
-        )
+        .add_extension(_ca_usage(), critical=True)
         .sign(ca_key, hashes.SHA256())
     )
-
-    def san(host: str) -> x509.GeneralName:
-        try:
-            return x509.IPAddress(ipaddress.ip_address(host))
-        except ValueError:
-            return x509.DNSName(host)
 
     router = (
         valid(
@@ -172,7 +164,7 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
             .issuer_name(ca_name)
         )
         .public_key(router_key.public_key())
-        .add_extension(x509.SubjectAlternativeName([san(h) for h in dict.fromkeys(hosts)]), critical=False)
+        .add_extension(x509.SubjectAlternativeName([_host_name(h) for h in dict.fromkeys(hosts)]), critical=False)
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
         .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]), critical=False)
         .sign(ca_key, hashes.SHA256())
@@ -185,6 +177,33 @@ def certificates(cell: str, hosts: Sequence[str]) -> dict[str, str]:
             pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
         ).decode(),
     }
+
+
+def _host_name(host: str) -> x509.GeneralName:
+    """A subject alternative name: an IP address, or else a DNS name."""
+    from cryptography import x509
+
+    try:
+        return x509.IPAddress(ipaddress.ip_address(host))
+    except ValueError:
+        return x509.DNSName(host)
+
+
+def _ca_usage() -> x509.KeyUsage:
+    """What the CA's key may do: sign certificates (and CRLs, and digital signatures), nothing else."""
+    from cryptography import x509
+
+    return x509.KeyUsage(
+        digital_signature=True,
+        key_cert_sign=True,
+        crl_sign=True,
+        content_commitment=False,
+        key_encipherment=False,
+        data_encipherment=False,
+        key_agreement=False,
+        encipher_only=False,
+        decipher_only=False,
+    )
 
 
 def _write_private(path: Path, text: str) -> None:

@@ -28,8 +28,6 @@ SIZED = ("schemas", "sonrt", "services", "lab")
 TOO_LONG = {
     "schemas/settings.py": "every service's settings in one module, each class small; one module per service's settings is next",
     "sonrt/cli.py::build_parser": "every subcommand's arguments in one argparse tree; one function per subcommand is next",
-    "sonrt/secure.py::access_control": "the router's ACL as one table of rules, read top to bottom against docs/security.md",
-    "sonrt/secure.py::certificates": "the CA and the router's certificate in one straight sequence of x509 builder calls",
     "sonrt/evaluation/report.py::report_markdown": "the report's sections in order in one function; one function per section is next",
     "sonrt/evaluation/campaign.py": "the campaign's runs, summary and storage together; the summary to a module of its own is next",
     "sonrt/evaluation/campaign.py::summarize": "one pass over the trials building every figure of the summary",
