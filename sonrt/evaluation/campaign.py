@@ -364,20 +364,25 @@ def summarize(records: Sequence[TrialRecord]) -> Summary:
         calibration_error_deg=Spread.of(
             [r.calibration_error_deg for r in records if r.calibration_error_deg is not None]
         ),
-        failures=[
-            Failure(
-                index=r.spec.index,
-                fault=r.spec.fault,
-                outcome=r.outcome,
-                job_id=r.job_id,
-                reason=r.reason or "",
-                recording=r.recording,
-                timeline=r.timeline,
-            )
-            for r in records
-            if r.outcome != "success"
-        ],
+        failures=_failures(records),
     )
+
+
+def _failures(records: Sequence[TrialRecord]) -> list[Failure]:
+    """The trials that did not succeed, with what to look at for each."""
+    return [
+        Failure(
+            index=r.spec.index,
+            fault=r.spec.fault,
+            outcome=r.outcome,
+            job_id=r.job_id,
+            reason=r.reason or "",
+            recording=r.recording,
+            timeline=r.timeline,
+        )
+        for r in records
+        if r.outcome != "success"
+    ]
 
 
 def robot_time_lost(records: Sequence[TrialRecord]) -> dict[str, Spread]:
