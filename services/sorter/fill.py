@@ -59,20 +59,23 @@ def fill_stars(current: Shelf, spec: Spec, dist: Dist) -> Shelf:
         for k, root in enumerate(order):
             nxt = order[(k + 1) % len(order)]
             target[by_root_x[root].pop(0)] = by_root_y[nxt].pop(0)
-
-    # the rest within each component, nearest first: a slot gets a class whose movable item is near
     for root in order:
-        slots, classes = by_root_x[root], Counter(by_root_y[root])
-        pairs = []
-        for p in slots:
-            for y in classes:
-                near = 0.0 if y is EMPTY else min((dist[p][q] for q in movable.get(y, ())), default=0.0)
-                pairs.append((near, p, repr(y), y))
-        pairs.sort()
-        done: set[int] = set()
-        for _, p, _, y in pairs:
-            if p not in done and classes[y] > 0:
-                target[p] = y
-                classes[y] -= 1
-                done.add(p)
+        _pair_nearest(target, by_root_x[root], Counter(by_root_y[root]), movable, dist)
     return tuple(target)
+
+
+def _pair_nearest(target: list, slots: list[int], classes: Counter, movable: dict, dist: Dist) -> None:
+    """The rest within one component, nearest first: a slot (in `target`) gets a class whose movable
+    item is near."""
+    pairs = []
+    for p in slots:
+        for y in classes:
+            near = 0.0 if y is EMPTY else min((dist[p][q] for q in movable.get(y, ())), default=0.0)
+            pairs.append((near, p, repr(y), y))
+    pairs.sort()
+    done: set[int] = set()
+    for _, p, _, y in pairs:
+        if p not in done and classes[y] > 0:
+            target[p] = y
+            classes[y] -= 1
+            done.add(p)
