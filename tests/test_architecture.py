@@ -34,12 +34,12 @@ TOO_LONG = {
     "sonrt/evaluation/trials.py::run_trial": "one trial start to end (launch, inject, sort, score); its steps to functions is next",
     "services/executive/api.py::create_app": "FastAPI routes declared in one factory; splitting into routers is next",
     "services/fleet/api.py::create_app": "FastAPI routes declared in one factory; splitting into routers is next",
-    "services/sim_arm/simulator.py::Simulator.__init__": "the MuJoCo model's ids, books and fingers looked up once in the constructor",
+    "services/sim_arm/simulator.py::Simulator.__init__": "the MuJoCo model's joint, actuator, geom and book ids looked up once; grouping them per part is next",
     "services/sim_arm/service.py::setup": "the arm service's queryables and watchdog wired in one setup; one function per queryable is next",
     "services/perception/slots.py::assign_slots": "one assignment pass over a row's detections; its checks to functions is next",
     "services/perception/service.py::setup": "the perception service's queryables wired in one setup; one function per queryable is next",
     "services/motion/primitives.py": "every primitive's planning in one module; one module per primitive is next",
-    "services/motion/primitives.py::Planner.place": "the place's waypoints (approach, insert, release, retreat) in order in one method",
+    "services/motion/primitives.py::Planner.place": "the place's scenes and segments (carry, insert, set down, release, retreat) in order in one method",
 }
 
 
