@@ -12,6 +12,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
+from typing import ClassVar
 
 from schemas.calibration import CalibrationStatus
 from schemas.common import shelf_text
@@ -28,11 +29,26 @@ from services.executive.sort_job import SortJob
 log = logging.getLogger("sonrt.executive")
 
 
-class InvalidTarget(ValueError):
+class Refusal(Exception):
+    """What the runner refuses a request with: `kind` is its error kind (schemas/errors.py), which says
+    the REST status and the bus error reply; `message` is what the client is told."""
+
+    kind: ClassVar[str]
+
+    @property
+    def message(self) -> str:
+        return str(self)
+
+
+class InvalidTarget(Refusal, ValueError):
     """A target the cell can never reach: wrong length, unknown class, or infeasible per the sorter."""
 
+    kind = "invalid_target"
 
-class Busy(RuntimeError):
+
+class Busy(Refusal, RuntimeError):
+    kind = "busy"
+
     def __init__(self, job_id: str, help_needed: str | None = None):
         if help_needed:
             super().__init__(
@@ -43,19 +59,31 @@ class Busy(RuntimeError):
         self.job_id = job_id
 
 
-class NotResumable(RuntimeError):
+class NotResumable(Refusal, RuntimeError):
     """A resume of a job that is neither waiting for help nor interrupted."""
 
+    kind = "not_resumable"
 
-class Unavailable(RuntimeError):
+
+class Unavailable(Refusal, RuntimeError):
     """A service needed to accept the request is not reachable."""
 
-
-class NotFound(KeyError):
-    pass
+    kind = "unavailable"
 
 
-class AlreadyFinished(RuntimeError):
+class NotFound(Refusal, KeyError):
+    """No job with this id (its one argument)."""
+
+    kind = "not_found"
+
+    @property
+    def message(self) -> str:
+        return f"no job {self.args[0]!r}"
+
+
+class AlreadyFinished(Refusal, RuntimeError):
+    kind = "already_finished"
+
     def __init__(self, record: JobRecord):
         super().__init__(f"job {record.job_id} already ended {record.state}")
         self.record = record
