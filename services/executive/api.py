@@ -6,7 +6,8 @@ changes the cell (POST, DELETE), the operator's or the viewer's for reading. Eve
 `{"error": "<what is wrong>"}`: 400 for a body that is not JSON, 401 without a valid token (with
 `WWW-Authenticate`), 403 for a viewer asking to change something, 413 for a body over
 MAX_BODY_BYTES, 422 for a target the cell cannot reach, 404 for an unknown job, 409 while another job
-is active, 503 when the sorter cannot be asked. OpenAPI docs are at /docs. `GET /jobs/{id}/recording`
+is active, 503 when the sorter cannot be asked (the runner's refusals, in any route, are answered by one
+handler with their kind's status: schemas/errors.py). OpenAPI docs are at /docs. `GET /jobs/{id}/recording`
 serves a job's .rrd recording, which the recorder hands over the bus.
 
 The operator console (console/: plain HTML, CSS and JavaScript) is served at `/` and `/console/`
@@ -23,13 +24,14 @@ from collections.abc import Callable, Iterator
 from pathlib import Path as FilePath
 from typing import Protocol
 
-from fastapi import FastAPI, Header, Path, Query
-from fastapi.responses import FileResponse, Response, StreamingResponse
+from fastapi import FastAPI, Header, Path, Query, Request
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from sse_starlette import EventSourceResponse, ServerSentEvent
 
 from schemas.calibration import CalibrateRequest, CalibrationStatus
 from schemas.config import CellConfig
+from schemas.errors import http_status
 from schemas.executive import (
     ApiError,
     CellLayout,
@@ -43,15 +45,7 @@ from schemas.executive import (
 )
 from services.executive.bus_api import RecordingMissing
 from services.executive.cell import DependencyLost
-from services.executive.runner import (
-    AlreadyFinished,
-    Busy,
-    InvalidTarget,
-    JobRunner,
-    NotFound,
-    NotResumable,
-    Unavailable,
-)
+from services.executive.runner import JobRunner, Refusal
 from sonrt import rest
 from sonrt.bus import RequestFailed
 from sonrt.credentials import ApiTokens
@@ -64,8 +58,6 @@ class RecordingSource(Protocol):
         """(size, bytes in chunks) of a job's recording; raises RecordingMissing."""
 
 
-# What the runner raises, as the status it answers with.
-_STATUS = {InvalidTarget: 422, Busy: 409, Unavailable: 503}
 KEEPALIVE_S = 15  # a comment line on an idle event stream, so proxies keep it open
 MAX_BODY_BYTES = rest.MAX_BODY_BYTES
 CONSOLE = FilePath(__file__).with_name("console")  # the operator console's static files (package data)
@@ -118,11 +110,13 @@ def create_app(
 
     app.openapi = openapi
 
-    def accepted(submit: Callable[[], JobRecord]):
-        try:
-            record = submit()
-        except (InvalidTarget, Busy, Unavailable) as exc:
-            return _error(_STATUS[type(exc)], str(exc))
+    @app.exception_handler(Refusal)
+    def refused(request: Request, exc: Refusal) -> JSONResponse:
+        """Whatever the runner refuses, in any route: its kind's status (schemas/errors.py), its message."""
+        return _error(http_status(exc.kind), exc.message)
+
+    def accepted(submit: Callable[[], JobRecord]) -> JobAccepted:
+        record = submit()
         return JobAccepted(job_id=record.job_id, state=record.state)
 
     @app.post(
@@ -152,22 +146,14 @@ def create_app(
     @app.get("/calibration", response_model=CalibrationStatus, dependencies=reads, responses=_responses(401, 503))
     def calibration():
         """The camera mount in force: the stored calibration's, or cell.yaml's (and why a file is not used)."""
-        try:
-            return runner.calibration()
-        except Unavailable as exc:
-            return _error(503, str(exc))
+        return runner.calibration()
 
     @app.delete(
         "/calibration", response_model=CalibrationStatus, dependencies=changes, responses=_responses(401, 403, 409, 503)
     )
     def remove_calibration():
         """Go back to cell.yaml's camera mount (the file is kept as `<name>.removed`); not while a job runs."""
-        try:
-            return runner.remove_calibration()
-        except Busy as exc:
-            return _error(409, str(exc))
-        except Unavailable as exc:
-            return _error(503, str(exc))
+        return runner.remove_calibration()
 
     @app.get("/jobs", response_model=JobList, dependencies=reads, responses=_responses(401))
     def jobs(limit: int = Query(100, ge=1, le=1000, description="at most this many, newest first")):
@@ -176,10 +162,7 @@ def create_app(
 
     @app.get("/jobs/{job_id}", response_model=JobRecord, dependencies=reads, responses=_responses(401, 404))
     def job(job_id: str):
-        try:
-            return runner.get(job_id)
-        except NotFound:
-            return _error(404, f"no job {job_id!r}")
+        return runner.get(job_id)
 
     @app.get(
         "/jobs/{job_id}/events",
@@ -194,11 +177,8 @@ def create_app(
     ):
         """Server-sent events, one per transition (`event: transition`) and per finished move
         (`event: move`), until the job ends; `Last-Event-ID` resumes after that event."""
-        try:
-            stream = runner.follow(job_id, after_seq=int(last_event_id) if last_event_id else -1)
-            first = next(stream, None)
-        except NotFound:
-            return _error(404, f"no job {job_id!r}")
+        stream = runner.follow(job_id, after_seq=int(last_event_id) if last_event_id else -1)
+        first = next(stream, None)  # an unknown job is refused (404) here, before the stream starts
 
         def body() -> Iterator[ServerSentEvent]:
             # the runner yields None while nothing happens: sse-starlette sends its own keep-alive pings
@@ -217,12 +197,7 @@ def create_app(
     )
     def cancel(job_id: str):
         """Ask the active job to stop: the arm finishes or aborts its motion and the job ends `cancelled`."""
-        try:
-            return runner.cancel(job_id)
-        except NotFound:
-            return _error(404, f"no job {job_id!r}")
-        except AlreadyFinished as exc:
-            return _error(409, str(exc))
+        return runner.cancel(job_id)
 
     @app.post(
         "/jobs/{job_id}/resume",
@@ -235,12 +210,7 @@ def create_app(
         """Go on with a job that needs help once a person has fixed the shelf (its `help_needed` says
         what), or run an interrupted job on (the executive stopped while it was active); either way the
         job starts again from a fresh scan of the shelf."""
-        try:
-            return runner.resume(job_id)
-        except NotFound:
-            return _error(404, f"no job {job_id!r}")
-        except (NotResumable, Busy) as exc:
-            return _error(409, str(exc))
+        return runner.resume(job_id)
 
     @app.get(
         "/jobs/{job_id}/recording",
@@ -261,10 +231,7 @@ def create_app(
     def recording(job_id: str):
         """The job's rerun recording, fetched from the recorder over the bus (it may run on another host);
         open it with `sonrt view`."""
-        try:
-            runner.get(job_id)
-        except NotFound:
-            return _error(404, f"no job {job_id!r}")
+        runner.get(job_id)  # an unknown job: 404
         if recordings is None:
             return _error(503, "this executive has no way to the recorder")
         try:
