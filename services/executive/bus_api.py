@@ -5,8 +5,8 @@ another host) asks each cell, and the recordings the executive fetches from the 
   perceived shelf, the health of what the cell needs.
 - `executive/sort` (SortRequest -> JobAccepted), `executive/jobs` (JobsQuery -> JobList),
   `executive/cancel` (JobRef -> JobRecord): as the REST routes, with the runner's refusals as error
-  replies of kind `invalid_target` (422 on REST), `busy` (409), `unavailable` (503), `not_found` (404)
-  and `already_finished` (409).
+  replies of the kind each declares (`invalid_target`, `busy`, `unavailable`, `not_found`,
+  `already_finished`); schemas/errors.py says each one's REST status, which the fleet API answers with.
 - `executive/calibration_in_force` (-> CalibrationChanged): the camera mount in force, for a service
   that starts after the announcement (a shared motion or recorder on another host has no calibration file).
 """
@@ -20,17 +20,9 @@ from schemas.calibration import CalibrationQuery
 from schemas.executive import JobAccepted, JobList, JobRecord, SortRequest
 from schemas.fleet import MAX_CHUNK_BYTES, CellStatus, JobRef, JobsQuery, RecordingChunk, RecordingRequest, StatusQuery
 from services.executive.calibration_keeper import CalibrationKeeper
-from services.executive.runner import AlreadyFinished, Busy, InvalidTarget, JobRunner, NotFound, Unavailable
+from services.executive.runner import JobRunner, NotFound, Refusal
 from sonrt.bus import RequestFailed, ServiceError
 
-# The runner's refusals, as error kinds on the bus (the fleet API maps them back to the REST statuses).
-REFUSALS = {
-    InvalidTarget: "invalid_target",
-    Busy: "busy",
-    Unavailable: "unavailable",
-    NotFound: "not_found",
-    AlreadyFinished: "already_finished",
-}
 RECORDING_TIMEOUT_S = 10.0
 
 
@@ -56,12 +48,11 @@ def cell_status(cell: str, runner: JobRunner) -> CellStatus:
 
 
 def _refusing(call):
-    """The runner's refusals as error replies that say which."""
+    """The runner's refusals as error replies of their kind (schemas/errors.py)."""
     try:
         return call()
-    except tuple(REFUSALS) as exc:
-        message = str(exc) if not isinstance(exc, NotFound) else f"no job {exc.args[0]!r}"
-        raise ServiceError(REFUSALS[type(exc)], message) from exc
+    except Refusal as exc:
+        raise ServiceError(exc.kind, exc.message) from exc
 
 
 def serve(node, runner: JobRunner, keeper: CalibrationKeeper | None) -> None:
