@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import zenoh
 
+from schemas.errors import http_status
 from schemas.executive import JobAccepted, JobEvent, JobList, JobRecord, SortRequest
 from schemas.fleet import CellJob, CellStatus, CellView, FleetEvent, JobRef, JobsQuery, StatusQuery
 from schemas.keys import ANY_CELL, Keys
@@ -26,16 +27,6 @@ STATUS_TIMEOUT_S = 1.0
 REQUEST_TIMEOUT_S = 15.0  # a sort request checks the target with the sorter first
 JOBS_TIMEOUT_S = 3.0
 SUBSCRIBER_BACKLOG = 1000  # events a slow SSE client may fall behind by before it is dropped
-
-# An executive's refusal (its error kind) as the status its own REST API answers with.
-STATUS_OF_KIND = {
-    "invalid_target": 422,
-    "invalid_request": 422,
-    "busy": 409,
-    "already_finished": 409,
-    "not_found": 404,
-    "unavailable": 503,
-}
 
 
 class CellRefused(Exception):
@@ -174,7 +165,9 @@ class FleetLink:
         try:
             return self.node.request(key, message, reply_model, timeout_s)
         except RequestFailed as exc:
-            raise CellRefused(STATUS_OF_KIND.get(exc.kind, 503), f"cell {cell}: {exc.message}") from exc
+            # the status the cell's own REST API answers its refusal with (schemas/errors.py; 502, logged,
+            # for a kind that table lacks)
+            raise CellRefused(http_status(exc.kind), f"cell {cell}: {exc.message}") from exc
 
     def sort(self, cell: str, request: SortRequest) -> JobAccepted:
         accepted = self._ask(cell, Keys(cell).executive_sort, request, JobAccepted)
