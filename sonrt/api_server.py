@@ -14,6 +14,10 @@ class ApiServer:
     def __init__(self, app, host: str = "127.0.0.1", port: int = 8080):
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # Accepted connections inherit it. Without it a kept-alive connection's response waited about
+        # 40 ms: uvicorn writes the headers and the body apart, and Nagle held the body until the client's
+        # delayed ACK of the headers (44 ms per request with httpx or http.client here, 2 ms with it).
+        self._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._socket.bind((host, port))
         self._socket.listen(64)
         self.host, self.port = self._socket.getsockname()[:2]
