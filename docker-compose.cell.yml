@@ -33,7 +33,7 @@ services:
       - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "sim_arm"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "sim_arm"]
 
   perception:
     <<: *cell-service
@@ -49,7 +49,7 @@ services:
         condition: service_healthy
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "perception"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "perception"]
 
   executive:
     <<: *cell-service

@@ -69,7 +69,7 @@ services:
       <<: *liveliness-check
       interval: 5s
       start_period: 10s
-      test: ["CMD", "python", "-m", "sonrt.health", "--timeout", "3"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "--timeout", "3"]
 
   sim_arm:
     <<: *sonrt-service
@@ -82,7 +82,7 @@ services:
       - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "sim_arm"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "sim_arm"]
 
   sorter:
     <<: *sonrt-service
@@ -94,7 +94,7 @@ services:
       - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "sorter"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "sorter"]
 
   perception:
     <<: *sonrt-service
@@ -111,7 +111,7 @@ services:
         condition: service_healthy
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "perception"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "perception"]
 
   motion:
     <<: *sonrt-service
@@ -128,7 +128,7 @@ services:
         condition: service_healthy
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "motion"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "motion"]
 
   # Only listens: nothing depends on it. Start it with the cell so it sees every job from its first event.
   recorder:
@@ -148,7 +148,7 @@ services:
       - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt.health", "recorder"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "recorder"]
 
   executive:
     <<: *sonrt-service

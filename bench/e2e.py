@@ -23,8 +23,8 @@ from schemas.common import parse_shelf, shelf_text
 from schemas.executive import JobRecord
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import request
-from sonrt.client import job, job_events
-from sonrt.harness import CellNotReady, started_cell
+from sonrt_tools.client import job, job_events
+from sonrt_tools.harness import CellNotReady, started_cell
 
 JOB_TIMEOUT_S = 900.0
 

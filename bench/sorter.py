@@ -134,7 +134,7 @@ def zenoh_round_trip_report(queries: int = 2000) -> list[str]:
         sock.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
     cell = subprocess.Popen(
-        [sys.executable, "-m", "sonrt.cli", "up", "sorter", "--listen", endpoint],
+        [sys.executable, "-m", "sonrt_tools.cli", "up", "sorter", "--listen", endpoint],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,

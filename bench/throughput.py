@@ -49,10 +49,10 @@ from services.motion.ik import solve_ik
 from services.motion.primitives import Planner
 from services.motion.trajectory import Limits, plan_segment
 from sonrt.bus import request
-from sonrt.client import job, job_events
 from sonrt.config import load_cell_config
-from sonrt.harness import CellNotReady, started_cell
 from sonrt.robot_model import TOOL_LIMITS
+from sonrt_tools.client import job, job_events
+from sonrt_tools.harness import CellNotReady, started_cell
 
 JOB_TIMEOUT_S = 900.0
 FINGER_TOP_SPEED = 0.1  # m/s, the Franka hand's

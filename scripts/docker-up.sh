@@ -42,7 +42,7 @@ fi
 # (the operator's client config stays here), copied into the stack's `secure` volume for the services.
 cell="${SONRT_CELL:-cell1}"
 export SONRT_SECURE_DIR="${SONRT_SECURE_DIR:-$HOME/.sonrt/secure/$cell}"
-[ -f "$SONRT_SECURE_DIR/router.json5" ] || "$python" -m sonrt.cli secure init --dir "$SONRT_SECURE_DIR" --cell "$cell"
+[ -f "$SONRT_SECURE_DIR/router.json5" ] || "$python" -m sonrt_tools.cli secure init --dir "$SONRT_SECURE_DIR" --cell "$cell"
 "${compose[@]}" run --rm secure-setup >/dev/null
 "${compose[@]}" up -d --no-build
 mapfile -t containers < <("${compose[@]}" ps -q)

@@ -52,7 +52,7 @@ def router_endpoint():
         router.close()
 
 
-SONRT = [sys.executable, "-m", "sonrt.cli"]
+SONRT = [sys.executable, "-m", "sonrt_tools.cli"]
 
 
 class Launched:
@@ -113,9 +113,9 @@ def launched():
 
 @contextlib.contextmanager
 def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0, env: dict | None = None):
-    """`sonrt up SERVICES` through the one harness (`sonrt.harness.started_cell`: free ports, throw-away
+    """`sonrt up SERVICES` through the one harness (`sonrt_tools.harness.started_cell`: free ports, throw-away
     files, ready on liveliness), and a client session on its router, which it yields."""
-    from sonrt.harness import started_cell
+    from sonrt_tools.harness import started_cell
 
     with (
         tempfile.TemporaryDirectory(prefix="sonrt-cell-") as workdir,

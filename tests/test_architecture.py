@@ -1,6 +1,6 @@
-"""The layering holds (import-linter's contracts in pyproject.toml): services import only the shared
+"""The layering holds (import-linter's contracts in pyproject.toml): services import only the runtime
 library and the schemas, never each other; the library imports no service; the schemas import nothing
-of ours; the sim-only tooling (`lab`) sits above them all. And no module or function grows past its
+of ours; the operator's tools (`sonrt_tools`) and the sim-only tooling (`lab`) sit above them all. And no module or function grows past its
 length unnoticed."""
 
 import ast
@@ -24,14 +24,14 @@ def test_the_import_contracts_are_kept():
 # one that got fixed (take it off the list: the list only shrinks).
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 60
-SIZED = ("schemas", "sonrt", "services", "lab")
+SIZED = ("schemas", "sonrt", "sonrt_tools", "services", "lab")
 TOO_LONG = {
     "schemas/settings.py": "every service's settings in one module, each class small; one module per service's settings is next",
-    "sonrt/cli.py::build_parser": "every subcommand's arguments in one argparse tree; one function per subcommand is next",
-    "sonrt/evaluation/report.py::report_markdown": "the report's sections in order in one function; one function per section is next",
-    "sonrt/evaluation/campaign.py": "the campaign's runs, summary and storage together; the summary to a module of its own is next",
-    "sonrt/evaluation/trials.py": "the trial's setup, run and scoring together; the scoring to a module of its own is next",
-    "sonrt/evaluation/trials.py::run_trial": "one trial start to end (launch, inject, sort, score); its steps to functions is next",
+    "sonrt_tools/cli.py::build_parser": "every subcommand's arguments in one argparse tree; one function per subcommand is next",
+    "sonrt_tools/evaluation/report.py::report_markdown": "the report's sections in order in one function; one function per section is next",
+    "sonrt_tools/evaluation/campaign.py": "the campaign's runs, summary and storage together; the summary to a module of its own is next",
+    "sonrt_tools/evaluation/trials.py": "the trial's setup, run and scoring together; the scoring to a module of its own is next",
+    "sonrt_tools/evaluation/trials.py::run_trial": "one trial start to end (launch, inject, sort, score); its steps to functions is next",
     "services/executive/api.py::create_app": "FastAPI routes declared in one factory; splitting into routers is next",
     "services/fleet/api.py::create_app": "FastAPI routes declared in one factory; splitting into routers is next",
     "services/sim_arm/simulator.py::Simulator.__init__": "the MuJoCo model's joint, actuator, geom and book ids looked up once; grouping them per part is next",

@@ -20,10 +20,10 @@ import pytest
 from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
 from sonrt.bus import ServiceNode, alive_services, open_session
-from sonrt.client import api_client, job_events, recording
-from sonrt.commands.view import summarize
-from sonrt.harness import free_port
-from sonrt.runner import available_services
+from sonrt_tools.client import api_client, job_events, recording
+from sonrt_tools.commands.view import summarize
+from sonrt_tools.harness import free_port
+from sonrt_tools.runner import available_services
 from tests.docker_stack import FIGURES, Stack, built_image, engine_problem
 from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell
 

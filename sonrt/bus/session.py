@@ -40,7 +40,7 @@ def session_config(
     return config
 
 
-# The file paths a config file may give relative to itself (sonrt.secure writes them so).
+# The file paths a config file may give relative to itself (sonrt_tools.secure writes them so).
 RELATIVE_PATHS = (
     "transport/auth/usrpwd/dictionary_file",
     "transport/link/tls/root_ca_certificate",

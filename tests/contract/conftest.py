@@ -8,7 +8,7 @@ import contextlib
 import pytest
 
 from sonrt.bus import ServiceNode, open_session
-from sonrt.harness import started_cell
+from sonrt_tools.harness import started_cell
 
 CELL = "contract"
 

@@ -39,9 +39,9 @@ from schemas.perception import Detections, RowFrameRequest, ScanRequest, Segment
 from schemas.sim import LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import decode, request
-from sonrt.client import job_events
-from sonrt.harness import started_cell
 from sonrt.robot_model import Q_MAX, Q_MIN
+from sonrt_tools.client import job_events
+from sonrt_tools.harness import started_cell
 from tests.figures import FIGURES
 
 pytestmark = pytest.mark.e2e

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from sonrt.harness import started_cell
+from sonrt_tools.harness import started_cell
 from tests.figures import FIGURES
 
 pytestmark = pytest.mark.e2e

@@ -20,8 +20,8 @@ from selenium.webdriver.support.ui import Select, WebDriverWait
 
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import open_session, request
-from sonrt.client import recording
-from sonrt.harness import started_cell
+from sonrt_tools.client import recording
+from sonrt_tools.harness import started_cell
 
 pytestmark = pytest.mark.e2e
 

@@ -15,9 +15,9 @@ import pytest
 from schemas.executive import JobEvent, JobRecord
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import ServiceNode, request
-from sonrt.client import job, job_events
 from sonrt.config import load_cell_config
-from sonrt.harness import started_cell
+from sonrt_tools.client import job, job_events
+from sonrt_tools.harness import started_cell
 
 pytestmark = pytest.mark.e2e
 

@@ -16,8 +16,8 @@ import pytest
 
 from schemas.executive import JobEvent
 from schemas.sim import FaultReply, SimFault, SimTruth, SimTruthRequest
-from sonrt.client import recording
 from sonrt.transforms import from_pose, pose, rotation_angle
+from sonrt_tools.client import recording
 from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell, cell_over_rest
 
 pytestmark = pytest.mark.e2e
@@ -71,7 +71,7 @@ def test_sonrt_calibrate_measures_a_bumped_mount_and_puts_it_in_force(cell):
     cell.fault(**BUMP)
     url = str(cell.api.base_url).rstrip("/")
     done = subprocess.run(
-        [sys.executable, "-m", "sonrt.cli", "calibrate", "--views", "15", "--json", "--url", url],
+        [sys.executable, "-m", "sonrt_tools.cli", "calibrate", "--views", "15", "--json", "--url", url],
         capture_output=True,
         text=True,
         timeout=300,

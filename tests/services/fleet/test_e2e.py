@@ -19,8 +19,8 @@ from schemas.executive import TERMINAL_STATES, JobRecord
 from schemas.fleet import CellList, FleetCell, FleetEvent
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import request
-from sonrt.client import api_client, recording
-from sonrt.harness import started_fleet
+from sonrt_tools.client import api_client, recording
+from sonrt_tools.harness import started_fleet
 from tests.figures import FIGURES
 
 pytestmark = pytest.mark.e2e
@@ -140,7 +140,7 @@ def test_two_cells_sort_at_once_each_to_its_own_target_and_nothing_crosses(fleet
             assert answer.status_code == 200 and answer.content[:4] == b"RRF2"
             assert foreign.get(f"/jobs/{jobs[cell]}/recording").status_code == 404
     status = subprocess.run(
-        [sys.executable, "-m", "sonrt.cli", "fleet", "status", "--once", "--url", started.api],
+        [sys.executable, "-m", "sonrt_tools.cli", "fleet", "status", "--once", "--url", started.api],
         env={**os.environ, "SONRT_API_TOKEN": started.token, "COLUMNS": "200"},
         capture_output=True,
         text=True,

@@ -12,10 +12,10 @@ from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset
 from services.recorder import rerun_log as paths
 from sonrt.bus import request
-from sonrt.client import api_client
-from sonrt.client import recording as recorded
-from sonrt.commands.sort import follow
 from sonrt.recordings import cell_recordings, recording_path
+from sonrt_tools.client import api_client
+from sonrt_tools.client import recording as recorded
+from sonrt_tools.commands.sort import follow
 from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines
 

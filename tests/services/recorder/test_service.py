@@ -13,8 +13,8 @@ from schemas.fleet import RecordingChunk, RecordingRequest
 from schemas.keys import Keys
 from services.recorder import rerun_log as paths
 from sonrt.bus import RequestFailed, alive_services, encode, request
-from sonrt.harness import started_cell
 from sonrt.recordings import in_progress
+from sonrt_tools.harness import started_cell
 from tests.services.recorder.conftest import finished_recording, job_events, transition_lines, wait_until
 
 pytestmark = pytest.mark.e2e

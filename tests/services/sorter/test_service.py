@@ -85,7 +85,7 @@ def answers(session, key: str, message) -> list:
 def sorter_pool(tmp_path_factory):
     """A fleet of two cells, `sixslots` (the packaged shelf) and `nineslots` (three rows), served by a pool of
     two sorters: `sonrt up sorter` is member 0 (the first cell), a second `sonrt run sorter` member 1."""
-    from sonrt.harness import started_cell
+    from sonrt_tools.harness import started_cell
 
     folder = tmp_path_factory.mktemp("pool")
     fleet = write_fleet(
@@ -95,7 +95,7 @@ def sorter_pool(tmp_path_factory):
     env = {"SONRT_FLEET_CONFIG": str(fleet), "SONRT_FLEET_POOL_SIZE": "2", "SONRT_FLEET_POOL_INDEX": "0"}
     with started_cell(folder, ["sorter"], cell="sixslots", env=env) as cell:
         member = subprocess.Popen(
-            [sys.executable, "-m", "sonrt.cli", "run", "sorter"],
+            [sys.executable, "-m", "sonrt_tools.cli", "run", "sorter"],
             env={**cell.env, "SONRT_ZENOH_CONNECT": cell.endpoint, "SONRT_FLEET_POOL_INDEX": "1"},
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

@@ -1,0 +1,150 @@
+"""`sonrt run SERVICE`: one service in the foreground against SONRT_ZENOH_CONNECT (no embedded router).
+
+Each service module `services/<name>/service.py` defines `setup(node) -> cleanup | None` (SETUPS: the
+table of them); the runner opens the node, calls setup, declares the liveliness token once everything is
+declared, and closes it all on SIGINT/SIGTERM so the process never hangs at exit.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+
+from schemas.keys import SERVICES
+from schemas.settings import CellSettings, unknown_variables
+from sonrt.bus import ServiceNode
+
+
+def setup_logging(name: str) -> None:
+    logging.basicConfig(
+        level=CellSettings().log_level,
+        format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    unknown = unknown_variables()
+    if unknown:  # a misspelt setting would otherwise be silently ignored
+        logging.getLogger(f"sonrt.{name}").warning(
+            "unknown setting(s), ignored: %s (see `sonrt settings`)", ", ".join(unknown)
+        )
+
+
+SHUTDOWN_GRACE_S = 8.0  # within the launcher's 10 s for the whole cell
+
+
+FLEET_API = "fleet"  # not a service of a cell: `sonrt up --cells` starts it beside them
+
+
+Setup = Callable[[ServiceNode], Callable[[], None] | None]  # a service's setup(node) -> cleanup | None
+
+
+# Each service's setup, imported only when that service runs: each module pulls in its own stack
+# (MuJoCo, Pinocchio, FastAPI, rerun), which the other services' processes need not load.
+def _sim_arm() -> Setup:
+    from services.sim_arm.service import setup
+
+    return setup
+
+
+def _perception() -> Setup:
+    from services.perception.service import setup
+
+    return setup
+
+
+def _sorter() -> Setup:
+    from services.sorter.service import setup
+
+    return setup
+
+
+def _motion() -> Setup:
+    from services.motion.service import setup
+
+    return setup
+
+
+def _executive() -> Setup:
+    from services.executive.service import setup
+
+    return setup
+
+
+def _recorder() -> Setup:
+    from services.recorder.service import setup
+
+    return setup
+
+
+def _fleet() -> Setup:
+    from services.fleet.service import setup
+
+    return setup
+
+
+# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), then the fleet API.
+SETUPS: dict[str, Callable[[], Setup]] = {
+    "sim_arm": _sim_arm,
+    "perception": _perception,
+    "sorter": _sorter,
+    "motion": _motion,
+    "executive": _executive,
+    "recorder": _recorder,
+    FLEET_API: _fleet,
+}
+
+
+def available_services() -> list[str]:
+    """A cell's services, in start order."""
+    return [name for name in SERVICES if name in SETUPS]
+
+
+def runnable() -> list[str]:
+    """What `sonrt run` starts: the cell's services and the fleet API."""
+    return list(SETUPS)
+
+
+def _exit_if_stuck(log: logging.Logger, grace_s: float) -> None:
+    """A shutdown that waits on something gone (a request in flight, a dead router) must not keep the
+    process alive: past `grace_s` it exits anyway, saying so."""
+
+    def give_up() -> None:
+        log.error("did not stop within %g s; exiting without a clean shutdown", grace_s)
+        logging.shutdown()
+        os._exit(1)
+
+    timer = threading.Timer(grace_s, give_up)
+    timer.daemon = True
+    timer.start()
+
+
+def run_service(name: str) -> int:
+    setup_logging(name)
+    log = logging.getLogger(f"sonrt.{name}")
+    if name not in runnable():
+        log.error("unknown service %r (available: %s)", name, ", ".join(runnable()))
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.set())
+    setup = SETUPS[name]()
+    node = ServiceNode(name)
+    cleanup = None
+    try:
+        cleanup = setup(node)
+        node.declare_alive()
+        log.info("ready%s", f" for cell(s) {', '.join(node.cells[:20])}" if node.cells else "")
+        while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
+            pass
+        log.info("stopping")
+        _exit_if_stuck(log, SHUTDOWN_GRACE_S)
+        return 0
+    finally:
+        try:
+            if cleanup is not None:
+                cleanup()
+        finally:
+            node.close()
