@@ -12,6 +12,7 @@ from __future__ import annotations
 import hmac
 import os
 import secrets
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,12 +43,19 @@ def _create(path: Path) -> str:
     made it first (two executives starting at once agree on one)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     token = secrets.token_urlsafe(TOKEN_BYTES)
+    # Written whole under a name of its own (mode 0600), then linked into place, which fails if the file is
+    # there: another process sees no file or the whole token. Created empty and then written, a second
+    # executive starting at once could read it empty and fail.
+    fd, written = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except FileExistsError:
-        return _read(path, "the operator token")
-    with os.fdopen(fd, "w") as out:
-        out.write(token + "\n")
+        with os.fdopen(fd, "w") as out:
+            out.write(token + "\n")
+        try:
+            os.link(written, path)
+        except FileExistsError:
+            return _read(path, "the operator token")
+    finally:
+        os.unlink(written)
     return token
 
 

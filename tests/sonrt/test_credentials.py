@@ -40,6 +40,7 @@ def test_two_executives_starting_at_once_agree_on_one_token(tmp_path):
         thread.start()
     for thread in threads:
         thread.join()
+    assert len(made) == 8, "an executive failed to read the token another was writing"
     assert len(set(made)) == 1 and made[0] == given.api_token_home.read_text().strip()
 
 
