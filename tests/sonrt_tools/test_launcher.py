@@ -11,6 +11,7 @@ import pytest
 from schemas.keys import Keys
 from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import RequestFailed, open_session, request, wait_for_services
+from sonrt_tools.runner import SHUTDOWN_GRACE_S
 from tests.conftest import free_tcp_endpoint
 
 pytestmark = pytest.mark.e2e
@@ -148,4 +149,6 @@ def test_services_do_not_outlive_a_killed_launcher(launched):
     cell.expect(r"all services up")
     cell.process.kill()
     cell.process.wait()
-    assert _wait_exit(pid, timeout_s=10), "the sorter outlived its launcher"
+    # SIGTERM from the kernel; a session close that waits on the dead router is cut at the grace time, and
+    # a loaded 2-core machine needs slack beyond it (a 10 s wait failed once here, at 8 s of grace)
+    assert _wait_exit(pid, timeout_s=SHUTDOWN_GRACE_S + 10), "the sorter outlived its launcher"
