@@ -82,7 +82,7 @@ services:
       - secure:/secure:ro
     healthcheck:
       <<: *liveliness-check
-      test: ["CMD", "python", "-m", "sonrt_tools.health", "sim_arm"]
+      test: ["CMD", "python", "-m", "sonrt_tools.health", "arm", "camera", "sim"]
 
   sorter:
     <<: *sonrt-service

@@ -34,11 +34,12 @@ import psutil
 
 from schemas.common import shelf_text
 from schemas.fleet import FleetCell, ServiceStats, StatsQuery
-from schemas.keys import SHARED_SERVICES, fleet_stats
+from schemas.keys import fleet_stats
 from schemas.sim import LayoutReply, SimReset
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt_tools.client import api_client, job, job_events
 from sonrt_tools.harness import StartedFleet, launcher_children, started_fleet
+from sonrt_tools.runner import SHARED_SERVICES
 
 TARGET = ["R", "G", "B", None, None, None]
 JOB_TIMEOUT_S = 900.0

@@ -118,6 +118,24 @@ class CameraIntrinsics(Message):
     cy: float
 
 
+class CameraInfoQuery(Message):
+    """Ask the camera what it is (served on `camera_info`)."""
+
+
+class CameraInfo(Message):
+    """The camera as its device reports it: the colour stream's intrinsics (depth is aligned to colour) and
+    the depth scale, so that no intrinsics need be copied into the cell's config."""
+
+    intrinsics: CameraIntrinsics
+    depth_scale: float = Field(
+        gt=0,
+        description="metres per unit of the device's raw depth (RealSense z16: 0.001; the simulator renders "
+        "metres: 1.0); frames carry depth in metres, this scale already applied",
+    )
+    device: str = Field(max_length=200, description="what the camera is, for a person (model, or 'simulator')")
+    serial: str | None = Field(None, max_length=100, description="the device's serial number, where it has one")
+
+
 class CameraFrame(Message):
     """One RGB-D capture. rgb: height x width x 3 uint8 bytes; depth: height x width float32 meters
     (0 where invalid), aligned to the color image. The camera pose is never sent: it follows from `q`."""

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pydantic
 
+from schemas import endpoints
 from schemas.calibration import CalibrationChanged, CalibrationQuery, CameraCalibration
 from schemas.config import CameraConfig
 from schemas.keys import Keys
@@ -29,7 +30,6 @@ from sonrt.config import cell_id
 from sonrt.robot_model import robot_frames
 
 log = logging.getLogger("sonrt.calibration")
-IN_FORCE_TIMEOUT_S = 3.0
 
 
 def calibration_path(cell: str | None = None) -> Path:
@@ -121,7 +121,7 @@ class MountFollower:
                 "camera mount from %s (%s, %d views)", self.path, self.calibration.method, self.calibration.views_used
             )
         self.camera = mounted_camera(camera, self.calibration)
-        node.subscribe(keys.calibration_changes, CalibrationChanged, self._on_announcement)
+        node.subscribe(endpoints.calibration_changes, self._on_announcement, keys=keys)
         # The executive keeps the file; a service on another host has no copy of it (or an old one): ask
         # the executive for the mount in force, off the start-up path (it may not be up yet, and it
         # announces its mount when it starts).
@@ -131,7 +131,7 @@ class MountFollower:
 
     def _ask(self, node, keys: Keys) -> None:
         try:
-            change = node.request(keys.calibration_in_force, CalibrationQuery(), CalibrationChanged, IN_FORCE_TIMEOUT_S)
+            change = node.ask(endpoints.calibration_in_force, CalibrationQuery(), cell=keys.cell)
         except RequestFailed as exc:
             self._log.info(
                 "%s: no answer from the executive on the mount in force (%s): it announces it when it starts",

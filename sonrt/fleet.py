@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from schemas import endpoints
 from schemas.config import CellConfig
 from schemas.fleet import FleetCell, FleetConfig, QueueFigures, ServiceStats, StatsQuery
 from schemas.keys import fleet_stats
@@ -94,4 +95,4 @@ def serve_stats(node, settings: FleetSettings | None = None) -> None:
             queues={name: queue_figures(waits) for name, waits in node.queueing.snapshot().items()},
         )
 
-    node.queryable(fleet_stats(node.name, settings.pool_index), StatsQuery, stats)
+    node.serve(endpoints.service_stats, stats, key=fleet_stats(node.name, settings.pool_index))

@@ -97,6 +97,13 @@ def _cmd_schemas(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_endpoints(args: argparse.Namespace) -> int:
+    from schemas.endpoints import endpoints_table
+
+    print(endpoints_table())
+    return 0
+
+
 def _cmd_settings(args: argparse.Namespace) -> int:
     from schemas.settings import settings_table, unknown_variables
 
@@ -241,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_run)
 
     p = add_health_arguments(
-        sub.add_parser("health", help="which services are alive on the bus (exit 1 if a named one is not)")
+        sub.add_parser("health", help="which roles are alive on the bus (exit 1 if a named one is not)")
     )
     p.set_defaults(func=run_health)
 
@@ -294,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_fleet_command(sub)
     add_eval_command(sub)
 
+    p = sub.add_parser("endpoints", help="the bus interface: every key, its role, models, timeout and errors")
+    p.set_defaults(func=_cmd_endpoints)
     p = sub.add_parser("settings", help="every setting (environment variable), its default and what it does")
     p.set_defaults(func=_cmd_settings)
 

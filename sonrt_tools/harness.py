@@ -32,7 +32,7 @@ from sonrt.fleet import write_fleet
 from sonrt.recordings import cell_recordings
 from sonrt_tools.client import api_client
 from sonrt_tools.launcher import ROUTER_ENDPOINT, die_with_parent
-from sonrt_tools.runner import available_services
+from sonrt_tools.runner import alive_tokens, available_services, runnable
 from sonrt_tools.secure import OPERATOR, client_config, init
 
 READY_TIMEOUT_S = 300.0
@@ -213,7 +213,7 @@ def _launch(
 
 
 def _wait_ready(started: StartedCell, timeout_s: float) -> None:
-    tokens = {started.keys.alive(name) for name in started.services}
+    tokens = {token for name in started.services for token in alive_tokens(name, (started.keys.cell,))}
     _wait_for_tokens(
         started.endpoint,
         started.zenoh_config,
@@ -341,7 +341,7 @@ def started_fleet(
     started = StartedFleet(
         endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status, secure_dir
     )
-    tokens = {Keys(cell).alive(service) for cell in fleet.ids for service in available_services()} | {FLEET_API}
+    tokens = {token for service in runnable() for token in alive_tokens(service, fleet.ids)}
     watched = (*(Keys(cell).alive_any for cell in fleet.ids), FLEET_API)  # what the operator may watch
     try:
         _wait_for_tokens(endpoint, started.zenoh_config, tokens, process, status, log, ready_timeout_s, watched)

@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from schemas.fleet import FleetConfig
-from schemas.keys import CELL_SERVICES, FLEET_API, SHARED_SERVICES, Keys
 from schemas.settings import ClientSettings, FleetSettings, LauncherSettings
 from sonrt.bus import Liveliness, open_session
 from sonrt.config import cell_keys
 from sonrt.fleet import share, write_fleet
+from sonrt_tools.runner import CELL_SERVICES, FLEET_API, SHARED_SERVICES, alive_tokens
 from sonrt_tools.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -90,7 +90,7 @@ class Spec:
 
 def cell_specs(services: list[str], cell: str) -> list[Spec]:
     """One cell, every service of its own: what `sonrt up` runs."""
-    return [Spec(name, name, (Keys(cell).alive(name),)) for name in services]
+    return [Spec(name, name, alive_tokens(name, (cell,))) for name in services]
 
 
 def fleet_specs(fleet: FleetConfig, fleet_file: Path, home: Path, api_port: int, motion_pool: int = 1) -> list[Spec]:
@@ -105,7 +105,7 @@ def fleet_specs(fleet: FleetConfig, fleet_file: Path, home: Path, api_port: int,
                 continue
             name = f"{service}#{index}" if size > 1 else service
             env = (*shared_env, ("SONRT_FLEET_POOL_SIZE", str(size)), ("SONRT_FLEET_POOL_INDEX", str(index)))
-            specs.append(Spec(name, service, tuple(Keys(cell).alive(service) for cell in cells), env))
+            specs.append(Spec(name, service, alive_tokens(service, cells), env))
     for index, cell in enumerate(fleet.cells):
         env = [
             ("SONRT_CELL", cell.id),
@@ -116,8 +116,8 @@ def fleet_specs(fleet: FleetConfig, fleet_file: Path, home: Path, api_port: int,
         if cell.cell_config is not None:
             env.append(("SONRT_CELL_CONFIG", str(cell.cell_config)))
         for service in CELL_SERVICES:
-            specs.append(Spec(f"{service}@{cell.id}", service, (Keys(cell.id).alive(service),), tuple(env)))
-    specs.append(Spec("fleet", "fleet", (FLEET_API,), shared_env))
+            specs.append(Spec(f"{service}@{cell.id}", service, alive_tokens(service, (cell.id,)), tuple(env)))
+    specs.append(Spec(FLEET_API, FLEET_API, alive_tokens(FLEET_API, ()), shared_env))
     return specs
 
 

@@ -12,9 +12,11 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
-from schemas.keys import SERVICES
+from schemas.endpoints import fleet_api_alive
+from schemas.interface import Role
+from schemas.keys import Keys
 from schemas.settings import CellSettings, unknown_variables
 from sonrt.bus import ServiceNode
 
@@ -36,6 +38,32 @@ SHUTDOWN_GRACE_S = 8.0  # within the launcher's 10 s for the whole cell
 
 
 FLEET_API = "fleet"  # not a service of a cell: `sonrt up --cells` starts it beside them
+
+# The cell's service processes, in start order, and the roles each fills (schemas/endpoints.py): its
+# liveliness tokens, and its user's rights on a secure router. In simulation one process is the arm, the
+# camera and the simulator; a real cell runs a driver for each of the first two instead.
+SERVICES = ("sim_arm", "perception", "sorter", "motion", "executive", "recorder")
+ROLES_OF: dict[str, tuple[Role, ...]] = {
+    "sim_arm": (Role.ARM, Role.CAMERA, Role.SIM),
+    "perception": (Role.PERCEPTION,),
+    "sorter": (Role.SORTER,),
+    "motion": (Role.MOTION,),
+    "executive": (Role.EXECUTIVE,),
+    "recorder": (Role.RECORDER,),
+    FLEET_API: (Role.FLEET_API,),
+}
+# A fleet runs these once per cell (the arm and camera, perception, the executive) ...
+CELL_SERVICES = ("sim_arm", "perception", "executive")
+# ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
+SHARED_SERVICES = ("sorter", "motion", "recorder")
+
+
+def alive_tokens(service: str, cells: Sequence[str]) -> tuple[str, ...]:
+    """The liveliness tokens `service` declares once it is up: one per role it fills, in each of `cells`
+    (the fleet API's own, in none)."""
+    if service == FLEET_API:
+        return (fleet_api_alive.template,)
+    return tuple(Keys(cell).alive(role) for cell in cells for role in ROLES_OF[service])
 
 
 Setup = Callable[[ServiceNode], Callable[[], None] | None]  # a service's setup(node) -> cleanup | None
@@ -131,7 +159,7 @@ def run_service(name: str) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.set())
     setup = SETUPS[name]()
-    node = ServiceNode(name)
+    node = ServiceNode(name, roles=ROLES_OF[name])
     cleanup = None
     try:
         cleanup = setup(node)

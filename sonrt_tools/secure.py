@@ -24,14 +24,18 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from schemas.access import FLEET_RIGHTS, FLEET_USER, OPERATOR, RIGHTS, Rights, keys_of
-from schemas.keys import ANY_CELL, FLEET_API, SERVICES, SHARED_SERVICES, Keys, fleet_stats
+from schemas.access import RIGHTS, Rights, keys_of
+from schemas.interface import Role
+from schemas.keys import ANY_CELL, FLEET_API, Keys, fleet_stats
 from schemas.settings import SONRT_HOME
+from sonrt_tools.runner import FLEET_API as FLEET_USER
+from sonrt_tools.runner import ROLES_OF, SERVICES, SHARED_SERVICES
 
 if TYPE_CHECKING:
     from cryptography import x509
 
-USERS = (*SERVICES, FLEET_USER, OPERATOR)
+OPERATOR = Role.OPERATOR.value
+USERS = (*SERVICES, FLEET_USER, OPERATOR)  # one user per process: its rights are its roles'
 ROUTER_USER = "router"
 DICTIONARY = "credentials.txt"
 ROUTER_CONFIG = "router.json5"
@@ -60,8 +64,9 @@ def client_config(folder: Path, user: str) -> Path:
 
 
 def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
-    """The router's ACL for the cell (and the `others` of its fleet): each service may do only what RIGHTS
-    lists, the fleet API what FLEET_RIGHTS does, the operator anything in the cells, nobody anything else. Each right is two flows at the router: what the service sends
+    """The router's ACL for the cell (and the `others` of its fleet): each process may do only what the
+    roles it fills may (schemas/access.py), the operator anything in the cells, nobody anything else.
+    Each right is two flows at the router: what the service sends
     (ingress) and what the router may hand it (egress: data for its subscribers, queries for its
     queryables, replies to its queries, and the declarations that tell a publisher someone listens)."""
     rules: list[dict] = []
@@ -76,7 +81,10 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
             owner.append(rule_id)
 
     cells = [keys, *(Keys(cell) for cell in others)]
-    for name, rights in (*RIGHTS.items(), (FLEET_USER, FLEET_RIGHTS)):
+    for name, roles in ROLES_OF.items():
+        rights = Rights()
+        for role in roles:
+            rights |= RIGHTS[role]
         ids: list[str] = []
         published, subscribed, served, asked, tokens, watched = _key_exprs(name, rights, cells)
         allow(ids, f"{name} publishes", "ingress", ["put", "delete"], published)
@@ -126,7 +134,7 @@ def _key_exprs(name: str, rights: Rights, cells: list[Keys]) -> tuple[list[str],
     )
     if name in SHARED_SERVICES:
         served.append(fleet_stats(name, ANY_CELL))
-    tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(name) for scope in scopes]
+    tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(role) for scope in scopes for role in ROLES_OF[name]]
     watched = [scope.alive_any for scope in scopes]
     return published, subscribed, served, asked, tokens, watched
 

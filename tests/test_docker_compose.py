@@ -17,6 +17,7 @@ import httpx
 import numpy as np
 import pytest
 
+from schemas import endpoints
 from schemas.arm import ArmState
 from schemas.executive import JobEvent, JobRecord
 from sonrt.bus import ServiceNode, alive_services, open_session
@@ -130,7 +131,7 @@ def arm_holds_still(node: ServiceNode, window_s: float, timeout_s: float) -> flo
                 still.set()
 
     started = time.monotonic()
-    node.subscribe(node.keys.arm_state, ArmState, on_state)
+    node.subscribe(endpoints.arm_state, on_state)
     assert still.wait(timeout_s), f"the arm did not hold still within {timeout_s:g} s"
     return time.monotonic() - started
 
@@ -247,7 +248,7 @@ def test_the_arm_cut_off_from_the_network_mid_motion_is_held_by_its_watchdog_and
         if carrying.is_set() and max(abs(v) for v in state.dq) > 0.05:
             moving.set()  # the carry's trajectory is running on the arm
 
-    cell.node.subscribe(cell.keys.arm_state, ArmState, on_state)
+    cell.node.subscribe(endpoints.arm_state, on_state)
 
     def cut() -> None:
         assert moving.wait(30.0), "the arm did not start the carry"

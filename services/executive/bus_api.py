@@ -16,14 +16,12 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 
-from schemas.calibration import CalibrationQuery
+from schemas import endpoints
 from schemas.executive import JobAccepted, JobList, JobRecord, SortRequest
-from schemas.fleet import MAX_CHUNK_BYTES, CellStatus, JobRef, JobsQuery, RecordingChunk, RecordingRequest, StatusQuery
+from schemas.fleet import MAX_CHUNK_BYTES, CellStatus, JobRef, RecordingChunk, RecordingRequest
 from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.runner import JobRunner, NotFound, Refusal
 from sonrt.bus import RequestFailed, ServiceError
-
-RECORDING_TIMEOUT_S = 10.0
 
 
 def cell_status(cell: str, runner: JobRunner) -> CellStatus:
@@ -65,12 +63,12 @@ def serve(node, runner: JobRunner, keeper: CalibrationKeeper | None) -> None:
     def cancel(request: JobRef) -> JobRecord:
         return _refusing(lambda: runner.cancel(request.job_id))
 
-    node.queryable(keys.executive_status, StatusQuery, lambda _: cell_status(keys.cell, runner))
-    node.queryable(keys.executive_sort, SortRequest, sort)
-    node.queryable(keys.executive_jobs, JobsQuery, lambda query: JobList(jobs=runner.jobs(query.limit)))
-    node.queryable(keys.executive_cancel, JobRef, cancel)
+    node.serve(endpoints.executive_status, lambda _: cell_status(keys.cell, runner))
+    node.serve(endpoints.executive_sort, sort)
+    node.serve(endpoints.executive_jobs, lambda query: JobList(jobs=runner.jobs(query.limit)))
+    node.serve(endpoints.executive_cancel, cancel)
     if keeper is not None:
-        node.queryable(keys.calibration_in_force, CalibrationQuery, lambda _: keeper.in_force())
+        node.serve(endpoints.calibration_in_force, lambda _: keeper.in_force())
 
 
 class RecordingMissing(Exception):
@@ -91,7 +89,7 @@ class BusRecordings:
     def _chunk(self, job_id: str, offset: int) -> RecordingChunk:
         request = RecordingRequest(job_id=job_id, offset=offset, max_bytes=MAX_CHUNK_BYTES)
         try:
-            return self.node.request(self.node.keys.recorder_recording, request, RecordingChunk, RECORDING_TIMEOUT_S)
+            return self.node.ask(endpoints.recorder_recording, request)
         except RequestFailed as exc:
             if exc.kind == "not_found":
                 raise RecordingMissing(404, f"job {job_id} has no recording") from exc

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from schemas import endpoints
 from schemas.settings import ApiTokenSettings, ExecutiveSettings
 from services.executive.api import create_app
 from services.executive.bus_api import BusRecordings, serve
@@ -26,8 +27,8 @@ def setup(node) -> Callable[[], None]:
     policy = settings.policy
     cell = ZenohCell(node, strategy=policy.transfer_strategy, speed_factor=policy.speed_factor, config=config)
     store = JobStore(settings.job_db)
-    events = node.publisher(node.keys.executive_events)
-    changes = node.publisher(node.keys.calibration_changes, lossless=True)
+    events = node.publisher(endpoints.executive_events)
+    changes = node.publisher(endpoints.calibration_changes)
     keeper = CalibrationKeeper(node.keys.cell, config.camera, changes.put)
     runner = JobRunner(cell, config, store, DEPENDENCIES, publish=events.put, policy=policy, keeper=keeper)
     token_settings = ApiTokenSettings()

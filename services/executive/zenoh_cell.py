@@ -11,27 +11,27 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TypeVar
 
 import numpy as np
 import pydantic
 
-from schemas.arm import ArmState, GripperMove, GripperReply
+from schemas import endpoints
+from schemas.arm import ArmState, GripperMove
 from schemas.calibration import (
     BoardObservation,
     BoardRequest,
     CalibrationSolveReply,
     CalibrationSolveRequest,
-    CalibrationViewsReply,
     CalibrationViewsRequest,
     PlannedView,
 )
-from schemas.common import StopReply, StopRequest, Token, Vec3
+from schemas.common import StopRequest, Token, Vec3
 from schemas.config import CellConfig
 from schemas.executive import UNKNOWN_OBJECT, TargetToken
+from schemas.interface import Query, Rep, Req, Role
 from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import RowFrameReply, RowFrameRequest, ScanRequest, ShelfState
-from schemas.sorter import PlanReply, PlanRequest
+from schemas.sorter import PlanRequest
 from services.executive.cell import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed
 from services.executive.fingers import FingerWatch
 from sonrt.bus import Liveliness, RequestFailed, ServiceNode
@@ -40,22 +40,13 @@ from sonrt.robot_model import GRIPPER_MAX_WIDTH
 
 log = logging.getLogger("sonrt.executive")
 
-M = TypeVar("M", bound=pydantic.BaseModel)
-
-DEPENDENCIES = ("sim_arm", "perception", "sorter", "motion")
-PLAN_TIMEOUT_S = 10.0
-VIEWS_TIMEOUT_S = 60.0  # IK and collision checks for up to 54 candidate views
-BOARD_TIMEOUT_S = 10.0  # a capture and the board's detection
-SOLVE_TIMEOUT_S = 60.0  # every hand-eye solver and the joint refinement
-SCAN_TIMEOUT_S = 20.0  # a capture renders a frame (tens of ms) plus the pipeline
-MOTION_TIMEOUT_S = 120.0  # a primitive runs in sim time, paced by the wall clock in a demo
-GRIPPER_TIMEOUT_S = 20.0
-STOP_TIMEOUT_S = 2.0
+# The roles the job needs (liveliness tokens, by role: in sim one process fills the arm and the camera).
+DEPENDENCIES = (Role.ARM, Role.CAMERA, Role.PERCEPTION, Role.SORTER, Role.MOTION)
 LIVELINESS_SETTLE_S = 2.0
-# What a request needs besides the service it goes to: motion executes on the arm, perception captures
-# with the arm's camera. The arm cut off mid-request pauses the job at once; the service asked would
-# otherwise wait on for the arm, or answer after it is back, as if nothing had happened.
-DOWNSTREAM = {"motion": frozenset({"sim_arm"}), "perception": frozenset({"sim_arm"})}
+# What a request needs besides the role it goes to: motion executes on the arm, perception captures with
+# the camera. The arm cut off mid-request pauses the job at once; the service asked would otherwise wait
+# on for the arm, or answer after it is back, as if nothing had happened.
+DOWNSTREAM = {Role.MOTION: frozenset({Role.ARM}), Role.PERCEPTION: frozenset({Role.CAMERA})}
 # Failures that may be a lost service whose token has not gone yet: no answer from the service asked, or
 # its word that the arm did not answer it (motion's arm_unreachable, perception's unavailable camera).
 UNANSWERED_KINDS = frozenset({"timeout", "arm_unreachable", "unavailable"})
@@ -114,7 +105,7 @@ class ZenohCell:
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="executive:call")
         # wakes the waits below on a change
         self._liveliness = Liveliness.of_cell(node.session, self.keys, self._changed)
-        node.subscribe(self.keys.arm_state, ArmState, self._on_arm_state)
+        node.subscribe(endpoints.arm_state, self._on_arm_state)
 
     def close(self) -> None:
         self._liveliness.close()
@@ -148,22 +139,21 @@ class ZenohCell:
         """Stop the primitive in flight (motion starts no further step and the arm stops its trajectory where
         it is), and wake the waits in progress so they look at their interruption again."""
         try:
-            answer = self.node.request(
-                self.keys.motion_stop, StopRequest(reason="the executive stopped the job"), StopReply, STOP_TIMEOUT_S
-            )
+            answer = self.node.ask(endpoints.motion_stop, StopRequest(reason="the executive stopped the job"))
             if answer.stopping:
                 log.info("motion is stopping the primitive in flight")
         except RequestFailed as exc:  # motion gone: nothing of it is moving the arm
             log.warning("motion did not take the stop: %s", exc)
         self._notify()
 
-    def _call(self, service: str, key: str, message: pydantic.BaseModel | None, reply: type[M], timeout_s: float) -> M:
-        """A request that ends early with DependencyLost when `service`, or a service it needs for this
-        (DOWNSTREAM), disappears while it waits."""
+    def _call(self, endpoint: Query[Req, Rep], message: Req) -> Rep:
+        """A request that ends early with DependencyLost when the role that serves it, or a role it needs for
+        this (DOWNSTREAM), disappears while it waits."""
+        service, key, timeout_s = endpoint.server, self.keys.of(endpoint), endpoint.timeout_s
         needed = {service} | (DOWNSTREAM.get(service, frozenset()) & set(self.dependencies))
         if lost := needed & self.missing_services():
             raise DependencyLost(lost, f"before the request on {key}")
-        future: Future = self._calls.submit(self.node.request, key, message, reply, timeout_s)
+        future: Future[Rep] = self._calls.submit(self.node.ask, endpoint, message)
         future.add_done_callback(lambda _f: self._notify())
         with self._changed:
             self._changed.wait_for(lambda: future.done() or not needed <= self._liveliness.names, timeout_s + 1.0)
@@ -189,7 +179,7 @@ class ZenohCell:
         except pydantic.ValidationError as exc:
             return Plan(False, (), f"not a sorter request: {exc.errors(include_url=False)[0]['msg']}")
         try:
-            answer = self._call("sorter", self.keys.sorter_plan, request, PlanReply, PLAN_TIMEOUT_S)
+            answer = self._call(endpoints.sorter_plan, request)
         except StepFailed as exc:
             if exc.kind == "invalid_request":  # refused with a reason: as good as infeasible
                 return Plan(False, (), str(exc))
@@ -198,9 +188,7 @@ class ZenohCell:
 
     # perception
     def scan(self, rows: Sequence[int]) -> ShelfScan:
-        state = self._call(
-            "perception", self.keys.perception_scan, ScanRequest(rows=list(rows)), ShelfState, SCAN_TIMEOUT_S
-        )
+        state = self._call(endpoints.perception_scan, ScanRequest(rows=list(rows)))
         return scan_from_state(state, self.config)
 
     # the hand
@@ -222,15 +210,13 @@ class ZenohCell:
             at_end = self._changed.wait_for(lambda: arrived(seen), ARM_STATE_WAIT_S)
             state = self._arm_state if self._arm_states > seen else None
         if state is None:
-            raise DependencyLost({"sim_arm"}, f"no arm state on {self.keys.arm_state} for {ARM_STATE_WAIT_S:g} s")
+            raise DependencyLost({Role.ARM}, f"no arm state on {self.keys.arm_state} for {ARM_STATE_WAIT_S:g} s")
         if not at_end:
             log.warning("no arm state at the motion's end within %g s; using the latest", ARM_STATE_WAIT_S)
         return state
 
     def release(self) -> float:
-        reply = self._call(
-            "sim_arm", self.keys.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH), GripperReply, GRIPPER_TIMEOUT_S
-        )
+        reply = self._call(endpoints.gripper_move, GripperMove(width=GRIPPER_MAX_WIDTH))
         return reply.duration_s
 
     # motion
@@ -238,7 +224,7 @@ class ZenohCell:
         with self._changed:
             self._finger_watch = watch
         try:
-            return self._call("motion", self.keys.motion_execute, request, MotionExecuteReply, MOTION_TIMEOUT_S)
+            return self._call(endpoints.motion_execute, request)
         finally:
             with self._changed:
                 self._finger_watch = None
@@ -301,23 +287,19 @@ class ZenohCell:
     # calibration
     def calibration_views(self, count: int) -> list[PlannedView]:
         request = CalibrationViewsRequest(count=count)
-        return self._call(
-            "motion", self.keys.motion_calibration_views, request, CalibrationViewsReply, VIEWS_TIMEOUT_S
-        ).views
+        return self._call(endpoints.motion_calibration_views, request).views
 
     def observe_board(self) -> BoardObservation:
-        return self._call("perception", self.keys.perception_board, BoardRequest(), BoardObservation, BOARD_TIMEOUT_S)
+        return self._call(endpoints.perception_board, BoardRequest())
 
     def solve_calibration(self, observations: Sequence[BoardObservation]) -> CalibrationSolveReply:
         request = CalibrationSolveRequest(observations=list(observations))
-        return self._call(
-            "perception", self.keys.perception_calibration_solve, request, CalibrationSolveReply, SOLVE_TIMEOUT_S
-        )
+        return self._call(endpoints.perception_calibration_solve, request)
 
     # the operator console
     def row_frame(self, row: int) -> RowFrameReply:
         """Perception's latest frame of `row` with its detections drawn (no capture: the console's looking
         never moves or waits for the arm). Off the job's call pool, so it never queues behind a job's call."""
-        if "perception" in self.missing_services():  # at once, not after a timeout
-            raise DependencyLost({"perception"}, "before the request for a row's frame")
-        return self.node.request(self.keys.perception_frame, RowFrameRequest(row=row), RowFrameReply, 5.0)
+        if Role.PERCEPTION in self.missing_services():  # at once, not after a timeout
+            raise DependencyLost({Role.PERCEPTION}, "before the request for a row's frame")
+        return self.node.ask(endpoints.perception_frame, RowFrameRequest(row=row))

@@ -13,9 +13,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import zenoh
 
+from schemas import endpoints
 from schemas.errors import http_status
-from schemas.executive import JobAccepted, JobEvent, JobList, JobRecord, SortRequest
-from schemas.fleet import CellJob, CellStatus, CellView, FleetEvent, JobRef, JobsQuery, StatusQuery
+from schemas.executive import JobAccepted, JobEvent, JobRecord, SortRequest
+from schemas.fleet import CellJob, CellView, FleetEvent, JobRef, JobsQuery, StatusQuery
+from schemas.interface import Query, Rep, Req
 from schemas.keys import ANY_CELL, Keys
 from services.fleet.state import FleetState
 from sonrt.bus import RequestFailed, decode, request_all
@@ -23,9 +25,6 @@ from sonrt.bus import RequestFailed, decode, request_all
 log = logging.getLogger("sonrt.fleet")
 
 POLL_PERIOD_S = 0.5
-STATUS_TIMEOUT_S = 1.0
-REQUEST_TIMEOUT_S = 15.0  # a sort request checks the target with the sorter first
-JOBS_TIMEOUT_S = 3.0
 SUBSCRIBER_BACKLOG = 1000  # events a slow SSE client may fall behind by before it is dropped
 
 
@@ -97,7 +96,7 @@ class FleetLink:
 
     def close(self) -> None:
         self._stop.set()
-        self._poller.join(2 * POLL_PERIOD_S + STATUS_TIMEOUT_S)
+        self._poller.join(2 * POLL_PERIOD_S + endpoints.executive_status.timeout_s)
         for entity in (self._events, self._tokens):
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
@@ -123,9 +122,7 @@ class FleetLink:
 
     def refresh_cell(self, cell: str) -> None:
         try:
-            self.state.status(
-                self.node.request(Keys(cell).executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S)
-            )
+            self.state.status(self.node.ask(endpoints.executive_status, StatusQuery(), cell=cell))
         except RequestFailed as exc:
             log.info("cell %s: no status (%s)", cell, exc)
 
@@ -133,13 +130,12 @@ class FleetLink:
         while not self._stop.wait(POLL_PERIOD_S):
             self.refresh()
 
-    def ask_every_cell(self, key_of, message, reply_model, timeout_s: float) -> dict:
+    def ask_every_cell(self, endpoint: Query[Req, Rep], message: Req) -> dict[str, Rep]:
         """Each cell's answer, one query per cell (sent at once). Not one wildcard query: a secure
         router hands a service only the queries of the keys it serves (sonrt/<cell>/executive/...)."""
+        keys = {cell: endpoint.key(cell) for cell in self.state.cells}
         try:
-            return request_all(
-                self.session, {cell: key_of(Keys(cell)) for cell in self.state.cells}, message, reply_model, timeout_s
-            )
+            return request_all(self.session, keys, message, endpoint.reply, endpoint.timeout_s)
         except zenoh.ZError as exc:  # the session closing under us
             if not self._stop.is_set():
                 log.warning("a query to every cell failed: %s", exc)
@@ -147,30 +143,28 @@ class FleetLink:
 
     def refresh(self) -> None:
         """Every executive's status."""
-        for status in self.ask_every_cell(
-            lambda keys: keys.executive_status, StatusQuery(), CellStatus, STATUS_TIMEOUT_S
-        ).values():
+        for status in self.ask_every_cell(endpoints.executive_status, StatusQuery()).values():
             self.state.status(status)
 
     # what the API asks
     def cells(self) -> list[CellView]:
         return self.state.views()
 
-    def _ask(self, cell: str, key: str, message, reply_model, timeout_s: float = REQUEST_TIMEOUT_S):
+    def _ask(self, cell: str, endpoint: Query[Req, Rep], message: Req) -> Rep:
         if not self.state.knows(cell):
             raise CellRefused(404, f"no cell {cell!r} in this fleet (cells: {', '.join(self.state.cells[:20])})")
         if self.state.lost(cell):
             missing = [name for name, up in self.state.view(cell).alive.items() if not up]
             raise CellRefused(503, f"cell {cell} is lost ({', '.join(missing)} not alive)")
         try:
-            return self.node.request(key, message, reply_model, timeout_s)
+            return self.node.ask(endpoint, message, cell=cell)
         except RequestFailed as exc:
             # the status the cell's own REST API answers its refusal with (schemas/errors.py; 502, logged,
             # for a kind that table lacks)
             raise CellRefused(http_status(exc.kind), f"cell {cell}: {exc.message}") from exc
 
     def sort(self, cell: str, request: SortRequest) -> JobAccepted:
-        accepted = self._ask(cell, Keys(cell).executive_sort, request, JobAccepted)
+        accepted = self._ask(cell, endpoints.executive_sort, request)
         log.info("cell %s: sort job %s accepted", cell, accepted.job_id)
         return accepted
 
@@ -187,11 +181,11 @@ class FleetLink:
         return {cell: future.result() for cell, future in futures.items()}
 
     def cancel(self, cell: str, job_id: str) -> JobRecord:
-        return self._ask(cell, Keys(cell).executive_cancel, JobRef(job_id=job_id), JobRecord)
+        return self._ask(cell, endpoints.executive_cancel, JobRef(job_id=job_id))
 
     def jobs(self, limit: int) -> tuple[list[CellJob], list[str]]:
         """Every cell's newest `limit` jobs, merged newest first; and the cells that did not answer."""
-        answers = self.ask_every_cell(lambda keys: keys.executive_jobs, JobsQuery(limit=limit), JobList, JOBS_TIMEOUT_S)
+        answers = self.ask_every_cell(endpoints.executive_jobs, JobsQuery(limit=limit))
         found = [CellJob(cell=cell, job=job) for cell, listed in answers.items() for job in listed.jobs]
         found.sort(key=lambda c: c.job.created_at, reverse=True)
         return found[:limit], [cell for cell in self.state.cells if cell not in answers]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from schemas.keys import FLEET_API
+from schemas import endpoints
 from schemas.settings import FleetSettings
 from services.fleet.api import create_app
 from services.fleet.link import EventHub, FleetLink
@@ -15,7 +15,7 @@ from sonrt.api_server import ApiServer
 from sonrt.credentials import ApiTokens
 from sonrt.fleet import load_fleet
 
-ALIVE_TOKEN = FLEET_API
+ALIVE_TOKEN = endpoints.fleet_api_alive.template
 
 
 def setup(node) -> Callable[[], None]:

@@ -1,7 +1,7 @@
 """What the fleet API knows of each cell: its services' liveliness tokens and its executive's latest
 status, turned into the view `GET /cells` answers. Pure: the bus side (services.fleet.link) feeds it.
 
-A cell is lost while one of its own services (the arm, perception, the executive) has no token. A lost
+A cell is lost while one of its own roles (the arm, the camera, perception, the executive) has no token. A lost
 cell's running job is shown as paused (its executive pauses it while a service is gone, or, if the
 executive itself is gone, nothing runs it): never as failed or succeeded, which only the cell may say.
 """
@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 from schemas.executive import TERMINAL_STATES, JobRecord
 from schemas.fleet import CellStatus, CellView
-from schemas.keys import CELL_SERVICES, SERVICES
+from schemas.interface import CELL_ROLES, SERVICE_ROLES
 
 _STATE = {"idle": "ready", "busy": "busy", "needs_help": "needs_help"}
 
@@ -64,7 +64,7 @@ class FleetState:
             self._seen_at[status.cell] = self._clock()
 
     def _lost(self, cell: str) -> bool:
-        return not set(CELL_SERVICES) <= self._alive[cell]
+        return not set(CELL_ROLES) <= self._alive[cell]
 
     def lost(self, cell: str) -> bool:
         with self._lock:
@@ -72,7 +72,7 @@ class FleetState:
 
     def view(self, cell: str) -> CellView:
         with self._lock:
-            alive = {name: name in self._alive[cell] for name in SERVICES}
+            alive = {role: role in self._alive[cell] for role in SERVICE_ROLES}
             status = self._status.get(cell)
             lost = self._lost(cell)
             seen_at, lost_at = self._seen_at.get(cell), self._lost_at.get(cell)

@@ -1,6 +1,6 @@
-"""motion on the bus: plan a primitive (`Keys.motion_plan`), or plan and run it on the arm (`Keys.motion_execute`);
-`Keys.motion_stop` stops the one in flight (no further step, and the arm stops its trajectory);
-`Keys.motion_calibration_views` plans the arm configurations that show the camera the calibration board,
+"""motion on the bus: plan a primitive (`motion_plan`), or plan and run it on the arm (`motion_execute`);
+`motion_stop` stops the one in flight (no further step, and the arm stops its trajectory);
+`motion_calibration_views` plans the arm configurations that show the camera the calibration board,
 aimed with the camera mount in force (`sonrt.calibration.MountFollower`).
 
 The start configuration is the request's `q_start`, else the latest arm state. Planning is pure
@@ -15,9 +15,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from schemas import endpoints
 from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
 from schemas.calibration import CalibrationViewsReply, CalibrationViewsRequest, PlannedView
 from schemas.common import Pose, StopReply, StopRequest
+from schemas.interface import Query, Rep, Req
 from schemas.keys import Keys
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.settings import MotionSettings
@@ -31,8 +33,6 @@ from sonrt.transforms import as_pose, pose
 
 log = logging.getLogger("sonrt.motion")
 
-GRIPPER_TIMEOUT_S = 20.0
-STOP_TIMEOUT_S = 2.0
 ARM_STATE_WAIT_S = 2.0  # for the first arm state after start-up
 # The arm replies when a trajectory has run (in sim time, possibly paced by the wall clock) and settled.
 EXECUTE_TIMEOUT_MARGIN_S = 20.0
@@ -44,11 +44,11 @@ class ZenohArm:
     def __init__(self, node, keys: Keys):
         self.node = node
         self.keys = keys
-        self.trajectories = node.publisher(keys.motion_trajectories, lossless=True)
+        self.trajectories = node.publisher(endpoints.motion_trajectories, keys=keys)
 
-    def _request(self, key: str, message, reply_model, timeout_s: float):
+    def _request(self, endpoint: Query[Req, Rep], message: Req, timeout_s: float | None = None) -> Rep:
         try:
-            return self.node.request(key, message, reply_model, timeout_s)
+            return self.node.ask(endpoint, message, timeout_s, cell=self.keys.cell)
         except RequestFailed as exc:
             unreachable = exc.kind == "timeout"  # no answer: the arm is gone or cut off, not failing a step
             raise ExecutionError(f"arm: {exc.kind}: {exc.message}", [], [], unreachable=unreachable) from exc
@@ -56,21 +56,21 @@ class ZenohArm:
     def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
         timeout = 2 * trajectory.samples[-1].t + EXECUTE_TIMEOUT_MARGIN_S
         self.trajectories.put(trajectory)  # what the arm is told to do, for the recorder
-        return self._request(self.keys.arm_execute, trajectory, ExecuteReply, timeout)
+        return self._request(endpoints.arm_execute, trajectory, timeout)
 
     def gripper_move(self, request: GripperMove) -> GripperReply:
-        return self._request(self.keys.gripper_move, request, GripperReply, GRIPPER_TIMEOUT_S)
+        return self._request(endpoints.gripper_move, request)
 
     def stop(self, reason: str) -> bool:
         """Stop the arm's trajectory in flight; False when none was running (or the arm did not answer)."""
         try:
-            return self.node.request(self.keys.arm_stop, StopRequest(reason=reason), StopReply, STOP_TIMEOUT_S).stopping
+            return self.node.ask(endpoints.arm_stop, StopRequest(reason=reason), cell=self.keys.cell).stopping
         except RequestFailed as exc:
             log.warning("the arm did not take the stop: %s", exc)
             return False
 
     def gripper_grasp(self, request: GripperGrasp) -> GripperReply:
-        return self._request(self.keys.gripper_grasp, request, GripperReply, GRIPPER_TIMEOUT_S)
+        return self._request(endpoints.gripper_grasp, request)
 
 
 class MotionService:
@@ -169,17 +169,16 @@ def setup(node) -> Callable[[], None] | None:
         planner = Planner(config, settings=settings)
         mount = MountFollower(node, planner.cell.camera, keys=keys, from_file=not in_a_fleet())
         service = MotionService(planner, ZenohArm(node, keys), mount)
-        node.subscribe(keys.arm_state, ArmState, service.on_arm_state)
+        node.subscribe(endpoints.arm_state, service.on_arm_state, keys=keys)
         services[cell] = service
-    for name, model, method in (
-        (lambda keys: keys.motion_plan, MotionRequest, "plan"),
-        (lambda keys: keys.motion_execute, MotionRequest, "execute"),
-        (lambda keys: keys.motion_stop, StopRequest, "stop"),
-        (lambda keys: keys.motion_calibration_views, CalibrationViewsRequest, "calibration_views"),
-    ):
-        node.fleet_queryable(
-            name, model, {cell: getattr(service, method) for cell, service in services.items()}, fleet.ids
-        )
+    node.serve_fleet(endpoints.motion_plan, {cell: service.plan for cell, service in services.items()}, fleet.ids)
+    node.serve_fleet(endpoints.motion_execute, {cell: s.execute for cell, s in services.items()}, fleet.ids)
+    node.serve_fleet(endpoints.motion_stop, {cell: service.stop for cell, service in services.items()}, fleet.ids)
+    node.serve_fleet(
+        endpoints.motion_calibration_views,
+        {cell: service.calibration_views for cell, service in services.items()},
+        fleet.ids,
+    )
     node.cells = tuple(services)
     serve_stats(node)
     return None

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schemas import endpoints
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.calibration import BoardObservation, BoardRequest, CalibrationSolveReply, CalibrationSolveRequest
 from schemas.perception import (
@@ -49,7 +50,6 @@ from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
-CAPTURE_TIMEOUT_S = 5.0
 CAPTURE_ATTEMPTS = 3
 
 
@@ -70,9 +70,9 @@ def setup(node) -> None:
     perception = Perception(cell, load_color_dictionary(settings.colors), tolerance=settings.slot_tolerance_m)
     tracker = ShelfTracker(cell, settings.drift_threshold_mm / 1e3)
     lock = threading.Lock()  # scan and shelf queries run on different worker threads
-    detections = node.publisher(node.keys.perception_detections, lossless=True)
-    masks = node.publisher(node.keys.perception_masks, lossless=True)
-    board_observations = node.publisher(node.keys.perception_board_observations, lossless=True)
+    detections = node.publisher(endpoints.perception_detections)
+    masks = node.publisher(endpoints.perception_masks)
+    board_observations = node.publisher(endpoints.perception_board_observations)
     mount = MountFollower(node, cell.camera, perception.set_camera)
     perception.set_camera(mount.camera)
     frames: dict[int, RowFrame] = {}  # row -> its latest frame, under `lock`
@@ -82,9 +82,7 @@ def setup(node) -> None:
         now and then), up to CAPTURE_ATTEMPTS times."""
         for attempt in range(1, CAPTURE_ATTEMPTS + 1):
             try:
-                return node.request(
-                    node.keys.camera_capture, CaptureRequest(depth=depth), CameraFrame, CAPTURE_TIMEOUT_S
-                )
+                return node.ask(endpoints.camera_capture, CaptureRequest(depth=depth))
             except RequestFailed as exc:
                 if attempt == CAPTURE_ATTEMPTS or exc.kind not in ("timeout", "unavailable"):
                     raise ServiceError("unavailable", f"camera capture failed ({attempt} attempt(s)): {exc}") from exc
@@ -165,8 +163,8 @@ def setup(node) -> None:
         except CalibrationError as exc:
             raise ServiceError("calibration_failed", str(exc)) from exc
 
-    node.queryable(node.keys.perception_scan, ScanRequest, scan)
-    node.queryable(node.keys.perception_shelf, ShelfQuery, shelf)
-    node.queryable(node.keys.perception_board, BoardRequest, board)
-    node.queryable(node.keys.perception_calibration_solve, CalibrationSolveRequest, solve)
-    node.queryable(node.keys.perception_frame, RowFrameRequest, row_frame)
+    node.serve(endpoints.perception_scan, scan)
+    node.serve(endpoints.perception_shelf, shelf)
+    node.serve(endpoints.perception_board, board)
+    node.serve(endpoints.perception_calibration_solve, solve)
+    node.serve(endpoints.perception_frame, row_frame)

@@ -16,13 +16,12 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
-from schemas.arm import ArmState, CameraFrame, JointTrajectory
-from schemas.calibration import BoardObservation
+from schemas import endpoints
 from schemas.config import CellConfig
 from schemas.executive import JobEvent
 from schemas.fleet import RecordingChunk, RecordingRequest
 from schemas.keys import Keys
-from schemas.perception import Detections, SegmentationMasks, ShelfQuery, ShelfState
+from schemas.perception import ShelfQuery, ShelfState
 from schemas.settings import RecorderSettings
 from services.recorder.recorder import CellRecorder
 from sonrt.bus import RequestFailed, ServiceError
@@ -30,7 +29,6 @@ from sonrt.calibration import MountFollower
 from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
 from sonrt.recordings import cell_recordings, in_progress, recording_path
 
-SHELF_QUERY_TIMEOUT_S = 2.0
 SCANNING_PHASES = frozenset({"scanning", "verifying_place"})  # the executive's phases that capture frames
 EXPIRE_PERIOD_S = 0.5  # how often an ended job's lingering recording is checked for closing
 
@@ -68,7 +66,7 @@ def record_cell(
 
     def query_shelf(job_id: str) -> None:
         try:
-            shelf = node.request(keys.perception_shelf, ShelfQuery(), ShelfState, SHELF_QUERY_TIMEOUT_S)
+            shelf = node.ask(endpoints.perception_shelf, ShelfQuery(), cell=keys.cell)
         except RequestFailed as exc:
             node.log.warning("%s: no shelf state from perception: %s", keys.cell, exc)
             return
@@ -84,16 +82,13 @@ def record_cell(
 
     # Ordered: Zenoh's threads only queue the samples, one thread decodes and records them in arrival
     # order (decoding a 2 MB frame on Zenoh's thread held up its receive path, and samples were lost).
-    for key, model, handler in (
-        (keys.executive_events, JobEvent, on_event),
-        (keys.arm_state, ArmState, recorder.on_arm_state),
-        (keys.camera_frames, CameraFrame, recorder.on_camera_frame),
-        (keys.perception_detections, Detections, recorder.on_detections),
-        (keys.perception_masks, SegmentationMasks, recorder.on_masks),
-        (keys.perception_board_observations, BoardObservation, recorder.on_board_observation),
-        (keys.motion_trajectories, JointTrajectory, recorder.on_trajectory),
-    ):
-        node.subscribe(key, model, handler, ordered=True)
+    node.subscribe(endpoints.executive_events, on_event, ordered=True, keys=keys)
+    node.subscribe(endpoints.arm_state, recorder.on_arm_state, ordered=True, keys=keys)
+    node.subscribe(endpoints.camera_frames, recorder.on_camera_frame, ordered=True, keys=keys)
+    node.subscribe(endpoints.perception_detections, recorder.on_detections, ordered=True, keys=keys)
+    node.subscribe(endpoints.perception_masks, recorder.on_masks, ordered=True, keys=keys)
+    node.subscribe(endpoints.perception_board_observations, recorder.on_board_observation, ordered=True, keys=keys)
+    node.subscribe(endpoints.motion_trajectories, recorder.on_trajectory, ordered=True, keys=keys)
     return recorder, shelf_queries
 
 
@@ -101,9 +96,8 @@ def setup(node) -> Callable[[], None]:
     fleet, settings = load_fleet(cell=node.keys.cell), RecorderSettings()
     cells = {cell: record_cell(node, Keys(cell), config, settings) for cell, config in served_configs(fleet).items()}
     recorders = {cell: recorder for cell, (recorder, _) in cells.items()}
-    node.fleet_queryable(
-        lambda keys: keys.recorder_recording,
-        RecordingRequest,
+    node.serve_fleet(
+        endpoints.recorder_recording,
         {
             cell: (lambda request, directory=recorder.directory: read_chunk(directory, request))
             for cell, recorder in recorders.items()

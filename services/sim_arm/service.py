@@ -17,15 +17,17 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import TypeVar
 
-from schemas.arm import CaptureRequest, GripperGrasp, GripperMove, JointTrajectory
-from schemas.common import StopReply, StopRequest
+from schemas import endpoints
+from schemas.arm import CameraInfo, CaptureRequest, JointTrajectory
+from schemas.common import StopReply
+from schemas.interface import Role
 from schemas.settings import SimSettings
-from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruthRequest
+from schemas.sim import FaultReply, LayoutReply, SimFault
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.bus import Liveliness, ServiceError
 
 STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
-COMMANDER = "motion"  # the service that sends trajectories: the watchdog stops the arm when it goes
+COMMANDER = Role.MOTION  # the role that sends trajectories: the watchdog stops the arm when it goes
 IDLE_SLICE_S = 0.02  # wall time the idle loop waits for work before it advances physics
 T = TypeVar("T")
 
@@ -70,7 +72,7 @@ class PhysicsThread:
 
 def setup(node) -> Callable[[], None]:
     sim = Simulator(settings=SimSettings())  # SONRT_SIM_* over the defaults
-    state = node.publisher(node.keys.arm_state)
+    state = node.publisher(endpoints.arm_state)
     sim.add_step_listener(lambda: state.put(sim.arm_state()), STATE_PERIOD_S)
     physics = PhysicsThread(sim)
     keys = node.keys
@@ -97,7 +99,7 @@ def setup(node) -> Callable[[], None]:
             executing.release()
 
     executing = threading.Lock()
-    node.queryable(keys.arm_execute, JointTrajectory, execute_one_at_a_time, workers=2)  # the second answers "busy"
+    node.serve(endpoints.arm_execute, execute_one_at_a_time, workers=2)  # the second answers "busy"
 
     def on_gone(name: str) -> None:
         """The watchdog: no trajectory goes on without its commander (gone, or this arm cut off from it)."""
@@ -111,10 +113,10 @@ def setup(node) -> Callable[[], None]:
 
     watchdog = Liveliness.of_cell(node.session, keys, on_gone=on_gone)
     # Not through the physics thread: that one is busy running the trajectory to be stopped.
-    node.queryable(keys.arm_stop, StopRequest, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
-    node.queryable(keys.gripper_move, GripperMove, on_physics(sim.gripper_move))
-    node.queryable(keys.gripper_grasp, GripperGrasp, on_physics(sim.gripper_grasp))
-    frames = node.publisher(keys.camera_frames, lossless=True)
+    node.serve(endpoints.arm_stop, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
+    node.serve(endpoints.gripper_move, on_physics(sim.gripper_move))
+    node.serve(endpoints.gripper_grasp, on_physics(sim.gripper_grasp))
+    frames = node.publisher(endpoints.camera_frames)
 
     def capture(request: CaptureRequest):
         if sim.frame_lost():
@@ -124,14 +126,15 @@ def setup(node) -> Callable[[], None]:
         frames.put(frame)  # streamed as a camera driver does, for the recorder; the reply goes to the asker
         return frame
 
-    node.queryable(keys.camera_capture, CaptureRequest, on_physics(capture))
-    node.queryable(
-        keys.sim_reset, SimReset, on_physics(lambda r: LayoutReply(layout=sim.reset(layout=r.layout, seed=r.seed)))
+    node.serve(endpoints.camera_capture, on_physics(capture))
+    node.serve(
+        endpoints.camera_info,
+        lambda _query: CameraInfo(intrinsics=sim.camera_intrinsics(), depth_scale=1.0, device="MuJoCo simulator"),
     )
-    node.queryable(keys.sim_truth, SimTruthRequest, on_physics(lambda _r: sim.truth()))
-    node.queryable(
-        keys.sim_disturb,
-        SimDisturb,
+    node.serve(endpoints.sim_reset, on_physics(lambda r: LayoutReply(layout=sim.reset(layout=r.layout, seed=r.seed))))
+    node.serve(endpoints.sim_truth, on_physics(lambda _r: sim.truth()))
+    node.serve(
+        endpoints.sim_disturb,
         on_physics(lambda r: LayoutReply(layout=sim.disturb(r.src, r.dst, r.action, r.cls))),
     )
 
@@ -139,7 +142,7 @@ def setup(node) -> Callable[[], None]:
         sim.inject_fault(fault)
         return sim.faults()
 
-    node.queryable(keys.sim_fault, SimFault, on_physics(inject))
+    node.serve(endpoints.sim_fault, on_physics(inject))
 
     def cleanup() -> None:
         watchdog.close()

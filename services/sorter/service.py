@@ -6,6 +6,7 @@ the fleet file its share gives it, each with the slot positions of that cell's o
 
 from __future__ import annotations
 
+from schemas import endpoints
 from schemas.sorter import PlanReply, PlanRequest
 from services.sorter.geometry import default_slot_positions
 from services.sorter.planner import plan
@@ -27,6 +28,6 @@ def setup(node) -> None:
     fleet = load_fleet(cell=node.keys.cell)
     configs = served_configs(fleet)  # each cell's shelf, read once at start
     handlers = {cell: planner_for(default_slot_positions(config)) for cell, config in configs.items()}
-    node.fleet_queryable(lambda keys: keys.sorter_plan, PlanRequest, handlers, fleet.ids)
+    node.serve_fleet(endpoints.sorter_plan, handlers, fleet.ids)
     node.cells = tuple(configs)
     serve_stats(node)

@@ -9,15 +9,16 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, Generic
 
 import pydantic
 import zenoh
 
 from schemas.common import ErrorReply
-from schemas.keys import ANY_CELL, Keys
+from schemas.interface import ANY_CELL, Msg, Query, Rep, Req, Topic
+from schemas.keys import Keys
 from sonrt.bus.codec import M, decode, encode
 from sonrt.bus.requests import ServiceError, request
 from sonrt.bus.session import open_session
@@ -25,11 +26,11 @@ from sonrt.bus.stats import QueueStats
 from sonrt.config import cell_keys
 
 
-class Publisher:
+class Publisher(Generic[Msg]):
     def __init__(self, publisher: zenoh.Publisher):
         self._publisher = publisher
 
-    def put(self, message: pydantic.BaseModel) -> None:
+    def put(self, message: Msg) -> None:
         payload, encoding = encode(message)
         self._publisher.put(payload, encoding=encoding)
 
@@ -38,8 +39,12 @@ class ServiceNode:
     """One service's view of the bus. Handlers run on worker threads, one per queryable, so a slow
     request (a trajectory that takes seconds) never stalls Zenoh's own threads or another key."""
 
-    def __init__(self, name: str, session: zenoh.Session | None = None, cell: str | None = None):
+    def __init__(
+        self, name: str, session: zenoh.Session | None = None, cell: str | None = None, roles: Sequence[str] = ()
+    ):
+        """`roles`: those this process fills (its liveliness tokens); by default the one named `name`."""
         self.name = name
+        self.roles = tuple(roles) or (name,)
         self.keys = cell_keys(cell)
         self.cells: tuple[str, ...] = (
             self.keys.cell,
@@ -55,39 +60,42 @@ class ServiceNode:
         self._inbox_lock = threading.Lock()
 
     # serving
-    def queryable(
-        self, key: str, request_model: type[M], handler: Callable[[M], pydantic.BaseModel | None], workers: int = 1
+    def serve(
+        self,
+        endpoint: Query[Req, Rep],
+        handler: Callable[[Req], Rep | None],
+        workers: int = 1,
+        key: str | None = None,
     ) -> None:
-        """Serve `key`; requests are handled one at a time in arrival order (`workers` at a time: a handler
-        that refuses work while it is busy needs a second worker to answer the refusal at once)."""
-        worker = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{key.rsplit('/', 1)[-1]}")
+        """Serve `endpoint` in this node's cell (or on `key`, one of the endpoint's fleet-wide keys);
+        requests are handled one at a time in arrival order (`workers` at a time: a handler that refuses
+        work while it is busy needs a second worker to answer the refusal at once)."""
+        key = key or self.keys.of(endpoint)
+        worker = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{endpoint.name}")
         self._workers.append(worker)
 
         def on_query(query: zenoh.Query) -> None:
             if self._closed.is_set():
                 query.drop()
                 return
-            worker.submit(self._answer, query, request_model, handler, None, key)
+            worker.submit(self._answer, query, endpoint.request, handler, None, key)
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
-    def fleet_queryable(
+    def serve_fleet(
         self,
-        name: Callable[[Keys], str],
-        request_model: type[M],
-        handlers: dict[str, Callable[[M], pydantic.BaseModel | None]],
+        endpoint: Query[Req, Rep],
+        handlers: dict[str, Callable[[Req], Rep | None]],
         fleet: Collection[str],
         workers: int = 1,
     ) -> None:
-        """Serve the key `name(keys)` of every cell in `handlers` (a shared service), in one declaration with
-        the cell a wildcard. Each cell's requests run on workers of its own, so one cell's long request (a
+        """Serve `endpoint` for every cell in `handlers` (a shared service), in one declaration with the
+        cell a wildcard. Each cell's requests run on workers of its own, so one cell's long request (a
         trajectory of seconds) never holds up another cell's. A cell of the `fleet` that another pool
         member serves is left to it (no reply from here: each cell has one server); a cell outside the
         fleet gets an `unknown_cell` error reply."""
         pools = {
-            cell: ThreadPoolExecutor(
-                max_workers=workers, thread_name_prefix=f"{self.name}:{cell}:{name(Keys(cell)).rsplit('/', 1)[-1]}"
-            )
+            cell: ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}:{cell}:{endpoint.name}")
             for cell in handlers
         }
         self._workers.extend(pools.values())
@@ -101,7 +109,7 @@ class ServiceNode:
             cell = Keys.cell_of(str(query.key_expr))
             if cell in pools:
                 arrived = time.monotonic()
-                pools[cell].submit(self._answer, query, request_model, handlers[cell], arrived)
+                pools[cell].submit(self._answer, query, endpoint.request, handlers[cell], arrived)
             elif cell in fleet:
                 query.drop()
             else:
@@ -111,7 +119,7 @@ class ServiceNode:
                 self._reply_error(query, "unknown_cell", f"no cell {cell!r} in this fleet (cells: {listed})")
                 query.drop()
 
-        self._declared.append(self.session.declare_queryable(name(Keys(ANY_CELL)), on_query))
+        self._declared.append(self.session.declare_queryable(endpoint.key(ANY_CELL), on_query))
 
     def _answer(
         self,
@@ -151,16 +159,20 @@ class ServiceNode:
         data, encoding = encode(ErrorReply(error=message, kind=kind))
         query.reply_err(data, encoding=encoding)
 
-    def publisher(self, key: str, lossless: bool = False) -> Publisher:
-        """`lossless`: block rather than drop when the link is congested (frames a recorder must not lose);
-        the default drops, which suits high-rate state where the next sample supersedes the last."""
-        congestion = zenoh.CongestionControl.BLOCK if lossless else zenoh.CongestionControl.DROP
-        publisher = self.session.declare_publisher(key, congestion_control=congestion)
+    def publisher(self, topic: Topic[Msg], keys: Keys | None = None) -> Publisher[Msg]:
+        """The topic's publisher in this node's cell (or in `keys`' cell: a shared service's). A lossless topic blocks rather than drops when the
+        link is congested (frames a recorder must not lose); the others drop, which suits high-rate state
+        where the next sample supersedes the last."""
+        congestion = zenoh.CongestionControl.BLOCK if topic.lossless else zenoh.CongestionControl.DROP
+        publisher = self.session.declare_publisher((keys or self.keys).of(topic), congestion_control=congestion)
         self._declared.append(publisher)
         return Publisher(publisher)
 
-    def subscribe(self, key: str, model: type[M], callback: Callable[[M], None], ordered: bool = False) -> None:
-        """Call `callback` with every valid message on `key` (an invalid one is logged and dropped).
+    def subscribe(
+        self, topic: Topic[Msg], callback: Callable[[Msg], None], ordered: bool = False, keys: Keys | None = None
+    ) -> None:
+        """Call `callback` with every valid message of `topic` in this node's cell (or in `keys`' cell: a
+        shared service's); an invalid one is logged and dropped.
 
         `ordered`: Zenoh's thread only queues the raw sample, and one thread of the node decodes and calls
         back, for every ordered subscription in the order the samples arrived (Zenoh keeps each key's order). For a subscriber whose work is slow (the
@@ -169,7 +181,7 @@ class ServiceNode:
 
         def handle(key_expr: str, payload: bytes, encoding: str) -> None:
             try:
-                message = decode(payload, encoding, model)
+                message = decode(payload, encoding, topic.message)
             except ValueError as exc:
                 self.log.warning("%s: dropped a sample: %s", key_expr, exc)
                 return
@@ -185,7 +197,7 @@ class ServiceNode:
             else:
                 handle(*args)
 
-        self._declared.append(self.session.declare_subscriber(key, on_sample))
+        self._declared.append(self.session.declare_subscriber((keys or self.keys).of(topic), on_sample))
 
     def post(self, work: Callable[[], None]) -> None:
         """Run `work` on the node's ordered thread, after everything posted before it."""
@@ -206,12 +218,21 @@ class ServiceNode:
                 self.log.exception("ordered work failed")
 
     def declare_alive(self) -> None:
+        """One token per role this process fills, in each cell it serves."""
         for cell in self.cells:
-            self._declared.append(self.session.liveliness().declare_token(Keys(cell).alive(self.name)))
+            for role in self.roles:
+                self._declared.append(self.session.liveliness().declare_token(Keys(cell).alive(role)))
 
     # calling
-    def request(self, key: str, message: pydantic.BaseModel | None, reply_model: type[M], timeout_s: float = 5.0) -> M:
-        return request(self.session, key, message, reply_model, timeout_s)
+    def ask(
+        self, endpoint: Query[Req, Rep], message: Req, timeout_s: float | None = None, cell: str | None = None
+    ) -> Rep:
+        """One request to `endpoint` in this node's cell (or `cell`), its reply; RequestFailed otherwise.
+        The timeout is the table's unless given (one that depends on the request: a trajectory's length)."""
+        key = endpoint.key(cell or self.keys.cell)
+        return request(
+            self.session, key, message, endpoint.reply, endpoint.timeout_s if timeout_s is None else timeout_s
+        )
 
     def close(self) -> None:
         """Undeclare everything and close the session: a session left open keeps the process alive."""

@@ -9,6 +9,7 @@ import pytest
 import zenoh
 
 from schemas.common import ErrorReply, Message
+from schemas.interface import Query, Role, Topic
 from sonrt.bus import (
     RequestFailed,
     ServiceError,
@@ -36,6 +37,13 @@ class Blob(Message):
     label: str
 
 
+# Endpoints of the tests' own, under the roles' keys of the cell "test"
+ECHO = Query("echo", "echo", Role.SORTER, (), Echo, EchoReply, 5.0, "test: the text, `times` times")
+BLOB = Query("blob", "blob", Role.SORTER, (), Blob, Blob, 5.0, "test: the bytes reversed (msgpack)")
+STATE = Topic("state", "test_state", Role.ARM, (), EchoReply, "test: high rate, drops when congested")
+FRAMES = Topic("frames", "test_frames", Role.ARM, (), EchoReply, "test: lossless", lossless=True)
+
+
 def _echo(req: Echo) -> EchoReply:
     if req.text == "refuse":
         raise ServiceError("refused", "this text is refused")
@@ -47,8 +55,8 @@ def _echo(req: Echo) -> EchoReply:
 @pytest.fixture
 def echo_node(router_endpoint):
     node = ServiceNode("sorter", session=open_session(connect=[router_endpoint]), cell="test")
-    node.queryable("sonrt/test/echo", Echo, _echo)
-    node.queryable("sonrt/test/blob", Blob, lambda b: Blob(data=b.data[::-1], label=b.label))
+    node.serve(ECHO, _echo)
+    node.serve(BLOB, lambda b: Blob(data=b.data[::-1], label=b.label))
     node.declare_alive()
     client = open_session(connect=[router_endpoint])
     assert wait_for_services(client, node.keys, {"sorter"}, timeout_s=10) == set()
@@ -66,7 +74,7 @@ def _raw_get(session: zenoh.Session, key: str, payload: bytes) -> tuple[bool, by
 
 
 def test_valid_request_is_answered(echo_node):
-    assert request(echo_node, "sonrt/test/echo", Echo(text="ab", times=2), EchoReply).text == "abab"
+    assert request(echo_node, ECHO.key("test"), Echo(text="ab", times=2), EchoReply).text == "abab"
 
 
 @pytest.mark.parametrize(
@@ -80,29 +88,29 @@ def test_valid_request_is_answered(echo_node):
     ],
 )
 def test_malformed_payload_gets_an_error_reply_and_service_keeps_serving(echo_node, payload, words):
-    ok, body = _raw_get(echo_node, "sonrt/test/echo", payload)
+    ok, body = _raw_get(echo_node, ECHO.key("test"), payload)
     assert not ok
     error = ErrorReply.model_validate_json(body)
     assert error.kind == "invalid_request"
     assert words in error.error
-    assert request(echo_node, "sonrt/test/echo", Echo(text="still"), EchoReply).text == "still"
+    assert request(echo_node, ECHO.key("test"), Echo(text="still"), EchoReply).text == "still"
 
 
 def test_handler_errors_become_error_replies(echo_node):
     with pytest.raises(RequestFailed) as refused:
-        request(echo_node, "sonrt/test/echo", Echo(text="refuse"), EchoReply)
+        request(echo_node, ECHO.key("test"), Echo(text="refuse"), EchoReply)
     assert (refused.value.kind, refused.value.message) == ("refused", "this text is refused")
     with pytest.raises(RequestFailed) as crashed:
-        request(echo_node, "sonrt/test/echo", Echo(text="crash"), EchoReply)
+        request(echo_node, ECHO.key("test"), Echo(text="crash"), EchoReply)
     assert crashed.value.kind == "internal" and "handler bug" in crashed.value.message
-    assert request(echo_node, "sonrt/test/echo", Echo(text="ok"), EchoReply).text == "ok"
+    assert request(echo_node, ECHO.key("test"), Echo(text="ok"), EchoReply).text == "ok"
 
 
 def test_msgpack_messages_carry_raw_bytes(echo_node):
     data = bytes(range(256)) * 4096  # 1 MiB: goes through shared memory between processes
     payload, encoding = encode(Blob(data=data, label="frame"))
     assert str(encoding) == "application/msgpack" and len(payload) > len(data)
-    reply = request(echo_node, "sonrt/test/blob", Blob(data=data, label="frame"), Blob)
+    reply = request(echo_node, BLOB.key("test"), Blob(data=data, label="frame"), Blob)
     assert reply.data == data[::-1] and reply.label == "frame"
 
 
@@ -146,9 +154,9 @@ def test_publishers_drop_by_default_and_block_when_lossless(router_endpoint):
     node = ServiceNode("sim_arm", session=open_session(connect=[router_endpoint]), cell="test")
     received: list[EchoReply] = []
     done = threading.Event()
-    node.subscribe("sonrt/test/frames", EchoReply, lambda m: (received.append(m), done.set()))
+    node.subscribe(FRAMES, lambda m: (received.append(m), done.set()))
     try:
-        state, frames = node.publisher("sonrt/test/state"), node.publisher("sonrt/test/frames", lossless=True)
+        state, frames = node.publisher(STATE), node.publisher(FRAMES)
         assert state._publisher.congestion_control == zenoh.CongestionControl.DROP
         assert frames._publisher.congestion_control == zenoh.CongestionControl.BLOCK
         frames.put(EchoReply(text="frame"))
@@ -177,9 +185,10 @@ def test_ordered_subscriptions_are_handled_in_arrival_order_off_zenohs_threads(r
             arrived.notify_all()
 
     try:
-        for key in ("a", "b"):
-            listener.subscribe(listener.keys.key("test", key), StopRequest, handle, ordered=True)
-        publishers = {key: talker.publisher(talker.keys.key("test", key), lossless=True) for key in ("a", "b")}
+        topics = {key: Topic(key, key, Role.EXECUTIVE, (Role.RECORDER,), StopRequest, "test", True) for key in "ab"}
+        for topic in topics.values():
+            listener.subscribe(topic, handle, ordered=True)
+        publishers = {key: talker.publisher(topic) for key, topic in topics.items()}
         # A subscription reaches the publisher's side asynchronously, with no event to wait for: probe both
         # keys until each has come through once (bounded).
         deadline = _time.monotonic() + 10
@@ -189,7 +198,7 @@ def test_ordered_subscriptions_are_handled_in_arrival_order_off_zenohs_threads(r
                 for key in ("a", "b"):
                     publishers[key].put(StopRequest(reason=f"probe {key}"))
                 arrived.wait(0.05)
-        talker.session.put(talker.keys.key("test", "a"), b"{not json")
+        talker.session.put(talker.keys.of(topics["a"]), b"{not json")
         for i in range(6):
             publishers["ab"[i % 2]].put(StopRequest(reason=str(i)))
         with arrived:

@@ -36,7 +36,7 @@ def test_invalid_configs_are_refused(tmp_path, edit, words):
 
 def test_the_cell_id_comes_from_the_environment(monkeypatch):
     monkeypatch.setenv("SONRT_CELL", "cell7")
-    assert cell_id() == "cell7" and cell_keys().arm_state == "sonrt/cell7/sim_arm/state"
+    assert cell_id() == "cell7" and cell_keys().arm_state == "sonrt/cell7/arm/state"
 
 
 def test_view_poses_are_one_per_row_or_none(tmp_path):

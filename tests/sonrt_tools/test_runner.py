@@ -1,8 +1,7 @@
 """The runner's table of services (`sonrt run NAME`): every service of a cell, in start order, and the fleet
 API; each entry loads that service's own setup."""
 
-from schemas.keys import SERVICES
-from sonrt_tools.runner import FLEET_API, SETUPS, available_services, runnable
+from sonrt_tools.runner import FLEET_API, SERVICES, SETUPS, available_services, runnable
 
 
 def test_the_table_runs_every_service_in_start_order_and_the_fleet_api():

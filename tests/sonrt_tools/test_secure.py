@@ -12,14 +12,23 @@ import numpy as np
 import pytest
 import zenoh
 
-from schemas.access import FLEET_USER, OPERATOR, RIGHTS
 from schemas.arm import ArmState, ExecuteReply, JointTrajectory
-from schemas.keys import SERVICES, Keys
+from schemas.keys import Keys
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt_tools.client import job_events
 from sonrt_tools.harness import started_cell
-from sonrt_tools.secure import DICTIONARY, ROUTER_CONFIG, access_control, client_config, init, missing_cells
+from sonrt_tools.runner import ROLES_OF, SERVICES
+from sonrt_tools.secure import (
+    DICTIONARY,
+    FLEET_USER,
+    OPERATOR,
+    ROUTER_CONFIG,
+    access_control,
+    client_config,
+    init,
+    missing_cells,
+)
 from tests.conftest import free_tcp_endpoint
 
 CELL = "securetest"
@@ -71,11 +80,14 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
         assert not any(ask(user, sim_key) for user in SERVICES) and ask(OPERATOR, sim_key)
     assert not _allowed(acl, "perception", "ingress", "put", keys.arm_state)  # nobody speaks for the arm
     assert _allowed(acl, "sim_arm", "ingress", "put", keys.arm_state)
-    for name, _rights in RIGHTS.items():
-        assert _allowed(acl, name, "ingress", "liveliness_token", keys.alive(name))
-        assert not any(
-            _allowed(acl, name, "ingress", "liveliness_token", keys.alive(other)) for other in SERVICES if other != name
-        )
+    roles = {role for filled in ROLES_OF.values() for role in filled}
+    for name in SERVICES:  # each process speaks for its own roles only (sim_arm: the arm, the camera, the sim)
+        own = set(ROLES_OF[name])
+        assert all(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(role)) for role in own), name
+        assert not any(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(r)) for r in roles - own), name
+    assert _allowed(acl, "sim_arm", "ingress", "put", keys.camera_frames)
+    assert _allowed(acl, "sim_arm", "ingress", "declare_queryable", keys.camera_info)
+    assert _allowed(acl, "perception", "ingress", "query", keys.camera_capture)
     # a shared service serves every cell; a cell's own services only their cell
     other = Keys("othercell")
     assert _allowed(acl, "sorter", "ingress", "declare_queryable", Keys("*").sorter_plan)

@@ -21,7 +21,7 @@ from tests.services.executive.fake_cell import THICKNESS, FakeCell
 
 HARD_CASE = ["G", "B", None, "R", None, None]
 TARGET = ["R", "G", "B", None, None, None]
-DEPENDENCIES = ("sim_arm", "motion", "perception", "sorter")
+DEPENDENCIES = ("arm", "camera", "motion", "perception", "sorter")
 WAIT_S = 10.0
 TOKENS = ApiTokens(operator="operator-token-of-the-tests", viewer="viewer-token-of-the-tests")
 

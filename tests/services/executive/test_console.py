@@ -148,7 +148,8 @@ def test_the_page_loads_without_errors_and_asks_for_the_token(console):
     assert console.driver.execute_script("return localStorage.getItem('sonrt.apiToken')") == console.started.token
     assert console.find("#calibrate").is_displayed()  # the cell has a calibration board
     assert [c.text for c in console.driver.find_elements(By.CSS_SELECTOR, "#health .alive")] == [
-        "sim_arm",
+        "arm",
+        "camera",
         "perception",
         "sorter",
         "motion",

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from schemas import endpoints
 from schemas.arm import ArmState
 from schemas.executive import JobEvent
 from services.motion.grasps import FRONT_CLEARANCE
@@ -52,7 +53,7 @@ def test_cancel_mid_pick_stops_the_arm_where_it_is_and_cancels_the_job(cell):
         if len(states) >= 10:
             got.set()
 
-    cell.node.subscribe(cell.keys.arm_state, ArmState, on_state)
+    cell.node.subscribe(endpoints.arm_state, on_state)
     assert got.wait(30)
     assert max(abs(v) for s in states[-5:] for v in s.dq) < 1e-2
     history = cell.api.get(f"/jobs/{job_id}/events")

@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from schemas import endpoints
 from schemas.perception import Anomaly, PerceivedBook, ScanRequest, ShelfState
 from services.executive.cell import DependencyLost
 from services.executive.zenoh_cell import ZenohCell, scan_from_state
@@ -71,7 +72,7 @@ def test_plans_with_the_real_sorter_and_notices_it_leaving(bus, cell):
     setup(sorter)
     sorter.declare_alive()
     assert cell.wait_for_services({"sorter"}, WAIT_S) == set()
-    assert cell.missing_services() == {"sim_arm", "perception", "motion"}
+    assert cell.missing_services() == {"arm", "camera", "perception", "motion"}
 
     plan = cell.plan(["G", "B", None, "R", None, None], ["R", "G", "B", None, None, None])
     assert plan.feasible and [(m.item, m.src, m.dst) for m in plan.moves] == [("B", 1, 2), ("G", 0, 1), ("R", 3, 0)]
@@ -85,28 +86,28 @@ def test_plans_with_the_real_sorter_and_notices_it_leaving(bus, cell):
 
 
 def _slow_perception(bus, release: threading.Event):
-    """Perception whose scan answers only on `release`, with its token, and the arm's token (a scan
-    needs the arm's camera)."""
+    """Perception whose scan answers only on `release`, with its token, and the camera's token (a scan
+    needs the camera)."""
     perception = bus("perception")
 
     def slow_scan(request: ScanRequest) -> ShelfState:
         release.wait(WAIT_S)
         return ShelfState(slots=[None] * 6, rows_scanned=request.rows, ok=False)
 
-    perception.queryable(perception.keys.perception_scan, ScanRequest, slow_scan)
+    perception.serve(endpoints.perception_scan, slow_scan)
     liveliness = perception.session.liveliness()
     return liveliness.declare_token(perception.keys.alive("perception")), liveliness.declare_token(
-        perception.keys.alive("sim_arm")
+        perception.keys.alive("camera")
     )
 
 
-@pytest.mark.parametrize("leaving", ["perception", "sim_arm"])
+@pytest.mark.parametrize("leaving", ["perception", "camera"])
 def test_a_service_lost_during_a_request_ends_the_request_at_once(bus, cell, leaving):
-    """The service asked, or the arm it needs for the answer (cut off from the network, say): the
+    """The service asked, or the camera it needs for the answer (cut off from the network, say): the
     request ends as soon as the token goes, naming who is gone."""
     release = threading.Event()
-    tokens = dict(zip(["perception", "sim_arm"], _slow_perception(bus, release)))
-    assert cell.wait_for_services({"perception", "sim_arm"}, WAIT_S) == set()
+    tokens = dict(zip(["perception", "camera"], _slow_perception(bus, release)))
+    assert cell.wait_for_services({"perception", "camera"}, WAIT_S) == set()
 
     outcome: list[object] = []
     scanning = threading.Thread(target=lambda: outcome.append(_try(lambda: cell.scan([0]))))
@@ -127,19 +128,19 @@ def test_motion_saying_the_arm_did_not_answer_before_its_token_goes_is_the_arm_l
     from sonrt.bus import ServiceError
 
     motion = bus("motion")
-    arm_token = motion.session.liveliness().declare_token(motion.keys.alive("sim_arm"))
+    arm_token = motion.session.liveliness().declare_token(motion.keys.alive("arm"))
     news_late = threading.Timer(0.5, arm_token.undeclare)  # the router's news of the arm, after motion's reply
 
     def execute(request: MotionRequest) -> MotionExecuteReply:
         news_late.start()
         raise ServiceError("arm_unreachable", "arm: timeout: no reply on arm/execute: the query ended after 1.2 s")
 
-    motion.queryable(motion.keys.motion_execute, MotionRequest, execute)
+    motion.serve(endpoints.motion_execute, execute)
     motion.declare_alive()
-    assert cell.wait_for_services({"motion", "sim_arm"}, WAIT_S) == set()
+    assert cell.wait_for_services({"motion", "arm"}, WAIT_S) == set()
     outcome = _try(lambda: cell.view(0, []))
     news_late.join(WAIT_S)
-    assert isinstance(outcome, DependencyLost) and outcome.services == {"sim_arm"}, outcome
+    assert isinstance(outcome, DependencyLost) and outcome.services == {"arm"}, outcome
 
 
 def test_stop_ends_an_interrupted_wait_for_services(cell):
@@ -167,7 +168,7 @@ def test_the_width_after_a_motion_comes_from_a_state_at_its_end(bus, cell):
     from schemas.arm import ArmState
 
     arm = bus("sim_arm")
-    states = arm.publisher(arm.keys.arm_state)
+    states = arm.publisher(endpoints.arm_state)
     closing_q, end_q = [0.0] * 7, [0.1, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]
     widths: list[float] = []
     reader = threading.Thread(target=lambda: widths.append(cell._fresh_arm_state(at_q=end_q).gripper_width))

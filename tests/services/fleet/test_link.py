@@ -8,7 +8,7 @@ import logging
 import pytest
 
 from schemas.executive import JobAccepted, SortRequest
-from schemas.keys import SERVICES
+from schemas.interface import SERVICE_ROLES
 from services.fleet.link import CellRefused, FleetLink
 from services.fleet.state import FleetState
 from sonrt.bus import RequestFailed
@@ -20,15 +20,15 @@ class Node:
     def __init__(self, kind: str):
         self.kind = kind
 
-    def request(self, key, message, reply_model, timeout_s):
+    def ask(self, endpoint, message, timeout_s=None, cell=None):
         raise RequestFailed(self.kind, "refused")
 
 
 def link_answering(kind: str) -> FleetLink:
     link = FleetLink.__new__(FleetLink)  # no bus: only what _ask needs
     link.node, link.state = Node(kind), FleetState(["a"])
-    for service in SERVICES:  # every liveliness token of cell a present: not lost
-        link.state.token("a", service, True)
+    for role in SERVICE_ROLES:  # every liveliness token of cell a present: not lost
+        link.state.token("a", role, True)
     return link
 
 
@@ -60,5 +60,5 @@ def test_a_kind_the_table_lacks_is_502_with_its_name_in_the_log(caplog):
 
 def test_an_answer_is_passed_on():
     link = link_answering("busy")
-    link.node.request = lambda key, message, reply_model, timeout_s: JobAccepted(job_id="j", state="queued")
+    link.node.ask = lambda endpoint, message, timeout_s=None, cell=None: JobAccepted(job_id="j", state="queued")
     assert link.sort("a", SortRequest()).job_id == "j"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from schemas.executive import Health, JobRecord, ShelfView
 from schemas.fleet import CellStatus
-from schemas.keys import CELL_SERVICES, SERVICES
+from schemas.interface import CELL_ROLES, SERVICE_ROLES
 from services.fleet.state import FleetState, as_paused
 
 
@@ -33,8 +33,8 @@ def status(cell: str, at: float, active: JobRecord | None = None) -> CellStatus:
 
 
 def all_up(state: FleetState, cell: str) -> None:
-    for name in SERVICES:
-        state.token(cell, name, True)
+    for role in SERVICE_ROLES:
+        state.token(cell, role, True)
 
 
 def test_a_cell_is_lost_until_its_own_services_are_up_and_again_when_one_goes():
@@ -84,4 +84,4 @@ def test_an_older_status_does_not_overwrite_a_newer_one_and_strangers_are_ignore
     assert state.view("a").job is not None
     state.status(status("x", 3.0))
     assert not state.token("x", "executive", True) and not state.knows("x")
-    assert set(CELL_SERVICES) <= set(SERVICES)
+    assert set(CELL_ROLES) <= set(SERVICE_ROLES)

@@ -8,7 +8,7 @@ from rich.console import Console
 
 from schemas.executive import JobRecord, ShelfView
 from schemas.fleet import CellList, CellView
-from schemas.keys import SERVICES
+from schemas.interface import SERVICE_ROLES
 from sonrt_tools.commands.fleet import row, table
 
 
@@ -18,7 +18,7 @@ def view(
     return CellView(
         cell=cell,
         state=state,
-        alive={name: name not in down for name in SERVICES},
+        alive={role: role not in down for role in SERVICE_ROLES},
         job=job,
         latest_job=job,
         shelf=ShelfView(slots=["R", None, "G"]),
@@ -35,7 +35,7 @@ def test_a_lost_cell_says_for_how_long_what_is_down_and_its_paused_job():
 def test_the_table_counts_the_lost_cells():
     out = io.StringIO()
     Console(file=out, width=160).print(
-        table(CellList(cells=[view("a", "ready"), view("b", "lost", ("sim_arm",), lost_at=1.0)]), now=2.0)
+        table(CellList(cells=[view("a", "ready"), view("b", "lost", ("arm",), lost_at=1.0)]), now=2.0)
     )
     text = out.getvalue()
-    assert "2 cell(s), 1 lost" in text and "sim_arm" in text and "ready" in text
+    assert "2 cell(s), 1 lost" in text and "arm" in text and "ready" in text
