@@ -9,6 +9,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.common import Vec3
+from schemas.target import TargetRules, TargetToken
 
 JointVector = tuple[float, float, float, float, float, float, float]
 
@@ -172,10 +173,15 @@ class CellConfig(Strict):
     books: list[BookConfig]
     camera: CameraConfig
     poses: PosesConfig
-    default_target: list[str | None]
+    default_target: list[TargetToken]
     calibration_board: CalibrationBoardConfig | None = Field(
         None, description="a cell without one cannot calibrate its camera"
     )
+
+    @property
+    def target_rules(self) -> TargetRules:
+        """What a sort target of this cell is (schemas/target.py)."""
+        return TargetRules.of(self.shelf.num_slots, self.classes)
 
     def book_size(self, cls: str | None = None) -> Vec3:
         """Thickness, depth and height of a book of class `cls`: the largest of that class (the cautious
@@ -195,8 +201,9 @@ class CellConfig(Strict):
         ids = [b.id for b in self.books]
         if len(set(ids)) != len(ids):
             raise ValueError("book ids must be unique")
-        if len(self.default_target) != self.shelf.num_slots:
-            raise ValueError(f"default_target has {len(self.default_target)} slots, the shelf {self.shelf.num_slots}")
+        problem = self.target_rules.cell_problem() or self.target_rules.problem(self.default_target, "default_target")
+        if problem:
+            raise ValueError(problem)
         if self.poses.views is not None and len(self.poses.views) != self.shelf.rows:
             raise ValueError(f"poses.views has {len(self.poses.views)} view poses for {self.shelf.rows} rows")
         return self

@@ -9,7 +9,7 @@ every calibration view and result and every drift alarm is a `JobEvent`, publish
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Literal
 
 from pydantic import Field
 
@@ -17,6 +17,7 @@ from schemas.calibration import CameraCalibration
 from schemas.common import Message, Token
 from schemas.perception import MountCheck
 from schemas.sorter import Move
+from schemas.target import MAX_SLOTS, BoundedToken, TargetToken
 
 # needs_help: the job waits for a person (a book off the shelf, a lying book) and goes on after
 # `POST /jobs/{id}/resume`; interrupted: the executive stopped while the job was active (no thread runs
@@ -46,15 +47,8 @@ Phase = Literal[
 # States no thread moves on from: a job ended; an interrupted one only by a resume (a new run of it).
 TERMINAL_STATES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled", "interrupted"})
 
-TargetToken = str | None  # an item class, None (must end empty) or "*" (don't care)
 # In a perceived shelf: a slot perception sees occupied by something of no known color (left where it stands)
 UNKNOWN_OBJECT = "?"
-
-
-# Bounds on what a client may send, whatever the cell (the API narrows the target to its own shelf).
-MAX_SLOTS = 64
-MAX_CLASS_LENGTH = 32
-BoundedToken = Annotated[str, Field(min_length=1, max_length=MAX_CLASS_LENGTH)] | None
 
 
 class SortRequest(Message):

@@ -75,14 +75,12 @@ def _css_colour(rgba: tuple[float, float, float, float]) -> str:
 
 
 def _narrow_to_the_cell(schema: dict, config: CellConfig) -> dict:
-    """The OpenAPI document's SortRequest as this cell takes it: exactly one token per slot, each a class
-    of the cell, "*" or null (the model's own bounds hold for any cell)."""
-    slots = config.shelf.num_slots
-    tokens = {"anyOf": [{"type": "string", "enum": [*sorted(config.classes), "*"]}, {"type": "null"}]}
+    """The OpenAPI document's SortRequest as this cell takes it: the cell's target rules in place of the
+    model's bounds for any cell (which the request is still checked against first)."""
     target = schema["components"]["schemas"]["SortRequest"]["properties"]["target"]
     for option in target["anyOf"]:
         if option.get("type") == "array":
-            option.update(items=tokens, minItems=slots, maxItems=slots)
+            option.update(config.target_rules.json_schema())
     return schema
 
 

@@ -10,9 +10,9 @@ from typing import Protocol
 
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CameraCalibration, PlannedView
 from schemas.common import Pose, Token, Vec3
-from schemas.executive import TargetToken
 from schemas.perception import MountCheck, RowFrameReply
 from schemas.sorter import Move
+from schemas.target import TargetToken
 
 
 @dataclass(frozen=True)

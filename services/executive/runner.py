@@ -17,9 +17,9 @@ from typing import ClassVar
 from schemas.calibration import CalibrationStatus
 from schemas.common import shelf_text
 from schemas.config import CellConfig
-from schemas.executive import Health, JobEvent, JobRecord, ShelfView, TargetToken
+from schemas.executive import Health, JobEvent, JobRecord, ShelfView
 from schemas.settings import Policy
-from schemas.sorter import ANY
+from schemas.target import TargetToken
 from services.executive.calibration_job import CalibrationJob
 from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.cell import Cell, DependencyLost, ShelfScan, StepFailed
@@ -89,19 +89,6 @@ class AlreadyFinished(Refusal, RuntimeError):
         self.record = record
 
 
-def target_problem(target: Sequence[TargetToken], config: CellConfig) -> str | None:
-    """Why a target cannot be a target of this cell, before asking the sorter."""
-    n = config.shelf.num_slots
-    if len(target) != n:
-        return f"target has {len(target)} slots, the shelf has {n}"
-    for k, token in enumerate(target):
-        if token is not None and token != ANY and token not in config.classes:
-            return (
-                f'target[{k}] = {token!r} is not a known class (known: {", ".join(sorted(config.classes))}, null, "*")'
-            )
-    return None
-
-
 def assumed_shelf(config: CellConfig) -> list[str | None]:
     """The config's book set in the first slots: what the shelf holds, up to order, before any scan."""
     books = [b.cls for b in config.books][: config.shelf.num_slots]
@@ -145,7 +132,7 @@ class JobRunner:
     def submit(self, target: Sequence[TargetToken] | None) -> JobRecord:
         """Start a sort job."""
         target = list(self.config.default_target if target is None else target)
-        problem = target_problem(target, self.config)
+        problem = self.config.target_rules.problem(target)
         if problem:
             raise InvalidTarget(problem)
         self._check_idle()

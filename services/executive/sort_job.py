@@ -36,9 +36,10 @@ from collections.abc import Callable, Sequence
 
 from schemas.common import shelf_text
 from schemas.config import BookConfig, ShelfConfig
-from schemas.executive import UNKNOWN_OBJECT, JobKind, TargetToken
+from schemas.executive import UNKNOWN_OBJECT, JobKind
 from schemas.settings import Policy
 from schemas.sorter import matches_target
+from schemas.target import TargetToken
 from services.executive.cell import Cell, MountKeeper, Plan, ShelfScan
 from services.executive.job import JobFailed
 from services.executive.machine import EventListener

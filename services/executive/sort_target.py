@@ -8,8 +8,9 @@ from collections import Counter
 from collections.abc import Sequence
 
 from schemas.common import Token
-from schemas.executive import UNKNOWN_OBJECT, TargetToken
+from schemas.executive import UNKNOWN_OBJECT
 from schemas.sorter import ANY
+from schemas.target import TargetToken
 from services.executive.cell import ShelfScan
 
 

@@ -30,8 +30,9 @@ from pydantic import BaseModel, ConfigDict, Field, computed_field
 from scipy.stats import binomtest
 
 from schemas.common import Token, shelf_text
-from schemas.executive import JobState, TargetToken
+from schemas.executive import JobState
 from schemas.sorter import matches_target
+from schemas.target import TargetToken
 
 Fault = Literal["none", "disturb", "slip", "anytime", "take", "knock", "drop", "kill", "frames", "noise", "add"]
 Outcome = Literal["success", "failure", "silent_failure"]

@@ -18,10 +18,11 @@ import numpy as np
 from schemas.calibration import CalibrationStatus
 from schemas.common import shelf_text
 from schemas.config import ShelfConfig
-from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord, TargetToken
+from schemas.executive import TERMINAL_STATES, JobEvent, JobRecord
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from schemas.sorter import ANY, PlanReply, PlanRequest
+from schemas.target import TargetToken
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_keys
 from sonrt.recordings import recording_path

@@ -22,6 +22,11 @@ def test_default_config_describes_a_two_row_six_slot_shelf():
         (lambda c: c["shelf"].update(row_board_z=[0.4]), "row_board_z has 1 entries for 2 rows"),
         (lambda c: c["books"].append({"id": "book_x", "cls": "X"}), "not one of"),
         (lambda c: c.update(default_target=["R"]), "default_target has 1 slots"),
+        (
+            lambda c: c.update(default_target=["R", "G", "Y", None, None, None]),
+            "default_target\\[2\\] = 'Y' is not a known class",
+        ),
+        (lambda c: c["classes"].update({"*": c["classes"]["R"]}), "'\\*' is not an item class"),
         (lambda c: c["shelf"].update(colour="red"), "Extra inputs are not permitted"),
     ],
 )
