@@ -14,6 +14,8 @@ FROM ${BASE}
 # wheelhouse the host serves (scripts/docker-build.sh) where a build container cannot reach PyPI.
 ARG PIP_OPTIONS=""
 
+# SONRT_ZENOH_CONNECT: the compose router, the one place the containers' endpoint is set (the compose
+# files inherit it; the router's own healthcheck overrides it with localhost).
 ENV PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
     MUJOCO_GL=egl \
     SONRT_ZENOH_CONNECT=tls/router:7447 \

@@ -7,8 +7,7 @@
 x-cell-service: &cell-service
   image: sonrt:0.1.0
   restart: unless-stopped
-  environment: &cell-environment
-    SONRT_ZENOH_CONNECT: tls/router:7447
+  environment: &cell-environment # SONRT_ZENOH_CONNECT is the image's (Dockerfile)
     SONRT_CELL: "${SONRT_CELL:?set SONRT_CELL to this cell's id in the fleet file}"
     SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
     SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}

@@ -35,8 +35,7 @@ services:
     command: ["run", "fleet"]
     environment:
       <<: *fleet
-      SONRT_ZENOH_CONNECT: tls/router:7447
-      SONRT_ZENOH_CONFIG: /secure/fleet.json5
+      SONRT_ZENOH_CONFIG: /secure/fleet.json5 # SONRT_ZENOH_CONNECT is the image's (Dockerfile)
       SONRT_ZENOH_LEASE_MS: ${SONRT_ZENOH_LEASE_MS:-3000}
       SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
       SONRT_FLEET_API_HOST: 0.0.0.0

@@ -15,8 +15,9 @@ x-sonrt-service: &sonrt-service
       BASE: ${SONRT_BASE_IMAGE:-python:3.11-slim-bookworm} # scripts/docker-build.sh: a base without a registry
   image: sonrt:0.1.0
   restart: unless-stopped
+  # SONRT_ZENOH_CONNECT is the image's (Dockerfile): the router over TLS, its certificate signed by the
+  # cell's own CA (/secure)
   environment: &sonrt-environment
-    SONRT_ZENOH_CONNECT: tls/router:7447 # TLS: the router's certificate, signed by the cell's own CA (/secure)
     SONRT_CELL: ${SONRT_CELL:-cell1}
     SONRT_LOG_LEVEL: ${SONRT_LOG_LEVEL:-INFO}
     # how soon a silent link is dropped (a container cut off): the arm's watchdog and the job's pause act on it

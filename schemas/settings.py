@@ -15,7 +15,9 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from schemas.motion import DEFAULT_SPEED_FACTOR
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# Where the router is unless a setting or an option says otherwise: where every session connects and where
+# `sonrt up`, `sonrt demo` and `sonrt router` listen. Loopback: an open bus must not be reachable from other hosts.
+ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_API_PORT = 8080
 SONRT_HOME = Path.home() / ".sonrt"
 
@@ -43,7 +45,7 @@ class BusSettings(BaseSettings):
         "cell1", min_length=1, pattern=r"^[A-Za-z0-9_-]+$", description="the cell id: keys are sonrt/<cell>/..."
     )
     zenoh_connect: Annotated[list[str], NoDecode] = Field(
-        [DEFAULT_ENDPOINT], min_length=1, description="the router's endpoints, comma-separated"
+        [ROUTER_ENDPOINT], min_length=1, description="the router's endpoints, comma-separated"
     )
     zenoh_config: Path | None = Field(
         None,

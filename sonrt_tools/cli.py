@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from schemas.settings import ROUTER_ENDPOINT
 from sonrt_tools.health import add_arguments as add_health_arguments
 from sonrt_tools.health import run_health
 
@@ -173,9 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("up", help="start an embedded Zenoh router and the services (all by default)")
     p.add_argument("services", nargs="*", help="services to start")
-    p.add_argument(
-        "--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint (open: loopback only)"
-    )
+    p.add_argument("--listen", default=ROUTER_ENDPOINT, help="the embedded router's endpoint (open: loopback only)")
     p.add_argument(
         "--secure",
         action="store_true",
@@ -203,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job: start the cell, books at random, sort, print the result")
     p.add_argument("--seed", type=int, help="the random layout's seed (default: a new one, printed)")
     p.add_argument("--target", help="e.g. R,G,B,_,_,_ (default: the cell config's)")
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the embedded router's endpoint")
+    p.add_argument("--listen", default=ROUTER_ENDPOINT, help="the embedded router's endpoint")
     p.add_argument(
         "--verbose",
         action="store_true",

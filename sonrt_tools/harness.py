@@ -25,13 +25,13 @@ import zenoh
 
 from schemas.fleet import FleetCell, FleetConfig
 from schemas.keys import FLEET_API, Keys
-from schemas.settings import BusSettings, ClientSettings
+from schemas.settings import ROUTER_ENDPOINT, BusSettings, ClientSettings
 from sonrt.bus import EVERY_TOKEN, Liveliness, open_session
 from sonrt.credentials import operator_token, settings_in
 from sonrt.fleet import write_fleet
 from sonrt.recordings import cell_recordings
 from sonrt_tools.client import api_client
-from sonrt_tools.launcher import ROUTER_ENDPOINT, die_with_parent
+from sonrt_tools.launcher import die_with_parent
 from sonrt_tools.runner import available_services
 from sonrt_tools.secure import OPERATOR, client_config, init
 

@@ -27,13 +27,12 @@ from pathlib import Path
 
 from schemas.fleet import FleetConfig
 from schemas.keys import CELL_SERVICES, FLEET_API, SHARED_SERVICES, Keys
-from schemas.settings import ClientSettings, FleetSettings, LauncherSettings
+from schemas.settings import ROUTER_ENDPOINT, ClientSettings, FleetSettings, LauncherSettings
 from sonrt.bus import Liveliness, open_session
 from sonrt.config import cell_keys
 from sonrt.fleet import share, write_fleet
 from sonrt_tools.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
 
-ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 READY_TIMEOUT_S = 120.0
 STOP_TIMEOUT_S = 8.0  # then SIGKILL: everything is down within 10 s
 PR_SET_PDEATHSIG = 1

@@ -12,16 +12,15 @@ import sys
 import threading
 from pathlib import Path
 
+from schemas.settings import ROUTER_ENDPOINT
 from sonrt.bus import open_session
-
-DEFAULT_LISTEN = "tcp/[::]:7447"
 
 
 def run_router(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.set())
-    listen = args.listen or [DEFAULT_LISTEN]
+    listen = args.listen or [ROUTER_ENDPOINT]
     try:
         session = open_session("router", listen=listen, config_file=args.config)
     except (ConnectionError, ValueError) as exc:  # a busy port; a config file that is missing or invalid
@@ -47,7 +46,7 @@ def add_router_command(subparsers) -> argparse.ArgumentParser:
         "--listen",
         action="append",
         metavar="ENDPOINT",
-        help=f"an endpoint to listen on, repeatable (default {DEFAULT_LISTEN})",
+        help=f"an endpoint to listen on, repeatable (default {ROUTER_ENDPOINT}: this host only)",
     )
     p.add_argument(
         "--config",

@@ -44,3 +44,25 @@ def test_a_config_file_it_cannot_read_ends_it_with_the_reason(tmp_path):
     )
     assert result.returncode == 1
     assert result.stderr.startswith("sonrt router: cannot open a zenoh router session")
+
+
+def test_every_router_listens_where_a_session_connects_unless_told_otherwise(monkeypatch):
+    """`sonrt router`, `sonrt up` and `sonrt demo` default to the endpoint a session connects to: one
+    default, on this host only (an open bus is not for other hosts)."""
+    from schemas.settings import BusSettings
+    from sonrt_tools.cli import build_parser
+    from sonrt_tools.commands import router
+
+    monkeypatch.delenv("SONRT_ZENOH_CONNECT", raising=False)
+    connects = BusSettings().zenoh_connect
+    listened: list[list[str]] = []
+
+    def refuse(mode, listen, config_file):  # a busy port, without binding one
+        listened.append(listen)
+        raise ConnectionError("port in use")
+
+    monkeypatch.setattr(router, "open_session", refuse)
+    monkeypatch.setattr(signal, "signal", lambda signum, handler: None)  # keep pytest's own handlers
+    assert router.run_router(build_parser().parse_args(["router"])) == 1
+    assert listened == [connects] and connects[0].startswith("tcp/127.0.0.1:")
+    assert [build_parser().parse_args([command]).listen for command in ("up", "demo")] == connects * 2
