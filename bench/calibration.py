@@ -79,9 +79,7 @@ def main() -> None:
             reply, robot, timers = run.reply, run.robot_s, run.compute_s
             mm, deg = run.error(sim)
             for m in reply.methods:
-                per_method.setdefault(m.name, []).append(
-                    mount_error(m.mount.xyz, m.mount.rpy, sim) if m.mount else (np.nan, np.nan)
-                )
+                per_method.setdefault(m.name, []).append(mount_error(m.mount, sim) if m.mount else (np.nan, np.nan))
             compute = sum(timers.values())
             rows.append(
                 (mm, deg, reply.consistency_mm, reply.consistency_deg, reply.reprojection_px, robot, compute, timers)

@@ -12,12 +12,13 @@ import numpy as np
 
 from schemas.arm import CaptureRequest
 from schemas.calibration import BoardObservation, CalibrationSolveReply, CalibrationSolveRequest
+from schemas.common import Pose
 from services.motion.executor import execute_plan, plan_reply
 from services.motion.primitives import Planner
 from services.perception.calibration import observe_board, solve_calibration
 from services.sim_arm.simulator import Simulator
 from sonrt.camera import CameraPose, mount_transform
-from sonrt.transforms import from_pose, pose, rotation_angle
+from sonrt.transforms import from_pose, rotation_angle
 
 
 @dataclass
@@ -29,11 +30,11 @@ class SimCalibration:
 
     def error(self, sim: Simulator) -> tuple[float, float]:
         """The result against the real mount: position [mm] and rotation [deg] apart."""
-        return mount_error(self.reply.mount_xyz, self.reply.mount_rpy, sim)
+        return mount_error(self.reply.mount, sim)
 
 
-def mount_error(xyz, rpy, sim: Simulator) -> tuple[float, float]:
-    estimate, real = pose(xyz, rpy), from_pose(sim.truth().camera_mount)
+def mount_error(mount: Pose, sim: Simulator) -> tuple[float, float]:
+    estimate, real = from_pose(mount), from_pose(sim.truth().camera_mount)
     return (
         float(np.linalg.norm(estimate.translation - real.translation) * 1e3),
         float(np.degrees(rotation_angle(estimate.rotation, real.rotation))),

@@ -1,8 +1,8 @@
 """Hand-eye calibration of the wrist camera: the view set, board observations, the solve, the stored
 calibration and its announcement, and the executive's REST bodies for it.
 
-The camera mount is the optical frame (x right, y down, z forward) in the hand frame `mount_frame`, as
-`xyz` and roll-pitch-yaw, the same convention as `camera.mount_*` in `cell.yaml`.
+The camera mount is the optical frame (x right, y down, z forward) in the hand frame `mount_frame`, a
+`Pose` (xyz and roll-pitch-yaw) everywhere, as `camera.mount` in `cell.yaml`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ from schemas.common import Finite, FiniteVec3, Message, Pose
 
 Joints = list[Finite]
 CALIBRATION_FORMAT: Final = "sonrt.camera_calibration"
-CALIBRATION_VERSION: Final = 1
+# 2: the mount is a Pose (`mount`); version 1 had it flat (`mount_xyz`, `mount_rpy`) and still loads
+CALIBRATION_VERSION: Final = 2
 MAX_VIEWS = 54  # the view planner's grid: 9 tilts x 3 rolls x 2 distances
 DEFAULT_VIEWS = 18
 
@@ -101,8 +102,7 @@ class MethodReport(Message):
 
 class CalibrationSolveReply(Message):
     mount_frame: str
-    mount_xyz: FiniteVec3
-    mount_rpy: FiniteVec3
+    mount: Pose
     method: str = Field(description='the solver chosen by consistency, "+refined" when the joint refinement ran')
     views_used: int
     views_total: int = Field(description="observations in the request")
@@ -125,12 +125,11 @@ class CameraCalibration(Message):
     the executive announces on `Keys.calibration_changes`."""
 
     format: Literal["sonrt.camera_calibration"] = CALIBRATION_FORMAT
-    version: Literal[1] = CALIBRATION_VERSION
+    version: Literal[2] = CALIBRATION_VERSION
     cell: str
     created_at: float = Field(description="unix time")
     mount_frame: str
-    mount_xyz: FiniteVec3
-    mount_rpy: FiniteVec3
+    mount: Pose
     method: str
     views_used: int = Field(ge=0)
     views_total: int = Field(ge=0)
@@ -140,6 +139,15 @@ class CameraCalibration(Message):
     job_id: str | None = Field(None, description="the job that measured it")
     previous_mount: Pose | None = Field(None, description="the mount in force before this calibration")
     methods: list[MethodReport] = Field(default_factory=list)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _upgrade(cls, data):
+        """A version 1 file (written before the mount became a Pose) as version 2; nothing else changed."""
+        if isinstance(data, dict) and data.get("version") == 1:
+            data = dict(data, version=2)
+            data["mount"] = {part: data.pop(f"mount_{part}") for part in ("xyz", "rpy") if f"mount_{part}" in data}
+        return data
 
 
 class CalibrationQuery(Message):
@@ -168,8 +176,7 @@ class CalibrationStatus(Message):
 
     source: Literal["calibration", "cell_config"]
     mount_frame: str
-    mount_xyz: FiniteVec3
-    mount_rpy: FiniteVec3
+    mount: Pose
     calibration: CameraCalibration | None = None
     path: str = Field(description="the calibration file")
     problem: str | None = Field(None, description="why a calibration file there is not in force")

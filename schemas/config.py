@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas.common import Vec3
+from schemas.common import Pose, Vec3
 from schemas.target import TargetRules, TargetToken
 
 JointVector = tuple[float, float, float, float, float, float, float]
@@ -120,10 +120,19 @@ class CameraConfig(Strict):
     cx: float
     cy: float
     mount_frame: str = "panda_hand"
-    mount_xyz: Vec3 = Field(description="optical center in the mount frame [m]")
-    mount_rpy: Vec3 = Field(description="optical frame orientation in the mount frame, roll-pitch-yaw [rad]")
+    mount: Pose = Field(description="the optical frame in the mount frame: its center [m] and roll-pitch-yaw [rad]")
     depth_min: float = Field(0.1, gt=0)
     depth_max: float = Field(3.0, gt=0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_flat_mount(cls, data):
+        # the shape before calibration format 2: say what to write instead of two unknown keys and one missing
+        if isinstance(data, dict) and ("mount_xyz" in data or "mount_rpy" in data):
+            raise ValueError(
+                "camera.mount_xyz and camera.mount_rpy are now camera.mount: {xyz: [...], rpy: [...]} (docs/calibration.md)"
+            )
+        return data
 
 
 class CalibrationBoardConfig(Strict):

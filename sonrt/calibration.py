@@ -76,13 +76,7 @@ def mounted_camera(camera: CameraConfig, calibration: CameraCalibration | None) 
     """The camera config with the calibration's mount in place of cell.yaml's."""
     if calibration is None:
         return camera
-    return camera.model_copy(
-        update={
-            "mount_frame": calibration.mount_frame,
-            "mount_xyz": calibration.mount_xyz,
-            "mount_rpy": calibration.mount_rpy,
-        }
-    )
+    return camera.model_copy(update={"mount_frame": calibration.mount_frame, "mount": calibration.mount})
 
 
 class MountFollower:
@@ -163,7 +157,7 @@ class MountFollower:
             camera = self.camera
         where = "cell.yaml's" if change.calibration is None else f"calibrated ({change.calibration.method})"
         self._log.info(
-            "camera mount now %s: xyz %s rpy %s (%s)", where, camera.mount_xyz, camera.mount_rpy, change.reason
+            "camera mount now %s: xyz %s rpy %s (%s)", where, camera.mount.xyz, camera.mount.rpy, change.reason
         )
         if self._on_change is not None:
             self._on_change(camera)

@@ -15,12 +15,12 @@ import pinocchio as pin
 
 from schemas.config import CameraConfig
 from sonrt.robot_model import ArmModel, load_arm_model
-from sonrt.transforms import pose
+from sonrt.transforms import from_pose
 
 
 def mount_transform(camera: CameraConfig) -> pin.SE3:
-    """The optical frame in the mount frame, from the configured xyz and roll-pitch-yaw."""
-    return pose(camera.mount_xyz, camera.mount_rpy)
+    """The optical frame in the mount frame (the camera config's mount)."""
+    return from_pose(camera.mount)
 
 
 class CameraPose:

@@ -50,8 +50,7 @@ class Calibrating:
             cell=self.keeper.cell_id,
             created_at=self._clock(),
             mount_frame=solved.mount_frame,
-            mount_xyz=solved.mount_xyz,
-            mount_rpy=solved.mount_rpy,
+            mount=solved.mount,
             method=solved.method,
             views_used=solved.views_used,
             views_total=solved.views_total,
@@ -65,7 +64,7 @@ class Calibrating:
         self.record.calibration = calibration
         figures = (
             f"{solved.method} on {solved.views_used} of {solved.views_total} views: mount xyz "
-            f"{[round(v, 4) for v in solved.mount_xyz]} m, rpy {[round(v, 4) for v in solved.mount_rpy]} rad; "
+            f"{[round(v, 4) for v in solved.mount.xyz]} m, rpy {[round(v, 4) for v in solved.mount.rpy]} rad; "
             f"board positions agree to {solved.consistency_mm:.2f} mm / {solved.consistency_deg:.3f} deg RMS, "
             f"reprojection {solved.reprojection_px:.2f} px"
         )

@@ -52,8 +52,7 @@ class CalibrationKeeper:
             return mounted_camera(self._nominal, self._calibration)
 
     def mount(self) -> Pose:
-        camera = self.camera()
-        return Pose(xyz=camera.mount_xyz, rpy=camera.mount_rpy)
+        return self.camera().mount
 
     def status(self) -> CalibrationStatus:
         with self._lock:
@@ -62,8 +61,7 @@ class CalibrationKeeper:
         return CalibrationStatus(
             source="cell_config" if calibration is None else "calibration",
             mount_frame=camera.mount_frame,
-            mount_xyz=camera.mount_xyz,
-            mount_rpy=camera.mount_rpy,
+            mount=camera.mount,
             calibration=calibration,
             path=str(self.path),
             problem=problem,

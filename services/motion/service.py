@@ -17,7 +17,7 @@ import numpy as np
 
 from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
 from schemas.calibration import CalibrationViewsReply, CalibrationViewsRequest, PlannedView
-from schemas.common import Pose, StopReply, StopRequest
+from schemas.common import StopReply, StopRequest
 from schemas.keys import Keys
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.settings import MotionSettings
@@ -26,8 +26,9 @@ from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
+from sonrt.camera import mount_transform
 from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
-from sonrt.transforms import as_pose, pose
+from sonrt.transforms import as_pose
 
 log = logging.getLogger("sonrt.motion")
 
@@ -138,7 +139,7 @@ class MotionService:
 
     def calibration_views(self, request: CalibrationViewsRequest) -> CalibrationViewsReply:
         camera = self.mount.camera if self.mount is not None else self.planner.cell.camera
-        mount = pose(camera.mount_xyz, camera.mount_rpy)
+        mount = mount_transform(camera)
         try:
             views = self.planner.calibration_views(request.count, mount, camera.mount_frame, self._q_start(None))
         except ViewPlanningError as exc:
@@ -146,7 +147,7 @@ class MotionService:
         return CalibrationViewsReply(
             views=[PlannedView(label=v.label, q=v.q.tolist(), camera=as_pose(v.base_from_camera)) for v in views],
             rotation_span_deg=rotation_spans_deg([v.base_from_camera for v in views]),
-            mount=Pose(xyz=camera.mount_xyz, rpy=camera.mount_rpy),
+            mount=camera.mount,
         )
 
     def stop(self, request: StopRequest) -> StopReply:

@@ -11,7 +11,7 @@ from services.perception.board import camera_matrix, detect_board, object_points
 from services.perception.handeye import CalibrationError, MethodResult, View, solve_hand_eye
 from services.perception.pipeline import frame_arrays
 from sonrt.camera import CameraPose
-from sonrt.transforms import as_pose, from_pose, pose_xyz_rpy
+from sonrt.transforms import as_pose, from_pose
 
 
 def observe_board(frame: CameraFrame, board: CalibrationBoardConfig) -> BoardObservation:
@@ -64,11 +64,9 @@ def solve_calibration(
         raise CalibrationError(f"the board's pose was found in none of the {len(request.observations)} views")
     result = solve_hand_eye(views, camera_matrix(intrinsics), np.array([width / 2, height / 2, 0.0]), request.refine)
     index = [i for i, o in enumerate(request.observations) if o.camera_from_board is not None]
-    xyz, rpy = pose_xyz_rpy(result.mount_from_camera)
     return CalibrationSolveReply(
         mount_frame=mount_frame,
-        mount_xyz=xyz,
-        mount_rpy=rpy,
+        mount=as_pose(result.mount_from_camera),
         method=result.method,
         views_used=len(result.views_used),
         views_total=len(request.observations),

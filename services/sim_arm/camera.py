@@ -79,8 +79,8 @@ class Camera:
     def _camera_mount(self) -> pin.SE3:
         """The real optical frame in the mount frame: position nominal + offset, orientation R(offset) R(nominal)."""
         cam, faults = self.cell.camera, self._faults
-        rotation = rpy_matrix(faults.camera_mount_offset_rpy) @ rpy_matrix(cam.mount_rpy)
-        return pin.SE3(rotation, np.add(cam.mount_xyz, faults.camera_mount_offset_xyz))
+        rotation = rpy_matrix(faults.camera_mount_offset_rpy) @ rpy_matrix(cam.mount.rpy)
+        return pin.SE3(rotation, np.add(cam.mount.xyz, faults.camera_mount_offset_xyz))
 
     def _apply_camera_faults(self) -> None:
         """The rendered camera sits at the real mount, with the real intrinsics; the config keeps the nominal

@@ -168,7 +168,7 @@ def _configure_robot(spec: mujoco.MjSpec, cell: CellConfig) -> None:
     spec.body("panda_hand_tcp").add_site(name=TCP_SITE, size=(0.005, 0, 0))
     cam = cell.camera
     mount = spec.body(cam.mount_frame)
-    camera = mount.add_camera(name=CAMERA, pos=cam.mount_xyz, quat=camera_quat(rpy_matrix(cam.mount_rpy)))
+    camera = mount.add_camera(name=CAMERA, pos=cam.mount.xyz, quat=camera_quat(rpy_matrix(cam.mount.rpy)))
     camera.resolution = (cam.width, cam.height)
     camera.sensor_size = (cam.width * 1e-6, cam.height * 1e-6)  # 1 um pixels: focal and principal in pixels
     camera.focal_pixel = (cam.fx, cam.fy)

@@ -29,8 +29,9 @@ camera:   # RealSense D415-like color stream at 640x480
   cx: 320.0
   cy: 240.0
   mount_frame: panda_hand
-  mount_xyz: [0.05, 0.0, 0.04]
-  mount_rpy: [0.0, 0.0, 1.5707963267948966]
+  mount: # the optical frame in mount_frame: center [m], roll-pitch-yaw [rad]
+    xyz: [0.05, 0.0, 0.04]
+    rpy: [0.0, 0.0, 1.5707963267948966]
   depth_min: 0.1
   depth_max: 3.0
 poses:

@@ -25,7 +25,7 @@ def result_text(job: JobRecord) -> str:
     if c is not None:
         applied = "in force" if job.calibration_applied else "NOT applied"
         lines += [
-            f"  mount ({c.mount_frame})  xyz {[round(v, 5) for v in c.mount_xyz]} m  rpy {[round(v, 5) for v in c.mount_rpy]} rad  ({applied})",
+            f"  mount ({c.mount_frame})  xyz {[round(v, 5) for v in c.mount.xyz]} m  rpy {[round(v, 5) for v in c.mount.rpy]} rad  ({applied})",
             f"  method {c.method}, {c.views_used} of {c.views_total} views, reprojection {c.reprojection_px:.3f} px",
             f"  board positions from the views agree to {c.consistency_mm:.3f} mm / {c.consistency_deg:.4f} deg RMS",
             "  solvers:",
@@ -47,8 +47,7 @@ def result_json(job: JobRecord) -> str:
     if c is not None:
         summary |= {
             "mount_frame": c.mount_frame,
-            "mount_xyz": list(c.mount_xyz),
-            "mount_rpy": list(c.mount_rpy),
+            "mount": c.mount.model_dump(),
             "method": c.method,
             "views_used": c.views_used,
             "views_total": c.views_total,

@@ -26,7 +26,7 @@ from schemas.target import TargetToken
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt.config import cell_keys
 from sonrt.recordings import recording_path
-from sonrt.transforms import from_pose, pose, rotation_angle
+from sonrt.transforms import from_pose, rotation_angle
 from sonrt_tools.client import api_client, job_events
 from sonrt_tools.evaluation.campaign import KILLABLE, TrialRecord, TrialSpec, choose_disturbance
 
@@ -484,7 +484,7 @@ def run_trial(
 
 def mount_error(status: CalibrationStatus, truth: SimTruth) -> tuple[float, float]:
     """The mount in force against the real one: position [mm] and rotation [deg] apart."""
-    in_force, real = pose(status.mount_xyz, status.mount_rpy), from_pose(truth.camera_mount)
+    in_force, real = from_pose(status.mount), from_pose(truth.camera_mount)
     return (
         float(np.linalg.norm(in_force.translation - real.translation) * 1e3),
         float(np.degrees(rotation_angle(in_force.rotation, real.rotation))),

@@ -31,7 +31,7 @@ def test_camera_pose_is_mount_frame_fk_times_the_hand_eye(arm, cell):
 
 def test_hand_eye_is_the_configured_translation_and_rotation(cell):
     mount = mount_transform(cell.camera)
-    assert mount.translation == pytest.approx(cell.camera.mount_xyz)
+    assert mount.translation == pytest.approx(cell.camera.mount.xyz)
     # yaw pi/2: the optical x axis is the hand's y axis, the optical axis is the hand's z (approach) axis
     assert mount.rotation[:, 0] == pytest.approx([0, 1, 0], abs=1e-12)
     assert mount.rotation[:, 2] == pytest.approx([0, 0, 1], abs=1e-12)

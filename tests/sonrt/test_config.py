@@ -16,6 +16,12 @@ def test_default_config_describes_a_two_row_six_slot_shelf():
     assert abs(floors[0][1] - floors[1][1] - 0.15) < 1e-9  # 15 cm pitch
 
 
+def _flat_mount(config: dict) -> None:
+    """The camera mount as cell.yaml had it before calibration format 2."""
+    mount = config["camera"].pop("mount")
+    config["camera"].update(mount_xyz=mount["xyz"], mount_rpy=mount["rpy"])
+
+
 @pytest.mark.parametrize(
     "edit, words",
     [
@@ -28,6 +34,7 @@ def test_default_config_describes_a_two_row_six_slot_shelf():
         ),
         (lambda c: c["classes"].update({"*": c["classes"]["R"]}), "'\\*' is not an item class"),
         (lambda c: c["shelf"].update(colour="red"), "Extra inputs are not permitted"),
+        (_flat_mount, "camera.mount_xyz and camera.mount_rpy are now camera.mount"),
     ],
 )
 def test_invalid_configs_are_refused(tmp_path, edit, words):

@@ -282,8 +282,7 @@ class FakeCell:
         used = sum(o.camera_from_board is not None for o in observations)
         return CalibrationSolveReply(
             mount_frame="panda_hand",
-            mount_xyz=(0.07, 0.0, 0.04),
-            mount_rpy=(0.0, 0.0, 1.5708),
+            mount=Pose(xyz=(0.07, 0.0, 0.04), rpy=(0.0, 0.0, 1.5708)),
             method="park+refined",
             views_used=used,
             views_total=len(observations),
@@ -326,11 +325,7 @@ class FakeKeeper:
     applied: list[tuple[CameraCalibration, str]] = field(default_factory=list)
 
     def mount(self) -> Pose:
-        return (
-            NOMINAL_MOUNT
-            if not self.applied
-            else Pose(xyz=self.applied[-1][0].mount_xyz, rpy=self.applied[-1][0].mount_rpy)
-        )
+        return self.applied[-1][0].mount if self.applied else NOMINAL_MOUNT
 
     def apply(self, calibration: CameraCalibration, reason: str) -> None:
         self.applied.append((calibration, reason))

@@ -50,9 +50,9 @@ def test_a_calibration_job_writes_the_file_announces_it_and_shows_in_get_calibra
     job = client.get(f"/jobs/{answer.json()['job_id']}").json()
     assert job["state"] == "succeeded" and job["kind"] == "calibrate" and job["calibration_applied"] is True
     status = client.get("/calibration").json()
-    assert status["source"] == "calibration" and status["mount_xyz"] == [0.07, 0.0, 0.04]
+    assert status["source"] == "calibration" and status["mount"]["xyz"] == [0.07, 0.0, 0.04]
     assert status["calibration"]["job_id"] == job["job_id"] and status["calibration"]["views_used"] == 12
-    assert json.loads(keeper.path.read_text())["mount_xyz"] == [0.07, 0.0, 0.04]
+    assert json.loads(keeper.path.read_text())["mount"]["xyz"] == [0.07, 0.0, 0.04]
     assert [type(a) for a in announced] == [CalibrationChanged] and announced[0].calibration.job_id == job["job_id"]
     events = sse_events(client.get(f"/jobs/{job['job_id']}/events").text)
     assert sum(e["kind"] == "progress" for e in events) == 12 and any(e["kind"] == "calibration" for e in events)
@@ -83,7 +83,7 @@ def test_delete_calibration_goes_back_to_cell_yaml_and_keeps_the_file_aside(clie
     finish(runner)
     status = client.delete("/calibration")
     assert status.status_code == 200 and status.json()["source"] == "cell_config"
-    assert status.json()["mount_xyz"] == list(load_cell_config().camera.mount_xyz)
+    assert status.json()["mount"] == load_cell_config().camera.mount.model_dump(mode="json")
     assert not keeper.path.exists() and keeper.path.with_name(keeper.path.name + ".removed").exists()
     assert announced[-1].calibration is None
 

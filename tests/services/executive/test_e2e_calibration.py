@@ -14,9 +14,10 @@ import sys
 import numpy as np
 import pytest
 
+from schemas.common import Pose
 from schemas.executive import JobEvent
 from schemas.sim import FaultReply, SimFault, SimTruth, SimTruthRequest
-from sonrt.transforms import from_pose, pose, rotation_angle
+from sonrt.transforms import from_pose, rotation_angle
 from sonrt_tools.client import recording
 from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell, cell_over_rest
 
@@ -38,9 +39,9 @@ class CalibratingCell(Cell):
     def full_truth(self) -> SimTruth:
         return self.sim(self.keys.sim_truth, SimTruthRequest(), SimTruth)
 
-    def mount_error(self, xyz, rpy) -> tuple[float, float]:
-        """A mount against the real one (truth): millimetres and degrees apart."""
-        real, estimate = from_pose(self.full_truth().camera_mount), pose(xyz, rpy)
+    def mount_error(self, mount: dict) -> tuple[float, float]:
+        """A mount (as JSON) against the real one (truth): millimetres and degrees apart."""
+        real, estimate = from_pose(self.full_truth().camera_mount), from_pose(Pose.model_validate(mount))
         return np.linalg.norm(estimate.translation - real.translation) * 1e3, np.degrees(
             rotation_angle(estimate.rotation, real.rotation)
         )
@@ -81,13 +82,11 @@ def test_sonrt_calibrate_measures_a_bumped_mount_and_puts_it_in_force(cell):
     assert "view 15/15" in done.stdout and "solvers:" in done.stdout  # progress, then what every solver gave
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["applied"] and result["views_used"] >= 14 and result["mount_frame"] == "panda_hand"
-    assert set(result) >= {"mount_xyz", "mount_rpy", "method", "reprojection_px", "consistency_mm", "consistency_deg"}
-    mm, deg = cell.mount_error(result["mount_xyz"], result["mount_rpy"])
+    assert set(result) >= {"mount", "method", "reprojection_px", "consistency_mm", "consistency_deg"}
+    mm, deg = cell.mount_error(result["mount"])
     assert mm < 1.0 and deg < 0.1, (mm, deg)
     status = cell.api.get("/calibration").json()
-    assert (
-        status["source"] == "calibration" and status["mount_xyz"] == result["mount_xyz"] and status["problem"] is None
-    )
+    assert status["source"] == "calibration" and status["mount"] == result["mount"] and status["problem"] is None
     # the recorder kept the job with its board detections and each view's axes
     answer = recording(cell.api, result["job_id"])  # waits while the recorder still writes it
     assert answer.status_code == 200 and len(answer.content) > 0
@@ -112,6 +111,6 @@ def test_a_mount_bumped_between_two_moves_is_noticed_recalibrated_and_the_sort_e
     assert drift.seq > bumped[0] and drift.mount_check.shift_norm_mm > 8.0
     assert job.final_shelf == TARGET and cell.truth() == TARGET
     status = cell.api.get("/calibration").json()
-    mm, deg = cell.mount_error(status["mount_xyz"], status["mount_rpy"])
+    mm, deg = cell.mount_error(status["mount"])
     assert status["calibration"]["job_id"] == job.job_id and mm < 1.0 and deg < 0.1
     cell.fault(**NO_FAULT)

@@ -38,7 +38,7 @@ def _camera_pose(sim: Simulator, q: list[float]) -> pin.SE3:
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, np.array(q))
     cam = sim.cell.camera
-    return data.oMf[arm.hand_frame_id] * pin.SE3(rpy_matrix(cam.mount_rpy), np.array(cam.mount_xyz))
+    return data.oMf[arm.hand_frame_id] * pin.SE3(rpy_matrix(cam.mount.rpy), np.array(cam.mount.xyz))
 
 
 def _project(frame: CameraFrame, camera: pin.SE3, point: np.ndarray) -> tuple[int, int, float]:
@@ -119,7 +119,7 @@ def test_camera_mount_fault_moves_the_rendered_camera_not_the_nominal_one(sim: S
     finally:
         sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.0, 0.0)))
     assert shifted[0] - nominal[0] == pytest.approx(-sim.cell.camera.fx * 0.02 / distance, rel=0.2)
-    assert sim.cell.camera.mount_xyz == load_cell_config().camera.mount_xyz  # what perception reads
+    assert sim.cell.camera.mount == load_cell_config().camera.mount  # what perception reads
 
 
 def test_depth_noise_and_holes_are_applied_when_configured() -> None:
@@ -144,15 +144,15 @@ def test_depth_noise_and_holes_are_applied_when_configured() -> None:
 
 def test_truth_reports_the_real_camera_mount_with_its_fault_and_where_the_board_is(sim: Simulator) -> None:
     cam = sim.cell.camera
-    assert sim.truth().camera_mount.xyz == pytest.approx(cam.mount_xyz)
+    assert sim.truth().camera_mount.xyz == pytest.approx(cam.mount.xyz)
     sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.01, -0.02, 0.005), camera_mount_offset_rpy=(0.0, 0.03, 0.0)))
     try:
         truth = sim.truth()
         model_camera = sim.model.cam_pos[sim.model.camera("wrist_camera").id].copy()
     finally:
         sim.inject_fault(SimFault(camera_mount_offset_xyz=(0.0, 0.0, 0.0), camera_mount_offset_rpy=(0.0, 0.0, 0.0)))
-    assert truth.camera_mount.xyz == pytest.approx(np.add(cam.mount_xyz, (0.01, -0.02, 0.005)))
-    assert rpy_matrix(truth.camera_mount.rpy) == pytest.approx(rpy_matrix((0.0, 0.03, 0.0)) @ rpy_matrix(cam.mount_rpy))
+    assert truth.camera_mount.xyz == pytest.approx(np.add(cam.mount.xyz, (0.01, -0.02, 0.005)))
+    assert rpy_matrix(truth.camera_mount.rpy) == pytest.approx(rpy_matrix((0.0, 0.03, 0.0)) @ rpy_matrix(cam.mount.rpy))
     assert model_camera == pytest.approx(truth.camera_mount.xyz)  # the rendered camera is the real one
     board = sim.cell.calibration_board
     assert truth.calibration_board.xyz == pytest.approx(
