@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas.common import Vec3
+from schemas.common import Pose, Vec3
+from schemas.target import TargetRules, TargetToken
 
 JointVector = tuple[float, float, float, float, float, float, float]
 
@@ -119,10 +120,19 @@ class CameraConfig(Strict):
     cx: float
     cy: float
     mount_frame: str = "panda_hand"
-    mount_xyz: Vec3 = Field(description="optical center in the mount frame [m]")
-    mount_rpy: Vec3 = Field(description="optical frame orientation in the mount frame, roll-pitch-yaw [rad]")
+    mount: Pose = Field(description="the optical frame in the mount frame: its center [m] and roll-pitch-yaw [rad]")
     depth_min: float = Field(0.1, gt=0)
     depth_max: float = Field(3.0, gt=0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_flat_mount(cls, data):
+        # the shape before calibration format 2: say what to write instead of two unknown keys and one missing
+        if isinstance(data, dict) and ("mount_xyz" in data or "mount_rpy" in data):
+            raise ValueError(
+                "camera.mount_xyz and camera.mount_rpy are now camera.mount: {xyz: [...], rpy: [...]} (docs/calibration.md)"
+            )
+        return data
 
 
 class CalibrationBoardConfig(Strict):
@@ -172,10 +182,15 @@ class CellConfig(Strict):
     books: list[BookConfig]
     camera: CameraConfig
     poses: PosesConfig
-    default_target: list[str | None]
+    default_target: list[TargetToken]
     calibration_board: CalibrationBoardConfig | None = Field(
         None, description="a cell without one cannot calibrate its camera"
     )
+
+    @property
+    def target_rules(self) -> TargetRules:
+        """What a sort target of this cell is (schemas/target.py)."""
+        return TargetRules.of(self.shelf.num_slots, self.classes)
 
     def book_size(self, cls: str | None = None) -> Vec3:
         """Thickness, depth and height of a book of class `cls`: the largest of that class (the cautious
@@ -195,8 +210,9 @@ class CellConfig(Strict):
         ids = [b.id for b in self.books]
         if len(set(ids)) != len(ids):
             raise ValueError("book ids must be unique")
-        if len(self.default_target) != self.shelf.num_slots:
-            raise ValueError(f"default_target has {len(self.default_target)} slots, the shelf {self.shelf.num_slots}")
+        problem = self.target_rules.cell_problem() or self.target_rules.problem(self.default_target, "default_target")
+        if problem:
+            raise ValueError(problem)
         if self.poses.views is not None and len(self.poses.views) != self.shelf.rows:
             raise ValueError(f"poses.views has {len(self.poses.views)} view poses for {self.shelf.rows} rows")
         return self

@@ -16,13 +16,25 @@ def test_default_config_describes_a_two_row_six_slot_shelf():
     assert abs(floors[0][1] - floors[1][1] - 0.15) < 1e-9  # 15 cm pitch
 
 
+def _flat_mount(config: dict) -> None:
+    """The camera mount as cell.yaml had it before calibration format 2."""
+    mount = config["camera"].pop("mount")
+    config["camera"].update(mount_xyz=mount["xyz"], mount_rpy=mount["rpy"])
+
+
 @pytest.mark.parametrize(
     "edit, words",
     [
         (lambda c: c["shelf"].update(row_board_z=[0.4]), "row_board_z has 1 entries for 2 rows"),
         (lambda c: c["books"].append({"id": "book_x", "cls": "X"}), "not one of"),
         (lambda c: c.update(default_target=["R"]), "default_target has 1 slots"),
+        (
+            lambda c: c.update(default_target=["R", "G", "Y", None, None, None]),
+            "default_target\\[2\\] = 'Y' is not a known class",
+        ),
+        (lambda c: c["classes"].update({"*": c["classes"]["R"]}), "'\\*' is not an item class"),
         (lambda c: c["shelf"].update(colour="red"), "Extra inputs are not permitted"),
+        (_flat_mount, "camera.mount_xyz and camera.mount_rpy are now camera.mount"),
     ],
 )
 def test_invalid_configs_are_refused(tmp_path, edit, words):
