@@ -34,7 +34,7 @@ import psutil
 
 from schemas.common import shelf_text
 from schemas.fleet import FleetCell, ServiceStats, StatsQuery
-from schemas.keys import fleet_stats
+from schemas.keys import pool_stats
 from schemas.sim import LayoutReply, SimReset
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt_tools.client import api_client, job, job_events
@@ -178,7 +178,7 @@ def run_fleet(count: int, jobs: int, first_seed: int, motion_pool: int) -> dict:
             for service in SHARED_SERVICES:
                 for index in range(motion_pool if service == "motion" else 1):
                     try:
-                        stats.append(request(session, fleet_stats(service, index), StatsQuery(), ServiceStats, 5.0))
+                        stats.append(request(session, pool_stats(service, index), StatsQuery(), ServiceStats, 5.0))
                     except RequestFailed as exc:
                         print(f"  no figures from {service} #{index}: {exc}", file=sys.stderr)
             round_trips = probe.close()

@@ -47,6 +47,7 @@ from schemas.fleet import (
 )
 from schemas.interface import (
     FLEET_SCOPE,
+    POOL_SCOPE,
     Query,
     Role,
     Token,
@@ -361,7 +362,7 @@ service_stats = Query(
     ServiceStats,
     2.0,
     "a shared service's load figures, per pool member",
-    scope=FLEET_SCOPE,
+    scope=POOL_SCOPE,
 )
 alive = Token("alive", "sonrt/{cell}/{role}/alive", "declared by each role's process while it runs")
 fleet_api_alive = Token("fleet_api_alive", f"sonrt/{FLEET_SCOPE}/api/alive", "the fleet API's liveliness token")

@@ -112,7 +112,7 @@ class RecordingChunk(Message):
     data: bytes
 
 
-# A shared service's load, on sonrt/@fleet/<service>/<pool index>/stats (for bench/fleet.py and operators).
+# A shared service's load, on sonrt/@pool/<role>/<pool index>/stats (for bench/fleet.py and operators).
 
 
 class StatsQuery(Message):

@@ -25,13 +25,16 @@ class Role(StrEnum):
 
 
 # Roles filled once per cell, and those one process (or a pool) may fill for every cell of a fleet
-# (stateless given a cell's config: sonrt.fleet).
+# (stateless given a cell's config: sonrt.shared).
 CELL_ROLES = (Role.ARM, Role.CAMERA, Role.PERCEPTION, Role.EXECUTIVE)
 SHARED_ROLES = (Role.SORTER, Role.MOTION, Role.RECORDER)
 SERVICE_ROLES = (*CELL_ROLES, *SHARED_ROLES)  # what a cell runs on a robot (no simulator, no people)
 
 ANY_CELL = "*"  # a key of every cell, for a shared service or the fleet API
-FLEET_SCOPE = "@fleet"  # keys of the fleet itself: '@fleet' matches no cell's wildcard
+# Keys of no cell (a chunk that starts with '@' matches no cell's wildcard): the fleet API's own, and a
+# shared service's pool members'.
+FLEET_SCOPE = "@fleet"
+POOL_SCOPE = "@pool"
 
 
 class Kind(StrEnum):
@@ -62,7 +65,7 @@ class Query(Generic[Req, Rep]):
     timeout_s: float
     doc: str
     errors: tuple[str, ...] = ()
-    scope: str = ""  # a fleet-wide key (FLEET_SCOPE) rather than a cell's
+    scope: str = ""  # a pool member's key (POOL_SCOPE) rather than a cell's
 
     kind = Kind.QUERYABLE
 
@@ -116,7 +119,7 @@ class Token:
 
 
 def _template(scope: str, role: Role, path: str) -> str:
-    return f"sonrt/{FLEET_SCOPE}/{{role}}/{{pool_index}}/{path}" if scope else f"sonrt/{{cell}}/{role}/{path}"
+    return f"sonrt/{scope}/{{role}}/{{pool_index}}/{path}" if scope else f"sonrt/{{cell}}/{role}/{path}"
 
 
 def _roles(roles: tuple[Role, ...]) -> str:

@@ -12,12 +12,12 @@ from dataclasses import dataclass
 from schemas.endpoints import QUERIES, TOPICS, alive, fleet_api_alive, service_stats
 from schemas.interface import ANY_CELL, Query, Topic
 
-__all__ = ["ANY_CELL", "FLEET_API", "Keys", "fleet_stats"]
+__all__ = ["ANY_CELL", "FLEET_API", "Keys", "pool_stats"]
 
 FLEET_API = fleet_api_alive.template  # the fleet API's liveliness token (no cell: '@fleet' matches none)
 
 
-def fleet_stats(role: str, pool_index: int | str) -> str:
+def pool_stats(role: str, pool_index: int | str) -> str:
     """A shared role's load figures, per pool member (StatsQuery -> ServiceStats); `pool_index` may be '*'."""
     return service_stats.key("", role=role, pool_index=str(pool_index))
 

@@ -1,4 +1,5 @@
-"""The fleet file, and which cells a shared service serves.
+"""The fleet file: which cells there are, each with its cell config (a shared service's share of them,
+and its load figures: sonrt.shared).
 
 Without a fleet file (`SONRT_FLEET_CONFIG`), the fleet is this process's one cell (SONRT_CELL, with
 SONRT_CELL_CONFIG): a shared service then serves exactly what the single-cell service served.
@@ -6,18 +7,13 @@ SONRT_CELL_CONFIG): a shared service then serves exactly what the single-cell se
 
 from __future__ import annotations
 
-import resource
 from pathlib import Path
 
-import numpy as np
 import yaml
 
-from schemas import endpoints
-from schemas.config import CellConfig
-from schemas.fleet import FleetCell, FleetConfig, QueueFigures, ServiceStats, StatsQuery
-from schemas.keys import fleet_stats
+from schemas.fleet import FleetCell, FleetConfig
 from schemas.settings import CellSettings, FleetSettings
-from sonrt.config import cell_id, load_cell_config
+from sonrt.config import cell_id
 
 
 def load_fleet(path: str | Path | None = None, cell: str | None = None) -> FleetConfig:
@@ -53,46 +49,3 @@ def write_fleet(fleet: FleetConfig, path: Path) -> Path:
 def in_a_fleet(settings: FleetSettings | None = None) -> bool:
     """Whether this process serves a fleet file's cells (not just its own one)."""
     return (settings or FleetSettings()).config is not None
-
-
-def share(cells: list[str], pool_index: int, pool_size: int) -> list[str]:
-    """The cells pool member `pool_index` of `pool_size` serves: every pool_size-th, so that each cell
-    has exactly one server (a query for it is answered once; two motion services must never both
-    drive one arm)."""
-    return [cell for k, cell in enumerate(cells) if k % pool_size == pool_index]
-
-
-def served_configs(fleet: FleetConfig | None = None, settings: FleetSettings | None = None) -> dict[str, CellConfig]:
-    """This shared service's cells, each with its cell config."""
-    fleet = fleet or load_fleet()
-    settings = settings or FleetSettings()
-    mine = share(fleet.ids, settings.pool_index, settings.pool_size)
-    return {cell: load_cell_config(fleet.cell(cell).cell_config) for cell in mine}
-
-
-def queue_figures(waits_s: list[float]) -> QueueFigures:
-    ms = np.array(waits_s) * 1e3 if waits_s else np.zeros(1)
-    return QueueFigures(
-        requests=len(waits_s),
-        wait_p50_ms=float(np.percentile(ms, 50)),
-        wait_p99_ms=float(np.percentile(ms, 99)),
-        wait_max_ms=float(ms.max()),
-    )
-
-
-def serve_stats(node, settings: FleetSettings | None = None) -> None:
-    """Serve the shared service's load figures on `fleet_stats(name, pool index)`."""
-    settings = settings or FleetSettings()
-
-    def stats(_: StatsQuery) -> ServiceStats:
-        usage = resource.getrusage(resource.RUSAGE_SELF)
-        return ServiceStats(
-            service=node.name,
-            pool_index=settings.pool_index,
-            pool_size=settings.pool_size,
-            cells=list(node.cells),
-            cpu_s=usage.ru_utime + usage.ru_stime,
-            queues={name: queue_figures(waits) for name, waits in node.queueing.snapshot().items()},
-        )
-
-    node.serve(endpoints.service_stats, stats, key=fleet_stats(node.name, settings.pool_index))

@@ -29,7 +29,8 @@ from schemas.fleet import FleetConfig
 from schemas.settings import ROUTER_ENDPOINT, ClientSettings, FleetSettings, LauncherSettings
 from sonrt.bus import Liveliness, open_session
 from sonrt.config import cell_keys
-from sonrt.fleet import share, write_fleet
+from sonrt.fleet import write_fleet
+from sonrt.shared import share
 from sonrt_tools.runner import CELL_SERVICES, FLEET_API, SHARED_SERVICES, alive_tokens
 from sonrt_tools.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
 
@@ -140,7 +141,7 @@ class Child:
         return f"{reason}; last output: {tail}" if tail else reason
 
 
-class Cell:
+class Supervisor:
     """The router and the children, and their orderly end."""
 
     def __init__(
@@ -307,33 +308,33 @@ def up(
             f"a fleet of {len(fleet.ids)} cell(s) ({', '.join(fleet.ids[:10])}{', ...' if len(fleet.ids) > 10 else ''}; {fleet_file}); "
             f"shared: sorter, motion x {motion_pool}, recorder; fleet API on http://{settings.api_host}:{settings.api_port}"
         )
-    cell = Cell(specs, endpoint, out=out, secure_dir=secure_dir)
+    supervisor = Supervisor(specs, endpoint, out=out, secure_dir=secure_dir)
     if secure_dir is None and not is_loopback(endpoint):
-        cell.say(f"sonrt up: refusing an open bus on {endpoint}, which other hosts can reach: use --secure")
+        supervisor.say(f"sonrt up: refusing an open bus on {endpoint}, which other hosts can reach: use --secure")
         return 2
     others = fleet.ids[1:] if fleet is not None else []
     if secure_dir is not None and ensure(secure_dir, cell_id, others):
-        cell.say(f"sonrt: made the bus credentials and access control in {secure_dir}")
+        supervisor.say(f"sonrt: made the bus credentials and access control in {secure_dir}")
     if secure_dir is not None and (uncovered := missing_cells(secure_dir, [cell_id, *others])):
-        cell.say(
+        supervisor.say(
             f"sonrt up: the access control in {secure_dir} does not cover cell(s) {', '.join(uncovered[:10])}: "
             f"make it anew with `sonrt secure init --dir {secure_dir} --fleet <fleet file> --force`"
         )
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: cell.stopping.set())
+        signal.signal(sig, lambda signum, _frame: supervisor.stopping.set())
     access = (
         f"secure: each service its own credentials, the router's access control from {secure_dir}"
         if secure_dir is not None
         else "OPEN: no credentials, anyone on this host may use the bus (loopback only; --secure for access control)"
     )
-    cell.say(f"sonrt: router on {endpoint} ({access}), {what}")
+    supervisor.say(f"sonrt: router on {endpoint} ({access}), {what}")
     try:
-        cell.start()
-        if not cell.wait_ready():
+        supervisor.start()
+        if not supervisor.wait_ready():
             return 1
-        cell.say(f"sonrt: all services up; Ctrl-C stops the {'cell' if fleet is None else 'fleet'}")
-        died = cell.watch()
+        supervisor.say(f"sonrt: all services up; Ctrl-C stops the {'cell' if fleet is None else 'fleet'}")
+        died = supervisor.watch()
         return 1 if died else 0
     finally:
-        cell.stop()
+        supervisor.stop()

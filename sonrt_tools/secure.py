@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 from schemas.access import RIGHTS, Rights, keys_of
 from schemas.interface import Role
-from schemas.keys import ANY_CELL, FLEET_API, Keys, fleet_stats
+from schemas.keys import ANY_CELL, FLEET_API, Keys, pool_stats
 from schemas.settings import SONRT_HOME
 from sonrt_tools.runner import FLEET_API as FLEET_USER
 from sonrt_tools.runner import ROLES_OF, SERVICES, SHARED_SERVICES
@@ -107,7 +107,7 @@ def access_control(keys: Keys, others: Sequence[str] = ()) -> dict:
             f"operator {flow}",
             flow,
             ALL_MESSAGES,
-            [*(f"sonrt/{k.cell}/**" for k in cells), "sonrt/@fleet/**"],
+            [*(f"sonrt/{k.cell}/**" for k in cells), "sonrt/@fleet/**", "sonrt/@pool/**"],
         )
     subjects.append({"id": OPERATOR, "usernames": [OPERATOR]})
     policies.append({"rules": operator_rules, "subjects": [OPERATOR]})
@@ -133,7 +133,7 @@ def _key_exprs(name: str, rights: Rights, cells: list[Keys]) -> tuple[list[str],
         over(rights.asks),
     )
     if name in SHARED_SERVICES:
-        served.append(fleet_stats(name, ANY_CELL))
+        served.append(pool_stats(name, ANY_CELL))
     tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(role) for scope in scopes for role in ROLES_OF[name]]
     watched = [scope.alive_any for scope in scopes]
     return published, subscribed, served, asked, tokens, watched

@@ -27,11 +27,12 @@ from schemas.calibration import (
 )
 from schemas.common import StopRequest, Token, Vec3
 from schemas.config import CellConfig
-from schemas.executive import UNKNOWN_OBJECT, TargetToken
+from schemas.executive import UNKNOWN_OBJECT
 from schemas.interface import Query, Rep, Req, Role
 from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteReply, MotionRequest, Strategy
 from schemas.perception import RowFrameReply, RowFrameRequest, ScanRequest, ShelfState
 from schemas.sorter import PlanRequest
+from schemas.target import TargetToken
 from services.executive.cell import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed
 from services.executive.fingers import FingerWatch
 from sonrt.bus import Liveliness, RequestFailed, ServiceNode

@@ -29,7 +29,8 @@ from services.motion.primitives import Planner, PlanningError
 from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
 from sonrt.camera import mount_transform
-from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
+from sonrt.fleet import in_a_fleet, load_fleet
+from sonrt.shared import serve_stats, served_configs
 from sonrt.transforms import as_pose
 
 log = logging.getLogger("sonrt.motion")
@@ -172,10 +173,10 @@ def setup(node) -> Callable[[], None] | None:
         service = MotionService(planner, ZenohArm(node, keys), mount)
         node.subscribe(endpoints.arm_state, service.on_arm_state, keys=keys)
         services[cell] = service
-    node.serve_fleet(endpoints.motion_plan, {cell: service.plan for cell, service in services.items()}, fleet.ids)
-    node.serve_fleet(endpoints.motion_execute, {cell: s.execute for cell, s in services.items()}, fleet.ids)
-    node.serve_fleet(endpoints.motion_stop, {cell: service.stop for cell, service in services.items()}, fleet.ids)
-    node.serve_fleet(
+    node.serve_shared(endpoints.motion_plan, {cell: service.plan for cell, service in services.items()}, fleet.ids)
+    node.serve_shared(endpoints.motion_execute, {cell: s.execute for cell, s in services.items()}, fleet.ids)
+    node.serve_shared(endpoints.motion_stop, {cell: service.stop for cell, service in services.items()}, fleet.ids)
+    node.serve_shared(
         endpoints.motion_calibration_views,
         {cell: service.calibration_views for cell, service in services.items()},
         fleet.ids,

@@ -26,8 +26,9 @@ from schemas.settings import RecorderSettings
 from services.recorder.recorder import CellRecorder
 from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
-from sonrt.fleet import in_a_fleet, load_fleet, serve_stats, served_configs
+from sonrt.fleet import in_a_fleet, load_fleet
 from sonrt.recordings import cell_recordings, in_progress, recording_path
+from sonrt.shared import serve_stats, served_configs
 
 SCANNING_PHASES = frozenset({"scanning", "verifying_place"})  # the executive's phases that capture frames
 EXPIRE_PERIOD_S = 0.5  # how often an ended job's lingering recording is checked for closing
@@ -96,7 +97,7 @@ def setup(node) -> Callable[[], None]:
     fleet, settings = load_fleet(cell=node.keys.cell), RecorderSettings()
     cells = {cell: record_cell(node, Keys(cell), config, settings) for cell, config in served_configs(fleet).items()}
     recorders = {cell: recorder for cell, (recorder, _) in cells.items()}
-    node.serve_fleet(
+    node.serve_shared(
         endpoints.recorder_recording,
         {
             cell: (lambda request, directory=recorder.directory: read_chunk(directory, request))

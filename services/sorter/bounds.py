@@ -85,7 +85,7 @@ def describe_counts(counts: Counter) -> str:
     return ", ".join(f"{n} x {cls!r}" for cls, n in sorted(counts.items()))
 
 
-class Spec:
+class SortGoal:
     """What stays fixed while a plan runs: the target and the multiset of items."""
 
     def __init__(self, current: Sequence[Token], target: Sequence[Token]):
@@ -148,11 +148,11 @@ def infeasibility(current: Sequence[Token], target: Sequence[Token]) -> str | No
     """Why no sequence of moves turns `current` into `target`; None when one does."""
     if len(current) != len(target):
         return f"current has {len(current)} slots, target {len(target)}"
-    spec = Spec(current, target)
-    problem = spec.count_problem()
+    goal = SortGoal(current, target)
+    problem = goal.count_problem()
     if problem:
         return problem
-    if spec.empties == 0 and spec.min_moves(current) > 0:
+    if goal.empties == 0 and goal.min_moves(current) > 0:
         return "no empty slot: no item can move, and the shelf is not in the target arrangement"
     return None
 
@@ -161,4 +161,4 @@ def lower_bound(current: Sequence[Token], target: Sequence[Token]) -> int | None
     """The fewest moves that reach `target`, or None if none do."""
     if infeasibility(current, target):
         return None
-    return Spec(current, target).min_moves(current)
+    return SortGoal(current, target).min_moves(current)

@@ -6,21 +6,21 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
-from services.sorter.bounds import EMPTY, Dist, Shelf, Spec, UnionFind
+from services.sorter.bounds import EMPTY, Dist, Shelf, SortGoal, UnionFind
 
 
-def fill_stars(current: Shelf, spec: Spec, dist: Dist) -> Shelf:
+def fill_stars(current: Shelf, goal: SortGoal, dist: Dist) -> Shelf:
     """A target without "*" that is as close as the "*" target itself (same minimum).
 
     Keeps what the closed form keeps; pairs the other "*" slots with the leftover classes so that the
     hub's components stay joined (a cycle through them), the remaining pairs by nearness of an item
     of that class.
     """
-    target = list(spec.target)
-    budget = Counter(spec.budget)
-    budget[EMPTY] = spec.budget_empty
+    target = list(goal.target)
+    budget = Counter(goal.budget)
+    budget[EMPTY] = goal.budget_empty
     unkept: list[int] = []
-    for i in spec.star:
+    for i in goal.star:
         c = current[i]
         if budget[c] > 0:
             budget[c] -= 1
@@ -36,14 +36,14 @@ def fill_stars(current: Shelf, spec: Spec, dist: Dist) -> Shelf:
             movable[c].append(i)
 
     uf = UnionFind()
-    for i in spec.fixed:
-        if current[i] != spec.target[i]:
-            uf.union(current[i], spec.target[i])
+    for i in goal.fixed:
+        if current[i] != goal.target[i]:
+            uf.union(current[i], goal.target[i])
     roots = {uf.find(current[p]) for p in unkept} | {uf.find(y) for y in fills}
     empty_root = uf.find(EMPTY)
     if empty_root not in roots:
         # join EMPTY through the hub for free: an empty "*" slot that was kept takes a fill instead
-        spare = next((i for i in spec.star if current[i] is EMPTY and target[i] is EMPTY), None)
+        spare = next((i for i in goal.star if current[i] is EMPTY and target[i] is EMPTY), None)
         if spare is not None:
             unkept.append(spare)
             fills.append(EMPTY)

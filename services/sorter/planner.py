@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from schemas.common import shelf_text
 from schemas.sorter import ANY, Move, PlanReply, PlanRequest
 from services.sorter import geometry
-from services.sorter.bounds import EMPTY, Dist, Spec, Token, infeasibility, lower_bound
+from services.sorter.bounds import EMPTY, Dist, SortGoal, Token, infeasibility, lower_bound
 from services.sorter.fill import fill_stars
 from services.sorter.paper import paper_sort
 from services.sorter.search import exact, heuristic
@@ -37,14 +37,14 @@ def optimal_moves(
 ) -> list[tuple[int, int]]:
     """A shortest plan, with the least travel when N <= exact_max_slots. The instance must be feasible."""
     start, goal = tuple(current), tuple(target)
-    spec = Spec(start, goal)
+    sort_goal = SortGoal(start, goal)
     if len(start) <= exact_max_slots:
-        if spec.star:
-            return exact(start, moves_any_target(spec), dist)
+        if sort_goal.star:
+            return exact(start, moves_any_target(sort_goal), dist)
         return exact(start, lambda s: moves_fixed_target(s, goal), dist)
-    if spec.star:
-        goal = fill_stars(start, spec, dist)
-        assert Spec(start, goal).min_moves(start) == spec.min_moves(start), "a filling that costs moves"
+    if sort_goal.star:
+        goal = fill_stars(start, sort_goal, dist)
+        assert SortGoal(start, goal).min_moves(start) == sort_goal.min_moves(start), "a filling that costs moves"
     if pilots is None:
         pilots = PILOTS if len(start) <= PILOT_MAX_SLOTS else 1
     return heuristic(start, goal, dist, pilots)
@@ -76,7 +76,7 @@ def plan(request: PlanRequest, default_slot_positions: Sequence[Sequence[float]]
         )
     dist = _dist(tuple(tuple(float(c) for c in p) for p in positions))
     reason = infeasibility(current, target)
-    bound = None if reason else Spec(current, target).min_moves(current)
+    bound = None if reason else SortGoal(current, target).min_moves(current)
 
     if request.strategy == "paper":
         return _paper_reply(current, target, dist, bound, reason)

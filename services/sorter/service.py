@@ -11,7 +11,8 @@ from schemas.sorter import PlanReply, PlanRequest
 from services.sorter.geometry import default_slot_positions
 from services.sorter.planner import plan
 from sonrt.bus import ServiceError
-from sonrt.fleet import load_fleet, serve_stats, served_configs
+from sonrt.fleet import load_fleet
+from sonrt.shared import serve_stats, served_configs
 
 
 def planner_for(slot_positions):
@@ -28,6 +29,6 @@ def setup(node) -> None:
     fleet = load_fleet(cell=node.keys.cell)
     configs = served_configs(fleet)  # each cell's shelf, read once at start
     handlers = {cell: planner_for(default_slot_positions(config)) for cell, config in configs.items()}
-    node.serve_fleet(endpoints.sorter_plan, handlers, fleet.ids)
+    node.serve_shared(endpoints.sorter_plan, handlers, fleet.ids)
     node.cells = tuple(configs)
     serve_stats(node)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 
-from services.sorter.bounds import EMPTY, Shelf, Spec, Token
+from services.sorter.bounds import EMPTY, Shelf, SortGoal, Token
 
 
 class ArcGraph:
@@ -112,12 +112,12 @@ def moves_fixed_target(state: Shelf, target: Shelf) -> list[tuple[int, int]]:
     return out
 
 
-def moves_any_target(spec: Spec) -> Callable[[Shelf], list[tuple[int, int]]]:
+def moves_any_target(goal: SortGoal) -> Callable[[Shelf], list[tuple[int, int]]]:
     """Every (src, dst) that lowers the minimum by one, for any target (by evaluating each move)."""
 
     @functools.cache
     def h(state: Shelf) -> int:
-        return spec.min_moves(state)
+        return goal.min_moves(state)
 
     def moves(state: Shelf) -> list[tuple[int, int]]:
         here = h(state)

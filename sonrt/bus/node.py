@@ -82,7 +82,7 @@ class ServiceNode:
 
         self._declared.append(self.session.declare_queryable(key, on_query))
 
-    def serve_fleet(
+    def serve_shared(
         self,
         endpoint: Query[Req, Rep],
         handlers: dict[str, Callable[[Req], Rep | None]],

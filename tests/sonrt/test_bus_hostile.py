@@ -21,7 +21,16 @@ import pytest
 import zenoh
 
 from schemas.access import RIGHTS
-from schemas.arm import ArmState, CameraFrame, CaptureRequest, ExecuteReply, GripperGrasp, GripperMove, JointTrajectory
+from schemas.arm import (
+    ArmState,
+    CameraFrame,
+    CameraInfoQuery,
+    CaptureRequest,
+    ExecuteReply,
+    GripperGrasp,
+    GripperMove,
+    JointTrajectory,
+)
 from schemas.calibration import (
     BoardObservation,
     BoardRequest,
@@ -31,6 +40,7 @@ from schemas.calibration import (
     CalibrationViewsRequest,
 )
 from schemas.common import ErrorReply, StopRequest
+from schemas.endpoints import QUERIES, TOPICS
 from schemas.executive import JobEvent, SortRequest
 from schemas.fleet import JobRef, JobsQuery, RecordingRequest, StatusQuery
 from schemas.keys import Keys
@@ -63,6 +73,7 @@ QUERYABLES = {
     "gripper_move": (GripperMove, {"width": 0.04, "speed": 0.1}),
     "gripper_grasp": (GripperGrasp, {"width": 0.03}),
     "camera_capture": (CaptureRequest, {"depth": True}),
+    "camera_info": (CameraInfoQuery, None),
     "sim_reset": (SimReset, {"seed": 1}),
     "sim_truth": (SimTruthRequest, None),
     "sim_disturb": (SimDisturb, {"action": "move", "src": 0, "dst": 2}),
@@ -98,6 +109,8 @@ SUBSCRIPTIONS = {
 def test_every_served_and_subscribed_key_is_fuzzed():
     assert {k for r in RIGHTS.values() for k in r.serves} == set(QUERYABLES)
     assert {k for r in RIGHTS.values() for k in r.subscribes} == set(SUBSCRIPTIONS)
+    assert all(model is QUERIES[name].request for name, (model, _) in QUERYABLES.items())
+    assert all(model is TOPICS[name].message for name, (model, _) in SUBSCRIPTIONS.items())
 
 
 def _spoiled(example: dict) -> list[tuple[str, bytes]]:

@@ -6,7 +6,8 @@ import pytest
 from pydantic import ValidationError
 
 from schemas.fleet import FleetConfig
-from sonrt.fleet import load_fleet, numbered_fleet, share, write_fleet
+from sonrt.fleet import load_fleet, numbered_fleet, write_fleet
+from sonrt.shared import share
 
 
 def test_each_cell_has_exactly_one_server_in_a_pool():

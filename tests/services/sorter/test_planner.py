@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from schemas.common import parse_shelf, shelf_text
 from schemas.sorter import PlanRequest
-from services.sorter.bounds import Spec
+from services.sorter.bounds import SortGoal
 from services.sorter.geometry import default_slot_positions, distance_matrix, travel
 from services.sorter.planner import (
     infeasibility,
@@ -210,8 +210,8 @@ def test_moves_of_shortest_plans_are_exactly_those_of_bfs(items, n):
     states = orbit(list(items), n)
     for target in targets_for(items, n)[:5]:
         dist = distances_to_goal(states, target)
-        spec = Spec(states[0], target)
-        generic = moves_any_target(spec)
+        goal = SortGoal(states[0], target)
+        generic = moves_any_target(goal)
         for state in states:
             if state not in dist:
                 continue

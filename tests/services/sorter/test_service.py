@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from schemas.fleet import FleetCell, FleetConfig, ServiceStats, StatsQuery
-from schemas.keys import Keys, fleet_stats
+from schemas.keys import Keys, pool_stats
 from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import RequestFailed, encode, request, wait_for_services
 from sonrt.fleet import write_fleet
@@ -127,8 +127,8 @@ def test_a_shared_sorter_pool_answers_each_cell_once_with_its_own_shelf(sorter_p
 
 
 def test_each_pool_member_reports_its_share_and_its_queue(sorter_pool):
-    first = request(sorter_pool, fleet_stats("sorter", 0), StatsQuery(), ServiceStats)
-    second = request(sorter_pool, fleet_stats("sorter", 1), StatsQuery(), ServiceStats)
+    first = request(sorter_pool, pool_stats("sorter", 0), StatsQuery(), ServiceStats)
+    second = request(sorter_pool, pool_stats("sorter", 1), StatsQuery(), ServiceStats)
     assert (first.cells, second.cells) == (["sixslots"], ["nineslots"])
     assert first.pool_size == second.pool_size == 2
     assert first.queues["sorter/plan"].requests >= 2 and second.queues["sorter/plan"].requests >= 1
