@@ -43,8 +43,8 @@ from schemas.executive import (
     ShelfView,
     SortRequest,
 )
-from services.executive.bus_api import RecordingMissing
 from services.executive.cell import DependencyLost
+from services.executive.recordings import RecordingMissing
 from services.executive.runner import JobRunner, Refusal
 from sonrt import rest
 from sonrt.bus import RequestFailed
@@ -90,7 +90,7 @@ def create_app(
     max_body_bytes: int = MAX_BODY_BYTES,
     recordings: RecordingSource | None = None,
 ) -> FastAPI:
-    """`recordings`: where job recordings come from (`bus_api.BusRecordings`: the recorder over the bus)."""
+    """`recordings`: where job recordings come from (`recordings.BusRecordings`: the recorder over the bus)."""
     app = FastAPI(
         title="sonrt executive",
         description="Sorts the shelf: scan, plan, pick and place with verification; jobs, events and the cell's health.",

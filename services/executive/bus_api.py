@@ -1,5 +1,5 @@
 """The executive's jobs on the bus, beside its REST API: what the fleet API (another process, perhaps
-another host) asks each cell, and the recordings the executive fetches from the recorder.
+another host) asks each cell.
 
 - `executive/status` (StatusQuery -> CellStatus): idle or busy, the active and the newest job, the last
   perceived shelf, the health of what the cell needs.
@@ -14,14 +14,13 @@ another host) asks each cell, and the recordings the executive fetches from the 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 
 from schemas import endpoints
 from schemas.executive import JobAccepted, JobList, JobRecord, SortRequest
-from schemas.fleet import MAX_CHUNK_BYTES, CellStatus, JobRef, RecordingChunk, RecordingRequest
+from schemas.fleet import CellStatus, JobRef
 from services.executive.calibration_keeper import CalibrationKeeper
 from services.executive.runner import JobRunner, NotFound, Refusal
-from sonrt.bus import RequestFailed, ServiceError
+from sonrt.bus import ServiceError
 
 
 def cell_status(cell: str, runner: JobRunner) -> CellStatus:
@@ -69,48 +68,3 @@ def serve(node, runner: JobRunner, keeper: CalibrationKeeper | None) -> None:
     node.serve(endpoints.executive_cancel, cancel)
     if keeper is not None:
         node.serve(endpoints.calibration_in_force, lambda _: keeper.in_force())
-
-
-class RecordingMissing(Exception):
-    """The recording cannot be served: `status` is what the REST API answers (404, 409 while it is being
-    written, 503 without a recorder)."""
-
-    def __init__(self, status: int, message: str):
-        super().__init__(message)
-        self.status = status
-
-
-class BusRecordings:
-    """A job's recording, fetched from the recorder in chunks (no folder shared with it)."""
-
-    def __init__(self, node):
-        self.node = node
-
-    def _chunk(self, job_id: str, offset: int) -> RecordingChunk:
-        request = RecordingRequest(job_id=job_id, offset=offset, max_bytes=MAX_CHUNK_BYTES)
-        try:
-            return self.node.ask(endpoints.recorder_recording, request)
-        except RequestFailed as exc:
-            if exc.kind == "not_found":
-                raise RecordingMissing(404, f"job {job_id} has no recording") from exc
-            if exc.kind == "in_progress":
-                raise RecordingMissing(409, exc.message) from exc
-            raise RecordingMissing(
-                503, f"the recorder did not answer ({exc.kind}: {exc.message}): is it running?"
-            ) from exc
-
-    def open(self, job_id: str) -> tuple[int, Iterator[bytes]]:
-        """(its size, its bytes in chunks); the first chunk is fetched here, so that a missing recording
-        is refused before a response starts."""
-        first = self._chunk(job_id, 0)
-
-        def chunks() -> Iterator[bytes]:
-            chunk = first
-            while True:
-                yield chunk.data
-                offset = chunk.offset + len(chunk.data)
-                if offset >= chunk.total_bytes or not chunk.data:
-                    return
-                chunk = self._chunk(job_id, offset)
-
-        return first.total_bytes, chunks()

@@ -12,8 +12,9 @@ from collections.abc import Callable
 from schemas import endpoints
 from schemas.settings import ApiTokenSettings, ExecutiveSettings
 from services.executive.api import create_app
-from services.executive.bus_api import BusRecordings, serve
+from services.executive.bus_api import serve
 from services.executive.calibration_keeper import CalibrationKeeper
+from services.executive.recordings import BusRecordings
 from services.executive.runner import JobRunner
 from services.executive.store import JobStore
 from services.executive.zenoh_cell import DEPENDENCIES, ZenohCell

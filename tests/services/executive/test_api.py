@@ -11,8 +11,8 @@ from fastapi.testclient import TestClient
 
 from schemas.settings import Policy
 from services.executive.api import create_app
-from services.executive.bus_api import RecordingMissing
 from services.executive.cell import DependencyLost
+from services.executive.recordings import RecordingMissing
 from services.executive.runner import JobRunner
 from services.executive.store import JobStore
 from sonrt.config import load_cell_config
@@ -298,7 +298,7 @@ def test_feasibility_is_checked_on_the_book_set_not_on_a_stale_scan(client, runn
 
 
 class Recordings:
-    """The recorder as the API reaches it (services.executive.bus_api.BusRecordings over the bus): the
+    """The recorder as the API reaches it (services.executive.recordings.BusRecordings over the bus): the
     recordings written so far, and those still being written."""
 
     def __init__(self):
@@ -308,9 +308,9 @@ class Recordings:
 
     def open(self, job_id: str):
         if job_id in self.writing:
-            raise RecordingMissing(409, f"job {job_id}'s recording is still being written")
+            raise RecordingMissing("in_progress", f"job {job_id}'s recording is still being written")
         if job_id not in self.written:
-            raise RecordingMissing(404, f"job {job_id} has no recording")
+            raise RecordingMissing("not_found", f"job {job_id} has no recording")
         data = self.written[job_id]
         return len(data), iter([data[k : k + self.chunk_bytes] for k in range(0, len(data), self.chunk_bytes)])
 
