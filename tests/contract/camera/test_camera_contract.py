@@ -32,7 +32,8 @@ class Camera:
     def __init__(self, node: ServiceNode):
         self.node = node
         self.frames: list[CameraFrame] = []
-        self.states: list[ArmState] = []
+        self.state: ArmState | None = None  # the arm's latest
+        self.states_received = 0
         self.changed = threading.Condition()
         node.subscribe(endpoints.camera_frames, self._on_frame)
         node.subscribe(endpoints.arm_state, self._on_state)
@@ -45,8 +46,8 @@ class Camera:
 
     def _on_state(self, state: ArmState) -> None:
         with self.changed:
-            self.states.append(state)
-            del self.states[:-100]
+            self.state = state
+            self.states_received += 1
             self.changed.notify_all()
 
     def wait(self, condition, what: str, timeout_s: float = WAIT_S) -> None:
@@ -68,9 +69,10 @@ class Camera:
     def q(self) -> np.ndarray:
         """The arm's joint state, fresh (one published after this call)."""
         with self.changed:
-            seen = len(self.states)
-        self.wait(lambda: len(self.states) > seen, "a fresh arm state in the camera's cell")
-        return np.array(self.states[-1].q)
+            seen = self.states_received
+            fresh = self.changed.wait_for(lambda: self.states_received > seen, WAIT_S)
+            assert fresh and self.state is not None, f"no arm state in the camera's cell within {WAIT_S:g} s"
+            return np.array(self.state.q)
 
     def raw_request(self, endpoint: Query, payload: bytes) -> list[zenoh.Reply]:
         """The replies to a request sent as bytes, past the models' checks (what a faulty client sends)."""
