@@ -128,18 +128,83 @@ def running_cell(services: list[str], cell: str, ready_timeout_s: float = 180.0,
             session.close()
 
 
+@pytest.fixture(scope="session")
+def whole_cell():
+    """The whole cell the end-to-end tests share (tests/cell.py: every service, default settings), as the
+    last test left it: a test resets it (`whole_cell.reset_cell()`) before it drives it."""
+    from tests.cell import SHARED
+
+    yield SHARED["whole_cell"].get()
+    SHARED["whole_cell"].close()
+
+
+@pytest.fixture(scope="session")
+def arm_cell():
+    """The sim_arm the arm's tests share (tests/cell.py), as the last test left it."""
+    from tests.cell import SHARED
+
+    yield SHARED["arm_cell"].get()
+    SHARED["arm_cell"].close()
+
+
+# each shared cell, and the fixtures that need it (the arm contract's `arm_node` asks for it only when no
+# --arm-cell is named)
+SHARED_CELLS = {"whole_cell": ("whole_cell",), "arm_cell": ("arm_cell", "arm_node")}
+_LAST_USER: dict[str, str] = {}  # shared cell -> the node id of the last test of its modules
+
+
+def _module(item) -> str:
+    return item.nodeid.split("::")[0]
+
+
+def _users(items: list, cell: str) -> set[str]:
+    """The modules with a test that needs the shared cell `cell`."""
+    return {_module(item) for item in items if set(SHARED_CELLS[cell]) & set(item.fixturenames)}
+
+
+def _together(items: list, cell: str) -> list:
+    """The modules that use the shared cell `cell`, run one after another where the first of them was
+    (each in its own order), so that the cell is started once and stopped once they are done."""
+    users = _users(items, cell)
+    if not users:
+        return items
+    first = next(k for k, item in enumerate(items) if _module(item) in users)
+    rest = [item for item in items if _module(item) not in users]
+    return rest[:first] + [item for item in items if _module(item) in users] + rest[first:]
+
+
 def pytest_collection_modifyitems(session, config, items):
-    """The Docker tests run last, so that their image builds in the background meanwhile."""
+    """The tests of each shared cell one module after another; the Docker tests last, so that their image
+    builds in the background meanwhile."""
+    for cell in SHARED_CELLS:
+        items[:] = _together(items, cell)
     docker = [item for item in items if item.get_closest_marker("docker")]
     if docker:
         items[:] = [item for item in items if not item.get_closest_marker("docker")] + docker
 
 
 def pytest_collection_finish(session):
+    for cell in SHARED_CELLS:  # the final selection, after any -k or -m
+        users = _users(session.items, cell)
+        for item in session.items:
+            if _module(item) in users:
+                _LAST_USER[cell] = item.nodeid  # the last test of the last module that uses it
     if any(item.get_closest_marker("docker") for item in session.items):
         from tests.docker_stack import start_image_build
 
         start_image_build()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    """A shared cell stops once the last test that needs it (and its module's fixtures) is done, not at
+    the end of the session: idle, it would take CPU from every test after it."""
+    yield
+    for cell, last in _LAST_USER.items():
+        if item.nodeid == last:
+            from tests.cell import SHARED
+
+            SHARED[cell].close()
 
 
 def pytest_terminal_summary(terminalreporter):

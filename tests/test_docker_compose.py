@@ -24,8 +24,8 @@ from sonrt_tools.client import api_client, job_events, recording
 from sonrt_tools.commands.view import summarize
 from sonrt_tools.harness import free_port
 from sonrt_tools.runner import available_services
+from tests.cell import HARD_CASE, TARGET, Cell
 from tests.docker_stack import FIGURES, Stack, built_image, engine_problem
-from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell
 
 pytestmark = pytest.mark.docker
 

@@ -1,10 +1,10 @@
-"""Every service's inputs on the bus fuzzed on a real cell while it sorts: random bytes, wrong types,
-missing and extra fields, NaN and infinities, huge and deeply nested arrays, 10 MB messages, msgpack
-junk and joint values outside the Panda's limits, to every queryable and every subscriber of every
-service. Each query gets an error reply naming the problem (never `internal`; an in-schema trajectory
-outside the joint limits gets the arm's own refusal, docs/arm-contract.md), the sort in progress
-ends right, every service is alive and serves valid requests afterwards, its memory stays bounded, and
-no trajectory on its way to the arm holds a value outside the limits."""
+"""Every service's inputs on the bus fuzzed on a real cell (the one the end-to-end tests share) while it
+sorts: random bytes, wrong types, missing and extra fields, NaN and infinities, huge and deeply nested
+arrays, 10 MB messages, msgpack junk and joint values outside the Panda's limits, to every queryable and
+every subscriber of every service. Each query gets an error reply naming the problem (never `internal`;
+an in-schema trajectory outside the joint limits gets the arm's own refusal, docs/arm-contract.md), the
+sort in progress ends right, every service is alive and serves valid requests afterwards, its memory
+stays bounded, and no trajectory on its way to the arm holds a value outside the limits."""
 
 from __future__ import annotations
 
@@ -41,7 +41,6 @@ from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import decode, request
 from sonrt.robot_model import Q_MAX, Q_MIN
 from sonrt_tools.client import job_events
-from sonrt_tools.harness import started_cell
 from tests.figures import FIGURES
 
 pytestmark = pytest.mark.e2e
@@ -188,9 +187,10 @@ def _rss_mb(pid: int) -> float:
 
 
 @pytest.fixture(scope="module")
-def cell(tmp_path_factory):
-    with started_cell(tmp_path_factory.mktemp("hostile"), cell="hostiletest") as started:
-        yield started
+def cell(whole_cell):
+    """The whole cell the end-to-end tests share (tests/cell.py), reset; the harness's StartedCell of it."""
+    whole_cell.reset_cell()
+    return whole_cell.started
 
 
 def _error_kind(reply: zenoh.Reply | None, key: str, keys: Keys) -> str | None:

@@ -1,5 +1,6 @@
 """The operator console in a real browser (headless Chromium, driven by Selenium) against a real running cell
-(`sonrt up`: every service, real physics, real Zenoh): the page loads without console errors and asks for
+(`sonrt up`: every service, real physics, real Zenoh; the cell the end-to-end tests share, tests/cell.py,
+reset before this module): the page loads without console errors and asks for
 the token; a sort with a target chosen in the editor runs live on the page and ends as the API and the
 simulator's truth say; an infeasible target is refused with the sorter's reason beside the button; a second
 job is cancelled from the page; a job's recording downloads. Screenshots of the sort are saved in the
@@ -21,7 +22,6 @@ from selenium.webdriver.support.ui import Select, WebDriverWait
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import open_session, request
 from sonrt_tools.client import recording
-from sonrt_tools.harness import started_cell
 
 pytestmark = pytest.mark.e2e
 
@@ -48,6 +48,7 @@ class Console:
             downloads,
         )
         self.console_errors: list[dict] = []
+        self.sorted_job: str | None = None  # the job the page ran to its end (its recording downloads)
 
     def find(self, css: str):
         return self.driver.find_element(By.CSS_SELECTOR, css)
@@ -108,7 +109,9 @@ def unexpected(errors: list[dict]) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def console(tmp_path_factory):
+def console(tmp_path_factory, whole_cell):
+    whole_cell.reset_cell()
+    started = whole_cell.started
     workdir = tmp_path_factory.mktemp(CELL)
     shots, downloads = workdir / "screenshots", workdir / "downloads"
     shots.mkdir()
@@ -126,15 +129,14 @@ def console(tmp_path_factory):
     options.add_experimental_option(
         "prefs", {"download.default_directory": str(downloads), "download.prompt_for_download": False}
     )
-    with started_cell(workdir / "cell", cell=CELL) as started:
-        session = open_session(connect=[started.endpoint], config_file=started.zenoh_config)
-        driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
-        try:
-            with started.api_client() as api:
-                yield Console(driver, started, session, api, shots, downloads)
-        finally:
-            driver.quit()
-            session.close()
+    session = open_session(connect=[started.endpoint], config_file=started.zenoh_config)
+    driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
+    try:
+        with started.api_client() as api:
+            yield Console(driver, started, session, api, shots, downloads)
+    finally:
+        driver.quit()
+        session.close()
 
 
 def test_the_page_loads_without_errors_and_asks_for_the_token(console):
@@ -144,7 +146,18 @@ def test_the_page_loads_without_errors_and_asks_for_the_token(console):
     console.find("#token").send_keys(console.started.token)
     console.find("#save-token").click()
     console.wait(lambda: len(console.perceived()) == 6, what="the grid is drawn from GET /cell")
-    console.wait(lambda: console.text("#perceived-at") == "(no scan yet)")
+    # the page shows GET /shelf: on the shared cell, the last scan an earlier test made, if one did
+    shelf = console.api.get("/shelf").json()
+    shown = ["unknown"] * 6 if shelf["slots"] is None else shelf["slots"]
+    when = "(no scan yet)" if shelf["perceived_at"] is None else "at "
+    console.wait(lambda: console.text("#perceived-at").startswith(when), what=f"the page says {when!r}")
+    assert console.perceived() == shown
+    # a shelf no scan has seen, as GET /shelf gives it before any scan, drawn by the page's own code
+    unseen = {"slots": None, "problems": [], "perceived_at": None, "job_id": None}
+    console.driver.execute_script("showShelf(arguments[0])", unseen)
+    assert console.text("#perceived-at") == "(no scan yet)" and console.perceived() == ["unknown"] * 6
+    console.driver.execute_script("refreshShelf()")  # back to the cell's own view
+    console.wait(lambda: console.perceived() == shown and console.text("#perceived-at").startswith(when))
     assert console.driver.execute_script("return localStorage.getItem('sonrt.apiToken')") == console.started.token
     assert console.find("#calibrate").is_displayed()  # the cell has a calibration board
     assert [c.text for c in console.driver.find_elements(By.CSS_SELECTOR, "#health .alive")] == [
@@ -164,6 +177,7 @@ def test_a_sort_with_a_chosen_target_runs_live_and_ends_as_the_api_and_the_simul
     console.find("#sort").click()
     console.wait(lambda: "sort started" in console.text("#action-message"), what="the job is accepted")
     job_id = console.text("#job-id")
+    console.sorted_job = job_id
     console.wait(lambda: console.text("#job-state") == "running", what="the job runs")
     console.wait(lambda: console.text("#job-moves") == "0 of 2 done", JOB_TIMEOUT_S, "the plan's two moves appear")
     console.wait(
@@ -261,6 +275,7 @@ def test_the_frame_endpoint_answers_about_as_fast_as_any_route(console):
 
 
 def test_an_infeasible_target_shows_the_sorters_reason_beside_the_button(console):
+    jobs = console.api.get("/jobs").json()["jobs"]
     refused = console.api.post("/sort", json={"target": INFEASIBLE})
     assert refused.status_code == 422
     console.choose_target(INFEASIBLE)
@@ -270,7 +285,7 @@ def test_an_infeasible_target_shows_the_sorters_reason_beside_the_button(console
     )
     message = console.text("#action-message")
     assert message.startswith("sort refused: not possible") and refused.json()["error"] in message
-    assert len(console.api.get("/jobs").json()["jobs"]) == 1  # no job was made
+    assert console.api.get("/jobs").json()["jobs"] == jobs  # no job was made
     console.collect_log()
     assert unexpected(console.console_errors) == []
 
@@ -298,7 +313,8 @@ def test_a_second_job_is_cancelled_from_the_page(console):
 
 
 def test_a_jobs_recording_downloads_with_the_token(console):
-    first = console.api.get("/jobs").json()["jobs"][-1]["job_id"]
+    first = console.sorted_job
+    assert first is not None, "the sort test ran no job"
     answer = recording(console.api, first, wait_s=20)  # closed 2 s after the job's last event
     assert answer.status_code == 200, answer.text
     console.find(f'#history tr[data-job-id="{first}"] button').click()

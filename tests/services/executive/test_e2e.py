@@ -1,83 +1,27 @@
-"""The whole cell as real processes (`sonrt up`: router, sim_arm, perception, sorter, motion, executive)
-on a real Zenoh session with real MuJoCo physics, driven through the REST API like a user.
+"""The whole cell as real processes (`sonrt up`: router, sim_arm, perception, sorter, motion, executive,
+recorder) on a real Zenoh session with real MuJoCo physics, driven through the REST API like a user; the
+cell the end-to-end tests share (tests/cell.py), reset before each test.
 
-Only this test reads simulation truth (and disturbs or faults the simulator); the executive never does.
+Only the tests read simulation truth (and disturb or fault the simulator); the executive never does.
 """
 
 from __future__ import annotations
 
-import contextlib
 import re
 
-import httpx
 import pytest
 
-from schemas.executive import JobEvent, JobRecord
-from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
-from sonrt.bus import ServiceNode, request
-from sonrt.config import load_cell_config
-from sonrt_tools.client import job, job_events
-from sonrt_tools.harness import started_cell
+from schemas.executive import JobEvent
+from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault
+from tests.cell import HARD_CASE, TARGET
 
 pytestmark = pytest.mark.e2e
 
-CELL = "e2eexec"
-TARGET = ["R", "G", "B", None, None, None]
-HARD_CASE = ["G", "B", None, "R", None, None]
-SHELF = load_cell_config().shelf
-JOB_TIMEOUT_S = 600.0
 
-
-class Cell:
-    def __init__(self, api: httpx.Client, node: ServiceNode):
-        self.api, self.node, self.keys = api, node, node.keys
-
-    def sim(self, key: str, message, reply):
-        return request(self.node.session, key, message, reply, timeout_s=30.0)
-
-    def reset(self, **kwargs) -> list:
-        return self.sim(self.keys.sim_reset, SimReset(**kwargs), LayoutReply).layout
-
-    def truth(self) -> list:
-        return self.sim(self.keys.sim_truth, SimTruthRequest(), SimTruth).layout
-
-    def start(self, target=TARGET) -> str:
-        answer = self.api.post("/sort", json={"target": target})
-        assert answer.status_code == 202, answer.text
-        return answer.json()["job_id"]
-
-    def follow(self, job_id: str, on_event=None) -> JobRecord:
-        """Read the job's SSE stream to its end, calling `on_event` for each event; return the record."""
-        for event in job_events(self.api, job_id, read_timeout_s=JOB_TIMEOUT_S):
-            if on_event is not None:
-                on_event(event)
-        return job(self.api, job_id)
-
-    def sort(self, target=TARGET, on_event=None) -> JobRecord:
-        return self.follow(self.start(target), on_event)
-
-
-@contextlib.contextmanager
-def cell_over_rest(
-    tmp_path_factory, cell: str, services: list[str], dependency_timeout_s: float, make=Cell, env: dict | None = None
-):
-    """`sonrt up SERVICES` through the one harness (free ports, throw-away files, ready on liveliness),
-    `env` on top; yields `make(api, node, endpoint, env)`-built access to it (REST for the job, sim keys
-    for truth)."""
-    settings = {"SONRT_DEPENDENCY_TIMEOUT_S": str(dependency_timeout_s), **(env or {})}
-    with started_cell(tmp_path_factory.mktemp(cell), services, cell=cell, env=settings) as started:
-        node = ServiceNode("e2e", session=started.session(), cell=cell)
-        try:
-            with started.api_client() as api:
-                yield make(api, node, started.endpoint, started.env)
-        finally:
-            node.close()
-
-
-@pytest.fixture(scope="module")
-def cell(tmp_path_factory):
-    with cell_over_rest(tmp_path_factory, CELL, [], 20, make=lambda api, node, _endpoint, _env: Cell(api, node)) as c:
-        yield c
+@pytest.fixture
+def cell(whole_cell):
+    whole_cell.reset_cell()
+    return whole_cell
 
 
 def test_the_papers_hard_case_sorts_in_the_minimal_three_moves(cell):

@@ -18,7 +18,7 @@ from schemas.executive import JobEvent
 from schemas.sim import FaultReply, SimFault, SimTruth, SimTruthRequest
 from sonrt.transforms import from_pose, pose, rotation_angle
 from sonrt_tools.client import recording
-from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell, cell_over_rest
+from tests.cell import HARD_CASE, TARGET, Cell, cell_over_rest
 
 pytestmark = pytest.mark.e2e
 

@@ -18,7 +18,7 @@ from schemas.arm import ArmState
 from schemas.executive import JobEvent
 from services.motion.grasps import FRONT_CLEARANCE
 from sonrt.robot_model import load_arm_model
-from tests.services.executive.test_e2e import HARD_CASE, SHELF, Cell, cell_over_rest
+from tests.cell import HARD_CASE, SHELF, Cell, cell_over_rest
 
 pytestmark = pytest.mark.e2e
 

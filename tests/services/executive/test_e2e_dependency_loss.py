@@ -9,8 +9,8 @@ import pytest
 
 from schemas.executive import JobEvent
 from sonrt.bus import wait_for_services
+from tests.cell import HARD_CASE, TARGET, Cell, cell_over_rest
 from tests.conftest import Launched
-from tests.services.executive.test_e2e import HARD_CASE, TARGET, Cell, cell_over_rest
 
 pytestmark = pytest.mark.e2e
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.services.executive.test_e2e import Cell, cell_over_rest
+from tests.cell import Cell, cell_over_rest
 
 pytestmark = pytest.mark.e2e
 

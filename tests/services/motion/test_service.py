@@ -1,4 +1,5 @@
-"""motion as a user runs it: `sonrt up sim_arm motion`, planned and executed over Zenoh."""
+"""motion as a user runs it, planned and executed over Zenoh: a real process of the whole cell the
+end-to-end tests share (tests/cell.py, reset before this module; its executive idle)."""
 
 from __future__ import annotations
 
@@ -15,18 +16,22 @@ from services.motion.grasps import BookBox, slot_center
 from services.motion.service import ZenohArm
 from sonrt.bus import RequestFailed, ServiceNode, open_session, request
 from sonrt.config import load_cell_config
-from tests.conftest import running_cell
+from tests.cell import WHOLE
 
 pytestmark = pytest.mark.e2e
-KEYS = Keys("motiontest")
+KEYS = Keys(WHOLE)
 CELL = load_cell_config()
 BOOK = BookBox.of(CELL.books[0])
 
 
 @pytest.fixture(scope="module")
-def session():
-    with running_cell(["sim_arm", "motion"], "motiontest") as session:
+def session(whole_cell):
+    whole_cell.reset_cell()
+    session = whole_cell.started.session()
+    try:
         yield session
+    finally:
+        session.close()
 
 
 def center(slot):

@@ -1,5 +1,6 @@
-"""A real job on the whole cell (`sonrt up`, a sort posted to the executive's REST API) and its recording:
-it exists, loads with rerun's reader, holds the expected entities and one frame per scan the job made."""
+"""A real job on the whole cell (`sonrt up`, the cell the end-to-end tests share; a sort posted to the
+executive's REST API) and its recording: it exists, loads with rerun's reader, holds the expected entities
+and one frame per scan the job made."""
 
 from __future__ import annotations
 
@@ -8,43 +9,33 @@ import io
 import pytest
 
 from schemas.executive import JobRecord
-from schemas.keys import Keys
-from schemas.sim import LayoutReply, SimReset
 from services.recorder import rerun_log as paths
-from sonrt.bus import request
-from sonrt.recordings import cell_recordings, recording_path
+from sonrt.recordings import recording_path
 from sonrt_tools.client import api_client
 from sonrt_tools.client import recording as recorded
 from sonrt_tools.commands.sort import follow
-from tests.conftest import free_tcp_endpoint, running_cell
 from tests.services.recorder.conftest import finished_recording, transition_lines
 
 pytestmark = pytest.mark.e2e
-CELL = "recordere2e"
 LAYOUT = ["G", "B", None, "R", None, None]  # the paper's hard case: three moves
-TOKEN = "recorder-e2e-operator-token"  # given to the cell, as a deployment gives its own
 
 
 @pytest.fixture(scope="module")
-def sorted_job(tmp_path_factory):
-    """(job record, its recording path) of one sort of LAYOUT into the default target."""
-    directory = tmp_path_factory.mktemp("e2e")
-    port = int(free_tcp_endpoint().rsplit(":", 1)[1])
-    env = {"SONRT_API_PORT": str(port), "SONRT_RECORDINGS_DIR": str(directory / "recordings"), "SONRT_API_TOKEN": TOKEN}
-    with running_cell(["sim_arm", "perception", "sorter", "motion", "executive", "recorder"], CELL, env=env) as session:
-        assert request(session, Keys(CELL).sim_reset, SimReset(layout=LAYOUT), LayoutReply, 30).layout == LAYOUT
-        with api_client(f"http://127.0.0.1:{port}", token=TOKEN) as client:
-            answer = client.post("/sort", json={})
-            assert answer.status_code == 202, answer.text
-            job_id = answer.json()["job_id"]
-            follow(client, job_id, io.StringIO())  # returns when the job's event stream ends
-            job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
-            # the recorder closes the file a linger time after the last event, with the cell still up
-            path = recording_path(job_id, cell_recordings(CELL, directory / "recordings"))
-            recording = finished_recording(path)
-            downloaded = recorded(
-                client, job_id
-            )  # through the executive's REST API, which asks the recorder over the bus
+def sorted_job(whole_cell):
+    """(job record, its recording path) of one sort of LAYOUT into the default target, on the whole cell
+    the end-to-end tests share (tests/cell.py), reset first."""
+    whole_cell.reset_cell(LAYOUT)
+    started = whole_cell.started
+    with api_client(started.api, token=started.token) as client:
+        answer = client.post("/sort", json={})
+        assert answer.status_code == 202, answer.text
+        job_id = answer.json()["job_id"]
+        follow(client, job_id, io.StringIO())  # returns when the job's event stream ends
+        job = JobRecord.model_validate(client.get(f"/jobs/{job_id}").json())
+        # the recorder closes the file a linger time after the last event, with the cell still up
+        path = recording_path(job_id, started.recordings)
+        recording = finished_recording(path)
+        downloaded = recorded(client, job_id)  # through the executive's REST API, which asks the recorder over the bus
     assert downloaded.status_code == 200 and downloaded.content == path.read_bytes()
     return job, recording
 

@@ -1,4 +1,5 @@
-"""The sorter as a user runs it: a real process behind `sonrt up sorter`, queried over Zenoh."""
+"""The sorter as a user runs it, queried over Zenoh: a real process of the whole cell the end-to-end tests
+share (tests/cell.py), and a pool of two sorters serving a fleet of two cells."""
 
 from __future__ import annotations
 
@@ -14,18 +15,21 @@ from schemas.keys import Keys, fleet_stats
 from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import RequestFailed, encode, request, wait_for_services
 from sonrt.fleet import write_fleet
-from tests.conftest import running_cell
+from tests.cell import WHOLE
 
 pytestmark = pytest.mark.e2e
 
 
 @pytest.fixture(scope="module")
-def sorter_session():
-    with running_cell(["sorter"], "sortertest") as session:
+def sorter_session(whole_cell):
+    session = whole_cell.started.session()
+    try:
         yield session
+    finally:
+        session.close()
 
 
-KEY = Keys("sortertest").sorter_plan
+KEY = Keys(WHOLE).sorter_plan
 
 
 def test_paper_hard_case_in_three_moves(sorter_session):
