@@ -1,5 +1,5 @@
 """The arm contract's conformance suite: against a running driver (`--arm-cell`, `--arm-connect`), or
-against sim_arm started here through the harness when none is named."""
+against the sim_arm the arm's tests share (tests/cell.py, reset first) when none is named."""
 
 from __future__ import annotations
 
@@ -8,9 +8,6 @@ import contextlib
 import pytest
 
 from sonrt.bus import ServiceNode, open_session
-from sonrt_tools.harness import started_cell
-
-CELL = "contract"
 
 
 def pytest_addoption(parser):
@@ -20,13 +17,14 @@ def pytest_addoption(parser):
     parser.addoption("--arm-connect", default=None, help="the Zenoh router it is on, e.g. tcp/10.0.0.5:7447")
 
 
-@pytest.fixture(scope="session")
-def arm_node(request, tmp_path_factory):
+@pytest.fixture(scope="package")
+def arm_node(request):
     cell, endpoint = request.config.getoption("--arm-cell"), request.config.getoption("--arm-connect")
     with contextlib.ExitStack() as stack:
         if cell is None:
-            started = stack.enter_context(started_cell(tmp_path_factory.mktemp("contract"), ["sim_arm"], cell=CELL))
-            cell, endpoint = started.cell, started.endpoint
+            shared = request.getfixturevalue("arm_cell")
+            shared.reset_cell()
+            cell, endpoint = shared.started.cell, shared.started.endpoint
         node = ServiceNode("contract", session=open_session(connect=[endpoint] if endpoint else None), cell=cell)
         stack.callback(node.close)
         yield node

@@ -1,4 +1,5 @@
-"""sim_arm as a user runs it: a real process behind `sonrt up sim_arm`, used over Zenoh."""
+"""sim_arm as a user runs it: a real process behind `sonrt up sim_arm` (the one the arm's tests share,
+tests/cell.py, reset before this module), used over Zenoh."""
 
 from __future__ import annotations
 
@@ -20,17 +21,20 @@ from schemas.arm import (
 from schemas.keys import Keys
 from schemas.sim import FaultReply, LayoutReply, SimDisturb, SimFault, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import RequestFailed, decode, request
-from tests.conftest import running_cell
+from tests.cell import ARM_ONLY
 
 pytestmark = pytest.mark.e2e
-CELL = "simtest"
-KEYS = Keys(CELL)
+KEYS = Keys(ARM_ONLY)
 
 
 @pytest.fixture(scope="module")
-def session():
-    with running_cell(["sim_arm"], CELL) as session:
+def session(arm_cell):
+    arm_cell.reset_cell()
+    session = arm_cell.started.session()
+    try:
         yield session
+    finally:
+        session.close()
 
 
 def test_reset_truth_and_disturb(session) -> None:
