@@ -1,4 +1,7 @@
-"""Perception as a user runs it: `sonrt up sim_arm perception`, scanned over Zenoh as the executive does."""
+"""Perception as a user runs it: `sonrt up sim_arm perception`, scanned over Zenoh as the executive does.
+
+A cell of its own, not the one the end-to-end tests share: perception keeps every row it has seen (a scan
+updates the rows it names) and nothing on the bus clears that, while the first test checks a first scan."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """`sonrt eval` as a user runs it: a short real campaign (one clean, one disturbed, one slipping trial)
-against a cell it starts itself, and its files agree with the trials' records."""
+against a cell it starts itself, and its files agree with the trials' records; a campaign on a moved camera
+against a running cell (the whole cell the end-to-end tests share, tests/cell.py, reset first)."""
 
 from __future__ import annotations
 
@@ -85,7 +86,11 @@ def test_a_short_campaign_with_each_fault_writes_a_report_that_agrees_with_its_t
 
 
 @pytest.mark.e2e
-def test_a_campaign_on_a_moved_camera_that_forgets_its_calibration_recalibrates_in_every_trial(tmp_path: Path):
+def test_a_campaign_on_a_moved_camera_that_forgets_its_calibration_recalibrates_in_every_trial(
+    tmp_path: Path, whole_cell
+):
+    whole_cell.reset_cell()
+    started = whole_cell.started
     run = subprocess.run(
         [
             sys.executable,
@@ -98,8 +103,10 @@ def test_a_campaign_on_a_moved_camera_that_forgets_its_calibration_recalibrates_
             "--camera-offset",
             "0.02,0,0",
             "--forget-calibration",
-            "--start-cell",
-            "--no-recorder",
+            "--api",
+            started.api,
+            "--zenoh",
+            started.endpoint,
             "--out",
             str(tmp_path),
             "--run",
@@ -108,10 +115,12 @@ def test_a_campaign_on_a_moved_camera_that_forgets_its_calibration_recalibrates_
         capture_output=True,
         text=True,
         timeout=CAMPAIGN_TIMEOUT_S,
+        env=started.env,  # as on the cell's host: its cell id and operator token are found there
     )
     results = load_results(tmp_path / "moved")
     assert results.complete and run.returncode == 0, run.stdout + run.stderr
     assert results.settings.forget_calibration and results.settings.camera_offset_xyz == (0.02, 0.0, 0.0)
+    assert results.settings.api == started.api and not results.settings.started_cell
     for t in results.trials:
         assert t.outcome == "success" and t.recalibrations == 1 and t.drift_alarms == 1, (t.job_error, t.timeline)
         assert t.max_mount_shift_mm > 8.0 and t.calibration_error_mm < 1.0 and t.calibration_error_deg < 0.1
