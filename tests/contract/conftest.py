@@ -2,8 +2,8 @@
 contract, docs/arm-contract.md) and tests/contract/camera (the camera's, docs/camera-contract.md).
 
 Each is run against a running driver, named by its cell and router (`--arm-cell`, `--arm-connect`;
-`--camera-cell`, `--camera-connect`), or, where none is named, against sim_arm, which this conftest
-starts through the harness: one sim_arm for the session, shared by both suites when neither is named.
+`--camera-cell`, `--camera-connect`), or, where none is named, against the sim_arm the arm's tests share
+(tests/cell.py, reset first): one sim_arm for both suites and sim_arm's own service tests.
 Either way a suite starts once its own role's liveliness token is on the bus (`sonrt/<cell>/arm/alive`,
 `.../camera/alive`), not the process's: a real arm and a real camera are separate processes.
 
@@ -23,9 +23,7 @@ import pytest
 
 from schemas.interface import Role
 from sonrt.bus import Liveliness, ServiceNode, open_session
-from sonrt_tools.harness import StartedCell, started_cell
 
-CELL = "contract"  # the cell of the sim_arm started here
 ROLE_UP_S = 60.0  # how long a named driver's role token may take to appear
 
 
@@ -50,20 +48,14 @@ def pytest_configure(config: pytest.Config) -> None:
             raise pytest.UsageError(f"--{role}-connect names a router; name the driver's cell too (--{role}-cell)")
 
 
-@pytest.fixture(scope="session")
-def sim_cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[StartedCell]:
-    """sim_arm, started once for every suite that names no driver (it fills the arm, camera and sim roles)."""
-    with started_cell(tmp_path_factory.mktemp("contract"), ["sim_arm"], cell=CELL) as started:
-        yield started
-
-
 def role_node(request: pytest.FixtureRequest, role: Role) -> Iterator[ServiceNode]:
     """A node on the cell that fills `role`, once that role's liveliness token is on the bus: the named
     driver's (`--<role>-cell`, `--<role>-connect`), or the shared sim_arm's."""
     cell, endpoint = request.config.getoption(f"--{role}-cell"), request.config.getoption(f"--{role}-connect")
     if cell is None:
-        sim: StartedCell = request.getfixturevalue("sim_cell")
-        cell, endpoint = sim.cell, sim.endpoint
+        shared = request.getfixturevalue("arm_cell")  # tests/cell.py: the sim_arm the arm's tests share
+        shared.reset_cell()
+        cell, endpoint = shared.started.cell, shared.started.endpoint
     with contextlib.ExitStack() as stack:
         node = ServiceNode(
             f"contract_{role}", session=open_session(connect=[endpoint] if endpoint else None), cell=cell
@@ -79,11 +71,11 @@ def role_node(request: pytest.FixtureRequest, role: Role) -> Iterator[ServiceNod
         yield node
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def arm_node(request: pytest.FixtureRequest) -> Iterator[ServiceNode]:
     yield from role_node(request, Role.ARM)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def camera_node(request: pytest.FixtureRequest) -> Iterator[ServiceNode]:
     yield from role_node(request, Role.CAMERA)
