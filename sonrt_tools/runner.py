@@ -58,6 +58,11 @@ CELL_SERVICES = ("sim_arm", "perception", "executive")
 SHARED_SERVICES = ("sorter", "motion", "recorder")
 
 
+def filled_roles(services: Sequence[str]) -> set[str]:
+    """The roles `services` fill between them (their liveliness tokens' roles)."""
+    return {role for service in services for role in ROLES_OF[service]}
+
+
 def alive_tokens(service: str, cells: Sequence[str]) -> tuple[str, ...]:
     """The liveliness tokens `service` declares once it is up: one per role it fills, in each of `cells`
     (the fleet API's own, in none)."""

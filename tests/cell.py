@@ -36,7 +36,7 @@ from sonrt.bus import ServiceNode, request, wait_for_services
 from sonrt.config import load_cell_config
 from sonrt_tools.client import job, job_events
 from sonrt_tools.harness import StartedCell, started_cell
-from sonrt_tools.runner import ROLES_OF
+from sonrt_tools.runner import filled_roles
 
 TARGET = ["R", "G", "B", None, None, None]
 HARD_CASE = ["G", "B", None, "R", None, None]  # the paper's hard case: three moves to TARGET
@@ -109,7 +109,7 @@ class SharedCell(Cell):
         layout = HOME_LAYOUT if layout is None else layout
         assert self.reset(layout=layout) == layout
         assert self.truth() == layout
-        roles = {role for name in self.started.services for role in ROLES_OF[name]}
+        roles = filled_roles(self.started.services)
         missing = wait_for_services(self.node.session, self.keys, roles, timeout_s=120)
         assert missing == set(), f"not alive after the reset: {sorted(missing)}"
         if "executive" in self.started.services:

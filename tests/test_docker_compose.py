@@ -24,7 +24,7 @@ from sonrt.bus import ServiceNode, alive_services, open_session
 from sonrt_tools.client import api_client, job_events, recording
 from sonrt_tools.commands.view import summarize
 from sonrt_tools.harness import free_port
-from sonrt_tools.runner import available_services
+from sonrt_tools.runner import available_services, filled_roles
 from tests.cell import HARD_CASE, TARGET, Cell
 from tests.docker_stack import FIGURES, Stack, built_image, engine_problem
 
@@ -144,7 +144,7 @@ def all_services_back(stack: Stack, keys) -> bool:
     except ConnectionError:
         return False
     try:
-        return alive_services(session, keys, timeout_s=2.0) >= set(available_services())
+        return alive_services(session, keys, timeout_s=2.0) >= filled_roles(available_services())
     finally:
         session.close()
 
@@ -157,7 +157,7 @@ def assert_sorted(cell: DockerCell, job: JobRecord) -> None:
 
 def test_the_stack_sorts_a_seeded_layout_over_the_published_port_and_serves_its_recording(stack, cell, tmp_path):
     session = cell.node.session
-    assert alive_services(session, cell.keys, timeout_s=5.0) >= set(available_services())
+    assert alive_services(session, cell.keys, timeout_s=5.0) >= filled_roles(available_services())
     assert cell.api.get("/health").json()["ok"] is True
     with pytest.raises(ConnectionError):  # no credentials: the published router port lets nobody in
         open_session(connect=[stack.endpoint], timeout_s=2.0)
@@ -270,7 +270,7 @@ def test_the_arm_cut_off_from_the_network_mid_motion_is_held_by_its_watchdog_and
     job = cell.sort(on_event=on_event)
     jobs_run.append(job.job_id)
     assert "paused_reason" in times, f"the job never paused: {job.state}: {job.error}"
-    assert "sim_arm lost" in times["paused_reason"]
+    assert "arm" in times["paused_reason"].split(" lost")[0].split(", ")  # the arm role among those lost
     assert times["paused"] - times["cut"] < CUT_S  # noticed while the link was still down
     assert "watchdog: motion is gone: stopping the trajectory in flight" in stack.logs("sim_arm")
     assert_sorted(cell, job)
