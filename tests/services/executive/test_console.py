@@ -154,8 +154,13 @@ def test_the_page_loads_without_errors_and_asks_for_the_token(console):
     assert console.perceived() == shown
     # a shelf no scan has seen, as GET /shelf gives it before any scan, drawn by the page's own code
     unseen = {"slots": None, "problems": [], "perceived_at": None, "job_id": None}
-    console.driver.execute_script("showShelf(arguments[0])", unseen)
-    assert console.text("#perceived-at") == "(no scan yet)" and console.perceived() == ["unknown"] * 6
+    # drawn and read in one script: the page's own refresh (the shelf an earlier test scanned) cannot come between
+    drawn = console.driver.execute_script(
+        "showShelf(arguments[0]); return [document.querySelector('#perceived-at').innerText,"
+        " [...document.querySelectorAll('#perceived-grid .slot')].map(box => box.dataset.token)]",
+        unseen,
+    )
+    assert drawn == ["(no scan yet)", ["unknown"] * 6], drawn
     console.driver.execute_script("refreshShelf()")  # back to the cell's own view
     console.wait(lambda: console.perceived() == shown and console.text("#perceived-at").startswith(when))
     assert console.driver.execute_script("return localStorage.getItem('sonrt.apiToken')") == console.started.token
