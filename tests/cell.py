@@ -81,10 +81,14 @@ class Cell:
         return answer.json()["job_id"]
 
     def follow(self, job_id: str, on_event=None) -> JobRecord:
-        """Read the job's SSE stream to its end, calling `on_event` for each event; return the record."""
+        """Read the job's SSE stream to its end, or to its asking for a person (no test here plays one: the
+        job would wait half an hour, its keep-alives resetting every read timeout), calling `on_event` for
+        each event; return the record."""
         for event in job_events(self.api, job_id, read_timeout_s=JOB_TIMEOUT_S):
             if on_event is not None:
                 on_event(event)
+            if event.kind == "transition" and event.to_phase == "needs_help":
+                break
         return job(self.api, job_id)
 
     def sort(self, target=TARGET, on_event=None) -> JobRecord:
