@@ -33,6 +33,61 @@ TOOL_LIMITS = (1.7, 13.0, 6500.0)
 GRIPPER_MAX_WIDTH = 0.08  # m, 80 mm stroke
 GRIPPER_MAX_FORCE = 70.0  # N, continuous
 
+# Franka Research 3 (FR3): Franka's "Robot and interface specifications", section "Limits for Franka
+# Research 3" (https://frankarobotics.github.io/docs/control_parameters.html#limits-for-franka-research-3),
+# as libfranka 0.21.3 applies them (include/franka/rate_limiting.h). Rad, rad/s, rad/s^2, rad/s^3.
+FR3_Q_MIN = np.array([-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159])
+FR3_Q_MAX = np.array([2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159])
+FR3_V_MAX = np.array([2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26])
+FR3_A_MAX = np.full(7, 10.0)
+FR3_J_MAX = np.full(7, 5000.0)
+# The FR3 slows down near its position limits: per joint, the velocity it allows towards the upper limit is
+# min(v_max, max(0, -offset + sqrt(max(0, k * (upper - q))))) and towards the lower one the mirror image with
+# `lower` (libfranka's computeUpperLimitsJointVelocity / computeLowerLimitsJointVelocity; k is twice the
+# documented braking deceleration). Columns: offset [rad/s], k [rad/s^2], upper [rad], lower [rad].
+FR3_VELOCITY_ENVELOPE = np.array(
+    [
+        [0.30, 12.0, 2.75010, -2.75010],
+        [0.20, 5.17, 1.79180, -1.79180],
+        [0.20, 7.00, 2.90650, -2.90650],
+        [0.30, 8.00, -0.14580, -3.04810],
+        [0.35, 34.0, 2.81010, -2.81010],
+        [0.35, 11.0, 4.52050, 0.54092],
+        [0.35, 34.0, 3.01960, -3.01960],
+    ]
+)
+
+
+def fr3_velocity_limits(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The FR3's lowest and highest joint velocity at positions `q` (... x 7) [rad/s]: (lower <= 0, upper >= 0)."""
+    offset, k, upper, lower = FR3_VELOCITY_ENVELOPE.T
+    up = np.minimum(FR3_V_MAX, np.maximum(0.0, -offset + np.sqrt(np.maximum(0.0, k * (upper - q)))))
+    down = np.maximum(-FR3_V_MAX, np.minimum(0.0, offset - np.sqrt(np.maximum(0.0, k * (q - lower)))))
+    return down, up
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """One arm's joint limits, for code that serves either arm (a driver's refusals)."""
+
+    name: str
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+    j_max: np.ndarray
+    position_dependent_velocity: bool = False
+
+    def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lowest and highest velocity allowed at positions `q` (... x 7)."""
+        if self.position_dependent_velocity:
+            return fr3_velocity_limits(q)
+        return np.broadcast_to(-self.v_max, np.shape(q)), np.broadcast_to(self.v_max, np.shape(q))
+
+
+PANDA_LIMITS = JointLimits("Panda", Q_MIN, Q_MAX, V_MAX, A_MAX, J_MAX)
+FR3_LIMITS = JointLimits("FR3", FR3_Q_MIN, FR3_Q_MAX, FR3_V_MAX, FR3_A_MAX, FR3_J_MAX, position_dependent_velocity=True)
+
 
 @dataclass(frozen=True)
 class PandaFiles:
