@@ -80,7 +80,7 @@ arm_execute = Query(
     ExecuteReply,
     120.0,  # motion asks with 2x the trajectory's duration plus a margin
     "follow time-stamped joint samples; the reply says how it went (stopped, contacts, tracking error)",
-    ("busy", "blocked"),
+    ("busy", "blocked", "unavailable"),  # unavailable: a driver whose robot is not connected
 )
 arm_stop = Query(
     "arm_stop",
@@ -101,7 +101,7 @@ gripper_move = Query(
     GripperReply,
     20.0,
     "move the fingers to a width",
-    ("blocked",),
+    ("blocked", "unavailable"),
 )
 gripper_grasp = Query(
     "gripper_grasp",
@@ -112,7 +112,7 @@ gripper_grasp = Query(
     GripperReply,
     20.0,
     "close on an object with a force, as the Franka hand's grasp",
-    ("blocked",),
+    ("blocked", "unavailable"),
 )
 # camera: what any RGB-D camera driver offers (docs/camera-contract.md)
 camera_capture = Query(

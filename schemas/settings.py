@@ -164,6 +164,29 @@ class MotionSettings(BaseSettings):
     )
 
 
+class FrankaSettings(BaseSettings):
+    """The Franka driver (`sonrt run franka`, docs/hardware.md)."""
+
+    model_config = _settings("SONRT_FRANKA_")
+
+    host: str = Field(
+        "172.16.0.2",
+        min_length=1,
+        description="the robot's FCI address (Desk's default on the direct link); franky-sim: 127.0.0.1",
+    )
+    realtime: Literal["enforce", "ignore"] = Field(
+        "enforce",
+        description="libfranka's realtime check: enforce on a PREEMPT_RT host; ignore for tests and simulators",
+    )
+    arm: Literal["fr3", "panda"] = Field("fr3", description="whose joint limits the driver refuses samples beyond")
+    lag_limit_rad: float = Field(
+        0.02,
+        gt=0,
+        le=0.5,
+        description="the collision reflex: a joint lagging its command by more stops the arm (the contract's 0.02; franky-sim's servo lags more) [rad]",
+    )
+
+
 class Policy(BaseModel):
     """How the executive runs a job: retries, tolerances, timeouts, what a drift alarm does, how fast."""
 
@@ -362,6 +385,7 @@ SETTINGS: tuple[type[BaseSettings], ...] = (
     SimSettings,
     PerceptionSettings,
     MotionSettings,
+    FrankaSettings,
     ExecutiveSettings,
     RecorderSettings,
     ClientSettings,

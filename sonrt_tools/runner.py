@@ -50,6 +50,7 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     "motion": (Role.MOTION,),
     "executive": (Role.EXECUTIVE,),
     "recorder": (Role.RECORDER,),
+    "franka": (Role.ARM,),  # the Franka driver (docs/hardware.md): the arm on a real cell, in place of sim_arm's
     FLEET_API: (Role.FLEET_API,),
 }
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
@@ -112,6 +113,12 @@ def _recorder() -> Setup:
     return setup
 
 
+def _franka() -> Setup:
+    from services.franka.service import setup
+
+    return setup
+
+
 def _fleet() -> Setup:
     from services.fleet.service import setup
 
@@ -126,6 +133,7 @@ SETUPS: dict[str, Callable[[], Setup]] = {
     "motion": _motion,
     "executive": _executive,
     "recorder": _recorder,
+    "franka": _franka,
     FLEET_API: _fleet,
 }
 

@@ -142,7 +142,7 @@ def feasible(q: np.ndarray, limits: JointLimits) -> Plan:
             break
         q, smoothing = moving_average(q, n), smoothing + n - 1
     _v, a, j = derivatives(q)
-    k, jo = np.unravel_index(int(np.argmax(np.abs(a) / a_max)), a.shape)
+    k, jo = (int(i) for i in np.unravel_index(int(np.argmax(np.abs(a) / a_max)), a.shape))
     raise Refused(
         f"{_name(jo)} would need {abs(a[k, jo]):.1f} rad/s^2 around t={k * CYCLE_S:.3f}s, over its limit "
         f"{limits.a_max[jo]:g} rad/s^2 ({limits.name}): plan the trajectory to these limits"

@@ -23,10 +23,7 @@ HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 
 def trajectory(*samples: tuple[float, np.ndarray] | tuple[float, np.ndarray, np.ndarray]) -> JointTrajectory:
     return JointTrajectory(
-        samples=[
-            TrajectorySample(t=s[0], q=list(s[1]), dq=list(s[2]) if len(s) > 2 else None)  # type: ignore[misc]
-            for s in samples
-        ]
+        samples=[TrajectorySample(t=s[0], q=list(s[1]), dq=list(s[2]) if len(s) > 2 else None) for s in samples]
     )
 
 
@@ -161,7 +158,7 @@ def test_a_stop_request_ends_the_trajectory_part_way_at_rest():
     follower = Follower(checked, HOME, FR3_LIMITS)
     sent = np.array(run(follower, stop_at=1.0))
     outcome = follower.outcome
-    assert outcome is not None and not outcome.ok and outcome.stopped and "on request" in outcome.error
+    assert outcome is not None and not outcome.ok and outcome.stopped and "on request" in str(outcome.error)
     assert 0.01 < sent[-1][0] - HOME[0] < 0.19  # part-way
     assert np.allclose(sent[-1], sent[-2], atol=1e-9)  # at rest
     assert_within_the_limits(sent)
@@ -173,8 +170,8 @@ def test_a_joint_that_lags_its_command_stops_the_arm_by_the_reflex():
     blocked = HOME[3] - 0.05  # joint 4 meets something here
     run(follower, measured=lambda q: np.where(np.arange(7) == 3, np.maximum(q, blocked), q))
     outcome = follower.outcome
-    assert outcome is not None and outcome.stopped and "collision reflex" in outcome.error
-    assert "joint 4 lagged its command" in outcome.error
+    assert outcome is not None and outcome.stopped and "collision reflex" in str(outcome.error)
+    assert "joint 4 lagged its command" in str(outcome.error)
 
 
 def test_a_trajectory_that_is_followed_ends_ok_on_its_last_sample():
