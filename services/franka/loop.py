@@ -191,6 +191,12 @@ class ArmLoop:
             with self._lock:
                 self._job = None
             self.last_stats = stats
+            log.info(
+                "motion: %d cycles, %d missed, lowest control_command_success_rate %.3f",
+                stats.cycles,
+                stats.missed,
+                stats.lowest_success_rate,
+            )
 
     def _cycles(self, motion: MotionPort, follower: Follower, stats: MotionStats) -> Outcome:
         while True:
