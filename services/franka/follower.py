@@ -144,8 +144,8 @@ def feasible(q: np.ndarray, limits: JointLimits) -> Plan:
     _v, a, j = derivatives(q)
     k, jo = (int(i) for i in np.unravel_index(int(np.argmax(np.abs(a) / a_max)), a.shape))
     raise Refused(
-        f"{_name(jo)} would need {abs(a[k, jo]):.1f} rad/s^2 around t={k * CYCLE_S:.3f}s, over its limit "
-        f"{limits.a_max[jo]:g} rad/s^2 ({limits.name}): plan the trajectory to these limits"
+        f"{_name(jo)} would need {abs(a[k, jo]):.1f} rad/s^2 around t={k * CYCLE_S:.3f}s, over the driver's "
+        f"{COMMAND_MARGIN:g} of its limit {limits.a_max[jo]:g} rad/s^2 ({limits.name}): plan the trajectory to these limits"
     )
 
 

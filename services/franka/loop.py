@@ -74,6 +74,7 @@ class Job:
     future: Future
     follower: Follower | None = None
     stats: MotionStats | None = None
+    stop_reason: str | None = None  # a stop asked for before its motion began
 
 
 class ArmLoop:
@@ -87,6 +88,7 @@ class ArmLoop:
         self._connect, self.limits, self._on_state, self.lag_limit = connect, limits, on_state, lag_limit
         self._jobs: queue.Queue[Job] = queue.Queue()
         self._job: Job | None = None
+        self._queued: list[Job] = []  # accepted, not begun
         self._lock = threading.Lock()
         self._closed = threading.Event()
         self._robot: RobotPort | None = None
@@ -106,16 +108,20 @@ class ArmLoop:
     def run(self, plan: Plan) -> Future:
         """Queue a checked plan; its future gets the Outcome (or a RobotGone while it waits)."""
         job = Job(plan, Future())
+        with self._lock:
+            self._queued.append(job)
         self._jobs.put(job)
         return job.future
 
     def request_stop(self, reason: str) -> bool:
         """Stop the motion in flight with the jerk-limited ramp (thread-safe); False when none runs."""
         with self._lock:
-            if self._job is None or self._job.follower is None:
-                return False
-            self._job.follower.request_stop(reason)
-            return True
+            if self._job is not None and self._job.follower is not None:
+                self._job.follower.request_stop(reason)
+                return True
+            for job in self._queued:  # accepted but not begun: it stops as it begins
+                job.stop_reason = job.stop_reason or reason
+            return bool(self._queued)
 
     # the robot thread
     def _run(self) -> None:
@@ -141,6 +147,8 @@ class ArmLoop:
             self._robot.close()
         self._robot = None
         for pending in self._drain():
+            with self._lock:
+                self._queued.remove(pending)
             if not pending.future.done():
                 pending.future.set_exception(RobotGone(f"the robot is gone: {why}"))
         self._closed.wait(RECONNECT_WAIT_S)
@@ -160,13 +168,16 @@ class ArmLoop:
                 job = self._jobs.get_nowait()
             except queue.Empty:
                 continue
-            if self.fault is not None:
-                log.warning("automatic error recovery before the next command (after: %s)", self.fault)
-                robot.recover()
-                self.fault = None
             try:
+                if self.fault is not None:
+                    log.warning("automatic error recovery before the next command (after: %s)", self.fault)
+                    robot.recover()
+                    self.fault = None
                 job.future.set_result(self._motion(robot, job))
             except RobotGone as exc:
+                with self._lock:
+                    if job in self._queued:
+                        self._queued.remove(job)
                 job.future.set_exception(RobotGone(f"the robot is gone: {exc}"))
                 raise
 
@@ -180,6 +191,9 @@ class ArmLoop:
         stats = MotionStats()
         with self._lock:
             job.follower, job.stats, self._job = follower, stats, job
+            self._queued.remove(job)
+            if job.stop_reason is not None:
+                follower.request_stop(job.stop_reason)
         try:
             return self._cycles(robot.start_motion(), follower, stats)
         except RobotFault as exc:

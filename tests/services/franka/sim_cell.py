@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -139,8 +140,15 @@ def franka_on_franky_sim(cell: str = "franka", log: Path | None = None) -> Itera
         yield SimCell(cell, endpoint, sim, driver, node)
 
 
-if __name__ == "__main__":
+def main() -> None:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda _signum, _frame: stop.set())
     with franka_on_franky_sim(log=Path("franka-driver.log")) as up:
         print(f"pytest tests/contract/arm --arm-cell {up.cell} --arm-connect {up.endpoint}", flush=True)
-        with contextlib.suppress(KeyboardInterrupt):
-            signal.pause()
+        while not stop.wait(0.5):  # wakes for the signal handler
+            pass
+
+
+if __name__ == "__main__":
+    main()

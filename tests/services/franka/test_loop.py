@@ -220,3 +220,15 @@ def test_an_incompatible_robot_is_named_with_both_versions_and_what_to_install()
     message = version_error("libfranka: Incompatible library version (server version: 9, library version: 10).")
     assert message is not None and "version 9" in message and "version 10" in message and "install" in message
     assert version_error("libfranka: Connection timeout") is None
+
+
+def test_a_stop_that_comes_before_its_motion_began_stops_it_as_it_begins():
+    loop = ArmLoop(lambda: Port(FakeRobot([])), FR3_LIMITS, lambda _reading: None, lag_limit=0.02)
+    running = loop.run(move())  # accepted; the robot thread has not started yet
+    assert loop.request_stop("early")
+    loop.start()
+    try:
+        outcome = running.result(WAIT_S)
+        assert outcome.stopped and "early" in str(outcome.error) and outcome.duration_s < 0.01
+    finally:
+        loop.close()
