@@ -53,6 +53,9 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     "franka": (Role.ARM,),  # the Franka driver (docs/hardware.md): the arm on a real cell, in place of sim_arm's
     FLEET_API: (Role.FLEET_API,),
 }
+# The hardware drivers: each fills a device role of a real cell in place of sim_arm's (docs/hardware.md);
+# `sonrt run` starts them, `sonrt up` (a simulated cell) does not.
+DRIVERS = ("franka",)
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
 CELL_SERVICES = ("sim_arm", "perception", "executive")
 # ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
@@ -125,7 +128,8 @@ def _fleet() -> Setup:
     return setup
 
 
-# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), then the fleet API.
+# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), the hardware
+# drivers, then the fleet API.
 SETUPS: dict[str, Callable[[], Setup]] = {
     "sim_arm": _sim_arm,
     "perception": _perception,
@@ -144,7 +148,7 @@ def available_services() -> list[str]:
 
 
 def runnable() -> list[str]:
-    """What `sonrt run` starts: the cell's services and the fleet API."""
+    """What `sonrt run` starts: the cell's services, the hardware drivers and the fleet API."""
     return list(SETUPS)
 
 

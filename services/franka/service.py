@@ -9,6 +9,7 @@ goes, ramp the arm to rest in the loop. The hand runs on a thread of its own (se
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -18,13 +19,13 @@ import numpy as np
 
 from schemas import endpoints
 from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
-from schemas.common import StopReply
+from schemas.common import StopReply, StopRequest
 from schemas.interface import Role
 from schemas.settings import FrankaSettings
 from services.franka.follower import Refused, plan
 from services.franka.gripper import GripperFailed, GripperWorker
 from services.franka.loop import ArmLoop, Reading, RobotGone
-from sonrt.bus import Liveliness, ServiceError
+from sonrt.bus import Liveliness, Publisher, ServiceError
 from sonrt.robot_model import FR3_LIMITS, PANDA_LIMITS
 
 STATE_PERIOD_S = 0.01  # controller time between arm state messages (100 Hz, above the 50 Hz promised)
@@ -56,76 +57,74 @@ class StateClock:
         return t
 
 
-def setup(node) -> Callable[[], None]:
-    settings = FrankaSettings()
-    from services.franka.robot import FrankaHand, FrankaRobot  # pylibfranka: only in the driver's process
+class FrankaArm:
+    """The driver's handlers over its robot thread and its hand."""
 
-    limits = FR3_LIMITS if settings.arm == "fr3" else PANDA_LIMITS
-    publisher = node.publisher(endpoints.arm_state)
-    hand = GripperWorker(lambda: FrankaHand(settings.host))
-    clock = StateClock()
+    def __init__(self, settings: FrankaSettings, publisher: Publisher[ArmState], log: logging.Logger):
+        from services.franka.robot import FrankaHand, FrankaRobot  # pylibfranka: only in the driver's process
 
-    def on_state(reading: Reading) -> None:
-        t = clock.due(reading.time_s)
-        if t is not None:
-            publisher.put(ArmState(q=reading.q.tolist(), dq=reading.dq.tolist(), gripper_width=hand.width, sim_time=t))
-
-    loop = ArmLoop(lambda: FrankaRobot(settings.host, settings.realtime), limits, on_state, settings.lag_limit_rad)
-    hand.start()
-    loop.start()
-    if not loop.connected.wait(CONNECT_WAIT_S):
-        node.log.error(
-            "no robot at %s yet: the driver keeps trying (execute answers unavailable meanwhile)", settings.host
+        self.settings, self.log, self._publisher = settings, log, publisher
+        self.limits = FR3_LIMITS if settings.arm == "fr3" else PANDA_LIMITS
+        self.hand = GripperWorker(lambda: FrankaHand(settings.host))
+        self._clock = StateClock()
+        self.loop = ArmLoop(
+            lambda: FrankaRobot(settings.host, settings.realtime), self.limits, self._on_state, settings.lag_limit_rad
         )
-    executing = threading.Lock()
+        self._executing = threading.Lock()
 
-    def execute(trajectory: JointTrajectory) -> ExecuteReply:
-        if not executing.acquire(blocking=False):
+    def start(self) -> None:
+        self.hand.start()
+        self.loop.start()
+        if not self.loop.connected.wait(CONNECT_WAIT_S):
+            self.log.error("no robot at %s yet: the driver keeps trying (execute: unavailable)", self.settings.host)
+
+    def _on_state(self, reading: Reading) -> None:
+        t = self._clock.due(reading.time_s)
+        if t is not None:
+            q, dq, width = reading.q.tolist(), reading.dq.tolist(), self.hand.width
+            self._publisher.put(ArmState(q=q, dq=dq, gripper_width=width, sim_time=t))
+
+    def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
+        if not self._executing.acquire(blocking=False):
             raise ServiceError("busy", "a trajectory is running: stop it first, or wait for its reply")
         try:
-            return run(trajectory)
+            return self._run(trajectory)
         finally:
-            executing.release()
+            self._executing.release()
 
-    def run(trajectory: JointTrajectory) -> ExecuteReply:
-        latest = loop.latest
+    def _reply(self, ok: bool, error: str | None, duration=0.0, tracking=0.0, stopped=False) -> ExecuteReply:
+        latest = self.loop.latest
+        final = latest.q.tolist() if latest is not None else [0.0] * 7
+        return ExecuteReply(
+            ok=ok, duration_s=duration, max_tracking_error=tracking, final_q=final, stopped=stopped, error=error
+        )
+
+    def _run(self, trajectory: JointTrajectory) -> ExecuteReply:
+        latest = self.loop.latest
         if latest is None:
-            raise ServiceError("unavailable", f"the robot at {settings.host} is not connected (yet): try again")
-        q_now = latest.q
-
-        def reply(ok: bool, error: str | None, duration: float = 0.0, tracking: float = 0.0, stopped=False):
-            now = loop.latest.q if loop.latest is not None else q_now
-            return ExecuteReply(
-                ok=ok,
-                duration_s=duration,
-                max_tracking_error=tracking,
-                final_q=now.tolist(),
-                stopped=stopped,
-                error=error,
-            )
-
+            raise ServiceError("unavailable", f"the robot at {self.settings.host} is not connected (yet): try again")
         try:
-            checked = plan(trajectory, q_now, limits)
+            checked = plan(trajectory, latest.q, self.limits)
         except Refused as exc:
-            return reply(False, str(exc))
+            return self._reply(False, str(exc))
         try:
-            outcome = loop.run(checked).result(timeout=2 * checked.duration_s + REPLY_MARGIN_S)
+            outcome = self.loop.run(checked).result(timeout=2 * checked.duration_s + REPLY_MARGIN_S)
         except RobotGone as exc:
             raise ServiceError("unavailable", f"{exc}; the driver reconnects") from exc
         except FutureTimeout as exc:
             raise ServiceError("unavailable", "the robot thread did not finish the trajectory in time") from exc
-        return reply(outcome.ok, outcome.error, outcome.duration_s, outcome.max_tracking_error, outcome.stopped)
+        return self._reply(outcome.ok, outcome.error, outcome.duration_s, outcome.max_tracking_error, outcome.stopped)
 
-    node.serve(endpoints.arm_execute, execute, workers=2)  # the second answers "busy"
-    node.serve(endpoints.arm_stop, lambda r: StopReply(stopping=loop.request_stop(r.reason)))
+    def stop(self, request: StopRequest) -> StopReply:
+        return StopReply(stopping=self.loop.request_stop(request.reason))
 
-    def on_gone(name: str) -> None:
+    def on_gone(self, name: str) -> None:
+        """The watchdog: no trajectory goes on without its commander (gone, or this arm cut off from it)."""
         if name == COMMANDER:
-            stopped = loop.request_stop(f"{COMMANDER} is gone (watchdog)")
-            node.log.warning("watchdog: %s is gone: %s", COMMANDER, "stopping" if stopped else "nothing runs; holding")
+            stopped = self.loop.request_stop(f"{COMMANDER} is gone (watchdog)")
+            self.log.warning("watchdog: %s is gone: %s", COMMANDER, "stopping" if stopped else "nothing runs")
 
-    watchdog = Liveliness.of_cell(node.session, node.keys, on_gone=on_gone)
-
+    @staticmethod
     def on_hand(work: Callable[[R], GripperReply]) -> Callable[[R], GripperReply]:
         def handler(request: R) -> GripperReply:
             try:
@@ -135,13 +134,23 @@ def setup(node) -> Callable[[], None]:
 
         return handler
 
-    node.serve(endpoints.gripper_move, on_hand(hand.move))
-    node.serve(endpoints.gripper_grasp, on_hand(hand.grasp))
+    def close(self) -> None:
+        self.loop.request_stop("the driver stops")
+        self.loop.close()
+        self.hand.close()
+
+
+def setup(node) -> Callable[[], None]:
+    arm = FrankaArm(FrankaSettings(), node.publisher(endpoints.arm_state), node.log)
+    arm.start()
+    node.serve(endpoints.arm_execute, arm.execute, workers=2)  # the second answers "busy"
+    node.serve(endpoints.arm_stop, arm.stop)
+    watchdog = Liveliness.of_cell(node.session, node.keys, on_gone=arm.on_gone)
+    node.serve(endpoints.gripper_move, arm.on_hand(arm.hand.move))
+    node.serve(endpoints.gripper_grasp, arm.on_hand(arm.hand.grasp))
 
     def cleanup() -> None:
         watchdog.close()
-        loop.request_stop("the driver stops")
-        loop.close()
-        hand.close()
+        arm.close()
 
     return cleanup
