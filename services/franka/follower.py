@@ -11,6 +11,7 @@ import numpy as np
 
 from schemas.arm import JointTrajectory
 from sonrt.robot_model import JointLimits
+from sonrt.samples import interpolate
 
 CYCLE_S = 0.001  # libfranka's control period
 START_TOLERANCE = 0.05  # rad: a trajectory starting at t=0 starts where the arm is (docs/arm-contract.md)
@@ -159,11 +160,19 @@ def _check_positions(times: np.ndarray, q: np.ndarray, limits: JointLimits) -> N
         )
 
 
+def _too_fast(v: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[int, int] | None:
+    """The first (sample, joint) whose velocity is outside [low, high] by more than the tolerance."""
+    fast = (v < low * VELOCITY_TOLERANCE) | (v > high * VELOCITY_TOLERANCE)
+    if not fast.any():
+        return None
+    i, j = np.argwhere(fast)[0]
+    return int(i), int(j)
+
+
 def _check_sample_velocities(times: np.ndarray, q: np.ndarray, dq: np.ndarray, limits: JointLimits) -> None:
     low, high = limits.velocity_bounds(q)
-    fast = (dq < low * VELOCITY_TOLERANCE) | (dq > high * VELOCITY_TOLERANCE)
-    if fast.any():
-        i, j = np.argwhere(fast)[0]
+    if (found := _too_fast(dq, low, high)) is not None:
+        i, j = found
         raise Refused(
             f"sample {i} (t={times[i]:.3f}s): {_name(j)} velocity {dq[i, j]:.3f} rad/s exceeds its limit "
             f"[{low[i, j]:.3f}, {high[i, j]:.3f}] ({limits.name})"
@@ -177,34 +186,12 @@ def _check_segment_velocities(times: np.ndarray, q: np.ndarray, limits: JointLim
     low_a, high_a = limits.velocity_bounds(q[:-1])
     low_b, high_b = limits.velocity_bounds(q[1:])
     low, high = np.minimum(low_a, low_b), np.maximum(high_a, high_b)  # the segment's most permissive end
-    fast = (speed < low * VELOCITY_TOLERANCE) | (speed > high * VELOCITY_TOLERANCE)
-    if fast.any():
-        i, j = np.argwhere(fast)[0]
+    if (found := _too_fast(speed, low, high)) is not None:
+        i, j = found
         raise Refused(
             f"between t={times[i]:.3f}s and t={times[i + 1]:.3f}s {_name(j)} moves at {speed[i, j]:.3f} rad/s, "
             f"over its limit [{low[i, j]:.3f}, {high[i, j]:.3f}] ({limits.name})"
         )
-
-
-def interpolate(
-    times: np.ndarray, q: np.ndarray, dq: np.ndarray | None, t: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and velocities (len(t) x 7) at the times `t`: cubic Hermite when the samples carry
-    velocities, else linear (as sim_arm)."""
-    if len(times) == 1:
-        return np.repeat(q[:1], len(t), axis=0), np.zeros((len(t), q.shape[1]))
-    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-    h = (times[i + 1] - times[i])[:, None]
-    s = (t - times[i])[:, None] / h
-    q0, q1 = q[i], q[i + 1]
-    if dq is None:
-        return q0 + s * (q1 - q0), (q1 - q0) / h
-    v0, v1 = dq[i] * h, dq[i + 1] * h
-    pos = (2 * s**3 - 3 * s**2 + 1) * q0 + (s**3 - 2 * s**2 + s) * v0 + (-2 * s**3 + 3 * s**2) * q1 + (s**3 - s**2) * v1
-    vel = (
-        (6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * v0 + (-6 * s**2 + 6 * s) * q1 + (3 * s**2 - 2 * s) * v1
-    ) / h
-    return pos, vel
 
 
 @dataclass

@@ -12,6 +12,7 @@ import numpy as np
 from schemas.arm import Contact, ExecuteReply, JointTrajectory
 from services.sim_arm.errors import SimError
 from sonrt.robot_model import ARM_JOINTS, Q_MAX, Q_MIN, V_MAX
+from sonrt.samples import interpolate
 
 # A trajectory whose first sample is at t=0 must start where the arm is.
 START_TOLERANCE = 0.05  # rad
@@ -61,7 +62,7 @@ class ArmMotion:
         start = self.sim_time
         max_error = 0.0
         step_times = np.minimum(np.arange(1, int(math.ceil(times[-1] / dt)) + 1) * dt, times[-1])
-        q_des, dq_des = _interpolate(times, q_samples, dq_samples, step_times)
+        q_des, dq_des = interpolate(times, q_samples, dq_samples, step_times)
         targets = q_des + self._feedforward * dq_des
         for k in range(len(step_times)):
             self.data.ctrl[self._arm_act] = targets[k]
@@ -228,25 +229,3 @@ class ArmMotion:
             key = (self._body_names[self.model.geom_bodyid[part]], other_name)
             if key not in contacts:
                 contacts[key] = Contact(robot_part=key[0], other=key[1], sim_time=self.sim_time)
-
-
-def _interpolate(
-    times: np.ndarray, q: np.ndarray, dq: np.ndarray | None, t: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Desired positions and velocities (len(t) x 7) at the times `t`: cubic Hermite when the samples
-    carry velocities, else linear."""
-    if len(times) == 1:
-        return np.repeat(q[:1], len(t), axis=0), np.zeros((len(t), q.shape[1]))
-    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-    h = (times[i + 1] - times[i])[:, None]
-    s = (t - times[i])[:, None]
-    s = s / h
-    q0, q1 = q[i], q[i + 1]
-    if dq is None:
-        return q0 + s * (q1 - q0), (q1 - q0) / h
-    v0, v1 = dq[i] * h, dq[i + 1] * h
-    pos = (2 * s**3 - 3 * s**2 + 1) * q0 + (s**3 - 2 * s**2 + s) * v0 + (-2 * s**3 + 3 * s**2) * q1 + (s**3 - s**2) * v1
-    vel = (
-        (6 * s**2 - 6 * s) * q0 + (3 * s**2 - 4 * s + 1) * v0 + (-6 * s**2 + 6 * s) * q1 + (3 * s**2 - 2 * s) * v1
-    ) / h
-    return pos, vel
