@@ -1,9 +1,99 @@
-"""Joint samples between their times: the arm contract's interpolation (docs/arm-contract.md), one
-definition for every arm (sim_arm's servos, the Franka driver's 1 kHz command)."""
+"""Joint samples as the arm contract takes them (docs/arm-contract.md): what a driver must refuse, and the
+interpolation between samples; one definition for every arm (sim_arm, the Franka driver), each with its
+own limits (sonrt.robot_model)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from schemas.arm import JointTrajectory
+from sonrt.robot_model import JointLimits
+
+START_TOLERANCE = 0.05  # rad: a trajectory whose first sample is at t=0 starts where the arm is
+LIMIT_TOLERANCE = 1e-6  # rad, for limits met exactly by a planner
+VELOCITY_TOLERANCE = 1.01  # relative: rounding of a planner that samples at its velocity limit
+Names = tuple[str, ...]
+
+
+class SampleError(ValueError):
+    """Samples the contract says a driver must refuse; the message says which and why."""
+
+
+def checked_samples(
+    traj: JointTrajectory, q_now: np.ndarray, limits: JointLimits, names: Names
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The samples' times, positions and velocities (None unless every sample has them), from the arm's
+    position `q_now` when the first sample is at t > 0; SampleError for what the contract refuses: a value
+    not finite, a position outside the limits, a velocity over them (the samples' own, and between
+    samples), a first sample at t = 0 off the arm by more than START_TOLERANCE. `names`: the joints'."""
+    times = np.array([s.t for s in traj.samples])
+    q = np.array([s.q for s in traj.samples], dtype=float)
+    has_dq = all(s.dq is not None for s in traj.samples)
+    dq = np.array([s.dq for s in traj.samples], dtype=float) if has_dq else None
+    if not np.all(np.isfinite(q)) or (dq is not None and not np.all(np.isfinite(dq))) or not np.all(np.isfinite(times)):
+        raise SampleError("trajectory has non-finite values")
+    _check_positions(times, q, limits, names)
+    if dq is not None:
+        _check_sample_velocities(times, q, dq, limits, names)
+    if times[0] > 0:  # the arm moves from where it is to the first sample
+        times, q = np.concatenate([[0.0], times]), np.vstack([q_now, q])
+        dq = np.vstack([np.zeros(len(q_now)), dq]) if dq is not None else None
+    else:
+        gap = np.abs(q[0] - q_now)
+        if gap.max() > START_TOLERANCE:
+            j = int(np.argmax(gap))
+            raise SampleError(
+                f"trajectory starts {gap[j]:.3f} rad from the arm's position at {names[j]} "
+                f"(tolerance {START_TOLERANCE}); start at the current state or give the first sample t > 0"
+            )
+    _check_segment_velocities(times, q, limits, names)
+    return times, q, dq
+
+
+def _check_positions(times: np.ndarray, q: np.ndarray, limits: JointLimits, names: Names) -> None:
+    outside = (q < limits.q_min - LIMIT_TOLERANCE) | (q > limits.q_max + LIMIT_TOLERANCE)
+    if outside.any():
+        i, j = np.argwhere(outside)[0]
+        raise SampleError(
+            f"sample {i} (t={times[i]:.3f}s): {names[j]} = {q[i, j]:.4f} rad is outside its limits "
+            f"[{limits.q_min[j]:.4f}, {limits.q_max[j]:.4f}] ({limits.name})"
+        )
+
+
+def _too_fast(v: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[int, int] | None:
+    """The first (sample, joint) whose velocity is outside [low, high] by more than the tolerance."""
+    fast = (v < low * VELOCITY_TOLERANCE) | (v > high * VELOCITY_TOLERANCE)
+    if not fast.any():
+        return None
+    i, j = np.argwhere(fast)[0]
+    return int(i), int(j)
+
+
+def _check_sample_velocities(
+    times: np.ndarray, q: np.ndarray, dq: np.ndarray, limits: JointLimits, names: Names
+) -> None:
+    low, high = limits.velocity_bounds(q)
+    if (found := _too_fast(dq, low, high)) is not None:
+        i, j = found
+        raise SampleError(
+            f"sample {i} (t={times[i]:.3f}s): {names[j]} velocity {dq[i, j]:.3f} rad/s exceeds its limit "
+            f"[{low[i, j]:.3f}, {high[i, j]:.3f}] ({limits.name})"
+        )
+
+
+def _check_segment_velocities(times: np.ndarray, q: np.ndarray, limits: JointLimits, names: Names) -> None:
+    if len(times) < 2:
+        return
+    speed = np.diff(q, axis=0) / np.diff(times)[:, None]
+    low_a, high_a = limits.velocity_bounds(q[:-1])
+    low_b, high_b = limits.velocity_bounds(q[1:])
+    low, high = np.minimum(low_a, low_b), np.maximum(high_a, high_b)  # the segment's most permissive end
+    if (found := _too_fast(speed, low, high)) is not None:
+        i, j = found
+        raise SampleError(
+            f"between t={times[i]:.3f}s and t={times[i + 1]:.3f}s {names[j]} moves at {speed[i, j]:.3f} rad/s, "
+            f"over its limit [{low[i, j]:.3f}, {high[i, j]:.3f}] ({limits.name})"
+        )
 
 
 def interpolate(

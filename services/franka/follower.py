@@ -11,12 +11,9 @@ import numpy as np
 
 from schemas.arm import JointTrajectory
 from sonrt.robot_model import JointLimits
-from sonrt.samples import interpolate
+from sonrt.samples import VELOCITY_TOLERANCE, SampleError, checked_samples, interpolate
 
 CYCLE_S = 0.001  # libfranka's control period
-START_TOLERANCE = 0.05  # rad: a trajectory starting at t=0 starts where the arm is (docs/arm-contract.md)
-LIMIT_TOLERANCE = 1e-6  # rad, for limits met exactly by a planner
-VELOCITY_TOLERANCE = 1.01  # relative: rounding of a planner that samples at its velocity limit
 LAG_LIMIT = 0.02  # rad: the contract's collision reflex (a joint lags its command by more)
 # The command stays this far inside the acceleration and jerk limits, so that libfranka's finite
 # differences of it (and their rounding) never see a limit reached.
@@ -51,27 +48,10 @@ def _name(j: int) -> str:
 
 def plan(traj: JointTrajectory, q_now: np.ndarray, limits: JointLimits) -> Plan:
     """The trajectory checked against the contract and `limits`, and sampled per cycle; Refused otherwise."""
-    times = np.array([s.t for s in traj.samples])
-    q = np.array([s.q for s in traj.samples], dtype=float)
-    has_dq = all(s.dq is not None for s in traj.samples)
-    dq = np.array([s.dq for s in traj.samples], dtype=float) if has_dq else None
-    if not np.all(np.isfinite(q)) or (dq is not None and not np.all(np.isfinite(dq))) or not np.all(np.isfinite(times)):
-        raise Refused("trajectory has non-finite values")
-    _check_positions(times, q, limits)
-    if dq is not None:
-        _check_sample_velocities(times, q, dq, limits)
-    if times[0] > 0:  # the arm moves from where it is to the first sample
-        times, q = np.concatenate([[0.0], times]), np.vstack([q_now, q])
-        dq = np.vstack([np.zeros(7), dq]) if dq is not None else None
-    else:
-        gap = np.abs(q[0] - q_now)
-        if gap.max() > START_TOLERANCE:
-            j = int(np.argmax(gap))
-            raise Refused(
-                f"trajectory starts {gap[j]:.3f} rad from the arm's position at {_name(j)} "
-                f"(tolerance {START_TOLERANCE}); start at the current state or give the first sample t > 0"
-            )
-    _check_segment_velocities(times, q, limits)
+    try:
+        times, q, dq = checked_samples(traj, q_now, limits, tuple(_name(j) for j in range(7)))
+    except SampleError as exc:
+        raise Refused(str(exc)) from exc
     t = np.arange(int(np.ceil(times[-1] / CYCLE_S - 1e-9)) + 1) * CYCLE_S
     q_des, dq_des = interpolate(times, q, dq, np.minimum(t, times[-1]))
     low, high = limits.velocity_bounds(q_des)
@@ -148,50 +128,6 @@ def feasible(q: np.ndarray, limits: JointLimits) -> Plan:
         f"{_name(jo)} would need {abs(a[k, jo]):.1f} rad/s^2 around t={k * CYCLE_S:.3f}s, over the driver's "
         f"{COMMAND_MARGIN:g} of its limit {limits.a_max[jo]:g} rad/s^2 ({limits.name}): plan the trajectory to these limits"
     )
-
-
-def _check_positions(times: np.ndarray, q: np.ndarray, limits: JointLimits) -> None:
-    outside = (q < limits.q_min - LIMIT_TOLERANCE) | (q > limits.q_max + LIMIT_TOLERANCE)
-    if outside.any():
-        i, j = np.argwhere(outside)[0]
-        raise Refused(
-            f"sample {i} (t={times[i]:.3f}s): {_name(j)} = {q[i, j]:.4f} rad is outside its limits "
-            f"[{limits.q_min[j]:.4f}, {limits.q_max[j]:.4f}] ({limits.name})"
-        )
-
-
-def _too_fast(v: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[int, int] | None:
-    """The first (sample, joint) whose velocity is outside [low, high] by more than the tolerance."""
-    fast = (v < low * VELOCITY_TOLERANCE) | (v > high * VELOCITY_TOLERANCE)
-    if not fast.any():
-        return None
-    i, j = np.argwhere(fast)[0]
-    return int(i), int(j)
-
-
-def _check_sample_velocities(times: np.ndarray, q: np.ndarray, dq: np.ndarray, limits: JointLimits) -> None:
-    low, high = limits.velocity_bounds(q)
-    if (found := _too_fast(dq, low, high)) is not None:
-        i, j = found
-        raise Refused(
-            f"sample {i} (t={times[i]:.3f}s): {_name(j)} velocity {dq[i, j]:.3f} rad/s exceeds its limit "
-            f"[{low[i, j]:.3f}, {high[i, j]:.3f}] ({limits.name})"
-        )
-
-
-def _check_segment_velocities(times: np.ndarray, q: np.ndarray, limits: JointLimits) -> None:
-    if len(times) < 2:
-        return
-    speed = np.diff(q, axis=0) / np.diff(times)[:, None]
-    low_a, high_a = limits.velocity_bounds(q[:-1])
-    low_b, high_b = limits.velocity_bounds(q[1:])
-    low, high = np.minimum(low_a, low_b), np.maximum(high_a, high_b)  # the segment's most permissive end
-    if (found := _too_fast(speed, low, high)) is not None:
-        i, j = found
-        raise Refused(
-            f"between t={times[i]:.3f}s and t={times[i + 1]:.3f}s {_name(j)} moves at {speed[i, j]:.3f} rad/s, "
-            f"over its limit [{low[i, j]:.3f}, {high[i, j]:.3f}] ({limits.name})"
-        )
 
 
 @dataclass

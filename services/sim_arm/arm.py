@@ -11,13 +11,9 @@ import numpy as np
 
 from schemas.arm import Contact, ExecuteReply, JointTrajectory
 from services.sim_arm.errors import SimError
-from sonrt.robot_model import ARM_JOINTS, Q_MAX, Q_MIN, V_MAX
-from sonrt.samples import interpolate
+from sonrt.robot_model import ARM_JOINTS, PANDA_LIMITS
+from sonrt.samples import SampleError, checked_samples, interpolate
 
-# A trajectory whose first sample is at t=0 must start where the arm is.
-START_TOLERANCE = 0.05  # rad
-LIMIT_TOLERANCE = 1e-6  # rad, for limits met exactly by a planner
-VELOCITY_TOLERANCE = 1.01  # relative: rounding of a planner that samples at its velocity limit
 SETTLE_MAX_S = 0.5  # after the last sample the servos get this long to come to rest
 SETTLE_SPEED = 0.01  # rad/s, "at rest"
 # The collision reflex: the arm stops where it is once a joint lags its command by this much, as a
@@ -168,50 +164,10 @@ class ArmMotion:
     def _checked_samples(
         self, traj: JointTrajectory, q_now: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        times = np.array([s.t for s in traj.samples])
-        q = np.array([s.q for s in traj.samples])
-        has_dq = all(s.dq is not None for s in traj.samples)
-        dq = np.array([s.dq for s in traj.samples]) if has_dq else None
-        if not np.all(np.isfinite(q)) or (dq is not None and not np.all(np.isfinite(dq))):
-            raise SimError("trajectory has non-finite values")
-        low, high = q < Q_MIN - LIMIT_TOLERANCE, q > Q_MAX + LIMIT_TOLERANCE
-        if low.any() or high.any():
-            i, j = np.argwhere(low | high)[0]
-            raise SimError(
-                f"sample {i} (t={times[i]:.3f}s): {ARM_JOINTS[j]} = {q[i, j]:.4f} rad is outside its limits "
-                f"[{Q_MIN[j]:.4f}, {Q_MAX[j]:.4f}]"
-            )
-        if dq is not None:
-            fast = np.abs(dq) > V_MAX * VELOCITY_TOLERANCE
-            if fast.any():
-                i, j = np.argwhere(fast)[0]
-                raise SimError(
-                    f"sample {i} (t={times[i]:.3f}s): {ARM_JOINTS[j]} velocity {dq[i, j]:.3f} rad/s exceeds "
-                    f"its limit {V_MAX[j]:.3f}"
-                )
-        if times[0] > 0:  # the arm moves from where it is to the first sample
-            times = np.concatenate([[0.0], times])
-            q = np.vstack([q_now, q])
-            if dq is not None:
-                dq = np.vstack([np.zeros(7), dq])
-        else:
-            gap = np.abs(q[0] - q_now)
-            if gap.max() > START_TOLERANCE:
-                j = int(np.argmax(gap))
-                raise SimError(
-                    f"trajectory starts {gap[j]:.3f} rad from the arm's position at {ARM_JOINTS[j]} "
-                    f"(tolerance {START_TOLERANCE}); start at the current state or give the first sample t > 0"
-                )
-        if len(times) > 1:
-            speed = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
-            fast = speed > V_MAX * VELOCITY_TOLERANCE
-            if fast.any():
-                i, j = np.argwhere(fast)[0]
-                raise SimError(
-                    f"between t={times[i]:.3f}s and t={times[i + 1]:.3f}s {ARM_JOINTS[j]} moves at "
-                    f"{speed[i, j]:.3f} rad/s, over its limit {V_MAX[j]:.3f}"
-                )
-        return times, q, dq
+        try:
+            return checked_samples(traj, q_now, PANDA_LIMITS, ARM_JOINTS)
+        except SampleError as exc:
+            raise SimError(str(exc)) from exc
 
     def _record_contacts(self, contacts: dict[tuple[str, str], Contact], held: str | None) -> None:
         ncon = self.data.ncon

@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -144,7 +145,9 @@ def main() -> None:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _signum, _frame: stop.set())
-    with franka_on_franky_sim(log=Path("franka-driver.log")) as up:
+    log = Path(tempfile.mkdtemp(prefix="sonrt-franka-")) / "driver.log"
+    with franka_on_franky_sim(log=log) as up:
+        print(f"the driver's log: {log}", flush=True)
         print(f"pytest tests/contract/arm --arm-cell {up.cell} --arm-connect {up.endpoint}", flush=True)
         while not stop.wait(0.5):  # wakes for the signal handler
             pass
