@@ -11,13 +11,14 @@ import numpy as np
 
 from schemas.arm import JointTrajectory
 from sonrt.robot_model import JointLimits
-from sonrt.samples import VELOCITY_TOLERANCE, SampleError, checked_samples, interpolate
+from sonrt.samples import SampleError, checked_samples, interpolate
 
 CYCLE_S = 0.001  # libfranka's control period
 LAG_LIMIT = 0.02  # rad: the contract's collision reflex (a joint lags its command by more)
 # The command stays this far inside the acceleration and jerk limits, so that libfranka's finite
 # differences of it (and their rounding) never see a limit reached.
 COMMAND_MARGIN = 0.9
+VELOCITY_MARGIN = 0.01  # rad/s: the command's velocity stays this far inside the limit (libfranka's own: 0.001)
 STOP_SHARE = 0.5  # the stop ramp brakes at this share of the acceleration and jerk limits
 REST_SPEED = 1e-9  # rad/s: the command has come to rest
 
@@ -53,15 +54,7 @@ def plan(traj: JointTrajectory, q_now: np.ndarray, limits: JointLimits) -> Plan:
     except SampleError as exc:
         raise Refused(str(exc)) from exc
     t = np.arange(int(np.ceil(times[-1] / CYCLE_S - 1e-9)) + 1) * CYCLE_S
-    q_des, dq_des = interpolate(times, q, dq, np.minimum(t, times[-1]))
-    low, high = limits.velocity_bounds(q_des)
-    fast = (dq_des < low * VELOCITY_TOLERANCE - 1e-9) | (dq_des > high * VELOCITY_TOLERANCE + 1e-9)
-    if fast.any():
-        k, j = np.argwhere(fast)[0]
-        raise Refused(
-            f"at t={t[k]:.3f}s {_name(j)} would move at {dq_des[k, j]:.3f} rad/s, over its limit "
-            f"[{low[k, j]:.3f}, {high[k, j]:.3f}] at {q_des[k, j]:.3f} rad ({limits.name})"
-        )
+    q_des, _dq = interpolate(times, q, dq, np.minimum(t, times[-1]))
     return feasible(_from_the_arm(q_des, q_now), limits)
 
 
@@ -117,6 +110,7 @@ def feasible(q: np.ndarray, limits: JointLimits) -> Plan:
         _v, a, j = derivatives(q)
         over_a, over_j = float(np.max(np.abs(a) / a_max)), float(np.max(np.abs(j) / j_max))
         if over_a <= 1.0 and over_j <= 1.0:
+            _check_command_velocity(q, limits)
             return Plan(q=q, smoothing_s=smoothing * CYCLE_S)
         n = int(np.ceil((over_a if over_a > 1.0 else over_j) * 1.05)) + 1  # the acceleration first
         if smoothing + n > MAX_WINDOW:
@@ -128,6 +122,20 @@ def feasible(q: np.ndarray, limits: JointLimits) -> Plan:
         f"{_name(jo)} would need {abs(a[k, jo]):.1f} rad/s^2 around t={k * CYCLE_S:.3f}s, over the driver's "
         f"{COMMAND_MARGIN:g} of its limit {limits.a_max[jo]:g} rad/s^2 ({limits.name}): plan the trajectory to these limits"
     )
+
+
+def _check_command_velocity(q: np.ndarray, limits: JointLimits) -> None:
+    """Every cycle's velocity within the arm's limit at its position, VELOCITY_MARGIN inside it (the
+    contract's 1% of tolerance on samples is no tolerance of the robot's)."""
+    v = np.diff(q, axis=0) / CYCLE_S
+    low, high = limits.velocity_bounds(q[1:])
+    fast = (v < low + VELOCITY_MARGIN) & (v < 0) | (v > high - VELOCITY_MARGIN) & (v > 0)
+    if fast.any():
+        k, j = (int(i) for i in np.argwhere(fast)[0])
+        raise Refused(
+            f"at t={(k + 1) * CYCLE_S:.3f}s {_name(j)} would move at {v[k, j]:.3f} rad/s, over its limit "
+            f"[{low[k, j]:.3f}, {high[k, j]:.3f}] at {q[k + 1, j]:.3f} rad ({limits.name})"
+        )
 
 
 @dataclass

@@ -54,6 +54,7 @@ class GripperWorker:
         self.width = 0.0  # the last width read, for the arm's state
         self._thread = threading.Thread(target=self._run, name="franka:gripper", daemon=True)
         self._closed = threading.Event()
+        self._last_error: str | None = None
 
     def start(self) -> None:
         self._thread.start()
@@ -107,10 +108,13 @@ class GripperWorker:
                 if item is None:
                     self.width = hand.read().width
                     continue
+                self._last_error = None
                 job, future = item
                 future.set_result(job(hand))
             except Exception as exc:  # the hand gone: the request in hand says so, the next one reconnects
-                log.warning("gripper: %s", exc)
+                if str(exc) != self._last_error:  # once, not every retry
+                    log.warning("gripper: %s", exc)
+                self._last_error = str(exc)
                 self._hand = None
                 if item is not None:
                     item[1].set_exception(GripperFailed(str(exc)))

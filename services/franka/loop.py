@@ -95,6 +95,7 @@ class ArmLoop:
         self.fault: str | None = None  # a reflex not yet recovered from
         self.latest: Reading | None = None
         self.connected = threading.Event()
+        self._last_error: str | None = None
         self.last_stats: MotionStats | None = None
         self._thread = threading.Thread(target=self._run, name="franka:robot", daemon=True)
 
@@ -130,11 +131,14 @@ class ArmLoop:
                 if self._robot is None:
                     self._robot = self._connect()
                     self.connected.set()
+                    self._last_error = None
                 self._serve(self._robot)
             except RobotGone as exc:
                 self._lost(str(exc))
             except Exception as exc:  # a connection that cannot be made (version, network): said, then retried
-                log.error("robot: %s", exc)
+                if str(exc) != self._last_error:  # once, not every retry
+                    log.error("robot: %s (retrying every %g s)", exc, RECONNECT_WAIT_S)
+                self._last_error = str(exc)
                 self._lost(str(exc))
         if self._robot is not None:
             self._robot.close()

@@ -80,7 +80,7 @@ class FrankaRobot:
             self._robot = plf.Robot(host, config)
         except Exception as exc:
             clear = version_error(str(exc))
-            raise RobotGone(clear or f"cannot connect to the robot at {host}: {exc}") from exc
+            raise ConnectionError(clear or f"cannot connect to the robot at {host}: {exc}") from exc
         self._robot.set_collision_behavior(CONTACT_TORQUES, COLLISION_TORQUES, CONTACT_FORCES, COLLISION_FORCES)
 
     def read(self) -> Reading:

@@ -55,7 +55,6 @@ def test_the_fr3_slows_down_towards_its_position_limits():
         (lambda: trajectory((1.0, moved(5, -1.2))), r"joint 6 = 0.3710 rad is outside its limits \[0.5445"),
         (lambda: trajectory((0.0, HOME), (0.01, moved(0, 0.1))), "joint 1 moves at 10.000 rad/s, over its limit"),
         (lambda: trajectory((1.0, HOME, np.full(7, 3.0))), "joint 1 velocity 3.000 rad/s exceeds its limit"),
-        (lambda: trajectory((0.0, HOME), (1.0, moved(0, 1.4)), (2.0, moved(0, 2.7))), "over its limit"),
         (
             lambda: JointTrajectory.model_construct(
                 samples=[TrajectorySample.model_construct(t=1.0, q=moved(0, float("nan")).tolist(), dq=None)]
@@ -68,13 +67,19 @@ def test_the_fr3_slows_down_towards_its_position_limits():
         "outside-the-fr3-limits",
         "too-fast-between-samples",
         "too-fast-sample",
-        "too-fast-near-a-limit",
         "non-finite",
     ],
 )
 def test_a_trajectory_the_contract_refuses_is_refused_with_the_reason(make, words):
     with pytest.raises(Refused, match=words):
         plan(make(), HOME, FR3_LIMITS)
+
+
+def test_a_command_faster_than_the_fr3_allows_near_its_limit_is_refused():
+    near = moved(0, 2.6)  # 0.14 rad below joint 1's limit: it may move towards it at 0.048 rad/s there
+    with pytest.raises(Refused, match=r"joint 1 would move at 0.07\d rad/s, over its limit \[-2.620, 0.0"):
+        plan(trajectory((2.0, moved(0, 0.14, near))), near, FR3_LIMITS)
+    assert plan(trajectory((2.0, moved(0, -0.14, near))), near, FR3_LIMITS).q.shape[0] > 2000  # away from it
 
 
 def test_joint_6_at_0_4_is_within_the_pandas_limits_but_not_the_fr3s():

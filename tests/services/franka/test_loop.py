@@ -232,3 +232,24 @@ def test_a_stop_that_comes_before_its_motion_began_stops_it_as_it_begins():
         assert outcome.stopped and "early" in str(outcome.error) and outcome.duration_s < 0.01
     finally:
         loop.close()
+
+
+def test_a_robot_that_cannot_be_reached_is_said_once_and_retried_until_it_answers(caplog):
+    attempts = iter([ConnectionError("libfranka: Connection timeout")] * 3 + [None])
+
+    def connect() -> Port:
+        failure = next(attempts)
+        if failure is not None:
+            raise failure
+        return Port(FakeRobot([]))
+
+    loop = ArmLoop(connect, FR3_LIMITS, lambda _reading: None, lag_limit=0.02)
+    with caplog.at_level("ERROR", logger="sonrt.franka"):
+        loop.start()
+        try:
+            assert loop.connected.wait(WAIT_S)
+        finally:
+            loop.close()
+    assert [r.getMessage() for r in caplog.records].count(
+        "robot: libfranka: Connection timeout (retrying every 0.5 s)"
+    ) == 1
