@@ -18,7 +18,7 @@ from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt_tools.client import job_events
 from sonrt_tools.harness import started_cell
-from sonrt_tools.runner import ROLES_OF, SERVICES
+from sonrt_tools.runner import DRIVERS, ROLES_OF, SERVICES
 from sonrt_tools.secure import (
     DICTIONARY,
     FLEET_USER,
@@ -43,11 +43,11 @@ def test_init_writes_owner_only_files_a_user_each_and_keeps_what_exists(tmp_path
         "ca.pem",
         "router.pem",
         "router.key",
-        *(f"{u}.json5" for u in (*SERVICES, FLEET_USER, OPERATOR)),
+        *(f"{u}.json5" for u in (*SERVICES, *DRIVERS, FLEET_USER, OPERATOR)),
     }
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in written)
     users = dict(line.split(":", 1) for line in (tmp_path / "secure" / DICTIONARY).read_text().splitlines())
-    assert set(users) == {*SERVICES, FLEET_USER, OPERATOR} and len(set(users.values())) == len(users)  # a password each
+    assert set(users) == {*SERVICES, *DRIVERS, FLEET_USER, OPERATOR} and len(set(users.values())) == len(users)
     motion = json.loads(client_config(tmp_path / "secure", "motion").read_text())
     assert motion["transport"]["auth"]["usrpwd"] == {"user": "motion", "password": users["motion"]}
     with pytest.raises(FileExistsError, match="--force"):

@@ -135,6 +135,8 @@ def test_the_robot_gone_mid_trajectory_is_an_error_reply_then_the_driver_reconne
     driver.up.sim.kill()
     with pytest.raises(RequestFailed, match="unavailable.*gone"):
         running.result(WAIT_S)
+    with pytest.raises(RequestFailed, match="unavailable.*not connected"):  # while it is gone
+        driver.execute(to(start, 6, 0.05, 1.0))
     driver.up.sim.start()  # a fresh robot, at its home pose
     with driver.changed:
         seen = len(driver.states)
