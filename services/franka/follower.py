@@ -179,6 +179,7 @@ class Outcome:
     error: str | None
     duration_s: float
     max_tracking_error: float
+    contacts: dict[str, float] = field(default_factory=dict)  # part of the robot -> controller time first seen
 
 
 class Follower:

@@ -41,6 +41,7 @@ class Reading:
     dq: np.ndarray
     time_s: float  # the controller's clock
     success_rate: float = 1.0  # libfranka's control_command_success_rate (in a motion)
+    contacts: tuple[str, ...] = ()  # parts over their contact threshold (libfranka's joint/cartesian_contact)
 
 
 class MotionPort(Protocol):
@@ -217,9 +218,12 @@ class ArmLoop:
             )
 
     def _cycles(self, motion: MotionPort, follower: Follower, stats: MotionStats) -> Outcome:
+        contacts: dict[str, float] = {}
         while True:
             reading, dt = motion.read()
             self._state(reading)
+            for part in reading.contacts:
+                contacts.setdefault(part, reading.time_s)
             stats.cycles += 1
             stats.missed += max(0, int(round(dt / 0.001)) - 1)
             stats.lowest_success_rate = min(stats.lowest_success_rate, reading.success_rate)
@@ -227,4 +231,5 @@ class ArmLoop:
             motion.write(q, last)
             if last:
                 assert follower.outcome is not None
+                follower.outcome.contacts = contacts
                 return follower.outcome

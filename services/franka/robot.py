@@ -44,6 +44,8 @@ def _reading(state, success_rate: bool = False) -> Reading:
         dq=np.array(state.dq),
         time_s=state.time.to_sec(),
         success_rate=float(state.control_command_success_rate) if success_rate else 1.0,
+        contacts=tuple(f"joint {j + 1}" for j, c in enumerate(state.joint_contact) if c)
+        + (("hand",) if any(state.cartesian_contact) else ()),
     )
 
 

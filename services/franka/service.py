@@ -18,11 +18,11 @@ from typing import TypeVar
 import numpy as np
 
 from schemas import endpoints
-from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
+from schemas.arm import ArmState, Contact, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
 from schemas.common import StopReply, StopRequest
 from schemas.interface import Role
 from schemas.settings import FrankaSettings
-from services.franka.follower import Refused, plan
+from services.franka.follower import Outcome, Refused, plan
 from services.franka.gripper import GripperFailed, GripperWorker
 from services.franka.loop import ArmLoop, Reading, RobotGone
 from sonrt.bus import Liveliness, Publisher, ServiceError
@@ -33,6 +33,7 @@ COMMANDER = Role.MOTION  # the watchdog stops the arm when this role's token goe
 CONNECT_WAIT_S = 10.0  # setup waits this long for the first state (a driver without one serves nothing)
 REPLY_MARGIN_S = 20.0  # beyond twice a plan's duration, the longest an execute waits on the robot thread
 R = TypeVar("R", GripperMove, GripperGrasp)
+UNKNOWN_OTHER = "unknown (the robot senses a contact, not what it touches)"
 
 
 class StateClock:
@@ -92,11 +93,22 @@ class FrankaArm:
         finally:
             self._executing.release()
 
-    def _reply(self, ok: bool, error: str | None, duration=0.0, tracking=0.0, stopped=False) -> ExecuteReply:
+    def _reply(self, ok: bool, error: str | None, outcome: Outcome | None = None) -> ExecuteReply:
         latest = self.loop.latest
         final = latest.q.tolist() if latest is not None else [0.0] * 7
+        if outcome is None:
+            return ExecuteReply(ok=ok, duration_s=0.0, max_tracking_error=0.0, final_q=final, error=error)
+        contacts = [Contact(robot_part=part, other=UNKNOWN_OTHER, sim_time=t) for part, t in outcome.contacts.items()]
+        if contacts and error is not None:
+            error += "; touching: " + ", ".join(outcome.contacts)
         return ExecuteReply(
-            ok=ok, duration_s=duration, max_tracking_error=tracking, final_q=final, stopped=stopped, error=error
+            ok=ok,
+            duration_s=outcome.duration_s,
+            max_tracking_error=outcome.max_tracking_error,
+            final_q=final,
+            contacts=contacts,
+            stopped=outcome.stopped,
+            error=error,
         )
 
     def _run(self, trajectory: JointTrajectory) -> ExecuteReply:
@@ -113,7 +125,7 @@ class FrankaArm:
             raise ServiceError("unavailable", f"{exc}; the driver reconnects") from exc
         except FutureTimeout as exc:
             raise ServiceError("unavailable", "the robot thread did not finish the trajectory in time") from exc
-        return self._reply(outcome.ok, outcome.error, outcome.duration_s, outcome.max_tracking_error, outcome.stopped)
+        return self._reply(outcome.ok, outcome.error, outcome)
 
     def stop(self, request: StopRequest) -> StopReply:
         return StopReply(stopping=self.loop.request_stop(request.reason))

@@ -24,15 +24,18 @@ WAIT_S = 30.0
 class FakeRobot:
     """An arm that is where it is commanded; `fault_at` / `gone_at`: the cycle of a motion that raises."""
 
-    def __init__(self, log: list[str], fault_at: int | None = None, gone_at: int | None = None):
-        self.log, self.fault_at, self.gone_at = log, fault_at, gone_at
+    def __init__(
+        self, log: list[str], fault_at: int | None = None, gone_at: int | None = None, touch_at: int | None = None
+    ):
+        self.log, self.fault_at, self.gone_at, self.touch_at = log, fault_at, gone_at, touch_at
         self.q = HOME.copy()
         self.t = 0.0
         self.cycle = 0
 
     def _reading(self) -> Reading:
         self.t += CYCLE_S
-        return Reading(q=self.q.copy(), dq=np.zeros(7), time_s=self.t)
+        touching = ("joint 4",) if self.touch_at is not None and self.cycle >= self.touch_at else ()
+        return Reading(q=self.q.copy(), dq=np.zeros(7), time_s=self.t, contacts=touching)
 
     def read(self) -> Reading:
         self.log.append("read")
@@ -125,6 +128,16 @@ def test_a_reflex_stops_the_motion_says_why_and_is_recovered_from_before_the_nex
         loop.close()
 
 
+def test_the_contacts_the_robot_senses_in_a_motion_are_in_its_outcome():
+    loop, states = started([FakeRobot([], touch_at=200)])
+    try:
+        outcome = loop.run(move()).result(WAIT_S)
+        assert list(outcome.contacts) == ["joint 4"]
+        assert any(s.contacts for s in states) and not states[0].contacts  # sensed during the motion
+    finally:
+        loop.close()
+
+
 def test_a_robot_lost_mid_motion_fails_the_motion_and_the_loop_reconnects():
     log: list[str] = []
     loop, _states = started([FakeRobot(log, gone_at=50), FakeRobot(log)])
@@ -142,7 +155,7 @@ def test_state_comes_from_the_control_loop_during_a_motion_and_from_reads_betwee
     loop, states = started([FakeRobot(log)])
     try:
         outcome = loop.run(move(duration=0.3)).result(WAIT_S)
-        assert outcome.ok
+        assert outcome.ok and outcome.contacts == {}
         times = np.array([s.time_s for s in states])
         assert np.all(np.diff(times) > 0) and np.max(np.diff(times)) <= CYCLE_S + 1e-9  # every cycle, no gap
         assert "cycle" in log and log.index("read") < log.index("start_motion")
