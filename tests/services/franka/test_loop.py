@@ -4,7 +4,7 @@ state clock; the version check's message."""
 
 from __future__ import annotations
 
-import threading
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -31,6 +31,7 @@ class FakeRobot:
         self.q = HOME.copy()
         self.t = 0.0
         self.cycle = 0
+        self.on_cycle: Callable[[int], object] | None = None  # called in the robot thread with each cycle's number
 
     def _reading(self) -> Reading:
         self.t += CYCLE_S
@@ -48,6 +49,8 @@ class FakeRobot:
 
     def write(self, q: np.ndarray, finished: bool) -> None:
         self.cycle += 1
+        if self.on_cycle is not None:
+            self.on_cycle(self.cycle)
         if self.cycle == self.fault_at:
             self.fault_at = None
             raise RobotFault('libfranka: Move command aborted: motion aborted by reflex! ["cartesian_reflex"]')
@@ -164,17 +167,14 @@ def test_state_comes_from_the_control_loop_during_a_motion_and_from_reads_betwee
 
 
 def test_a_stop_request_ends_the_motion_in_the_loop():
-    log: list[str] = []
-    loop, states = started([FakeRobot(log)])
+    robot = FakeRobot([])
+    loop, _states = started([robot])
+    answered: list[bool] = []
+    robot.on_cycle = lambda cycle: answered.append(loop.request_stop("a test")) if cycle == 1000 else None
     try:
-        running = loop.run(move(by=0.3, duration=3.0))
-        moving = threading.Event()
-        while not moving.wait(0.01):  # until the arm has moved (no event from the fake to wait on)
-            if states and abs(states[-1].q[0] - HOME[0]) > 0.01:
-                moving.set()
-        assert loop.request_stop("a test")
-        outcome = running.result(WAIT_S)
-        assert outcome.stopped and "a test" in outcome.error
+        outcome = loop.run(move(by=0.3, duration=3.0)).result(WAIT_S)  # asked 1 s into the motion
+        assert answered == [True] and outcome.stopped and "a test" in str(outcome.error)
+        assert 1.0 < outcome.duration_s < 1.2 and 0.05 < robot.q[0] - HOME[0] < 0.25  # part-way, at rest soon
         assert not loop.request_stop("nothing runs")
     finally:
         loop.close()
