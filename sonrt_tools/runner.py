@@ -50,8 +50,12 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     "motion": (Role.MOTION,),
     "executive": (Role.EXECUTIVE,),
     "recorder": (Role.RECORDER,),
+    "franka": (Role.ARM,),  # the Franka driver (docs/hardware.md): the arm on a real cell, in place of sim_arm's
     FLEET_API: (Role.FLEET_API,),
 }
+# The hardware drivers: each fills a device role of a real cell in place of sim_arm's (docs/hardware.md);
+# `sonrt run` starts them, `sonrt up` (a simulated cell) does not.
+DRIVERS = ("franka",)
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
 CELL_SERVICES = ("sim_arm", "perception", "executive")
 # ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
@@ -112,13 +116,20 @@ def _recorder() -> Setup:
     return setup
 
 
+def _franka() -> Setup:
+    from services.franka.service import setup
+
+    return setup
+
+
 def _fleet() -> Setup:
     from services.fleet.service import setup
 
     return setup
 
 
-# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), then the fleet API.
+# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), the hardware
+# drivers, then the fleet API.
 SETUPS: dict[str, Callable[[], Setup]] = {
     "sim_arm": _sim_arm,
     "perception": _perception,
@@ -126,6 +137,7 @@ SETUPS: dict[str, Callable[[], Setup]] = {
     "motion": _motion,
     "executive": _executive,
     "recorder": _recorder,
+    "franka": _franka,
     FLEET_API: _fleet,
 }
 
@@ -136,7 +148,7 @@ def available_services() -> list[str]:
 
 
 def runnable() -> list[str]:
-    """What `sonrt run` starts: the cell's services and the fleet API."""
+    """What `sonrt run` starts: the cell's services, the hardware drivers and the fleet API."""
     return list(SETUPS)
 
 
