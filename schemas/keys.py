@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from schemas.endpoints import QUERIES, TOPICS, alive, fleet_api_alive, service_stats
 from schemas.interface import ANY_CELL, Query, Topic
 
-__all__ = ["ANY_CELL", "FLEET_API", "Keys", "pool_stats"]
+__all__ = ["ANY_CELL", "FLEET_API_TOKEN", "Keys", "pool_stats"]
 
-FLEET_API = fleet_api_alive.template  # the fleet API's liveliness token (no cell: '@fleet' matches none)
+FLEET_API_TOKEN = fleet_api_alive.template  # the fleet API's liveliness token (no cell: '@fleet' matches none)
 
 
 def pool_stats(role: str, pool_index: int | str) -> str:

@@ -24,7 +24,7 @@ import psutil
 import zenoh
 
 from schemas.fleet import FleetCell, FleetConfig
-from schemas.keys import FLEET_API, Keys
+from schemas.keys import FLEET_API_TOKEN, Keys
 from schemas.settings import ROUTER_ENDPOINT, BusSettings, ClientSettings
 from sonrt.bus import EVERY_TOKEN, Liveliness, open_session
 from sonrt.credentials import operator_token, settings_in
@@ -32,7 +32,7 @@ from sonrt.fleet import write_fleet
 from sonrt.recordings import cell_recordings
 from sonrt_tools.client import api_client
 from sonrt_tools.launcher import die_with_parent
-from sonrt_tools.runner import alive_tokens, available_services, runnable
+from sonrt_tools.runner import FLEET_API, alive_tokens, available_services
 from sonrt_tools.secure import OPERATOR, client_config, init
 
 READY_TIMEOUT_S = 300.0
@@ -341,8 +341,8 @@ def started_fleet(
     started = StartedFleet(
         endpoint, f"http://127.0.0.1:{fleet_port}", fleet, workdir, child_env, process, log, status, secure_dir
     )
-    tokens = {token for service in runnable() for token in alive_tokens(service, fleet.ids)}
-    watched = (*(Keys(cell).alive_any for cell in fleet.ids), FLEET_API)  # what the operator may watch
+    tokens = {token for service in (*available_services(), FLEET_API) for token in alive_tokens(service, fleet.ids)}
+    watched = (*(Keys(cell).alive_any for cell in fleet.ids), FLEET_API_TOKEN)  # what the operator may watch
     try:
         _wait_for_tokens(endpoint, started.zenoh_config, tokens, process, status, log, ready_timeout_s, watched)
         yield started

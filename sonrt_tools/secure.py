@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 from schemas.access import RIGHTS, Rights, keys_of
 from schemas.interface import Role
-from schemas.keys import ANY_CELL, FLEET_API, Keys, pool_stats
+from schemas.keys import ANY_CELL, FLEET_API_TOKEN, Keys, pool_stats
 from schemas.settings import SONRT_HOME
 from sonrt_tools.runner import DRIVERS, ROLES_OF, SERVICES, SHARED_SERVICES
 from sonrt_tools.runner import FLEET_API as FLEET_USER
@@ -134,7 +134,9 @@ def _key_exprs(name: str, rights: Rights, cells: list[Keys]) -> tuple[list[str],
     )
     if name in SHARED_SERVICES:
         served.append(pool_stats(name, ANY_CELL))
-    tokens = [FLEET_API] if name == FLEET_USER else [scope.alive(role) for scope in scopes for role in ROLES_OF[name]]
+    tokens = (
+        [FLEET_API_TOKEN] if name == FLEET_USER else [scope.alive(role) for scope in scopes for role in ROLES_OF[name]]
+    )
     watched = [scope.alive_any for scope in scopes]
     return published, subscribed, served, asked, tokens, watched
 

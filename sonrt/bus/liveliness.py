@@ -11,11 +11,11 @@ from collections.abc import Callable
 
 import zenoh
 
-from schemas.keys import ANY_CELL, FLEET_API, Keys
+from schemas.keys import ANY_CELL, FLEET_API_TOKEN, Keys
 
 log = logging.getLogger("sonrt.bus")
 
-EVERY_TOKEN = (Keys(ANY_CELL).alive_any, FLEET_API)
+EVERY_TOKEN = (Keys(ANY_CELL).alive_any, FLEET_API_TOKEN)
 
 
 def service_of(token: str) -> str:
