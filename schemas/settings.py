@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from schemas.motion import DEFAULT_SPEED_FACTOR
@@ -331,6 +331,44 @@ class FleetSettings(BaseSettings):
         return value
 
 
+RealsenseFilter = Literal["spatial", "temporal", "hole_filling"]
+
+
+class RealsenseSettings(BaseSettings):
+    """The RealSense driver (services/realsense): which device, its streams, librealsense's depth filters."""
+
+    model_config = _settings("SONRT_REALSENSE_")
+
+    serial: str | None = Field(
+        None, pattern=r"^[A-Za-z0-9_-]{1,64}$", description="the camera's serial number; default: the one connected"
+    )
+    playback: Path | None = Field(
+        None, description="play a librealsense recording (.db3) instead of a device (tests, replays)"
+    )
+    width: int = Field(640, ge=320, le=1920, description="colour and depth width [px]")
+    height: int = Field(480, ge=180, le=1080, description="colour and depth height [px]")
+    fps: Literal[6, 15, 30, 60, 90] = Field(30, description="frames per second of both streams")
+    filters: Annotated[list[RealsenseFilter], NoDecode] = Field(
+        [], description="librealsense's depth filters, in this order, comma-separated: spatial,temporal,hole_filling"
+    )
+
+    @field_validator("serial", "playback", mode="before")
+    @classmethod
+    def _empty_is_none(cls, value):
+        return None if value == "" else value
+
+    @field_validator("filters", mode="before")
+    @classmethod
+    def _comma_separated(cls, value):
+        return [f.strip() for f in value.split(",") if f.strip()] if isinstance(value, str) else value
+
+    @model_validator(mode="after")
+    def _one_source(self) -> RealsenseSettings:
+        if self.serial is not None and self.playback is not None:
+            raise ValueError("name a device (serial) or a recording (playback), not both")
+        return self
+
+
 class DeploySettings(BaseSettings):
     """What docker-compose.yml reads from the host's environment (compose substitutes them; no Python
     service reads them), listed here so that they are documented and not reported as misspelt."""
@@ -368,6 +406,7 @@ SETTINGS: tuple[type[BaseSettings], ...] = (
     ApiTokenSettings,
     LauncherSettings,
     FleetSettings,
+    RealsenseSettings,
     DeploySettings,
 )
 
