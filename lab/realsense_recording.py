@@ -7,13 +7,14 @@ timestamps) that `rs.recorder` wraps, into a rosbag2 .db3 file the driver plays 
 The recorder finishes writing after it is released, on a thread of its own; a process's exit waits for
 it. So record in a child process, and read the file once that has exited:
 
-    python -m lab.realsense_recording OUT.db3 [FRAMES]
+    python -m lab.realsense_recording OUT.db3 [FRAMES]   # prints the frames' sim times, as JSON
 
 Sim-only: it drives `Simulator` directly, so no service imports it.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -105,8 +106,9 @@ class SimulatedD415:
             self.sensors[name].on_video_frame(video)
 
 
-def record(path: Path, count: int) -> None:
-    """Render `count` frames and record them at FPS (the recording's pace is the one played back)."""
+def record(path: Path, count: int) -> list[float]:
+    """Render `count` frames and record them at FPS (the recording's pace is the one played back); the
+    frames' sim times [s], which are their timestamps in the recording [ms]."""
     frames = render(count)
     camera = SimulatedD415(frames[0].intrinsics)
     recorder = rs.recorder(str(path), camera.device)
@@ -124,7 +126,8 @@ def record(path: Path, count: int) -> None:
     for sensor in sensors.values():
         sensor.stop()
         sensor.close()
+    return [frame.sim_time for frame in frames]
 
 
 if __name__ == "__main__":
-    record(Path(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 30)
+    print(json.dumps(record(Path(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 30)))

@@ -124,6 +124,7 @@ camera_capture = Query(
     CameraFrame,
     5.0,
     "one RGB-D frame, depth aligned to colour in metres",
+    ("unavailable",),  # a real camera unplugged, or no arm state yet to stamp the frame with
 )
 camera_frames = Topic(
     "camera_frames", "frames", C, (R,), CameraFrame, "every captured frame, as a driver streams it", lossless=True
@@ -137,6 +138,7 @@ camera_info = Query(
     CameraInfo,
     5.0,
     "the device's intrinsics and depth scale, from the device rather than the cell's config",
+    ("unavailable",),
 )
 # sim: the simulator's own interface (tests, evaluation, the operator; no robot service)
 sim_reset = Query("sim_reset", "reset", Role.SIM, (), SimReset, LayoutReply, 30.0, "a new layout of books")

@@ -349,7 +349,8 @@ class RealsenseSettings(BaseSettings):
     height: int = Field(480, ge=180, le=1080, description="colour and depth height [px]")
     fps: Literal[6, 15, 30, 60, 90] = Field(30, description="frames per second of both streams")
     filters: Annotated[list[RealsenseFilter], NoDecode] = Field(
-        [], description="librealsense's depth filters, in this order, comma-separated: spatial,temporal,hole_filling"
+        [],
+        description="librealsense's depth filters, comma-separated, of spatial, temporal, hole_filling (none by default); run in that order, the first two on disparity",
     )
 
     @field_validator("serial", "playback", mode="before")

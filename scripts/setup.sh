@@ -8,6 +8,8 @@ cd "$(dirname "$0")/.."
 debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 # Headless Chromium and its driver: the operator console's browser tests (tests/services/executive/test_console.py).
 debian_packages+=(chromium chromium-driver)
+# libusb: librealsense (pyrealsense2, the RealSense driver and its tests) will not import without it.
+debian_packages+=(libusb-1.0-0)
 if command -v docker >/dev/null && ! docker compose version >/dev/null 2>&1; then
   debian_packages+=(docker-compose)
 fi

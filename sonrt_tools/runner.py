@@ -50,8 +50,12 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     "motion": (Role.MOTION,),
     "executive": (Role.EXECUTIVE,),
     "recorder": (Role.RECORDER,),
+    "realsense": (Role.CAMERA,),  # a real cell's camera driver, in place of sim_arm's camera
     FLEET_API: (Role.FLEET_API,),
 }
+# The hardware drivers: each fills a device role of a real cell in place of sim_arm's (docs/hardware.md);
+# `sonrt run` starts them, `sonrt up` (a simulated cell) does not.
+DRIVERS = ("realsense",)
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
 CELL_SERVICES = ("sim_arm", "perception", "executive")
 # ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
@@ -107,13 +111,20 @@ def _recorder() -> Setup:
     return setup
 
 
+def _realsense() -> Setup:
+    from services.realsense.service import setup
+
+    return setup
+
+
 def _fleet() -> Setup:
     from services.fleet.service import setup
 
     return setup
 
 
-# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), then the fleet API.
+# What `sonrt run NAME` starts: a cell's services in start order (schemas.keys.SERVICES), the hardware
+# drivers, then the fleet API.
 SETUPS: dict[str, Callable[[], Setup]] = {
     "sim_arm": _sim_arm,
     "perception": _perception,
@@ -121,6 +132,7 @@ SETUPS: dict[str, Callable[[], Setup]] = {
     "motion": _motion,
     "executive": _executive,
     "recorder": _recorder,
+    "realsense": _realsense,
     FLEET_API: _fleet,
 }
 
@@ -131,7 +143,7 @@ def available_services() -> list[str]:
 
 
 def runnable() -> list[str]:
-    """What `sonrt run` starts: the cell's services and the fleet API."""
+    """What `sonrt run` starts: the cell's services, the hardware drivers and the fleet API."""
     return list(SETUPS)
 
 

@@ -62,7 +62,9 @@ class Images:
 def _filters(names: tuple[str, ...]) -> list[rs.filter]:
     """librealsense's chain, in its recommended order: spatial and temporal in the disparity domain."""
     chain: list[rs.filter] = []
-    smoothing = [rs.spatial_filter() if n == "spatial" else rs.temporal_filter() for n in ("spatial", "temporal") if n in names]
+    smoothing = [
+        rs.spatial_filter() if n == "spatial" else rs.temporal_filter() for n in ("spatial", "temporal") if n in names
+    ]
     if smoothing:
         chain += [rs.disparity_transform(True), *smoothing, rs.disparity_transform(False)]
     if "hole_filling" in names:

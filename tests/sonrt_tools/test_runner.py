@@ -1,12 +1,12 @@
 """The runner's table of services (`sonrt run NAME`): every service of a cell, in start order, and the fleet
 API; each entry loads that service's own setup."""
 
-from sonrt_tools.runner import FLEET_API, SERVICES, SETUPS, available_services, runnable
+from sonrt_tools.runner import DRIVERS, FLEET_API, SERVICES, SETUPS, available_services, runnable
 
 
-def test_the_table_runs_every_service_in_start_order_and_the_fleet_api():
+def test_the_table_runs_every_service_in_start_order_the_drivers_and_the_fleet_api():
     assert available_services() == list(SERVICES)
-    assert runnable() == [*SERVICES, FLEET_API]
+    assert runnable() == [*SERVICES, *DRIVERS, FLEET_API]
 
 
 def test_each_entry_loads_its_own_services_setup():
