@@ -72,6 +72,21 @@ def _filters(names: tuple[str, ...]) -> list[rs.filter]:
     return chain
 
 
+def _same_geometry(depth: rs.video_stream_profile, color: rs.video_stream_profile) -> bool:
+    """Whether depth is in the colour camera's geometry already (the same intrinsics, no offset): a
+    recording of the simulator's camera, never a D4xx. rs.align would only lose pixels there (about 4 %,
+    at projections that fall on exact half pixels)."""
+    d, c = depth.get_intrinsics(), color.get_intrinsics()
+    extrinsics = depth.get_extrinsics_to(color)
+    same = [getattr(d, a) == getattr(c, a) for a in ("width", "height", "fx", "fy", "ppx", "ppy", "model")]
+    return (
+        all(same)
+        and list(d.coeffs) == list(c.coeffs)
+        and extrinsics.rotation == [1, 0, 0, 0, 1, 0, 0, 0, 1]
+        and not any(extrinsics.translation)
+    )
+
+
 class Camera:
     """The device and its stream thread. `capture` and `description` raise Unavailable, never hang."""
 
@@ -86,6 +101,7 @@ class Camera:
         self._losses = 0  # times the device was lost (or not found) since start
         self._tried = False  # whether the stream thread has tried to open the device
         self._playback: rs.playback | None = None
+        self._needs_align = True  # False for depth already in the colour camera's geometry
         self._closed = threading.Event()
         self._align = rs.align(rs.stream.color)
         self._thread = threading.Thread(target=self._stream, name="realsense:stream", daemon=True)
@@ -123,7 +139,7 @@ class Camera:
             raise Unavailable("the frameset has no colour frame")
         aligned = None
         if depth:
-            aligned = self._align.process(frames).get_depth_frame()
+            aligned = (self._align.process(frames) if self._needs_align else frames).get_depth_frame()
             if not aligned:
                 raise Unavailable("the frameset has no depth frame")
         return Images(
@@ -213,6 +229,8 @@ class Camera:
             )
             self._playback = playback  # the callback lives as long as this handle
         color = profile.get_stream(rs.stream.color).as_video_stream_profile()
+        depth = profile.get_stream(rs.stream.depth).as_video_stream_profile()
+        self._needs_align = not _same_geometry(depth, color)
         serial = (
             device.get_info(rs.camera_info.serial_number) if device.supports(rs.camera_info.serial_number) else None
         )

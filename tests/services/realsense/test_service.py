@@ -3,33 +3,69 @@ a recording that is not there, and settings that name no camera or no stream it 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pydantic import ValidationError
 
 from schemas import endpoints
 from schemas.arm import CameraInfoQuery, CaptureRequest
+from schemas.interface import Role
 from schemas.settings import RealsenseSettings
 from services.realsense.service import setup
-from sonrt.bus import RequestFailed, ServiceNode, open_session
+from sonrt.bus import Liveliness, RequestFailed, ServiceNode, open_session
+from tests.services.realsense.conftest import StandInArm
 
 
 @contextmanager
-def driver(endpoint: str, playback: Path, monkeypatch) -> Iterator[ServiceNode]:
+def driver(endpoint: str, playback: Path, monkeypatch, cell: str = "noarm") -> Iterator[ServiceNode]:
     """The driver's setup on a node of its own; yields an asker's node in the same cell."""
     monkeypatch.setenv("SONRT_REALSENSE_PLAYBACK", str(playback))
-    served = ServiceNode("realsense", session=open_session(connect=[endpoint]), cell="noarm")
-    asker = ServiceNode("asker", session=open_session(connect=[endpoint]), cell="noarm")
+    served = ServiceNode("realsense", session=open_session(connect=[endpoint]), cell=cell, roles=(Role.CAMERA,))
+    asker = ServiceNode("asker", session=open_session(connect=[endpoint]), cell=cell)
     cleanup = setup(served)
+    served.declare_alive()  # as the runner does, once every key is served
+    present = Liveliness(asker.session, (asker.keys.alive(Role.CAMERA),))
     try:
+        assert not present.wait({asker.keys.alive(Role.CAMERA)}, 30.0), "the driver's token did not appear"
         yield asker
     finally:
+        present.close()
         asker.close()
         served.close()
         cleanup()
+
+
+def _holes(asker: ServiceNode) -> float:
+    """The share of a frame's pixels without depth (the first frame once the driver has the arm's state)."""
+    deadline, frame = time.monotonic() + 10.0, None
+    while frame is None:
+        try:
+            frame = asker.ask(endpoints.camera_capture, CaptureRequest())
+        except RequestFailed as refused:  # until the stand-in arm's first state has reached the driver
+            assert "arm state" in str(refused) and time.monotonic() < deadline, refused
+    assert frame.depth is not None
+    depth = np.frombuffer(frame.depth, "<f4")
+    assert np.all(np.isfinite(depth)) and np.all(depth >= 0) and 0.05 < float(np.median(depth[depth > 0])) < 10
+    return float(np.mean(depth == 0))
+
+
+def test_librealsenses_filters_run_on_the_stream_and_fill_the_holes(router_endpoint, recording, monkeypatch):
+    arm = StandInArm(ServiceNode("arm", session=open_session(connect=[router_endpoint]), cell="filtered"))
+    try:
+        with driver(router_endpoint, recording.path, monkeypatch, cell="filtered") as asker:
+            unfiltered = _holes(asker)
+        monkeypatch.setenv("SONRT_REALSENSE_FILTERS", "spatial,temporal,hole_filling")
+        with driver(router_endpoint, recording.path, monkeypatch, cell="filtered") as asker:
+            filtered = _holes(asker)
+    finally:
+        arm.stop()
+    assert unfiltered > 0.001, "the simulated camera's depth has holes"
+    assert filtered < unfiltered / 10, (filtered, unfiltered)
 
 
 def test_a_capture_before_any_arm_state_is_refused_and_info_still_answers(router_endpoint, recording, monkeypatch):
