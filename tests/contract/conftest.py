@@ -61,14 +61,19 @@ def role_node(request: pytest.FixtureRequest, role: Role) -> Iterator[ServiceNod
             f"contract_{role}", session=open_session(connect=[endpoint] if endpoint else None), cell=cell
         )
         stack.callback(node.close)
-        token = node.keys.alive(role)
-        present = Liveliness(node.session, (token,))
-        try:
-            missing = present.wait({token}, ROLE_UP_S)
-        finally:
-            present.close()
-        assert not missing, f"no {role} in cell {cell!r}: {token} did not appear within {ROLE_UP_S:g} s"
+        await_role(node, role)
         yield node
+
+
+def await_role(node: ServiceNode, role: Role, timeout_s: float = ROLE_UP_S) -> None:
+    """Block until `role`'s liveliness token is on the bus in `node`'s cell; fail saying so if it is not."""
+    token = node.keys.alive(role)
+    present = Liveliness(node.session, (token,))
+    try:
+        missing = present.wait({token}, timeout_s)
+    finally:
+        present.close()
+    assert not missing, f"no {role} in cell {node.keys.cell!r}: {token} did not appear within {timeout_s:g} s"
 
 
 @pytest.fixture(scope="package")

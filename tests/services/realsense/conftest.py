@@ -21,13 +21,13 @@ import pytest
 from schemas import endpoints
 from schemas.arm import ArmState
 from schemas.interface import Role
-from sonrt.bus import Liveliness, ServiceNode, open_session
+from sonrt.bus import ServiceNode, open_session
 from tests.conftest import free_tcp_endpoint
+from tests.contract.conftest import await_role
 
 ROOT = Path(__file__).resolve().parents[3]
 FRAMES = 30  # one second of stream at 30 fps
 CELL = "rscell"
-UP_S = 60.0
 ARM_PERIOD_S = 0.02  # the stand-in arm's state rate (50 Hz, the arm contract's)
 Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 
@@ -116,13 +116,7 @@ def camera_node(playing_driver) -> Iterator[ServiceNode]:
     suite's fixture, for the played-back driver)."""
     node = ServiceNode("realsense_tests", session=open_session(connect=[playing_driver.endpoint]), cell=CELL)
     try:
-        token = node.keys.alive(Role.CAMERA)
-        present = Liveliness(node.session, (token,))
-        try:
-            missing = present.wait({token}, UP_S)
-        finally:
-            present.close()
-        assert not missing, f"the driver's {token} did not appear within {UP_S:g} s"
+        await_role(node, Role.CAMERA)
         yield node
     finally:
         node.close()

@@ -17,7 +17,8 @@ from schemas.arm import CameraInfoQuery, CaptureRequest
 from schemas.interface import Role
 from schemas.settings import RealsenseSettings
 from services.realsense.service import setup
-from sonrt.bus import Liveliness, RequestFailed, ServiceNode, open_session
+from sonrt.bus import RequestFailed, ServiceNode, open_session
+from tests.contract.conftest import await_role
 from tests.services.realsense.conftest import StandInArm
 
 
@@ -29,12 +30,10 @@ def driver(endpoint: str, playback: Path, monkeypatch, cell: str = "noarm") -> I
     asker = ServiceNode("asker", session=open_session(connect=[endpoint]), cell=cell)
     cleanup = setup(served)
     served.declare_alive()  # as the runner does, once every key is served
-    present = Liveliness(asker.session, (asker.keys.alive(Role.CAMERA),))
     try:
-        assert not present.wait({asker.keys.alive(Role.CAMERA)}, 30.0), "the driver's token did not appear"
+        await_role(asker, Role.CAMERA)
         yield asker
     finally:
-        present.close()
         asker.close()
         served.close()
         cleanup()
