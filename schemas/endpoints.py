@@ -70,7 +70,14 @@ from schemas.sorter import PlanReply, PlanRequest
 A, C, P, S, M, E, R = Role.ARM, Role.CAMERA, Role.PERCEPTION, Role.SORTER, Role.MOTION, Role.EXECUTIVE, Role.RECORDER
 
 # arm: what any arm driver offers (docs/arm-contract.md)
-arm_state = Topic("arm_state", "state", A, (M, E, R), ArmState, "joint state and gripper width, >= 50 Hz")
+arm_state = Topic(
+    "arm_state",
+    "state",
+    A,
+    (M, E, R, C),  # the camera: a real one stamps its frames with the latest (docs/hardware.md)
+    ArmState,
+    "joint state and gripper width, >= 50 Hz",
+)
 arm_execute = Query(
     "arm_execute",
     "execute",

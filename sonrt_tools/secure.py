@@ -28,14 +28,14 @@ from schemas.access import RIGHTS, Rights, keys_of
 from schemas.interface import Role
 from schemas.keys import ANY_CELL, FLEET_API, Keys, pool_stats
 from schemas.settings import SONRT_HOME
+from sonrt_tools.runner import DRIVERS, ROLES_OF, SERVICES, SHARED_SERVICES
 from sonrt_tools.runner import FLEET_API as FLEET_USER
-from sonrt_tools.runner import ROLES_OF, SERVICES, SHARED_SERVICES
 
 if TYPE_CHECKING:
     from cryptography import x509
 
 OPERATOR = Role.OPERATOR.value
-USERS = (*SERVICES, FLEET_USER, OPERATOR)  # one user per process: its rights are its roles'
+USERS = (*SERVICES, *DRIVERS, FLEET_USER, OPERATOR)  # one user per process: its rights are its roles'
 ROUTER_USER = "router"
 DICTIONARY = "credentials.txt"
 ROUTER_CONFIG = "router.json5"

@@ -18,7 +18,7 @@ from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import RequestFailed, open_session, request
 from sonrt_tools.client import job_events
 from sonrt_tools.harness import started_cell
-from sonrt_tools.runner import ROLES_OF, SERVICES
+from sonrt_tools.runner import DRIVERS, ROLES_OF, SERVICES
 from sonrt_tools.secure import (
     DICTIONARY,
     FLEET_USER,
@@ -43,11 +43,11 @@ def test_init_writes_owner_only_files_a_user_each_and_keeps_what_exists(tmp_path
         "ca.pem",
         "router.pem",
         "router.key",
-        *(f"{u}.json5" for u in (*SERVICES, FLEET_USER, OPERATOR)),
+        *(f"{u}.json5" for u in (*SERVICES, *DRIVERS, FLEET_USER, OPERATOR)),
     }
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in written)
     users = dict(line.split(":", 1) for line in (tmp_path / "secure" / DICTIONARY).read_text().splitlines())
-    assert set(users) == {*SERVICES, FLEET_USER, OPERATOR} and len(set(users.values())) == len(users)  # a password each
+    assert set(users) == {*SERVICES, *DRIVERS, FLEET_USER, OPERATOR} and len(set(users.values())) == len(users)
     motion = json.loads(client_config(tmp_path / "secure", "motion").read_text())
     assert motion["transport"]["auth"]["usrpwd"] == {"user": "motion", "password": users["motion"]}
     with pytest.raises(FileExistsError, match="--force"):
@@ -86,6 +86,10 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
         assert all(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(role)) for role in own), name
         assert not any(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(r)) for r in roles - own), name
     assert _allowed(acl, "sim_arm", "ingress", "put", keys.camera_frames)
+    # a real camera (the RealSense driver): the camera's keys, and the arm's state to stamp frames with
+    assert _allowed(acl, "realsense", "ingress", "declare_queryable", keys.camera_capture)
+    assert _allowed(acl, "realsense", "ingress", "declare_subscriber", keys.arm_state)
+    assert not _allowed(acl, "realsense", "ingress", "put", keys.arm_state)
     assert _allowed(acl, "sim_arm", "ingress", "declare_queryable", keys.camera_info)
     assert _allowed(acl, "perception", "ingress", "query", keys.camera_capture)
     # a shared service serves every cell; a cell's own services only their cell
