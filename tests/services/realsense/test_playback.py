@@ -43,6 +43,7 @@ def test_the_recording_holds_every_frame_at_the_simulators_timestamps(recording)
         assert times == pytest.approx(expected, abs=1e-3), stream
 
 
+@pytest.mark.e2e  # the driver's own process (conftest.py)
 def test_info_is_the_devices_own(camera_node: ServiceNode):
     info = camera_node.ask(endpoints.camera_info, CameraInfoQuery())
     assert (info.device, info.serial) == (DEVICE, SERIAL)
@@ -67,6 +68,7 @@ def _until(node: ServiceNode, done, what: str) -> CameraFrame | RequestFailed:
     raise AssertionError(f"{what} within {UNPLUGGED_S:g} s")
 
 
+@pytest.mark.e2e
 def test_an_unplugged_camera_is_answered_unavailable_at_once_and_streams_again_once_back(
     playing_driver, camera_node: ServiceNode
 ):
