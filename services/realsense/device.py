@@ -11,6 +11,7 @@ services/realsense/frames.py turns them into the contract's.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from dataclasses import dataclass
@@ -103,6 +104,7 @@ class Camera:
         self._playback: rs.playback | None = None
         self._needs_align = True  # False for depth already in the colour camera's geometry
         self._closed = threading.Event()
+        self._using = threading.Lock()  # held while a capture reads a frameset: the pipeline outlives it
         self._align = rs.align(rs.stream.color)
         self._thread = threading.Thread(target=self._stream, name="realsense:stream", daemon=True)
 
@@ -134,6 +136,13 @@ class Camera:
                     self._problem if self._description is None else f"no frame within {CAPTURE_WAIT_S:g} s"
                 )
             frames, description = self._latest, self._description
+            self._using.acquire()  # before the stream thread may stop the pipeline
+        try:
+            return self._images(frames, description, depth)
+        finally:
+            self._using.release()
+
+    def _images(self, frames: rs.composite_frame, description: Description, depth: bool) -> Images:
         color = frames.get_color_frame()
         if not color:
             raise Unavailable("the frameset has no colour frame")
@@ -154,14 +163,17 @@ class Camera:
             ended = threading.Event()  # a recording at its end: opened again (if it is still there)
             try:
                 pipeline, filters = self._open(ended)
-            except (RuntimeError, Unavailable) as exc:
+            except (RuntimeError, ValueError) as exc:  # librealsense's errors, and intrinsics that are none
                 self._lost(f"the camera is not available: {exc}")
                 self._closed.wait(RETRY_S)
                 continue
             try:
                 self._run(pipeline, filters, ended)
+            except RuntimeError as exc:  # librealsense's, mid-stream: taken for a device gone
+                self._lost(f"the camera failed: {exc}")
             finally:
-                pipeline.stop()
+                with self._using, contextlib.suppress(RuntimeError):  # no capture is using its frames
+                    pipeline.stop()
                 with self._changed:  # nothing of librealsense's outlives its pipeline here
                     self._playback = self._latest = None
 

@@ -63,6 +63,7 @@ def _until(node: ServiceNode, done, what: str) -> CameraFrame | RequestFailed:
     deadline = time.monotonic() + UNPLUGGED_S
     while time.monotonic() < deadline:
         answer = _capture(node)
+        assert isinstance(answer, CameraFrame) or answer.kind == "unavailable", answer  # never a hang
         if done(answer):
             return answer
     raise AssertionError(f"{what} within {UNPLUGGED_S:g} s")
@@ -77,12 +78,11 @@ def test_an_unplugged_camera_is_answered_unavailable_at_once_and_streams_again_o
     aside = playing_driver.playback.with_name("unplugged.db3")
     playing_driver.playback.rename(aside)
     try:
-        gone = _until(camera_node, lambda a: isinstance(a, RequestFailed), "no error reply for a camera gone")
-        assert isinstance(gone, RequestFailed) and gone.kind == "unavailable", gone
-        # and every capture after it, within a second (never a hang), saying why once the driver knows
+        # the driver finds the camera gone (the recording, once played to its end, is not there) ...
+        _until(camera_node, lambda a: isinstance(a, RequestFailed) and "no recording" in str(a), "no camera gone")
+        # ... and answers every capture after it with an error reply within a second
         replies = [_capture(camera_node, timeout_s=REPLY_S) for _ in range(3)]
         assert all(isinstance(r, RequestFailed) and r.kind == "unavailable" for r in replies), replies
-        assert "no recording" in str(replies[-1]), replies
     finally:
         aside.rename(playing_driver.playback)
     back = _until(camera_node, lambda a: isinstance(a, CameraFrame), "no frame once the camera was back")
