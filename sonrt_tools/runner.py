@@ -50,16 +50,22 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     "motion": (Role.MOTION,),
     "executive": (Role.EXECUTIVE,),
     "recorder": (Role.RECORDER,),
+    "franka": (Role.ARM,),  # the Franka driver (docs/hardware.md): the arm on a real cell, in place of sim_arm's
     "realsense": (Role.CAMERA,),  # a real cell's camera driver, in place of sim_arm's camera
     FLEET_API: (Role.FLEET_API,),
 }
 # The hardware drivers: each fills a device role of a real cell in place of sim_arm's (docs/hardware.md);
 # `sonrt run` starts them, `sonrt up` (a simulated cell) does not.
-DRIVERS = ("realsense",)
+DRIVERS = ("franka", "realsense")
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
 CELL_SERVICES = ("sim_arm", "perception", "executive")
 # ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
 SHARED_SERVICES = ("sorter", "motion", "recorder")
+
+
+def filled_roles(services: Sequence[str]) -> set[str]:
+    """The roles `services` fill between them (their liveliness tokens' roles)."""
+    return {role for service in services for role in ROLES_OF[service]}
 
 
 def alive_tokens(service: str, cells: Sequence[str]) -> tuple[str, ...]:
@@ -111,6 +117,12 @@ def _recorder() -> Setup:
     return setup
 
 
+def _franka() -> Setup:
+    from services.franka.service import setup
+
+    return setup
+
+
 def _realsense() -> Setup:
     from services.realsense.service import setup
 
@@ -132,6 +144,7 @@ SETUPS: dict[str, Callable[[], Setup]] = {
     "motion": _motion,
     "executive": _executive,
     "recorder": _recorder,
+    "franka": _franka,
     "realsense": _realsense,
     FLEET_API: _fleet,
 }

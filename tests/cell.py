@@ -36,7 +36,7 @@ from sonrt.bus import ServiceNode, request, wait_for_services
 from sonrt.config import load_cell_config
 from sonrt_tools.client import job, job_events
 from sonrt_tools.harness import StartedCell, started_cell
-from sonrt_tools.runner import ROLES_OF
+from sonrt_tools.runner import filled_roles
 
 TARGET = ["R", "G", "B", None, None, None]
 HARD_CASE = ["G", "B", None, "R", None, None]  # the paper's hard case: three moves to TARGET
@@ -81,10 +81,14 @@ class Cell:
         return answer.json()["job_id"]
 
     def follow(self, job_id: str, on_event=None) -> JobRecord:
-        """Read the job's SSE stream to its end, calling `on_event` for each event; return the record."""
+        """Read the job's SSE stream to its end, or to its asking for a person (no test here plays one: the
+        job would wait half an hour, its keep-alives resetting every read timeout), calling `on_event` for
+        each event; return the record."""
         for event in job_events(self.api, job_id, read_timeout_s=JOB_TIMEOUT_S):
             if on_event is not None:
                 on_event(event)
+            if event.kind == "transition" and event.to_phase == "needs_help":
+                break
         return job(self.api, job_id)
 
     def sort(self, target=TARGET, on_event=None) -> JobRecord:
@@ -109,7 +113,7 @@ class SharedCell(Cell):
         layout = HOME_LAYOUT if layout is None else layout
         assert self.reset(layout=layout) == layout
         assert self.truth() == layout
-        roles = {role for name in self.started.services for role in ROLES_OF[name]}
+        roles = filled_roles(self.started.services)
         missing = wait_for_services(self.node.session, self.keys, roles, timeout_s=120)
         assert missing == set(), f"not alive after the reset: {sorted(missing)}"
         if "executive" in self.started.services:
