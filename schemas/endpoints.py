@@ -70,7 +70,14 @@ from schemas.sorter import PlanReply, PlanRequest
 A, C, P, S, M, E, R = Role.ARM, Role.CAMERA, Role.PERCEPTION, Role.SORTER, Role.MOTION, Role.EXECUTIVE, Role.RECORDER
 
 # arm: what any arm driver offers (docs/arm-contract.md)
-arm_state = Topic("arm_state", "state", A, (M, E, R), ArmState, "joint state and gripper width, >= 50 Hz")
+arm_state = Topic(
+    "arm_state",
+    "state",
+    A,
+    (M, E, R, C),  # the camera: a real one stamps its frames with the latest (docs/hardware.md)
+    ArmState,
+    "joint state and gripper width, >= 50 Hz",
+)
 arm_execute = Query(
     "arm_execute",
     "execute",
@@ -124,6 +131,7 @@ camera_capture = Query(
     CameraFrame,
     5.0,
     "one RGB-D frame, depth aligned to colour in metres",
+    ("unavailable",),  # a real camera unplugged, or no arm state yet to stamp the frame with
 )
 camera_frames = Topic(
     "camera_frames", "frames", C, (R,), CameraFrame, "every captured frame, as a driver streams it", lossless=True
@@ -137,6 +145,7 @@ camera_info = Query(
     CameraInfo,
     5.0,
     "the device's intrinsics and depth scale, from the device rather than the cell's config",
+    ("unavailable",),
 )
 # sim: the simulator's own interface (tests, evaluation, the operator; no robot service)
 sim_reset = Query("sim_reset", "reset", Role.SIM, (), SimReset, LayoutReply, 30.0, "a new layout of books")

@@ -51,11 +51,12 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     "executive": (Role.EXECUTIVE,),
     "recorder": (Role.RECORDER,),
     "franka": (Role.ARM,),  # the Franka driver (docs/hardware.md): the arm on a real cell, in place of sim_arm's
+    "realsense": (Role.CAMERA,),  # a real cell's camera driver, in place of sim_arm's camera
     FLEET_API: (Role.FLEET_API,),
 }
 # The hardware drivers: each fills a device role of a real cell in place of sim_arm's (docs/hardware.md);
 # `sonrt run` starts them, `sonrt up` (a simulated cell) does not.
-DRIVERS = ("franka",)
+DRIVERS = ("franka", "realsense")
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
 CELL_SERVICES = ("sim_arm", "perception", "executive")
 # ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
@@ -122,6 +123,12 @@ def _franka() -> Setup:
     return setup
 
 
+def _realsense() -> Setup:
+    from services.realsense.service import setup
+
+    return setup
+
+
 def _fleet() -> Setup:
     from services.fleet.service import setup
 
@@ -138,6 +145,7 @@ SETUPS: dict[str, Callable[[], Setup]] = {
     "executive": _executive,
     "recorder": _recorder,
     "franka": _franka,
+    "realsense": _realsense,
     FLEET_API: _fleet,
 }
 

@@ -86,6 +86,10 @@ def test_the_acl_denies_by_default_and_gives_each_service_only_its_rights():
         assert all(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(role)) for role in own), name
         assert not any(_allowed(acl, name, "ingress", "liveliness_token", keys.alive(r)) for r in roles - own), name
     assert _allowed(acl, "sim_arm", "ingress", "put", keys.camera_frames)
+    # a real camera (the RealSense driver): the camera's keys, and the arm's state to stamp frames with
+    assert _allowed(acl, "realsense", "ingress", "declare_queryable", keys.camera_capture)
+    assert _allowed(acl, "realsense", "ingress", "declare_subscriber", keys.arm_state)
+    assert not _allowed(acl, "realsense", "ingress", "put", keys.arm_state)
     assert _allowed(acl, "sim_arm", "ingress", "declare_queryable", keys.camera_info)
     assert _allowed(acl, "perception", "ingress", "query", keys.camera_capture)
     # a shared service serves every cell; a cell's own services only their cell
