@@ -27,21 +27,28 @@ from sonrt.bus import ServiceError
 FIRST_OPEN_S = 10.0  # how long setup waits for the first attempt to open the device (found or not)
 
 
+FIRST_ARM_STATE_S = 1.0  # a capture's wait for the first arm state (the subscription's first sample after start)
+
+
 class LatestArmState:
     """The arm's latest state, as heard on arm/state (a stand-in for matching by time)."""
 
     def __init__(self) -> None:
-        self._lock = threading.Lock()
+        self._arrived = threading.Condition()
         self._state: ArmState | None = None
 
     def update(self, state: ArmState) -> None:
-        with self._lock:
+        with self._arrived:
             self._state = state
+            self._arrived.notify_all()
 
-    def latest(self) -> ArmState:
-        with self._lock:
-            if self._state is None:
+    def latest(self, wait_s: float = FIRST_ARM_STATE_S) -> ArmState:
+        """The latest state; before the first, wait up to `wait_s` for it (a capture just after the driver
+        started comes before its subscription's first sample), then refuse."""
+        with self._arrived:
+            if not self._arrived.wait_for(lambda: self._state is not None, wait_s):
                 raise ServiceError("unavailable", "no arm state on arm/state yet: a frame carries the arm's joints")
+            assert self._state is not None
             return self._state
 
 
