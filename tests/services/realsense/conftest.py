@@ -82,9 +82,12 @@ class PlayingDriver:
     process: subprocess.Popen
 
 
-@pytest.fixture(scope="session")
+# Package scope: the driver plays its recording in a loop, so it stops with this package's last test
+# rather than running beside the rest of the suite.
+@pytest.fixture(scope="package")
 def playing_driver(recording, tmp_path_factory) -> Iterator[PlayingDriver]:
     playback = tmp_path_factory.mktemp("playback") / "camera.db3"
+    log = playback.with_name("driver.log")
     shutil.copy(recording.path, playback)
     endpoint = free_tcp_endpoint()
     router = open_session("router", listen=[endpoint])
@@ -95,14 +98,15 @@ def playing_driver(recording, tmp_path_factory) -> Iterator[PlayingDriver]:
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=log.open("w"),
     )
     try:
         yield PlayingDriver(endpoint, playback, process)
     finally:
         process.terminate()
         try:
-            assert process.wait(timeout=15) == 0, "the driver did not stop cleanly on SIGTERM"
+            code = process.wait(timeout=15)
+            assert code == 0, f"the driver did not stop cleanly on SIGTERM ({code}): {log.read_text()[-3000:]}"
         finally:
             if process.poll() is None:
                 process.kill()
@@ -110,7 +114,7 @@ def playing_driver(recording, tmp_path_factory) -> Iterator[PlayingDriver]:
             router.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def camera_node(playing_driver) -> Iterator[ServiceNode]:
     """A node on the driver's cell, once the camera's liveliness token is on the bus (the contract
     suite's fixture, for the played-back driver)."""
