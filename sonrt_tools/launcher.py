@@ -15,6 +15,7 @@ motion (or a pool of them, `motion#<k>`) and the recorder, and the fleet API (`f
 from __future__ import annotations
 
 import collections
+import contextlib
 import ctypes
 import os
 import signal
@@ -24,6 +25,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 from schemas.fleet import FleetConfig
 from schemas.settings import ROUTER_ENDPOINT, ClientSettings, FleetSettings, LauncherSettings
@@ -33,6 +35,7 @@ from sonrt.fleet import write_fleet
 from sonrt.shared import share
 from sonrt_tools.runner import CELL_SERVICES, FLEET_API, SHARED_SERVICES, alive_tokens
 from sonrt_tools.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
+from sonrt_tools.signals import stop_on_signals
 
 READY_TIMEOUT_S = 120.0
 STOP_TIMEOUT_S = 8.0  # then SIGKILL: everything is down within 10 s
@@ -163,7 +166,7 @@ class Supervisor:
 
     def say(self, line: str) -> None:
         with self._print_lock:
-            print(line, file=self.out, flush=True)
+            write_line(self.out, line)
 
     def tell(self, name: str, what: str) -> None:
         self.say(f"{name:<{self._width}} {what}")
@@ -201,7 +204,7 @@ class Supervisor:
         and keep its last lines to explain a death."""
         for line in child.process.stdout:
             child.last_lines.append(line.rstrip())
-            print(f"[{child.name}] {line.rstrip()}", file=sys.stderr, flush=True)
+            write_line(sys.stderr, f"[{child.name}] {line.rstrip()}")
 
     def _newly_up(self, pending: set[str], timeout_s: float) -> list[str]:
         """Those of the `pending` children whose tokens are all present (waiting up to `timeout_s` for one)."""
@@ -280,6 +283,15 @@ class Supervisor:
         self.say("sonrt: stopped")
 
 
+def write_line(stream: TextIO, line: str) -> None:
+    """A line to `stream`, unless its reader is gone (`sonrt up | head`): the cell goes on, and still stops
+    cleanly, when nobody reads it. (A BrokenPipeError in `Supervisor.stop` once skipped the router's close,
+    and the launcher hung at exit; one in `_relay` would stop draining a child, which then blocks on its
+    full pipe.)"""
+    with contextlib.suppress(BrokenPipeError, ValueError):  # the reader is gone; the stream is closed
+        print(line, file=stream, flush=True)
+
+
 def is_loopback(endpoint: str) -> bool:
     """tcp/127.0.0.1:7447, tcp/[::1]:7447, tcp/localhost:7447: reachable from this host only."""
     host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
@@ -321,8 +333,7 @@ def up(
             f"make it anew with `sonrt secure init --dir {secure_dir} --fleet <fleet file> --force`"
         )
         return 2
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: supervisor.stopping.set())
+    stop_on_signals(supervisor.stopping)
     access = (
         f"secure: each service its own credentials, the router's access control from {secure_dir}"
         if secure_dir is not None

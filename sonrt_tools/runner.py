@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
@@ -19,6 +18,7 @@ from schemas.interface import Role
 from schemas.keys import Keys
 from schemas.settings import CellSettings, unknown_variables
 from sonrt.bus import ServiceNode
+from sonrt_tools.signals import stop_on_signals
 
 
 def setup_logging(name: str) -> None:
@@ -181,8 +181,7 @@ def run_service(name: str) -> int:
         log.error("unknown service %r (available: %s)", name, ", ".join(runnable()))
         return 2
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.set())
+    stop_on_signals(stop)
     setup = SETUPS[name]()
     node = ServiceNode(name, roles=ROLES_OF[name])
     cleanup = None
@@ -190,8 +189,7 @@ def run_service(name: str) -> int:
         cleanup = setup(node)
         node.declare_alive()
         log.info("ready%s", f" for cell(s) {', '.join(node.cells[:20])}" if node.cells else "")
-        while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
-            pass
+        stop.wait()
         log.info("stopping")
         _exit_if_stuck(log, SHUTDOWN_GRACE_S)
         return 0

@@ -7,19 +7,18 @@ that image can be pulled.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from pathlib import Path
 
 from schemas.settings import ROUTER_ENDPOINT
 from sonrt.bus import open_session
+from sonrt_tools.signals import stop_on_signals
 
 
 def run_router(args: argparse.Namespace) -> int:
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.set())
+    stop_on_signals(stop)
     listen = args.listen or [ROUTER_ENDPOINT]
     try:
         session = open_session("router", listen=listen, config_file=args.config)
@@ -31,8 +30,7 @@ def run_router(args: argparse.Namespace) -> int:
             f"sonrt router: listening on {', '.join(listen)} (zid {session.zid()}); Ctrl-C or SIGTERM stops it",
             flush=True,
         )
-        while not stop.wait(0.5):  # wakes for signals; the Event is set by the handler
-            pass
+        stop.wait()
         return 0
     finally:
         session.close()

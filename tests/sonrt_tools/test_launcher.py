@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 
@@ -149,6 +150,69 @@ def test_services_do_not_outlive_a_killed_launcher(launched):
     cell.expect(r"all services up")
     cell.process.kill()
     cell.process.wait()
-    # SIGTERM from the kernel; a session close that waits on the dead router is cut at the grace time, and
-    # a loaded 2-core machine needs slack beyond it (a 10 s wait failed once here, at 8 s of grace)
-    assert _wait_exit(pid, timeout_s=SHUTDOWN_GRACE_S + 10), "the sorter outlived its launcher"
+    # SIGTERM from the kernel; a session close that waits on the dead router is cut at the grace time. (This
+    # failed now and then: the signal handler deadlocked on the stop Event's lock; sonrt_tools/signals.py.)
+    exited = _wait_exit(pid, timeout_s=SHUTDOWN_GRACE_S + 10)
+    if not exited:
+        os.kill(pid, signal.SIGKILL)  # it must not outlive the test either
+    assert exited, "the sorter outlived its launcher"
+
+
+def signal_burst(pid: int, count: int = 300) -> None:
+    """SIGTERM `count` times as fast as it goes: a second signal while the first's handler runs (a stop
+    Event's lock held) is what deadlocked a service."""
+    for _ in range(count):
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            return
+
+
+def test_a_burst_of_sigterm_stops_a_service_and_the_launcher(router_endpoint, launched):
+    service = launched(["run", "sorter"], env={"SONRT_ZENOH_CONNECT": router_endpoint, "SONRT_CELL": "bursttest"})
+    observer = open_session(connect=[router_endpoint])
+    try:
+        assert wait_for_services(observer, Keys("bursttest"), {"sorter"}, timeout_s=60) == set()
+    finally:
+        observer.close()
+    signal_burst(service.process.pid)
+    # ended (the late signals of the burst may land after Python gave SIGTERM its default action at exit)
+    assert service.process.wait(timeout=SHUTDOWN_GRACE_S + 10) in (0, -signal.SIGTERM)
+
+    cell = launched(["up", "sorter", "--listen", free_tcp_endpoint()])
+    pid = int(cell.expect(r"^sorter\s+up \(pid (\d+)").group(1))
+    cell.expect(r"all services up")
+    signal_burst(cell.process.pid)
+    assert cell.process.wait(timeout=SHUTDOWN_GRACE_S + 10) in (0, -signal.SIGTERM)
+    assert _wait_exit(pid, timeout_s=SHUTDOWN_GRACE_S + 10)
+
+
+def test_up_stops_cleanly_when_nobody_reads_its_output(tmp_path):
+    """`sonrt up | head`: the reader gone, a SIGTERM still stops the cell and the launcher (its status lines
+    then fail with EPIPE, which once skipped the router's close and left the launcher hung at exit)."""
+    import subprocess
+
+    from tests.conftest import SONRT
+
+    cell = subprocess.Popen(
+        [*SONRT, "up", "sorter", "--listen", free_tcp_endpoint()],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, SONRT_CELL="pipetest"),
+    )
+    try:
+        pids = []
+        for line in cell.stdout:
+            if found := re.match(r"^sorter\s+up \(pid (\d+)", line):
+                pids.append(int(found.group(1)))
+            if "all services up" in line:
+                break
+        cell.stdout.close()  # the reader goes away, as `head` does
+        cell.send_signal(signal.SIGTERM)
+        assert cell.wait(timeout=SHUTDOWN_GRACE_S + 10) is not None
+        assert pids and _wait_exit(pids[0], timeout_s=SHUTDOWN_GRACE_S + 10)
+    finally:
+        if cell.poll() is None:
+            cell.kill()
+            cell.wait()

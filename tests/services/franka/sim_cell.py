@@ -22,6 +22,7 @@ from schemas.keys import Keys
 from sonrt.bus import ServiceNode, open_session
 from sonrt.bus.liveliness import wait_for_services
 from sonrt_tools.launcher import die_with_parent
+from sonrt_tools.signals import stop_on_signals
 
 FRANKY_SIM = Path(sys.executable).parent / "franky-sim"
 ROBOT_PORT = 1337  # franky-sim's fixed ports: each server takes a loopback address of its own
@@ -143,14 +144,12 @@ def franka_on_franky_sim(cell: str = "franka", log: Path | None = None) -> Itera
 
 def main() -> None:
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda _signum, _frame: stop.set())
+    stop_on_signals(stop)
     log = Path(tempfile.mkdtemp(prefix="sonrt-franka-")) / "driver.log"
     with franka_on_franky_sim(log=log) as up:
         print(f"the driver's log: {log}", flush=True)
         print(f"pytest tests/contract/arm --arm-cell {up.cell} --arm-connect {up.endpoint}", flush=True)
-        while not stop.wait(0.5):  # wakes for the signal handler
-            pass
+        stop.wait()
 
 
 if __name__ == "__main__":
