@@ -17,19 +17,16 @@ import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from schemas.common import shelf_text
-from sonrt_tools.evaluation.campaign import (
-    CampaignResults,
-    CampaignSettings,
-    TrialRecord,
-    TrialSpec,
-    plan_trials,
-    summarize,
-)
-from sonrt_tools.evaluation.report import write_results
-from sonrt_tools.evaluation.trials import CellClient, CellGone, connected, run_trial
-from sonrt_tools.harness import CellNotReady, started_cell
+
+if TYPE_CHECKING:
+    from sonrt_tools.evaluation.campaign import CampaignResults, CampaignSettings, TrialRecord, TrialSpec
+    from sonrt_tools.evaluation.trials import CellClient
+
+# The campaign's modules (scipy, matplotlib: about 1.6 s) are imported when a campaign runs, not when the
+# CLI builds its parser: every `sonrt` command, each service's `sonrt run` included, builds it.
 
 DEFAULT_API = "http://127.0.0.1:8080"
 MOMENT_FAULTS = {
@@ -54,6 +51,10 @@ def run_campaign(
     say: Callable[[str], None] = print,
 ) -> CampaignResults:
     """Every trial in order, the files rewritten after each; a cell that stops answering ends the campaign."""
+    from sonrt_tools.evaluation.campaign import CampaignResults, summarize
+    from sonrt_tools.evaluation.report import write_results
+    from sonrt_tools.evaluation.trials import CellGone, run_trial
+
     results = CampaignResults(
         run=run, settings=settings, started_at=time.time(), complete=False, trials=[], summary=summarize([])
     )
@@ -202,6 +203,9 @@ def add_eval_command(subparsers) -> argparse.ArgumentParser:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from sonrt.config import load_cell_config
+    from sonrt_tools.evaluation.campaign import CampaignSettings, plan_trials
+    from sonrt_tools.evaluation.trials import CellGone, connected
+    from sonrt_tools.harness import CellNotReady, started_cell
 
     try:
         rates = {name: getattr(args, f"{name}_rate") for name in MOMENT_FAULTS if getattr(args, f"{name}_rate")}
