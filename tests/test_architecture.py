@@ -77,3 +77,15 @@ def test_no_module_or_function_is_over_its_length_but_the_listed_ones():
     fixed = sorted(set(TOO_LONG) - set(found))
     assert not new, f"over {MAX_MODULE_LINES} lines a module or {MAX_FUNCTION_LINES} a function: {new}"
     assert not fixed, f"no longer over its limit: take it off TOO_LONG: {fixed}"
+
+
+def test_building_the_cli_imports_no_campaign_or_plotting_library():
+    """Every `sonrt` process builds the whole parser, each service's `sonrt run` included: what one command
+    needs to run (scipy for a campaign's intervals, matplotlib for its plots) is imported when it runs."""
+    probe = (
+        "import sys; from sonrt_tools.cli import build_parser; build_parser(); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'matplotlib', 'mujoco', 'rerun', 'cv2'}))"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "[]"
