@@ -43,9 +43,6 @@ services:
     volumes:
       - calibration:/data/calibration:ro
       - secure:/secure:ro
-    depends_on:
-      sim_arm:
-        condition: service_healthy
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "python", "-m", "sonrt_tools.health", "perception"]
@@ -68,11 +65,6 @@ services:
       - executive:/data/executive
       - calibration:/data/calibration
       - secure:/secure:ro
-    depends_on:
-      sim_arm:
-        condition: service_healthy
-      perception:
-        condition: service_healthy
     healthcheck:
       <<: *liveliness-check
       test:

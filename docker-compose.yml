@@ -3,7 +3,10 @@
 #   docker compose up -d --wait     the same on a machine that has the image (or a registry) and compose v2
 # then `sonrt sort` or curl -X POST localhost:8080/sort ... (docs/deployment.md).
 # Services connect to tls/router:7447, each with its own credentials (docs/security.md). A service is healthy once its liveliness token is on the router
-# (`sonrt health <name>`); the executive once its REST API answers /health. depends_on waits for those.
+# (`sonrt health <name>`); the executive once its REST API answers /health. Every service waits for the router
+# only: the services start side by side and find each other on the bus (the executive pauses a job while
+# one it depends on is missing, and /health names it), so the stack is healthy within a health interval or
+# two, not one interval per link of a start-order chain.
 # docker-compose.eclipse-zenoh.yml swaps the router for eclipse/zenoh, where that image can be pulled.
 # A fleet (docs/fleet.md): docker-compose.fleet.yml on top of this file makes the sorter, motion and the
 # recorder serve every cell of a fleet file and adds the fleet API; docker-compose.cell.yml is one more
@@ -106,10 +109,6 @@ services:
     volumes:
       - calibration:/data/calibration:ro
       - secure:/secure:ro
-    depends_on:
-      <<: *on-router
-      sim_arm:
-        condition: service_healthy
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "python", "-m", "sonrt_tools.health", "perception"]
@@ -123,10 +122,6 @@ services:
     volumes:
       - calibration:/data/calibration:ro
       - secure:/secure:ro
-    depends_on:
-      <<: *on-router
-      sim_arm:
-        condition: service_healthy
     healthcheck:
       <<: *liveliness-check
       test: ["CMD", "python", "-m", "sonrt_tools.health", "motion"]
@@ -171,16 +166,6 @@ services:
       - executive:/data/executive
       - calibration:/data/calibration
       - secure:/secure:ro
-    depends_on:
-      <<: *on-router
-      sim_arm:
-        condition: service_healthy
-      perception:
-        condition: service_healthy
-      sorter:
-        condition: service_healthy
-      motion:
-        condition: service_healthy
     healthcheck:
       <<: *liveliness-check
       # healthy when the API answers and reports every service it depends on alive

@@ -38,6 +38,10 @@ LEASE_MS = 1000
 CUT_S = 5.0  # the arm's network cut: well over the lease, so both ends drop the link
 JOB_S = 300.0
 jobs_run: list[str] = []  # every job of this module: none may be lost by a fault, a restart or down/up
+# The layout of the tests whose fault lands in a carry: one carry (B from 5 to 2); the job around it is the
+# same (scan, plan, pick, carry, place, verify, and all of it again after the recovery), a third as long
+# at real-time pace as the paper's three-move hard case.
+ONE_CARRY = ["R", "G", None, None, None, "B"]
 
 
 @pytest.fixture(scope="module")
@@ -182,6 +186,8 @@ def test_the_stack_sorts_a_seeded_layout_over_the_published_port_and_serves_its_
 
 
 def test_motion_killed_mid_job_pauses_it_and_it_resumes_when_motion_is_started_again(stack, cell):
+    # three moves, not one: motion plans a whole move at its start, so a kill as the first move begins is
+    # noticed when the next move asks for motion
     cell.reset(layout=HARD_CASE)
     times: dict[str, float] = {}
 
@@ -195,7 +201,11 @@ def test_motion_killed_mid_job_pauses_it_and_it_resumes_when_motion_is_started_a
         if event.from_phase == "paused" and "resumed" not in times:
             times["resumed"] = time.monotonic()
 
-    job = cell.sort(on_event=on_event)
+    try:
+        job = cell.sort(on_event=on_event)
+    finally:
+        if "killed" in times and "started" not in times:
+            stack.compose("start", "motion")  # the tests after this one need it back
     jobs_run.append(job.job_id)
     assert "paused_reason" in times, f"the job never paused: {job.state}: {job.error}"
     assert "motion lost" in times["paused_reason"]
@@ -207,7 +217,7 @@ def test_motion_killed_mid_job_pauses_it_and_it_resumes_when_motion_is_started_a
 
 
 def test_executive_killed_mid_job_leaves_it_interrupted_with_the_shelf_and_a_resume_finishes_it(stack, cell):
-    cell.reset(layout=HARD_CASE)
+    cell.reset(layout=ONE_CARRY)
     job_id = cell.start()
     jobs_run.append(job_id)
     killed = threading.Event()
@@ -227,7 +237,7 @@ def test_executive_killed_mid_job_leaves_it_interrupted_with_the_shelf_and_a_res
     assert record.state == "interrupted", record
     assert record.final_shelf is not None  # the shelf as last seen
     in_hand = record.move_in_progress
-    assert in_hand is not None and (in_hand.item, in_hand.src, in_hand.dst) == ("B", 1, 2)  # HARD_CASE's first move
+    assert in_hand is not None and (in_hand.item, in_hand.src, in_hand.dst) == ("B", 5, 2)  # ONE_CARRY's move
     assert cell.api.post(f"/jobs/{job_id}/resume").status_code == 202
     job = cell.follow(job_id)
     assert_sorted(cell, job)
@@ -239,7 +249,7 @@ def test_executive_killed_mid_job_leaves_it_interrupted_with_the_shelf_and_a_res
 
 
 def test_the_arm_cut_off_from_the_network_mid_motion_is_held_by_its_watchdog_and_the_job_resumes(stack, cell):
-    cell.reset(layout=HARD_CASE)
+    cell.reset(layout=ONE_CARRY)
     sim_arm = stack.container("sim_arm")
     times: dict[str, float] = {}
     carrying, moving = threading.Event(), threading.Event()
@@ -290,7 +300,7 @@ def test_after_the_router_restarts_every_service_is_back_within_30_s_and_the_cel
     cell.wait_healthy(30.0)
     back_s = time.monotonic() - started
     assert back_s < RECOVERY_S
-    cell.reset(layout=["R", "G", None, None, None, "B"])
+    cell.reset(layout=ONE_CARRY)
     job = cell.sort()
     jobs_run.append(job.job_id)
     assert job.state == "succeeded", job.error
