@@ -148,8 +148,9 @@ def load_arm_model(finger_width: float = GRIPPER_MAX_WIDTH) -> ArmModel:
     import pinocchio as pin
 
     files = panda_files()
-    full, collision, _visual = pin.buildModelsFromUrdf(
-        str(files.urdf), package_dirs=[str(files.share)], geometry_types=[pin.COLLISION, pin.VISUAL]
+    # collision geometry only: the visual meshes took 0.7 s to load, for nothing
+    full, collision = pin.buildModelsFromUrdf(
+        str(files.urdf), package_dirs=[str(files.share)], geometry_types=[pin.COLLISION]
     )
     q_lock = pin.neutral(full)
     finger_ids = [full.getJointId(name) for name in FINGER_JOINTS]

@@ -28,8 +28,9 @@ class LinkGeometry:
 class RobotMeshes:
     def __init__(self) -> None:
         files = panda_files()
-        self.model, self.collision, _ = pin.buildModelsFromUrdf(
-            str(files.urdf), package_dirs=[str(files.share)], geometry_types=[pin.COLLISION, pin.VISUAL]
+        # collision geometry only (what the viewer draws): the visual meshes took 0.7 s to load, for nothing
+        self.model, self.collision = pin.buildModelsFromUrdf(
+            str(files.urdf), package_dirs=[str(files.share)], geometry_types=[pin.COLLISION]
         )
         self._data = self.model.createData()
         self._geometry_data = pin.GeometryData(self.collision)
