@@ -25,6 +25,11 @@ class ServiceError(Exception):
         self.message = message
 
 
+# Zenoh's own error reply to a query whose queryable did not answer within the timeout (it comes as a
+# reply, not as the end of the replies)
+ZENOH_TIMEOUT = "Timeout"
+
+
 class RequestFailed(Exception):
     """A request got an error reply, no reply in time, or a reply that does not fit its schema."""
 
@@ -52,7 +57,10 @@ def request(
         try:
             error = decode(reply.err.payload.to_bytes(), str(reply.err.encoding), ErrorReply)
         except ValueError:
-            raise RequestFailed("error", reply.err.payload.to_bytes().decode(errors="replace")) from None
+            text = reply.err.payload.to_bytes().decode(errors="replace")
+            if text == ZENOH_TIMEOUT:  # a queryable too slow: a timeout, which callers retry, not an "error"
+                raise RequestFailed("timeout", f"no reply on {key} within {timeout_s} s") from None
+            raise RequestFailed("error", text) from None
         raise RequestFailed(error.kind, error.error)
     waited = time.monotonic() - started
     if waited < 0.9 * timeout_s:  # the router ended the query: no queryable, or it went mid-request

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from typing import ClassVar
 
 import pytest
@@ -122,6 +123,26 @@ def test_no_queryable_is_a_timeout(router_endpoint):
         assert info.value.kind == "timeout"
     finally:
         session.close()
+
+
+def test_a_queryable_too_slow_is_a_timeout_too(router_endpoint):
+    """Zenoh ends such a query with an error reply of its own ("Timeout"): callers that retry a timeout
+    (perception's capture) must see the kind "timeout", not "error"."""
+    server, client = open_session(connect=[router_endpoint]), open_session(connect=[router_endpoint])
+    held: list = []  # the queries it never answers, kept so that none is answered by being dropped
+    try:
+        queryable = server.declare_queryable("sonrt/test/slow", held.append)
+        deadline = time.monotonic() + 10.0
+        while not held and time.monotonic() < deadline:  # until the router routes a query to it
+            with pytest.raises(RequestFailed) as info:
+                request(client, "sonrt/test/slow", Echo(text="x"), EchoReply, timeout_s=0.5)
+        assert held, "no query reached the queryable"
+        assert info.value.kind == "timeout" and "within 0.5 s" in info.value.message
+        queryable.undeclare()
+    finally:
+        held.clear()
+        client.close()
+        server.close()
 
 
 def test_liveliness_follows_the_node(router_endpoint):
