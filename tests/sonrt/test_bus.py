@@ -12,6 +12,7 @@ import zenoh
 from schemas.common import ErrorReply, Message
 from schemas.interface import Query, Role, Topic
 from sonrt.bus import (
+    Liveliness,
     RequestFailed,
     ServiceError,
     ServiceNode,
@@ -161,6 +162,36 @@ def test_liveliness_follows_the_node(router_endpoint):
         assert gone.wait(10)
     finally:
         node.close()
+        observer.close()
+
+
+def test_a_service_is_alive_while_any_of_its_processes_holds_its_token(router_endpoint):
+    """Two processes of one service (a restarted one before the old one's lease ran out; a pool) declare
+    the same token key. The router sends one PUT and, only when the last goes, one DELETE: the tracker's
+    set of keys is right, and the first one's going is no "lost"."""
+    observer = open_session(connect=[router_endpoint])
+    first = ServiceNode("motion", session=open_session(connect=[router_endpoint]), cell="test")
+    second = ServiceNode("motion", session=open_session(connect=[router_endpoint]), cell="test")
+    tracker = Liveliness.of_cell(observer, first.keys)
+    try:
+        first.declare_alive()
+        # a token only the first holds: once its DELETE is in, the router has dropped all the first's tokens
+        sentinel = first.session.liveliness().declare_token(first.keys.alive("sentinel"))  # noqa: F841 (held)
+        assert tracker.wait_for({"motion", "sentinel"}, timeout_s=10) == set()
+        second.declare_alive()
+        assert wait_for_services(observer, second.keys, {"motion"}, timeout_s=10) == set()
+        first.close()
+        with tracker.changed:
+            assert tracker.changed.wait_for(lambda: "sentinel" not in tracker.names, 10)
+        assert tracker.names == {"motion"}
+        assert "motion" in alive_services(observer, second.keys, timeout_s=2.0)
+        second.close()
+        with tracker.changed:
+            assert tracker.changed.wait_for(lambda: "motion" not in tracker.names, 10)
+    finally:
+        tracker.close()
+        first.close()
+        second.close()
         observer.close()
 
 
