@@ -13,13 +13,10 @@ from __future__ import annotations
 import queue
 import signal
 import threading
-from collections.abc import Iterable
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def stop_on_signals(stop: threading.Event, signals: Iterable[signal.Signals] = STOP_SIGNALS) -> None:
-    """Set `stop` when one of `signals` arrives (call from the main thread, as `signal.signal` requires)."""
+def stop_on_signals(stop: threading.Event) -> None:
+    """Set `stop` when SIGINT or SIGTERM arrives (call from the main thread, as `signal.signal` requires)."""
     arrived: queue.SimpleQueue[int] = queue.SimpleQueue()
 
     def on_signal(signum: int, _frame) -> None:
@@ -30,5 +27,5 @@ def stop_on_signals(stop: threading.Event, signals: Iterable[signal.Signals] = S
         stop.set()  # set once: later signals only ask again for what is already asked
 
     threading.Thread(target=pass_on, name="stop-signal", daemon=True).start()
-    for sig in signals:
+    for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)

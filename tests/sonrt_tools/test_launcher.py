@@ -210,7 +210,7 @@ def test_up_stops_cleanly_when_nobody_reads_its_output(tmp_path):
                 break
         cell.stdout.close()  # the reader goes away, as `head` does
         cell.send_signal(signal.SIGTERM)
-        assert cell.wait(timeout=SHUTDOWN_GRACE_S + 10) is not None
+        cell.wait(timeout=SHUTDOWN_GRACE_S + 10)  # TimeoutExpired if it hangs, as it did
         assert pids and _wait_exit(pids[0], timeout_s=SHUTDOWN_GRACE_S + 10)
     finally:
         if cell.poll() is None:
