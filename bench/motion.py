@@ -14,7 +14,7 @@ import pinocchio as pin
 from services.motion.collision import CollisionScene, book_boxes, shelf_boxes
 from services.motion.executor import execute_plan, plan_reply
 from services.motion.grasps import BookBox, slot_center
-from services.motion.ik import solve_ik
+from services.motion.ik import ik_solutions, posture_cost, random_restarts, solve_ik
 from services.motion.primitives import Planner
 from services.motion.trajectory import Limits, plan_segment
 from sonrt.config import load_cell_config
@@ -38,6 +38,56 @@ def bench_ik(arm, count: int = 1000) -> None:
         times.append(time.perf_counter() - start)
         solved += result.success
     print(f"IK, {count} random reachable poses: success {solved / count:.1%}, {percentiles(times)}")
+
+
+def searched_solutions(arm, target, preferred, candidates: int) -> list[np.ndarray]:
+    """The search the closed form replaced: a descent from the preferred posture, then 39 from random
+    ones, ranked by comfort."""
+    first = solve_ik(arm, target, preferred, max_restarts=0)
+    found = [first.q] if first.success else []
+    found += random_restarts(arm, arm.model.createData(), target, arm.tool_frame_id, None, 39, 1e-4, 1e-3)
+    return sorted(found, key=lambda q: posture_cost(q, preferred))[:candidates]
+
+
+def bench_ik_candidates(arm, cell, count: int = 300) -> None:
+    """What motion does for each grasp and place pose: its ranked IK candidates (MotionSettings'
+    ik_candidates), each collision-checked, by the closed form and by the search it replaced."""
+    from schemas.settings import MotionSettings
+
+    candidates = MotionSettings().ik_candidates
+    home = np.array(cell.poses.home)
+    scene = CollisionScene(arm, shelf_boxes(cell.shelf))
+    rng = np.random.default_rng(3)
+    data = arm.model.createData()
+    times = {"closed form": [], "search": []}
+    solved = {"closed form": 0, "search": 0}
+    comfort = []
+    for _ in range(count):
+        pin.framesForwardKinematics(arm.model, data, rng.uniform(Q_MIN, Q_MAX))
+        target = data.oMf[arm.tool_frame_id].copy()
+        best = {}
+        for name, solve in (
+            ("closed form", lambda: ik_solutions(arm, target, home)[:candidates]),
+            ("search", lambda: searched_solutions(arm, target, home, candidates)),
+        ):
+            start = time.perf_counter()
+            found = solve()
+            [scene.in_collision(q) for q in found]
+            times[name].append(time.perf_counter() - start)
+            solved[name] += bool(found)
+            best[name] = posture_cost(found[0], home) if found else None
+        if best["closed form"] is not None and best["search"] is not None:
+            comfort.append(best["closed form"] / best["search"])
+    for name in times:
+        print(
+            f"IK candidates ({candidates}, collision-checked), {count} random reachable poses, {name}: "
+            f"success {solved[name] / count:.1%}, {percentiles(times[name])}"
+        )
+    ratio = np.median(times["closed form"]) / np.median(times["search"])
+    print(
+        f"IK candidates: closed form / search, median time {ratio:.3f}; posture cost of the best, "
+        f"closed form / search: mean {np.mean(comfort):.3f}, worst {np.max(comfort):.3f}"
+    )
 
 
 def bench_ruckig(count: int = 1000) -> None:
@@ -179,6 +229,7 @@ def main() -> None:
     arm = load_arm_model()
     cell = load_cell_config()
     bench_ik(arm)
+    bench_ik_candidates(arm, cell)
     bench_ruckig()
     bench_collision(arm, cell)
     if args.pairs:

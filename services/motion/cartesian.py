@@ -1,10 +1,13 @@
 """Straight-line tool motions (approach, insertion, lift, retreat near the shelf).
 
 The tool's progress along the line is a jerk-limited 1-D ruckig profile at the tool's limits (Franka's
-Cartesian ones, in `Limits.tool`); every sample of it is
-solved by IK seeded from the previous sample, so the joints follow one continuous branch and
-the hand stays on the line (the arm interpolates linearly between samples 4 ms apart, which is
-checked too). When the joint limits do not hold, the line is run more slowly.
+Cartesian ones, in `Limits.tool`); every sample of it is solved by the closed-form IK, with the seventh
+joint where the least-norm joint velocity of the previous sample takes it, and the solution nearest the
+previous sample: the joints follow one continuous branch, as a least-squares descent seeded from the
+previous sample would, and the hand stays on the line (the arm interpolates linearly between samples
+4 ms apart, which is checked too). Where the closed form has no such branch (the elbow nearly straight),
+each sample is solved numerically instead, seeded from the previous one. When the joint limits do not
+hold, the line is run more slowly.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
 
-from services.motion.ik import solve_ik
+from services.motion.ik import closed_form, flange_offset, pose_error, solve_ik
 from services.motion.trajectory import (
     SAMPLE_PERIOD,
     Limits,
@@ -113,27 +116,74 @@ def _follow(
     length = _length(start, goal)
     profile = _progress_profile(length, tool, period, end_speed)
     times = sample_times(profile.duration, period)
-    qs = np.empty((len(times), len(q_start)))
-    dqs = np.empty_like(qs)
-    q = np.asarray(q_start, dtype=float)
+    progress = np.array([profile.at_time(float(t))[:2] for t in times])[:, :, 0]  # (s, ds) per sample
+    fractions = progress[:, 0] / length if length > 0 else np.ones(len(times))
+    rates = progress[:, 1] / length if length > 0 else np.zeros(len(times))
+    poses = [_pose_at(start, goal, float(f)) for f in fractions]
     data = arm.model.createData()
-    for i, t in enumerate(times):
-        s, ds, _ = profile.at_time(float(t))
-        fraction = s[0] / length if length > 0 else 1.0
-        result = solve_ik(
-            arm, _pose_at(start, goal, fraction), q, max_restarts=0, pos_tol=LINE_POS_TOL, rot_tol=LINE_ROT_TOL
-        )
+    try:
+        return _closed_form_line(arm, data, q_start, poses, times, rates, (start, goal))
+    except _NoClosedForm:
+        qs = _numeric_line(arm, q_start, poses, fractions)
+    # Joint velocity from the tool velocity: dq = J^+ v, with the line's direction and speed.
+    dqs = np.array([_joint_velocity(arm, data, q, start, goal, r) for q, r in zip(qs, rates)])
+    return Samples(times, qs, dqs)
+
+
+class _NoClosedForm(Exception):
+    pass
+
+
+def _closed_form_line(
+    arm: ArmModel,
+    data: pin.Data,
+    q_start: np.ndarray,
+    poses: list[pin.SE3],
+    times: np.ndarray,
+    rates: np.ndarray,
+    line: tuple[pin.SE3, pin.SE3],
+) -> Samples:
+    """The line's samples by the closed form; `_NoClosedForm` where it cannot follow the line (no branch
+    near the previous sample, or short of the line's tolerance)."""
+    offset = flange_offset(arm, arm.tool_frame_id)
+    if offset is None:
+        raise _NoClosedForm
+    q = np.asarray(q_start, dtype=float)
+    qs, dqs = np.empty((len(poses), len(q))), np.empty((len(poses), len(q)))
+    dq = np.zeros(len(q))
+    for i, pose in enumerate(poses):
+        q7 = q[6] + dq[6] * (times[i] - times[i - 1]) if i else q[6]
+        solutions = closed_form(pose, offset, q7, q)
+        if len(solutions) == 0:
+            raise _NoClosedForm
+        nearest = solutions[np.argmin(np.max(np.abs(solutions - q), axis=1))]
+        if np.max(np.abs(nearest - q)) > MAX_JOINT_STEP:
+            raise _NoClosedForm
+        # Short of the tolerance is near the shoulder's singularity, where the closed form splits a
+        # turn between joints 1 and 3 by a seventh joint a rounding off: the least-squares samples
+        # keep that split steady, polished closed-form ones swing it (measured on the 60 plans of
+        # test_primitives_in_sim: 37% more robot time).
+        pos_err, rot_err = pose_error(arm, data, nearest, pose, arm.tool_frame_id)
+        if pos_err > LINE_POS_TOL or rot_err > LINE_ROT_TOL:
+            raise _NoClosedForm
+        qs[i] = q = nearest
+        dqs[i] = dq = _joint_velocity(arm, data, q, *line, rates[i])
+    return Samples(times, qs, dqs)
+
+
+def _numeric_line(arm: ArmModel, q_start: np.ndarray, poses: list[pin.SE3], fractions: np.ndarray) -> np.ndarray:
+    q = np.asarray(q_start, dtype=float)
+    qs = np.empty((len(poses), len(q)))
+    for i, (pose, fraction) in enumerate(zip(poses, fractions)):
+        result = solve_ik(arm, pose, q, max_restarts=0, pos_tol=LINE_POS_TOL, rot_tol=LINE_ROT_TOL)
         if not result.success:
             raise CartesianError(f"no IK solution {fraction:.0%} along the line (error {result.pos_err * 1e3:.2f} mm)")
         if np.max(np.abs(result.q - q)) > MAX_JOINT_STEP:
             raise CartesianError(
                 f"the joints jump {np.max(np.abs(result.q - q)):.3f} rad {fraction:.0%} along the line"
             )
-        q = result.q
-        qs[i] = q
-        # Joint velocity from the tool velocity: dq = J^+ v, with the line's direction and speed.
-        dqs[i] = _joint_velocity(arm, data, q, start, goal, ds[0] / length if length > 0 else 0.0)
-    return Samples(times, qs, dqs)
+        qs[i] = q = result.q
+    return qs
 
 
 def _joint_velocity(

@@ -1,6 +1,10 @@
-"""Inverse kinematics of the Panda: damped least squares on the SE(3) error, with restarts.
+"""Inverse kinematics of the Panda: closed form first, damped least squares on the SE(3) error to fall back.
 
-The step follows pinocchio's `examples/inverse-kinematics.py` (Jlog6-corrected frame Jacobian,
+The closed form (He & Liu 2021, from the `frankik` package) gives every solution for a fixed seventh
+joint; sampling that joint over its range gives the arm's whole self-motion for a pose in well under a
+millisecond. It misses poses with the elbow nearly straight, which the numeric solver still reaches.
+
+The numeric step follows pinocchio's `examples/inverse-kinematics.py` (Jlog6-corrected frame Jacobian,
 log6 error), with the damping growing with the error so that far-away starts take cautious
 steps and near-converged ones take Gauss-Newton steps. Joint limits are enforced by clamping
 after every step, with the joints held at a limit left out of the next step; restarts come first
@@ -11,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import frankik
 import numpy as np
 import pinocchio as pin
 
@@ -30,6 +35,10 @@ CANDIDATES_FROM_RANDOM = 3
 # trades a solution's distance to the seed against its distance to the range middle.
 MID_RANGE_WEIGHT = 0.1
 Q_MID = (Q_MIN + Q_MAX) / 2
+# The seventh joint's samples for the closed form: about 0.1 rad apart over its range, finer than the
+# 0.2 rad that makes two solutions distinct, so that no branch of the self-motion is skipped.
+Q7_SAMPLES = 60
+FLANGE_FRAME = "panda_link8"  # the frame the closed form solves for
 
 
 @dataclass(frozen=True)
@@ -48,6 +57,46 @@ def pose_error(arm: ArmModel, data: pin.Data, q: np.ndarray, target: pin.SE3, fr
     pos = float(np.linalg.norm(current.translation - target.translation))
     rot = float(np.linalg.norm(pin.log3(current.rotation.T @ target.rotation)))
     return pos, rot
+
+
+def flange_offset(arm: ArmModel, frame_id: int) -> pin.SE3 | None:
+    """Frame `frame_id` seen from the flange, as the arm's model has it; None for a frame that does not
+    move with the last joint (the closed form cannot place it)."""
+    model = arm.model
+    flange = model.getFrameId(FLANGE_FRAME)
+    if model.frames[frame_id].parentJoint != model.frames[flange].parentJoint:
+        return None
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, Q_MID)
+    return data.oMf[flange].actInv(data.oMf[frame_id])
+
+
+def closed_form(target: pin.SE3, offset: pin.SE3, q7: float, near: np.ndarray) -> np.ndarray:
+    """Every solution (up to 4, one per row) with the seventh joint at `q7` that puts the frame `offset`
+    beyond the flange at `target`; none (an empty array) within the joint limits is possible."""
+    flange = (target * offset.inverse()).homogeneous
+    solutions = frankik.ik_full(flange, near, float(q7), False)
+    solutions = solutions[~np.isnan(solutions).any(axis=1)]
+    return solutions[np.all((solutions >= Q_MIN) & (solutions <= Q_MAX), axis=1)]
+
+
+def polished(
+    arm: ArmModel,
+    data: pin.Data,
+    q: np.ndarray,
+    target: pin.SE3,
+    tolerance: tuple[float, float],
+    frame_id: int | None = None,
+) -> np.ndarray | None:
+    """`q` as it is where it reaches `target` within `tolerance` (position [m], rotation [rad]), else
+    descended from; None when even that does not reach it. Near the shoulder's singularity the closed
+    form loses digits."""
+    frame_id = arm.tool_frame_id if frame_id is None else frame_id
+    pos_err, rot_err = pose_error(arm, data, q, target, frame_id)
+    if pos_err <= tolerance[0] and rot_err <= tolerance[1]:
+        return q
+    ok, q, *_ = _descend(arm, data, q, target, frame_id, *tolerance)
+    return q if ok else None
 
 
 def _attempt(
@@ -164,15 +213,62 @@ def ik_solutions(
 
     For a motion that continues from the solution (a straight line, say), the nearest posture
     may run into a joint limit where another one would not: the caller tries them in order.
+    They are the closed form's over the seventh joint's range, and a numeric descent from the preferred
+    posture: near the shoulder's singularity (joint 2 at zero) the closed form splits the turn between
+    joints 1 and 3 by geometry, where the descent finds the most comfortable split. Only when neither
+    finds a solution, `attempts` - 1 more descents start from random postures drawn from `rng`.
     """
     frame_id = arm.tool_frame_id if frame_id is None else frame_id
-    rng = np.random.default_rng(0) if rng is None else rng
     data = arm.model.createData()
     preferred = np.clip(np.asarray(q_preferred, dtype=float), Q_MIN, Q_MAX)
-    found: list[tuple[float, np.ndarray]] = []
-    for attempt in range(attempts):
-        start = preferred if attempt == 0 else rng.uniform(Q_MIN, Q_MAX)
-        ok, q, *_ = _attempt(arm, data, start, target, frame_id, pos_tol, rot_tol)
-        if ok and all(np.max(np.abs(q - other)) > distinct for _, other in found):
-            found.append((posture_cost(q, preferred), q))
-    return [q for _, q in sorted(found, key=lambda item: item[0])]
+    ok, nearest, *_ = _attempt(arm, data, preferred, target, frame_id, pos_tol, rot_tol)
+    found = _closed_form_solutions(arm, data, target, frame_id, preferred, pos_tol, rot_tol)
+    found += [nearest] if ok else []
+    if not found:
+        found = random_restarts(arm, data, target, frame_id, rng, attempts - 1, pos_tol, rot_tol)
+    ranked = sorted(found, key=lambda q: posture_cost(q, preferred))
+    chosen: list[np.ndarray] = []
+    for q in ranked:
+        if all(np.max(np.abs(q - other)) > distinct for other in chosen):
+            chosen.append(q)
+    return chosen
+
+
+def _closed_form_solutions(
+    arm: ArmModel,
+    data: pin.Data,
+    target: pin.SE3,
+    frame_id: int,
+    preferred: np.ndarray,
+    pos_tol: float,
+    rot_tol: float,
+) -> list[np.ndarray]:
+    """The self-motion of the arm at `target`, sampled over the seventh joint (the preferred one's
+    value among the samples), every branch of the closed form at each."""
+    offset = flange_offset(arm, frame_id)
+    if offset is None:
+        return []
+    q7s = np.append(np.linspace(Q_MIN[6], Q_MAX[6], Q7_SAMPLES), preferred[6])
+    solutions = [q for q7 in q7s for q in closed_form(target, offset, q7, preferred)]
+    exact = (polished(arm, data, q, target, (pos_tol, rot_tol), frame_id) for q in solutions)
+    return [q for q in exact if q is not None]
+
+
+def random_restarts(
+    arm: ArmModel,
+    data: pin.Data,
+    target: pin.SE3,
+    frame_id: int,
+    rng: np.random.Generator | None,
+    attempts: int,
+    pos_tol: float,
+    rot_tol: float,
+) -> list[np.ndarray]:
+    """The solutions of `attempts` numeric descents from random postures."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    found = []
+    for _ in range(attempts):
+        ok, q, *_ = _attempt(arm, data, rng.uniform(Q_MIN, Q_MAX), target, frame_id, pos_tol, rot_tol)
+        if ok:
+            found.append(q)
+    return found
