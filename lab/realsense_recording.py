@@ -8,6 +8,10 @@ The recorder finishes writing after it is released, on a thread of its own; a pr
 it. So record in a child process, and read the file once that has exited:
 
     python -m lab.realsense_recording OUT.db3 [FRAMES]   # prints the frames' sim times, as JSON
+    python -m lab.realsense_recording OUT.db3 --scans N  # the scan views of N seeded layouts; prints
+                                                         # each view and what perception read on it
+
+`lab/realsense_scans.py` reads a scan recording back and compares.
 
 Sim-only: it drives `Simulator` directly, so no service imports it.
 """
@@ -106,10 +110,46 @@ class SimulatedD415:
             self.sensors[name].on_video_frame(video)
 
 
-def record(path: Path, count: int) -> list[float]:
-    """Render `count` frames and record them at FPS (the recording's pace is the one played back); the
-    frames' sim times [s], which are their timestamps in the recording [ms]."""
-    frames = render(count)
+def scan_views(layouts: int) -> tuple[list[CameraFrame], list[dict]]:
+    """The frames of every row's view of `layouts` seeded layouts (seeds 0..layouts-1), as the executive
+    scans them, and for each: its seed and row, what perception read on it and the layout's truth."""
+    from lab.scanning import move_to, view_poses
+    from services.perception.pipeline import Perception
+    from services.perception.segmentation import load_color_dictionary
+    from sonrt.config import load_cell_config
+
+    cell = load_cell_config()
+    perception = Perception(cell, load_color_dictionary())
+    sim = Simulator(cell, SimSettings.ideal())
+    frames, views = [], []
+    try:
+        for seed in range(layouts):
+            sim.reset(seed=seed)
+            truth = sim.truth()
+            for row, pose in enumerate(view_poses(cell)):
+                move_to(sim, pose)
+                frame = sim.capture(CaptureRequest(depth=True))
+                result, scan = perception.process(frame, rows=[row])
+                frames.append(frame)
+                views.append(
+                    {
+                        "seed": seed,
+                        "row": row,
+                        "q": frame.q,
+                        "sim_time": frame.sim_time,
+                        "tokens": {str(slot): token for slot, token in sorted(scan.tokens.items())},
+                        "anomalies": [a.detail for a in scan.anomalies],
+                        "detections": [[d.cls, *d.position_base] for d in result.detections],
+                        "truth": [[b.color, b.slot, *b.position] for b in truth.books if b.slot is not None],
+                    }
+                )
+        return frames, views
+    finally:
+        sim.close()
+
+
+def record(path: Path, frames: list[CameraFrame]) -> None:
+    """Record `frames` at FPS (the recording's pace is the one played back), each at its sim time [ms]."""
     camera = SimulatedD415(frames[0].intrinsics)
     recorder = rs.recorder(str(path), camera.device)
     sensors = {s.get_info(rs.camera_info.name): s for s in recorder.query_sensors()}
@@ -126,8 +166,15 @@ def record(path: Path, count: int) -> list[float]:
     for sensor in sensors.values():
         sensor.stop()
         sensor.close()
-    return [frame.sim_time for frame in frames]
 
 
 if __name__ == "__main__":
-    print(json.dumps(record(Path(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 30)))
+    out = Path(sys.argv[1])
+    if len(sys.argv) > 3 and sys.argv[2] == "--scans":
+        scanned, described = scan_views(int(sys.argv[3]))
+        record(out, scanned)
+        print(json.dumps(described))
+    else:
+        rendered = render(int(sys.argv[2]) if len(sys.argv) > 2 else 30)
+        record(out, rendered)
+        print(json.dumps([frame.sim_time for frame in rendered]))

@@ -1,0 +1,129 @@
+"""Perception on the simulated scans played back through librealsense, against perception on the
+simulator's own frames (lab/realsense_recording.py `--scans` recorded them and said what it read).
+
+The recording is read with librealsense's playback, not in real time, every depth and colour image kept
+by its timestamp (the playback's framesets may pair a depth image with the previous colour one), and
+turned into the contract's frames by the driver's own conversion (services/realsense/frames.py). Shared
+by the RealSense tests and bench/realsense.py. Sim-only: it reads the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyrealsense2 as rs
+
+from schemas.arm import CameraFrame
+from services.perception.pipeline import Perception
+from services.perception.segmentation import load_color_dictionary
+from services.realsense.frames import camera_frame, intrinsics_of
+from sonrt.config import load_cell_config
+
+ROOT = Path(__file__).resolve().parents[1]
+MATCH_RADIUS = 0.1  # m: a detection this close to one of its class on the other path is the same book
+WAIT_MS = 2000  # the playback's wait for its next frameset before it is taken for ended
+
+
+def record_scans(path: Path, layouts: int, timeout_s: float = 300.0) -> list[dict]:
+    """Record the scan views of `layouts` seeded layouts in a child process (the recorder has finished
+    writing when it exits); what lab/realsense_recording.py says of each view."""
+    done = subprocess.run(
+        [sys.executable, "-m", "lab.realsense_recording", str(path), "--scans", str(layouts)],
+        cwd=ROOT,
+        env=dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl")),
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"the scan recording failed ({done.returncode}): {done.stderr[-3000:]}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def played_back(path: Path, views: list[dict]) -> list[CameraFrame]:
+    """The frame of each view, as the recording plays it back, in the views' order."""
+    config = rs.config()
+    config.enable_device_from_file(str(path), repeat_playback=False)
+    pipeline = rs.pipeline()
+    profile = pipeline.start(config)
+    profile.get_device().as_playback().set_real_time(False)
+    depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+    intrinsics = intrinsics_of(profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics())
+    depth, color = {}, {}
+    try:
+        while True:
+            arrived, frameset = pipeline.try_wait_for_frames(WAIT_MS)
+            if not arrived:
+                break
+            for frame, kept in ((frameset.get_depth_frame(), depth), (frameset.get_color_frame(), color)):
+                if frame:
+                    kept.setdefault(round(frame.get_timestamp()), np.asanyarray(frame.get_data()).copy())
+    finally:
+        pipeline.stop()
+    frames = []
+    for number, view in enumerate(views):
+        stamp = round(view["sim_time"] * 1000.0)
+        if stamp not in depth or stamp not in color:
+            raise AssertionError(f"view {number} (t={stamp} ms): not in the playback")
+        frames.append(
+            camera_frame(color[stamp], depth[stamp], depth_scale, intrinsics, view["q"], view["sim_time"], number)
+        )
+    return frames
+
+
+@dataclass(frozen=True)
+class ViewComparison:
+    seed: int
+    row: int
+    same_tokens: bool  # the row's slots read the same on both paths
+    offsets: list[float]  # per book seen: |played-back - simulator's own| position [m]
+    errors_played: list[float]  # per book of the row: |played-back - truth| [m]
+    errors_own: list[float]  # per book of the row: |simulator's own - truth| [m]
+
+
+def _nearest(cls: str, position: np.ndarray, detections: list[list]) -> np.ndarray | None:
+    near = [
+        np.array(d[1:]) for d in detections if d[0] == cls and np.linalg.norm(np.array(d[1:]) - position) < MATCH_RADIUS
+    ]
+    return min(near, key=lambda p: float(np.linalg.norm(p - position))) if near else None
+
+
+def compare(frames: list[CameraFrame], views: list[dict]) -> list[ViewComparison]:
+    """Perception on each played-back frame, against what it read on the simulator's own."""
+    cell = load_cell_config()
+    perception = Perception(cell, load_color_dictionary())
+    out = []
+    for frame, view in zip(frames, views):
+        result, scan = perception.process(frame, rows=[view["row"]])
+        played = [[d.cls, *d.position_base] for d in result.detections]
+        tokens = {str(slot): token for slot, token in sorted(scan.tokens.items())}
+        offsets = []
+        for own in view["detections"]:
+            match = _nearest(own[0], np.array(own[1:]), played)
+            offsets.append(float(np.linalg.norm(match - np.array(own[1:]))) if match is not None else np.inf)
+        if len(played) != len(view["detections"]):
+            offsets.append(np.inf)  # a book seen on one path only
+        in_row = [b for b in view["truth"] if cell.shelf.slot_row_col(b[1])[0] == view["row"]]
+        errors = {}
+        for name, detections in (("played", played), ("own", view["detections"])):
+            errors[name] = []
+            for book in in_row:
+                match = _nearest(book[0], np.array(book[2:]), detections)
+                errors[name].append(float(np.linalg.norm(match - np.array(book[2:]))) if match is not None else np.inf)
+        out.append(
+            ViewComparison(
+                seed=view["seed"],
+                row=view["row"],
+                same_tokens=tokens == view["tokens"],
+                offsets=offsets,
+                errors_played=errors["played"],
+                errors_own=errors["own"],
+            )
+        )
+    return out
