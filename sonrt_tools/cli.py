@@ -285,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sim)
 
     from sonrt_tools.commands.calibrate import add_calibrate_command
+    from sonrt_tools.commands.camera import add_camera_command
     from sonrt_tools.commands.fleet import add_fleet_command
     from sonrt_tools.commands.plan import add_plan_command
     from sonrt_tools.commands.router import add_router_command
@@ -296,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_router_command(sub)
     add_sort_command(sub)
     add_calibrate_command(sub)
+    add_camera_command(sub)
     add_view_command(sub)
     add_fleet_command(sub)
     add_eval_command(sub)
