@@ -1,7 +1,7 @@
 """The RealSense device through librealsense (pyrealsense2): opened by serial number, or a recording
 played back in its place; kept streaming on a thread of its own; a capture waits, at most
 `CAPTURE_WAIT_S`, for a frameset that arrived after it asked; a device that gives no frames (unplugged,
-stalled, a recording at its end or gone) is closed and opened again until it is back.
+stalled, a recording gone) is closed and opened again until it is back. A recording plays in a loop.
 
 Depth and colour are streamed at the same size and rate (z16, rgb8); librealsense's filters run on every
 frameset as it arrives (the temporal filter needs the stream, not only the captures); depth is aligned to
@@ -101,7 +101,6 @@ class Camera:
         self._problem = "the camera has not been opened yet"
         self._losses = 0  # times the device was lost (or not found) since start
         self._tried = False  # whether the stream thread has tried to open the device
-        self._playback: rs.playback | None = None
         self._needs_align = True  # False for depth already in the colour camera's geometry
         self._closed = threading.Event()
         self._using = threading.Lock()  # held while a capture reads a frameset: the pipeline outlives it
@@ -160,26 +159,25 @@ class Camera:
     # the stream thread
     def _stream(self) -> None:
         while not self._closed.is_set():
-            ended = threading.Event()  # a recording at its end: opened again (if it is still there)
             try:
-                pipeline, filters = self._open(ended)
+                pipeline, filters = self._open()
             except (RuntimeError, ValueError) as exc:  # librealsense's errors, and intrinsics that are none
                 self._lost(f"the camera is not available: {exc}")
                 self._closed.wait(RETRY_S)
                 continue
             try:
-                self._run(pipeline, filters, ended)
+                self._run(pipeline, filters)
             except RuntimeError as exc:  # librealsense's, mid-stream: taken for a device gone
                 self._lost(f"the camera failed: {exc}")
             finally:
                 with self._using, contextlib.suppress(RuntimeError):  # no capture is using its frames
                     pipeline.stop()
                 with self._changed:  # nothing of librealsense's outlives its pipeline here
-                    self._playback = self._latest = None
+                    self._latest = None
 
-    def _run(self, pipeline: rs.pipeline, filters: list[rs.filter], ended: threading.Event) -> None:
+    def _run(self, pipeline: rs.pipeline, filters: list[rs.filter]) -> None:
         waited_ms = 0
-        while not self._closed.is_set() and not ended.is_set():
+        while not self._closed.is_set():
             arrived, frames = pipeline.try_wait_for_frames(POLL_MS)
             if not arrived:
                 waited_ms += POLL_MS
@@ -188,6 +186,10 @@ class Camera:
                     return
                 continue
             waited_ms = 0
+            if self.source.playback is not None and not self.source.playback.exists():
+                # its file stays open, and playing: a recording taken away is a camera unplugged
+                self._lost(f"the recording {self.source.playback} is gone")
+                return
             if not frames.get_color_frame() or not frames.get_depth_frame():
                 continue  # a set the matcher split (a recording's first, or one it had no partner for)
             for block in filters:
@@ -207,13 +209,15 @@ class Camera:
             self._tried = True
             self._changed.notify_all()  # a capture waiting for a frame is answered now
 
-    def _open(self, ended: threading.Event) -> tuple[rs.pipeline, list[rs.filter]]:
+    def _open(self) -> tuple[rs.pipeline, list[rs.filter]]:
         s = self.source
         config = rs.config()
         if s.playback is not None:
             if not s.playback.is_file():
                 raise Unavailable(f"no recording at {s.playback}")
-            config.enable_device_from_file(str(s.playback), repeat_playback=False)
+            # repeated by librealsense, not opened again at each end (a second apart for a short
+            # recording: a stop after 150 s of that once ended in a double free inside librealsense)
+            config.enable_device_from_file(str(s.playback), repeat_playback=True)
         elif s.serial is not None:
             config.enable_device(s.serial)
         config.enable_stream(rs.stream.depth, s.width, s.height, rs.format.z16, s.fps)
@@ -221,7 +225,7 @@ class Camera:
         pipeline = rs.pipeline()
         profile = pipeline.start(config)
         try:
-            description = self._describe(profile, ended)
+            description = self._describe(profile)
         except Exception:
             pipeline.stop()
             raise
@@ -231,15 +235,10 @@ class Camera:
         self.log.info("streaming from %s (serial %s)", description.device, description.serial)
         return pipeline, _filters(s.filters)  # new filters: a temporal filter's history is of this stream
 
-    def _describe(self, profile: rs.pipeline_profile, ended: threading.Event) -> Description:
+    def _describe(self, profile: rs.pipeline_profile) -> Description:
         device = profile.get_device()
         if device.is_playback():
-            playback = device.as_playback()
-            playback.set_real_time(True)  # paced as the device streamed, not as fast as the file reads
-            playback.set_status_changed_callback(
-                lambda status: ended.set() if status == rs.playback_status.stopped else None
-            )
-            self._playback = playback  # the callback lives as long as this handle
+            device.as_playback().set_real_time(True)  # paced as the device streamed, not as fast as the file reads
         color = profile.get_stream(rs.stream.color).as_video_stream_profile()
         depth = profile.get_stream(rs.stream.depth).as_video_stream_profile()
         self._needs_align = not _same_geometry(depth, color)

@@ -19,7 +19,7 @@ from sonrt.bus import RequestFailed, ServiceNode
 from sonrt.config import load_cell_config
 from tests.services.realsense.conftest import FRAMES
 
-UNPLUGGED_S = 10.0  # a recording plays to its end (1 s) once moved away (its file is open); then it is gone
+UNPLUGGED_S = 10.0  # the bound on the driver noticing a recording moved away, and on its coming back
 REPLY_S = 1.0  # an unplugged camera's error reply comes within this
 
 
