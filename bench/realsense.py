@@ -41,10 +41,9 @@ def main() -> int:
         played = time.monotonic()
         compared = compare(frames, views)
         done = time.monotonic()
-        size_mb = path.stat().st_size / 1e6
     alike = sum(v.same_tokens for v in compared)
     print(
-        f"{args.layouts} layouts, {len(views)} views: recorded in {recorded - start:.1f} s ({size_mb:.0f} MB), "
+        f"{args.layouts} layouts, {len(views)} views: recorded in {recorded - start:.1f} s, "
         f"played back in {played - recorded:.1f} s, perceived in {done - played:.1f} s"
     )
     print(f"slots read alike on both paths: {alike}/{len(compared)} views")

@@ -1,9 +1,10 @@
 """Perception on the simulated scans played back through librealsense, against perception on the
 simulator's own frames (lab/realsense_recording.py `--scans` recorded them and said what it read).
 
-The recording is read with librealsense's playback, not in real time, every depth and colour image kept
-by its timestamp (the playback's framesets may pair a depth image with the previous colour one), and
-turned into the contract's frames by the driver's own conversion (services/realsense/frames.py). Shared
+The recording is read with librealsense's playback, not in real time, straight from its sensors (a
+pipeline drops frames when its reader falls behind, and may pair a depth image with the previous colour
+one), every image kept by its timestamp, and turned into the contract's frames by the driver's own
+conversion (services/realsense/frames.py). Shared
 by the RealSense tests and bench/realsense.py. Sim-only: it reads the simulator's truth.
 """
 
@@ -13,6 +14,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +29,6 @@ from sonrt.config import load_cell_config
 
 ROOT = Path(__file__).resolve().parents[1]
 MATCH_RADIUS = 0.1  # m: a detection this close to one of its class on the other path is the same book
-WAIT_MS = 2000  # the playback's wait for its next frameset before it is taken for ended
 
 
 def record_scans(path: Path, layouts: int, timeout_s: float = 300.0) -> list[dict]:
@@ -46,34 +47,48 @@ def record_scans(path: Path, layouts: int, timeout_s: float = 300.0) -> list[dic
     return json.loads(done.stdout.splitlines()[-1])
 
 
-def played_back(path: Path, views: list[dict]) -> list[CameraFrame]:
+def played_back(path: Path, views: list[dict], timeout_s: float = 60.0) -> list[CameraFrame]:
     """The frame of each view, as the recording plays it back, in the views' order."""
-    config = rs.config()
-    config.enable_device_from_file(str(path), repeat_playback=False)
-    pipeline = rs.pipeline()
-    profile = pipeline.start(config)
-    profile.get_device().as_playback().set_real_time(False)
-    depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
-    intrinsics = intrinsics_of(profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics())
-    depth, color = {}, {}
+    device = rs.context().load_device(str(path))
+    playback = device.as_playback()
+    playback.set_real_time(False)  # as fast as the callbacks take the frames; none is dropped
+    depth_scale = float(device.first_depth_sensor().get_depth_scale())
+    images: dict[str, dict[int, np.ndarray]] = {"depth": {}, "color": {}}
+    intrinsics = None
+    arrived = threading.Condition()
+
+    def keep(frame: rs.frame) -> None:
+        stream = "depth" if frame.get_profile().stream_type() == rs.stream.depth else "color"
+        with arrived:
+            images[stream].setdefault(round(frame.get_timestamp()), np.asanyarray(frame.get_data()).copy())
+            arrived.notify_all()
+
+    sensors = device.query_sensors()
+    for sensor in sensors:
+        profiles = sensor.get_stream_profiles()
+        for profile in profiles:
+            if profile.stream_type() == rs.stream.color:
+                intrinsics = intrinsics_of(profile.as_video_stream_profile().get_intrinsics())
+        sensor.open(profiles)
+        sensor.start(keep)
     try:
-        while True:
-            arrived, frameset = pipeline.try_wait_for_frames(WAIT_MS)
-            if not arrived:
-                break
-            for frame, kept in ((frameset.get_depth_frame(), depth), (frameset.get_color_frame(), color)):
-                if frame:
-                    kept.setdefault(round(frame.get_timestamp()), np.asanyarray(frame.get_data()).copy())
+        with arrived:
+            if not arrived.wait_for(lambda: min(map(len, images.values())) >= len(views), timeout=timeout_s):
+                raise AssertionError(
+                    f"the playback gave {[len(v) for v in images.values()]} images of {len(views)} views"
+                )
     finally:
-        pipeline.stop()
+        for sensor in sensors:
+            sensor.stop()
+            sensor.close()
+    assert intrinsics is not None, "the recording has no colour stream"
     frames = []
     for number, view in enumerate(views):
         stamp = round(view["sim_time"] * 1000.0)
-        if stamp not in depth or stamp not in color:
+        if stamp not in images["depth"] or stamp not in images["color"]:
             raise AssertionError(f"view {number} (t={stamp} ms): not in the playback")
-        frames.append(
-            camera_frame(color[stamp], depth[stamp], depth_scale, intrinsics, view["q"], view["sim_time"], number)
-        )
+        color, depth = images["color"][stamp], images["depth"][stamp]
+        frames.append(camera_frame(color, depth, depth_scale, intrinsics, view["q"], view["sim_time"], number))
     return frames
 
 
