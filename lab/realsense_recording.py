@@ -138,7 +138,6 @@ def scan_views(layouts: int) -> tuple[list[CameraFrame], list[dict]]:
                         "q": frame.q,
                         "sim_time": frame.sim_time,
                         "tokens": {str(slot): token for slot, token in sorted(scan.tokens.items())},
-                        "anomalies": [a.detail for a in scan.anomalies],
                         "detections": [[d.cls, *d.position_base] for d in result.detections],
                         "truth": [[b.color, b.slot, *b.position] for b in truth.books if b.slot is not None],
                     }

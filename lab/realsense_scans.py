@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pyrealsense2 as rs
 
+from lab.scanning import MATCH_RADIUS  # a detection this close to a book of its class is that book
 from schemas.arm import CameraFrame
 from services.perception.pipeline import Perception
 from services.perception.segmentation import load_color_dictionary
@@ -28,7 +29,6 @@ from services.realsense.frames import camera_frame, intrinsics_of
 from sonrt.config import load_cell_config
 
 ROOT = Path(__file__).resolve().parents[1]
-MATCH_RADIUS = 0.1  # m: a detection this close to one of its class on the other path is the same book
 
 
 def record_scans(path: Path, layouts: int, timeout_s: float = 300.0) -> list[dict]:

@@ -5,9 +5,10 @@ Cartesian ones, in `Limits.tool`); every sample of it is solved by the closed-fo
 joint where the least-norm joint velocity of the previous sample takes it, and the solution nearest the
 previous sample: the joints follow one continuous branch, as a least-squares descent seeded from the
 previous sample would, and the hand stays on the line (the arm interpolates linearly between samples
-4 ms apart, which is checked too). Where the closed form has no such branch (the elbow nearly straight),
-each sample is solved numerically instead, seeded from the previous one. When the joint limits do not
-hold, the line is run more slowly.
+4 ms apart, which is checked too). Where the closed form cannot follow the line (no branch near the
+previous sample, or a sample short of the line's tolerance: near the shoulder's singularity, about a
+quarter of the lines of a pick and place), the whole line is solved numerically instead, each sample
+seeded from the previous one. When the joint limits do not hold, the line is run more slowly.
 """
 
 from __future__ import annotations
@@ -159,10 +160,10 @@ def _closed_form_line(
         nearest = solutions[np.argmin(np.max(np.abs(solutions - q), axis=1))]
         if np.max(np.abs(nearest - q)) > MAX_JOINT_STEP:
             raise _NoClosedForm
-        # Short of the tolerance is near the shoulder's singularity, where the closed form splits a
-        # turn between joints 1 and 3 by a seventh joint a rounding off: the least-squares samples
-        # keep that split steady, polished closed-form ones swing it (measured on the 60 plans of
-        # test_primitives_in_sim: 37% more robot time).
+        # Short of the tolerance is near the shoulder's singularity, where the closed form's split of a
+        # turn between joints 1 and 3 swings with the smallest change of the seventh joint: the
+        # least-squares samples keep that split steady, polished closed-form ones do not (measured on
+        # the 60 plans of test_primitives_in_sim: 37% more robot time).
         pos_err, rot_err = pose_error(arm, data, nearest, pose, arm.tool_frame_id)
         if pos_err > LINE_POS_TOL or rot_err > LINE_ROT_TOL:
             raise _NoClosedForm

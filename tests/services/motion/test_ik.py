@@ -135,7 +135,8 @@ def test_the_solutions_for_the_shelf_are_as_comfortable_as_the_random_search_the
                 for q in solutions:
                     assert_solves(arm, IKResult(True, q, 0.0, 0.0, 0), target)
                 searched = random_restarts(arm, data, target, arm.tool_frame_id, None, 40, POS_TOL, ROT_TOL)
-                searched += [solve_ik(arm, target, home, max_restarts=0).q]
+                first = solve_ik(arm, target, home, max_restarts=0)
+                searched += [first.q] if first.success else []
                 ratios.append(costs[0] / min(posture_cost(q, home) for q in searched))
     assert np.mean(ratios) <= 1.0
     assert max(ratios) <= 1.03
