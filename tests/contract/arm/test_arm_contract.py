@@ -35,6 +35,10 @@ pytestmark = pytest.mark.e2e
 WAIT_S = 30.0
 SMALL_RAD = 0.08  # the largest joint motion the suite commands
 SLOW = 0.2  # of the joint limits
+# A trajectory a test stops part-way (a stop, the watchdog): about 7 s, so that it still runs when a loaded
+# machine delivers the arm's first moving states and the test's next request late (at 0.05 of the limits it
+# lasted under 2 s, and a second trajectory once arrived after it ended, so was not refused as busy).
+CREEP = 0.01  # of the joint limits
 KEPT = 2000  # states kept (2 s of a Franka's 1 kHz)
 HOLD_S = 0.2  # of the arm's clock: how long states must show it holding a position
 
@@ -203,7 +207,7 @@ def run_in_background(arm: Arm, trajectory: JointTrajectory) -> Future:
 def test_stop_ends_the_trajectory_where_the_arm_is_and_is_answered_at_once(arm):
     assert arm.node.ask(endpoints.arm_stop, StopRequest(reason="nothing runs"), timeout_s=5).stopping is False
     start = arm.q()
-    running = run_in_background(arm, small_motion(start, speed=0.05))
+    running = run_in_background(arm, small_motion(start, speed=CREEP))
     with pytest.raises(RequestFailed, match="busy"):  # one trajectory at a time
         arm.execute(small_motion(start))
     assert arm.node.ask(endpoints.arm_stop, StopRequest(reason="contract test")).stopping  # the table's 2 s
@@ -222,7 +226,7 @@ def test_the_watchdog_stops_the_arm_when_its_commander_goes(arm):
     token = arm.node.session.liveliness().declare_token(arm.node.keys.alive(Role.MOTION))
     try:
         start = arm.q()
-        running = run_in_background(arm, small_motion(start, speed=0.05))
+        running = run_in_background(arm, small_motion(start, speed=CREEP))
     finally:
         token.undeclare()  # the commander "dies" mid-trajectory
     reply = running.result(WAIT_S)
