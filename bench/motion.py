@@ -46,7 +46,7 @@ def searched_solutions(arm, target, preferred, candidates: int) -> list[np.ndarr
     first = solve_ik(arm, target, preferred, max_restarts=0)
     found = [first.q] if first.success else []
     found += random_restarts(arm, arm.model.createData(), target, arm.tool_frame_id, None, 39, 1e-4, 1e-3)
-    return sorted(found, key=lambda q: posture_cost(q, preferred))[:candidates]
+    return sorted(found, key=lambda q: posture_cost(q, preferred, arm.limits))[:candidates]
 
 
 def bench_ik_candidates(arm, cell, count: int = 300) -> None:
@@ -75,7 +75,7 @@ def bench_ik_candidates(arm, cell, count: int = 300) -> None:
             [scene.in_collision(q) for q in found]
             times[name].append(time.perf_counter() - start)
             solved[name] += bool(found)
-            best[name] = posture_cost(found[0], home) if found else None
+            best[name] = posture_cost(found[0], home, arm.limits) if found else None
         if best["closed form"] is not None and best["search"] is not None:
             comfort.append(best["closed form"] / best["search"])
     for name in times:

@@ -6,12 +6,16 @@ the planner and perception can never disagree about where a slot is.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.common import Pose, Vec3
 from schemas.target import TargetRules, TargetToken
 
 JointVector = tuple[float, float, float, float, float, float, float]
+# The arm a cell has: its joint limits (sonrt/robot_model.py's ROBOT_LIMITS); both share the Panda's kinematics.
+Robot = Literal["panda", "fr3"]
 
 
 class Strict(BaseModel):
@@ -176,7 +180,37 @@ class PosesConfig(Strict):
     )
 
 
+class DriversConfig(Strict):
+    """Which processes fill the cell's device roles: sim_arm (the arm, the camera and the simulated world they
+    share), or a hardware driver for each (docs/hardware.md)."""
+
+    arm: Literal["sim_arm", "franka"] = "sim_arm"
+    camera: Literal["sim_arm", "realsense"] = "sim_arm"
+
+    @model_validator(mode="after")
+    def _one_world(self) -> DriversConfig:
+        if (self.arm == "sim_arm") != (self.camera == "sim_arm"):
+            raise ValueError(
+                f"drivers: arm {self.arm}, camera {self.camera}: sim_arm is the arm and the camera of one simulated "
+                "world, so it is both or neither (arm: franka with camera: realsense)"
+            )
+        return self
+
+    @property
+    def processes(self) -> tuple[str, ...]:
+        """The processes `sonrt up` starts for the device roles."""
+        return ("sim_arm",) if self.arm == "sim_arm" else (self.arm, self.camera)
+
+
 class CellConfig(Strict):
+    robot: Robot = Field(
+        "panda",
+        description="the cell's arm, Franka's Panda or FR3: the joint limits its motions are planned to and "
+        "its driver refuses samples beyond (a shared motion serves cells of either)",
+    )
+    drivers: DriversConfig = Field(
+        default_factory=DriversConfig, description="what `sonrt up` starts for the arm and the camera"
+    )
     shelf: ShelfConfig
     classes: dict[str, BookClassConfig]
     books: list[BookConfig]
@@ -213,6 +247,11 @@ class CellConfig(Strict):
         problem = self.target_rules.cell_problem() or self.target_rules.problem(self.default_target, "default_target")
         if problem:
             raise ValueError(problem)
+        if self.drivers.arm == "franka" and self.robot != "fr3":
+            raise ValueError(
+                f"drivers.arm franka drives an FR3 (libfranka 0.21), and robot is {self.robot}: "
+                "a Panda needs libfranka below 0.10 (docs/hardware.md)"
+            )
         if self.poses.views is not None and len(self.poses.views) != self.shelf.rows:
             raise ValueError(f"poses.views has {len(self.poses.views)} view poses for {self.shelf.rows} rows")
         return self

@@ -178,7 +178,6 @@ class FrankaSettings(BaseSettings):
         "enforce",
         description="libfranka's realtime check: enforce on a PREEMPT_RT host; ignore for tests and simulators",
     )
-    arm: Literal["fr3", "panda"] = Field("fr3", description="whose joint limits the driver refuses samples beyond")
     lag_limit_rad: float = Field(
         0.02,
         gt=0,

@@ -11,6 +11,7 @@ import yaml
 from schemas.config import CellConfig
 from schemas.keys import Keys
 from schemas.settings import BusSettings, CellSettings
+from sonrt.robot_model import ROBOT_LIMITS
 
 DEFAULT_CELL_CONFIG = resources.files("sonrt") / "data" / "cell.yaml"
 
@@ -33,4 +34,20 @@ def load_cell_config(path: str | Path | None = None) -> CellConfig:
 
 @functools.lru_cache(maxsize=8)
 def _parse(text: str) -> CellConfig:
-    return CellConfig.model_validate(yaml.safe_load(text))
+    cell = CellConfig.model_validate(yaml.safe_load(text))
+    check_poses_fit_robot(cell)
+    return cell
+
+
+def check_poses_fit_robot(cell: CellConfig) -> None:
+    """Raise ValueError, naming the pose and the joint, where a configured pose is outside the joint
+    ranges of the cell's robot (an FR3's joint 6 starts at 0.5445 rad, a Panda's at -0.0175)."""
+    limits = ROBOT_LIMITS[cell.robot]
+    poses = {"poses.home": cell.poses.home} | {f"poses.views[{k}]": q for k, q in enumerate(cell.poses.views or [])}
+    for name, q in poses.items():
+        for joint, (value, low, high) in enumerate(zip(q, limits.q_min, limits.q_max), start=1):
+            if not low <= value <= high:
+                raise ValueError(
+                    f"{name}: joint {joint} at {value:.4f} rad is outside the {limits.name}'s range "
+                    f"[{low:.4f}, {high:.4f}] (robot: {cell.robot})"
+                )

@@ -1,7 +1,9 @@
-"""The one place that loads the Franka Panda model (example-robot-data's URDF).
+"""The one place that loads the Franka arm model (example-robot-data's Panda URDF), and each robot's limits.
 
-Pinocchio (motion, perception) and MuJoCo (sim_arm) both start from `PANDA.urdf`, so the
-simulator and the planner share kinematics by construction.
+Pinocchio (motion, perception) and MuJoCo (sim_arm) both start from `panda.urdf`, so the
+simulator and the planner share kinematics by construction. The FR3 has the same kinematics (its URDF's
+hand and TCP frames match the Panda's to 1e-15 m: tests/sonrt/test_robot_model.py); what a cell's `robot`
+(cell.yaml) changes is the limits, `ROBOT_LIMITS`.
 """
 
 from __future__ import annotations
@@ -9,9 +11,11 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, get_args
 
 import numpy as np
+
+from schemas.config import Robot
 
 if TYPE_CHECKING:  # imported where used: each service loads only the one it needs
     import mujoco
@@ -84,9 +88,26 @@ class JointLimits:
             return fr3_velocity_limits(q)
         return np.broadcast_to(-self.v_max, np.shape(q)), np.broadcast_to(self.v_max, np.shape(q))
 
+    def speed_within(self, q_low: np.ndarray, q_high: np.ndarray) -> np.ndarray:
+        """Per joint, the highest speed allowed in both directions anywhere between `q_low` and `q_high`:
+        the bound a plan keeps over a path whose joints stay in that box. The envelope falls towards each
+        limit, so its least is at the box's corners."""
+        return np.minimum(
+            self.velocity_bounds(np.asarray(q_high, float))[1], -self.velocity_bounds(np.asarray(q_low, float))[0]
+        )
+
+    @property
+    def middle(self) -> np.ndarray:
+        return (self.q_min + self.q_max) / 2
+
+    def within(self, q: np.ndarray, tolerance: float = 0.0) -> bool:
+        return bool(np.all(q >= self.q_min - tolerance) and np.all(q <= self.q_max + tolerance))
+
 
 PANDA_LIMITS = JointLimits("Panda", Q_MIN, Q_MAX, V_MAX, A_MAX, J_MAX)
 FR3_LIMITS = JointLimits("FR3", FR3_Q_MIN, FR3_Q_MAX, FR3_V_MAX, FR3_A_MAX, FR3_J_MAX, position_dependent_velocity=True)
+ROBOT_LIMITS: dict[Robot, JointLimits] = {"panda": PANDA_LIMITS, "fr3": FR3_LIMITS}
+assert set(ROBOT_LIMITS) == set(get_args(Robot)), "every robot a cell may name has its limits"
 
 
 @dataclass(frozen=True)
@@ -135,16 +156,18 @@ def robot_frames() -> frozenset[str]:
 
 @dataclass(frozen=True)
 class ArmModel:
-    """Pinocchio model of the 7-joint arm (fingers locked), with its collision geometry."""
+    """Pinocchio model of the 7-joint arm (fingers locked), with its collision geometry and the limits
+    of the robot it models."""
 
     model: pin.Model
     collision: pin.GeometryModel
     tool_frame_id: int
     hand_frame_id: int
+    limits: JointLimits = PANDA_LIMITS
 
 
-def load_arm_model(finger_width: float = GRIPPER_MAX_WIDTH) -> ArmModel:
-    """The arm with both fingers locked at `finger_width`/2 each (the width between the pads)."""
+def load_arm_model(finger_width: float = GRIPPER_MAX_WIDTH, robot: Robot = "panda") -> ArmModel:
+    """`robot`'s arm with both fingers locked at `finger_width`/2 each (the width between the pads)."""
     import pinocchio as pin
 
     files = panda_files()
@@ -159,11 +182,14 @@ def load_arm_model(finger_width: float = GRIPPER_MAX_WIDTH) -> ArmModel:
     model, collision = pin.buildReducedModel(full, collision, finger_ids, q_lock)
     collision.addAllCollisionPairs()
     pin.removeCollisionPairs(model, collision, str(files.srdf))
+    limits = ROBOT_LIMITS[robot]
+    model.lowerPositionLimit, model.upperPositionLimit = limits.q_min.copy(), limits.q_max.copy()
     return ArmModel(
         model=model,
         collision=collision,
         tool_frame_id=model.getFrameId(TOOL_FRAME),
         hand_frame_id=model.getFrameId(HAND_FRAME),
+        limits=limits,
     )
 
 

@@ -29,11 +29,12 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import httpx
+import yaml
 
 from schemas.executive import TERMINAL_STATES, JobRecord
 from schemas.sim import FaultReply, LayoutReply, SimFault, SimReset, SimTruth, SimTruthRequest
 from sonrt.bus import ServiceNode, request, wait_for_services
-from sonrt.config import load_cell_config
+from sonrt.config import DEFAULT_CELL_CONFIG, load_cell_config
 from sonrt_tools.client import job, job_events
 from sonrt_tools.harness import StartedCell, started_cell
 from sonrt_tools.runner import filled_roles
@@ -134,6 +135,15 @@ class SharedCell(Cell):
             removed = self.api.delete("/calibration")
             assert removed.status_code == 200, removed.text
             assert removed.json()["source"] == "cell_config", removed.text
+
+
+def cell_config_with(directory: Path, **changes: object) -> Path:
+    """The packaged cell.yaml with top-level `changes` (robot="fr3"), written to `directory`; its path."""
+    config = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text()) | changes
+    path = directory / "cell.yaml"
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
+    load_cell_config(path)  # valid, or the test fails here
+    return path
 
 
 @contextlib.contextmanager

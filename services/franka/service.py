@@ -26,7 +26,8 @@ from services.franka.follower import Outcome, Refused, plan
 from services.franka.gripper import GripperFailed, GripperWorker
 from services.franka.loop import ArmLoop, Reading, RobotGone
 from sonrt.bus import Liveliness, Publisher, ServiceError
-from sonrt.robot_model import FR3_LIMITS, PANDA_LIMITS
+from sonrt.config import load_cell_config
+from sonrt.robot_model import FR3_LIMITS, JointLimits
 
 STATE_PERIOD_S = 0.01  # controller time between arm state messages (100 Hz, above the 50 Hz promised)
 COMMANDER = Role.MOTION  # the watchdog stops the arm when this role's token goes
@@ -61,11 +62,13 @@ class StateClock:
 class FrankaArm:
     """The driver's handlers over its robot thread and its hand."""
 
-    def __init__(self, settings: FrankaSettings, publisher: Publisher[ArmState], log: logging.Logger):
+    def __init__(
+        self, settings: FrankaSettings, limits: JointLimits, publisher: Publisher[ArmState], log: logging.Logger
+    ):
         from services.franka.robot import FrankaHand, FrankaRobot  # pylibfranka: only in the driver's process
 
         self.settings, self.log, self._publisher = settings, log, publisher
-        self.limits = FR3_LIMITS if settings.arm == "fr3" else PANDA_LIMITS
+        self.limits = limits
         self.hand = GripperWorker(lambda: FrankaHand(settings.host))
         self._clock = StateClock()
         self.loop = ArmLoop(
@@ -153,7 +156,13 @@ class FrankaArm:
 
 
 def setup(node) -> Callable[[], None]:
-    arm = FrankaArm(FrankaSettings(), node.publisher(endpoints.arm_state), node.log)
+    robot = load_cell_config().robot
+    if robot != "fr3":  # libfranka 0.21 speaks the FR3's server version 10; a Panda's system needs below 0.10
+        raise ValueError(
+            f"the cell config says robot: {robot}, and this driver (pylibfranka, libfranka 0.21) drives an FR3 only: "
+            "a Panda needs libfranka below 0.10 (docs/hardware.md's version matrix)"
+        )
+    arm = FrankaArm(FrankaSettings(), FR3_LIMITS, node.publisher(endpoints.arm_state), node.log)
     arm.start()
     node.serve(endpoints.arm_execute, arm.execute, workers=2)  # the second answers "busy"
     node.serve(endpoints.arm_stop, arm.stop)

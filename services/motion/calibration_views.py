@@ -24,7 +24,7 @@ from schemas.config import CellConfig
 from services.motion.collision import CollisionScene
 from services.motion.ik import ik_solutions, posture_cost
 from sonrt import charuco
-from sonrt.robot_model import Q_MAX, Q_MIN, ArmModel
+from sonrt.robot_model import ArmModel
 
 TILTS_DEG = (-20.0, 0.0, 20.0)  # of the line of sight from the board's normal, about its x and its y
 ROLLS_DEG = (-25.0, 25.0, 0.0)  # of the camera about its line of sight
@@ -126,12 +126,12 @@ def plan_calibration_views(
             continue
         target = camera * mount_from_camera.inverse()
         solutions = ik_solutions(arm, target, seed, frame_id=frame_id, rng=rng, attempts=IK_ATTEMPTS)
-        inside = [q for q in solutions if np.all(q > Q_MIN + LIMIT_MARGIN_RAD) and np.all(q < Q_MAX - LIMIT_MARGIN_RAD)]
+        inside = [q for q in solutions if arm.limits.within(q, -LIMIT_MARGIN_RAD)]
         free = [q for q in inside if not scene.in_collision(q)]
         if not free:
             rejected["unreachable" if not inside else "in collision"] += 1
             continue
-        q = min(free, key=lambda q: posture_cost(q, seed))
+        q = min(free, key=lambda q: posture_cost(q, seed, arm.limits))
         feasible.append(CalibrationView(label, q, camera))
         if len(feasible) == count:
             break

@@ -154,7 +154,7 @@ def _closed_form_line(
     dq = np.zeros(len(q))
     for i, pose in enumerate(poses):
         q7 = q[6] + dq[6] * (times[i] - times[i - 1]) if i else q[6]
-        solutions = closed_form(pose, offset, q7, q)
+        solutions = closed_form(pose, offset, q7, q, arm.limits)
         if len(solutions) == 0:
             raise _NoClosedForm
         nearest = solutions[np.argmin(np.max(np.abs(solutions - q), axis=1))]

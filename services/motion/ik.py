@@ -19,7 +19,7 @@ import frankik
 import numpy as np
 import pinocchio as pin
 
-from sonrt.robot_model import Q_MAX, Q_MIN, ArmModel
+from sonrt.robot_model import ArmModel, JointLimits
 
 BASE_DAMPING = 1e-3
 MAX_STEP = 0.5  # rad, largest change of any joint in one iteration
@@ -34,7 +34,6 @@ CANDIDATES_FROM_RANDOM = 3
 # Joints nearer the middle of their range give more room for the next motion; this weight
 # trades a solution's distance to the seed against its distance to the range middle.
 MID_RANGE_WEIGHT = 0.1
-Q_MID = (Q_MIN + Q_MAX) / 2
 # The seventh joint's samples for the closed form: about 0.1 rad apart over its range, finer than the
 # 0.2 rad that makes two solutions distinct, so that no branch of the self-motion is skipped.
 Q7_SAMPLES = 60
@@ -67,17 +66,17 @@ def flange_offset(arm: ArmModel, frame_id: int) -> pin.SE3 | None:
     if model.frames[frame_id].parentJoint != model.frames[flange].parentJoint:
         return None
     data = model.createData()
-    pin.framesForwardKinematics(model, data, Q_MID)
+    pin.framesForwardKinematics(model, data, arm.limits.middle)
     return data.oMf[flange].actInv(data.oMf[frame_id])
 
 
-def closed_form(target: pin.SE3, offset: pin.SE3, q7: float, near: np.ndarray) -> np.ndarray:
+def closed_form(target: pin.SE3, offset: pin.SE3, q7: float, near: np.ndarray, limits: JointLimits) -> np.ndarray:
     """Every solution (up to 4, one per row) with the seventh joint at `q7` that puts the frame `offset`
-    beyond the flange at `target`; none (an empty array) within the joint limits is possible."""
+    beyond the flange at `target`; none (an empty array) within the joint `limits` is possible."""
     flange = (target * offset.inverse()).homogeneous
     solutions = frankik.ik_full(flange, near, float(q7), False)
     solutions = solutions[~np.isnan(solutions).any(axis=1)]
-    return solutions[np.all((solutions >= Q_MIN) & (solutions <= Q_MAX), axis=1)]
+    return solutions[np.all((solutions >= limits.q_min) & (solutions <= limits.q_max), axis=1)]
 
 
 def polished(
@@ -116,8 +115,8 @@ def _damped_step(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray
 def _descend(
     arm: ArmModel, data: pin.Data, q0: np.ndarray, target: pin.SE3, frame_id: int, pos_tol: float, rot_tol: float
 ) -> tuple[bool, np.ndarray, float, float, int]:
-    model = arm.model
-    q = np.clip(q0, Q_MIN, Q_MAX)
+    model, q_min, q_max = arm.model, arm.limits.q_min, arm.limits.q_max
+    q = np.clip(q0, q_min, q_max)
     for it in range(1, ITERATIONS + 1):
         pin.framesForwardKinematics(model, data, q)
         current_to_target = data.oMf[frame_id].actInv(target)
@@ -133,21 +132,22 @@ def _descend(
         step = _damped_step(jac, err, damping)
         # Joints at a limit that the step pushes further are taken out, so the others make up for
         # them instead of the clamp eating part of every step (slow zigzag near the limits).
-        blocked = ((q <= Q_MIN) & (step < 0)) | ((q >= Q_MAX) & (step > 0))
+        blocked = ((q <= q_min) & (step < 0)) | ((q >= q_max) & (step > 0))
         if blocked.any():
             jac[:, blocked] = 0.0
             step = _damped_step(jac, err, damping)
         biggest = float(np.max(np.abs(step)))
         if biggest > MAX_STEP:
             step *= MAX_STEP / biggest
-        q = np.clip(pin.integrate(model, q, step), Q_MIN, Q_MAX)
+        q = np.clip(pin.integrate(model, q, step), q_min, q_max)
     pos_err, rot_err = pose_error(arm, data, q, target, frame_id)
     return pos_err <= pos_tol and rot_err <= rot_tol, q, pos_err, rot_err, ITERATIONS
 
 
-def posture_cost(q: np.ndarray, preferred: np.ndarray) -> float:
+def posture_cost(q: np.ndarray, preferred: np.ndarray, limits: JointLimits) -> float:
     """How far `q` is from the preferred posture, with a pull towards the middle of the ranges."""
-    return float(np.linalg.norm(q - preferred) + MID_RANGE_WEIGHT * np.linalg.norm((q - Q_MID) / (Q_MAX - Q_MIN)))
+    spread = (q - limits.middle) / (limits.q_max - limits.q_min)
+    return float(np.linalg.norm(q - preferred) + MID_RANGE_WEIGHT * np.linalg.norm(spread))
 
 
 def solve_ik(
@@ -172,7 +172,10 @@ def solve_ik(
     frame_id = arm.tool_frame_id if frame_id is None else frame_id
     rng = np.random.default_rng(0) if rng is None else rng
     data = arm.model.createData()
-    preferred = Q_MID.copy() if q_seed is None else np.clip(np.asarray(q_seed, dtype=float), Q_MIN, Q_MAX)
+    limits = arm.limits
+    preferred = (
+        limits.middle if q_seed is None else np.clip(np.asarray(q_seed, dtype=float), limits.q_min, limits.q_max)
+    )
 
     ok, q, pos_err, rot_err, iterations = _attempt(arm, data, preferred, target, frame_id, pos_tol, rot_tol)
     if ok:
@@ -181,11 +184,11 @@ def solve_ik(
     best_failure = (pos_err + rot_err, q, pos_err, rot_err)
     successes: list[tuple[float, np.ndarray, float, float]] = []
     for _ in range(max_restarts):
-        start = rng.uniform(Q_MIN, Q_MAX)
+        start = rng.uniform(limits.q_min, limits.q_max)
         ok, q, pos_err, rot_err, spent = _attempt(arm, data, start, target, frame_id, pos_tol, rot_tol)
         iterations += spent
         if ok:
-            successes.append((posture_cost(q, preferred), q, pos_err, rot_err))
+            successes.append((posture_cost(q, preferred, limits), q, pos_err, rot_err))
             if len(successes) >= CANDIDATES_FROM_RANDOM:
                 break
         elif pos_err + rot_err < best_failure[0]:
@@ -220,13 +223,13 @@ def ik_solutions(
     """
     frame_id = arm.tool_frame_id if frame_id is None else frame_id
     data = arm.model.createData()
-    preferred = np.clip(np.asarray(q_preferred, dtype=float), Q_MIN, Q_MAX)
+    preferred = np.clip(np.asarray(q_preferred, dtype=float), arm.limits.q_min, arm.limits.q_max)
     ok, nearest, *_ = _attempt(arm, data, preferred, target, frame_id, pos_tol, rot_tol)
     found = _closed_form_solutions(arm, data, target, frame_id, preferred, pos_tol, rot_tol)
     found += [nearest] if ok else []
     if not found:
         found = random_restarts(arm, data, target, frame_id, rng, attempts - 1, pos_tol, rot_tol)
-    ranked = sorted(found, key=lambda q: posture_cost(q, preferred))
+    ranked = sorted(found, key=lambda q: posture_cost(q, preferred, arm.limits))
     chosen: list[np.ndarray] = []
     for q in ranked:
         if all(np.max(np.abs(q - other)) > distinct for other in chosen):
@@ -248,8 +251,9 @@ def _closed_form_solutions(
     offset = flange_offset(arm, frame_id)
     if offset is None:
         return []
-    q7s = np.append(np.linspace(Q_MIN[6], Q_MAX[6], Q7_SAMPLES), preferred[6])
-    solutions = [q for q7 in q7s for q in closed_form(target, offset, q7, preferred)]
+    limits = arm.limits
+    q7s = np.append(np.linspace(limits.q_min[6], limits.q_max[6], Q7_SAMPLES), preferred[6])
+    solutions = [q for q7 in q7s for q in closed_form(target, offset, q7, preferred, limits)]
     exact = (polished(arm, data, q, target, (pos_tol, rot_tol), frame_id) for q in solutions)
     return [q for q in exact if q is not None]
 
@@ -268,7 +272,9 @@ def random_restarts(
     rng = np.random.default_rng(0) if rng is None else rng
     found = []
     for _ in range(attempts):
-        ok, q, *_ = _attempt(arm, data, rng.uniform(Q_MIN, Q_MAX), target, frame_id, pos_tol, rot_tol)
+        ok, q, *_ = _attempt(
+            arm, data, rng.uniform(arm.limits.q_min, arm.limits.q_max), target, frame_id, pos_tol, rot_tol
+        )
         if ok:
             found.append(q)
     return found

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
-from schemas.config import CellConfig
+from schemas.config import CellConfig, Robot
 from schemas.motion import DEFAULT_SPEED_FACTOR, MotionRequest, Strategy
 from schemas.settings import MotionSettings
 from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
@@ -44,7 +44,7 @@ from services.motion.trajectory import (
     stationary,
 )
 from services.motion.views import derive_view_poses
-from sonrt.robot_model import GRIPPER_MAX_WIDTH, Q_MAX, Q_MIN, ArmModel, load_arm_model
+from sonrt.robot_model import GRIPPER_MAX_WIDTH, ArmModel, load_arm_model
 
 
 class PlanningError(Exception):
@@ -88,9 +88,9 @@ class MotionPlan:
 
 
 @functools.lru_cache(maxsize=8)
-def arm_with_fingers(width: float) -> ArmModel:
-    """The arm model with its fingers locked `width` apart (collision geometry differs, kinematics do not)."""
-    return load_arm_model(min(max(width, 0.0), GRIPPER_MAX_WIDTH))
+def arm_with_fingers(width: float, robot: Robot = "panda") -> ArmModel:
+    """`robot`'s arm model with its fingers locked `width` apart (collision geometry differs, kinematics do not)."""
+    return load_arm_model(min(max(width, 0.0), GRIPPER_MAX_WIDTH), robot)
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,8 @@ class Planner:
         self.cell = cell
         self.shelf = cell.shelf
         self.home = np.array(cell.poses.home)
-        self.open_arm = arm_with_fingers(GRIPPER_MAX_WIDTH)
+        self.open_arm = arm_with_fingers(GRIPPER_MAX_WIDTH, cell.robot)
+        self.joint_limits = self.open_arm.limits  # the cell's robot's
         listed = cell.poses.views
         # One view pose per row: the config's, else derived from the shelf
         self.view_poses = (
@@ -127,7 +128,7 @@ class Planner:
     def _limits(self, speed_factor: float) -> Limits:
         settings = self.settings
         line = (settings.line_speed, settings.line_acceleration, settings.line_jerk)
-        return Limits.official(speed_factor, settings.limit_share, line)
+        return Limits.official(speed_factor, settings.limit_share, line, self.joint_limits)
 
     def _rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
@@ -142,7 +143,7 @@ class Planner:
         obstacles: list[Box] = fixture_boxes(self.cell) + book_boxes(books)
         if held is None:
             return CollisionScene(self.open_arm, obstacles)
-        return CollisionScene(arm_with_fingers(held.thickness), obstacles, held, held_margin)
+        return CollisionScene(arm_with_fingers(held.thickness, self.cell.robot), obstacles, held, held_margin)
 
     @staticmethod
     def _within(samples: Samples, limits: Limits, label: str) -> None:
@@ -189,7 +190,8 @@ class Planner:
         middle = (q_from + q_to) / 2
         vias = [*self.view_poses, self.home]
         spread, count = self.settings.detour_spread_rad, self.settings.detour_candidates
-        vias += [np.clip(middle + rng.normal(0.0, spread, 7), Q_MIN, Q_MAX) for _ in range(count)]
+        low, high = self.joint_limits.q_min, self.joint_limits.q_max
+        vias += [np.clip(middle + rng.normal(0.0, spread, 7), low, high) for _ in range(count)]
         vias.sort(key=lambda v: float(np.linalg.norm(v - q_from) + np.linalg.norm(q_to - v)))
         for via in vias:
             if scene.in_collision(via):
@@ -207,7 +209,7 @@ class Planner:
         for rotation in TOOL_ROTATIONS:
             target: pin.SE3 = getattr(poses_for_rotation(rotation), anchor)
             for q in ik_solutions(self.open_arm, target, self.home, rng=self._rng()):
-                candidates.append(_Candidate(posture_cost(q, self.home), rotation, q))
+                candidates.append(_Candidate(posture_cost(q, self.home, self.joint_limits), rotation, q))
         if not candidates:
             raise PlanningError("unreachable", f"no IK solution for the {anchor} pose")
         return sorted(candidates, key=lambda c: c.cost)[: self.settings.ik_candidates]
@@ -229,9 +231,10 @@ class Planner:
         if request.slot is not None and request.slot >= self.shelf.num_slots:
             raise ValueError(f"slot {request.slot} outside 0..{self.shelf.num_slots - 1}")
         q_start = np.asarray(q_start, dtype=float)
-        if np.any(q_start < Q_MIN - 1e-6) or np.any(q_start > Q_MAX + 1e-6):
+        limits = self.joint_limits
+        if not limits.within(q_start, 1e-6):
             raise ValueError(f"start configuration {np.round(q_start, 4).tolist()} is outside the joint limits")
-        q_start = np.clip(q_start, Q_MIN, Q_MAX)
+        q_start = np.clip(q_start, limits.q_min, limits.q_max)
         books = {f"book{i}": (np.array(o.centroid), self.book_of(o.size)) for i, o in enumerate(request.obstacles)}
         book = self.book_of(request.book_size)
         options = {"speed_factor": request.speed_factor}
@@ -248,7 +251,7 @@ class Planner:
             return self.move_to(q_start, self.home, books, held=held, label="home", **options)
         if request.primitive == "joints":
             q_goal = np.asarray(request.q_goal, dtype=float)
-            if np.any(q_goal < Q_MIN) or np.any(q_goal > Q_MAX):
+            if not limits.within(q_goal):
                 raise ValueError(f"goal configuration {np.round(q_goal, 4).tolist()} is outside the joint limits")
             return self.move_to(q_start, q_goal, books, held=held, label="joints", **options)
         return self.view(q_start, request.row, books, held=held, **options)
@@ -347,7 +350,9 @@ class Planner:
         open_scene = self._scene({**others, "target": (centroid, book)})
         carry_scene = self._scene(others, held=book)
         # Lifting starts with the held book on its board: the book is checked from the retreat on.
-        lift_scene = CollisionScene(arm_with_fingers(book.thickness), fixture_boxes(self.cell) + book_boxes(others))
+        lift_scene = CollisionScene(
+            arm_with_fingers(book.thickness, self.cell.robot), fixture_boxes(self.cell) + book_boxes(others)
+        )
 
         def attempt(candidate: _Candidate, checks: list[str]) -> list[Step]:
             poses = pick_poses(self.shelf, centroid, book, candidate.rotation)

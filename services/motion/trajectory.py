@@ -14,7 +14,7 @@ import numpy as np
 from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
 
 from schemas.arm import JointTrajectory, TrajectorySample
-from sonrt.robot_model import A_MAX, J_MAX, Q_MAX, Q_MIN, TOOL_LIMITS, V_MAX
+from sonrt.robot_model import PANDA_LIMITS, TOOL_LIMITS, JointLimits
 
 SAMPLE_PERIOD = 0.004  # s; 250 Hz, twice the simulator's 2 ms step, small enough for linear interpolation
 DOF = 7
@@ -29,27 +29,34 @@ class TrajectoryError(Exception):
 @dataclass(frozen=True)
 class Limits:
     """Joint velocity, acceleration and jerk bounds, and the tool's along straight lines (m/s, m/s^2,
-    m/s^3); `speed_factor` slows every motion uniformly in time."""
+    m/s^3); `speed_factor` slows every motion uniformly in time. `joints`: the robot's own limits (the
+    position ranges, and an FR3's velocity that falls near them, scaled as `velocity` is)."""
 
     velocity: np.ndarray
     acceleration: np.ndarray
     jerk: np.ndarray
     tool: tuple[float, float, float] = TOOL_LIMITS
+    joints: JointLimits = PANDA_LIMITS
 
     @classmethod
     def official(
-        cls, speed_factor: float = 1.0, share: float = 1.0, tool: tuple[float, float, float] = TOOL_LIMITS
+        cls,
+        speed_factor: float = 1.0,
+        share: float = 1.0,
+        tool: tuple[float, float, float] = TOOL_LIMITS,
+        joints: JointLimits = PANDA_LIMITS,
     ) -> Limits:
-        """`share` of Franka's joint limits and of the `tool` limits (each bound; the rest is margin for the
-        servos), time-scaled by `speed_factor` (velocity x f, acceleration x f^2, jerk x f^3), so that a
-        factor of 0.5 runs the same motion at half the speed."""
+        """`share` of the robot's joint limits (`joints`: the Panda's or the FR3's) and of the `tool`
+        limits (each bound; the rest is margin for the servos), time-scaled by `speed_factor` (velocity x
+        f, acceleration x f^2, jerk x f^3), so that a factor of 0.5 runs the same motion at half the speed."""
         if not 0 < speed_factor <= 1:
             raise ValueError(f"speed factor must be in (0, 1], got {speed_factor}")
         if not 0 < share <= 1:
             raise ValueError(f"limit share must be in (0, 1], got {share}")
         if any(not 0 < v <= franka for v, franka in zip(tool, TOOL_LIMITS)):
             raise ValueError(f"tool limits {tool} must be positive and within Franka's {TOOL_LIMITS}")
-        return cls(V_MAX * share, A_MAX * share, J_MAX * share, tuple(v * share for v in tool)).slowed(speed_factor)
+        scaled = (joints.v_max * share, joints.a_max * share, joints.j_max * share, tuple(v * share for v in tool))
+        return cls(*scaled, joints=joints).slowed(speed_factor)
 
     def slowed(self, factor: float) -> Limits:
         """The same motions run `factor` times as fast (time scaling)."""
@@ -59,7 +66,26 @@ class Limits:
             self.acceleration * factor**2,
             self.jerk * factor**3,
             (v * factor, a * factor**2, j * factor**3),
+            self.joints,
         )
+
+    def velocity_within(self, q_low: np.ndarray, q_high: np.ndarray) -> np.ndarray:
+        """The joint speed bound for a motion whose joints stay between `q_low` and `q_high`: `velocity`,
+        or less where the robot's own bound falls near its position limits (an FR3's)."""
+        if not self.joints.position_dependent_velocity:
+            return self.velocity
+        scale = self.velocity / self.joints.v_max
+        return np.minimum(self.velocity, scale * self.joints.speed_within(q_low, q_high))
+
+    def velocity_ratios(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """|dq| over its bound at the positions `q` (... x 7), in the direction it moves."""
+        if not self.joints.position_dependent_velocity:
+            return np.abs(dq) / self.velocity
+        scale = self.velocity / self.joints.v_max
+        down, up = self.joints.velocity_bounds(q)
+        bound = np.minimum(self.velocity, scale * np.where(dq >= 0, up, -down))
+        with np.errstate(divide="ignore", invalid="ignore"):  # a bound of 0 at the limit itself
+            return np.where(dq == 0, 0.0, np.abs(dq) / bound)
 
 
 @dataclass(frozen=True)
@@ -126,13 +152,43 @@ def plan_segment(
 ) -> Trajectory:
     """The time-optimal motion from `q_start` to `q_goal` (at rest at both ends, or with the joint
     velocities `v_start`, `v_goal` there; accelerations zero), all joints synchronized, lasting a whole
-    number of sample periods (so that chained segments share one even time grid)."""
+    number of sample periods (so that chained segments share one even time grid). Where the robot's
+    velocity bound depends on position (an FR3's), the segment keeps the least of it over the box its
+    joints move in: that of its ends, or of its overshoot when the first plan goes beyond them."""
+    joints = limits.joints
     for name, q in (("start", q_start), ("goal", q_goal)):
-        if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
+        if not joints.within(q, 1e-9):
             raise TrajectoryError(f"{name} configuration {np.round(q, 4).tolist()} is outside the joint limits")
     v_start, v_goal = (np.zeros(DOF) if v is None else np.asarray(v, float) for v in (v_start, v_goal))
+    low, high = np.minimum(q_start, q_goal), np.maximum(q_start, q_goal)
+    trajectory = _ruckig_segment(q_start, q_goal, limits, limits.velocity_within(low, high), period, v_start, v_goal)
+    if joints.position_dependent_velocity:
+        reach = trajectory.position_extrema
+        wider = np.minimum(low, [e.min for e in reach]), np.maximum(high, [e.max for e in reach])
+        if np.any(wider[0] < low) or np.any(wider[1] > high):
+            trajectory = _ruckig_segment(
+                q_start, q_goal, limits, limits.velocity_within(*wider), period, v_start, v_goal
+            )
+    for joint, extrema in enumerate(trajectory.position_extrema):
+        if extrema.min < joints.q_min[joint] - 1e-9 or extrema.max > joints.q_max[joint] + 1e-9:
+            raise TrajectoryError(
+                f"joint {joint + 1} would reach [{extrema.min:.4f}, {extrema.max:.4f}], "
+                f"outside [{joints.q_min[joint]:.4f}, {joints.q_max[joint]:.4f}]"
+            )
+    return trajectory
+
+
+def _ruckig_segment(
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    limits: Limits,
+    velocity: np.ndarray,
+    period: float,
+    v_start: np.ndarray,
+    v_goal: np.ndarray,
+) -> Trajectory:
     for name, v in (("start", v_start), ("goal", v_goal)):
-        if np.any(np.abs(v) > limits.velocity * (1 + LIMIT_TOLERANCE)):
+        if np.any(np.abs(v) > velocity * (1 + LIMIT_TOLERANCE)):
             raise TrajectoryError(f"the {name} velocity {np.round(v, 3).tolist()} is over the velocity limits")
     params = InputParameter(DOF)
     params.current_position = list(map(float, q_start))
@@ -141,7 +197,7 @@ def plan_segment(
     params.target_position = list(map(float, q_goal))
     params.target_velocity = list(map(float, v_goal))
     params.target_acceleration = [0.0] * DOF
-    params.max_velocity = list(map(float, limits.velocity))
+    params.max_velocity = list(map(float, velocity))
     params.max_acceleration = list(map(float, limits.acceleration))
     params.max_jerk = list(map(float, limits.jerk))
     params.duration_discretization = DurationDiscretization.Discrete
@@ -149,12 +205,6 @@ def plan_segment(
     result = Ruckig(DOF, period).calculate(params, trajectory)
     if result not in (Result.Working, Result.Finished):
         raise TrajectoryError(f"ruckig could not plan the segment: {result}")
-    for joint, extrema in enumerate(trajectory.position_extrema):
-        if extrema.min < Q_MIN[joint] - 1e-9 or extrema.max > Q_MAX[joint] + 1e-9:
-            raise TrajectoryError(
-                f"joint {joint + 1} would reach [{extrema.min:.4f}, {extrema.max:.4f}], "
-                f"outside [{Q_MIN[joint]:.4f}, {Q_MAX[joint]:.4f}]"
-            )
     return trajectory
 
 
@@ -200,8 +250,10 @@ def limit_ratios(samples: Samples, limits: Limits) -> dict[str, float]:
     if len(t) < 2:
         return ratios
     dt = np.diff(t)[:, None]
-    derivative = q
-    for order, (name, bound) in enumerate(zip(ratios, (limits.velocity, limits.acceleration, limits.jerk))):
+    velocity = np.diff(q, axis=0) / dt
+    ratios["velocity"] = float(np.max(limits.velocity_ratios((q[1:] + q[:-1]) / 2, velocity)))
+    derivative = velocity
+    for order, (name, bound) in enumerate((("acceleration", limits.acceleration), ("jerk", limits.jerk)), start=1):
         if len(t) < order + 2:
             break
         derivative = np.diff(derivative, axis=0) / dt[order:]
@@ -212,7 +264,7 @@ def limit_ratios(samples: Samples, limits: Limits) -> dict[str, float]:
 def limit_violations(samples: Samples, limits: Limits) -> list[str]:
     """Which limits the sampled trajectory breaks (empty when it keeps them all)."""
     problems = []
-    if np.any(samples.q < Q_MIN - 1e-9) or np.any(samples.q > Q_MAX + 1e-9):
+    if not limits.joints.within(samples.q, 1e-9):
         problems.append("position")
     for name, worst in limit_ratios(samples, limits).items():
         if worst > 1 + LIMIT_TOLERANCE:

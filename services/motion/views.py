@@ -19,7 +19,7 @@ from services.motion.calibration_views import LIMIT_MARGIN_RAD, look_at
 from services.motion.collision import CollisionScene
 from services.motion.ik import ik_solutions, posture_cost
 from sonrt.camera import mount_transform
-from sonrt.robot_model import Q_MAX, Q_MIN, ArmModel
+from sonrt.robot_model import ArmModel
 
 VIEW_DISTANCE_M = 0.55
 CAMERA_HEIGHT_M = 0.92
@@ -61,13 +61,11 @@ def derive_view_poses(cell: CellConfig, arm: ArmModel, scene: CollisionScene) ->
         solutions = [
             q
             for q in ik_solutions(arm, target, home, frame_id=frame_id, rng=np.random.default_rng(row))
-            if np.all(q > Q_MIN + LIMIT_MARGIN_RAD)
-            and np.all(q < Q_MAX - LIMIT_MARGIN_RAD)
-            and not scene.in_collision(q)
+            if arm.limits.within(q, -LIMIT_MARGIN_RAD) and not scene.in_collision(q)
         ]
         if not solutions:
             raise ViewPoseError(
                 f"no collision-free arm configuration looks at row {row}: list poses.views in the cell config"
             )
-        poses.append(min(solutions, key=lambda q: posture_cost(q, home)))
+        poses.append(min(solutions, key=lambda q: posture_cost(q, home, arm.limits)))
     return poses

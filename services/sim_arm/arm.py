@@ -11,7 +11,7 @@ import numpy as np
 
 from schemas.arm import Contact, ExecuteReply, JointTrajectory
 from services.sim_arm.errors import SimError
-from sonrt.robot_model import ARM_JOINTS, PANDA_LIMITS
+from sonrt.robot_model import ARM_JOINTS, ROBOT_LIMITS
 from sonrt.samples import SampleError, checked_samples, interpolate
 
 SETTLE_MAX_S = 0.5  # after the last sample the servos get this long to come to rest
@@ -165,7 +165,7 @@ class ArmMotion:
         self, traj: JointTrajectory, q_now: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         try:
-            return checked_samples(traj, q_now, PANDA_LIMITS, ARM_JOINTS)
+            return checked_samples(traj, q_now, ROBOT_LIMITS[self.cell.robot], ARM_JOINTS)
         except SampleError as exc:
             raise SimError(str(exc)) from exc
 

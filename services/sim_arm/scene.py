@@ -11,7 +11,7 @@ import numpy as np
 
 from schemas.config import BookConfig, CalibrationBoardConfig, CellConfig
 from sonrt import charuco
-from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, Q_MAX, Q_MIN, panda_mjspec
+from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS, GRIPPER_MAX_FORCE, ROBOT_LIMITS, panda_mjspec
 from sonrt.transforms import rpy_matrix
 
 # Arm position servos (measured to track well, see stack-facts): stiffness per joint, damping a tenth.
@@ -117,16 +117,17 @@ def world_books(cell: CellConfig) -> list[tuple[BookConfig, tuple[float, float, 
 
 
 def _configure_robot(spec: mujoco.MjSpec, cell: CellConfig) -> None:
-    robot_bodies = [b for b in spec.bodies if b.name.startswith("panda_")]
-    for body in robot_bodies:
+    for body in (b for b in spec.bodies if b.name.startswith("panda_")):
         body.gravcomp = 1.0  # the Franka controller compensates its own weight, not a payload's
         for i, geom in enumerate(body.geoms):
             geom.name = f"{body.name}_geom{i}"
             geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
             geom.rgba = HAND_RGBA if body.name in ("panda_hand", "panda_leftfinger", "panda_rightfinger") else LINK_RGBA
 
-    for name, kp, force, low, high in zip(ARM_JOINTS, ARM_KP, ARM_FORCE_LIMIT, Q_MIN, Q_MAX):
+    limits = ROBOT_LIMITS[cell.robot]
+    for name, kp, force, low, high in zip(ARM_JOINTS, ARM_KP, ARM_FORCE_LIMIT, limits.q_min, limits.q_max):
         joint = spec.joint(name)
+        joint.range = (low, high)  # the Panda's URDF has the Panda's: the cell's robot may be an FR3
         joint.armature = ARM_ARMATURE
         joint.actgravcomp = True
         actuator = spec.add_actuator(name=arm_actuator(name), target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)

@@ -1,5 +1,9 @@
 # The cell: one config shared by sim_arm, motion, perception and the sorter.
 # Robot base frame: x forward (towards the shelf), y left, z up; meters and radians.
+robot: panda   # panda or fr3: the joint limits motions are planned to (both share the kinematics)
+drivers:       # what `sonrt up` starts for the arm and the camera: sim_arm (both, simulated) or the hardware drivers
+  arm: sim_arm     # or franka (robot: fr3)
+  camera: sim_arm  # or realsense
 shelf:
   front_x: 0.60
   center_y: 0.0

@@ -61,3 +61,40 @@ def test_view_poses_are_one_per_row_or_none(tmp_path):
     del data["poses"]["views"]  # motion derives them
     path.write_text(yaml.safe_dump(data))
     assert load_cell_config(path).poses.views is None
+
+
+@pytest.mark.parametrize("robot, home_q6, refused", [("panda", 0.3, False), ("fr3", 0.3, True), ("fr3", 1.571, False)])
+def test_a_pose_outside_the_robots_joint_ranges_is_refused_naming_it(tmp_path, robot, home_q6, refused):
+    data = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text())
+    data["robot"] = robot
+    data["poses"]["home"][5] = home_q6  # an FR3's joint 6 starts at 0.5445 rad, a Panda's at -0.0175
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    if refused:
+        with pytest.raises(ValueError, match=r"poses.home: joint 6 at 0.3000 rad is outside the FR3's range"):
+            load_cell_config(path)
+    else:
+        assert load_cell_config(path).robot == robot
+
+
+def test_the_robot_is_panda_or_fr3(tmp_path):
+    data = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text()) | {"robot": "ur5"}
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValidationError, match="'panda' or 'fr3'"):
+        load_cell_config(path)
+
+
+@pytest.mark.parametrize(
+    "robot, drivers, words",
+    [
+        ("fr3", {"arm": "franka", "camera": "sim_arm"}, "sim_arm is the arm and the camera of one simulated world"),
+        ("panda", {"arm": "franka", "camera": "realsense"}, "franka drives an FR3"),
+    ],
+)
+def test_drivers_are_sim_arm_for_both_or_a_driver_for_each_that_fits_the_robot(tmp_path, robot, drivers, words):
+    data = yaml.safe_load(DEFAULT_CELL_CONFIG.read_text()) | {"robot": robot, "drivers": drivers}
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValidationError, match=words):
+        load_cell_config(path)

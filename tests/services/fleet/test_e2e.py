@@ -1,6 +1,7 @@
 """A fleet as a user starts it (`sonrt up --fleet --secure`): two cells on one router enforcing the fleet's
 access control, one shared sorter, motion and recorder, and the fleet API; real processes, real physics,
-driven through the fleet's REST API."""
+driven through the fleet's REST API. Cell A has a Panda, cell B an FR3 (its cell.yaml's `robot`): the shared
+motion plans each to its own arm's limits, and each sim_arm refuses samples beyond its own."""
 
 from __future__ import annotations
 
@@ -15,12 +16,16 @@ import httpx
 import pytest
 from httpx_sse import connect_sse
 
+from schemas import endpoints
 from schemas.executive import TERMINAL_STATES, JobRecord
 from schemas.fleet import CellList, FleetCell, FleetEvent
+from schemas.motion import MotionPlanReply, MotionRequest
 from schemas.sim import LayoutReply, SimReset, SimTruth, SimTruthRequest
-from sonrt.bus import request
+from sonrt.bus import RequestFailed, request
+from sonrt.config import load_cell_config
 from sonrt_tools.client import api_client, recording
 from sonrt_tools.harness import started_fleet
+from tests.cell import cell_config_with
 from tests.figures import FIGURES
 
 pytestmark = pytest.mark.e2e
@@ -73,7 +78,9 @@ def ended(job_ids: dict[str, str]):
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
-    with started_fleet(tmp_path_factory.mktemp("fleet"), [FleetCell(id=A), FleetCell(id=B)], secure=True) as started:
+    fr3 = cell_config_with(tmp_path_factory.mktemp("fr3"), robot="fr3")
+    cells = [FleetCell(id=A), FleetCell(id=B, cell_config=fr3)]
+    with started_fleet(tmp_path_factory.mktemp("fleet"), cells, secure=True) as started:
         session = started.session()
         try:
             yield started, session
@@ -148,6 +155,17 @@ def test_two_cells_sort_at_once_each_to_its_own_target_and_nothing_crosses(fleet
     )
     assert status.returncode == 0, status.stdout + status.stderr
     assert "2 cell(s), 0 lost" in status.stdout and A in status.stdout and "R,G,B,_,_,_" in status.stdout
+
+
+def test_the_shared_motion_plans_each_cell_to_its_own_robots_joint_ranges(fleet):
+    _, session = fleet
+    home = list(load_cell_config().poses.home)
+    wrist_up = home[:5] + [0.3] + home[6:]  # joint 6 at 0.3 rad: inside a Panda's range, below an FR3's 0.5445
+    asked = MotionRequest(primitive="joints", q_goal=wrist_up, q_start=home, speed_factor=0.5)
+    plan = request(session, endpoints.motion_plan.key(A), asked, MotionPlanReply, 60)
+    assert plan.duration_s > 0
+    with pytest.raises(RequestFailed, match="outside the joint limits"):
+        request(session, endpoints.motion_plan.key(B), asked, MotionPlanReply, 60)
 
 
 def test_the_shared_motion_killed_mid_run_pauses_both_cells_until_it_is_back(fleet):

@@ -23,6 +23,7 @@ from sonrt.bus import ServiceNode, open_session
 from sonrt.bus.liveliness import wait_for_services
 from sonrt_tools.launcher import die_with_parent
 from sonrt_tools.signals import stop_on_signals
+from tests.cell import cell_config_with
 
 FRANKY_SIM = Path(sys.executable).parent / "franky-sim"
 ROBOT_PORT = 1337  # franky-sim's fixed ports: each server takes a loopback address of its own
@@ -117,9 +118,11 @@ def franka_on_franky_sim(cell: str = "franka", log: Path | None = None) -> Itera
         stack.callback(sim.stop)
         router = open_session("router", listen=[endpoint])
         stack.callback(router.close)
+        config = cell_config_with(Path(stack.enter_context(tempfile.TemporaryDirectory())), robot="fr3")
         env = dict(
             os.environ,
             SONRT_CELL=cell,
+            SONRT_CELL_CONFIG=str(config),
             SONRT_ZENOH_CONNECT=endpoint,
             SONRT_FRANKA_HOST=sim.host,
             SONRT_FRANKA_REALTIME="ignore",

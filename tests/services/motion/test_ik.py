@@ -92,7 +92,7 @@ def test_the_closed_form_finds_the_posture_a_pose_came_from(arm):
         if q[3] > -0.5:
             continue
         target = tool_pose(arm, q)
-        solutions = closed_form(target, offset, q[6], q)
+        solutions = closed_form(target, offset, q[6], q, arm.limits)
         assert len(solutions) > 0
         if abs(q[1]) > 0.01:
             assert any(np.max(np.abs(s - q)) < 1e-6 for s in solutions), q
@@ -130,13 +130,13 @@ def test_the_solutions_for_the_shelf_are_as_comfortable_as_the_random_search_the
             place = place_poses(cell.shelf, slot, book, rotation).place
             for target in (grasp, place):
                 solutions = ik_solutions(arm, target, home)
-                costs = [posture_cost(q, home) for q in solutions]
+                costs = [posture_cost(q, home, arm.limits) for q in solutions]
                 assert costs and costs == sorted(costs)
                 for q in solutions:
                     assert_solves(arm, IKResult(True, q, 0.0, 0.0, 0), target)
                 searched = random_restarts(arm, data, target, arm.tool_frame_id, None, 40, POS_TOL, ROT_TOL)
                 first = solve_ik(arm, target, home, max_restarts=0)
                 searched += [first.q] if first.success else []
-                ratios.append(costs[0] / min(posture_cost(q, home) for q in searched))
+                ratios.append(costs[0] / min(posture_cost(q, home, arm.limits) for q in searched))
     assert np.mean(ratios) <= 1.0
     assert max(ratios) <= 1.03

@@ -9,7 +9,7 @@ from services.motion.grasps import FINGER_INSERTION, FRONT_CLEARANCE, BookBox, s
 from services.motion.primitives import Planner, PlanningError, arm_with_fingers
 from services.motion.trajectory import Limits, limit_violations
 from sonrt.config import load_cell_config
-from sonrt.robot_model import GRIPPER_MAX_WIDTH
+from sonrt.robot_model import FR3_LIMITS, GRIPPER_MAX_WIDTH, PANDA_LIMITS
 
 CELL = load_cell_config()
 BOOK = BookBox.of(CELL.books[0])
@@ -25,8 +25,8 @@ def neighbours(*slots):
     return {f"book{s}": (slot_center(CELL.shelf, s, BOOK), BOOK) for s in slots}
 
 
-def assert_executable(plan, q_start, speed_factor=DEFAULT_SPEED_FACTOR):
-    limits = Limits.official(speed_factor, MotionSettings.model_construct().limit_share)
+def assert_executable(plan, q_start, speed_factor=DEFAULT_SPEED_FACTOR, joints=PANDA_LIMITS):
+    limits = Limits.official(speed_factor, MotionSettings.model_construct().limit_share, joints=joints)
     trajectories = plan.trajectories
     np.testing.assert_allclose(trajectories[0].start, q_start, atol=1e-9)
     for before, after in zip(trajectories, trajectories[1:]):
@@ -54,6 +54,15 @@ def test_pick_then_place_plans_are_continuous_within_limits_and_checked(planner,
     if strategy == "via_home":
         np.testing.assert_allclose(pick.end, HOME, atol=1e-9)
         np.testing.assert_allclose(place.end, HOME, atol=1e-9)
+
+
+def test_an_fr3_cells_plans_keep_the_fr3s_limits():
+    """The same shelf with an FR3 (cell.yaml's robot): its plans keep its ranges and its velocity envelope."""
+    planner = Planner(CELL.model_copy(update={"robot": "fr3"}))
+    pick = planner.pick(HOME, slot_center(CELL.shelf, 3, BOOK), BOOK, neighbours(4), speed_factor=1.0)
+    assert_executable(pick, HOME, 1.0, FR3_LIMITS)
+    place = planner.place(pick.end, 2, BOOK, neighbours(4), speed_factor=1.0)
+    assert_executable(place, pick.end, 1.0, FR3_LIMITS)
 
 
 def test_the_hand_opens_only_as_far_as_the_book_needs_and_never_closes_before_a_grasp(planner):

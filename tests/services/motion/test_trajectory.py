@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from services.motion.trajectory import (
     limit_violations,
     plan_segment,
 )
-from sonrt.robot_model import Q_MAX, Q_MIN
+from sonrt.robot_model import FR3_LIMITS, Q_MAX, Q_MIN, fr3_velocity_limits
 
 FINE = 0.001  # s
 
@@ -101,3 +103,28 @@ def test_the_limit_share_scales_every_bound():
     assert share.tool == pytest.approx(tuple(0.9 * v for v in full.tool))
     with pytest.raises(ValueError):
         Limits.official(1.0, 1.2)
+
+
+def test_an_fr3_motion_keeps_the_velocity_that_falls_near_its_position_limits():
+    """Towards joint 6's upper limit an FR3 allows 0.5 rad/s at 4.45 rad where its flat bound is 4.18:
+    the segment keeps the least over its path, and a plan to the flat bound alone breaks it there."""
+    fr3 = Limits.official(1.0, joints=FR3_LIMITS)
+    start, goal = FR3_LIMITS.middle.copy(), FR3_LIMITS.middle.copy()
+    start[5], goal[5] = 1.0, 4.45
+    samples = joint_motion([start, goal], fr3, period=FINE)
+    assert limit_violations(samples, fr3) == []
+    down, up = fr3_velocity_limits(samples.q)
+    assert np.all(samples.dq <= up + 1e-6) and np.all(samples.dq >= down - 1e-6)
+    flat = Limits.official(1.0, joints=dataclasses.replace(FR3_LIMITS, position_dependent_velocity=False))
+    hurried = joint_motion([start, goal], flat, period=FINE)
+    assert hurried.duration < samples.duration
+    assert any("velocity" in broken for broken in limit_violations(hurried, fr3))
+
+
+def test_an_fr3_segment_outside_its_ranges_is_refused_where_a_pandas_would_not_be():
+    start = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    goal = start.copy()
+    goal[5] = 0.3  # inside a Panda's joint 6 range, below an FR3's
+    assert plan_segment(start, goal, Limits.official(1.0)).duration > 0
+    with pytest.raises(TrajectoryError, match="outside the joint limits"):
+        plan_segment(start, goal, Limits.official(1.0, joints=FR3_LIMITS))

@@ -12,7 +12,8 @@ from services.sim_arm.gripper import GRIPPER_SQUEEZE_S
 from services.sim_arm.scene import book_body
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.config import load_cell_config
-from sonrt.robot_model import Q_MAX, V_MAX
+from sonrt.robot_model import FR3_Q_MAX, FR3_Q_MIN, Q_MAX, V_MAX
+from tests.cell import cell_config_with
 from tests.services.sim_arm.scripted import PlanError, ScriptedArm
 
 
@@ -388,3 +389,14 @@ def test_a_person_brings_books_the_cell_does_not_own(sim: Simulator) -> None:
         "B",
         None,
     ]  # strangers gone again
+
+
+def test_an_fr3_cells_simulator_has_its_joint_ranges_and_refuses_beyond_them(tmp_path) -> None:
+    fr3 = Simulator(cell=load_cell_config(cell_config_with(tmp_path, robot="fr3")))
+    joint6 = fr3.model.joint("panda_joint6")
+    np.testing.assert_allclose(joint6.range, [FR3_Q_MIN[5], FR3_Q_MAX[5]])
+    start = fr3.arm_state()
+    goal = np.array(start.q)
+    goal[5] = 0.3  # a Panda's joint 6 goes there, an FR3's does not
+    reply = fr3.execute(_trajectory(start.q, goal, 2.0))
+    assert not reply.ok and "panda_joint6" in reply.error and "outside its limits" in reply.error

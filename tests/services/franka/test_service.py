@@ -1,0 +1,11 @@
+"""The driver's start: it drives the cell's robot only where that robot is an FR3."""
+
+import pytest
+
+from services.franka import service
+
+
+def test_a_cell_whose_robot_is_a_panda_is_refused_at_start_naming_the_libfranka_it_needs(monkeypatch):
+    monkeypatch.delenv("SONRT_CELL_CONFIG", raising=False)  # the packaged cell.yaml: robot: panda
+    with pytest.raises(ValueError, match=r"robot: panda.*FR3 only.*libfranka below 0.10"):
+        service.setup(node=None)  # refused before the node is touched
