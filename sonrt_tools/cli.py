@@ -13,10 +13,11 @@ from sonrt_tools.health import run_health
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
+    from sonrt.config import load_cell_config
     from sonrt_tools.launcher import up
-    from sonrt_tools.runner import available_services
+    from sonrt_tools.runner import DRIVERS, available_services, with_drivers
 
-    known = available_services()
+    known = [*available_services(), *DRIVERS]
     unknown = [s for s in args.services if s not in known]
     if unknown:
         print(f"sonrt up: unknown service(s) {', '.join(unknown)}; available: {', '.join(known)}", file=sys.stderr)
@@ -30,7 +31,9 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
         try:
             fleet = load_fleet(args.fleet) if args.fleet is not None else numbered_fleet(args.cells)
-        except ValueError as exc:
+            for member in fleet.cells:  # each cell's config (its drivers among it), before anything starts
+                load_cell_config(member.cell_config)
+        except (OSError, ValueError) as exc:
             print(f"sonrt up: {exc}", file=sys.stderr)
             return 2
     secure_dir = None
@@ -40,7 +43,14 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
         secure_dir = args.secure_dir or default_dir("fleet" if fleet is not None else cell_keys().cell)
     motion_pool = args.motion_pool or (min(len(fleet.ids), os.cpu_count() or 1) if fleet is not None else 1)
-    return up(args.services or known, endpoint=args.listen, secure_dir=secure_dir, fleet=fleet, motion_pool=motion_pool)
+    services = args.services
+    if not services:  # the cell's services, with the devices its config names
+        try:
+            services = with_drivers(available_services(), load_cell_config().drivers)
+        except (OSError, ValueError) as exc:
+            print(f"sonrt up: the cell config: {exc}", file=sys.stderr)
+            return 2
+    return up(services, endpoint=args.listen, secure_dir=secure_dir, fleet=fleet, motion_pool=motion_pool)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 
+from schemas.config import DriversConfig
 from schemas.endpoints import fleet_api_alive
 from schemas.interface import Role
 from schemas.keys import Keys
@@ -55,12 +56,17 @@ ROLES_OF: dict[str, tuple[Role, ...]] = {
     FLEET_API: (Role.FLEET_API,),
 }
 # The hardware drivers: each fills a device role of a real cell in place of sim_arm's (docs/hardware.md);
-# `sonrt run` starts them, `sonrt up` (a simulated cell) does not.
+# `sonrt up` starts them where the cell config's `drivers` names them (`with_drivers`).
 DRIVERS = ("franka", "realsense")
 # A fleet runs these once per cell (the arm and camera, perception, the executive) ...
 CELL_SERVICES = ("sim_arm", "perception", "executive")
 # ... and these once for every cell, or as a pool (stateless given a cell's config; see sonrt.fleet).
 SHARED_SERVICES = ("sorter", "motion", "recorder")
+
+
+def with_drivers(services: Sequence[str], drivers: DriversConfig) -> list[str]:
+    """`services` with sim_arm replaced by the processes the cell config names for its arm and camera."""
+    return [name for service in services for name in (drivers.processes if service == "sim_arm" else (service,))]
 
 
 def filled_roles(services: Sequence[str]) -> set[str]:

@@ -12,7 +12,9 @@ import pytest
 from schemas.keys import Keys
 from schemas.sorter import PlanReply, PlanRequest
 from sonrt.bus import RequestFailed, open_session, request, wait_for_services
+from sonrt.config import DEFAULT_CELL_CONFIG
 from sonrt_tools.runner import SHUTDOWN_GRACE_S
+from tests.cell import cell_config_with
 from tests.conftest import free_tcp_endpoint
 
 pytestmark = pytest.mark.e2e
@@ -101,6 +103,34 @@ def test_up_stops_the_cell_when_a_child_keeps_dying_and_says_why(launched):
     cell.expect(r"^sorter\s+DIED: killed by signal 9", timeout_s=10)
     cell.expect(r"^sorter\s+sorter died 2 times within 60 s: stopping the cell")
     assert cell.process.wait(timeout=10) == 1
+
+
+def test_up_starts_the_drivers_the_cell_config_names_in_place_of_sim_arm(launched, tmp_path):
+    config = cell_config_with(tmp_path, robot="fr3", drivers={"arm": "franka", "camera": "realsense"})
+    cell = launched(
+        ["up", "--listen", free_tcp_endpoint()], env={"SONRT_CELL": "drivers", "SONRT_CELL_CONFIG": str(config)}
+    )
+    cell.expect(r"cell drivers, starting franka, realsense, perception, sorter, motion, executive, recorder$")
+    cell.process.send_signal(signal.SIGINT)
+    cell.process.wait(timeout=30)
+
+
+def test_up_refuses_a_cell_config_that_mixes_sim_arm_with_a_driver(tmp_path):
+    import subprocess
+    import sys
+
+    config = tmp_path / "cell.yaml"
+    config.write_text(DEFAULT_CELL_CONFIG.read_text().replace("camera: sim_arm", "camera: realsense"))
+    up = subprocess.run(
+        [sys.executable, "-m", "sonrt_tools.cli", "up", "--listen", free_tcp_endpoint()],
+        env=dict(os.environ, SONRT_CELL_CONFIG=str(config)),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert up.returncode == 2 and up.stdout == "", up.stdout  # nothing started
+    assert up.stderr.startswith("sonrt up: the cell config: ")
+    assert "sim_arm is the arm and the camera of one simulated world" in up.stderr, up.stderr
 
 
 def test_up_refuses_an_unknown_service(launched):
