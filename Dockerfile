@@ -26,12 +26,12 @@ ENV PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/
 
 # EGL/Mesa: MuJoCo renders the wrist camera headless (MUJOCO_GL=egl) through PyOpenGL, which loads
 # libEGL and libOpenGL; Mesa's EGL and DRI drivers render in software where the host has no GPU.
-# libgomp: Pinocchio's OpenMP. The local base already has them all (and python3-venv); the public one
-# gets them here.
+# libgomp: Pinocchio's OpenMP. libusb: librealsense (the RealSense driver). The local base already has
+# them all (and python3-venv); the public one gets them here.
 # A venv: Debian's own python3 refuses system-wide pip installs (PEP 668), and both bases behave alike.
 # An unprivileged user; /data holds the recordings, the executive's job history and the calibration
 # (volumes in compose).
-RUN packages="libgomp1 libquadmath0 libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libgl1 libgles2" \
+RUN packages="libgomp1 libquadmath0 libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libgl1 libgles2 libusb-1.0-0" \
     && if ! dpkg-query -W $packages >/dev/null 2>&1; then \
         apt-get update \
         && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends $packages \

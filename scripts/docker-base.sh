@@ -3,7 +3,7 @@
 # python:3.11-slim-bookworm (no registry): debootstrap a minimal root file system with Python 3.11,
 # its venv module and the EGL/Mesa libraries MuJoCo renders with, then `docker import` it.
 #   scripts/docker-base.sh [--rebuild] [IMAGE]     (IMAGE default sonrt-base:bookworm)
-# An image already there is kept (layer caching for everything built on it) unless --rebuild.
+# An image already there with the same packages is kept (layer caching for everything built on it) unless --rebuild.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -17,7 +17,10 @@ for arg in "$@"; do
   esac
 done
 
-if [ "$rebuild" -eq 0 ] && docker image inspect "$image" >/dev/null 2>&1; then
+packages=python3,python3-venv,ca-certificates,libgomp1,libquadmath0,libegl1,libegl-mesa0,libgl1-mesa-dri,libopengl0,libgl1,libgles2,libusb-1.0-0
+message="debootstrap bookworm minbase + $packages"
+# An image of this package list is kept; one of another (built before a package was added) is rebuilt.
+if [ "$rebuild" -eq 0 ] && [ "$(docker image inspect -f '{{.Comment}}' "$image" 2>/dev/null)" = "$message" ]; then
   echo "docker-base: $image is there (--rebuild to build it again)"
   exit 0
 fi
@@ -31,7 +34,6 @@ if ! command -v debootstrap >/dev/null; then
 fi
 
 mirror="${DEBIAN_MIRROR:-http://deb.debian.org/debian}"
-packages=python3,python3-venv,ca-certificates,libgomp1,libquadmath0,libegl1,libegl-mesa0,libgl1-mesa-dri,libopengl0,libgl1,libgles2
 rootfs="$(mktemp -d)"
 trap '$sudo rm -rf "$rootfs"' EXIT
 start=$(date +%s)
@@ -45,6 +47,6 @@ $sudo rm -rf "$rootfs"/var/cache/apt/archives/*.deb "$rootfs"/var/lib/apt/lists/
 $sudo tar -C "$rootfs" -c . | docker import \
   --change 'ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8' \
   --change 'CMD ["/bin/bash"]' \
-  --message "debootstrap bookworm minbase + $packages" - "$image" >/dev/null
+  --message "$message" - "$image" >/dev/null
 size=$(docker image inspect -f '{{.Size}}' "$image")
 echo "docker-base: built $image: $((size / 1000000)) MB in $(( $(date +%s) - start )) s"

@@ -319,3 +319,49 @@ def test_down_then_up_keeps_every_job(stack, cell):
     assert {job_id: after.get(job_id) for job_id in jobs_run} == before
     assert set(before.values()) == {"succeeded"}
     FIGURES["down and up"] = f"healthy again {up_s:.0f} s after up; {len(before)} of {len(before)} jobs kept"
+
+
+def test_the_hardware_override_runs_the_two_drivers_in_place_of_sim_arm_on_the_real_cells_config(tmp_path):
+    """docker-compose.hardware.yml as compose reads it (its own check of the files; no engine needed)."""
+    import subprocess
+
+    import yaml
+
+    from tests.cell import cell_config_with
+    from tests.docker_stack import compose_command
+
+    compose = compose_command()
+    assert compose is not None, "no compose tool: scripts/setup.sh installs Debian's docker-compose"
+    files = ["-f", "docker-compose.yml", "-f", "docker-compose.hardware.yml"]
+    config = cell_config_with(tmp_path, robot="fr3", drivers={"arm": "franka", "camera": "realsense"})
+    env = dict(os.environ, SONRT_CELL_CONFIG_FILE=str(config), SONRT_FRANKA_HOST="172.16.0.9")
+    read = subprocess.run([*compose, *files, "config"], capture_output=True, text=True, env=env, timeout=60)
+    assert read.returncode == 0, read.stderr
+    services = yaml.safe_load(read.stdout)["services"]
+    assert services["sim_arm"]["profiles"] == ["sim"]  # left out of `up`
+    franka, realsense = services["franka"], services["realsense"]
+    assert franka["network_mode"] == "host" and franka["environment"]["SONRT_FRANKA_HOST"] == "172.16.0.9"
+    assert franka["environment"]["SONRT_FRANKA_REALTIME"] == "enforce"
+    assert franka["ulimits"]["rtprio"] == 99 and "SYS_NICE" in franka["cap_add"]
+    assert any(v.startswith("/dev/bus/usb:") for v in realsense["volumes"]) and realsense["device_cgroup_rules"]
+    for name in ("franka", "realsense", "sorter", "perception", "motion", "recorder", "executive"):
+        assert services[name]["environment"]["SONRT_CELL_CONFIG"] == "/config/cell.yaml", name
+        assert f"{config}:/config/cell.yaml:ro" in services[name]["volumes"], name
+    env.pop("SONRT_CELL_CONFIG_FILE")
+    unnamed = subprocess.run([*compose, *files, "config"], capture_output=True, text=True, env=env, timeout=60)
+    assert unnamed.returncode != 0 and "the real cell's cell.yaml" in unnamed.stderr
+
+
+def test_the_image_carries_both_hardware_drivers(stack):
+    """What docker-compose.hardware.yml runs: pylibfranka (libfranka 0.21) and pyrealsense2, whose
+    librealsense needs libusb in the image."""
+    import subprocess
+
+    probe = "import pylibfranka, pyrealsense2; print(pyrealsense2.context().query_devices().size())"
+    ran = subprocess.run(
+        ["docker", "run", "--rm", "--entrypoint", "python", "sonrt:0.1.0", "-c", probe],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert ran.returncode == 0 and ran.stdout.strip() == "0", ran.stderr  # imported; no camera in a container here
