@@ -16,11 +16,20 @@ from sonrt.samples import SampleError, checked_samples, interpolate
 CYCLE_S = 0.001  # libfranka's control period
 LAG_LIMIT = 0.02  # rad: the contract's collision reflex (a joint lags its command by more)
 # The command stays this far inside the acceleration and jerk limits, so that libfranka's finite
-# differences of it (and their rounding) never see a limit reached.
-COMMAND_MARGIN = 0.9
+# differences of it (and their rounding) never see a limit reached. Above motion's limit_share (0.95),
+# so that its plans pass unchanged: at 0.9, every full-speed plan's sustained 0.95 was refused (a moving
+# average cuts corners, not a long acceleration).
+COMMAND_MARGIN = 0.97
 VELOCITY_MARGIN = 0.01  # rad/s: the command's velocity stays this far inside the limit (libfranka's own: 0.001)
 STOP_SHARE = 0.5  # the stop ramp brakes at this share of the acceleration and jerk limits
 REST_SPEED = 1e-9  # rad/s: the command has come to rest
+# After the last sample the command holds it until the arm is this near (each joint), for at most
+# SETTLE_MAX_S, so that the reply's final_q is where the trajectory ends and the next one starts from
+# there (a servo that lags, franky-sim's by ~0.1 s of motion, is otherwise a whole lag away). 1 mrad:
+# the next trajectory's start blend from 5 mrad off added 0.3 rad/s^2 to a plan at 0.95 of the limits,
+# over COMMAND_MARGIN.
+SETTLE_RAD = 0.001
+SETTLE_MAX_S = 1.0
 
 
 class Refused(ValueError):
@@ -191,6 +200,7 @@ class Follower:
         self.plan, self.limits, self.lag_limit = plan, limits, lag_limit
         self.cmd = Command(q=np.array(q_start, dtype=float))
         self.t = 0.0
+        self.error = 0.0  # this cycle's: the largest joint's |command - measured| [rad]
         self.max_error = 0.0
         self.stop_reason: str | None = None
         self.outcome: Outcome | None = None
@@ -203,7 +213,8 @@ class Follower:
         """The command for this cycle, `dt` of controller time after the last, and whether it is the last."""
         self.t += dt
         error = np.abs(self.cmd.q - q_measured)
-        self.max_error = max(self.max_error, float(error.max()))
+        self.error = float(error.max())
+        self.max_error = max(self.max_error, self.error)
         joint = lagging_joint(self.cmd.q, q_measured, self.lag_limit)
         if joint is not None and self.stop_reason is None:
             self.stop_reason = (
@@ -218,9 +229,11 @@ class Follower:
             q = self.plan.at(self.t)  # feasible by construction (`feasible`): sent as it is
             v = (q - self.cmd.q) / CYCLE_S
             self.cmd = Command(q=q, v=v, a=(v - self.cmd.v) / CYCLE_S)
-            if self.t >= self.plan.duration_s - 1e-9:  # the plan ends at rest: the last command (motion_finished)
+            if self.t >= self.plan.duration_s - 1e-9:  # the plan ends at rest: held while the arm settles
                 self.cmd = Command(q=q)
-                self.outcome = Outcome(True, False, None, self.t, self.max_error)
+                settled = float(np.max(np.abs(q - q_measured))) <= SETTLE_RAD
+                if settled or self.t >= self.plan.duration_s + SETTLE_MAX_S - 1e-9:  # the last (motion_finished)
+                    self.outcome = Outcome(True, False, None, self.t, self.max_error)
         return self.cmd.q.copy(), self.outcome is not None
 
     def fail(self, reason: str) -> Outcome:

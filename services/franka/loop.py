@@ -14,7 +14,7 @@ import queue
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -67,6 +67,10 @@ class MotionStats:
     cycles: int = 0
     missed: int = 0  # cycles whose controller time advanced by more than one period
     lowest_success_rate: float = 1.0
+    tracking: list[float] = field(default_factory=list)  # each cycle's largest joint error [rad]
+
+    def tracking_percentile(self, percent: float) -> float:
+        return float(np.percentile(self.tracking, percent)) if self.tracking else 0.0
 
 
 @dataclass
@@ -211,10 +215,13 @@ class ArmLoop:
                 self._job = None
             self.last_stats = stats
             log.info(
-                "motion: %d cycles, %d missed, lowest control_command_success_rate %.3f",
+                "motion: %d cycles, %d missed, lowest control_command_success_rate %.3f, "
+                "tracking error p50 %.5f p99 %.5f rad",
                 stats.cycles,
                 stats.missed,
                 stats.lowest_success_rate,
+                stats.tracking_percentile(50),
+                stats.tracking_percentile(99),
             )
 
     def _cycles(self, motion: MotionPort, follower: Follower, stats: MotionStats) -> Outcome:
@@ -228,6 +235,7 @@ class ArmLoop:
             stats.missed += max(0, int(round(dt / 0.001)) - 1)
             stats.lowest_success_rate = min(stats.lowest_success_rate, reading.success_rate)
             q, last = follower.step(dt, reading.q)
+            stats.tracking.append(follower.error)
             motion.write(q, last)
             if last:
                 assert follower.outcome is not None

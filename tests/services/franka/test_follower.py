@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 
 from schemas.arm import JointTrajectory, TrajectorySample
+from schemas.settings import MotionSettings
 from services.franka.follower import (
     CYCLE_S,
+    SETTLE_MAX_S,
+    SETTLE_RAD,
     STOP_SHARE,
     Command,
     Follower,
@@ -16,6 +19,7 @@ from services.franka.follower import (
     derivatives,
     plan,
 )
+from services.motion.trajectory import Limits, joint_motion
 from sonrt.robot_model import FR3_LIMITS, FR3_Q_MAX, FR3_V_MAX, PANDA_LIMITS, fr3_velocity_limits
 
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -190,3 +194,38 @@ def test_a_trajectory_that_is_followed_ends_ok_on_its_last_sample():
 
 def test_the_fr3_limits_sit_beside_the_pandas():
     assert FR3_Q_MAX[5] > PANDA_LIMITS.q_max[5] and FR3_LIMITS.q_min[5] > PANDA_LIMITS.q_min[5]
+
+
+def test_the_last_sample_is_held_until_a_lagging_arm_has_settled_on_it():
+    goal = moved(0, 0.3)
+    checked = plan(trajectory((1.0, goal)), HOME, FR3_LIMITS)
+    follower = Follower(checked, HOME, FR3_LIMITS, lag_limit=0.5)
+    arm = [HOME.copy()]
+
+    def lagging(q):  # a servo with a 0.1 s time constant, as franky-sim's
+        arm[0] = arm[0] + (q - arm[0]) * CYCLE_S / 0.1
+        return arm[0]
+
+    sent = run(follower, measured=lagging)
+    assert follower.outcome is not None and follower.outcome.ok
+    assert np.allclose(sent[-1], goal) and np.max(np.abs(arm[0] - goal)) <= SETTLE_RAD + 1e-3
+    assert checked.duration_s + 0.1 < follower.outcome.duration_s < checked.duration_s + SETTLE_MAX_S
+
+
+def test_an_arm_that_never_settles_is_waited_for_at_most_settle_max_s():
+    goal = moved(0, 0.1)
+    checked = plan(trajectory((1.0, goal)), HOME, FR3_LIMITS)
+    follower = Follower(checked, HOME, FR3_LIMITS)
+    run(follower, measured=lambda q: q - 0.01)  # 10 mrad short, inside the lag limit, for ever
+    assert follower.outcome is not None and follower.outcome.ok
+    assert follower.outcome.duration_s == pytest.approx(checked.duration_s + SETTLE_MAX_S, abs=2 * CYCLE_S)
+
+
+def test_a_plan_at_motions_share_of_the_fr3s_limits_is_followed_not_refused():
+    """The driver's margin sits above motion's limit_share: a full-speed plan is followed, at most a few
+    cycles of smoothing at the corners its 4 ms samples leave (at a margin of 0.9 it was refused)."""
+    limits = Limits.official(1.0, MotionSettings.model_construct().limit_share, joints=FR3_LIMITS)
+    planned = joint_motion([HOME, moved(0, 1.0, moved(3, 0.5)), HOME], limits)
+    checked = plan(planned.to_message(), HOME, FR3_LIMITS)
+    assert checked.smoothing_s <= 0.01
+    assert_within_the_limits(checked.q)
