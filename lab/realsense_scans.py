@@ -88,7 +88,9 @@ def played_back(path: Path, views: list[dict], timeout_s: float = 60.0) -> list[
         if stamp not in images["depth"] or stamp not in images["color"]:
             raise AssertionError(f"view {number} (t={stamp} ms): not in the playback")
         color, depth = images["color"][stamp], images["depth"][stamp]
-        frames.append(camera_frame(color, depth, depth_scale, intrinsics, view["q"], view["sim_time"], number))
+        frames.append(
+            camera_frame(color, depth, depth_scale, intrinsics, view["q"], view["sim_time"], number, view["sim_time"])
+        )
     return frames
 
 

@@ -27,6 +27,12 @@ class ArmState(Message):
     dq: Joints
     gripper_width: float = Field(description="distance between the finger pads [m]")
     sim_time: float
+    host_offset: float = Field(
+        0.0,
+        description="the host clock minus sim_time when this state was read [s]: a real arm's controller "
+        "clock is its own; a simulator's clock is the cell's (0). A frame's stamp is matched to "
+        "sim_time + host_offset",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> ArmState:
@@ -145,8 +151,16 @@ class CameraFrame(Message):
     intrinsics: CameraIntrinsics
     rgb: bytes
     depth: bytes | None = None
-    q: Joints = Field(description="joint positions at the moment of capture")
+    q: Joints = Field(
+        description="the joint positions the camera knew when it took the frame: exact from a simulator, the "
+        "latest arm state a real camera's driver had heard (perception matches the arm's states to `stamp` instead)"
+    )
     sim_time: float
+    stamp: float | None = Field(
+        None,
+        description="when it was exposed, in the host clock [s] (librealsense's global time; a simulator: its "
+        "sim_time): perception interpolates the arm's states at this time; None: the camera cannot say",
+    )
     frame_id: int = 0
 
     @model_validator(mode="after")

@@ -67,12 +67,23 @@ class Detection(Message):
     )
 
 
+class ArmMatch(Message):
+    """The joint state a frame was seen from: the arm's two states around the frame's stamp, interpolated."""
+
+    q: list[float]
+    gap_s: float = Field(ge=0, description="the time between the two states [s]")
+    moved_rad: float = Field(ge=0, description="the largest joint motion between them: a bound on the match's error")
+
+
 class Detections(Message):
     """Published on `perception_detections` for every processed frame."""
 
     frame_id: int
     sim_time: float
     detections: list[Detection]
+    arm_match: ArmMatch | None = Field(
+        None, description="how the arm's state was matched to the frame; None: the frame had no stamp (its own q)"
+    )
 
 
 class SegmentationMasks(Message):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import TypeVar
@@ -86,7 +87,11 @@ class FrankaArm:
         t = self._clock.due(reading.time_s)
         if t is not None:
             q, dq, width = reading.q.tolist(), reading.dq.tolist(), self.hand.width
-            self._publisher.put(ArmState(q=q, dq=dq, gripper_width=width, sim_time=t))
+            # The host's time as the reading arrives (the 1 kHz exchange: under a millisecond on the direct
+            # link), each time: a least over a window would fall behind a clock that runs at another rate
+            # (franky-sim's, at 0.3 to 0.7 of real time here).
+            offset = time.time() - t
+            self._publisher.put(ArmState(q=q, dq=dq, gripper_width=width, sim_time=t, host_offset=offset))
 
     def execute(self, trajectory: JointTrajectory) -> ExecuteReply:
         if not self._executing.acquire(blocking=False):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from schemas.arm import CameraFrame
@@ -14,13 +16,16 @@ from sonrt.camera import CameraPose
 from sonrt.transforms import as_pose, from_pose
 
 
-def observe_board(frame: CameraFrame, board: CalibrationBoardConfig) -> BoardObservation:
+def observe_board(
+    frame: CameraFrame, board: CalibrationBoardConfig, q: Sequence[float] | None = None
+) -> BoardObservation:
+    """The board in `frame`, seen from the joint state `q` (default: the frame's own)."""
     rgb, _ = frame_arrays(frame)
     found = detect_board(rgb, board, frame.intrinsics)
     return BoardObservation(
         frame_id=frame.frame_id,
         sim_time=frame.sim_time,
-        q=list(frame.q),
+        q=list(frame.q if q is None else q),
         corner_ids=found.ids.tolist(),
         corners_px=[(float(u), float(v)) for u, v in found.corners],
         markers=found.markers,

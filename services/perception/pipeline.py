@@ -23,6 +23,7 @@ those nearest the row below silently dropped): it is one book, `lying`, centered
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -226,10 +227,13 @@ class Perception:
             return by_color
         return assign_slots(result.detections, self.cell, rows, unknown, self.tolerance)
 
-    def process(self, frame: CameraFrame, rows: list[int]) -> tuple[FrameResult, RowScan]:
-        """Detections in a camera frame, and the scan of `rows` they give."""
+    def process(
+        self, frame: CameraFrame, rows: list[int], q: Sequence[float] | None = None
+    ) -> tuple[FrameResult, RowScan]:
+        """Detections in a camera frame seen from the joint state `q` (default: the frame's own), and the
+        scan of `rows` they give."""
         rgb, depth = frame_arrays(frame)
         if depth is None:
             raise ValueError("the frame has no depth image: books cannot be localized")
-        result = self.detect_at(rgb, depth, frame.intrinsics, frame.q)
+        result = self.detect_at(rgb, depth, frame.intrinsics, frame.q if q is None else q)
         return result, self.scan_rows(result, depth, frame.intrinsics, rows)

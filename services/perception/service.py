@@ -2,7 +2,8 @@
 
 - `perception/scan` (ScanRequest -> ShelfState): capture one frame from the wrist camera where the arm
   is now, update the requested rows from it, answer with the whole shelf state. The executive moves the
-  arm to the view pose of those rows first; perception never moves the arm.
+  arm to the view pose of those rows first; perception never moves the arm. The camera's pose is the
+  arm's at the frame's stamp: perception follows `arm/state` and interpolates it there (arm_match.py).
 - `perception/detections` (Detections) and `perception/masks` (SegmentationMasks): published for
   every frame a scan processed.
 - `perception/shelf` (ShelfQuery -> ShelfState): the latest state, without capturing.
@@ -30,6 +31,7 @@ from schemas import endpoints
 from schemas.arm import CameraFrame, CaptureRequest
 from schemas.calibration import BoardObservation, BoardRequest, CalibrationSolveReply, CalibrationSolveRequest
 from schemas.perception import (
+    ArmMatch,
     Detection,
     Detections,
     RowFrameReply,
@@ -40,6 +42,7 @@ from schemas.perception import (
     ShelfState,
 )
 from schemas.settings import PerceptionSettings
+from services.perception.arm_match import ArmHistory, NoMatch
 from services.perception.calibration import observe_board, solve_calibration
 from services.perception.handeye import CalibrationError
 from services.perception.overlay import draw_detections, encode_jpeg
@@ -51,6 +54,7 @@ from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
 CAPTURE_ATTEMPTS = 3
+ARM_STATE_WAIT_S = 0.5  # for the arm's first state after a frame's stamp (its stream: 50 Hz or more)
 
 
 @dataclass
@@ -77,28 +81,43 @@ def setup(node) -> None:
     perception.set_camera(mount.camera)
     frames: dict[int, RowFrame] = {}  # row -> its latest frame, under `lock`
 
-    def capture(depth: bool) -> CameraFrame:
-        """A frame from the wrist camera; a frame that does not arrive is asked for again (a driver drops one
-        now and then), up to CAPTURE_ATTEMPTS times."""
+    arm = ArmHistory()
+    node.subscribe(endpoints.arm_state, arm.add)
+
+    def capture(depth: bool) -> tuple[CameraFrame, ArmMatch | None]:
+        """A frame from the wrist camera, and the arm's state matched to its stamp (None for a frame without
+        one: its own q stands); a frame that does not arrive is asked for again (a driver drops one now and
+        then), up to CAPTURE_ATTEMPTS times."""
         for attempt in range(1, CAPTURE_ATTEMPTS + 1):
             try:
-                return node.ask(endpoints.camera_capture, CaptureRequest(depth=depth))
+                frame = node.ask(endpoints.camera_capture, CaptureRequest(depth=depth))
+                break
             except RequestFailed as exc:
                 if attempt == CAPTURE_ATTEMPTS or exc.kind not in ("timeout", "unavailable"):
                     raise ServiceError("unavailable", f"camera capture failed ({attempt} attempt(s)): {exc}") from exc
                 node.log.warning("capture %d/%d failed (%s): asking again", attempt, CAPTURE_ATTEMPTS, exc)
-        raise AssertionError("unreachable")
+        if frame.stamp is None:
+            return frame, None
+        try:
+            return frame, arm.match(frame.stamp, wait_s=ARM_STATE_WAIT_S)
+        except NoMatch as exc:
+            node.log.warning("frame %d: no arm state to match: %s", frame.frame_id, exc)
+            raise ServiceError("unavailable", f"the arm's state at the frame's time is not known: {exc}") from exc
 
     def scan(request: ScanRequest) -> ShelfState:
         bad = [row for row in request.rows if not 0 <= row < cell.shelf.rows]
         if bad:
             raise ServiceError("invalid_request", f"rows {bad} outside 0..{cell.shelf.rows - 1}")
-        frame = capture(depth=True)
+        frame, matched = capture(depth=True)
         try:
-            result, row_scan = perception.process(frame, request.rows)
+            result, row_scan = perception.process(frame, request.rows, matched.q if matched else None)
         except ValueError as exc:  # a frame that does not fit the pipeline (no depth, wrong size)
             raise ServiceError("bad_frame", str(exc)) from exc
-        detections.put(Detections(frame_id=frame.frame_id, sim_time=frame.sim_time, detections=result.detections))
+        detections.put(
+            Detections(
+                frame_id=frame.frame_id, sim_time=frame.sim_time, detections=result.detections, arm_match=matched
+            )
+        )
         masks.put(
             SegmentationMasks(
                 frame_id=frame.frame_id,
@@ -144,9 +163,9 @@ def setup(node) -> None:
     def board(_: BoardRequest) -> BoardObservation:
         if cell.calibration_board is None:
             raise ServiceError("invalid_request", "the cell config has no calibration_board")
-        frame = capture(depth=False)
+        frame, matched = capture(depth=False)
         try:
-            observation = observe_board(frame, cell.calibration_board)
+            observation = observe_board(frame, cell.calibration_board, matched.q if matched else None)
         except ValueError as exc:
             raise ServiceError("bad_frame", str(exc)) from exc
         board_observations.put(observation)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,6 +59,17 @@ class Images:
     color: np.ndarray  # height x width x 3 uint8, RGB
     depth: np.ndarray | None  # height x width uint16 z16 units, aligned to colour
     description: Description
+    stamp: float  # the colour frame's time in the host clock [s]: `frame_stamp`
+
+
+def frame_stamp(frame: rs.frame, arrived: float, live: bool) -> float:
+    """When `frame` was exposed, in the host clock [s]: a live device's own time where it is librealsense's
+    global time (the device's clock mapped to the host's, its default on a D400); otherwise when the
+    frameset arrived here (`arrived`, time.time()), a transport later. A recording played back keeps its
+    recorded times, which are no time of this host."""
+    if live and frame.get_frame_timestamp_domain() == rs.timestamp_domain.global_time:
+        return frame.get_timestamp() / 1000.0
+    return arrived
 
 
 def _filters(names: tuple[str, ...]) -> list[rs.filter]:
@@ -104,6 +116,7 @@ class Camera:
         self._needs_align = True  # False for depth already in the colour camera's geometry
         self._closed = threading.Event()
         self._using = threading.Lock()  # held while a capture reads a frameset: the pipeline outlives it
+        self._latest_at = 0.0  # the host clock when the latest frameset arrived [s]
         self._align = rs.align(rs.stream.color)
         self._thread = threading.Thread(target=self._stream, name="realsense:stream", daemon=True)
 
@@ -134,14 +147,14 @@ class Camera:
                 raise Unavailable(
                     self._problem if self._description is None else f"no frame within {CAPTURE_WAIT_S:g} s"
                 )
-            frames, description = self._latest, self._description
+            frames, description, arrived = self._latest, self._description, self._latest_at
             self._using.acquire()  # before the stream thread may stop the pipeline
         try:
-            return self._images(frames, description, depth)
+            return self._images(frames, description, depth, arrived)
         finally:
             self._using.release()
 
-    def _images(self, frames: rs.composite_frame, description: Description, depth: bool) -> Images:
+    def _images(self, frames: rs.composite_frame, description: Description, depth: bool, arrived: float) -> Images:
         color = frames.get_color_frame()
         if not color:
             raise Unavailable("the frameset has no colour frame")
@@ -154,6 +167,7 @@ class Camera:
             color=np.asanyarray(color.get_data()).copy(),
             depth=None if aligned is None else np.asanyarray(aligned.get_data()).copy(),
             description=description,
+            stamp=frame_stamp(color, arrived, live=self.source.playback is None),
         )
 
     # the stream thread
@@ -196,7 +210,7 @@ class Camera:
                 frames = block.process(frames).as_frameset()
             frames.keep()  # held past the next wait, for the capture that takes it
             with self._changed:
-                self._latest = frames
+                self._latest, self._latest_at = frames, time.time()
                 self._count += 1
                 self._changed.notify_all()
 

@@ -68,9 +68,11 @@ def camera_frame(
     q: list[float],
     sim_time: float,
     frame_id: int,
+    stamp: float,
 ) -> CameraFrame:
-    """One capture: colour and (when asked) depth aligned to it, at the colour stream's intrinsics.
-    `q` and `sim_time` are the arm's (the caller's: the camera cannot know them)."""
+    """One capture: colour and (when asked) depth aligned to it, at the colour stream's intrinsics, exposed
+    at `stamp` (host clock). `q` and `sim_time` are the arm's latest (the caller's: the camera cannot know
+    them; perception matches the arm's states to `stamp`)."""
     size = (intrinsics.height, intrinsics.width)
     if color.shape[:2] != size:
         raise FrameError(f"colour is {color.shape[1]}x{color.shape[0]}, the intrinsics say {size[1]}x{size[0]}")
@@ -82,5 +84,6 @@ def camera_frame(
         depth=None if depth is None else depth_metres(depth, depth_scale).tobytes(),
         q=q,
         sim_time=sim_time,
+        stamp=stamp,
         frame_id=frame_id,
     )

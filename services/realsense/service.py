@@ -80,7 +80,14 @@ def setup(node) -> Callable[[], None]:
             state = arm.latest()  # the state as the frame arrived (not yet matched by time)
             d = images.description
             frame = camera_frame(
-                images.color, images.depth, d.depth_scale, d.intrinsics, state.q, state.sim_time, next(frame_ids)
+                images.color,
+                images.depth,
+                d.depth_scale,
+                d.intrinsics,
+                state.q,
+                state.sim_time,
+                next(frame_ids),
+                images.stamp,
             )
         except (Unavailable, FrameError) as exc:
             raise ServiceError("unavailable", str(exc)) from exc

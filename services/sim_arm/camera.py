@@ -48,6 +48,7 @@ class Camera:
             depth=depth_bytes,
             q=self._arm_q().tolist(),
             sim_time=self.sim_time,
+            stamp=self.sim_time,  # the simulator's clock is the cell's: its arm states' host_offset is 0
             frame_id=self._frame_id,
         )
 

@@ -136,6 +136,15 @@ def test_a_capture_carries_the_joint_state_it_was_taken_at(camera):
     assert np.max(np.abs(camera.q() - np.array(frame.q))) < STILL_RAD
 
 
+def test_a_capture_is_stamped_with_its_time_and_the_stamps_never_go_back(camera):
+    """The host-clock time a frame was exposed, which perception matches the arm's states to (a simulator's
+    clock is its cell's, and renders two captures asked for at once at one instant; a real camera's,
+    librealsense's global time)."""
+    first, second = camera.capture(depth=False), camera.capture(depth=False)
+    assert first.stamp is not None and second.stamp is not None, "a frame says when it was taken"
+    assert np.isfinite(first.stamp) and second.stamp >= first.stamp
+
+
 def test_camera_info_gives_the_frames_intrinsics_and_a_depth_scale(camera):
     info = camera.info()
     assert info.intrinsics == camera.capture(depth=True).intrinsics

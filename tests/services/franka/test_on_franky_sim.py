@@ -5,6 +5,7 @@ franky-sim for the module; the contract's own checks are tests/contract, run aga
 from __future__ import annotations
 
 import threading
+import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -26,13 +27,15 @@ class Driver:
     def __init__(self, up: SimCell):
         self.up, self.node = up, up.node
         self.states: list[ArmState] = []
+        self.received: list[float] = []  # this host's clock when each state arrived
         self.changed = threading.Condition()
         self.node.subscribe(endpoints.arm_state, self._on_state)
 
     def _on_state(self, state: ArmState) -> None:
         with self.changed:
             self.states.append(state)
-            del self.states[:-5000]
+            self.received.append(time.time())
+            del self.states[:-5000], self.received[:-5000]
             self.changed.notify_all()
 
     def wait(self, condition, what: str, timeout_s: float = WAIT_S) -> None:
@@ -81,6 +84,19 @@ def test_a_trajectory_runs_on_the_simulated_fr3_and_the_state_follows_it(driver)
     driver.wait(lambda: abs(driver.states[-1].q[6] - (start[6] + 0.1)) < 0.005, "the arm at its goal")
     back = driver.execute(to(driver.q(), 6, start[6] - driver.q()[6], 1.0))
     assert back.ok, back.error
+
+
+def test_each_state_is_placed_in_the_host_clock_a_little_before_it_arrived(driver):
+    """sim_time + host_offset: the controller's time of the reading in this host's clock, which perception
+    matches camera frames to; the state reaches a subscriber after that, over the bus."""
+    driver.q()
+    with driver.changed:
+        seen = len(driver.states)
+    driver.wait(lambda: len(driver.states) >= seen + 100, "100 more states")
+    with driver.changed:
+        pairs = list(zip(driver.states[seen:], driver.received[seen:]))
+    lateness = np.array([arrived - (s.sim_time + s.host_offset) for s, arrived in pairs])
+    assert np.all(lateness > -0.002) and np.median(lateness) < 0.05, (lateness.min(), np.median(lateness))
 
 
 def test_a_stop_mid_trajectory_holds_the_arm_part_way(driver):

@@ -92,6 +92,10 @@ def test_a_two_view_scan_gives_the_layout_and_publishes_detections(session):
     classes_in_view = {d.cls for d in published[0].detections}
     assert {"B", "R"} <= classes_in_view  # the top row's books, seen from the top view
     assert [m.frame_id for m in masks] == [d.frame_id for d in published]
+    for seen, view in zip(published, cell.poses.views):  # the arm's states matched to each frame's stamp
+        match = seen.arm_match
+        assert match is not None and 0 < match.gap_s <= 0.02 and match.moved_rad < 1e-3  # the arm stood still
+        assert np.max(np.abs(np.array(match.q) - view)) < 0.01
     labels = np.frombuffer(masks[0].labels, np.uint8).reshape(masks[0].height, masks[0].width)
     for detection in published[0].detections:  # each blob centroid lies on its class's label
         u, v = (int(round(c)) for c in detection.pixel)
