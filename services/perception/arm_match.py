@@ -9,6 +9,7 @@ own; a simulator's is the cell's, offset 0); a frame's stamp is in the host cloc
 from __future__ import annotations
 
 import bisect
+import collections
 import threading
 from dataclasses import dataclass
 
@@ -17,7 +18,10 @@ import numpy as np
 from schemas.arm import ArmState
 from schemas.perception import ArmMatch
 
-KEPT_S = 5.0  # the states kept behind the newest: a capture is matched well within this
+# The states kept: the latest this many to arrive (5 s of a 100 Hz stream, 0.5 s of a 1 kHz one), a
+# capture being matched well within that. By arrival, not by time: one state stamped far in the future
+# (a faulty publisher) would otherwise push every true one out.
+KEPT = 500
 # The states around a stamp may be at most this far apart: beyond it the arm's stream had a gap, and a
 # match across it would guess (the contract promises a state every 20 ms), unless the arm stood still
 # across it (STILL_RAD: the states the bus dropped under load were all the same).
@@ -29,7 +33,7 @@ class NoMatch(LookupError):
     """No two states around the frame's stamp: why, for the error reply."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared by identity: two states may be equal
 class _State:
     time: float
     q: np.ndarray
@@ -38,20 +42,29 @@ class _State:
 class ArmHistory:
     """The arm's recent states in time order (thread-safe: the bus adds, a scan waits and matches)."""
 
-    def __init__(self, kept_s: float = KEPT_S):
-        self.kept_s = kept_s
-        self._times: list[float] = []
+    def __init__(self, kept: int = KEPT):
+        self._arrivals: collections.deque[_State] = collections.deque(maxlen=kept)
+        self._times: list[float] = []  # the kept states' times, in time order
         self._states: list[_State] = []
         self._changed = threading.Condition()
 
     def add(self, state: ArmState) -> None:
         time = state.sim_time + state.host_offset
+        q = np.asarray(state.q, dtype=float)
+        if not (np.isfinite(time) and np.all(np.isfinite(q))):
+            return  # no time or no pose to match to
+        entry = _State(time, q)
         with self._changed:
+            if len(self._arrivals) == self._arrivals.maxlen:
+                gone = self._arrivals[0]
+                at = bisect.bisect_left(self._times, gone.time)
+                while self._states[at] is not gone:
+                    at += 1
+                del self._times[at], self._states[at]
+            self._arrivals.append(entry)
             at = bisect.bisect_right(self._times, time)  # in order, even if the bus delivered one late
             self._times.insert(at, time)
-            self._states.insert(at, _State(time, np.asarray(state.q, dtype=float)))
-            old = bisect.bisect_left(self._times, self._times[-1] - self.kept_s)
-            del self._times[:old], self._states[:old]
+            self._states.insert(at, entry)
             self._changed.notify_all()
 
     def match(self, stamp: float, wait_s: float = 0.0) -> ArmMatch:

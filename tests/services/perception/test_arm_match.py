@@ -39,14 +39,14 @@ def test_states_that_arrive_out_of_order_are_kept_in_time_order():
 
 
 def test_no_state_before_or_after_or_a_gap_in_the_stream_is_no_match_with_the_reason():
-    history = ArmHistory(kept_s=1.0)
+    history = ArmHistory(kept=3)
     with pytest.raises(NoMatch, match="no arm state has arrived"):
         history.match(0.0)
     for t in (0.0, 0.01, 2.0, 2.01):
         history.add(state(t, t))
     with pytest.raises(NoMatch, match="before the oldest"):
-        history.match(0.5)  # 0.0 and 0.01 are gone: kept for 1 s behind the newest
-    history.add(state(1.5, 1.5))
+        history.match(0.005)  # 0.0 is gone: the latest 3 are kept
+    history.add(state(1.5, 1.5))  # 0.01 goes
     with pytest.raises(NoMatch, match=f"apart \\(at most {MAX_GAP_S:g}\\) and 0.5000 rad different"):
         history.match(1.8)
     history.add(state(3.0, 2.01))  # a gap across which the arm stood still: matched
@@ -64,3 +64,12 @@ def test_a_match_waits_for_the_first_state_after_the_stamp():
         later.cancel()
     with pytest.raises(NoMatch, match="no arm state after"):
         history.match(0.02, wait_s=0.0)
+
+
+def test_a_state_stamped_far_ahead_pushes_no_true_one_out():
+    history = ArmHistory(kept=100)
+    history.add(state(1e12, 9.0))  # a faulty publisher's
+    history.add(state(1e308, 9.0, offset=1e308))  # whose host time is not finite: ignored
+    for k in range(50):
+        history.add(state(0.01 * k, 0.1 * k))
+    assert history.match(0.105).q[0] == pytest.approx(1.05)
