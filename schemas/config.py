@@ -10,6 +10,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from schemas.arm import CameraIntrinsics
 from schemas.common import Pose, Vec3
 from schemas.target import TargetRules, TargetToken
 
@@ -127,6 +128,12 @@ class CameraConfig(Strict):
     mount: Pose = Field(description="the optical frame in the mount frame: its center [m] and roll-pitch-yaw [rad]")
     depth_min: float = Field(0.1, gt=0)
     depth_max: float = Field(3.0, gt=0)
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """The pinhole as frames carry it: the simulator's camera renders at these; a real camera's
+        frames and `camera/info` carry the device's own."""
+        return CameraIntrinsics(width=self.width, height=self.height, fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy)
 
     @model_validator(mode="before")
     @classmethod

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from schemas.arm import CameraIntrinsics
 from schemas.config import CellConfig
 from services.motion.collision import CollisionScene
 from services.motion.ik import ik_solutions, posture_cost
@@ -80,9 +81,11 @@ def camera_candidates(cell: CellConfig) -> list[tuple[str, pin.SE3]]:
     return candidates
 
 
-def board_in_image(cell: CellConfig, base_from_camera: pin.SE3, margin_px: float = IMAGE_MARGIN_PX) -> bool:
-    """The chessboard's four outer corners project inside the image, `margin_px` from its edges."""
-    board, k = cell.calibration_board, cell.camera
+def board_in_image(
+    cell: CellConfig, base_from_camera: pin.SE3, k: CameraIntrinsics, margin_px: float = IMAGE_MARGIN_PX
+) -> bool:
+    """The chessboard's four outer corners project inside an image of intrinsics `k`, `margin_px` from its edges."""
+    board = cell.calibration_board
     width, height = board.size
     corners = [charuco.board_origin(board).act(np.array([x, y, 0.0])) for x in (0.0, width) for y in (0.0, height)]
     for corner in corners:
@@ -112,8 +115,10 @@ def plan_calibration_views(
     count: int,
     q_seed: np.ndarray,
     rng: np.random.Generator,
+    intrinsics: CameraIntrinsics,
 ) -> list[CalibrationView]:
-    """`count` collision-free views of the board, their IK seeded from `q_seed` and ordered for travel from it."""
+    """`count` collision-free views of the board in images of `intrinsics` (the camera's own), their IK
+    seeded from `q_seed` and ordered for travel from it."""
     if cell.calibration_board is None:
         raise ViewPlanningError("the cell config has no calibration_board")
     frame_id = arm.model.getFrameId(mount_frame)
@@ -121,7 +126,7 @@ def plan_calibration_views(
     seed = np.asarray(q_seed, float)
     rejected: dict[str, int] = {"unreachable": 0, "board not in the image": 0, "in collision": 0}
     for label, camera in camera_candidates(cell):
-        if not board_in_image(cell, camera):
+        if not board_in_image(cell, camera, intrinsics):
             rejected["board not in the image"] += 1
             continue
         target = camera * mount_from_camera.inverse()

@@ -19,6 +19,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+from schemas.arm import CameraIntrinsics
 from schemas.config import CellConfig, Robot
 from schemas.motion import DEFAULT_SPEED_FACTOR, MotionRequest, Strategy
 from schemas.settings import MotionSettings
@@ -257,12 +258,20 @@ class Planner:
         return self.view(q_start, request.row, books, held=held, **options)
 
     def calibration_views(
-        self, count: int, mount_from_camera: pin.SE3, mount_frame: str, q_start: np.ndarray
+        self,
+        count: int,
+        mount_from_camera: pin.SE3,
+        mount_frame: str,
+        q_start: np.ndarray,
+        intrinsics: CameraIntrinsics | None = None,
     ) -> list[CalibrationView]:
-        """Views of the calibration board for hand-eye calibration (see `calibration_views`), ordered
-        for travel from `q_start`; IK starts from home, which already looks down at the table."""
+        """Views of the calibration board for hand-eye calibration (see `calibration_views`) in images of
+        `intrinsics` (the camera's, from `camera/info`; default: the cell config's, the simulator's camera),
+        ordered for travel from `q_start`; IK starts from home, which already looks down at the table."""
+        k = self.cell.camera.intrinsics if intrinsics is None else intrinsics
+        scene, rng = self._scene({}), self._rng()
         views = plan_calibration_views(
-            self.cell, self.open_arm, self._scene({}), mount_from_camera, mount_frame, count, self.home, self._rng()
+            self.cell, self.open_arm, scene, mount_from_camera, mount_frame, count, self.home, rng, k
         )
         return nearest_neighbour_order(views, np.asarray(q_start, float))
 

@@ -16,7 +16,16 @@ from collections.abc import Callable
 import numpy as np
 
 from schemas import endpoints
-from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
+from schemas.arm import (
+    ArmState,
+    CameraInfoQuery,
+    CameraIntrinsics,
+    ExecuteReply,
+    GripperGrasp,
+    GripperMove,
+    GripperReply,
+    JointTrajectory,
+)
 from schemas.calibration import CalibrationViewsReply, CalibrationViewsRequest, PlannedView
 from schemas.common import StopReply, StopRequest
 from schemas.interface import Query, Rep, Req
@@ -73,6 +82,14 @@ class ZenohArm:
 
     def gripper_grasp(self, request: GripperGrasp) -> GripperReply:
         return self._request(endpoints.gripper_grasp, request)
+
+    def camera_intrinsics(self) -> CameraIntrinsics:
+        """The camera's own intrinsics (`camera/info`: a real camera's factory calibration, the simulator's
+        config), which the calibration views are planned for."""
+        try:
+            return self.node.ask(endpoints.camera_info, CameraInfoQuery(), cell=self.keys.cell).intrinsics
+        except RequestFailed as exc:
+            raise ServiceError("unavailable", f"the camera's intrinsics (camera/info): {exc}") from exc
 
 
 class MotionService:
@@ -142,7 +159,10 @@ class MotionService:
         camera = self.mount.camera if self.mount is not None else self.planner.cell.camera
         mount = mount_transform(camera)
         try:
-            views = self.planner.calibration_views(request.count, mount, camera.mount_frame, self._q_start(None))
+            intrinsics = self.arm.camera_intrinsics()
+            views = self.planner.calibration_views(
+                request.count, mount, camera.mount_frame, self._q_start(None), intrinsics
+            )
         except ViewPlanningError as exc:
             raise ServiceError("unreachable", str(exc)) from exc
         return CalibrationViewsReply(

@@ -15,8 +15,7 @@ from sonrt.transforms import rpy_matrix
 
 class Camera:
     def camera_intrinsics(self) -> CameraIntrinsics:
-        c = self.cell.camera
-        return CameraIntrinsics(width=c.width, height=c.height, fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy)
+        return self.cell.camera.intrinsics
 
     def frame_lost(self) -> bool:
         """Whether this capture request is one an injected fault loses (counting it down)."""

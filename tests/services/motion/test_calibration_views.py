@@ -41,7 +41,7 @@ def test_eighteen_views_each_collision_free_inside_the_limits_with_the_whole_boa
         assert np.all(view.q > Q_MIN + LIMIT_MARGIN_RAD - 1e-9) and np.all(view.q < Q_MAX - LIMIT_MARGIN_RAD + 1e-9)
         at_q = camera.base_from_camera(view.q)  # the IK put the camera where the view wanted it
         assert np.linalg.norm(at_q.translation - view.base_from_camera.translation) < 1e-3
-        assert board_in_image(cell, at_q)
+        assert board_in_image(cell, at_q, cell.camera.intrinsics)
 
 
 def test_the_views_span_more_than_thirty_degrees_about_two_axes(planned):
@@ -71,3 +71,14 @@ def test_a_cell_without_a_board_cannot_plan_views(cell):
     bare = Planner(cell.model_copy(update={"calibration_board": None}))
     with pytest.raises(ViewPlanningError, match="no calibration_board"):
         bare.calibration_views(15, mount_transform(cell.camera), cell.camera.mount_frame, np.array(cell.poses.home))
+
+
+def test_the_views_are_planned_for_the_cameras_own_intrinsics(planner, cell):
+    """camera/info's (a real camera's factory calibration), not the config's: a narrower camera sees the
+    whole board from fewer of the candidate poses."""
+    config = cell.camera.intrinsics
+    narrow = config.model_copy(update={"fx": 3 * config.fx, "fy": 3 * config.fy})
+    with pytest.raises(ViewPlanningError, match=r"board not in the image"):
+        planner.calibration_views(
+            18, mount_transform(cell.camera), cell.camera.mount_frame, np.array(cell.poses.home), narrow
+        )
