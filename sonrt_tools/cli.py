@@ -294,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--depth-noise", type=float, help="extra depth noise std at 1 m [m]")
     p.set_defaults(func=_cmd_sim)
 
-    from sonrt_tools.commands.calibrate import add_calibrate_command
+    from sonrt_tools.commands.calibrate import add_calibrate_command, add_calibration_board_command
     from sonrt_tools.commands.camera import add_camera_command
     from sonrt_tools.commands.fleet import add_fleet_command
     from sonrt_tools.commands.plan import add_plan_command
@@ -307,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_router_command(sub)
     add_sort_command(sub)
     add_calibrate_command(sub)
+    add_calibration_board_command(sub)
     add_camera_command(sub)
     add_view_command(sub)
     add_fleet_command(sub)

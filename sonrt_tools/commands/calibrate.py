@@ -96,3 +96,58 @@ def add_calibrate_command(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for each HTTP answer")
     p.set_defaults(func=run_calibrate)
     return p
+
+
+MM_PER_INCH = 25.4
+
+
+def run_calibration_board(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
+    """The cell config's ChArUco board as a PNG to print at 100% (its DPI in the file), and what to measure."""
+    from matplotlib.image import imsave
+
+    from sonrt.charuco import board_image
+    from sonrt.config import load_cell_config
+
+    try:
+        board = load_cell_config().calibration_board
+    except (OSError, ValueError) as exc:
+        err.write(f"sonrt calibration-board: the cell config: {exc}\n")
+        return 2
+    if board is None:
+        err.write("sonrt calibration-board: the cell config has no calibration_board (docs/calibration.md)\n")
+        return 2
+    px_per_square = int(round(board.square_length * 1000 / MM_PER_INCH * args.dpi))
+    square_mm = px_per_square / args.dpi * MM_PER_INCH
+    image = board_image(board, px_per_square)
+    try:
+        imsave(args.out, image, cmap="gray", vmin=0, vmax=255, dpi=args.dpi, format="png")
+    except OSError as exc:
+        err.write(f"sonrt calibration-board: cannot write {args.out}: {exc}\n")
+        return 1
+    height, width = (n / args.dpi * MM_PER_INCH for n in image.shape)
+    nx, ny = board.squares
+    out.write(
+        f"{args.out}: {nx} x {ny} squares of {square_mm:.2f} mm ({board.dictionary}), {width:.0f} x {height:.0f} mm "
+        f"at {args.dpi} dpi\n"
+        "Print it at 100% (no fit to page) on a flat, rigid plate; measure a square with a caliper and write it "
+        "into cell.yaml's calibration_board.square_length (m), the marker likewise (marker_length), and where "
+        "the board lies (xyz, rpy in the robot's base frame, where the views aim); then `sonrt calibrate`.\n"
+    )
+    return 0
+
+
+def add_calibration_board_command(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "calibration-board", help="the cell config's ChArUco board as a PNG to print, at its size"
+    )
+    p.add_argument("out", help="the PNG to write")
+    p.add_argument(
+        "--dpi",
+        type=int,
+        default=300,
+        choices=range(72, 1201),
+        metavar="72..1200",
+        help="printer resolution (default 300)",
+    )
+    p.set_defaults(func=run_calibration_board)
+    return p
