@@ -28,11 +28,15 @@ services:
       SONRT_CELL_CONFIG: /config/cell.yaml
       SONRT_FRANKA_HOST: ${SONRT_FRANKA_HOST:-172.16.0.2}
       SONRT_FRANKA_REALTIME: ${SONRT_FRANKA_REALTIME:-enforce}
-    # libfranka's 1 kHz loop asks for SCHED_FIFO (realtime: enforce) and locked memory
+      SONRT_FRANKA_LAG_LIMIT_RAD: ${SONRT_FRANKA_LAG_LIMIT_RAD:-0.02} # the contract's; franky-sim's servo needs 0.3
+    # libfranka's 1 kHz loop asks for SCHED_FIFO (realtime: enforce) and locked memory; an engine that may
+    # not grant them (a rootless or nested one, as on the machine these files are tested on) refuses to
+    # start the container: there SONRT_FRANKA_RTPRIO=0, SONRT_FRANKA_MEMLOCK at its limit (bytes) and
+    # SONRT_FRANKA_REALTIME=ignore (a simulator only)
     cap_add: [SYS_NICE]
     ulimits:
-      rtprio: 99
-      memlock: -1
+      rtprio: ${SONRT_FRANKA_RTPRIO:-99}
+      memlock: ${SONRT_FRANKA_MEMLOCK:--1}
     volumes:
       - secure:/secure:ro
       - *cell-config
