@@ -74,7 +74,9 @@ arm_state = Topic(
     "arm_state",
     "state",
     A,
-    (M, E, R, C),  # the camera: a real one stamps its frames with the latest (docs/hardware.md)
+    # perception: it matches each frame to the states around its stamp; a real camera's driver fills a frame's
+    # q with the latest (docs/hardware.md)
+    (M, E, R, C, P),
     ArmState,
     "joint state and gripper width, >= 50 Hz",
 )
