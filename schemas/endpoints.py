@@ -142,7 +142,7 @@ camera_info = Query(
     "camera_info",
     "info",
     C,
-    (P,),
+    (P, M),  # motion: the calibration views are planned for the camera's own intrinsics
     CameraInfoQuery,
     CameraInfo,
     5.0,
