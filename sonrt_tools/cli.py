@@ -13,9 +13,8 @@ from sonrt_tools.health import run_health
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
-    from sonrt.config import load_cell_config
     from sonrt_tools.launcher import up
-    from sonrt_tools.runner import DRIVERS, available_services, with_drivers
+    from sonrt_tools.runner import DRIVERS, available_services, cell_processes
 
     known = [*available_services(), *DRIVERS]
     unknown = [s for s in args.services if s not in known]
@@ -32,7 +31,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
         try:
             fleet = load_fleet(args.fleet) if args.fleet is not None else numbered_fleet(args.cells)
             for member in fleet.cells:  # each cell's config (its drivers among it), before anything starts
-                load_cell_config(member.cell_config)
+                cell_processes(member.cell_config)
         except (OSError, ValueError) as exc:
             print(f"sonrt up: {exc}", file=sys.stderr)
             return 2
@@ -46,7 +45,7 @@ def _cmd_up(args: argparse.Namespace) -> int:
     services = args.services
     if not services:  # the cell's services, with the devices its config names
         try:
-            services = with_drivers(available_services(), load_cell_config().drivers)
+            services = cell_processes(None)
         except (OSError, ValueError) as exc:
             print(f"sonrt up: the cell config: {exc}", file=sys.stderr)
             return 2

@@ -27,13 +27,12 @@ from schemas.fleet import FleetCell, FleetConfig
 from schemas.keys import FLEET_API_TOKEN, Keys
 from schemas.settings import ROUTER_ENDPOINT, BusSettings, ClientSettings
 from sonrt.bus import EVERY_TOKEN, Liveliness, open_session
-from sonrt.config import load_cell_config
 from sonrt.credentials import operator_token, settings_in
 from sonrt.fleet import write_fleet
 from sonrt.recordings import cell_recordings
 from sonrt_tools.client import api_client
 from sonrt_tools.launcher import die_with_parent
-from sonrt_tools.runner import FLEET_API, alive_tokens, available_services, with_drivers
+from sonrt_tools.runner import FLEET_API, alive_tokens, cell_processes
 from sonrt_tools.secure import OPERATOR, client_config, init
 
 READY_TIMEOUT_S = 300.0
@@ -169,9 +168,7 @@ def started_cell(
     child_env["SONRT_API_PORT"] = str(port)
     child_env.update(env or {})
     cell, port = child_env.get("SONRT_CELL") or BusSettings().cell, int(child_env["SONRT_API_PORT"])
-    names = tuple(services) or tuple(
-        with_drivers(available_services(), load_cell_config(child_env.get("SONRT_CELL_CONFIG")).drivers)
-    )
+    names = tuple(services) or tuple(cell_processes(child_env.get("SONRT_CELL_CONFIG")))
     secure_dir = workdir / "secure" if secure else None
     if secure_dir is not None:
         init(secure_dir, cell, force=True)  # credentials of its own
@@ -346,11 +343,8 @@ def started_fleet(
     )
     tokens = set(alive_tokens(FLEET_API, ()))
     for member in fleet.cells:  # each cell's services, with the devices its own config names
-        drivers = load_cell_config(member.cell_config).drivers
         tokens |= {
-            token
-            for service in with_drivers(available_services(), drivers)
-            for token in alive_tokens(service, (member.id,))
+            token for service in cell_processes(member.cell_config) for token in alive_tokens(service, (member.id,))
         }
     watched = (*(Keys(cell).alive_any for cell in fleet.ids), FLEET_API_TOKEN)  # what the operator may watch
     try:

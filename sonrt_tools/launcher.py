@@ -30,10 +30,10 @@ from typing import TextIO
 from schemas.fleet import FleetConfig
 from schemas.settings import ROUTER_ENDPOINT, ClientSettings, FleetSettings, LauncherSettings
 from sonrt.bus import Liveliness, open_session
-from sonrt.config import cell_keys, load_cell_config
+from sonrt.config import cell_keys
 from sonrt.fleet import write_fleet
 from sonrt.shared import share
-from sonrt_tools.runner import CELL_SERVICES, FLEET_API, SHARED_SERVICES, alive_tokens, with_drivers
+from sonrt_tools.runner import CELL_SERVICES, FLEET_API, SHARED_SERVICES, alive_tokens, cell_processes
 from sonrt_tools.secure import ROUTER_CONFIG, client_config, ensure, missing_cells
 from sonrt_tools.signals import stop_on_signals
 
@@ -118,7 +118,7 @@ def fleet_specs(fleet: FleetConfig, fleet_file: Path, home: Path, api_port: int,
         ]
         if cell.cell_config is not None:
             env.append(("SONRT_CELL_CONFIG", str(cell.cell_config)))
-        for service in with_drivers(CELL_SERVICES, load_cell_config(cell.cell_config).drivers):
+        for service in cell_processes(cell.cell_config, CELL_SERVICES):
             specs.append(Spec(f"{service}@{cell.id}", service, alive_tokens(service, (cell.id,)), tuple(env)))
     specs.append(Spec(FLEET_API, FLEET_API, alive_tokens(FLEET_API, ()), shared_env))
     return specs

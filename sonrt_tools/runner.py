@@ -12,6 +12,7 @@ import os
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from schemas.config import DriversConfig
 from schemas.endpoints import fleet_api_alive
@@ -19,6 +20,7 @@ from schemas.interface import Role
 from schemas.keys import Keys
 from schemas.settings import CellSettings, unknown_variables
 from sonrt.bus import ServiceNode
+from sonrt.config import load_cell_config
 from sonrt_tools.signals import stop_on_signals
 
 
@@ -67,6 +69,12 @@ SHARED_SERVICES = ("sorter", "motion", "recorder")
 def with_drivers(services: Sequence[str], drivers: DriversConfig) -> list[str]:
     """`services` with sim_arm replaced by the processes the cell config names for its arm and camera."""
     return [name for service in services for name in (drivers.processes if service == "sim_arm" else (service,))]
+
+
+def cell_processes(cell_config: str | Path | None, services: Sequence[str] = SERVICES) -> list[str]:
+    """`services` as the cell of `cell_config` (default: SONRT_CELL_CONFIG, else the packaged one) runs
+    them: with the drivers its config names. ValueError or OSError for a config that is not one."""
+    return with_drivers(services, load_cell_config(cell_config).drivers)
 
 
 def filled_roles(services: Sequence[str]) -> set[str]:

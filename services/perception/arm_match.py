@@ -1,5 +1,5 @@
-"""The joint state at a frame's time: the arm's states as they stream (`arm/state`, 50 Hz or more), kept
-for a few seconds, interpolated at the frame's stamp. Pure: no bus here (services/perception/service.py
+"""The joint state at a frame's time: the arm's states as they stream (`arm/state`, 50 Hz or more), the
+latest few hundred kept, interpolated at the frame's stamp. Pure: no bus here (services/perception/service.py
 feeds it and waits on it).
 
 A state's time in the host clock is its `sim_time + host_offset` (a real arm's controller clock is its
