@@ -88,13 +88,18 @@ class JointLimits:
             return fr3_velocity_limits(q)
         return np.broadcast_to(-self.v_max, np.shape(q)), np.broadcast_to(self.v_max, np.shape(q))
 
-    def speed_within(self, q_low: np.ndarray, q_high: np.ndarray) -> np.ndarray:
-        """Per joint, the highest speed allowed in both directions anywhere between `q_low` and `q_high`:
-        the bound a plan keeps over a path whose joints stay in that box. The envelope falls towards each
-        limit, so its least is at the box's corners."""
-        return np.minimum(
-            self.velocity_bounds(np.asarray(q_high, float))[1], -self.velocity_bounds(np.asarray(q_low, float))[0]
-        )
+    def speed_within(self, q_low: np.ndarray, q_high: np.ndarray, direction: np.ndarray | None = None) -> np.ndarray:
+        """Per joint, the highest speed allowed anywhere between `q_low` and `q_high`: the bound a plan keeps
+        over a path whose joints stay in that box. The envelope falls towards each limit, so its least is at
+        the box's corners: moving up (`direction` > 0) the upper bound's at `q_high`, moving down the lower's
+        at `q_low`, and the less of the two for a joint that may move either way (0, or no `direction`). So a
+        joint at its limit may leave it, though it may not come at speed to it."""
+        up = self.velocity_bounds(np.asarray(q_high, float))[1]
+        down = -self.velocity_bounds(np.asarray(q_low, float))[0]
+        both = np.minimum(up, down)
+        if direction is None:
+            return both
+        return np.where(np.asarray(direction) > 0, up, np.where(np.asarray(direction) < 0, down, both))
 
     @property
     def middle(self) -> np.ndarray:

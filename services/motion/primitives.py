@@ -23,7 +23,12 @@ from schemas.arm import CameraIntrinsics
 from schemas.config import CellConfig, Robot
 from schemas.motion import DEFAULT_SPEED_FACTOR, MotionRequest, Strategy
 from schemas.settings import MotionSettings
-from services.motion.calibration_views import CalibrationView, nearest_neighbour_order, plan_calibration_views
+from services.motion.calibration_views import (
+    LIMIT_MARGIN_RAD,
+    CalibrationView,
+    nearest_neighbour_order,
+    plan_calibration_views,
+)
 from services.motion.cartesian import straight_line
 from services.motion.collision import (
     HELD_BOOK_CARRY_MARGIN,
@@ -191,7 +196,8 @@ class Planner:
         middle = (q_from + q_to) / 2
         vias = [*self.view_poses, self.home]
         spread, count = self.settings.detour_spread_rad, self.settings.detour_candidates
-        low, high = self.joint_limits.q_min, self.joint_limits.q_max
+        # inside the ranges by a margin: an FR3 may not move at all at its limits (its velocity bound is 0 there)
+        low, high = self.joint_limits.q_min + LIMIT_MARGIN_RAD, self.joint_limits.q_max - LIMIT_MARGIN_RAD
         vias += [np.clip(middle + rng.normal(0.0, spread, 7), low, high) for _ in range(count)]
         vias.sort(key=lambda v: float(np.linalg.norm(v - q_from) + np.linalg.norm(q_to - v)))
         for via in vias:

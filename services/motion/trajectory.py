@@ -69,13 +69,14 @@ class Limits:
             self.joints,
         )
 
-    def velocity_within(self, q_low: np.ndarray, q_high: np.ndarray) -> np.ndarray:
-        """The joint speed bound for a motion whose joints stay between `q_low` and `q_high`: `velocity`,
-        or less where the robot's own bound falls near its position limits (an FR3's)."""
+    def velocity_within(self, q_low: np.ndarray, q_high: np.ndarray, direction: np.ndarray | None = None) -> np.ndarray:
+        """The joint speed bound for a motion whose joints stay between `q_low` and `q_high` (each moving in
+        its `direction`, if given: JointLimits.speed_within): `velocity`, or less where the robot's own bound
+        falls near its position limits (an FR3's)."""
         if not self.joints.position_dependent_velocity:
             return self.velocity
         scale = self.velocity / self.joints.v_max
-        return np.minimum(self.velocity, scale * self.joints.speed_within(q_low, q_high))
+        return np.minimum(self.velocity, scale * self.joints.speed_within(q_low, q_high, direction))
 
     def velocity_ratios(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """|dq| over its bound at the positions `q` (... x 7), in the direction it moves."""
@@ -161,14 +162,19 @@ def plan_segment(
             raise TrajectoryError(f"{name} configuration {np.round(q, 4).tolist()} is outside the joint limits")
     v_start, v_goal = (np.zeros(DOF) if v is None else np.asarray(v, float) for v in (v_start, v_goal))
     low, high = np.minimum(q_start, q_goal), np.maximum(q_start, q_goal)
-    trajectory = _ruckig_segment(q_start, q_goal, limits, limits.velocity_within(low, high), period, v_start, v_goal)
+    # one way only where neither end's velocity points back: the other way's bound does not apply
+    direction = np.sign(q_goal - q_start)
+    direction[(direction * v_start < 0) | (direction * v_goal < 0)] = 0
+    velocity = limits.velocity_within(low, high, direction)
+    trajectory = _ruckig_segment(q_start, q_goal, limits, velocity, period, v_start, v_goal)
     if joints.position_dependent_velocity:
         reach = trajectory.position_extrema
         wider = np.minimum(low, [e.min for e in reach]), np.maximum(high, [e.max for e in reach])
-        if np.any(wider[0] < low) or np.any(wider[1] > high):
-            trajectory = _ruckig_segment(
-                q_start, q_goal, limits, limits.velocity_within(*wider), period, v_start, v_goal
-            )
+        overshoot = (wider[0] < low) | (wider[1] > high)
+        if np.any(overshoot):  # an overshooting joint turns back: both ways' bounds
+            direction[overshoot] = 0
+            velocity = limits.velocity_within(*wider, direction)
+            trajectory = _ruckig_segment(q_start, q_goal, limits, velocity, period, v_start, v_goal)
     for joint, extrema in enumerate(trajectory.position_extrema):
         if extrema.min < joints.q_min[joint] - 1e-9 or extrema.max > joints.q_max[joint] + 1e-9:
             raise TrajectoryError(
@@ -187,6 +193,12 @@ def _ruckig_segment(
     v_start: np.ndarray,
     v_goal: np.ndarray,
 ) -> Trajectory:
+    stuck = np.flatnonzero((velocity <= 0.0) & (q_goal != q_start))
+    if stuck.size:  # an FR3's joint at its position limit: its bound there is 0, ruckig would refuse
+        joint = int(stuck[0])
+        raise TrajectoryError(
+            f"joint {joint + 1} may not move at {q_start[joint]:.4f} to {q_goal[joint]:.4f}: its limit"
+        )
     for name, v in (("start", v_start), ("goal", v_goal)):
         if np.any(np.abs(v) > velocity * (1 + LIMIT_TOLERANCE)):
             raise TrajectoryError(f"the {name} velocity {np.round(v, 3).tolist()} is over the velocity limits")

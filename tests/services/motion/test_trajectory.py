@@ -128,3 +128,16 @@ def test_an_fr3_segment_outside_its_ranges_is_refused_where_a_pandas_would_not_b
     assert plan_segment(start, goal, Limits.official(1.0)).duration > 0
     with pytest.raises(TrajectoryError, match="outside the joint limits"):
         plan_segment(start, goal, Limits.official(1.0, joints=FR3_LIMITS))
+
+
+def test_an_fr3_joint_at_its_limit_may_leave_it_and_may_not_come_to_it_at_speed():
+    """The FR3 allows no speed towards a limit at the limit (libfranka's envelope), any speed away from it:
+    a segment keeps the bound of the way its joints move, and one that must come at speed to a limit is a
+    TrajectoryError (a planner tries its next candidate), not ruckig's own error."""
+    fr3 = Limits.official(1.0, joints=FR3_LIMITS)
+    at_limit, inside = FR3_LIMITS.middle.copy(), FR3_LIMITS.middle.copy()
+    at_limit[5], inside[5] = FR3_LIMITS.q_min[5], 1.5
+    leaving = joint_motion([at_limit, inside], fr3, period=FINE)
+    assert limit_violations(leaving, fr3) == [] and leaving.duration < 2.0
+    with pytest.raises(TrajectoryError, match="joint 6 may not move"):
+        plan_segment(inside, at_limit, fr3)
