@@ -6,7 +6,7 @@ sim_arm serves these; motion, perception and the executive use them. Simulation-
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from pydantic import Field, model_validator
 
@@ -109,6 +109,20 @@ class GripperReply(Message):
     holding: bool = Field(description="an object is between the fingers, held with force")
     sim_time: float
     duration_s: float = Field(0.0, ge=0, description="how long the fingers took [s of robot time]")
+
+
+class ArmModelQuery(Message):
+    """Ask the arm for the model of its robot (served on `arm_model`)."""
+
+
+class ArmModel(Message):
+    """The robot's URDF: as a real robot gave it at connect (libfranka's getRobotModel), or the one a
+    simulator simulates. Motion and the recorder check it against the cell config's robot."""
+
+    MAX_CHARS: ClassVar[int] = 1_000_000
+
+    urdf: str = Field(min_length=1, max_length=MAX_CHARS)
+    source: Literal["robot", "simulator"]
 
 
 class CaptureRequest(Message):

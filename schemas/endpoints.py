@@ -1,17 +1,16 @@
-"""The cell's bus interface, declared once: every endpoint's key, kind, models, timeout, error kinds, the
-role that serves (or publishes) it and the roles that ask it (or subscribe).
-
-Keys are named by role, `sonrt/<cell>/<role>/<name>`: a real arm driver fills the `arm` role, a real
-camera driver the `camera` role, and in simulation sim_arm fills arm, camera and the simulator's own
-`sim`. Which process fills which role is the launcher's business (sonrt_tools). Everything else derives
-from this table: the key accessors (`schemas.keys.Keys`), the router's access rights (`schemas.access`),
-the typed `serve`/`ask`/`publisher`/`subscribe` of `sonrt.bus.ServiceNode`, and docs/endpoints.md
-(`sonrt endpoints`, checked current by tests/schemas/test_endpoints.py).
+"""The cell's bus interface, declared once: every endpoint's key, kind, models, timeout, error kinds, the role that
+serves (or publishes) it and the roles that ask it (or subscribe). Keys are named by role, `sonrt/<cell>/<role>/<name>`:
+a real arm driver fills `arm`, a real camera driver `camera`, and in simulation sim_arm fills arm, camera and `sim`
+(which process fills a role is the launcher's business). Everything else derives from this table: `schemas.keys.Keys`,
+the router's access rights (`schemas.access`), the typed `serve`/`ask`/`publisher`/`subscribe` of
+`sonrt.bus.ServiceNode`, and docs/endpoints.md (`sonrt endpoints`, checked by tests/schemas/test_endpoints.py).
 """
 
 from __future__ import annotations
 
 from schemas.arm import (
+    ArmModel,
+    ArmModelQuery,
     ArmState,
     CameraFrame,
     CameraInfo,
@@ -74,8 +73,7 @@ arm_state = Topic(
     "arm_state",
     "state",
     A,
-    # perception: it matches each frame to the states around its stamp; a real camera's driver fills a frame's
-    # q with the latest (docs/hardware.md)
+    # perception matches each frame to the states around its stamp; a real camera's driver: docs/hardware.md
     (M, E, R, C, P),
     ArmState,
     "joint state and gripper width, >= 50 Hz",
@@ -100,6 +98,17 @@ arm_stop = Query(
     StopReply,
     2.0,
     "stop the trajectory in flight where the arm is (as libfranka's stop); answered at once",
+)
+arm_model = Query(
+    "arm_model",
+    "model",
+    A,
+    (M, R),  # each checks it against the cell config's robot, and refuses another
+    ArmModelQuery,
+    ArmModel,
+    5.0,
+    "the robot's URDF: a real arm's as its robot gave it at connect, a simulator's the one it simulates",
+    ("unavailable",),  # a driver whose robot is not connected
 )
 gripper_move = Query(
     "gripper_move",
@@ -282,7 +291,7 @@ motion_calibration_views = Query(
     CalibrationViewsReply,
     60.0,  # IK and collision checks for up to 54 candidate views
     "reachable, collision-free views of the calibration board",
-    ("unreachable",),
+    ("unreachable", "arm_error", "unavailable"),  # arm_error: the arm's model is not the config's robot
 )
 motion_trajectories = Topic(
     "motion_trajectories",

@@ -353,11 +353,15 @@ def test_the_hardware_override_runs_the_two_drivers_in_place_of_sim_arm_on_the_r
 
 
 def test_the_image_carries_both_hardware_drivers(stack):
-    """What docker-compose.hardware.yml runs: pylibfranka (libfranka 0.21) and pyrealsense2, whose
-    librealsense needs libusb in the image."""
+    """What docker-compose.hardware.yml runs: pylibfranka (libfranka 0.21), franky-control (which reads the
+    robot's model, in a process of its own) and pyrealsense2, whose librealsense needs libusb in the image."""
     import subprocess
 
-    probe = "import pylibfranka, pyrealsense2; print(pyrealsense2.context().query_devices().size())"
+    probe = (
+        "import subprocess, sys, pylibfranka, pyrealsense2; "
+        "subprocess.run([sys.executable, '-c', 'import franky'], check=True); "
+        "print(pyrealsense2.context().query_devices().size())"
+    )
     ran = subprocess.run(
         ["docker", "run", "--rm", "--entrypoint", "python", "sonrt:0.1.0", "-c", probe],
         capture_output=True,

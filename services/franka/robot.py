@@ -10,6 +10,7 @@ import re
 import numpy as np
 import pylibfranka as plf
 
+from services.franka.description import read_robot_model
 from services.franka.gripper import GripperFailed, GripperReading
 from services.franka.loop import Reading, RobotFault, RobotGone
 
@@ -74,10 +75,15 @@ class _Motion:
 
 
 class FrankaRobot:
-    """The arm through pylibfranka: connected, version-checked and configured on construction."""
+    """The arm through pylibfranka: connected, version-checked and configured on construction, with the
+    model the robot gave (`model_urdf`), read just before."""
 
     def __init__(self, host: str, realtime: str):
         config = plf.RealtimeConfig.kEnforce if realtime == "enforce" else plf.RealtimeConfig.kIgnore
+        try:
+            self.model_urdf = read_robot_model(host)
+        except ConnectionError as exc:
+            raise ConnectionError(version_error(str(exc)) or str(exc)) from exc
         try:
             self._robot = plf.Robot(host, config)
         except Exception as exc:

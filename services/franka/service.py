@@ -19,7 +19,17 @@ from typing import TypeVar
 import numpy as np
 
 from schemas import endpoints
-from schemas.arm import ArmState, Contact, ExecuteReply, GripperGrasp, GripperMove, GripperReply, JointTrajectory
+from schemas.arm import (
+    ArmModel,
+    ArmModelQuery,
+    ArmState,
+    Contact,
+    ExecuteReply,
+    GripperGrasp,
+    GripperMove,
+    GripperReply,
+    JointTrajectory,
+)
 from schemas.common import StopReply, StopRequest
 from schemas.interface import Role
 from schemas.settings import FrankaSettings
@@ -72,9 +82,14 @@ class FrankaArm:
         self.limits = limits
         self.hand = GripperWorker(lambda: FrankaHand(settings.host))
         self._clock = StateClock()
-        self.loop = ArmLoop(
-            lambda: FrankaRobot(settings.host, settings.realtime), self.limits, self._on_state, settings.lag_limit_rad
-        )
+        self._model: ArmModel | None = None  # the robot's, as it gave it at the latest connect
+
+        def connect() -> FrankaRobot:
+            robot = FrankaRobot(settings.host, settings.realtime)
+            self._model = ArmModel(urdf=robot.model_urdf, source="robot")
+            return robot
+
+        self.loop = ArmLoop(connect, self.limits, self._on_state, settings.lag_limit_rad)
         self._executing = threading.Lock()
 
     def start(self) -> None:
@@ -135,6 +150,11 @@ class FrankaArm:
             raise ServiceError("unavailable", "the robot thread did not finish the trajectory in time") from exc
         return self._reply(outcome.ok, outcome.error, outcome)
 
+    def model(self, _request: ArmModelQuery) -> ArmModel:
+        if self._model is None:
+            raise ServiceError("unavailable", f"the robot at {self.settings.host} has not been connected: no model yet")
+        return self._model
+
     def stop(self, request: StopRequest) -> StopReply:
         return StopReply(stopping=self.loop.request_stop(request.reason))
 
@@ -171,6 +191,7 @@ def setup(node) -> Callable[[], None]:
     arm.start()
     node.serve(endpoints.arm_execute, arm.execute, workers=2)  # the second answers "busy"
     node.serve(endpoints.arm_stop, arm.stop)
+    node.serve(endpoints.arm_model, arm.model)
     watchdog = Liveliness.of_cell(node.session, node.keys, on_gone=arm.on_gone)
     node.serve(endpoints.gripper_move, arm.on_hand(arm.hand.move))
     node.serve(endpoints.gripper_grasp, arm.on_hand(arm.hand.grasp))

@@ -39,6 +39,7 @@ from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
 from sonrt.camera import mount_transform
 from sonrt.fleet import in_a_fleet, load_fleet
+from sonrt.robot_description import ArmModelCheck, ArmModelRefused
 from sonrt.shared import serve_stats, served_configs
 from sonrt.transforms import as_pose
 
@@ -93,9 +94,10 @@ class ZenohArm:
 
 
 class MotionService:
-    def __init__(self, planner: Planner, arm, mount: MountFollower | None = None):
+    def __init__(self, planner: Planner, arm, model_check: ArmModelCheck, mount: MountFollower | None = None):
         self.planner = planner
         self.arm = arm
+        self.model_check = model_check  # what runs on the arm waits for its model to pass
         self.mount = mount
         self._state_lock = threading.Lock()
         self._state_arrived = threading.Condition(self._state_lock)
@@ -140,7 +142,14 @@ class MotionService:
         except ValueError as exc:
             raise ServiceError("invalid_request", str(exc)) from exc
 
+    def _verify_arm_model(self) -> None:
+        try:
+            self.model_check.verify()
+        except ArmModelRefused as exc:
+            raise ServiceError("unavailable" if exc.unavailable else "arm_error", str(exc)) from exc
+
     def execute(self, request: MotionRequest) -> MotionExecuteReply:
+        self._verify_arm_model()
         with self._executing:
             self._stop_reason = None  # a stop asked for before this primitive began is not for it
             planned = self.plan(request)
@@ -158,6 +167,7 @@ class MotionService:
     def calibration_views(self, request: CalibrationViewsRequest) -> CalibrationViewsReply:
         camera = self.mount.camera if self.mount is not None else self.planner.cell.camera
         mount = mount_transform(camera)
+        self._verify_arm_model()
         try:
             intrinsics = self.arm.camera_intrinsics()
             views = self.planner.calibration_views(
@@ -190,7 +200,7 @@ def setup(node) -> Callable[[], None] | None:
         keys = Keys(cell)
         planner = Planner(config, settings=settings)
         mount = MountFollower(node, planner.cell.camera, keys=keys, from_file=not in_a_fleet())
-        service = MotionService(planner, ZenohArm(node, keys), mount)
+        service = MotionService(planner, ZenohArm(node, keys), ArmModelCheck(node, cell, config.robot), mount)
         node.subscribe(endpoints.arm_state, service.on_arm_state, keys=keys)
         services[cell] = service
     node.serve_shared(endpoints.motion_plan, {cell: service.plan for cell, service in services.items()}, fleet.ids)

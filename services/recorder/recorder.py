@@ -58,6 +58,7 @@ class JobRecording:
         self._pose_period_s = settings.pose_period_s
         self._last_pose_time: float | None = None
         self._hand_path: list[np.ndarray] = []
+        self.arm_refused: str | None = None  # why the arm's model is not the config's robot: it is not drawn
         # 100 Hz states are sent in batches (columns); the robot's poses with them
         self._states: list[ArmState] = []
         self._pose_times: list[float] = []
@@ -70,7 +71,8 @@ class JobRecording:
     def arm_state(self, state: ArmState) -> None:
         self._states.append(state)
         last = self._pose_times[-1] if self._pose_times else self._last_pose_time
-        if last is None or state.sim_time < last or state.sim_time - last >= self._pose_period_s:
+        due = last is None or state.sim_time < last or state.sim_time - last >= self._pose_period_s
+        if due and self.arm_refused is None:
             link_poses, hand = self._robot.pose(state.q, state.gripper_width)
             self._pose_times.append(state.sim_time)
             self._poses.append(link_poses)
@@ -78,6 +80,12 @@ class JobRecording:
                 self._hand_path = [*self._hand_path[-(MAX_PATH_POINTS - 1) :], hand]
         if len(self._states) >= STATES_PER_BATCH:
             self.flush()
+
+    def refuse_arm(self, problem: str, sim_time: float) -> None:
+        """Draw the arm no more, and say why (its poses would be another robot's)."""
+        if self.arm_refused != problem:
+            self.arm_refused = problem
+            rerun_log.log_arm_model_refused(self.rec, problem, sim_time)
 
     def flush(self) -> None:
         """Send the buffered states and poses, and the hand's path so far."""
@@ -188,6 +196,7 @@ class CellRecorder:
         self._lock = threading.Lock()
         self._job: JobRecording | None = None
         self._ended_at: float | None = None  # when the open recording's job ended (it lingers)
+        self._arm_refused: str | None = None  # the latest verdict on the arm's model (on_arm_model)
         self._finished: dict[str, None] = {}  # the last FINISHED_JOBS_KEPT ended jobs, oldest first
         self.sim_time = 0.0
 
@@ -210,6 +219,8 @@ class CellRecorder:
             if self._job is None:
                 path = recording_path(event.job_id, self.directory)
                 self._job = JobRecording(event.job_id, path, self.cell, self._robot, self.settings)
+                if self._arm_refused is not None:
+                    self._job.refuse_arm(self._arm_refused, self.sim_time)
                 log.info("recording job %s to %s", event.job_id, path)
             self._job.event(event, self.sim_time)
             if event.state in TERMINAL_STATES:
@@ -256,6 +267,13 @@ class CellRecorder:
 
     def on_trajectory(self, trajectory: JointTrajectory) -> None:
         self._to_job(lambda job: job.trajectory(trajectory, self.sim_time))
+
+    def on_arm_model(self, problem: str | None) -> None:
+        """The verdict on the arm's model (None: the config's robot); a refused one is not drawn."""
+        with self._lock:
+            self._arm_refused = problem
+        if problem is not None:
+            self._to_job(lambda job: job.refuse_arm(problem, self.sim_time))
 
     def on_shelf_state(self, shelf: ShelfState) -> None:
         self._to_job(lambda job: job.shelf_state(shelf, self.sim_time))

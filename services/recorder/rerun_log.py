@@ -324,3 +324,9 @@ def log_job_event(rec: rr.RecordingStream, event: JobEvent, sim_time: float) -> 
     at(rec, sim_time)
     rec.log(JOB_LOG, rr.TextLog(describe_event(event), level=level))
     rec.log(MOVES_PLOT, rr.Scalars([event.moves_done, event.moves_planned]))
+
+
+def log_arm_model_refused(rec: rr.RecordingStream, problem: str, sim_time: float) -> None:
+    """Why the arm is not drawn: the model it serves is not the cell config's robot."""
+    at(rec, sim_time)
+    rec.log(JOB_LOG, rr.TextLog(f"the arm is not drawn: {problem}", level=rr.TextLogLevel.ERROR))

@@ -28,6 +28,7 @@ from sonrt.bus import RequestFailed, ServiceError
 from sonrt.calibration import MountFollower
 from sonrt.fleet import in_a_fleet, load_fleet
 from sonrt.recordings import cell_recordings, in_progress, recording_path
+from sonrt.robot_description import ArmModelCheck, ArmModelRefused
 from sonrt.shared import serve_stats, served_configs
 
 SCANNING_PHASES = frozenset({"scanning", "verifying_place"})  # the executive's phases that capture frames
@@ -76,7 +77,22 @@ def record_cell(
             last_shelf[job_id] = shelf
             node.post(lambda: recorder.on_shelf_state(shelf))  # in order with the frames and events
 
+    model_check = ArmModelCheck(node, keys.cell, cell.robot)
+
+    def check_arm_model() -> None:
+        problem: str | None = None
+        try:
+            model_check.verify()
+        except ArmModelRefused as exc:
+            if exc.unavailable:  # asked again with the next job
+                node.log.warning("%s", exc)
+                return
+            problem = str(exc)
+        node.post(lambda: recorder.on_arm_model(problem))
+
     def on_event(event: JobEvent) -> None:
+        if recorder.active_job != event.job_id:  # a job begins: is the arm still the config's robot?
+            shelf_queries.submit(check_arm_model)
         recorder.on_event(event)
         if event.kind == "transition" and event.from_phase in SCANNING_PHASES:
             shelf_queries.submit(query_shelf, event.job_id)

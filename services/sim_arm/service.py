@@ -18,13 +18,14 @@ from concurrent.futures import Future
 from typing import TypeVar
 
 from schemas import endpoints
-from schemas.arm import CameraInfo, CaptureRequest, JointTrajectory
+from schemas.arm import ArmModel, CameraInfo, CaptureRequest, JointTrajectory
 from schemas.common import StopReply
 from schemas.interface import Role
 from schemas.settings import SimSettings
 from schemas.sim import FaultReply, LayoutReply, SimFault
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.bus import Liveliness, ServiceError
+from sonrt.robot_description import simulated_model
 
 STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
 COMMANDER = Role.MOTION  # the role that sends trajectories: the watchdog stops the arm when it goes
@@ -114,6 +115,8 @@ def setup(node) -> Callable[[], None]:
     watchdog = Liveliness.of_cell(node.session, keys, on_gone=on_gone)
     # Not through the physics thread: that one is busy running the trajectory to be stopped.
     node.serve(endpoints.arm_stop, lambda r: StopReply(stopping=sim.request_stop(r.reason)))
+    model = ArmModel(urdf=simulated_model(sim.cell.robot), source="simulator")
+    node.serve(endpoints.arm_model, lambda _r: model)
     node.serve(endpoints.gripper_move, on_physics(sim.gripper_move))
     node.serve(endpoints.gripper_grasp, on_physics(sim.gripper_grasp))
     frames = node.publisher(endpoints.camera_frames)

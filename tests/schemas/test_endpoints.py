@@ -58,7 +58,7 @@ def test_rights_follow_the_table():
     keys = Keys("c1")
     moving = [role for role, rights in RIGHTS.items() if "arm_execute" in rights.asks]
     assert moving == [Role.MOTION]
-    assert RIGHTS[Role.ARM].serves == ("arm_execute", "arm_stop", "gripper_move", "gripper_grasp")
+    assert RIGHTS[Role.ARM].serves == ("arm_execute", "arm_stop", "arm_model", "gripper_move", "gripper_grasp")
     assert "camera_frames" in RIGHTS[Role.CAMERA].publishes and "camera_capture" in RIGHTS[Role.PERCEPTION].asks
     for role, rights in RIGHTS.items():
         touched = {*rights.asks, *rights.subscribes}

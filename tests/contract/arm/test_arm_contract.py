@@ -10,6 +10,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from typing import get_args
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ import zenoh
 
 from schemas import endpoints
 from schemas.arm import (
+    ArmModelQuery,
     ArmState,
     ExecuteReply,
     GripperGrasp,
@@ -25,9 +27,11 @@ from schemas.arm import (
     TrajectorySample,
 )
 from schemas.common import ErrorReply, StopRequest
+from schemas.config import Robot
 from schemas.interface import Query, Role
 from services.motion.trajectory import Limits, joint_motion
 from sonrt.bus import JSON, RequestFailed, ServiceNode, decode
+from sonrt.robot_description import model_mismatch
 from sonrt.robot_model import Q_MAX, Q_MIN, V_MAX
 
 pytestmark = pytest.mark.e2e
@@ -135,6 +139,15 @@ def test_state_streams_at_50_hz_or_more_within_the_limits(arm):
         assert len(s.q) == len(s.dq) == 7
         assert np.all(np.array(s.q) >= Q_MIN - 1e-3) and np.all(np.array(s.q) <= Q_MAX + 1e-3)
         assert 0.0 <= s.gripper_width <= 0.08 + 1e-3
+
+
+def test_the_arm_serves_the_model_of_a_franka_arm(arm):
+    """Its robot's (a driver's, as the robot gave it at connect) or the simulated one: motion and the recorder
+    check it against the cell config's robot."""
+    served = arm.node.ask(endpoints.arm_model, ArmModelQuery())
+    assert served.source in ("robot", "simulator")
+    verdicts = {robot: model_mismatch(served.urdf, robot) for robot in get_args(Robot)}
+    assert None in verdicts.values(), verdicts
 
 
 def test_a_small_trajectory_runs_and_the_reply_says_where_the_arm_ended(arm):

@@ -1,21 +1,43 @@
 """The Franka driver as a user runs it (`sonrt run franka`) against franky-sim, over Zenoh: a trajectory, a
-stop mid-way, the FR3's limits refused by the driver, the hand, and the robot killed mid-trajectory. One
-franky-sim for the module; the contract's own checks are tests/contract, run against this same setup."""
+stop mid-way, the FR3's limits refused by the driver, the hand, the robot's model, the arm contract's suite,
+motion driving it, and the robot killed mid-trajectory. One franky-sim for the module."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import re
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
+from franky_sim.urdf import FR3_URDF
 
 from schemas import endpoints
-from schemas.arm import ArmState, ExecuteReply, GripperGrasp, GripperMove, JointTrajectory, TrajectorySample
+from schemas.arm import (
+    ArmModelQuery,
+    ArmState,
+    ExecuteReply,
+    GripperGrasp,
+    GripperMove,
+    JointTrajectory,
+    TrajectorySample,
+)
 from schemas.common import StopRequest
+from schemas.keys import Keys
+from schemas.motion import MotionRequest
 from sonrt.bus import RequestFailed
+from sonrt.bus.liveliness import wait_for_services
+from sonrt.config import load_cell_config
+from sonrt.robot_description import model_mismatch
 from sonrt.robot_model import FR3_Q_MIN
+from tests.cell import cell_config_with
 from tests.services.franka.sim_cell import SimCell, franka_on_franky_sim
 
 pytestmark = pytest.mark.e2e
@@ -143,6 +165,70 @@ def test_the_hand_moves_and_grasps_through_franka_gripper(driver):
     opened = driver.node.ask(endpoints.gripper_move, GripperMove(width=0.08))
     assert opened.duration_s > 0 and abs(opened.width - 0.08) < 0.003
     driver.wait(lambda: abs(driver.states[-1].gripper_width - opened.width) < 1e-3, "the width in the arm state")
+
+
+def test_the_driver_serves_the_model_the_robot_gave_at_connect(driver):
+    served = driver.node.ask(endpoints.arm_model, ArmModelQuery())
+    assert served.source == "robot" and served.urdf == FR3_URDF  # franky-sim's, through libfranka's getRobotModel
+    assert model_mismatch(served.urdf, "fr3") is None
+    assert "joint 4" in str(model_mismatch(served.urdf, "panda"))
+
+
+# franky-sim's hand closes a grasp to the width it was asked for, with or without an object between the
+# fingers (test_the_hand_moves_and_grasps_through_franka_gripper holds "a book" of nothing), so the
+# contract's grasp on nothing cannot pass against it; a hand closes past the width and fails the grasp.
+FRANKY_SIM_CANNOT = (
+    "tests/contract/arm/test_arm_contract.py::test_the_gripper_moves_to_a_width_and_a_grasp_on_nothing_holds_nothing"
+)
+
+
+def test_the_arm_contract_suite_passes_against_the_driver(driver):
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "tests/contract/arm", "-p", "no:cacheprovider", "-q"]
+        + ["--arm-cell", driver.up.cell, "--arm-connect", driver.up.endpoint, "--deselect", FRANKY_SIM_CANNOT],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout[-3000:]
+    assert re.search(r"\b1[0-9] passed, 1 deselected", done.stdout), done.stdout[-500:]
+
+
+@contextlib.contextmanager
+def motion_for(driver: Driver, config: Path) -> Iterator[None]:
+    """`sonrt run motion` on the driver's cell, with `config` as its cell config."""
+    env = dict(
+        os.environ,
+        SONRT_CELL=driver.up.cell,
+        SONRT_CELL_CONFIG=str(config),
+        SONRT_ZENOH_CONNECT=driver.up.endpoint,
+        SONRT_CALIBRATION=str(config.parent / "calibration.json"),
+    )
+    motion = subprocess.Popen([sys.executable, "-m", "sonrt_tools.cli", "run", "motion"], env=env)
+    try:
+        missing = wait_for_services(driver.node.session, Keys(driver.up.cell), {"motion"}, WAIT_S)
+        assert not missing, f"motion did not come up (exit {motion.poll()})"
+        yield
+    finally:
+        motion.terminate()
+        motion.wait(timeout=30)
+    # motion gone: the driver's watchdog has nothing to stop (no trajectory runs)
+
+
+def test_motion_moves_the_fr3_its_config_names_and_refuses_it_for_a_panda_config(driver, tmp_path):
+    for robot in ("fr3", "panda"):
+        tmp_path.joinpath(robot).mkdir()
+    fr3, panda = (cell_config_with(tmp_path.joinpath(robot), robot=robot) for robot in ("fr3", "panda"))
+    # franky-sim starts the arm upright, inside the cell's (imagined) shelf: first to the cell's home directly
+    home = load_cell_config(fr3).poses.home
+    assert driver.execute(JointTrajectory(samples=[TrajectorySample(t=4.0, q=home)])).ok
+    view = MotionRequest(primitive="view", row=0)
+    with motion_for(driver, panda), pytest.raises(RequestFailed, match="arm_error.*not the config's robot.*joint 4"):
+        driver.node.ask(endpoints.motion_execute, view, timeout_s=WAIT_S)
+    with motion_for(driver, fr3):
+        for primitive in (view, MotionRequest(primitive="home")):
+            done = driver.node.ask(endpoints.motion_execute, primitive, timeout_s=120)
+            assert done.steps and all(step.ok for step in done.steps), [step.error for step in done.steps]
 
 
 def test_the_robot_gone_mid_trajectory_is_an_error_reply_then_the_driver_reconnects(driver):

@@ -111,8 +111,9 @@ def test_a_job_is_one_recording_with_every_frame_and_the_blueprint(recorder, sca
     assert np.linalg.norm(np.subtract(executed[-1], planned[-1])) < 0.01  # the hand got where it was sent
 
 
-def test_the_robot_is_posed_at_20_hz_of_sim_time_and_plotted_at_every_state(recorder, scanned, tmp_path, clock):
-    events = job_events("job2", PHASES)
+def record_a_second_of_states(recorder, scanned, job_id: str, clock) -> list:
+    """A job whose only messages are its events and the arm's first second of states; the states."""
+    events = job_events(job_id, PHASES)
     recorder.on_event(events[0])
     states = [s for s in scanned.states if s.sim_time <= 1.0]
     for state in states:
@@ -120,10 +121,27 @@ def test_the_robot_is_posed_at_20_hz_of_sim_time_and_plotted_at_every_state(reco
     for event in events[1:]:
         recorder.on_event(event)
     end_of_linger(recorder, clock)
+    return states
+
+
+def test_the_robot_is_posed_at_20_hz_of_sim_time_and_plotted_at_every_state(recorder, scanned, tmp_path, clock):
+    states = record_a_second_of_states(recorder, scanned, "job2", clock)
     recording = read_recording(tmp_path / "recordings" / "job2.rrd")
     assert recording.rows(paths.JOINT_PLOT) == len(states)
     span = states[-1].sim_time - states[0].sim_time
     assert recording.rows(f"{paths.ROBOT}/panda_hand_0") == pytest.approx(span / 0.05 + 1, abs=1)
+
+
+def test_an_arm_whose_model_is_not_the_configs_robot_is_not_drawn_and_the_recording_says_why(
+    recorder, scanned, tmp_path, clock
+):
+    recorder.on_arm_model("its joint 4 turns from -3.0770 to -0.1169 rad, the Panda's from -3.0718 to -0.0698")
+    states = record_a_second_of_states(recorder, scanned, "job-refused", clock)
+    recording = read_recording(tmp_path / "recordings" / "job-refused.rrd")
+    assert recording.rows(paths.JOINT_PLOT) == len(states)  # the joint values are the arm's own: kept
+    assert recording.rows(f"{paths.ROBOT}/panda_hand_0") == 0  # posed never: it would be another robot's pose
+    texts = [t[0] for t in recording.entities[paths.JOB_LOG].columns["TextLog:text"]]
+    assert any(text.startswith("the arm is not drawn: its joint 4") for text in texts), texts
 
 
 def test_a_frame_that_arrives_after_the_last_event_still_counts_within_the_linger_time(
