@@ -121,14 +121,48 @@ def in_process_report() -> list[str]:
     return lines
 
 
+ECHO = """
+import sys
+from sonrt.bus import decode, encode, open_session
+from schemas.sorter import PlanRequest
+from services.sorter.geometry import default_slot_positions
+from services.sorter.planner import plan
+from sonrt.config import load_cell_config
+
+endpoint, key, work = sys.argv[1:4]
+positions = default_slot_positions(load_cell_config())
+
+
+def on_query(query):
+    payload = query.payload.to_bytes()
+    if work == "echo":
+        query.reply(query.key_expr, payload)
+        return
+    data, encoding = encode(plan(decode(payload, str(query.encoding), PlanRequest), positions))
+    query.reply(query.key_expr, data, encoding=encoding)
+
+
+session = open_session(connect=[endpoint])
+queryable = session.declare_queryable(key, on_query)
+print("ready", flush=True)
+try:
+    sys.stdin.read()  # until the bench closes it
+finally:
+    queryable.undeclare()
+    session.close()
+"""
+
+
 def zenoh_round_trip_report(queries: int = 2000) -> list[str]:
-    """Query round trip through the sorter as a real process behind `sonrt up sorter` on loopback."""
+    """Query round trip through the sorter as a real process behind `sonrt up sorter` on loopback, and through a
+    bare zenoh queryable in a process of its own on the same router, which returns the request's bytes
+    unchanged: the same payload, the queries interleaved one for one, so both see the same machine."""
     import re
     import socket
     import subprocess
 
     from schemas.keys import Keys
-    from sonrt.bus import open_session, request
+    from sonrt.bus import encode, open_session, request
 
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -140,31 +174,60 @@ def zenoh_round_trip_report(queries: int = 2000) -> list[str]:
         text=True,
         env=dict(os.environ, SONRT_CELL="bench"),
     )
+    bares: list[subprocess.Popen] = []
     try:
         for line in cell.stdout:  # blocks until the launcher reports the service up (or exits)
             if re.search(r"all services up|FAILED", line):
                 break
+        # the bare echo, and the sorter's own work (decode, plan, encode) in a bare queryable's callback
+        for work in ("echo", "plan"):
+            bare = subprocess.Popen(
+                [sys.executable, "-c", ECHO, endpoint, f"bench/{work}", work],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            bares.append(bare)
+            assert bare.stdout is not None and bare.stdout.readline().strip() == "ready"
         session = open_session(connect=[endpoint])
         try:
             key = Keys("bench").sorter_plan
             req = PlanRequest(current=["G", "B", None, "R", None, None], target=PAPER_TARGET)
-            for _ in range(100):  # warm up
-                request(session, key, req, PlanReply)
-            times = []
-            for _ in range(queries):
-                start = time.perf_counter()
-                request(session, key, req, PlanReply)
-                times.append(time.perf_counter() - start)
+            payload, encoding = encode(req)
+
+            def echoed() -> None:
+                replies = list(session.get("bench/echo", payload=payload, encoding=encoding, timeout=5.0))
+                assert replies and replies[0].ok is not None and replies[0].ok.payload.to_bytes() == payload
+
+            asks = {
+                "sorter": lambda: request(session, key, req, PlanReply),
+                "echo": echoed,
+                "plan": lambda: request(session, "bench/plan", req, PlanReply),
+            }
+            times: dict[str, list[float]] = {name: [] for name in asks}
+            for round_ in range(queries + 100):  # the first 100 warm up
+                for name, ask in asks.items():
+                    start = time.perf_counter()
+                    ask()
+                    if round_ >= 100:
+                        times[name].append(time.perf_counter() - start)
         finally:
             session.close()
     finally:
+        for bare in bares:
+            bare.communicate(timeout=10)  # closes its stdin: it closes its session and exits
         cell.terminate()
         cell.wait(timeout=10)
-    times_ms = sorted(t * 1e3 for t in times)
-    p50, p99 = times_ms[len(times_ms) // 2], times_ms[int(len(times_ms) * 0.99)]
+    figures = {name: percentiles(samples) for name, samples in times.items()}
+    (p50, p99), (e50, e99), (w50, w99) = figures["sorter"], figures["echo"], figures["plan"]
+    paired = statistics.median(t / e for t, e in zip(times["sorter"], times["echo"]))
     return [
-        f"Zenoh query round trip (N=6 plan, sorter process, loopback router, {queries} queries): "
-        f"p50 {p50:.3f} ms  p99 {p99:.3f} ms  (target p50 < 1 ms)"
+        f"Zenoh query round trip, loopback router, {queries} queries each, interleaved, {len(payload)} B payload:",
+        f"  the sorter (N=6 plan, sonrt up sorter):            p50 {p50:.3f} ms  p99 {p99:.3f} ms",
+        f"  a bare echo queryable (its own process):           p50 {e50:.3f} ms  p99 {e99:.3f} ms",
+        f"  a bare queryable doing the sorter's decode, plan, encode: p50 {w50:.3f} ms  p99 {w99:.3f} ms",
+        f"  sorter / echo: p50 {p50 / e50:.2f}, median of the pairs {paired:.2f} (target at most 1.3);"
+        f" sorter / the bare one doing its work: p50 {p50 / w50:.2f} (the service's own wrapping)",
     ]
 
 
