@@ -22,6 +22,7 @@ import zenoh
 
 from schemas.access import RIGHTS
 from schemas.arm import (
+    ArmModelQuery,
     ArmState,
     CameraFrame,
     CameraInfoQuery,
@@ -69,6 +70,7 @@ QUERYABLES = {
     "sorter_plan": (PlanRequest, {"current": HARD_CASE, "target": TARGET}),
     "arm_execute": (JointTrajectory, {"samples": [{"t": 0.0, "q": HOME}, {"t": 1.0, "q": HOME}]}),
     "arm_stop": (StopRequest, {"reason": "fuzz"}),
+    "arm_model": (ArmModelQuery, None),
     "gripper_move": (GripperMove, {"width": 0.04, "speed": 0.1}),
     "gripper_grasp": (GripperGrasp, {"width": 0.03}),
     "camera_capture": (CaptureRequest, {"depth": True}),
