@@ -1,9 +1,10 @@
 """REST transport benchmark: what a request costs through `ApiServer` (uvicorn in a thread, as the executive
-and the fleet API run it), with the clients the project uses, with and without TCP_NODELAY on the server.
+and the fleet API run it), with the clients the project uses: as it was (uvicorn's h11 protocol, Nagle on
+the accepted sockets), with the first fix (TCP_NODELAY), and as it is (httptools and uvloop, NODELAY).
 
 Prints p50 and p99 per request for a GET and a JSON POST: httpx on one kept-alive connection (the CLI, the
-tests), http.client kept alive, and urllib (a new connection per request), and the ratio without/with
-NODELAY measured in the same run. The app is a plain FastAPI app: this measures the transport, not a
+tests), http.client kept alive, and urllib (a new connection per request), and each setting's ratio to
+now's, measured in the same run. The app is a plain FastAPI app: this measures the transport, not a
 route's work (a route behind a Zenoh query adds its round trip, about 0.6 ms here).
 
 Run: .venv/bin/python bench/rest.py [--requests 200]   (from the repository root)
@@ -78,9 +79,16 @@ def clients(url: str, host: str, port: int) -> dict[str, Callable[[], object]]:
     }
 
 
-def measure(nodelay: bool, count: int) -> dict[str, tuple[float, float]]:
-    server = ApiServer(app(), port=0)
-    if not nodelay:  # as it was before: accepted connections then inherit Nagle
+SETTINGS = {  # (uvicorn's protocol, its event loop, TCP_NODELAY): as it was, the first fix, and as it is
+    "h11+asyncio, Nagle": ("h11", "asyncio", False),
+    "h11+asyncio, NODELAY": ("h11", "asyncio", True),
+    "httptools+uvloop (now)": ("httptools", "uvloop", True),
+}
+
+
+def measure(http: str, loop: str, nodelay: bool, count: int) -> dict[str, tuple[float, float]]:
+    server = ApiServer(app(), port=0, http=http, loop=loop)
+    if not nodelay:  # accepted connections then inherit Nagle
         server._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 0)
     server.start()
     try:
@@ -93,12 +101,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--requests", type=int, default=200, help="requests per client and setting")
     args = parser.parse_args()
-    with_nodelay, without = measure(True, args.requests), measure(False, args.requests)
-    print(f"{args.requests} requests each; ms per request, p50 / p99")
-    print(f"{'client':34} {'NODELAY (now)':>16} {'without (before)':>18} {'ratio p50':>10}")
-    for name, (p50, p99) in with_nodelay.items():
-        old50, old99 = without[name]
-        print(f"{name:34} {p50:7.2f} / {p99:6.2f} {old50:8.2f} / {old99:6.2f} {old50 / p50:9.1f}x")
+    found = {label: measure(*setting, args.requests) for label, setting in SETTINGS.items()}
+    now = found["httptools+uvloop (now)"]
+    print(f"{args.requests} requests each; ms per request, p50 / p99; the ratios: each p50 over now's")
+    print(f"{'client':34} " + " ".join(f"{label:>26}" for label in SETTINGS))
+    for name, (p50, _) in now.items():
+        cells = [
+            f"{found[label][name][0]:7.2f} / {found[label][name][1]:6.2f} ({found[label][name][0] / p50:4.1f}x)"
+            for label in SETTINGS
+        ]
+        print(f"{name:34} " + " ".join(f"{cell:>26}" for cell in cells))
 
 
 if __name__ == "__main__":

@@ -2,12 +2,13 @@
 
     .venv/bin/python bench/rest_strace.py [--requests 3]     (needs strace)
 
-bench/rest.py's app behind `ApiServer` runs in a process of its own: as it was (accepted connections with
-Nagle's algorithm, `--nodelay 0`) and as it is (TCP_NODELAY). An httpx client on one kept-alive connection
+bench/rest.py's app behind `ApiServer` runs in a process of its own: as it was (uvicorn's h11 protocol,
+accepted connections with Nagle's algorithm), with TCP_NODELAY, and as it is (httptools, TCP_NODELAY). An httpx client on one kept-alive connection
 runs under `strace -tt -T`; for each request this prints the client's system calls from its send to the
 body's receipt, with the time each took. Before: the headers arrive, then the client's poll waits ~40 ms
 for the body (uvicorn writes them apart; Nagle holds the body until the client ACKs the headers, and the
-client delays its ACK by up to 40 ms). After: the body follows at once.
+client delays its ACK by up to 40 ms). With NODELAY the body follows at once; with httptools it comes in the
+same segment as the headers.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import socket, sys, threading
 sys.path[:0] = [{str(ROOT / "bench")!r}, {str(ROOT)!r}]
 from rest import app
 from sonrt.api_server import ApiServer
-server = ApiServer(app(), port=0)
+server = ApiServer(app(), port=0, http=sys.argv[2], loop=sys.argv[3])
 server._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, int(sys.argv[1]))
 server.start()
 print(server.port, flush=True)
@@ -43,9 +44,11 @@ for _ in range(int(sys.argv[2])):
 CALL = re.compile(r"^\d+ (\S+) (sendto|recvfrom|poll)\((.*)<([\d.]+)>$")
 
 
-def traced(nodelay: int, requests: int) -> tuple[list[str], list[str]]:
+def traced(nodelay: int, http: str, loop: str, requests: int) -> tuple[list[str], list[str]]:
     """(the client's request times, its calls per request) with the server's TCP_NODELAY at `nodelay`."""
-    server = subprocess.Popen([sys.executable, "-c", SERVER, str(nodelay)], stdout=subprocess.PIPE, text=True)
+    server = subprocess.Popen(
+        [sys.executable, "-c", SERVER, str(nodelay), http, loop], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert server.stdout is not None
         port = server.stdout.readline().strip()
@@ -69,7 +72,8 @@ def traced(nodelay: int, requests: int) -> tuple[list[str], list[str]]:
             sends += 1
             keep = sends > 1  # the first request opened the connection
         if keep and not (name == "poll" and "POLLOUT" in args):
-            calls.append(f"{clock} {name}({args[:70].rstrip()} ... <{float(took) * 1e3:.3f} ms>")
+            call, _, returned = args.rpartition(") = ")
+            calls.append(f"{clock} {name}({call[:44]}...) = {returned.strip()[:40]} <{float(took) * 1e3:.3f} ms>")
         if name == "recvfrom" and '"{\\"ok' in args:
             keep = False
     return ran.stderr.strip().splitlines(), calls
@@ -79,11 +83,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--requests", type=int, default=3)
     args = parser.parse_args()
-    for label, nodelay in (
-        ("before: Nagle on the accepted socket", 0),
-        ("after: TCP_NODELAY (sonrt/api_server.py)", 1),
-    ):
-        times, calls = traced(nodelay, args.requests)
+    runs = (
+        ("before: uvicorn's h11 on asyncio, Nagle on the accepted socket", 0, "h11", "asyncio"),
+        ("the first fix: h11 on asyncio, TCP_NODELAY", 1, "h11", "asyncio"),
+        (
+            "now: httptools on uvloop (one send per response), TCP_NODELAY (sonrt/api_server.py)",
+            1,
+            "httptools",
+            "uvloop",
+        ),
+    )
+    for label, nodelay, http, loop in runs:
+        times, calls = traced(nodelay, http, loop, args.requests)
         print(f"== {label}: {', '.join(t.split(': ')[1] for t in times)}")
         for call in calls:
             print("  " + call)

@@ -9,9 +9,10 @@ import uvicorn
 
 
 class ApiServer:
-    """Binds its socket before the thread starts, so the port accepts connections as soon as `start` returns."""
+    """Binds its socket before the thread starts, so the port accepts connections as soon as `start` returns.
+    `http`, `loop`: uvicorn's protocol and event loop (bench/rest.py times h11 on asyncio's, as before, beside them)."""
 
-    def __init__(self, app, host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, app, host: str = "127.0.0.1", port: int = 8080, http: str = "httptools", loop: str = "uvloop"):
         self._socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         # Accepted connections inherit it. Without it a kept-alive connection's response waited about
@@ -21,7 +22,12 @@ class ApiServer:
         self._socket.bind((host, port))
         self._socket.listen(64)
         self.host, self.port = self._socket.getsockname()[:2]
-        config = uvicorn.Config(app, log_level="warning", lifespan="off", timeout_graceful_shutdown=2)
+        # httptools writes a response's headers and body in one send, and parses in C; h11 (uvicorn's pure
+        # Python fallback) took 2.2 ms a request with httpx here, httptools and uvloop 1.3 ms (bench/rest.py).
+        # Named, not "auto": a missing one is an error, not a silent fallback.
+        config = uvicorn.Config(
+            app, http=http, loop=loop, log_level="warning", lifespan="off", timeout_graceful_shutdown=2
+        )
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(
             target=self._server.run, kwargs={"sockets": [self._socket]}, name="api", daemon=True

@@ -152,7 +152,8 @@ def started_cell(
     workdir.mkdir(parents=True, exist_ok=True)
     child_env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     if fresh:
-        for leftover in ("jobs.sqlite3", "calibration.json", "api-token"):
+        # the job database with its write-ahead log: a log left by a killed executive would be replayed
+        for leftover in ("jobs.sqlite3", "jobs.sqlite3-wal", "jobs.sqlite3-shm", "calibration.json", "api-token"):
             (workdir / leftover).unlink(missing_ok=True)
         child_env.update(
             SONRT_CELL=cell or f"cell{os.getpid()}x{free_port()}",

@@ -328,8 +328,9 @@ class JobRunner:
         with self._lock:
             job = self._job
         if job is not None:
-            self.store.save(job.record)
-        self.store.add_event(event)
+            self.store.save(job.record, event)
+        else:
+            self.store.add_event(event)
         if self._publish is not None:
             try:
                 self._publish(event)

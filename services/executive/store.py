@@ -2,7 +2,8 @@
 
 The database is `SONRT_EXECUTIVE_DB`, by default `~/.sonrt/executive.sqlite3` (outside the repo, so a
 checkout, a container volume or a test's tmp dir can each hold their own). Records and events are
-stored as their JSON; the few columns beside them are for ordering and lookup.
+stored as their JSON; the few columns beside them are for ordering and lookup. It keeps a write-ahead log
+beside itself (`<db>-wal`, `<db>-shm`: a copy of the database while the executive runs needs all three).
 """
 
 from __future__ import annotations
@@ -39,23 +40,33 @@ class JobStore:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, check_same_thread=False)
+        # A write-ahead log, still synced at every commit (synchronous FULL): 0.35 ms a commit here against
+        # 1.3 ms with the default rollback journal, and every event as durable as before.
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
         with self._lock, self._db:
             self._db.executescript(_SCHEMA)
 
-    def save(self, record: JobRecord) -> None:
+    def save(self, record: JobRecord, event: JobEvent | None = None) -> None:
+        """The job's record, and the event that changed it if given, in one transaction."""
         with self._lock, self._db:
             self._db.execute(
                 "INSERT INTO jobs (job_id, created_at, state, record) VALUES (?, ?, ?, ?) "
                 "ON CONFLICT(job_id) DO UPDATE SET state = excluded.state, record = excluded.record",
                 (record.job_id, record.created_at, record.state, record.model_dump_json()),
             )
+            if event is not None:
+                self._add_event(event)
 
     def add_event(self, event: JobEvent) -> None:
         with self._lock, self._db:
-            self._db.execute(
-                "INSERT OR REPLACE INTO events (job_id, seq, event) VALUES (?, ?, ?)",
-                (event.job_id, event.seq, event.model_dump_json()),
-            )
+            self._add_event(event)
+
+    def _add_event(self, event: JobEvent) -> None:
+        self._db.execute(
+            "INSERT OR REPLACE INTO events (job_id, seq, event) VALUES (?, ?, ?)",
+            (event.job_id, event.seq, event.model_dump_json()),
+        )
 
     def get(self, job_id: str) -> JobRecord | None:
         with self._lock:
