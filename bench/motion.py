@@ -203,6 +203,7 @@ def bench_sim(cell, pairs: int) -> None:
             planning[strategy] += spent
             failures[strategy] += not ok
     report("single moves from home, two neighbours", motion, planning, failures)
+    print_ik_cache(planner)
 
     # A sorting run: one book moved through every ordered pair in turn, each move starting where the
     # arm ended the last (home for via_home, the last retreat for direct).
@@ -219,7 +220,19 @@ def bench_sim(cell, pairs: int) -> None:
             planning[strategy] += spent
             failures[strategy] += not ok
     report("chained moves, one book", motion, planning, failures)
+    print_ik_cache(planner)
     sim.close()
+
+
+def print_ik_cache(planner: Planner) -> None:
+    """The kept IK candidates' hit rate so far (then counted afresh). The picks here are at their slot's
+    exact centre, so a pick is found again as a place is; a perceived centroid is found again only
+    when the book is seen where it was (sonrt up's motion logs the hit rate of real jobs at exit)."""
+    cache = planner.ik_cache
+    print(
+        f"  IK candidates asked again (ik_cache.py): {cache.hits} of {cache.hits + cache.misses}, {cache.hit_rate:.0%}"
+    )
+    cache.hits = cache.misses = 0
 
 
 def main() -> None:

@@ -40,6 +40,7 @@ from services.motion.collision import (
 )
 from services.motion.grasps import LIFT, TOOL_ROTATIONS, BookBox, pick_poses, place_poses, slot_center, way_out
 from services.motion.ik import ik_solutions, posture_cost
+from services.motion.ik_cache import IkCache, pose_key
 from services.motion.trajectory import (
     Limits,
     Samples,
@@ -116,6 +117,7 @@ class Planner:
         self.home = np.array(cell.poses.home)
         self.open_arm = arm_with_fingers(GRIPPER_MAX_WIDTH, cell.robot)
         self.joint_limits = self.open_arm.limits  # the cell's robot's
+        self.ik_cache: IkCache[list[_Candidate]] = IkCache()  # dropped with the planner (a config change)
         listed = cell.poses.views
         # One view pose per row: the config's, else derived from the shelf
         self.view_poses = (
@@ -210,16 +212,23 @@ class Planner:
                 continue
         raise PlanningError("collision", f"{label}: no collision-free motion found, straight or with a detour")
 
-    def _candidates(self, poses_for_rotation, anchor: str) -> list[_Candidate]:
-        """IK solutions of the anchor pose of each tool rotation, most comfortable first."""
-        candidates = []
-        for rotation in TOOL_ROTATIONS:
-            target: pin.SE3 = getattr(poses_for_rotation(rotation), anchor)
-            for q in ik_solutions(self.open_arm, target, self.home, rng=self._rng()):
-                candidates.append(_Candidate(posture_cost(q, self.home, self.joint_limits), rotation, q))
+    def _candidates(self, poses_for_rotation, anchor: str, book: BookBox) -> list[_Candidate]:
+        """IK solutions of the anchor pose of each tool rotation, most comfortable first (services/motion/
+        ik_cache.py: kept for a pose asked again)."""
+        targets: dict[str, pin.SE3] = {r: getattr(poses_for_rotation(r), anchor) for r in TOOL_ROTATIONS}
+        key = (anchor, self.cell.robot, book, tuple(pose_key(t) for t in targets.values()))
+
+        def solve() -> list[_Candidate]:
+            candidates = []
+            for rotation, target in targets.items():
+                for q in ik_solutions(self.open_arm, target, self.home, rng=self._rng()):
+                    candidates.append(_Candidate(posture_cost(q, self.home, self.joint_limits), rotation, q))
+            return sorted(candidates, key=lambda c: c.cost)[: self.settings.ik_candidates]
+
+        candidates = self.ik_cache.get(key, solve)
         if not candidates:
             raise PlanningError("unreachable", f"no IK solution for the {anchor} pose")
-        return sorted(candidates, key=lambda c: c.cost)[: self.settings.ik_candidates]
+        return candidates
 
     @staticmethod
     def _free_at(q: np.ndarray, scene: CollisionScene, label: str) -> None:
@@ -393,7 +402,7 @@ class Planner:
                 Step("trajectory", "lift and retreat", concatenate(after), holding=True),
             ]
 
-        candidates = self._candidates(lambda r: pick_poses(self.shelf, centroid, book, r), "grasp")
+        candidates = self._candidates(lambda r: pick_poses(self.shelf, centroid, book, r), "grasp", book)
         return _first_feasible(candidates, attempt, "no grasp the arm can approach and retreat from")
 
     def place(
@@ -459,7 +468,7 @@ class Planner:
                 Step("trajectory", "retreat", concatenate(after)),
             ]
 
-        candidates = self._candidates(lambda r: place_poses(self.shelf, slot, book, r), "place")
+        candidates = self._candidates(lambda r: place_poses(self.shelf, slot, book, r), "place", book)
         return _first_feasible(candidates, attempt, "no place pose the arm can insert to and retreat from")
 
     def _transfer(

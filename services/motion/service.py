@@ -191,7 +191,7 @@ class MotionService:
         return StopReply(stopping=True)
 
 
-def setup(node) -> Callable[[], None] | None:
+def setup(node) -> Callable[[], None]:
     """One MotionService per cell this process serves (each with that cell's config, arm and mount);
     planning is stateless given them, so motion is shared across a fleet or pooled (SONRT_FLEET_*)."""
     fleet, settings = load_fleet(cell=node.keys.cell), MotionSettings()
@@ -199,7 +199,15 @@ def setup(node) -> Callable[[], None] | None:
     for cell, config in served_configs(fleet).items():
         keys = Keys(cell)
         planner = Planner(config, settings=settings)
-        mount = MountFollower(node, planner.cell.camera, keys=keys, from_file=not in_a_fleet())
+        # a calibration drops the kept IK candidates: they do not depend on the mount today, but a camera
+        # body in the collision scene would make them
+        mount = MountFollower(
+            node,
+            planner.cell.camera,
+            lambda _camera, p=planner: p.ik_cache.clear(),
+            keys=keys,
+            from_file=not in_a_fleet(),
+        )
         service = MotionService(planner, ZenohArm(node, keys), ArmModelCheck(node, cell, config.robot), mount)
         node.subscribe(endpoints.arm_state, service.on_arm_state, keys=keys)
         services[cell] = service
@@ -213,4 +221,16 @@ def setup(node) -> Callable[[], None] | None:
     )
     node.cells = tuple(services)
     serve_stats(node)
-    return None
+
+    def report_ik_cache() -> None:
+        for cell, service in services.items():
+            cache = service.planner.ik_cache
+            log.info(
+                "%s: IK candidates kept and asked again: %d hits of %d (%.0f%%)",
+                cell,
+                cache.hits,
+                cache.hits + cache.misses,
+                100 * cache.hit_rate,
+            )
+
+    return report_ik_cache
