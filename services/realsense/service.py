@@ -22,7 +22,7 @@ from schemas.arm import ArmState, CameraInfo, CameraInfoQuery, CaptureRequest
 from schemas.settings import RealsenseSettings
 from services.realsense.device import Camera, Source, Unavailable
 from services.realsense.frames import FrameError, camera_frame
-from sonrt.bus import ServiceError
+from sonrt.bus import Encoded, ServiceError
 
 FIRST_OPEN_S = 10.0  # how long setup waits for the first attempt to open the device (found or not)
 
@@ -91,8 +91,9 @@ def setup(node) -> Callable[[], None]:
             )
         except (Unavailable, FrameError) as exc:
             raise ServiceError("unavailable", str(exc)) from exc
-        frames.put(frame)  # streamed, for the recorder; the reply goes to the asker
-        return frame
+        once = Encoded.of(frame)  # for both
+        frames.put(once)  # streamed, for the recorder; the reply goes to the asker
+        return once
 
     def info(_query: CameraInfoQuery) -> CameraInfo:
         try:

@@ -24,7 +24,7 @@ from schemas.interface import Role
 from schemas.settings import SimSettings
 from schemas.sim import FaultReply, LayoutReply, SimFault
 from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
-from sonrt.bus import Liveliness, ServiceError
+from sonrt.bus import Encoded, Liveliness, ServiceError
 from sonrt.robot_description import simulated_model
 
 STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
@@ -125,7 +125,7 @@ def setup(node) -> Callable[[], None]:
         if sim.frame_lost():
             node.log.warning("capture: an injected fault loses this frame (no reply)")
             return None
-        frame = sim.capture(request)
+        frame = Encoded.of(sim.capture(request))  # once, for both
         frames.put(frame)  # streamed as a camera driver does, for the recorder; the reply goes to the asker
         return frame
 

@@ -9,7 +9,7 @@ One module per concern: `session` (opening one), `codec` (encode, decode), `node
 (queueing). Import the names from `sonrt.bus`.
 """
 
-from sonrt.bus.codec import JSON, MAX_JSON_BYTES, MAX_MSGPACK_BYTES, MSGPACK, M, decode, encode
+from sonrt.bus.codec import JSON, MAX_JSON_BYTES, MAX_MSGPACK_BYTES, MSGPACK, Encoded, M, decode, encode
 from sonrt.bus.liveliness import EVERY_TOKEN, Liveliness, alive_services, service_of, wait_for_services
 from sonrt.bus.node import Publisher, ServiceNode
 from sonrt.bus.requests import RequestFailed, ServiceError, request, request_all
@@ -19,6 +19,7 @@ from sonrt.bus.stats import QueueStats
 __all__ = [
     "CLIENT_OPEN_TIMEOUT_S",
     "EVERY_TOKEN",
+    "Encoded",
     "JSON",
     "MAX_JSON_BYTES",
     "MAX_MSGPACK_BYTES",

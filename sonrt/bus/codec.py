@@ -5,7 +5,8 @@ parsed and validated against its model, and a bad one raises ValueError with a r
 from __future__ import annotations
 
 import json
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
 
 import msgpack
 import pydantic
@@ -25,6 +26,24 @@ def encode(message: pydantic.BaseModel) -> tuple[bytes, zenoh.Encoding]:
     if getattr(message, "wire_format", "json") == "msgpack":
         return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True), MSGPACK
     return message.model_dump_json().encode(), JSON
+
+
+@dataclass(frozen=True)
+class Encoded(Generic[M]):
+    """A message encoded once, for a publication and a reply of the same bytes (a camera frame is 2 MB:
+    1.3 ms to encode)."""
+
+    payload: bytes
+    encoding: zenoh.Encoding
+
+    @classmethod
+    def of(cls, message: M) -> Encoded[M]:
+        return cls(*encode(message))
+
+
+def encoded(message: pydantic.BaseModel | Encoded) -> tuple[bytes, zenoh.Encoding]:
+    """The bytes of `message`, encoded now or already."""
+    return (message.payload, message.encoding) if isinstance(message, Encoded) else encode(message)
 
 
 def decode(payload: bytes, encoding: str, model: type[M]) -> M:

@@ -19,7 +19,7 @@ import zenoh
 from schemas.common import ErrorReply
 from schemas.interface import ANY_CELL, Msg, Query, Rep, Req, Topic
 from schemas.keys import Keys
-from sonrt.bus.codec import M, decode, encode
+from sonrt.bus.codec import Encoded, M, decode, encode, encoded
 from sonrt.bus.requests import ServiceError, request
 from sonrt.bus.session import open_session
 from sonrt.bus.stats import QueueStats
@@ -30,8 +30,8 @@ class Publisher(Generic[Msg]):
     def __init__(self, publisher: zenoh.Publisher):
         self._publisher = publisher
 
-    def put(self, message: Msg) -> None:
-        payload, encoding = encode(message)
+    def put(self, message: Msg | Encoded[Msg]) -> None:
+        payload, encoding = encoded(message)
         self._publisher.put(payload, encoding=encoding)
 
 
@@ -63,7 +63,7 @@ class ServiceNode:
     def serve(
         self,
         endpoint: Query[Req, Rep],
-        handler: Callable[[Req], Rep | None],
+        handler: Callable[[Req], Rep | Encoded[Rep] | None],
         workers: int = 1,
         key: str | None = None,
     ) -> None:
@@ -85,7 +85,7 @@ class ServiceNode:
     def serve_shared(
         self,
         endpoint: Query[Req, Rep],
-        handlers: dict[str, Callable[[Req], Rep | None]],
+        handlers: dict[str, Callable[[Req], Rep | Encoded[Rep] | None]],
         fleet: Collection[str],
         workers: int = 1,
     ) -> None:
@@ -125,7 +125,7 @@ class ServiceNode:
         self,
         query: zenoh.Query,
         request_model: type[M],
-        handler: Callable[[M], pydantic.BaseModel | None],
+        handler: Callable[[M], pydantic.BaseModel | Encoded | None],
         arrived: float | None = None,
         served: str | None = None,
     ) -> None:
@@ -143,7 +143,7 @@ class ServiceNode:
             reply = handler(request)
             if reply is None:  # the handler chose not to answer (a sim's lost frame): the asker sees no reply
                 return
-            data, encoding = encode(reply)
+            data, encoding = encoded(reply)
             query.reply(served if served is not None else query.key_expr, data, encoding=encoding)
         except ServiceError as exc:
             self.log.warning("%s: %s error: %s", key, exc.kind, exc.message)

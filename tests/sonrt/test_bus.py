@@ -12,6 +12,7 @@ import zenoh
 from schemas.common import ErrorReply, Message
 from schemas.interface import Query, Role, Topic
 from sonrt.bus import (
+    Encoded,
     Liveliness,
     RequestFailed,
     ServiceError,
@@ -114,6 +115,30 @@ def test_msgpack_messages_carry_raw_bytes(echo_node):
     assert str(encoding) == "application/msgpack" and len(payload) > len(data)
     reply = request(echo_node, BLOB.key("test"), Blob(data=data, label="frame"), Blob)
     assert reply.data == data[::-1] and reply.label == "frame"
+
+
+def test_a_message_encoded_once_is_published_and_replied_as_the_same_bytes(router_endpoint):
+    blob = Blob(data=bytes(range(256)) * 1024, label="frame")
+    once = Encoded.of(blob)
+    assert (once.payload, once.encoding) == encode(blob)
+    node = ServiceNode("sorter", session=open_session(connect=[router_endpoint]), cell="test")
+    published = node.publisher(FRAMES)
+    node.serve(BLOB, lambda _request: once)
+    client = open_session(connect=[router_endpoint])
+    received: list[bytes] = []
+    arrived = threading.Event()
+    # on the publisher's own session: delivered there as soon as it is declared, not once the router knows
+    subscriber = node.session.declare_subscriber(
+        FRAMES.key("test"), lambda sample: (received.append(sample.payload.to_bytes()), arrived.set())
+    )
+    try:
+        assert request(client, BLOB.key("test"), Blob(data=b"", label="ask"), Blob) == blob
+        published.put(once)
+        assert arrived.wait(10) and received == [once.payload]
+    finally:
+        subscriber.undeclare()
+        client.close()
+        node.close()
 
 
 def test_no_queryable_is_a_timeout(router_endpoint):
