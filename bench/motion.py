@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from services.motion.collision import CollisionScene, book_boxes, shelf_boxes
-from services.motion.executor import execute_plan, plan_reply
+from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.grasps import BookBox, slot_center
 from services.motion.ik import ik_solutions, posture_cost, random_restarts, solve_ik
 from services.motion.primitives import Planner
@@ -198,7 +198,12 @@ def bench_sim(cell, pairs: int) -> None:
             others[other.id] = (slot_center(cell.shelf, slot, BookBox.of(other)), BookBox.of(other))
         for strategy in strategies:
             sim.reset(layout=layout)
-            seconds, spent, ok = pick_and_place(sim, planner, cell, source, target, others, strategy)
+            try:
+                seconds, spent, ok = pick_and_place(sim, planner, cell, source, target, others, strategy)
+            except ExecutionError as exc:  # the arm stopped it (a reflex): a failed move, said
+                print(f"  {strategy} {source}->{target}: {exc}")
+                failures[strategy] += 1
+                continue
             motion[strategy].append(seconds)
             planning[strategy] += spent
             failures[strategy] += not ok
@@ -215,7 +220,12 @@ def bench_sim(cell, pairs: int) -> None:
         layout[chain[0][0]] = cell.books[0].cls
         sim.reset(layout=layout)
         for source, target in chain:
-            seconds, spent, ok = pick_and_place(sim, planner, cell, source, target, {}, strategy)
+            try:
+                seconds, spent, ok = pick_and_place(sim, planner, cell, source, target, {}, strategy)
+            except ExecutionError as exc:  # the book is not where the chain's next move expects it: the chain ends
+                print(f"  {strategy} {source}->{target}: {exc}; the rest of the chain not run")
+                failures[strategy] += 1
+                break
             motion[strategy].append(seconds)
             planning[strategy] += spent
             failures[strategy] += not ok
