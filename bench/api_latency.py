@@ -64,28 +64,37 @@ def spread(values_ms: list[float]) -> str:
     return f"{np.percentile(values_ms, 50):6.2f} / {np.percentile(values_ms, 99):6.2f}"
 
 
-class Stream(threading.Thread):
-    """One SSE stream read on a thread: each job event's latency, in ms."""
+def take_latencies(source, event_of, into: list[float], made_after: float = 0.0) -> None:
+    """Each job event's latency on an SSE stream, in ms, appended to `into` (those made after `made_after`)."""
+    for sse in source.iter_sse():
+        received = time.time()
+        if sse.data:  # keep-alive pings carry none
+            made = event_of(sse.data).time
+            if made >= made_after:
+                into.append((received - made) * 1e3)
 
-    def __init__(self, client: httpx.Client, path: str, unwrap):
+
+class FleetStream(threading.Thread):
+    """The fleet API's `/events`, read on a thread for the whole run: each job event's latency, in ms."""
+
+    def __init__(self, client: httpx.Client):
         super().__init__(daemon=True)
-        self.client, self.path, self.unwrap = client, path, unwrap
+        self.client = client
         self.latencies_ms: list[float] = []
         self.opened = threading.Event()
 
     def run(self) -> None:
-        with connect_sse(self.client, "GET", self.path, timeout=httpx.Timeout(10.0, read=None)) as source:
-            source.response.raise_for_status()
-            self.opened.set()
-            for sse in source.iter_sse():
-                received = time.time()
-                if sse.data:
-                    event = self.unwrap(sse.data)
-                    self.latencies_ms.append((received - event.time) * 1e3)
+        try:
+            with connect_sse(self.client, "GET", "/events", timeout=httpx.Timeout(10.0, read=None)) as source:
+                source.response.raise_for_status()
+                self.opened.set()
+                take_latencies(source, lambda data: FleetEvent.model_validate_json(data).event, self.latencies_ms)
+        except httpx.TransportError:  # the fleet stops at the run's end and cuts the stream
+            pass
 
 
 def sort_until(
-    fleet: StartedFleet, cell_api: httpx.Client, fleet_stream: Stream, events: int
+    fleet: StartedFleet, cell_api: httpx.Client, fleet_stream: FleetStream, events: int
 ) -> tuple[int, list[float]]:
     """Sort seeded layouts, each job's own stream read as it runs, until it and the fleet's stream have each
     carried `events` events; the number of jobs, and the job streams' latencies. A job's stream opens just
@@ -100,13 +109,7 @@ def sort_until(
             answer.raise_for_status()
             path = f"/jobs/{answer.json()['job_id']}/events"
             with connect_sse(cell_api, "GET", path, timeout=httpx.Timeout(10.0, read=JOB_TIMEOUT_S)) as source:
-                opened = time.time()
-                for sse in source.iter_sse():
-                    received = time.time()
-                    if sse.data:
-                        made = JobEvent.model_validate_json(sse.data).time
-                        if made >= opened:
-                            own.append((received - made) * 1e3)
+                take_latencies(source, JobEvent.model_validate_json, own, made_after=time.time())
             jobs += 1
     finally:
         session.close()
@@ -185,7 +188,7 @@ def main() -> None:
         api_client(fleet.cell_api(CELL), timeout_s=60, token=fleet.token) as cell_api,
     ):
         token = fleet.token or ""
-        fleet_stream = Stream(fleet_api, "/events", lambda data: FleetEvent.model_validate_json(data).event)
+        fleet_stream = FleetStream(fleet_api)
         fleet_stream.start()
         if not fleet_stream.opened.wait(30):
             raise RuntimeError("the fleet API's /events did not open")

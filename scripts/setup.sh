@@ -10,6 +10,8 @@ debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 debian_packages+=(chromium chromium-driver)
 # libusb: librealsense (pyrealsense2, the RealSense driver and its tests) will not import without it.
 debian_packages+=(libusb-1.0-0)
+# The REST benchmarks' clients: curl (bench/api_latency.py) and strace (bench/rest_strace.py). No test needs them.
+debian_packages+=(curl strace)
 if command -v docker >/dev/null && ! docker compose version >/dev/null 2>&1; then
   debian_packages+=(docker-compose)
 fi

@@ -2,7 +2,8 @@
 
 A place into a slot asks the same poses every time (the slot's, for that book size); a pick follows the
 perceived centroid, so it is found again only when the book is seen where it was (a retried grasp). The
-key is each pose rounded to 0.1 mm and 1 mrad, with the book's size and the robot. The candidates are not
+key is each pose rounded to 0.1 mm and 1 mrad, with the book's size; each cell's planner has its own cache,
+so the robot is that cell's. The candidates are not
 yet collision-checked (every plan checks them against its own scene), so the scene is no part of the key;
 the planner still drops everything on a change of calibration or config (`clear`).
 """

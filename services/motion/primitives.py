@@ -216,7 +216,7 @@ class Planner:
         """IK solutions of the anchor pose of each tool rotation, most comfortable first (services/motion/
         ik_cache.py: kept for a pose asked again)."""
         targets: dict[str, pin.SE3] = {r: getattr(poses_for_rotation(r), anchor) for r in TOOL_ROTATIONS}
-        key = (anchor, self.cell.robot, book, tuple(pose_key(t) for t in targets.values()))
+        key = (anchor, book, tuple(pose_key(t) for t in targets.values()))  # the cache is this cell's, its robot's
 
         def solve() -> list[_Candidate]:
             candidates = []
