@@ -79,6 +79,9 @@ def build_scene(cell: CellConfig, timestep: float = 0.002) -> mujoco.MjSpec:
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0  # stiff friction: a held book must not creep out of the pads
     spec.option.noslip_iterations = 3
+    # Bodies at rest sleep (MuJoCo's islands): a shelf of standing books costs no contacts until the hand,
+    # a person or a fault wakes them; the actuated arm stays awake.
+    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     spec.visual.global_.offwidth = max(cell.camera.width, 640)
     spec.visual.global_.offheight = max(cell.camera.height, 480)
     spec.visual.map.znear = 0.01  # of the model extent: keeps near-field depth precise

@@ -32,6 +32,9 @@ from sonrt.robot_model import ARM_JOINTS, FINGER_JOINTS
 __all__ = ["SimError", "Simulator", "SlotBlocked"]  # the errors are raised from the mixins too
 
 PARK_X = -0.8  # m: books not in the layout wait on the floor behind the robot, out of every view
+# Paced physics waits for the wall clock once per slice, not after every 2 ms step (a sleep and a wake
+# 500 times a second cost the process more than the steps did); one slice is the idle loop's (IDLE_SLICE_S in service.py).
+PACE_SLICE_S = 0.02
 
 
 class Simulator(ArmMotion, Gripper, Camera, Truth):
@@ -99,6 +102,7 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
         self._listeners: list[tuple[float, Callable[[], None]]] = []
         self._next_notify: list[float] = []
         self._wall_anchor: tuple[float, float] | None = None
+        self._next_pace = 0.0  # sim time of the next wait for the wall clock
         self.reset(seed=0)
 
     @property
@@ -128,7 +132,8 @@ class Simulator(ArmMotion, Gripper, Camera, Truth):
                     # On a fixed grid, so the period does not stretch by a step each time.
                     self._next_notify[i] = max(self._next_notify[i] + period, self.data.time + half_step)
                     callback()
-            if self.settings.realtime:
+            if self.settings.realtime and self.data.time >= self._next_pace - half_step:
+                self._next_pace = self.data.time + PACE_SLICE_S
                 self._pace()
 
     def _mj_step(self) -> None:
