@@ -98,6 +98,13 @@ class SimSettings(BaseSettings):
 
     timestep: float = Field(0.002, gt=0, le=0.004, description="physics step [s]; the stiff servos need <= 4 ms")
     realtime: bool = Field(False, description="pace physics to the wall clock (for watching)")
+    state_rate_hz: float = Field(
+        100.0,
+        ge=50,
+        le=1000,
+        description="arm state messages per second of the arm's clock; the contract promises 50, and twice that keeps "
+        "its 20 ms gap through a dropped sample; each subscriber pays for each message",
+    )
     # A D415 (55 mm baseline, 0.08 px subpixel) at 605 px focal: z^2 * 0.08 / (605 * 0.055) = 2.4 mm at 1 m.
     depth_noise: float = Field(0.0024, ge=0, description="depth noise std at 1 m, growing with depth squared [m]")
     depth_hole_fraction: float = Field(0.01, ge=0, le=0.5, description="share of depth pixels lost in holes")
@@ -183,6 +190,13 @@ class FrankaSettings(BaseSettings):
         gt=0,
         le=0.5,
         description="the collision reflex: a joint lagging its command by more stops the arm (the contract's 0.02; franky-sim's servo lags more) [rad]",
+    )
+    state_rate_hz: float = Field(
+        100.0,
+        ge=50,
+        le=1000,
+        description="arm state messages per second of the arm's clock; the contract promises 50, and twice that keeps "
+        "its 20 ms gap through a dropped sample; each subscriber pays for each message",
     )
 
 

@@ -40,7 +40,6 @@ from sonrt.bus import Liveliness, Publisher, ServiceError
 from sonrt.config import load_cell_config
 from sonrt.robot_model import FR3_LIMITS, JointLimits
 
-STATE_PERIOD_S = 0.01  # controller time between arm state messages (100 Hz, above the 50 Hz promised)
 COMMANDER = Role.MOTION  # the watchdog stops the arm when this role's token goes
 CONNECT_WAIT_S = 10.0  # setup waits this long for the first state (a driver without one serves nothing)
 REPLY_MARGIN_S = 20.0  # beyond twice a plan's duration, the longest an execute waits on the robot thread
@@ -49,10 +48,10 @@ UNKNOWN_OTHER = "unknown (the robot senses a contact, not what it touches)"
 
 
 class StateClock:
-    """Which readings become `arm_state` (one per STATE_PERIOD_S of the controller's clock) and their time:
+    """Which readings become `arm_state` (one per `period_s` of the controller's clock) and their time:
     the controller's clock, kept increasing across a reconnection (the robot restarts it)."""
 
-    def __init__(self, period_s: float = STATE_PERIOD_S):
+    def __init__(self, period_s: float):
         self.period_s = period_s
         self._last_raw: float | None = None
         self._offset = 0.0
@@ -81,7 +80,7 @@ class FrankaArm:
         self.settings, self.log, self._publisher = settings, log, publisher
         self.limits = limits
         self.hand = GripperWorker(lambda: FrankaHand(settings.host))
-        self._clock = StateClock()
+        self._clock = StateClock(1.0 / settings.state_rate_hz)
         self._model: ArmModel | None = None  # the robot's, as it gave it at the latest connect
 
         def connect() -> FrankaRobot:

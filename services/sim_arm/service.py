@@ -3,7 +3,7 @@ camera) and, apart from it, the sim's own (reset, truth, disturb, fault).
 
 One physics thread owns the simulator. Queryable handlers hand their work to it and wait, so requests
 never mutate the simulation concurrently; between requests the thread lets sim time pass at the wall
-clock's pace, and arm state is published from inside the physics loop at 100 Hz of sim time. A second
+clock's pace, and arm state is published from inside the physics loop at `SONRT_SIM_STATE_RATE_HZ` of sim time. A second
 trajectory while one runs is refused (busy). The watchdog: when the service that commands trajectories
 (motion) loses its liveliness token mid-trajectory, the arm stops where it is.
 """
@@ -27,7 +27,6 @@ from services.sim_arm.simulator import SimError, Simulator, SlotBlocked
 from sonrt.bus import Encoded, Liveliness, ServiceError
 from sonrt.robot_description import simulated_model
 
-STATE_PERIOD_S = 0.01  # sim time between arm state messages (100 Hz, above the 50 Hz promised)
 COMMANDER = Role.MOTION  # the role that sends trajectories: the watchdog stops the arm when it goes
 IDLE_SLICE_S = 0.02  # wall time the idle loop waits for work before it advances physics
 T = TypeVar("T")
@@ -74,7 +73,7 @@ class PhysicsThread:
 def setup(node) -> Callable[[], None]:
     sim = Simulator(settings=SimSettings())  # SONRT_SIM_* over the defaults
     state = node.publisher(endpoints.arm_state)
-    sim.add_step_listener(lambda: state.put(sim.arm_state()), STATE_PERIOD_S)
+    sim.add_step_listener(lambda: state.put(sim.arm_state()), 1.0 / sim.settings.state_rate_hz)
     physics = PhysicsThread(sim)
     keys = node.keys
 
