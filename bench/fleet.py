@@ -14,7 +14,10 @@ streams. Printed per fleet size:
   a queryable of a second session of this process (client to router to client), while the fleet runs;
 - the shared services' queues (their own figures: how long a request waited for its cell's worker);
 - CPU over the run, as cores: the router (the launcher's process), each shared service, the cells'
-  own services per cell, and the machine's total against its core count.
+  own services per cell, and the machine's total against its core count;
+- CPU per cell, as issue #29 counts it: the cell's own processes plus its share (1/cells) of the
+  shared ones and of the router, per service, with the simulator and without it (a cell with a real
+  arm); and this benchmark's own CPU (its clients and probe), apart.
 """
 
 from __future__ import annotations
@@ -167,7 +170,7 @@ def run_fleet(count: int, jobs: int, first_seed: int, motion_pool: int) -> dict:
             for thread in threads:
                 thread.start()
             start.wait()
-            cpu_before = {pid: cpu_seconds(pid) for pid in [fleet.process.pid, *processes]}
+            cpu_before = {pid: cpu_seconds(pid) for pid in [fleet.process.pid, *processes, os.getpid()]}
             machine_before, wall_before = machine_cpu_seconds(), time.monotonic()
             for thread in threads:
                 thread.join()
@@ -204,8 +207,21 @@ def run_fleet(count: int, jobs: int, first_seed: int, motion_pool: int) -> dict:
         "per_cell": per_cell_cpu,
         "own": {k: v / count for k, v in own_cpu.items()},
         "machine": machine,
+        "bench": cpu[os.getpid()],
         "wall": wall,
     }
+
+
+def cell_budget(result: dict) -> dict[str, float]:
+    """One cell's CPU in cores by service: its own services' mean over the cells, plus 1/cells of each shared
+    one (the motion pool summed) and of the router."""
+    count = result["cells"]
+    budget = dict(result["own"])
+    for name, cores in result["shared"].items():
+        service = name.split("#")[0]
+        budget[service] = budget.get(service, 0.0) + cores / count
+    budget["router"] = result["router"] / count
+    return budget
 
 
 def report(results: list[dict]) -> None:
@@ -233,6 +249,15 @@ def report(results: list[dict]) -> None:
             )
             name = f"{s.service}#{s.pool_index}"
             print(f"  {r['cells']} cells: {name:<10} {r['shared'].get(name, 0.0):.2f}c  {queues}")
+    print("\nCPU per cell (cores): its own services plus its share of the shared ones and of the router")
+    for r in results:
+        budget = cell_budget(r)
+        total = sum(budget.values())
+        print(
+            f"  {r['cells']} cells: {total:.3f}c with the simulator, {total - budget.get('sim_arm', 0.0):.3f}c without; "
+            + ", ".join(f"{name} {cores:.3f}" for name, cores in sorted(budget.items(), key=lambda kv: -kv[1]))
+            + f"; this benchmark {r['bench']:.3f}c apart"
+        )
     print("\na cell's own services, CPU per cell (cores):")
     for r in results:
         print(f"  {r['cells']} cells: " + ", ".join(f"{name} {cores:.2f}c" for name, cores in sorted(r["own"].items())))
