@@ -37,6 +37,9 @@ from sonrt.recordings import in_progress, recording_path
 APPLICATION_ID = "sonrt"
 PATH_STEP_M = 0.002  # the executed path gets a new point once the hand has moved this far
 MAX_PATH_POINTS = 5000
+# The planned path is drawn through every fifth sample (and the last): motion's 4 ms samples put points
+# under 2 mm apart at the hand, finer than the line's width; each point costs a forward kinematics.
+PLANNED_PATH_STRIDE = 5
 FLUSH_TIMEOUT_S = 10.0
 STATES_PER_BATCH = 50  # half a second of sim time: what a live viewer lags behind at most
 VIEWER_PORT = 9876  # rerun's default, where a viewer URL names none
@@ -114,7 +117,9 @@ class JobRecording:
 
     def trajectory(self, trajectory: JointTrajectory, sim_time: float) -> None:
         self.flush()  # the path so far belongs to the previous trajectory
-        hand_path = [self._robot.tool_position(sample.q) for sample in trajectory.samples]
+        samples = trajectory.samples
+        drawn = [*samples[:-1:PLANNED_PATH_STRIDE], samples[-1]]
+        hand_path = [self._robot.tool_position(sample.q) for sample in drawn]
         rerun_log.log_planned_trajectory(self.rec, trajectory, hand_path, sim_time)
         self._hand_path = self._hand_path[-1:]  # the executed path starts again where the hand is
 

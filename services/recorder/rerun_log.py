@@ -155,9 +155,9 @@ def log_robot_poses(
     times = [rr.TimeColumn(TIMELINE, duration=list(sim_times))]
     for i, (name, _) in enumerate(poses[0]):
         placements = [instant[i][1] for instant in poses]
-        columns = rr.Transform3D.columns(
+        columns = rr.Transform3D.columns(  # quaternions: rerun converts 3x3 matrices one by one, in Python
             translation=np.array([p.translation for p in placements]),
-            mat3x3=np.array([p.rotation for p in placements]),
+            quaternion=np.array([_quaternion(p) for p in placements]),
         )
         rec.send_columns(f"{ROBOT}/{name}", indexes=times, columns=columns)
 
