@@ -8,7 +8,7 @@ A variable is the class's prefix and the field's name in capitals: `SimSettings.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -91,6 +91,17 @@ class CellSettings(BaseSettings):
         return value.upper() if isinstance(value, str) else value
 
 
+def _arm_state_rate() -> Any:
+    """An arm driver's state rate (the simulator's and the Franka driver's)."""
+    return Field(
+        100.0,
+        ge=50,
+        le=1000,
+        description="arm state messages per second of the arm's clock; the contract promises 50, and twice that keeps "
+        "its 20 ms gap through a dropped sample; each subscriber pays for each message",
+    )
+
+
 class SimSettings(BaseSettings):
     """How the simulator behaves; the defaults are a RealSense D415-like camera in room light."""
 
@@ -98,13 +109,7 @@ class SimSettings(BaseSettings):
 
     timestep: float = Field(0.002, gt=0, le=0.004, description="physics step [s]; the stiff servos need <= 4 ms")
     realtime: bool = Field(False, description="pace physics to the wall clock (for watching)")
-    state_rate_hz: float = Field(
-        100.0,
-        ge=50,
-        le=1000,
-        description="arm state messages per second of the arm's clock; the contract promises 50, and twice that keeps "
-        "its 20 ms gap through a dropped sample; each subscriber pays for each message",
-    )
+    state_rate_hz: float = _arm_state_rate()
     # A D415 (55 mm baseline, 0.08 px subpixel) at 605 px focal: z^2 * 0.08 / (605 * 0.055) = 2.4 mm at 1 m.
     depth_noise: float = Field(0.0024, ge=0, description="depth noise std at 1 m, growing with depth squared [m]")
     depth_hole_fraction: float = Field(0.01, ge=0, le=0.5, description="share of depth pixels lost in holes")
@@ -191,13 +196,7 @@ class FrankaSettings(BaseSettings):
         le=0.5,
         description="the collision reflex: a joint lagging its command by more stops the arm (the contract's 0.02; franky-sim's servo lags more) [rad]",
     )
-    state_rate_hz: float = Field(
-        100.0,
-        ge=50,
-        le=1000,
-        description="arm state messages per second of the arm's clock; the contract promises 50, and twice that keeps "
-        "its 20 ms gap through a dropped sample; each subscriber pays for each message",
-    )
+    state_rate_hz: float = _arm_state_rate()
 
 
 class Policy(BaseModel):
