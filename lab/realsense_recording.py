@@ -38,15 +38,12 @@ SERIAL = "SIM0000415"
 
 
 def render(count: int) -> list[CameraFrame]:
-    """`count` frames of the simulated camera at home over the shelf, 1/FPS of sim time apart."""
-    sim = Simulator(settings=SimSettings())
+    """`count` frames of the simulated camera at home over the shelf, 1/FPS of sim time apart (a capture
+    waits one frame period)."""
+    sim = Simulator(settings=SimSettings(camera_frame_period_s=1.0 / FPS))
     try:
         sim.reset(seed=0)
-        frames = []
-        for _ in range(count):
-            frames.append(sim.capture(CaptureRequest(depth=True)))
-            sim.idle(1.0 / FPS)
-        return frames
+        return [sim.capture(CaptureRequest(depth=True)) for _ in range(count)]
     finally:
         sim.close()
 

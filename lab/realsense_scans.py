@@ -21,8 +21,10 @@ from pathlib import Path
 import numpy as np
 import pyrealsense2 as rs
 
+from lab.realsense_recording import FPS
 from lab.scanning import MATCH_RADIUS  # a detection this close to a book of its class is that book
 from schemas.arm import CameraFrame
+from schemas.settings import RealsenseSettings
 from services.perception.pipeline import Perception
 from services.perception.segmentation import load_color_dictionary
 from services.realsense.frames import camera_frame, intrinsics_of
@@ -89,7 +91,18 @@ def played_back(path: Path, views: list[dict], timeout_s: float = 60.0) -> list[
             raise AssertionError(f"view {number} (t={stamp} ms): not in the playback")
         color, depth = images["color"][stamp], images["depth"][stamp]
         frames.append(
-            camera_frame(color, depth, depth_scale, intrinsics, view["q"], view["sim_time"], number, view["sim_time"])
+            camera_frame(
+                color,
+                depth,
+                depth_scale,
+                intrinsics,
+                view["q"],
+                view["sim_time"],
+                number,
+                view["sim_time"],
+                frame_period_s=1.0 / FPS,
+                exposure_s=RealsenseSettings().exposure_s,
+            )
         )
     return frames
 

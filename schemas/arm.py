@@ -176,6 +176,16 @@ class CameraFrame(Message):
         "sim_time): perception interpolates the arm's states at this time; None: the camera cannot say",
     )
     frame_id: int = 0
+    frame_period_s: float = Field(
+        gt=0,
+        le=1,
+        description="the stream's frame period [s]: a capture waits for the next frame, and that wait is robot time",
+    )
+    exposure_s: float = Field(
+        gt=0,
+        le=1,
+        description="how long the frame was exposed [s]: perception predicts its motion blur from it",
+    )
 
     @model_validator(mode="after")
     def _sizes(self) -> CameraFrame:

@@ -102,6 +102,16 @@ def _arm_state_rate() -> Any:
     )
 
 
+def _camera_exposure() -> Any:
+    """A camera's exposure where the frame does not say (the simulator's, and a RealSense without metadata)."""
+    return Field(
+        0.010,
+        gt=0,
+        le=0.2,
+        description="how long a frame is exposed [s]: perception predicts the motion blur of a frame taken on the move from it",
+    )
+
+
 class SimSettings(BaseSettings):
     """How the simulator behaves; the defaults are a RealSense D415-like camera in room light."""
 
@@ -116,6 +126,13 @@ class SimSettings(BaseSettings):
     lighting_variation: float = Field(0.2, ge=0, le=1, description="relative random change of the lights per reset")
     rgb_noise: float = Field(2.0, ge=0, le=50, description="color noise std per channel [8-bit levels]")
     noise_seed: int = Field(0, ge=0, description="seeds the camera's noise")
+    camera_frame_period_s: float = Field(
+        1 / 30,
+        gt=0,
+        le=0.2,
+        description="a capture waits this long for its frame, the arm holding (a 30 fps stream): robot time",
+    )
+    camera_exposure_s: float = _camera_exposure()
 
     @classmethod
     def ideal(cls, **changes) -> SimSettings:
@@ -134,6 +151,13 @@ class PerceptionSettings(BaseSettings):
         8.0,
         gt=0,
         description="median book shift that shows a moved camera mount (clean shelves: <= 4.1 mm, bench/drift.py)",
+    )
+    max_blur_px: float = Field(
+        1.0,
+        gt=0,
+        le=20,
+        description="a frame whose predicted motion blur (the camera's speed over depth, times focal length and "
+        "exposure) is more than this is not used: the next one is taken [px]",
     )
 
 
@@ -383,6 +407,7 @@ class RealsenseSettings(BaseSettings):
     width: int = Field(640, ge=320, le=1920, description="colour and depth width [px]")
     height: int = Field(480, ge=180, le=1080, description="colour and depth height [px]")
     fps: Literal[6, 15, 30, 60, 90] = Field(30, description="frames per second of both streams")
+    exposure_s: float = _camera_exposure()
     filters: Annotated[list[RealsenseFilter], NoDecode] = Field(
         [],
         description="librealsense's depth filters, comma-separated, of spatial, temporal, hole_filling (none by default); run in that order, the first two on disparity",

@@ -60,6 +60,17 @@ class Images:
     depth: np.ndarray | None  # height x width uint16 z16 units, aligned to colour
     description: Description
     stamp: float  # the colour frame's time in the host clock [s]: `frame_stamp`
+    exposure_s: float | None  # the colour frame's exposure as its metadata says [s]; None where it does not
+
+
+def frame_exposure(frame: rs.frame) -> float | None:
+    """The frame's actual exposure [s] where its metadata carries one (a D400's colour frames do, given the
+    kernel's metadata support; a recording or a software device may not)."""
+    field = rs.frame_metadata_value.actual_exposure
+    if not frame.supports_frame_metadata(field):
+        return None
+    exposure = frame.get_frame_metadata(field) / 1e6  # microseconds
+    return exposure if exposure > 0 else None
 
 
 def frame_stamp(frame: rs.frame, arrived: float, live: bool) -> float:
@@ -168,6 +179,7 @@ class Camera:
             depth=None if aligned is None else np.asanyarray(aligned.get_data()).copy(),
             description=description,
             stamp=frame_stamp(color, arrived, live=self.source.playback is None),
+            exposure_s=frame_exposure(color),
         )
 
     # the stream thread

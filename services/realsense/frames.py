@@ -69,6 +69,8 @@ def camera_frame(
     sim_time: float,
     frame_id: int,
     stamp: float,
+    frame_period_s: float,
+    exposure_s: float,
 ) -> CameraFrame:
     """One capture: colour and (when asked) depth aligned to it, at the colour stream's intrinsics, exposed
     at `stamp` (host clock). `q` and `sim_time` are the arm's latest (the caller's: the camera cannot know
@@ -86,4 +88,6 @@ def camera_frame(
         sim_time=sim_time,
         stamp=stamp,
         frame_id=frame_id,
+        frame_period_s=frame_period_s,
+        exposure_s=exposure_s,
     )

@@ -64,7 +64,8 @@ def source_of(settings: RealsenseSettings) -> Source:
 
 
 def setup(node) -> Callable[[], None]:
-    camera = Camera(source_of(RealsenseSettings()), node.log)
+    settings = RealsenseSettings()
+    camera = Camera(source_of(settings), node.log)
     camera.start()
     if not camera.wait_tried(FIRST_OPEN_S):
         node.log.warning("the camera did not open within %g s; serving, and still trying", FIRST_OPEN_S)
@@ -88,6 +89,8 @@ def setup(node) -> Callable[[], None]:
                 state.sim_time,
                 next(frame_ids),
                 images.stamp,
+                frame_period_s=1.0 / settings.fps,
+                exposure_s=images.exposure_s or settings.exposure_s,
             )
         except (Unavailable, FrameError) as exc:
             raise ServiceError("unavailable", str(exc)) from exc

@@ -25,7 +25,10 @@ class Camera:
         return True
 
     def capture(self, req: CaptureRequest) -> CameraFrame:
+        """The next frame of the stream: time passes for one frame period first, the arm holding, as a real
+        camera's capture waits for a frame exposed after the request."""
         cam = self.cell.camera
+        self.idle(self.settings.camera_frame_period_s)
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, cam.height, cam.width)
         renderer = self._renderer
@@ -49,6 +52,8 @@ class Camera:
             sim_time=self.sim_time,
             stamp=self.sim_time,  # the simulator's clock is the cell's: its arm states' host_offset is 0
             frame_id=self._frame_id,
+            frame_period_s=self.settings.camera_frame_period_s,
+            exposure_s=self.settings.camera_exposure_s,
         )
 
     def _degrade_color(self, rgb: np.ndarray) -> np.ndarray:

@@ -145,6 +145,14 @@ def test_a_capture_is_stamped_with_its_time_and_the_stamps_never_go_back(camera)
     assert np.isfinite(first.stamp) and second.stamp >= first.stamp
 
 
+def test_a_capture_says_its_streams_frame_period_and_its_exposure(camera):
+    """What a capture costs the job in robot time (a frame period: it waits for a frame exposed after the
+    request), and what perception predicts a frame's motion blur from (its exposure, within the period)."""
+    frame = camera.capture(depth=False)
+    assert 0 < frame.frame_period_s <= 1 / 5, "a stream of at least 5 frames a second"
+    assert 0 < frame.exposure_s <= frame.frame_period_s, "a frame is exposed within its period"
+
+
 def test_camera_info_gives_the_frames_intrinsics_and_a_depth_scale(camera):
     info = camera.info()
     assert info.intrinsics == camera.capture(depth=True).intrinsics

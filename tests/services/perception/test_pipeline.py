@@ -62,7 +62,13 @@ def test_a_misaligned_depth_image_is_a_clear_error(perception, render_front):
 def test_frame_bytes_decode_to_aligned_arrays(render_front):
     view = render_front({0: "R"}, row=0)
     frame = CameraFrame(
-        intrinsics=view.intrinsics, rgb=view.rgb.tobytes(), depth=view.depth.tobytes(), q=[0.0] * 7, sim_time=0.0
+        intrinsics=view.intrinsics,
+        rgb=view.rgb.tobytes(),
+        depth=view.depth.tobytes(),
+        q=[0.0] * 7,
+        sim_time=0.0,
+        frame_period_s=1 / 30,
+        exposure_s=0.01,
     )
     rgb, depth = frame_arrays(frame)
     assert np.array_equal(rgb, view.rgb) and np.array_equal(depth, view.depth)

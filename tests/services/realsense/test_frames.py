@@ -13,6 +13,7 @@ from services.realsense.frames import FrameError, camera_frame, depth_metres, in
 
 Q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 SCALE = 0.0010000000474974513  # a D4xx's depth scale, as librealsense gives it (a float32)
+TIMING = {"frame_period_s": 1 / 30, "exposure_s": 0.008}
 
 
 def device_intrinsics(width=4, height=3, fx=605.0, fy=604.5, ppx=1.5, ppy=1.25):
@@ -66,17 +67,18 @@ def test_a_frame_has_the_colour_the_depth_in_metres_and_the_arms_state():
     k = intrinsics_of(device_intrinsics())
     color = np.full((3, 4, 3), 7, np.uint8)
     raw = np.full((3, 4), 500, np.uint16)
-    frame = camera_frame(color, raw, SCALE, k, Q, sim_time=12.5, frame_id=3, stamp=1700000000.25)
+    frame = camera_frame(color, raw, SCALE, k, Q, sim_time=12.5, frame_id=3, stamp=1700000000.25, **TIMING)
     assert frame.rgb == color.tobytes() and frame.intrinsics == k
     assert frame.depth is not None
     assert np.frombuffer(frame.depth, "<f4") == pytest.approx(0.5, rel=1e-6)
     assert (frame.q, frame.sim_time, frame.frame_id) == (Q, 12.5, 3)
-    assert camera_frame(color, None, SCALE, k, Q, 12.5, 4, 0.0).depth is None
+    assert (frame.frame_period_s, frame.exposure_s) == (TIMING["frame_period_s"], TIMING["exposure_s"])
+    assert camera_frame(color, None, SCALE, k, Q, 12.5, 4, 0.0, **TIMING).depth is None
 
 
 def test_images_not_at_the_intrinsics_size_make_no_frame():
     k = intrinsics_of(device_intrinsics())
     with pytest.raises(FrameError, match="colour"):
-        camera_frame(np.zeros((4, 3, 3), np.uint8), None, SCALE, k, Q, 0.0, 1, 0.0)
+        camera_frame(np.zeros((4, 3, 3), np.uint8), None, SCALE, k, Q, 0.0, 1, 0.0, **TIMING)
     with pytest.raises(FrameError, match="aligned"):
-        camera_frame(np.zeros((3, 4, 3), np.uint8), np.zeros((2, 4), np.uint16), SCALE, k, Q, 0.0, 1, 0.0)
+        camera_frame(np.zeros((3, 4, 3), np.uint8), np.zeros((2, 4), np.uint16), SCALE, k, Q, 0.0, 1, 0.0, **TIMING)

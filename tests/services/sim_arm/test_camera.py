@@ -98,7 +98,15 @@ def test_capture_carries_intrinsics_joint_state_and_sim_time(sim: Simulator) -> 
     )
     assert frame.q == pytest.approx(sim.arm_state().q)
     assert frame.sim_time == sim.sim_time
+    assert (frame.frame_period_s, frame.exposure_s) == (
+        sim.settings.camera_frame_period_s,
+        sim.settings.camera_exposure_s,
+    )
+    before = sim.sim_time
     assert sim.capture(CaptureRequest(depth=False)).depth is None
+    # a capture waits for the stream's next frame, the arm holding: that time passes in the simulator
+    assert sim.sim_time - before == pytest.approx(sim.settings.camera_frame_period_s, abs=sim.settings.timestep)
+    assert sim.arm_state().q == pytest.approx(frame.q, abs=1e-3)  # holding (the servos still settle a little)
 
 
 def _red_centroid(rgb: np.ndarray) -> np.ndarray:
