@@ -73,6 +73,9 @@ class ArmMatch(Message):
     q: list[float]
     gap_s: float = Field(ge=0, description="the time between the two states [s]")
     moved_rad: float = Field(ge=0, description="the largest joint motion between them: a bound on the match's error")
+    dq: list[float] | None = Field(
+        None, description="the joint velocities there, interpolated alike [rad/s]; None where the arm sent none"
+    )
 
 
 class Detections(Message):
@@ -185,6 +188,11 @@ class ShelfState(Message):
     books: list[PerceivedBook] = Field(default_factory=list, description="the book in each slot whose token is a class")
     mount_check: MountCheck | None = Field(
         None, description="the books seen against the shelf geometry (a camera mount check)"
+    )
+    capture_s: float = Field(
+        0.0,
+        ge=0,
+        description="the robot time this reply's captures took: a frame period for each frame taken (0: no capture)",
     )
 
 

@@ -45,3 +45,13 @@ class CameraPose:
 
     def base_from_camera(self, q: list[float] | np.ndarray) -> pin.SE3:
         return self.base_from_mount(q) * self.hand_eye
+
+    def camera_velocity(self, q: list[float] | np.ndarray, dq: list[float] | np.ndarray) -> pin.Motion:
+        """The camera's velocity at joint state (q, dq), in its own optical frame (linear [m/s], angular [rad/s])."""
+        q, dq = np.asarray(q, float), np.asarray(dq, float)
+        if q.shape != (self.arm.model.nq,) or dq.shape != (self.arm.model.nv,):
+            raise ValueError(f"expected {self.arm.model.nq} joint values and velocities, got {q.shape} and {dq.shape}")
+        with self._lock:
+            pin.forwardKinematics(self.arm.model, self._data, q, dq)
+            mount = pin.getFrameVelocity(self.arm.model, self._data, self._mount_frame_id, pin.LOCAL)
+        return self.hand_eye.actInv(mount)

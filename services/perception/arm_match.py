@@ -37,6 +37,7 @@ class NoMatch(LookupError):
 class _State:
     time: float
     q: np.ndarray
+    dq: np.ndarray | None
 
 
 class ArmHistory:
@@ -53,7 +54,8 @@ class ArmHistory:
         q = np.asarray(state.q, dtype=float)
         if not (np.isfinite(time) and np.all(np.isfinite(q))):
             return  # no time or no pose to match to
-        entry = _State(time, q)
+        dq = np.asarray(state.dq, dtype=float)
+        entry = _State(time, q, dq if np.all(np.isfinite(dq)) else None)
         with self._changed:
             if len(self._arrivals) == self._arrivals.maxlen:
                 gone = self._arrivals[0]
@@ -91,4 +93,7 @@ class ArmHistory:
             )
         share = (stamp - earlier.time) / gap if gap > 0 else 0.0
         q = earlier.q + share * (later.q - earlier.q)
-        return ArmMatch(q=q.tolist(), gap_s=gap, moved_rad=moved)
+        dq = None
+        if earlier.dq is not None and later.dq is not None:
+            dq = (earlier.dq + share * (later.dq - earlier.dq)).tolist()
+        return ArmMatch(q=q.tolist(), gap_s=gap, moved_rad=moved, dq=dq)

@@ -43,6 +43,7 @@ from schemas.perception import (
 )
 from schemas.settings import PerceptionSettings
 from services.perception.arm_match import ArmHistory, NoMatch
+from services.perception.blur import frame_blur_px
 from services.perception.calibration import observe_board, solve_calibration
 from services.perception.handeye import CalibrationError
 from services.perception.overlay import draw_detections, encode_jpeg
@@ -54,7 +55,15 @@ from sonrt.calibration import MountFollower
 from sonrt.config import load_cell_config
 
 CAPTURE_ATTEMPTS = 3
+BLURRED_FRAMES = 3  # frames taken on the move in a row before a scan gives up (the arm is not holding still)
 ARM_STATE_WAIT_S = 0.5  # for the arm's first state after a frame's stamp (its stream: 50 Hz or more)
+
+
+@dataclass(frozen=True)
+class Capture:
+    frame: CameraFrame
+    matched: ArmMatch | None  # the arm's state at the frame's stamp
+    robot_s: float  # the frame periods of every frame taken for it
 
 
 @dataclass
@@ -84,31 +93,54 @@ def setup(node) -> None:
     arm = ArmHistory()
     node.subscribe(endpoints.arm_state, arm.add)
 
-    def capture(depth: bool) -> tuple[CameraFrame, ArmMatch | None]:
-        """A frame from the wrist camera, and the arm's state matched to its stamp (None for a frame without
-        one: its own q stands); a frame that does not arrive is asked for again (a driver drops one now and
-        then), up to CAPTURE_ATTEMPTS times."""
+    def take_frame(depth: bool) -> CameraFrame:
+        """A frame from the wrist camera; one that does not arrive is asked for again (a driver drops one now
+        and then), up to CAPTURE_ATTEMPTS times."""
         for attempt in range(1, CAPTURE_ATTEMPTS + 1):
             try:
-                frame = node.ask(endpoints.camera_capture, CaptureRequest(depth=depth))
-                break
+                return node.ask(endpoints.camera_capture, CaptureRequest(depth=depth))
             except RequestFailed as exc:
                 if attempt == CAPTURE_ATTEMPTS or exc.kind not in ("timeout", "unavailable"):
                     raise ServiceError("unavailable", f"camera capture failed ({attempt} attempt(s)): {exc}") from exc
                 node.log.warning("capture %d/%d failed (%s): asking again", attempt, CAPTURE_ATTEMPTS, exc)
+        raise AssertionError("unreachable: the last attempt returns or raises")
+
+    def matched_state(frame: CameraFrame) -> ArmMatch | None:
+        """The arm's state matched to the frame's stamp (None for a frame without one: its own q stands)."""
         if frame.stamp is None:
-            return frame, None
+            return None
         try:
-            return frame, arm.match(frame.stamp, wait_s=ARM_STATE_WAIT_S)
+            return arm.match(frame.stamp, wait_s=ARM_STATE_WAIT_S)
         except NoMatch as exc:
             node.log.warning("frame %d: no arm state to match: %s", frame.frame_id, exc)
             raise ServiceError("unavailable", f"the arm's state at the frame's time is not known: {exc}") from exc
+
+    def capture(depth: bool) -> Capture:
+        """A sharp frame and the arm's state at it. A frame whose predicted motion blur is over the setting
+        (the arm moving) is not used: the next is taken, up to BLURRED_FRAMES. Each frame taken costs its
+        frame period of robot time."""
+        robot_s = 0.0
+        for _ in range(BLURRED_FRAMES):
+            frame = take_frame(depth)
+            robot_s += frame.frame_period_s
+            matched = matched_state(frame)
+            blur = frame_blur_px(frame, matched, perception.camera_pose, cell.camera.depth_min)
+            if blur is None or blur <= settings.max_blur_px:
+                return Capture(frame, matched, robot_s)
+            node.log.warning(
+                "frame %d: predicted motion blur %.1f px, over %g px: taking the next",
+                frame.frame_id,
+                blur,
+                settings.max_blur_px,
+            )
+        raise ServiceError("bad_frame", f"{BLURRED_FRAMES} frames in a row were blurred by the camera's motion")
 
     def scan(request: ScanRequest) -> ShelfState:
         bad = [row for row in request.rows if not 0 <= row < cell.shelf.rows]
         if bad:
             raise ServiceError("invalid_request", f"rows {bad} outside 0..{cell.shelf.rows - 1}")
-        frame, matched = capture(depth=True)
+        taken = capture(depth=True)
+        frame, matched = taken.frame, taken.matched
         try:
             result, row_scan = perception.process(frame, request.rows, matched.q if matched else None)
         except ValueError as exc:  # a frame that does not fit the pipeline (no depth, wrong size)
@@ -133,7 +165,7 @@ def setup(node) -> None:
         with lock:
             tracker.update(row_scan, frame.frame_id)
             frames.update({row: seen for row in request.rows})
-            return tracker.state()
+            return tracker.state().model_copy(update={"capture_s": taken.robot_s})
 
     def row_frame(request: RowFrameRequest) -> RowFrameReply:
         if not request.row < cell.shelf.rows:
@@ -163,11 +195,13 @@ def setup(node) -> None:
     def board(_: BoardRequest) -> BoardObservation:
         if cell.calibration_board is None:
             raise ServiceError("invalid_request", "the cell config has no calibration_board")
-        frame, matched = capture(depth=False)
+        taken = capture(depth=False)
+        matched = taken.matched
         try:
-            observation = observe_board(frame, cell.calibration_board, matched.q if matched else None)
+            observation = observe_board(taken.frame, cell.calibration_board, matched.q if matched else None)
         except ValueError as exc:
             raise ServiceError("bad_frame", str(exc)) from exc
+        observation = observation.model_copy(update={"capture_s": taken.robot_s})
         board_observations.put(observation)
         return observation
 

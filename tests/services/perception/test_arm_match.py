@@ -22,6 +22,14 @@ def test_a_stamp_between_two_states_gets_their_interpolation_and_the_match_error
     assert history.match(0.02).q[0] == pytest.approx(0.2)  # on a state: that state
 
 
+def test_the_joint_velocities_are_interpolated_with_the_positions():
+    history = ArmHistory()
+    for k in range(3):
+        history.add(ArmState(q=[0.1 * k] + [0.0] * 6, dq=[1.0 * k] + [0.5] * 6, gripper_width=0.08, sim_time=0.01 * k))
+    match = history.match(0.015)
+    assert match.dq == pytest.approx([1.5] + [0.5] * 6)
+
+
 def test_a_real_arms_states_are_placed_in_the_host_clock_by_their_offset():
     history = ArmHistory()
     for k in range(5):  # a controller clock 1700000000 s behind the host's

@@ -87,7 +87,11 @@ def test_a_two_view_scan_gives_the_layout_and_publishes_detections(session):
         for subscriber in subscribers:
             subscriber.undeclare()
     assert state.slots == layout and state.ok
-    assert request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState) == state
+    assert half.capture_s == state.capture_s == pytest.approx(1 / 30)  # one frame each, the arm at rest
+    # the shelf as last scanned, without a capture (and so without its robot time)
+    assert request(session, KEYS.perception_shelf, ShelfQuery(), ShelfState) == state.model_copy(
+        update={"capture_s": 0.0}
+    )
     assert len(published) == 2
     classes_in_view = {d.cls for d in published[0].detections}
     assert {"B", "R"} <= classes_in_view  # the top row's books, seen from the top view
