@@ -76,6 +76,7 @@ class BoardObservation(Message):
     camera_from_board: Pose | None = None
     reprojection_px: float | None = Field(None, ge=0)
     problem: str | None = None
+    capture_s: float = Field(0.0, ge=0, description="the robot time its capture took: the camera's frame period")
 
     @model_validator(mode="after")
     def _matched(self) -> BoardObservation:

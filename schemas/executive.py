@@ -74,7 +74,7 @@ class MoveRecord(Message):
     src: int = Field(ge=0)
     dst: int = Field(ge=0)
     grasp_attempts: int = Field(ge=1)
-    robot_motion_s: float = Field(ge=0, description="arm motion time of this move, sim seconds")
+    robot_motion_s: float = Field(ge=0, description="robot time of this move, sim seconds: motion, fingers, captures")
     wall_s: float = Field(ge=0, description="wall time from the start of the pick to the end of the place")
 
 
@@ -92,7 +92,12 @@ class JobRecord(Message):
     grasp_retries: int = Field(0, ge=0)
     place_retries: int = Field(0, ge=0, description="carries the collision reflex stopped and that were tried again")
     scans: int = Field(0, ge=0, description="camera captures taken")
-    robot_motion_s: float = Field(0.0, ge=0, description="total arm motion time, sim seconds")
+    robot_motion_s: float = Field(
+        0.0, ge=0, description="total robot time, sim seconds: arm motion, fingers and captures (`capture_s`)"
+    )
+    capture_s: float = Field(
+        0.0, ge=0, description="the robot time of the captures, in `robot_motion_s`: a frame period each [s]"
+    )
     recalibrations: int = Field(0, ge=0, description="calibrations a drift alarm started during this job")
     drift_alarms: list[MountCheck] = Field(default_factory=list, description="the mount checks that raised an alarm")
     max_mount_shift_mm: float = Field(

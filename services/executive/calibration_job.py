@@ -100,7 +100,7 @@ class Calibrating:
                 self.machine.note(f"view {i}/{len(planned)} ({view.label}) skipped: {failed}")
                 continue
             seen = self._attempt(phase, self.cell.observe_board)
-            self.record.scans += 1
+            self._captured(seen.capture_s)
             observations.append(seen)
             what = (
                 f"{len(seen.corner_ids)} corners, {seen.reprojection_px:.2f} px"

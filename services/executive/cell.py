@@ -26,6 +26,7 @@ class ShelfScan:
     off_shelf: tuple[str, ...] = ()  # classes of books seen outside every slot
     lying: dict[int, str] = field(default_factory=dict)  # slot -> class of a book lying (knocked over) there
     mount_check: MountCheck | None = None  # the books seen against the shelf geometry
+    capture_s: float = 0.0  # the robot time of the capture: its frames' periods [s]
 
 
 @dataclass(frozen=True)

@@ -136,6 +136,12 @@ class Job:
             self.machine.go(phase, reason)
         self.record.robot_motion_s += self._attempt(phase, action, on_resume)
 
+    def _captured(self, capture_s: float) -> None:
+        """A capture done: counted, and its frame periods in the job's robot time."""
+        self.record.scans += 1
+        self.record.capture_s += capture_s
+        self.record.robot_motion_s += capture_s
+
     def _attempt(self, phase: str, action: Callable[[], T], on_resume: Callable[[], T | None] | None = None) -> T:
         """Run `action`; on a lost dependency pause, then resume: `on_resume` may say the step is
         already done (its result), else the action runs again."""

@@ -127,7 +127,7 @@ class ShelfJob(Calibrating, Job):
         scan = self._attempt(phase, lambda: self.cell.scan([row]))
         self._stale_rows.discard(row)
         self.books.seen(scan, [row])
-        self.record.scans += 1
+        self._captured(scan.capture_s)
         self.record.final_shelf = list(scan.slots)
         if self._on_scan is not None:
             self._on_scan(scan)

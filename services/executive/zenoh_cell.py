@@ -77,6 +77,7 @@ def scan_from_state(state: ShelfState, cell: CellConfig) -> ShelfScan:
         problems=problems,
         off_shelf=off_shelf,
         mount_check=state.mount_check,
+        capture_s=state.capture_s,
     )
 
 

@@ -48,6 +48,7 @@ UNREADABLE_CHECK = MountCheck(
 
 THICKNESS = 0.035
 BOOK_SIZE = (THICKNESS, 0.13, 0.2)
+CAPTURE_S = 0.05  # a capture's robot time: its frame period
 OPEN_WIDTH = 0.08
 SLOTS_PER_ROW = 3
 
@@ -160,6 +161,7 @@ class FakeCell:
             off_shelf=tuple(self.off_shelf),
             lying=dict(self.lying),
             mount_check=self.drift_check if self.mount_off else GOOD_CHECK,
+            capture_s=CAPTURE_S,
         )
 
     def plan(self, current, target) -> Plan:
@@ -275,6 +277,7 @@ class FakeCell:
             camera_from_board=Pose(xyz=(0.0, 0.0, 0.4), rpy=(0.0, 0.0, 0.0)) if visible else None,
             reprojection_px=0.05 if visible else None,
             problem=None if visible else "no ChArUco corner found (0 markers)",
+            capture_s=CAPTURE_S,
         )
 
     def solve_calibration(self, observations) -> CalibrationSolveReply:

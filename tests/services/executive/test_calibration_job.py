@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import itertools
 
+import pytest
+
 from schemas.settings import Policy
 from services.executive.calibration_job import CalibrationJob
 from services.executive.machine import TRANSITIONS
 from services.executive.sort_job import SortJob
-from tests.services.executive.fake_cell import THICKNESS, UNREADABLE_CHECK, FakeCell, FakeKeeper
+from tests.services.executive.fake_cell import CAPTURE_S, THICKNESS, UNREADABLE_CHECK, FakeCell, FakeKeeper
 from tests.services.executive.test_sort_job import BOOKS, HARD_CASE, SHELF, TARGET, assert_valid_history
 
 
@@ -36,6 +38,7 @@ def test_a_calibration_job_looks_from_every_view_applies_the_result_and_goes_hom
     assert record.state == "succeeded", record.error
     assert record.kind == "calibrate" and record.target == []
     assert cell.calls.count("move_to") == 15 and cell.calls.count("observe_board") == 15
+    assert record.scans == 15 and record.capture_s == pytest.approx(15 * CAPTURE_S)  # each frame's robot time
     assert cell.calls[-1] == "home"
     assert len(keeper.applied) == 1 and record.calibration_applied
     calibration = keeper.applied[0][0]

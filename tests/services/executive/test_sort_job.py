@@ -13,7 +13,7 @@ from schemas.sorter import apply_move, matches_target
 from services.executive.cell import Plan, StepFailed
 from services.executive.sort_job import SortJob
 from sonrt.config import load_cell_config
-from tests.services.executive.fake_cell import BOOK_SIZE, FakeCell, greedy_plan, slot_center
+from tests.services.executive.fake_cell import BOOK_SIZE, CAPTURE_S, FakeCell, greedy_plan, slot_center
 
 BOOKS = [BookConfig(id=f"book_{c.lower()}", cls=c, size=BOOK_SIZE) for c in "RGB"]
 SHELF = load_cell_config().shelf
@@ -74,8 +74,9 @@ def test_normal_sort_succeeds_with_one_verification_per_move():
     # row (none while a book in the hand fills the view)
     assert record.scans == 2 + 1 + 1 + 2
     assert [c for c in cell.calls if c.startswith("scan")][2:] == ["scan [0]", "scan [0]", "scan [0]", "scan [1]"]
-    # view 1 s x 6, per move pick 3.5 + place 3.5
-    assert record.robot_motion_s == pytest.approx(6 * 1.0 + 3 * 7.0)
+    # view 1 s x 6, per move pick 3.5 + place 3.5, and each capture's frame period
+    assert record.capture_s == pytest.approx(6 * CAPTURE_S)
+    assert record.robot_motion_s == pytest.approx(6 * 1.0 + 3 * 7.0 + 6 * CAPTURE_S)
     assert cell.motions() == ["pick 1", "place 2", "pick 0", "place 1", "pick 3", "place 0"]
     assert cell.place_views == [0, 0, 0]  # each place goes on to the view of its row, where the look starts
     per_move = ["moving_to_pick", "grasping", "verifying_grasp", "moving_to_place", "placing", "verifying_place"]
