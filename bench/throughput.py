@@ -15,9 +15,11 @@ of real processes (the harness) that sorts every layout through the REST API:
 - half-speed, share-0.8, old-lines, no-flying, full-open, all-rows: the new defaults with one lever
           taken back, to show what each pays (`--configs new,no-flying,all-rows`).
 
-Robot time is the job's robot motion time in sim seconds: trajectories and fingers, views and
-verification included, divided by the moves done. Wall time is this machine's (2 cores, no GPU: the
-renders dominate it). The simulator's truth gives the books' final slots, the arm's contacts and the
+Robot time is the job's robot time in sim seconds: trajectories and fingers, views and verification
+included, and each capture's frame period (a camera's capture waits for its next frame), divided by the
+moves done; "captures free" is the count before captures cost time, printed beside it. Wall time is this
+machine's (2 cores, no GPU: the renders dominate it); `--paced` paces the simulator to the wall clock, so
+that wall over robot time says what the cell's own computing adds to a job. The simulator's truth gives the books' final slots, the arm's contacts and the
 servos' worst tracking error (the only reader of truth here is this script).
 
 The kinematic floor of a move: its own pick and place poses timed rest-to-rest at Franka's full
@@ -95,6 +97,13 @@ class Run:
 
     def per_move(self) -> list[float]:
         return [r.robot_motion_s / r.moves_done for r in self.records if r.moves_done]
+
+    def per_move_captures_free(self) -> list[float]:
+        """The count before captures cost robot time (a frame period each): motion and fingers only."""
+        return [(r.robot_motion_s - r.capture_s) / r.moves_done for r in self.records if r.moves_done]
+
+    def wall_over_robot(self) -> list[float]:
+        return [wall / r.robot_motion_s for wall, r in zip(self.walls, self.records) if r.robot_motion_s > 0]
 
 
 def run_config(name: str, env: dict[str, str], seeds: range, target) -> Run:
@@ -183,6 +192,9 @@ def main() -> int:
     parser.add_argument("--layouts", type=int, default=12)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--configs", default="paper,before,new")
+    parser.add_argument(
+        "--paced", action="store_true", help="the simulator paced to the wall clock (for the wall over robot time)"
+    )
     args = parser.parse_args()
     target = parse_shelf("R,G,B,_,_,_")
     seeds = range(args.first_seed, args.first_seed + args.layouts)
@@ -191,25 +203,30 @@ def main() -> int:
     try:
         for name in names:
             print(f"{name}: {CONFIGS[name] or 'the defaults'}", flush=True)
-            runs[name] = run_config(name, CONFIGS[name], seeds, target)
+            env = CONFIGS[name] | ({"SONRT_SIM_REALTIME": "true"} if args.paced else {})
+            runs[name] = run_config(name, env, seeds, target)
     except CellNotReady as exc:
         print(f"the cell did not come up: {exc}", file=sys.stderr)
         return 1
 
     reference = statistics.median(runs[names[0]].per_move()) if runs[names[0]].per_move() else float("nan")
+    pacing = "paced" if args.paced else "unpaced"
     print(f"\n{len(seeds)} layouts (seeds {seeds.start}..{seeds.stop - 1}), target R,G,B,_,_,_; robot time in sim s")
     print(
-        "| config | robot s/move median | p90 | moves per robot hour | vs "
+        "| config | robot s/move median | p90 | captures free (the old count) | moves per robot hour | vs "
         + names[0]
-        + " | wall s/job median | sorted | arm contacts | worst tracking error |"
+        + f" | wall s/job median | wall / robot ({pacing}) | sorted | arm contacts | worst tracking error |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, run in runs.items():
         per_move = run.per_move()
         median = statistics.median(per_move) if per_move else float("nan")
+        free = statistics.median(run.per_move_captures_free()) if per_move else float("nan")
+        ratio = statistics.median(run.wall_over_robot()) if run.wall_over_robot() else float("nan")
         print(
-            f"| {name} | {median:.2f} | {_p90(per_move):.2f} | {3600 / median:.0f} | {reference / median:.2f}x | "
-            f"{statistics.median(run.walls):.1f} | {run.sorted_ok}/{len(run.records)} | {len(run.contacts)} | {run.tracking:.4f} rad |"
+            f"| {name} | {median:.2f} | {_p90(per_move):.2f} | {free:.2f} | {3600 / median:.0f} | {reference / median:.2f}x | "
+            f"{statistics.median(run.walls):.1f} | {ratio:.2f} | {run.sorted_ok}/{len(run.records)} | {len(run.contacts)} | "
+            f"{run.tracking:.4f} rad |"
         )
 
     if "new" in runs and runs["new"].records:
