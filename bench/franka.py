@@ -28,8 +28,7 @@ import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
 from schemas import endpoints  # noqa: E402
-from schemas.arm import ArmState, JointTrajectory  # noqa: E402
-from services.franka.follower import SETTLE_MAX_S, SETTLE_RAD  # noqa: E402
+from schemas.arm import SETTLE_MAX_S, SETTLED_RAD, SETTLED_SPEED, ArmState, JointTrajectory  # noqa: E402
 from services.motion.grasps import BookBox, slot_center  # noqa: E402
 from services.motion.primitives import Planner  # noqa: E402
 from services.motion.trajectory import Limits, Samples, joint_motion  # noqa: E402
@@ -135,8 +134,8 @@ def main() -> None:
         print(
             f"duration / plan: overall {taken / done:.4f}, largest {max(ratios):.4f} "
             f"(controller {taken:.2f} s for {done:.2f} s of samples, wall {wall:.1f} s); beyond the samples: "
-            f"{taken - done:.2f} s of the driver holding each last sample until the arm is within {SETTLE_RAD * 1e3:g} mrad "
-            f"(at most {SETTLE_MAX_S:g} s each)"
+            f"{taken - done:.2f} s of the driver holding each last sample until the arm has settled "
+            f"(within {SETTLED_RAD * 1e3:g} mrad, slower than {SETTLED_SPEED:g} rad/s; at most {SETTLE_MAX_S:g} s each)"
         )
     gaps = np.diff(times)
     if len(gaps):

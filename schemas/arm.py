@@ -14,6 +14,12 @@ from schemas.common import Message
 
 Joints = list[float]
 
+# Settled (docs/arm-contract.md): a driver answers `execute` once every joint is within SETTLED_RAD of the
+# trajectory's last sample and slower than SETTLED_SPEED, and waits for that SETTLE_MAX_S at most.
+SETTLED_RAD = 0.002
+SETTLED_SPEED = 0.05  # rad/s
+SETTLE_MAX_S = 0.5
+
 
 def _seven(name: str, values: list[float]) -> None:
     if len(values) != 7:

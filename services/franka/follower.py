@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas.arm import JointTrajectory
+from schemas.arm import SETTLE_MAX_S, SETTLED_RAD, SETTLED_SPEED, JointTrajectory
 from sonrt.robot_model import JointLimits
 from sonrt.samples import SampleError, checked_samples, interpolate
 
@@ -23,13 +23,11 @@ COMMAND_MARGIN = 0.97
 VELOCITY_MARGIN = 0.01  # rad/s: the command's velocity stays this far inside the limit (libfranka's own: 0.001)
 STOP_SHARE = 0.5  # the stop ramp brakes at this share of the acceleration and jerk limits
 REST_SPEED = 1e-9  # rad/s: the command has come to rest
-# After the last sample the command holds it until the arm is this near (each joint), for at most
-# SETTLE_MAX_S, so that the reply's final_q is where the trajectory ends and the next one starts from
-# there (a servo that lags, franky-sim's by ~0.1 s of motion, is otherwise a whole lag away). 1 mrad:
-# the next trajectory's start blend from 5 mrad off added 0.3 rad/s^2 to a plan at 0.95 of the limits,
-# over COMMAND_MARGIN.
-SETTLE_RAD = 0.001
-SETTLE_MAX_S = 1.0
+# After the last sample the command holds it until the arm has settled (the contract's: SETTLED_RAD of
+# it and slower than SETTLED_SPEED, each joint), for at most SETTLE_MAX_S, so that the reply's final_q is
+# where the trajectory ends and the next one starts from there (a servo that lags, franky-sim's by ~0.1 s
+# of motion, is otherwise a whole lag away: the next trajectory's start blend from 5 mrad off added
+# 0.3 rad/s^2 to a plan at 0.95 of the limits, over COMMAND_MARGIN).
 
 
 class Refused(ValueError):
@@ -209,7 +207,7 @@ class Follower:
         if self.stop_reason is None:
             self.stop_reason = f"stopped on request at t={self.t:.2f}s: {reason}"
 
-    def step(self, dt: float, q_measured: np.ndarray) -> tuple[np.ndarray, bool]:
+    def step(self, dt: float, q_measured: np.ndarray, dq_measured: np.ndarray) -> tuple[np.ndarray, bool]:
         """The command for this cycle, `dt` of controller time after the last, and whether it is the last."""
         self.t += dt
         error = np.abs(self.cmd.q - q_measured)
@@ -231,7 +229,8 @@ class Follower:
             self.cmd = Command(q=q, v=v, a=(v - self.cmd.v) / CYCLE_S)
             if self.t >= self.plan.duration_s - 1e-9:  # the plan ends at rest: held while the arm settles
                 self.cmd = Command(q=q)
-                settled = float(np.max(np.abs(q - q_measured))) <= SETTLE_RAD
+                near = float(np.max(np.abs(q - q_measured))) <= SETTLED_RAD
+                settled = near and float(np.max(np.abs(dq_measured))) <= SETTLED_SPEED
                 if settled or self.t >= self.plan.duration_s + SETTLE_MAX_S - 1e-9:  # the last (motion_finished)
                     self.outcome = Outcome(True, False, None, self.t, self.max_error)
         return self.cmd.q.copy(), self.outcome is not None

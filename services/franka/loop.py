@@ -234,7 +234,7 @@ class ArmLoop:
             stats.cycles += 1
             stats.missed += max(0, int(round(dt / 0.001)) - 1)
             stats.lowest_success_rate = min(stats.lowest_success_rate, reading.success_rate)
-            q, last = follower.step(dt, reading.q)
+            q, last = follower.step(dt, reading.q, reading.dq)
             stats.tracking.append(follower.error)
             motion.write(q, last)
             if last:

@@ -9,13 +9,11 @@ import math
 import mujoco
 import numpy as np
 
-from schemas.arm import Contact, ExecuteReply, JointTrajectory
+from schemas.arm import SETTLE_MAX_S, SETTLED_RAD, SETTLED_SPEED, Contact, ExecuteReply, JointTrajectory
 from services.sim_arm.errors import SimError
 from sonrt.robot_model import ARM_JOINTS, ROBOT_LIMITS
 from sonrt.samples import SampleError, checked_samples, interpolate
 
-SETTLE_MAX_S = 0.5  # after the last sample the servos get this long to come to rest
-SETTLE_SPEED = 0.01  # rad/s, "at rest"
 # The collision reflex: the arm stops where it is once a joint lags its command by this much, as a
 # Panda stops when the external torque passes its threshold (the stiff servos' lag is that torque).
 # Free motion, carrying a book included, lags at most 0.003 rad; a held book pushing into another
@@ -73,11 +71,16 @@ class ArmMotion:
         final = q_samples[-1]
         self.data.ctrl[self._arm_act] = final
         settle_deadline = self.sim_time + SETTLE_MAX_S
-        while self.sim_time < settle_deadline and np.max(np.abs(self.data.qvel[self._arm_qvel])) > SETTLE_SPEED:
+        while self.sim_time < settle_deadline and not self._settled(final):
             self.step()
             self._record_contacts(contacts, held)
             self._advance_slip()
         return self._execute_reply(True, self.sim_time - start, max_error, list(contacts.values()), None)
+
+    def _settled(self, final: np.ndarray) -> bool:
+        """The contract's settled: every joint near the last sample and slow."""
+        near = np.max(np.abs(self._arm_q() - final)) <= SETTLED_RAD
+        return bool(near and np.max(np.abs(self.data.qvel[self._arm_qvel])) <= SETTLED_SPEED)
 
     def _held_push(self, geom: int) -> float:
         """The largest horizontal normal force [N] on the held book from anything but the robot: being

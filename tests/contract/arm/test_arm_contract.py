@@ -18,6 +18,8 @@ import zenoh
 
 from schemas import endpoints
 from schemas.arm import (
+    SETTLE_MAX_S,
+    SETTLED_RAD,
     ArmModelQuery,
     ArmState,
     ExecuteReply,
@@ -158,6 +160,17 @@ def test_a_small_trajectory_runs_and_the_reply_says_where_the_arm_ended(arm):
     assert reply.duration_s >= trajectory.samples[-1].t - 1e-6
     assert np.max(np.abs(np.array(reply.final_q) - trajectory.samples[-1].q)) < 0.01
     arm.holds(lambda s: np.max(np.abs(np.array(s.q) - start)) < 0.01, "back where it started")
+
+
+def test_the_reply_comes_once_the_arm_has_settled_and_no_later_than_the_settle_limit(arm):
+    """Settled: each joint within SETTLED_RAD of the last sample (and slower than SETTLED_SPEED); the
+    driver waits for it SETTLE_MAX_S at most, and the wait is robot time in `duration_s`."""
+    trajectory = small_motion(arm.q())
+    end = trajectory.samples[-1]
+    reply = arm.execute(trajectory)
+    assert reply.ok, reply.error
+    assert np.max(np.abs(np.array(reply.final_q) - end.q)) <= SETTLED_RAD + 1e-6, "settled on the last sample"
+    assert end.t - 1e-6 <= reply.duration_s <= end.t + SETTLE_MAX_S + 0.01, "no longer than the settle limit"
 
 
 @pytest.mark.parametrize(

@@ -5,12 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from schemas.arm import JointTrajectory, TrajectorySample
+from schemas.arm import SETTLE_MAX_S, SETTLED_RAD, JointTrajectory, TrajectorySample
 from schemas.settings import MotionSettings
 from services.franka.follower import (
     CYCLE_S,
-    SETTLE_MAX_S,
-    SETTLE_RAD,
     STOP_SHARE,
     Command,
     Follower,
@@ -151,12 +149,14 @@ def test_the_stop_ramp_brings_every_joint_to_rest_without_a_jerk_over_the_limit(
 def run(follower: Follower, measured=lambda cmd: cmd, stop_at: float | None = None) -> list[np.ndarray]:
     sent = [follower.cmd.q]  # where the arm is at rest before the first command
     q_measured = follower.cmd.q
+    dq_measured = np.zeros_like(q_measured)
     for _ in range(20000):
         if stop_at is not None and follower.t >= stop_at:
             follower.request_stop("a test")
-        q, last = follower.step(CYCLE_S, q_measured)
+        q, last = follower.step(CYCLE_S, q_measured, dq_measured)
         sent.append(q)
-        q_measured = measured(q)
+        q_now = measured(q)
+        q_measured, dq_measured = q_now, (q_now - q_measured) / CYCLE_S
         if last:
             return sent
     raise AssertionError("the follower never finished")
@@ -208,7 +208,7 @@ def test_the_last_sample_is_held_until_a_lagging_arm_has_settled_on_it():
 
     sent = run(follower, measured=lagging)
     assert follower.outcome is not None and follower.outcome.ok
-    assert np.allclose(sent[-1], goal) and np.max(np.abs(arm[0] - goal)) <= SETTLE_RAD + 1e-3
+    assert np.allclose(sent[-1], goal) and np.max(np.abs(arm[0] - goal)) <= SETTLED_RAD + 1e-3
     assert checked.duration_s + 0.1 < follower.outcome.duration_s < checked.duration_s + SETTLE_MAX_S
 
 
