@@ -29,6 +29,9 @@ class Camera:
         camera's capture waits for a frame exposed after the request."""
         cam = self.cell.camera
         self.idle(self.settings.camera_frame_period_s)
+        # After a step MuJoCo's poses are the step's start: computed again, the image shows the arm at the
+        # frame's q (an arm still settling is otherwise a step's motion away from it).
+        mujoco.mj_forward(self.model, self.data)
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, cam.height, cam.width)
         renderer = self._renderer
