@@ -35,6 +35,17 @@ class ArmMotion:
         self._stop_requested = reason
         return True
 
+    def refusal(self, traj: JointTrajectory) -> ExecuteReply | None:
+        """The contract's refusal of `traj`, checked off the physics thread against where the arm is now (a
+        read between steps: the arm moves 2 ms of its motion at most meanwhile, and `execute` checks again
+        on the thread): the service answers it before it takes the arm, so that a refused request never
+        makes the arm busy for a valid one."""
+        try:
+            self._checked_samples(traj, self._arm_q())
+        except SimError as exc:
+            return self._execute_reply(False, 0.0, 0.0, [], str(exc))
+        return None
+
     def execute(self, traj: JointTrajectory) -> ExecuteReply:
         self._stop_requested = None  # a stop asked for before this trajectory began is not for it
         self._executing = True

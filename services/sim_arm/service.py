@@ -91,6 +91,9 @@ def setup(node) -> Callable[[], None]:
     execute = on_physics(sim.execute)
 
     def execute_one_at_a_time(trajectory: JointTrajectory):
+        refused = sim.refusal(trajectory)
+        if refused is not None:
+            return refused
         if not executing.acquire(blocking=False):
             raise ServiceError("busy", "a trajectory is running: stop it first, or wait for its reply")
         try:

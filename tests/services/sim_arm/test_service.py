@@ -4,6 +4,7 @@ tests/cell.py, reset before this module), used over Zenoh."""
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -76,6 +77,10 @@ class StateLog:
             assert self._arrived.wait_for(lambda: self.states, timeout=timeout_s), "no arm state published"
             return self.states[-1]
 
+    def wait_for(self, shows: Callable[[ArmState], bool], what: str, timeout_s: float = 30.0) -> None:
+        with self._arrived:
+            assert self._arrived.wait_for(lambda: self.states and shows(self.states[-1]), timeout=timeout_s), what
+
 
 def test_state_is_published_at_50_hz_of_sim_time_while_executing(session) -> None:
     request(session, KEYS.sim_reset, SimReset(seed=1), LayoutReply)
@@ -97,8 +102,44 @@ def test_state_is_published_at_50_hz_of_sim_time_while_executing(session) -> Non
     times = [s.sim_time for s in log.states if begun <= s.sim_time <= ended]
     # Published every 10 ms of sim time; the bus may drop a sample under load (its default congestion
     # control), so the promise checked is the rate that arrives, not every single gap.
-    assert ended - begun >= 1.0 and len(times) >= 50 * (ended - begun)
+    assert ended - begun >= 1.0 - 1e-6 and len(times) >= 50 * (ended - begun)  # the 1 s trajectory, to float error
     assert np.median(np.diff(times)) == pytest.approx(0.01, abs=1e-6)
+
+
+def test_a_refused_trajectory_never_makes_the_arm_busy_for_a_valid_one(session) -> None:
+    """The contract's checks come before the arm is taken: a trajectory outside the limits, or one that starts
+    away from the arm, sent while another runs, gets its own refusal; one that is valid gets "busy"."""
+    request(session, KEYS.sim_reset, SimReset(seed=1), LayoutReply)
+    log = StateLog()
+    subscriber = session.declare_subscriber(KEYS.arm_state, log)
+    try:
+        start = np.array(log.latest().q)
+        goal = start + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.6])
+        long = JointTrajectory(samples=[TrajectorySample(t=6.0, q=goal.tolist())])
+        replies: list[ExecuteReply] = []
+        running = threading.Thread(
+            target=lambda: replies.append(request(session, KEYS.arm_execute, long, ExecuteReply, timeout_s=60.0))
+        )
+        running.start()
+        log.wait_for(lambda state: abs(state.q[6] - start[6]) > 0.01, "the arm under way")
+        outside = JointTrajectory(samples=[TrajectorySample(t=1.0, q=(start + 10.0).tolist())])
+        refused = request(session, KEYS.arm_execute, outside, ExecuteReply)
+        assert not refused.ok and "outside its limits" in refused.error
+        far = JointTrajectory(samples=[TrajectorySample(t=0.0, q=(start + [0.3, 0, 0, 0, 0, 0, 0]).tolist())])
+        refused = request(session, KEYS.arm_execute, far, ExecuteReply)
+        assert not refused.ok and "from the arm's position" in refused.error
+        with pytest.raises(RequestFailed) as busy:
+            request(
+                session,
+                KEYS.arm_execute,
+                JointTrajectory(samples=[TrajectorySample(t=1.0, q=start.tolist())]),
+                ExecuteReply,
+            )
+        assert busy.value.kind == "busy"
+        running.join(timeout=60.0)
+        assert replies and replies[0].ok, replies
+    finally:
+        subscriber.undeclare()
 
 
 def test_grasp_capture_and_fault(session) -> None:
