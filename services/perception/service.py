@@ -17,7 +17,12 @@
 The camera mount is cell.yaml's or the calibration's in force (`sonrt.calibration.MountFollower`),
 replaced without a restart when the executive announces a new one.
 
-Settings: `schemas.settings.PerceptionSettings` (the color dictionary, the slot tolerance, the drift threshold).
+A frame whose predicted motion blur (services/perception/blur.py) is over the setting is not used: the
+next is taken. A scan's and a board view's reply carry the robot time of their captures (`capture_s`: each
+frame's period).
+
+Settings: `schemas.settings.PerceptionSettings` (the color dictionary, the slot tolerance, the drift
+threshold, the largest blur).
 """
 
 from __future__ import annotations
