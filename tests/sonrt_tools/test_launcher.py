@@ -232,8 +232,9 @@ def test_up_stops_cleanly_when_nobody_reads_its_output(tmp_path):
         env=dict(os.environ, SONRT_CELL="pipetest"),
     )
     try:
-        pids = []
+        pids, lines = [], []
         for line in cell.stdout:
+            lines.append(line.rstrip())
             if found := re.match(r"^sorter\s+up \(pid (\d+)", line):
                 pids.append(int(found.group(1)))
             if "all services up" in line:
@@ -241,7 +242,8 @@ def test_up_stops_cleanly_when_nobody_reads_its_output(tmp_path):
         cell.stdout.close()  # the reader goes away, as `head` does
         cell.send_signal(signal.SIGTERM)
         cell.wait(timeout=SHUTDOWN_GRACE_S + 10)  # TimeoutExpired if it hangs, as it did
-        assert pids and _wait_exit(pids[0], timeout_s=SHUTDOWN_GRACE_S + 10)
+        assert pids, f"no sorter came up; the launcher said: {lines}"
+        assert _wait_exit(pids[0], timeout_s=SHUTDOWN_GRACE_S + 10)
     finally:
         if cell.poll() is None:
             cell.kill()
