@@ -19,15 +19,20 @@ import numpy as np
 
 from schemas.arm import CameraFrame, CameraIntrinsics
 from schemas.perception import ArmMatch
+from services.perception.pipeline import frame_arrays
 from sonrt.camera import CameraPose
 
 NEAREST_PERCENTILE = 5  # of the valid depth: the nearest surface, not one noisy pixel
+# Every 4th pixel each way: a surface that matters for blur spans far more, and every frame pays for this
+# (the whole image's percentile took 3.9 ms, this 0.14).
+NEAREST_STRIDE = 4
 
 
 def nearest_depth(depth: np.ndarray | None, fallback_m: float) -> float:
     """The depth of the nearest surface the frame shows [m]; `fallback_m` (the camera's least range) where it
     has no valid depth."""
-    valid = depth[depth > 0] if depth is not None else np.empty(0)
+    sampled = depth[::NEAREST_STRIDE, ::NEAREST_STRIDE] if depth is not None else np.empty(0)
+    valid = sampled[sampled > 0]
     return float(np.percentile(valid, NEAREST_PERCENTILE)) if valid.size else fallback_m
 
 
@@ -60,9 +65,7 @@ def frame_blur_px(
     if matched is None or matched.dq is None:
         return None
     velocity = camera_pose.camera_velocity(matched.q, matched.dq)
-    depth = None
-    if frame.depth is not None:
-        depth = np.frombuffer(frame.depth, np.float32).reshape(frame.intrinsics.height, frame.intrinsics.width)
+    _, depth = frame_arrays(frame)
     return predicted_blur_px(
         velocity.linear, velocity.angular, nearest_depth(depth, depth_min_m), frame.intrinsics, frame.exposure_s
     )

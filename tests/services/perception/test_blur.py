@@ -58,10 +58,12 @@ def test_the_bound_holds_every_projected_point_and_is_not_loose_by_more_than_it_
 
 
 def test_the_nearest_surface_is_a_low_percentile_of_the_valid_depth_or_the_fallback():
-    depth = np.full((10, 10), 0.6, np.float32)
-    depth[0, :3] = 0.0  # holes
-    depth[5, 5] = 0.01  # one noisy pixel is not the nearest surface
+    depth = np.full((40, 40), 0.6, np.float32)
+    depth[0, :12] = 0.0  # holes
+    depth[8, 8] = 0.01  # one noisy pixel (on the sampled grid) is not the nearest surface
     assert nearest_depth(depth, 0.2) == pytest.approx(0.6)
+    depth[20:, :] = 0.4  # a nearer surface over half the image is
+    assert nearest_depth(depth, 0.2) == pytest.approx(0.4)
     assert nearest_depth(np.zeros((4, 4), np.float32), 0.2) == 0.2
     assert nearest_depth(None, 0.2) == 0.2
 
