@@ -112,6 +112,11 @@ def _camera_exposure() -> Any:
     )
 
 
+def _exposure_within(exposure_s: float, frame_period_s: float) -> None:
+    if exposure_s > frame_period_s:
+        raise ValueError(f"an exposure of {exposure_s:g} s does not fit a frame period of {frame_period_s:g} s")
+
+
 class SimSettings(BaseSettings):
     """How the simulator behaves; the defaults are a RealSense D415-like camera in room light."""
 
@@ -133,6 +138,11 @@ class SimSettings(BaseSettings):
         description="a capture waits this long for its frame, the arm holding (a 30 fps stream): robot time",
     )
     camera_exposure_s: float = _camera_exposure()
+
+    @model_validator(mode="after")
+    def _exposed_within_the_period(self) -> SimSettings:
+        _exposure_within(self.camera_exposure_s, self.camera_frame_period_s)
+        return self
 
     @classmethod
     def ideal(cls, **changes) -> SimSettings:
@@ -422,6 +432,11 @@ class RealsenseSettings(BaseSettings):
     @classmethod
     def _comma_separated(cls, value):
         return [f.strip() for f in value.split(",") if f.strip()] if isinstance(value, str) else value
+
+    @model_validator(mode="after")
+    def _exposed_within_the_period(self) -> RealsenseSettings:
+        _exposure_within(self.exposure_s, 1.0 / self.fps)
+        return self
 
     @model_validator(mode="after")
     def _one_source(self) -> RealsenseSettings:

@@ -6,7 +6,15 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from schemas.settings import BusSettings, ExecutiveSettings, Policy, SimSettings, settings_table, unknown_variables
+from schemas.settings import (
+    BusSettings,
+    ExecutiveSettings,
+    Policy,
+    RealsenseSettings,
+    SimSettings,
+    settings_table,
+    unknown_variables,
+)
 
 SETTINGS_DOC = Path(__file__).resolve().parents[2] / "docs" / "settings.md"
 
@@ -45,3 +53,12 @@ def test_the_ideal_camera_is_the_defaults_without_noise():
     ideal = SimSettings.ideal()
     assert (ideal.depth_noise, ideal.rgb_noise, ideal.depth_hole_fraction, ideal.lighting_variation) == (0, 0, 0, 0)
     assert ideal.timestep == SimSettings().timestep
+
+
+def test_a_camera_exposed_longer_than_its_frame_period_is_refused(monkeypatch):
+    monkeypatch.setenv("SONRT_SIM_CAMERA_EXPOSURE_S", "0.05")  # the simulator's 30 fps stream: 33 ms frames
+    with pytest.raises(ValidationError, match="does not fit a frame period"):
+        SimSettings()
+    with pytest.raises(ValidationError, match="does not fit a frame period"):
+        RealsenseSettings(fps=90, exposure_s=0.02)
+    assert RealsenseSettings(fps=30, exposure_s=0.02).exposure_s == 0.02
