@@ -62,9 +62,19 @@ class MotionRequest(Message):
         DEFAULT_SPEED_FACTOR, gt=0, le=1, description="time scaling of the motion's limits (0.5: half the speed)"
     )
     q_start: list[Finite] | None = Field(None, description="start configuration; default: the arm's present one")
+    then: MotionRequest | None = Field(
+        None,
+        description="pick (execute): the place expected next, planned while the pick runs; the next execute uses "
+        "that plan if it asks for this same place and the arm stands where the pick ended, else plans anew",
+    )
 
     @model_validator(mode="after")
     def _needs(self) -> MotionRequest:
+        if self.then is not None:
+            if self.primitive != "pick" or self.then.primitive != "place":
+                raise ValueError("'then' is a place, planned ahead during a pick")
+            if self.then.q_start is not None or self.then.then is not None:
+                raise ValueError("'then' starts where the pick ends: no q_start, and no 'then' of its own")
         if self.primitive == "pick" and self.centroid is None:
             raise ValueError("a pick needs the perceived 'centroid' of the book")
         if self.primitive == "place" and self.slot is None:
@@ -97,6 +107,11 @@ class MotionPlanReply(Message):
     duration_s: float = Field(description="total trajectory time [s]")
     checks: list[str] = Field(description="what each trajectory was verified against (limits, dense collision check)")
 
+    def final_q(self) -> list[float] | None:
+        """Where the arm stands after the plan: the last sample of its last trajectory."""
+        trajectories = [step.trajectory for step in self.steps if step.trajectory is not None]
+        return trajectories[-1].samples[-1].q if trajectories else None
+
 
 class StepOutcome(Message):
     label: str
@@ -111,3 +126,5 @@ class MotionExecuteReply(Message):
     steps: list[StepOutcome]
     executed_duration_s: float
     contacts: list[Contact] = Field(default_factory=list, description="arm contacts the arm reported")
+    planning_s: float = Field(0.0, ge=0, description="wall time from the request to the plan's first step [s]")
+    planned_ahead: bool = Field(False, description="the plan was made while the primitive before it ran ('then')")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -32,6 +33,7 @@ from schemas.interface import Query, Rep, Req
 from schemas.keys import Keys
 from schemas.motion import MotionExecuteReply, MotionPlanReply, MotionRequest
 from schemas.settings import MotionSettings
+from services.motion.ahead import PlannedAhead, usable
 from services.motion.calibration_views import ViewPlanningError, rotation_spans_deg
 from services.motion.executor import ExecutionError, execute_plan, plan_reply
 from services.motion.primitives import Planner, PlanningError
@@ -107,6 +109,9 @@ class MotionService:
         self._fingers: float | None = None  # the gripper width with the latest state
         self._stop_reason: str | None = None  # set by a stop request while a primitive runs
         self._executing = threading.Lock()
+        self._planning = threading.Lock()  # one plan at a time: the planner's models are not for two threads
+        self._ahead: threading.Thread | None = None  # planning the place a pick asked for ('then')
+        self._planned_ahead: PlannedAhead | None = None
 
     def on_arm_state(self, state: ArmState) -> None:
         with self._state_lock:
@@ -136,11 +141,41 @@ class MotionService:
         with self._state_lock:
             fingers = self._fingers if request.q_start is None else None
         try:
-            return plan_reply(request.primitive, self.planner.plan(request, q_start, fingers))
+            with self._planning:
+                return plan_reply(request.primitive, self.planner.plan(request, q_start, fingers))
         except PlanningError as exc:
             raise ServiceError(exc.kind, exc.message) from exc
         except ValueError as exc:
             raise ServiceError("invalid_request", str(exc)) from exc
+
+    def _plan_ahead(self, request: MotionRequest, q_start: np.ndarray) -> None:
+        """Plan `request` from `q_start` on a thread of its own, for the next execute to take."""
+
+        def run() -> None:
+            try:
+                with self._planning:
+                    plan = plan_reply(request.primitive, self.planner.plan(request, q_start))
+            except (PlanningError, ValueError) as exc:
+                log.info("planning the %s ahead failed (it is planned again when asked): %s", request.primitive, exc)
+                plan = None
+            self._planned_ahead = PlannedAhead(request, q_start, plan)
+
+        self._ahead = threading.Thread(target=run, name="motion:ahead", daemon=True)
+        self._ahead.start()
+
+    def _take_planned_ahead(self, request: MotionRequest) -> MotionPlanReply | None:
+        """The plan made ahead, if it is the one `request` asks for now; either way it is used up."""
+        if self._ahead is None:
+            return None
+        self._ahead.join()
+        ahead, self._ahead, self._planned_ahead = self._planned_ahead, None, None
+        if ahead is None:
+            return None
+        plan, why = usable(ahead, request, self._q_start(None))
+        log.info(
+            "%s to slot %s: %s", ahead.request.primitive, ahead.request.slot, why if plan else f"planned anew ({why})"
+        )
+        return plan
 
     def _verify_arm_model(self) -> None:
         try:
@@ -152,7 +187,15 @@ class MotionService:
         self._verify_arm_model()
         with self._executing:
             self._stop_reason = None  # a stop asked for before this primitive began is not for it
-            planned = self.plan(request)
+            asked = time.perf_counter()
+            planned = self._take_planned_ahead(request)
+            ahead = planned is not None
+            if planned is None:
+                planned = self.plan(request)
+            planning_s = time.perf_counter() - asked
+            end = planned.final_q()
+            if request.then is not None and end is not None:
+                self._plan_ahead(request.then, np.array(end))
             with self._state_lock:
                 began = self._sim_time  # at or before the execution's start
             try:
@@ -162,7 +205,7 @@ class MotionService:
                 kind = "arm_stopped" if exc.stopped else "arm_unreachable" if exc.unreachable else "arm_error"
                 raise ServiceError(kind, str(exc)) from exc
             self._await_state_after(began + reply.executed_duration_s)
-            return reply
+            return reply.model_copy(update={"planning_s": planning_s, "planned_ahead": ahead})
 
     def calibration_views(self, request: CalibrationViewsRequest) -> CalibrationViewsReply:
         camera = self.mount.camera if self.mount is not None else self.planner.cell.camera

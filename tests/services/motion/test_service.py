@@ -47,6 +47,7 @@ def test_plan_only_returns_checked_trajectories(session):
 def test_pick_and_place_over_the_bus_moves_the_book(session):
     request(session, KEYS.sim_reset, SimReset(layout=["R", None, "G", None, None, None]), LayoutReply)
     neighbour = [BookObstacle(centroid=center(2))]
+    place = MotionRequest(primitive="place", slot=4, obstacles=neighbour)  # planned while the pick runs
     streamed: list[bytes] = []
     arrived = threading.Condition()
 
@@ -60,7 +61,7 @@ def test_pick_and_place_over_the_bus_moves_the_book(session):
         picked = request(
             session,
             KEYS.motion_execute,
-            MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour),
+            MotionRequest(primitive="pick", centroid=center(0), obstacles=neighbour, then=place),
             MotionExecuteReply,
             timeout_s=120,
         )
@@ -71,16 +72,31 @@ def test_pick_and_place_over_the_bus_moves_the_book(session):
         subscriber.undeclare()
     assert [s.ok for s in picked.steps] == [True] * 4 and picked.contacts == []
     assert [JointTrajectory.model_validate_json(raw) for raw in streamed] == sent  # every one, for the recorder
-    placed = request(
+    assert not picked.planned_ahead
+    placed = request(session, KEYS.motion_execute, place, MotionExecuteReply, timeout_s=120)
+    assert placed.executed_duration_s > 0 and placed.contacts == []
+    # the plan made ahead, from where the pick's plan ended (the arm stood within the contract's settle of it)
+    assert placed.planned_ahead and placed.plan.steps[0].trajectory.samples[0].q == picked.plan.final_q()
+    truth = request(session, KEYS.sim_truth, SimTruthRequest(), SimTruth)
+    assert truth.layout == [None, None, "G", None, "R", None]
+
+
+def test_a_place_other_than_the_one_planned_ahead_is_planned_anew(session):
+    request(session, KEYS.sim_reset, SimReset(layout=["R", None, None, None, None, None]), LayoutReply)
+    expected = MotionRequest(primitive="place", slot=4)
+    picked = request(
         session,
         KEYS.motion_execute,
-        MotionRequest(primitive="place", slot=4, obstacles=neighbour),
+        MotionRequest(primitive="pick", centroid=center(0), then=expected),
         MotionExecuteReply,
         timeout_s=120,
     )
-    assert placed.executed_duration_s > 0 and placed.contacts == []
+    assert all(s.ok for s in picked.steps)
+    asked = MotionRequest(primitive="place", slot=5)
+    placed = request(session, KEYS.motion_execute, asked, MotionExecuteReply, timeout_s=120)
+    assert not placed.planned_ahead and placed.contacts == []
     truth = request(session, KEYS.sim_truth, SimTruthRequest(), SimTruth)
-    assert truth.layout == [None, None, "G", None, "R", None]
+    assert truth.layout == [None, None, None, None, None, "R"]
 
 
 def test_grasping_nothing_is_an_arm_error(session):
