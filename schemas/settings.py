@@ -265,6 +265,9 @@ class Policy(BaseModel):
     transfer_strategy: TransferStrategy = Field(
         "direct", description="direct to the next pre-pose, or via home as the paper"
     )
+    plan_ahead: bool = Field(
+        True, description="motion plans each place while its pick runs (false: when the place is asked for)"
+    )
     help_timeout_s: float = Field(
         1800.0, gt=0, description="how long a job waits in needs_help for a person's resume before it fails [s]"
     )

@@ -68,6 +68,16 @@ class Obstacle:
     size: Vec3
 
 
+@dataclass(frozen=True)
+class PlaceAhead:
+    """The place a pick goes on to if it holds the book: motion plans it while the pick runs."""
+
+    slot: int
+    size: Vec3
+    obstacles: tuple[Obstacle, ...]  # as they will be: the picked book in the hand, not on the shelf
+    then_view: int | None
+
+
 class Cell(Protocol):
     """The robot cell as the executive sees it: motion, perception, the gripper and the sorter. Every
     motion is given the books it must keep clear of."""
@@ -81,10 +91,17 @@ class Cell(Protocol):
     def plan(self, current: Sequence[Token], target: Sequence[TargetToken]) -> Plan: ...
 
     def pick(
-        self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]
+        self,
+        slot: int,
+        book: Obstacle,
+        item: str,
+        obstacles: Sequence[Obstacle],
+        on_grasp: Callable[[], None],
+        then: PlaceAhead | None = None,
     ) -> GraspResult:
         """One motion: open, pre-grasp, approach, close on the book (at `book.center`), lift, retreat.
-        Calls `on_grasp` when the fingers start closing (as the hand reports it), from any thread."""
+        Calls `on_grasp` when the fingers start closing (as the hand reports it), from any thread. `then`:
+        the place expected next, planned while this runs (a `place` that asks for another is planned anew)."""
 
     def place(
         self,

@@ -79,5 +79,5 @@ class BooksOnTheShelf:
     def placed(self, slot: int, book: Obstacle) -> None:
         self._books[slot] = book
 
-    def obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
-        return [book for slot, book in sorted(self._books.items()) if slot != leave_out]
+    def obstacles(self, *leave_out: int) -> list[Obstacle]:
+        return [book for slot, book in sorted(self._books.items()) if slot not in leave_out]

@@ -110,7 +110,7 @@ class Job:
         """The job's work; returns the reason it succeeded, raises JobFailed or Cancelled otherwise."""
         raise NotImplementedError
 
-    def _obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
+    def _obstacles(self, *leave_out: int) -> list[Obstacle]:
         """The books the job's motions keep clear of (a calibration job has seen none)."""
         return []
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from schemas.common import Token
 from schemas.executive import MoveRecord
 from schemas.sorter import Move, apply_move
-from services.executive.cell import GraspResult, Obstacle, ShelfScan, StepFailed
+from services.executive.cell import GraspResult, Obstacle, PlaceAhead, ShelfScan, StepFailed
 from services.executive.checks import grasp_problem, scan_difference, width_problem
 from services.executive.job import JobFailed
 from services.executive.sort_scan import ShelfJob
@@ -99,9 +99,15 @@ class MovingJob(ShelfJob):
             attempts += 1
             self.machine.go("moving_to_pick", f"{n}: to {move.item} in slot {move.src}")
             closing = self._on_stage("moving_to_pick", "grasping", f"{n}: closing the gripper on {move.item}")
+            # The place planned while the pick runs: into move.dst, the picked book in the hand (_place_in).
+            ahead = (
+                PlaceAhead(move.dst, book.size, tuple(self._obstacles(move.src, move.dst)), self._view_after(move.dst))
+                if self.policy.plan_ahead
+                else None
+            )
             grasp = self._attempt(
                 "moving_to_pick",
-                lambda: self.cell.pick(move.src, book, move.item, self._obstacles(leave_out=move.src), closing),
+                lambda: self.cell.pick(move.src, book, move.item, self._obstacles(move.src), closing, ahead),
                 on_resume=lambda: self._grasp_in_hand(thicknesses),
             )
             closing()  # when the hand's report of the closing was not seen during the motion
@@ -178,17 +184,20 @@ class MovingJob(ShelfJob):
     def _place_in(self, move: Move, book: Obstacle, dst: int, n: str, thicknesses: Sequence[float]) -> int:
         """Carry the held book to slot `dst` and set it down there; `dst`."""
         opening = self._on_stage("moving_to_place", "placing", f"{n}: releasing {move.item} in slot {dst}")
-        # The look after the place starts at the destination's row: the place goes on to its view pose.
-        then_view = dst // self.slots_per_row
+        then_view = self._view_after(dst)
         self._motion(
             "moving_to_place",
             "",
-            lambda: self.cell.place(dst, move.item, book.size, self._obstacles(leave_out=dst), opening, then_view),
+            lambda: self.cell.place(dst, move.item, book.size, self._obstacles(dst), opening, then_view),
             on_resume=lambda: self._place_left(thicknesses),
         )
         opening()  # when the hand's report of the opening was not seen during the motion
         self._stale_rows = set(self.rows)
         return dst
+
+    def _view_after(self, dst: int) -> int:
+        """The look after a place starts at the destination's row: the place goes on to its view pose."""
+        return dst // self.slots_per_row
 
     def _another_destination(self, move: Move, believed: Sequence[Token], blocked: Sequence[int]) -> int:
         """A slot for the held book other than the `blocked` ones: of those the last scan showed free (and

@@ -48,8 +48,8 @@ class ShelfJob(Calibrating, Job):
         self._stale_rows: set[int] = set()  # rows not looked at since the last place
         self._inventory: Counter | None = None  # the books of the first scan: one missing is looked for in every row
 
-    def _obstacles(self, leave_out: int | None = None) -> list[Obstacle]:
-        return self.books.obstacles(leave_out)
+    def _obstacles(self, *leave_out: int) -> list[Obstacle]:
+        return self.books.obstacles(*leave_out)
 
     def _scan(self, phase: str, reason: str, rows: Sequence[int] | None = None) -> ShelfScan:
         """Look at `rows` in that order (default: every row, starting with the one the arm is already

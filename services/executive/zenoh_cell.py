@@ -33,7 +33,7 @@ from schemas.motion import DEFAULT_SPEED_FACTOR, BookObstacle, MotionExecuteRepl
 from schemas.perception import RowFrameReply, RowFrameRequest, ScanRequest, ShelfState
 from schemas.sorter import PlanRequest
 from schemas.target import TargetToken
-from services.executive.cell import DependencyLost, GraspResult, Obstacle, Plan, ShelfScan, StepFailed
+from services.executive.cell import DependencyLost, GraspResult, Obstacle, PlaceAhead, Plan, ShelfScan, StepFailed
 from services.executive.fingers import FingerWatch
 from sonrt.bus import Liveliness, RequestFailed, ServiceNode
 from sonrt.config import load_cell_config
@@ -53,12 +53,6 @@ DOWNSTREAM = {Role.MOTION: frozenset({Role.ARM}), Role.PERCEPTION: frozenset({Ro
 UNANSWERED_KINDS = frozenset({"timeout", "arm_unreachable", "unavailable"})
 ARM_STATE_WAIT_S = 2.0
 ARRIVED_TOLERANCE_RAD = 0.02  # an arm state this close to a motion's last sample was taken at its end
-
-
-def final_q(reply: MotionExecuteReply) -> list[float] | None:
-    """Where the arm ends up: the last sample of the motion's last trajectory."""
-    trajectories = [step.trajectory for step in reply.plan.steps if step.trajectory is not None]
-    return trajectories[-1].samples[-1].q if trajectories else None
 
 
 def scan_from_state(state: ShelfState, cell: CellConfig) -> ShelfScan:
@@ -231,28 +225,43 @@ class ZenohCell:
             with self._changed:
                 self._finger_watch = None
 
-    def _motion(
-        self, primitive: str, obstacles: Sequence[Obstacle], watch: FingerWatch | None = None, **fields
-    ) -> MotionExecuteReply:
-        request = MotionRequest(
+    def _request(self, primitive: str, obstacles: Sequence[Obstacle], **fields) -> MotionRequest:
+        return MotionRequest(
             primitive=primitive,
             obstacles=obstacle_messages(obstacles),
             strategy=self.strategy,
             speed_factor=self.speed_factor,
             **fields,
         )
-        return self._execute(request, watch)
+
+    def _place_request(
+        self, slot: int, size: Vec3, obstacles: Sequence[Obstacle], then_view: int | None
+    ) -> MotionRequest:
+        """One way to ask for a place, so that a place planned ahead during the pick is the one asked for."""
+        return self._request("place", obstacles, slot=slot, book_size=size, row=then_view)
+
+    def _motion(
+        self, primitive: str, obstacles: Sequence[Obstacle], watch: FingerWatch | None = None, **fields
+    ) -> MotionExecuteReply:
+        return self._execute(self._request(primitive, obstacles, **fields), watch)
 
     def view(self, row: int, obstacles: Sequence[Obstacle]) -> float:
         # The job never looks with a book in the hand (it would fill the camera's view): views go empty-handed.
         return self._motion("view", obstacles, row=row).executed_duration_s
 
     def pick(
-        self, slot: int, book: Obstacle, item: str, obstacles: Sequence[Obstacle], on_grasp: Callable[[], None]
+        self,
+        slot: int,
+        book: Obstacle,
+        item: str,
+        obstacles: Sequence[Obstacle],
+        on_grasp: Callable[[], None],
+        then: PlaceAhead | None = None,
     ) -> GraspResult:
         watch = FingerWatch(closing=True, callback=on_grasp)
+        ahead = None if then is None else self._place_request(then.slot, then.size, then.obstacles, then.then_view)
         try:
-            reply = self._motion("pick", obstacles, watch, centroid=book.center, book_size=book.size)
+            reply = self._motion("pick", obstacles, watch, centroid=book.center, book_size=book.size, then=ahead)
         except StepFailed as exc:
             # motion stops at a grasp that closes on nothing, with the hand still at the book: a failed grasp
             if exc.kind == "arm_error" and "grasp" in str(exc):
@@ -265,7 +274,7 @@ class ZenohCell:
             raise
         grasps = [o for step, o in zip(reply.plan.steps, reply.steps) if step.kind == "gripper_grasp"]
         holding = bool(grasps) and all(o.holding for o in grasps)
-        width = self._fresh_arm_state(at_q=final_q(reply)).gripper_width  # after the lift and retreat
+        width = self._fresh_arm_state(at_q=reply.plan.final_q()).gripper_width  # after the lift and retreat
         return GraspResult(width=width, holding=holding, motion_s=reply.executed_duration_s)
 
     def place(
@@ -278,7 +287,7 @@ class ZenohCell:
         then_view: int | None = None,
     ) -> float:
         watch = FingerWatch(closing=False, callback=on_release)
-        return self._motion("place", obstacles, watch, slot=slot, book_size=size, row=then_view).executed_duration_s
+        return self._execute(self._place_request(slot, size, obstacles, then_view), watch).executed_duration_s
 
     def home(self, obstacles: Sequence[Obstacle]) -> float:
         return self._motion("home", obstacles).executed_duration_s

@@ -114,6 +114,8 @@ class FakeCell:
         default_factory=list
     )  # (motion, centers of the books it was told of)
     plans: list[tuple[tuple, tuple]] = field(default_factory=list)
+    places_ahead: list[tuple | None] = field(default_factory=list)  # each pick's `then`: (slot, size, centers, view)
+    places_asked: list[tuple] = field(default_factory=list)  # each place, the same way
     stops: int = 0
     held: str | None = None
     width: float = OPEN_WIDTH
@@ -169,9 +171,11 @@ class FakeCell:
         self.plans.append((tuple(current), tuple(target)))
         return self.plan_reply or greedy_plan(current, target)
 
-    def pick(self, slot: int, book, item: str, obstacles, on_grasp) -> GraspResult:
+    def pick(self, slot: int, book, item: str, obstacles, on_grasp, then=None) -> GraspResult:
         self._enter(f"pick {slot}")
         self.obstacles_seen.append((f"pick {slot}", [o.center for o in obstacles]))
+        ahead = None if then is None else (then.slot, then.size, [o.center for o in then.obstacles], then.then_view)
+        self.places_ahead.append(ahead)
         on_grasp()
         if book.center != slot_center(slot) or self.shelf[slot] is None:
             self.width = 0.0
@@ -195,6 +199,7 @@ class FakeCell:
         self._enter(f"place {slot}")
         self.place_views.append(then_view)
         self.obstacles_seen.append((f"place {slot}", [o.center for o in obstacles]))
+        self.places_asked.append((slot, size, [o.center for o in obstacles], then_view))
         if self.held is None:
             raise StepFailed("placing with an empty hand")
         if self.stopped_places.get(self.places) == "refused":

@@ -453,6 +453,14 @@ def test_every_motion_is_told_of_the_books_the_job_believes_stand_on_the_shelf()
     assert after_place[0].startswith("view") and placed_center in after_place[1]  # set down: in the way until a scan
 
 
+def test_each_pick_tells_motion_the_place_that_follows_it():
+    """Motion plans the place while the pick runs, and uses that plan only if the place asked for is the
+    same: the job must name, before the pick, the very place it asks for after it."""
+    cell = FakeCell(list(HARD_CASE))
+    assert make_job(cell).run().state == "succeeded"
+    assert len(cell.places_asked) == 3 and cell.places_ahead == cell.places_asked
+
+
 def test_an_object_of_no_known_color_is_sorted_around_and_reported():
     cell = FakeCell(["G", "B", None, "R", "?", None])  # "?": perception's occupied-but-no-color slot
     job, person = helped_job(cell, lambda cell: cell.shelf.__setitem__(4, None))
