@@ -12,8 +12,9 @@ of real processes (the harness) that sorts every layout through the REST API:
           factor 1), stopping before every line, the fingers fully open, at 0.05 m/s (the gripper
           fix of this change, which stops a free finger being taken for a blocked one, stays in);
 - new:    today's defaults;
-- half-speed, share-0.8, old-lines, no-flying, full-open, all-rows: the new defaults with one lever
-          taken back, to show what each pays (`--configs new,no-flying,all-rows`).
+- half-speed, share-0.8, old-lines, no-flying, full-open, all-rows, no-ahead: the new defaults with one
+          lever taken back, to show what each pays (`--configs new,no-flying,all-rows`; no-ahead, each
+          place planned when asked for instead of during its pick, pays in wall time: use `--paced`).
 
 Robot time is the job's robot time in sim seconds: trajectories and fingers, views and verification
 included, and each capture's frame period (a camera's capture waits for its next frame), divided by the
@@ -83,6 +84,7 @@ CONFIGS = {
     "no-flying": {"SONRT_MOTION_FLYING_SHARE": "0"},
     "full-open": {"SONRT_MOTION_FINGER_CLEARANCE_M": "0.04"},
     "all-rows": {"SONRT_POST_PLACE_LOOK": "all_rows"},
+    "no-ahead": {"SONRT_PLAN_AHEAD": "false"},
 }
 
 
