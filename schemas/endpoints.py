@@ -269,7 +269,7 @@ motion_execute = Query(
     MotionRequest,
     MotionExecuteReply,
     120.0,  # a primitive runs in sim time, paced by the wall clock in a demo
-    "plan a primitive and run it on the arm, step by step",
+    "plan a primitive and run it on the arm, step by step (a pick may name the place after it, planned while it runs)",
     _MOTION_ERRORS,
 )
 motion_stop = Query(
