@@ -459,6 +459,9 @@ def test_each_pick_tells_motion_the_place_that_follows_it():
     cell = FakeCell(list(HARD_CASE))
     assert make_job(cell).run().state == "succeeded"
     assert len(cell.places_asked) == 3 and cell.places_ahead == cell.places_asked
+    off = FakeCell(list(HARD_CASE))
+    assert make_job(off, policy=Policy(plan_ahead=False)).run().state == "succeeded"
+    assert off.places_ahead == [None] * 3 and off.places_asked == cell.places_asked
 
 
 def test_an_object_of_no_known_color_is_sorted_around_and_reported():
