@@ -7,7 +7,7 @@ get SIGTERM when it dies, once for each of its threads that the kernel reparents
   thread, which then waits forever for a lock it holds itself.
 - Python runs a signal's handler only on the main thread, between bytecodes. When the kernel hands the
   signal to another thread (one of Zenoh's), the main thread, blocked in `stop.wait()`, is never woken to
-  run it (py-spy, 2026-12-25: 1 run in 35 under load, the handler never ran, the stop thread still waiting).
+  run it (py-spy, 2026-12-25: 4 runs of 105 under load hung, the handler never ran, the stop thread still waiting).
 
 So nothing here depends on the main thread running: CPython's C-level handler writes the signal's number
 to the wakeup fd on whichever thread receives it, and a thread of its own, blocked reading that pipe,

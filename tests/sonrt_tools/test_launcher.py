@@ -181,7 +181,7 @@ def test_services_do_not_outlive_a_killed_launcher(launched):
     cell.process.kill()
     cell.process.wait()
     # SIGTERM from the kernel; a session close that waits on the dead router is cut at the grace time. (This
-    # failed now and then: the signal handler deadlocked on the stop Event's lock, and later, 1 run in 35 under
+    # failed now and then: the signal handler deadlocked on the stop Event's lock, and later, 4 runs of 105 under
     # load, the signal landed on a thread other than the main one and its handler never ran; sonrt_tools/signals.py.)
     exited = _wait_exit(pid, timeout_s=SHUTDOWN_GRACE_S + 10)
     if not exited:

@@ -60,6 +60,6 @@ print("stopped", flush=True)
 
 def test_a_signal_taken_by_another_thread_ends_the_main_threads_wait():
     # Python runs handlers only on the main thread, which blocked in the wait never woke to run this one (a
-    # sorter outlived its killed launcher so, 1 run in 35 under load).
+    # sorter outlived its killed launcher so, 4 runs of 105 under load).
     waiter = subprocess.run([sys.executable, "-c", ANOTHER_THREAD], capture_output=True, text=True, timeout=10)
     assert (waiter.returncode, waiter.stdout) == (0, "stopped\n")
