@@ -287,9 +287,12 @@ def write_line(stream: TextIO, line: str) -> None:
     """A line to `stream`, unless its reader is gone (`sonrt up | head`): the cell goes on, and still stops
     cleanly, when nobody reads it. (A BrokenPipeError in `Supervisor.stop` once skipped the router's close,
     and the launcher hung at exit; one in `_relay` would stop draining a child, which then blocks on its
-    full pipe.)"""
+    full pipe.) The line and its newline go in one write: `print` writes them apart, and with stdout and
+    stderr on one pipe (`sonrt up 2>&1 | ...`) a status line landed between a child's log line and its
+    newline (the relay writes to stderr from its own thread)."""
     with contextlib.suppress(BrokenPipeError, ValueError):  # the reader is gone; the stream is closed
-        print(line, file=stream, flush=True)
+        stream.write(line + "\n")
+        stream.flush()
 
 
 def is_loopback(endpoint: str) -> bool:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from schemas.settings import LauncherSettings
-from sonrt_tools.launcher import MAX_BACKOFF_S, RestartPolicy
+from sonrt_tools.launcher import MAX_BACKOFF_S, RestartPolicy, write_line
 
 
 def policy(**settings) -> RestartPolicy:
@@ -47,3 +47,25 @@ def test_the_simulator_is_not_restarted():
 @pytest.mark.parametrize("name", ["perception", "sorter", "motion", "executive", "recorder"])
 def test_every_client_of_the_simulator_is_restarted(name):
     assert policy().after_death(name, 0.0)[0] == pytest.approx(0.5)
+
+
+class _Writes:
+    """A stream that keeps each write apart (a pipe written through, as sys.stderr is)."""
+
+    def __init__(self):
+        self.writes: list[str] = []
+
+    def write(self, text: str) -> int:
+        self.writes.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def test_a_line_and_its_newline_go_in_one_write():
+    # Two writes let another thread's line in between when stdout and stderr share a pipe (`sonrt up 2>&1`):
+    # "[sorter] ... ready for cell(s) pipetestsorter      up (pid 15039, 1.3 s)" in a test, once in 40 under load.
+    stream = _Writes()
+    write_line(stream, "[sorter] ready")
+    assert stream.writes == ["[sorter] ready\n"]
